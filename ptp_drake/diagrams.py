@@ -1,0 +1,132 @@
+"""Diagram builders: assemble the servo loop from the LeafSystems."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, RandomSource
+from pydrake.common import RandomDistribution
+
+from .control import ServoLaw
+from .features import FeatureContext, FeatureSet, make_feature_set
+from .geometry import intersect_plane, laser_rays_C, plane_from_tilt
+from .scenarios import Scenario
+from .systems import (CameraProjection, FeatureExtractor, FreeCameraPlant, LaserCrossSystem, PlaneSystem,
+                      ServoController, normalize, project, check_in_image)
+
+#: World plane of the free-camera scenes: z_W = 0, normal pointing away from the camera (-z_W).
+N_W = np.array([0.0, 0.0, -1.0])
+D_W = 0.0
+
+
+@dataclass
+class SensorModel:
+    """Everything the sensor side needs: cross geometry, intrinsics, features, s*."""
+
+    scenario: Scenario
+    features: FeatureSet
+    ctx: FeatureContext
+    s_star: np.ndarray
+    p_CO: np.ndarray
+    u_C: np.ndarray
+
+
+def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorModel:
+    """Desired image and s* measured with the actual sensor at the desired pose (Section 4.1)."""
+    fs = make_feature_set(features) if isinstance(features, str) else features
+    cross = scenario.cross
+    X_CL = cross.X_CL()
+    p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(),
+                             cross.direction_errors())
+    n_star, D_star = np.array([0.0, 0.0, 1.0]), -scenario.depth
+    pixels = project(scenario.intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
+    if scenario.image_bounds:
+        check_in_image(scenario.intrinsics, pixels)
+    x_star = normalize(scenario.estimated_intrinsics(), pixels.reshape(8))
+    # The ideal model uses the nominal baseline L; x* carries the actual sensor.
+    ctx = FeatureContext(L=cross.baseline, Z_star=scenario.depth, x_star=x_star)
+    s_star = np.asarray(fs.value(x_star, ctx), float)
+    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C)
+
+
+def initial_camera_pose(scenario: Scenario) -> RigidTransform:
+    """X_WC(0): camera at `initial_distance` from the plane, tilted per Appendix A (eq. 196)."""
+    n_C, D = plane_from_tilt(*np.radians(scenario.initial_tilt_deg), scenario.initial_distance)
+    # R_WC must map n_C to N_W: looking down (Rot_X(pi)) composed with the
+    # minimal rotation taking n_C to +z (the transpose of cR_o, eq. 222).
+    R_down = RotationMatrix.MakeXRotation(np.pi)
+    R_tilt = RotationMatrix.MakeFromOneVector(n_C, 2).inverse()
+    R_WC = R_down @ R_tilt
+    return RigidTransform(R_WC, np.array([0.0, 0.0, -D]))
+
+
+def desired_camera_height(scenario: Scenario) -> float:
+    """Height of a camera parallel to the plane at the desired depth."""
+    return scenario.depth
+
+
+@dataclass
+class ServoDiagram:
+    """A built servo loop and its named parts."""
+
+    diagram: Diagram
+    sensor: SensorModel
+    law: ServoLaw
+    plant: object
+    extractor: object
+    controller: object
+    loggers: dict
+
+
+def MakeFreeCameraServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str = "constant",
+                               log_period: float | None = None, with_noise: bool = True) -> ServoDiagram:
+    """The closed loop plane -> laser cross -> projection -> features -> controller -> free camera.
+
+    Args:
+        scenario: validated scenario.
+        features: feature-set name or instance.
+        law: ``constant`` or ``current``.
+        log_period: period of the loggers (None: no loggers; 0: every step).
+        with_noise: add the seeded Gaussian pixel noise (RandomSource) when the scenario has noise.
+    Returns:
+        The ServoDiagram with its parts.
+    """
+    sensor = make_sensor_model(scenario, features)
+    servo_law = ServoLaw(sensor.features, sensor.ctx, law, scenario.gain)
+    X_WC0 = initial_camera_pose(scenario)
+    q0 = np.concatenate([X_WC0.translation(), RollPitchYaw(X_WC0.rotation()).vector()])
+
+    b = DiagramBuilder()
+    plane = b.AddNamedSystem("plane", PlaneSystem(N_W, D_W))
+    plant = b.AddNamedSystem("camera", FreeCameraPlant(q0))
+    cross = scenario.cross
+    X_CL = cross.X_CL()
+    lasers = b.AddNamedSystem("laser_cross", LaserCrossSystem(
+        cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()))
+    noise_std = scenario.pixel_noise_std if with_noise else 0.0
+    camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
+    extractor = b.AddNamedSystem("features", FeatureExtractor(
+        sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star))
+    controller = b.AddNamedSystem("controller", ServoController(servo_law, scenario.period))
+
+    b.Connect(plant.GetOutputPort("X_WC"), lasers.GetInputPort("X_WC"))
+    b.Connect(plane.GetOutputPort("plane_W"), lasers.GetInputPort("plane_W"))
+    b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
+    b.Connect(camera.GetOutputPort("pixels"), extractor.GetInputPort("pixels"))
+    for name in ("x", "s", "e"):
+        b.Connect(extractor.GetOutputPort(name), controller.GetInputPort(name))
+    b.Connect(controller.GetOutputPort("V_C"), plant.GetInputPort("V_C"))
+    if noise_std > 0:
+        rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
+        b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
+
+    loggers = {}
+    if log_period is not None:
+        for key, port in (("e", extractor.GetOutputPort("e")), ("v", controller.GetOutputPort("V_C")),
+                          ("X_WC", plant.GetOutputPort("X_WC")), ("pixels", camera.GetOutputPort("pixels"))):
+            loggers[key] = LogVectorOutput(port, b, log_period)
+    diagram = b.Build()
+    diagram.set_name("ptp_servo_free_camera")
+    return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers)

@@ -1,0 +1,24 @@
+"""Exceptions shared by the package."""
+from __future__ import annotations
+
+#: Reasons a servo run can end, as written in ``summary.json``.
+REASONS = ("converged", "diverged", "laser_missed_plane", "spot_left_image",
+           "singular_features", "time_limit", "joint_limit")
+
+
+class ServoTermination(RuntimeError):
+    """The loop cannot go on (a laser misses the plane, a spot leaves the image, ...).
+
+    Raised inside Drake system callbacks and caught by the runner, which stops
+    the simulation cleanly with ``reason``.
+    """
+
+    def __init__(self, reason: str, message: str):
+        assert reason in REASONS, reason
+        super().__init__(f"{reason}: {message}")
+        self.reason = reason
+        self.detail = message
+
+
+class ConfigError(ValueError):
+    """Invalid user input: names the parameter and its valid range."""

@@ -1,0 +1,124 @@
+"""Pure geometry of the structured-light sensor (paper Sections 3.1-3.2, Appendix B).
+
+Every function here is generic over the scalar type: it accepts numpy arrays of
+``float`` or of ``AutoDiffXd`` (object dtype) so that simulation, linearization
+and analytic checks run the same code.
+
+Conventions (paper Section 3.1): the object plane in the camera frame C is
+``n_C . X + D = 0`` with unit normal ``n_C = (A, B, C)`` pointing away from the
+camera, ``C > 0`` and ``D < 0`` for a plane in front of the camera.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ServoTermination
+
+#: Laser origins in the cross frame L, in units of the baseline L (Table 1):
+#: laser 1 on +Y, laser 2 on -X, laser 3 on -Y, laser 4 on +X.
+LASER_AXES_L = np.array([[0.0, 1.0, 0.0],
+                         [-1.0, 0.0, 0.0],
+                         [0.0, -1.0, 0.0],
+                         [1.0, 0.0, 0.0]])
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    """[w]x, the antisymmetric matrix with [w]x v = w x v."""
+    return np.array([[0.0 * w[0], -w[2], w[1]],
+                     [w[2], 0.0 * w[0], -w[0]],
+                     [-w[1], w[0], 0.0 * w[0]]])
+
+
+def rot_x(a):
+    """Rot(X, a) of eq. 208 (float angles)."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a):
+    """Rot(Y, a) of eq. 209 (float angles)."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def laser_rays_C(L: float, R_CL: np.ndarray, p_CL: np.ndarray,
+                 direction_errors: np.ndarray | None = None):
+    """Origins p_CO (4x3) and unit directions u_C (4x3) of the lasers (eqs. 202-203).
+
+    Args:
+        L: distance of each laser from the cross centre (m).
+        R_CL, p_CL: pose of the laser-cross frame L in the camera frame C.
+        direction_errors: optional (4, 2) small rotations (rad) of each laser
+            about the X and Y axes of L (lasers not exactly parallel).
+    Returns:
+        (p_CO, u_C), each of shape (4, 3).
+    """
+    u_L = np.tile(np.array([0.0, 0.0, 1.0]), (4, 1))
+    if direction_errors is not None:
+        u_L = np.array([rot_x(ex) @ rot_y(ey) @ np.array([0.0, 0.0, 1.0])
+                        for ex, ey in np.asarray(direction_errors, float)])
+    p_LO = L * LASER_AXES_L
+    p_CO = p_LO @ R_CL.T + p_CL
+    u_C = u_L @ R_CL.T
+    return p_CO, u_C
+
+
+def reference_points_X0(p_CO: np.ndarray, u_C: np.ndarray) -> np.ndarray:
+    """Laser reference points X0 on the plane Z = 0 of the camera (eq. 206)."""
+    mu = p_CO[:, 2] / u_C[:, 2]
+    return p_CO - mu[:, None] * u_C
+
+
+def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np.ndarray:
+    """3-D spots p_CS (4x3) where the lasers hit the plane n.X + D = 0 (eqs. 8, 20).
+
+    Raises:
+        ServoTermination('laser_missed_plane') if a laser is parallel to the plane,
+        points away from it, or the spot is not in front of the camera.
+    """
+    n_u = u_C @ n_C
+    dist = p_CO @ n_C + D
+    for i in range(4):
+        nu, di = float(_val(n_u[i])), float(_val(dist[i]))
+        # A laser reaches the plane iff it points towards it (n.u > 0 with the
+        # convention n away from the camera) and its origin is on the camera side.
+        if nu <= 1e-9 or di >= 0.0:
+            raise ServoTermination(
+                "laser_missed_plane",
+                f"laser {i + 1} does not reach the plane (n.u = {nu:.3g}, "
+                f"signed distance of its origin = {di:.3g} m)")
+    mu = -dist / n_u
+    p_CS = p_CO + mu[:, None] * u_C
+    for i in range(4):
+        if float(_val(p_CS[i, 2])) <= 1e-9:
+            raise ServoTermination(
+                "laser_missed_plane",
+                f"spot of laser {i + 1} is behind the camera (Z = {float(_val(p_CS[i, 2])):.3g} m)")
+    return p_CS
+
+
+def normalized_points(p_CS: np.ndarray) -> np.ndarray:
+    """Normalized image coordinates x = X / Z of the four spots, shape (4, 2)."""
+    return p_CS[:, :2] / p_CS[:, 2:3]
+
+
+def plane_in_camera(R_WC: np.ndarray, p_WC: np.ndarray, n_W: np.ndarray, d_W):
+    """Express the world plane n_W . p + d_W = 0 in the camera frame: (n_C, D)."""
+    n_C = R_WC.T @ n_W
+    D = n_W @ p_WC + d_W
+    return n_C, D
+
+
+def plane_from_tilt(alpha_x: float, alpha_y: float, distance: float):
+    """Plane (n_C, D) from the angles of Appendix A (eqs. 196-197) and a distance.
+
+    ``A = C tan(alpha_x)``, ``B = -C tan(alpha_y)``, ``D = -distance``.
+    """
+    tx, ty = np.tan(alpha_x), np.tan(alpha_y)
+    h = np.sqrt(tx * tx + ty * ty + 1.0)
+    return np.array([tx / h, -ty / h, 1.0 / h]), -float(distance)
+
+
+def _val(x):
+    """Float value of a float or AutoDiffXd scalar."""
+    return x.value() if hasattr(x, "value") else x

@@ -1,0 +1,95 @@
+"""Reconstruction of the object plane from the four spots (paper Section 5, eqs. 48-53).
+
+The unknowns are xi = (alpha, beta, gamma, u_xz, u_yz): the plane Z = gamma +
+beta Y + alpha X (eq. 41, with alpha = -A/C, beta = -B/C, gamma = -D/C) and the
+common laser direction. The laser origins are eliminated with the desired image
+(eq. 48), so the only sensor calibration needed is Z*.
+
+Solved by Levenberg-Marquardt on the 8 equations of eq. 52. The float solve
+runs in numpy; for AutoDiffXd inputs, a few Gauss-Newton steps are re-run on
+the AutoDiffXd residual from the converged float solution, which carries the
+derivatives of the solution (implicit function theorem) to the caller.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ServoTermination
+from .scalar import is_symbolic, solve, value
+
+
+def residuals(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float) -> np.ndarray:
+    """The 8 residuals of eq. 52 (two per laser, eq. 51)."""
+    a, b, g, uxz, uyz = xi
+    px, py = x[:, 0], x[:, 1]
+    sx, sy = x_star[:, 0] - uxz, x_star[:, 1] - uyz
+    plane = a * px * Z_star + b * py * Z_star - Z_star
+    rx = sx * plane + g * (px - uxz)
+    ry = sy * plane + g * (py - uyz)
+    return np.concatenate([rx, ry])
+
+
+def residual_jacobian(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float) -> np.ndarray:
+    """8x5 Jacobian of :func:`residuals` with respect to xi."""
+    a, b, g, uxz, uyz = xi
+    px, py = x[:, 0], x[:, 1]
+    sx, sy = x_star[:, 0] - uxz, x_star[:, 1] - uyz
+    dplane_du = -(a * px * Z_star + b * py * Z_star + g - Z_star)
+    zero = 0.0 * px
+    Jx = np.column_stack([sx * px * Z_star, sx * py * Z_star, px - uxz, dplane_du, zero])
+    Jy = np.column_stack([sy * px * Z_star, sy * py * Z_star, py - uyz, zero, dplane_du])
+    return np.vstack([Jx, Jy])
+
+
+def _initial_guess(x, x_star, Z_star):
+    """Linear least squares for (alpha, beta, gamma) with u = 0."""
+    J = residual_jacobian(np.array([0.0, 0.0, 0.0, 0.0, 0.0]), x, x_star, Z_star)[:, :3]
+    r0 = residuals(np.zeros(5), x, x_star, Z_star)
+    abg = np.linalg.lstsq(J, -r0, rcond=None)[0]
+    return np.concatenate([abg, [0.0, 0.0]])
+
+
+def fit_plane_float(x: np.ndarray, x_star: np.ndarray, Z_star: float,
+                    max_iter: int = 50, tol: float = 1e-13) -> np.ndarray:
+    """Levenberg-Marquardt solution xi of eq. 52 for float image points."""
+    xi = _initial_guess(x, x_star, Z_star)
+    r = residuals(xi, x, x_star, Z_star)
+    cost = r @ r
+    mu = 1e-6
+    for _ in range(max_iter):
+        J = residual_jacobian(xi, x, x_star, Z_star)
+        JtJ, g = J.T @ J, J.T @ r
+        scale = np.maximum(np.diag(JtJ), 1e-12 * max(np.trace(JtJ), 1e-300))
+        while True:
+            step = np.linalg.solve(JtJ + mu * np.diag(scale), -g)
+            xi_new = xi + step
+            r_new = residuals(xi_new, x, x_star, Z_star)
+            cost_new = r_new @ r_new
+            if cost_new <= cost or mu > 1e12:
+                break
+            mu *= 10.0
+        if cost_new > cost:
+            break
+        xi, r, improvement, cost = xi_new, r_new, cost - cost_new, cost_new
+        mu = max(mu / 10.0, 1e-12)
+        if improvement <= tol * max(cost, 1e-30) or cost < 1e-28 or np.max(np.abs(step)) < 1e-14:
+            break
+    if not np.all(np.isfinite(xi)) or xi[2] <= 0.0:
+        raise ServoTermination("singular_features",
+                               f"plane reconstruction (eq. 52) failed: xi = {xi}")
+    return xi
+
+
+def fit_plane(x: np.ndarray, x_star: np.ndarray, Z_star: float, refine_steps: int = 3) -> np.ndarray:
+    """Solution xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52, float or AutoDiffXd."""
+    xi0 = fit_plane_float(value(x), value(x_star), Z_star)
+    if not (is_symbolic(x) or is_symbolic(x_star)):
+        return xi0
+    xi = xi0.astype(object)
+    for _ in range(refine_steps):
+        J = residual_jacobian(xi, x, x_star, Z_star)
+        r = residuals(xi, x, x_star, Z_star)
+        JtJ = J.T @ J
+        damping = 1e-13 * float(np.trace(value(JtJ)))
+        xi = xi - solve(JtJ + damping * np.eye(5), J.T @ r)
+    return xi

@@ -1,0 +1,167 @@
+"""Scenarios as data: dataclasses loadable from YAML with Drake's ``yaml_load_typed``.
+
+Built-in: ``ideal`` (paper Sections 5.1, 5.1.1) and ``misaligned`` (Section 5.1.2).
+"""
+
+import copy
+import dataclasses as dc
+import math
+from pathlib import Path
+from typing import List
+
+import numpy as np
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from .errors import ConfigError
+
+#: Experimental camera of Section 9: 8.5 mm lens, 8.3 um pixels, 782 x 582 image.
+FOCAL_PX = 8.5e-3 / 8.3e-6
+
+
+@dc.dataclass
+class Intrinsics:
+    """Pinhole intrinsics (eq. 64), in pixels."""
+
+    fku: float = FOCAL_PX
+    fkv: float = FOCAL_PX
+    u0: float = 391.0
+    v0: float = 291.0
+    width: int = 782
+    height: int = 582
+
+    def matrix(self) -> np.ndarray:
+        """The matrix A of eq. 64."""
+        return np.array([[self.fku, 0.0, self.u0], [0.0, self.fkv, self.v0], [0.0, 0.0, 1.0]])
+
+    def with_errors(self, KU: float, KV: float, U0: float, V0: float) -> "Intrinsics":
+        """Estimated intrinsics whose ratios to these ones are (K_u, K_v, U_0, V_0) of eq. 68."""
+        fku_t, fkv_t = self.fku / KU, self.fkv / KV
+        return dc.replace(self, fku=fku_t, fkv=fkv_t, u0=self.u0 - U0 * fku_t, v0=self.v0 - V0 * fkv_t)
+
+    def validate(self, what: str = "intrinsics") -> None:
+        for name in ("fku", "fkv"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{what}.{name}: focal length in pixels must be > 0, got {v}")
+        for name in ("u0", "v0"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"{what}.{name}: principal point must be finite")
+        if self.width <= 0 or self.height <= 0:
+            raise ConfigError(f"{what}: image size must be positive, got {self.width}x{self.height}")
+
+
+@dc.dataclass
+class LaserCross:
+    """The laser cross: baseline L and its pose in the camera frame (C M_L, Appendix B).
+
+    ``rpy_deg`` is (roll about X, pitch about Y, yaw about Z), composed as
+    Drake's RollPitchYaw: R_CL = Rz(yaw) Ry(pitch) Rx(roll).
+    ``direction_errors_deg`` optionally tilts each laser about X and Y of L.
+    """
+
+    baseline: float = 0.15
+    translation: List[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    rpy_deg: List[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    direction_errors_deg: List[List[float]] = dc.field(default_factory=list)
+
+    def X_CL(self) -> RigidTransform:
+        """Pose of the cross frame L in the camera frame C."""
+        return RigidTransform(RollPitchYaw(np.radians(self.rpy_deg)), np.asarray(self.translation, float))
+
+    def direction_errors(self) -> np.ndarray | None:
+        """(4, 2) laser direction errors in radians, or None."""
+        if not self.direction_errors_deg:
+            return None
+        return np.radians(np.asarray(self.direction_errors_deg, float))
+
+    def validate(self) -> None:
+        if not (math.isfinite(self.baseline) and self.baseline > 0):
+            raise ConfigError(f"cross.baseline: L must be > 0 m, got {self.baseline}")
+        if len(self.translation) != 3 or len(self.rpy_deg) != 3:
+            raise ConfigError("cross.translation and cross.rpy_deg take 3 numbers each")
+        if any(abs(a) >= 90.0 for a in self.rpy_deg[:2]):
+            raise ConfigError(f"cross.rpy_deg: roll and pitch must be in (-90, 90) deg, got {self.rpy_deg}")
+        if self.direction_errors_deg and np.shape(self.direction_errors_deg) != (4, 2):
+            raise ConfigError("cross.direction_errors_deg must be 4 rows of 2 angles (deg)")
+
+
+@dc.dataclass
+class Scenario:
+    """One servoing experiment (paper Section 5.1 and 9)."""
+
+    name: str = "ideal"
+    period: float = 0.04
+    duration: float = 30.0
+    gain: float = 0.12
+    depth: float = 0.60
+    initial_distance: float = 1.05
+    initial_tilt_deg: List[float] = dc.field(default_factory=lambda: [-30.0, 15.0])
+    intrinsics: Intrinsics = dc.field(default_factory=Intrinsics)
+    intrinsics_error: List[float] = dc.field(default_factory=lambda: [1.0, 1.0, 0.0, 0.0])
+    cross: LaserCross = dc.field(default_factory=LaserCross)
+    pixel_noise_std: float = 0.0
+    #: Stop with `spot_left_image` when a spot leaves the image. The paper's
+    #: misaligned simulation (Section 5.1.2) cannot have enforced it: its
+    #: desired image already puts spot 1 at v = 981 px in a 582 px image.
+    image_bounds: bool = True
+    seed: int = 0
+    convergence_ratio: float = 0.10
+
+    def estimated_intrinsics(self) -> Intrinsics:
+        """Intrinsics used by the feature extractor (eq. 68 ratios applied)."""
+        return self.intrinsics.with_errors(*self.intrinsics_error)
+
+    def validate(self) -> "Scenario":
+        """Check every field; raise ConfigError naming the field and its range."""
+        def positive(name, v):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name}: must be a positive number, got {v}")
+        if not (math.isfinite(self.period) and self.period >= 0):
+            raise ConfigError(f"period: must be >= 0 s (0 = continuous), got {self.period}")
+        positive("duration", self.duration)
+        positive("gain", self.gain)
+        positive("depth", self.depth)
+        positive("initial_distance", self.initial_distance)
+        if len(self.initial_tilt_deg) != 2 or any(not (abs(a) < 90.0) for a in self.initial_tilt_deg):
+            raise ConfigError(f"initial_tilt_deg: alpha_x, alpha_y must be in (-90, 90) deg, got "
+                              f"{self.initial_tilt_deg}")
+        self.intrinsics.validate("intrinsics")
+        if len(self.intrinsics_error) != 4 or not all(math.isfinite(v) for v in self.intrinsics_error):
+            raise ConfigError("intrinsics_error: takes 4 finite numbers KU KV U0 V0 (eq. 68)")
+        if self.intrinsics_error[0] <= 0 or self.intrinsics_error[1] <= 0:
+            raise ConfigError(f"intrinsics_error: KU and KV must be > 0 (eq. 68), got {self.intrinsics_error}")
+        self.cross.validate()
+        if not (math.isfinite(self.pixel_noise_std) and self.pixel_noise_std >= 0):
+            raise ConfigError(f"pixel_noise_std: must be >= 0 px, got {self.pixel_noise_std}")
+        if self.pixel_noise_std > 0 and self.period == 0:
+            raise ConfigError("pixel_noise_std: image noise needs a sampled loop (period > 0)")
+        if not (0 < self.convergence_ratio < 1):
+            raise ConfigError(f"convergence_ratio: must be in (0, 1), got {self.convergence_ratio}")
+        return self
+
+
+_BUILTIN = {
+    "ideal": Scenario(),
+    "misaligned": Scenario(
+        name="misaligned", initial_tilt_deg=[-25.0, 15.0], pixel_noise_std=0.5, image_bounds=False,
+        cross=LaserCross(translation=[0.04, 0.10, 0.09], rpy_deg=[-15.0, 9.0, 12.0])),
+}
+
+SCENARIO_NAMES = tuple(_BUILTIN)
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A built-in scenario by name, or one read from a YAML file (yaml_load_typed)."""
+    if name_or_path in _BUILTIN:
+        return copy.deepcopy(_BUILTIN[name_or_path])
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.is_file():
+            raise ConfigError(f"scenario: file {path} does not exist")
+        try:
+            return yaml_load_typed(schema=Scenario, filename=str(path))
+        except Exception as exc:  # Drake raises RuntimeError with the YAML location
+            raise ConfigError(f"scenario: cannot read {path}: {exc}") from None
+    raise ConfigError(f"scenario: unknown scenario {name_or_path!r}; choose one of "
+                      f"{', '.join(SCENARIO_NAMES)} or give a .yaml file")

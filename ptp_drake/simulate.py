@@ -1,0 +1,176 @@
+"""Run a servo diagram, classify the outcome and write the result files."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.common import RandomGenerator
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
+
+from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram
+from .errors import ServoTermination
+from .scenarios import Scenario
+from .systems import vector_to_pose
+
+#: ||e|| above this multiple of ||e(0)|| counts as divergence.
+DIVERGENCE_RATIO = 20.0
+
+
+@dataclass
+class SimulationResult:
+    """Time histories and outcome of one run."""
+
+    features: str
+    law: str
+    scenario: Scenario
+    plant: str
+    t: np.ndarray
+    e: np.ndarray
+    v: np.ndarray
+    X_WC: np.ndarray
+    pixels: np.ndarray
+    reason: str
+    message: str
+    wall_time_s: float
+    s_star: np.ndarray
+    x_star_pixels: np.ndarray
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def converged(self) -> bool:
+        return self.reason == "converged"
+
+    @property
+    def sim_time_s(self) -> float:
+        return float(self.t[-1]) if len(self.t) else 0.0
+
+    def fixed_point_C(self) -> np.ndarray:
+        """The initial camera origin expressed in the current camera frame (Figs. 7c/7d)."""
+        p0 = vector_to_pose(self.X_WC[0])[1]
+        out = []
+        for X in self.X_WC:
+            R, p = vector_to_pose(X)
+            out.append(R.T @ (p0 - p))
+        return np.array(out)
+
+    def summary(self) -> dict:
+        e0 = float(np.linalg.norm(self.e[0])) if len(self.e) else float("nan")
+        ef = float(np.linalg.norm(self.e[-1])) if len(self.e) else float("nan")
+        out = {"features": self.features, "law": self.law, "scenario": self.scenario.name,
+               "plant": self.plant, "converged": self.converged, "reason": self.reason,
+               "message": self.message, "initial_error_norm": e0, "final_error_norm": ef,
+               "sim_time_s": self.sim_time_s, "wall_time_s": self.wall_time_s,
+               "period_s": self.scenario.period, "gain": self.scenario.gain,
+               "seed": self.scenario.seed, "s_star": [float(v) for v in self.s_star]}
+        out.update(self.extra)
+        return out
+
+
+def classify(e: np.ndarray, ratio: float) -> str:
+    """`converged`, `diverged` or `time_limit` from an error history that ran to the end."""
+    e0, ef = np.linalg.norm(e[0]), np.linalg.norm(e[-1])
+    if ef <= ratio * e0 or ef < 1e-9:
+        return "converged"
+    if ef > e0:
+        return "diverged"
+    return "time_limit"
+
+
+def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, plant: str = "camera",
+              t_start: float | None = None, accuracy: float | None = None) -> SimulationResult:
+    """Simulate a built servo diagram to ``scenario.duration`` and classify the run.
+
+    A ServoTermination raised by a block (laser off the plane, spot off the
+    image, singular features) ends the run with that reason; the histories keep
+    the samples logged before it.
+    """
+    t_start = time.perf_counter() if t_start is None else t_start
+    sim = Simulator(sd.diagram)
+    ctx = sim.get_mutable_context()
+    sd.diagram.SetRandomContext(ctx, RandomGenerator(scenario.seed))
+    if scenario.period == 0:
+        integ = sim.get_mutable_integrator()
+        integ.set_target_accuracy(accuracy or 1e-10)
+        integ.set_maximum_step_size(0.05)
+    else:
+        integ = sim.get_mutable_integrator()
+        integ.set_maximum_step_size(scenario.period)
+        if accuracy:
+            integ.set_target_accuracy(accuracy)
+    e_log = sd.loggers["e"]
+    e_scale = {}
+
+    def monitor(root_context):
+        log_ctx = e_log.GetMyContextFromRoot(root_context)
+        data = e_log.GetLog(log_ctx).data()
+        if data.shape[1] == 0:
+            return EventStatus.Succeeded()
+        if "e0" not in e_scale:
+            e_scale["e0"] = max(float(np.linalg.norm(data[:, 0])), 1e-12)
+        en = float(np.linalg.norm(data[:, -1]))
+        if not math.isfinite(en) or en > DIVERGENCE_RATIO * e_scale["e0"]:
+            return EventStatus.ReachedTermination(sd.diagram, "diverged")
+        return EventStatus.Succeeded()
+
+    sim.set_monitor(monitor)
+    reason, message = None, ""
+    try:
+        sim.Initialize()
+        status = sim.AdvanceTo(scenario.duration)
+        if status.reason() == status.ReturnReason.kReachedTerminationCondition:
+            reason, message = "diverged", f"||e|| exceeded {DIVERGENCE_RATIO} x ||e(0)||"
+    except ServoTermination as exc:
+        reason, message = exc.reason, exc.detail
+    wall = time.perf_counter() - t_start
+
+    logs = {k: lg.FindLog(ctx) for k, lg in sd.loggers.items()}
+    t = logs["e"].sample_times()
+    n = min(len(logs[k].sample_times()) for k in logs)
+    hist = {k: logs[k].data()[:, :n].T for k in logs}
+    t = t[:n]
+    e = hist["e"]
+    good = np.all(np.isfinite(e), axis=1) & np.all(np.isfinite(hist["v"]), axis=1)
+    t, e = t[good], e[good]
+    hist = {k: v[good] for k, v in hist.items()}
+    if reason is None:
+        reason = classify(e, scenario.convergence_ratio)
+        message = {"converged": f"||e(T)|| <= {scenario.convergence_ratio} ||e(0)||",
+                   "diverged": "||e(T)|| > ||e(0)||",
+                   "time_limit": "still converging at the end of the run"}[reason]
+    return SimulationResult(features, law, scenario, plant, t, e, hist["v"], hist["X_WC"], hist["pixels"],
+                            reason, message, wall, sd.sensor.s_star,
+                            np.empty(0))
+
+
+def simulate(scenario: Scenario, features: str, law: str = "constant", plant: str = "camera",
+             log_period: float | None = None) -> SimulationResult:
+    """Build and simulate the loop of one scenario (wall time covers building and simulating)."""
+    t0 = time.perf_counter()
+    scenario.validate()
+    if plant != "camera":
+        from .errors import ConfigError
+        raise ConfigError(f"plant: {plant!r} is not available; choose 'camera'")
+    lp = log_period if log_period is not None else (scenario.period if scenario.period > 0 else 0.04)
+    sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp)
+    return run_servo(sd, scenario, features, law, plant, t_start=t0)
+
+
+def write_outputs(result: SimulationResult, out_dir: Path) -> None:
+    """trajectory.csv and summary.json (no NaN: truncated runs keep their valid samples)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    k = result.e.shape[1]
+    fp = result.fixed_point_C()
+    with open(out_dir / "trajectory.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t"] + [f"e{i + 1}" for i in range(k)] + ["vx", "vy", "vz", "wx", "wy", "wz", "X", "Y", "Z"])
+        for i in range(len(result.t)):
+            w.writerow([f"{result.t[i]:.6g}"] + [f"{v:.10g}" for v in result.e[i]]
+                       + [f"{v:.10g}" for v in result.v[i]] + [f"{v:.10g}" for v in fp[i]])
+    with open(out_dir / "summary.json", "w") as f:
+        json.dump(result.summary(), f, indent=2, allow_nan=False)

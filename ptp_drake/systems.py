@@ -1,0 +1,272 @@
+"""Drake LeafSystems of the servo loop, each templated on float and AutoDiffXd.
+
+Port conventions:
+    ``X_WC``: camera pose as 12 numbers, R_WC column-major then p_WC.
+    ``plane_W``: (n_W, d_W) of the plane n_W . p + d_W = 0 in the world.
+    ``p_CS``: the four spots in the camera frame, 4 x 3 row-major.
+    ``pixels``: (u1, v1, ..., u4, v4).
+    ``x``: estimated normalized points (x1, y1, ..., x4, y4).
+    ``V_C``: camera twist (V, Omega) in the camera frame (eq. 1).
+"""
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import Value
+from pydrake.math import RollPitchYaw_, RotationMatrix_
+from pydrake.systems.framework import BasicVector_, LeafSystem_, SystemBase
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from pydrake.autodiffutils import AutoDiffXd
+
+from .control import ServoLaw
+from .errors import ServoTermination
+from .features import FeatureContext, FeatureSet
+from .geometry import intersect_plane, laser_rays_C, plane_in_camera
+from .scenarios import Intrinsics
+
+
+#: Scalar types every system converts to (symbolic Expression is not supported).
+SCALARS = [float, AutoDiffXd]
+
+
+def pose_to_vector(R_WC: np.ndarray, p_WC: np.ndarray) -> np.ndarray:
+    """The 12-vector of an ``X_WC`` port."""
+    return np.concatenate([np.asarray(R_WC).reshape(9, order="F"), np.asarray(p_WC)])
+
+
+def vector_to_pose(X: np.ndarray):
+    """(R_WC, p_WC) from an ``X_WC`` port value."""
+    X = np.asarray(X)
+    return X[:9].reshape(3, 3, order="F"), X[9:12]
+
+
+@TemplateSystem.define("PlaneSystem_", T_list=SCALARS)
+def PlaneSystem_(T):
+    class Impl(LeafSystem_[T]):
+        """The static object plane n_W . p + d_W = 0; output ``plane_W``."""
+
+        def _construct(self, n_W=(0.0, 0.0, -1.0), d_W=0.0, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            n = np.asarray(n_W, float)
+            self.n_W, self.d_W = n / np.linalg.norm(n), float(d_W)
+            self.DeclareVectorOutputPort("plane_W", 4, self._calc)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.n_W, other.d_W, converter=converter)
+
+        def _calc(self, context, output):
+            output.SetFromVector(np.concatenate([self.n_W, [self.d_W]]))
+
+    return Impl
+
+
+@TemplateSystem.define("FreeCameraPlant_", T_list=SCALARS)
+def FreeCameraPlant_(T):
+    class Impl(LeafSystem_[T]):
+        """Free-flying camera: q = (p_WC, rpy_WC), qdot from the twist V_C in the camera frame (eq. 1).
+
+        Input ``V_C`` (6); outputs ``X_WC`` (12, depends on the state only) and ``q`` (6).
+        """
+
+        def _construct(self, q0=np.zeros(6), converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self.q0 = np.asarray(q0, float)
+            self.DeclareContinuousState(BasicVector_[T](self.q0))
+            self.DeclareVectorInputPort("V_C", 6)
+            self.DeclareVectorOutputPort("X_WC", 12, self._calc_pose,
+                                         prerequisites_of_calc={SystemBase.xc_ticket()})
+            self.DeclareVectorOutputPort("q", 6, self._calc_q,
+                                         prerequisites_of_calc={SystemBase.xc_ticket()})
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.q0, converter=converter)
+
+        def DoCalcTimeDerivatives(self, context, derivatives):
+            q = context.get_continuous_state_vector().CopyToVector()
+            v = self.get_input_port(0).Eval(context)
+            rpy = RollPitchYaw_[T](q[3:])
+            R_WC = RotationMatrix_[T](rpy).matrix()
+            pdot = R_WC @ v[:3]
+            rpydot = rpy.CalcRpyDtFromAngularVelocityInChild(v[3:])
+            derivatives.get_mutable_vector().SetFromVector(np.concatenate([pdot, rpydot]))
+
+        def _calc_q(self, context, output):
+            output.SetFromVector(context.get_continuous_state_vector().CopyToVector())
+
+        def _calc_pose(self, context, output):
+            q = context.get_continuous_state_vector().CopyToVector()
+            R_WC = RotationMatrix_[T](RollPitchYaw_[T](q[3:])).matrix()
+            output.SetFromVector(pose_to_vector(R_WC, q[:3]))
+
+    return Impl
+
+
+@TemplateSystem.define("LaserCrossSystem_", T_list=SCALARS)
+def LaserCrossSystem_(T):
+    class Impl(LeafSystem_[T]):
+        """Four lasers on a cross at pose X_CL; ray-plane intersection gives the spots.
+
+        Inputs ``X_WC`` (12), ``plane_W`` (4); output ``p_CS`` (12).
+        """
+
+        def _construct(self, L=0.15, R_CL=np.eye(3), p_CL=np.zeros(3), direction_errors=None,
+                       converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self.args = (L, np.asarray(R_CL, float), np.asarray(p_CL, float), direction_errors)
+            self.p_CO, self.u_C = laser_rays_C(*self.args)
+            self.DeclareVectorInputPort("X_WC", 12)
+            self.DeclareVectorInputPort("plane_W", 4)
+            self.DeclareVectorOutputPort("p_CS", 12, self._calc)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, *other.args, converter=converter)
+
+        def _calc(self, context, output):
+            R_WC, p_WC = vector_to_pose(self.get_input_port(0).Eval(context))
+            plane = self.get_input_port(1).Eval(context)
+            n_C, D = plane_in_camera(R_WC, p_WC, plane[:3], plane[3])
+            output.SetFromVector(intersect_plane(n_C, D, self.p_CO, self.u_C).reshape(12))
+
+    return Impl
+
+
+def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:
+    """Pixels (4x2) of the spots with the pinhole model of eqs. 64-65."""
+    x = p_CS[:, :2] / p_CS[:, 2:3]
+    return np.column_stack([intr.fku * x[:, 0] + intr.u0, intr.fkv * x[:, 1] + intr.v0])
+
+
+def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
+    """ServoTermination('spot_left_image') if a spot is outside the image."""
+    for i, (u, v) in enumerate(np.asarray(pixels, dtype=object).reshape(4, 2)):
+        uf, vf = float(getattr(u, "value", lambda: u)()), float(getattr(v, "value", lambda: v)())
+        if not (0.0 <= uf <= intr.width and 0.0 <= vf <= intr.height):
+            raise ServoTermination("spot_left_image",
+                                   f"spot {i + 1} at pixel ({uf:.1f}, {vf:.1f}) is outside the "
+                                   f"{intr.width}x{intr.height} image")
+
+
+@TemplateSystem.define("CameraProjection_", T_list=SCALARS)
+def CameraProjection_(T):
+    class Impl(LeafSystem_[T]):
+        """Pinhole projection to pixels with optional additive noise.
+
+        Inputs ``p_CS`` (12) and ``pixel_noise`` (8, optional, multiplied by
+        ``noise_std``); output ``pixels`` (8). With ``image_bounds`` a spot
+        outside the image raises ServoTermination('spot_left_image').
+        """
+
+        def _construct(self, intrinsics=Intrinsics(), noise_std=0.0, image_bounds=True, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self.intrinsics, self.noise_std, self.image_bounds = intrinsics, float(noise_std), image_bounds
+            self.DeclareVectorInputPort("p_CS", 12)
+            self.DeclareVectorInputPort("pixel_noise", 8)
+            self.DeclareVectorOutputPort("pixels", 8, self._calc)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.intrinsics, other.noise_std, other.image_bounds, converter=converter)
+
+        def _calc(self, context, output):
+            p_CS = self.get_input_port(0).Eval(context).reshape(4, 3)
+            pixels = project(self.intrinsics, p_CS).reshape(8)
+            noise_port = self.get_input_port(1)
+            if self.noise_std > 0 and noise_port.HasValue(context):
+                pixels = pixels + self.noise_std * noise_port.Eval(context)
+            if self.image_bounds:
+                check_in_image(self.intrinsics, pixels)
+            output.SetFromVector(pixels)
+
+    return Impl
+
+
+def normalize(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
+    """Estimated normalized points (4x2) from pixels with estimated intrinsics (eq. 66)."""
+    px = pixels.reshape(4, 2)
+    return np.column_stack([(px[:, 0] - intr.u0) / intr.fku, (px[:, 1] - intr.v0) / intr.fkv])
+
+
+@TemplateSystem.define("FeatureExtractor_", T_list=SCALARS)
+def FeatureExtractor_(T):
+    class Impl(LeafSystem_[T]):
+        """Pixels -> normalized points (estimated intrinsics) -> features.
+
+        Input ``pixels`` (8); outputs ``x`` (8), ``s`` (k) and ``e`` = s - s* (k).
+        """
+
+        def _construct(self, features: FeatureSet = None, ctx: FeatureContext = None,
+                       intrinsics: Intrinsics = Intrinsics(), s_star=None, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self.features, self.ctx, self.intrinsics = features, ctx, intrinsics
+            self.s_star = np.asarray(s_star, float)
+            k = features.k
+            self.DeclareVectorInputPort("pixels", 8)
+            self._x = self.DeclareVectorOutputPort("x", 8, self._calc_x)
+            self._s = self.DeclareVectorOutputPort(
+                "s", k, self._calc_s)
+            self.DeclareVectorOutputPort("e", k, self._calc_e)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.features, other.ctx, other.intrinsics, other.s_star,
+                            converter=converter)
+
+        def _calc_x(self, context, output):
+            output.SetFromVector(normalize(self.intrinsics, self.get_input_port(0).Eval(context)).reshape(8))
+
+        def _calc_s(self, context, output):
+            x = self._x.Eval(context).reshape(4, 2)
+            output.SetFromVector(self.features.value(x, self.ctx))
+
+        def _calc_e(self, context, output):
+            output.SetFromVector(self._s.Eval(context) - self.s_star)
+
+    return Impl
+
+
+@TemplateSystem.define("ServoController_", T_list=SCALARS)
+def ServoController_(T):
+    class Impl(LeafSystem_[T]):
+        """v = -lambda (C L^)^+ C (s - s*) (eq. 33), sampled with zero-order hold or continuous.
+
+        Inputs ``x`` (8), ``s`` (k), ``e`` (k); output ``V_C`` (6). With
+        ``period > 0`` the twist is a discrete state updated every period
+        (first update at t = 0); with ``period == 0`` it is direct feedthrough.
+        """
+
+        def _construct(self, law: ServoLaw = None, period=0.04, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self.law, self.period = law, float(period)
+            k = law.features.k
+            self.DeclareVectorInputPort("x", 8)
+            self.DeclareVectorInputPort("s", k)
+            self.DeclareVectorInputPort("e", k)
+            if self.period > 0:
+                state = self.DeclareDiscreteState(6)
+                self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+                self.DeclareStateOutputPort("V_C", state)
+            else:
+                self.DeclareVectorOutputPort("V_C", 6, self._calc)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.law, other.period, converter=converter)
+
+        def _twist(self, context):
+            x = self.get_input_port(0).Eval(context).reshape(4, 2)
+            s = self.get_input_port(1).Eval(context)
+            e = self.get_input_port(2).Eval(context)
+            return self.law.twist(x, s, e)
+
+        def _update(self, context, discrete_state):
+            discrete_state.set_value(0, self._twist(context))
+
+        def _calc(self, context, output):
+            output.SetFromVector(self._twist(context))
+
+    return Impl
+
+
+PlaneSystem = PlaneSystem_[None]
+FreeCameraPlant = FreeCameraPlant_[None]
+LaserCrossSystem = LaserCrossSystem_[None]
+CameraProjection = CameraProjection_[None]
+FeatureExtractor = FeatureExtractor_[None]
+ServoController = ServoController_[None]
