@@ -10,8 +10,10 @@ from pydrake.systems.primitives import LogVectorOutput, RandomSource
 from pydrake.common import RandomDistribution
 
 from .control import ServoLaw
+from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, make_feature_set
-from .geometry import intersect_plane, laser_rays_C, plane_from_tilt
+from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
+from .plane_fit import fit_plane_float
 from .scenarios import Scenario
 from .systems import (CameraProjection, FeatureExtractor, FreeCameraPlant, LaserCrossSystem, PlaneSystem,
                       ServoController, normalize, project, check_in_image)
@@ -31,6 +33,7 @@ class SensorModel:
     s_star: np.ndarray
     p_CO: np.ndarray
     u_C: np.ndarray
+    x_star_pixels: np.ndarray
 
 
 def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorModel:
@@ -41,14 +44,23 @@ def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorM
     p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(),
                              cross.direction_errors())
     n_star, D_star = np.array([0.0, 0.0, 1.0]), -scenario.depth
-    pixels = project(scenario.intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
-    if scenario.image_bounds:
-        check_in_image(scenario.intrinsics, pixels)
+    try:
+        pixels = project(scenario.intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
+        if scenario.image_bounds:
+            check_in_image(scenario.intrinsics, pixels)
+    except ServoTermination as exc:
+        raise ConfigError(f"depth/cross: no valid desired image at Z* = {scenario.depth} m: {exc.detail}") from None
     x_star = normalize(scenario.estimated_intrinsics(), pixels.reshape(8))
     # The ideal model uses the nominal baseline L; x* carries the actual sensor.
     ctx = FeatureContext(L=cross.baseline, Z_star=scenario.depth, x_star=x_star)
+    # The laser direction is identified once from the first (noise-free) image.
+    X_WC0 = initial_camera_pose(scenario)
+    n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
+    pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
+    x0 = normalize(scenario.estimated_intrinsics(), pixels0.reshape(8))
+    ctx.u_prior = fit_plane_float(x0, x_star, scenario.depth)[3:]
     s_star = np.asarray(fs.value(x_star, ctx), float)
-    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C)
+    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8))
 
 
 def initial_camera_pose(scenario: Scenario) -> RigidTransform:
@@ -60,11 +72,6 @@ def initial_camera_pose(scenario: Scenario) -> RigidTransform:
     R_tilt = RotationMatrix.MakeFromOneVector(n_C, 2).inverse()
     R_WC = R_down @ R_tilt
     return RigidTransform(R_WC, np.array([0.0, 0.0, -D]))
-
-
-def desired_camera_height(scenario: Scenario) -> float:
-    """Height of a camera parallel to the plane at the desired depth."""
-    return scenario.depth
 
 
 @dataclass

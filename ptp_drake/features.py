@@ -40,6 +40,14 @@ class FeatureContext:
     L: float
     Z_star: float
     x_star: np.ndarray = field(default_factory=lambda: np.zeros((4, 2)))
+    #: Laser direction (u_xz, u_yz) identified from the first image, and the
+    #: weight of its prior in the plane reconstruction (see plane_fit).
+    u_prior: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    prior_weight: float = 1e-3
+
+    def fit_plane(self, x):
+        """xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52 for image points x."""
+        return fit_plane(x, self.x_star, self.Z_star, self.u_prior, self.prior_weight)
 
 
 def plane_from_gba(gamma, beta, alpha):
@@ -75,7 +83,7 @@ class FeatureSet:
 
     def estimate_plane(self, x: np.ndarray, s: np.ndarray, e: np.ndarray, ctx: FeatureContext):
         """Plane (n_C, D) for the `current` law: reconstructed by eq. 52 by default."""
-        a, b, g = fit_plane(x, ctx.x_star, ctx.Z_star)[:3]
+        a, b, g = ctx.fit_plane(x)[:3]
         return plane_from_gba(g, b, a)
 
     def W(self, ctx: FeatureContext) -> np.ndarray:
@@ -96,7 +104,7 @@ class PlaneFeatures(FeatureSet):
     name = "plane"
 
     def value(self, x, ctx):
-        a, b, g = fit_plane(x, ctx.x_star, ctx.Z_star)[:3]
+        a, b, g = ctx.fit_plane(x)[:3]
         return np.array([g, b, a])
 
     def jacobian(self, x, ctx):
@@ -133,12 +141,18 @@ class PointsFeatures(FeatureSet):
 
 
 class PointsCombinationFeatures(FeatureSet):
-    """f = (x4 - x2, y1 + y3, x2 + x4), eq. 74."""
+    """f = Q (y1, x2, y3, x4): by default (x4 - x2, y1 + y3, x2 + x4) of eq. 74.
+
+    ``Q`` may be any constant 3x4 combination, e.g. Q = D W L_s*^+ of eq. 83,
+    which is NOT the f of eq. 74 (their first rows differ, see the README).
+    """
 
     name = "points-combination"
-    Q_x = np.array([[0, 0, -1, 0, 0, 0, 1, 0],
-                    [0, 1, 0, 0, 0, 1, 0, 0],
-                    [0, 0, 1, 0, 0, 0, 1, 0]], dtype=float)
+    Q_EQ74 = np.array([[0, -1, 0, 1], [1, 0, 1, 0], [0, 1, 0, 1]], dtype=float)
+
+    def __init__(self, Q: np.ndarray | None = None):
+        Q = self.Q_EQ74 if Q is None else np.asarray(Q, float)
+        self.Q_x = Q @ PointsFeatures().jacobian(None, None)
 
     def value(self, x, ctx):
         return self.Q_x @ x.reshape(8)
@@ -281,14 +295,23 @@ class CorrectedFeatures(DecoupledFeatures):
 
     name = "corrected"
 
+    @staticmethod
+    def _T(ctx):
+        """T of eq. 170, cached on the context (x* is constant during a run)."""
+        cache = getattr(ctx, "_T_cache", None)
+        if cache is None or cache[0] is not ctx.x_star:
+            cache = (ctx.x_star, correction_transform(value(ctx.x_star)))
+            ctx._T_cache = cache
+        return cache[1]
+
     def corrected_points(self, x, ctx):
-        T = correction_transform(value(ctx.x_star))
+        T = self._T(ctx)
         pp = x.reshape(4, 2) @ T.T
         x_g = 0.5 * np.array([pp[0, 0] + pp[2, 0], pp[1, 1] + pp[3, 1]])
         return pp - x_g
 
     def corrected_points_jacobian(self, ctx):
-        T = correction_transform(value(ctx.x_star))
+        T = self._T(ctx)
         big_T = np.kron(np.eye(4), T)
         G = np.zeros((2, 8))
         G[0, 0] = G[0, 4] = 0.5

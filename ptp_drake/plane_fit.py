@@ -5,7 +5,13 @@ beta Y + alpha X (eq. 41, with alpha = -A/C, beta = -B/C, gamma = -D/C) and the
 common laser direction. The laser origins are eliminated with the desired image
 (eq. 48), so the only sensor calibration needed is Z*.
 
-Solved by Levenberg-Marquardt on the 8 equations of eq. 52. The float solve
+Solved by Levenberg-Marquardt on the 8 equations of eq. 52. Near the desired
+pose the laser direction (u_xz, u_yz) is not observable (its columns of the
+Jacobian vanish at x = x*), so a weak prior pulls it towards ``u_prior``, the
+direction identified from the first image; without it the plane estimate near
+the goal would depend on an arbitrary direction and the loop gain would be
+wrong (a measured effect: sigma = 0.18, 0.47, 0.54 instead of 1 under the
+misaligned scenario). The float solve
 runs in numpy; for AutoDiffXd inputs, a few Gauss-Newton steps are re-run on
 the AutoDiffXd residual from the converged float solution, which carries the
 derivatives of the solution (implicit function theorem) to the caller.
@@ -18,19 +24,21 @@ from .errors import ServoTermination
 from .scalar import is_symbolic, solve, value
 
 
-def residuals(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float) -> np.ndarray:
-    """The 8 residuals of eq. 52 (two per laser, eq. 51)."""
+def residuals(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float,
+              u_prior=(0.0, 0.0), w: float = 0.0) -> np.ndarray:
+    """The 8 residuals of eq. 52 (two per laser, eq. 51), then 2 prior rows w (u - u_prior)."""
     a, b, g, uxz, uyz = xi
     px, py = x[:, 0], x[:, 1]
     sx, sy = x_star[:, 0] - uxz, x_star[:, 1] - uyz
     plane = a * px * Z_star + b * py * Z_star - Z_star
     rx = sx * plane + g * (px - uxz)
     ry = sy * plane + g * (py - uyz)
-    return np.concatenate([rx, ry])
+    return np.concatenate([rx, ry, [w * (uxz - u_prior[0]), w * (uyz - u_prior[1])]])
 
 
-def residual_jacobian(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float) -> np.ndarray:
-    """8x5 Jacobian of :func:`residuals` with respect to xi."""
+def residual_jacobian(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float,
+                      w: float = 0.0) -> np.ndarray:
+    """10x5 Jacobian of :func:`residuals` with respect to xi."""
     a, b, g, uxz, uyz = xi
     px, py = x[:, 0], x[:, 1]
     sx, sy = x_star[:, 0] - uxz, x_star[:, 1] - uyz
@@ -38,32 +46,35 @@ def residual_jacobian(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star:
     zero = 0.0 * px
     Jx = np.column_stack([sx * px * Z_star, sx * py * Z_star, px - uxz, dplane_du, zero])
     Jy = np.column_stack([sy * px * Z_star, sy * py * Z_star, py - uyz, zero, dplane_du])
-    return np.vstack([Jx, Jy])
+    prior = np.array([[0, 0, 0, w, 0], [0, 0, 0, 0, w]], dtype=float) + 0.0 * px[0]
+    return np.vstack([Jx, Jy, prior])
 
 
-def _initial_guess(x, x_star, Z_star):
-    """Linear least squares for (alpha, beta, gamma) with u = 0."""
-    J = residual_jacobian(np.array([0.0, 0.0, 0.0, 0.0, 0.0]), x, x_star, Z_star)[:, :3]
-    r0 = residuals(np.zeros(5), x, x_star, Z_star)
+def _initial_guess(x, x_star, Z_star, u_prior):
+    """Linear least squares for (alpha, beta, gamma) with u = u_prior (eq. 52 is linear in them)."""
+    xi0 = np.array([0.0, 0.0, 0.0, u_prior[0], u_prior[1]])
+    J = residual_jacobian(xi0, x, x_star, Z_star)[:8, :3]
+    r0 = residuals(xi0, x, x_star, Z_star)[:8]
     abg = np.linalg.lstsq(J, -r0, rcond=None)[0]
-    return np.concatenate([abg, [0.0, 0.0]])
+    return np.concatenate([abg, u_prior])
 
 
-def fit_plane_float(x: np.ndarray, x_star: np.ndarray, Z_star: float,
-                    max_iter: int = 50, tol: float = 1e-13) -> np.ndarray:
+def fit_plane_float(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior=(0.0, 0.0),
+                    w: float = 0.0, max_iter: int = 50, tol: float = 1e-13) -> np.ndarray:
     """Levenberg-Marquardt solution xi of eq. 52 for float image points."""
-    xi = _initial_guess(x, x_star, Z_star)
-    r = residuals(xi, x, x_star, Z_star)
+    u_prior = np.asarray(u_prior, float)
+    xi = _initial_guess(x, x_star, Z_star, u_prior)
+    r = residuals(xi, x, x_star, Z_star, u_prior, w)
     cost = r @ r
     mu = 1e-6
     for _ in range(max_iter):
-        J = residual_jacobian(xi, x, x_star, Z_star)
+        J = residual_jacobian(xi, x, x_star, Z_star, w)
         JtJ, g = J.T @ J, J.T @ r
         scale = np.maximum(np.diag(JtJ), 1e-12 * max(np.trace(JtJ), 1e-300))
         while True:
             step = np.linalg.solve(JtJ + mu * np.diag(scale), -g)
             xi_new = xi + step
-            r_new = residuals(xi_new, x, x_star, Z_star)
+            r_new = residuals(xi_new, x, x_star, Z_star, u_prior, w)
             cost_new = r_new @ r_new
             if cost_new <= cost or mu > 1e12:
                 break
@@ -80,15 +91,20 @@ def fit_plane_float(x: np.ndarray, x_star: np.ndarray, Z_star: float,
     return xi
 
 
-def fit_plane(x: np.ndarray, x_star: np.ndarray, Z_star: float, refine_steps: int = 3) -> np.ndarray:
-    """Solution xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52, float or AutoDiffXd."""
-    xi0 = fit_plane_float(value(x), value(x_star), Z_star)
+def fit_plane(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior=(0.0, 0.0),
+              w: float = 0.0, refine_steps: int = 3) -> np.ndarray:
+    """Solution xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52, float or AutoDiffXd.
+
+    Args:
+        u_prior, w: prior direction and its weight (0: the plain eq. 52).
+    """
+    xi0 = fit_plane_float(value(x), value(x_star), Z_star, u_prior, w)
     if not (is_symbolic(x) or is_symbolic(x_star)):
         return xi0
     xi = xi0.astype(object)
     for _ in range(refine_steps):
-        J = residual_jacobian(xi, x, x_star, Z_star)
-        r = residuals(xi, x, x_star, Z_star)
+        J = residual_jacobian(xi, x, x_star, Z_star, w)
+        r = residuals(xi, x, x_star, Z_star, u_prior, w)
         JtJ = J.T @ J
         damping = 1e-13 * float(np.trace(value(JtJ)))
         xi = xi - solve(JtJ + damping * np.eye(5), J.T @ r)

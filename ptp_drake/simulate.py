@@ -52,6 +52,8 @@ class SimulationResult:
 
     def fixed_point_C(self) -> np.ndarray:
         """The initial camera origin expressed in the current camera frame (Figs. 7c/7d)."""
+        if len(self.X_WC) == 0:
+            return np.zeros((0, 3))
         p0 = vector_to_pose(self.X_WC[0])[1]
         out = []
         for X in self.X_WC:
@@ -60,8 +62,8 @@ class SimulationResult:
         return np.array(out)
 
     def summary(self) -> dict:
-        e0 = float(np.linalg.norm(self.e[0])) if len(self.e) else float("nan")
-        ef = float(np.linalg.norm(self.e[-1])) if len(self.e) else float("nan")
+        e0 = float(np.linalg.norm(self.e[0])) if len(self.e) else None
+        ef = float(np.linalg.norm(self.e[-1])) if len(self.e) else None
         out = {"features": self.features, "law": self.law, "scenario": self.scenario.name,
                "plant": self.plant, "converged": self.converged, "reason": self.reason,
                "message": self.message, "initial_error_norm": e0, "final_error_norm": ef,
@@ -134,18 +136,24 @@ def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, pla
     n = min(len(logs[k].sample_times()) for k in logs)
     hist = {k: logs[k].data()[:, :n].T for k in logs}
     t = t[:n]
+    if scenario.period > 0 and n > 1:
+        # The logger samples the held twist before the update at the same
+        # instant: shift it so that v[k] is the twist applied from t[k] on.
+        hist = {k: (v[1:] if k == "v" else v[:-1]) for k, v in hist.items()}
+        t = t[:-1]
     e = hist["e"]
     good = np.all(np.isfinite(e), axis=1) & np.all(np.isfinite(hist["v"]), axis=1)
     t, e = t[good], e[good]
     hist = {k: v[good] for k, v in hist.items()}
+    if reason is None and len(e) == 0:
+        reason, message = "time_limit", "no sample was logged"
     if reason is None:
         reason = classify(e, scenario.convergence_ratio)
         message = {"converged": f"||e(T)|| <= {scenario.convergence_ratio} ||e(0)||",
                    "diverged": "||e(T)|| > ||e(0)||",
                    "time_limit": "still converging at the end of the run"}[reason]
     return SimulationResult(features, law, scenario, plant, t, e, hist["v"], hist["X_WC"], hist["pixels"],
-                            reason, message, wall, sd.sensor.s_star,
-                            np.empty(0))
+                            reason, message, wall, sd.sensor.s_star, sd.sensor.x_star_pixels)
 
 
 def simulate(scenario: Scenario, features: str, law: str = "constant", plant: str = "camera",

@@ -1,0 +1,96 @@
+"""Command line: ``ptp-drake simulate | stability | table2 | maps``."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .control import LAWS
+from .errors import ConfigError
+from .features import FEATURE_SETS
+
+PLANTS = ("camera",)
+
+
+def _add_simulate(sub) -> None:
+    p = sub.add_parser("simulate", help="simulate one servo run and write its CSV, JSON and figures")
+    p.add_argument("--features", choices=list(FEATURE_SETS), default="corrected")
+    p.add_argument("--law", choices=list(LAWS), default="constant")
+    p.add_argument("--scenario", default="ideal",
+                   help="built-in scenario (ideal, misaligned) or a YAML file of a Scenario")
+    p.add_argument("--plant", choices=list(PLANTS), default="camera")
+    p.add_argument("--duration", type=float, help="simulated time (s)")
+    p.add_argument("--period", type=float, help="control period (s); 0 = continuous")
+    p.add_argument("--gain", type=float, help="lambda (1/s)")
+    p.add_argument("--depth", type=float, help="desired depth Z* (m)")
+    p.add_argument("--initial-distance", type=float, help="initial distance to the plane D(0) (m)")
+    p.add_argument("--initial-tilt", type=float, nargs=2, metavar=("AX", "AY"),
+                   help="initial alpha_x, alpha_y (deg, Appendix A)")
+    p.add_argument("--seed", type=int, help="seed of the pixel noise")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--out", required=True, type=Path, help="output directory")
+
+
+def _scenario_from_args(args):
+    from .scenarios import load_scenario
+    sc = load_scenario(args.scenario)
+    for attr, key in (("duration", "duration"), ("period", "period"), ("gain", "gain"), ("depth", "depth"),
+                      ("initial_distance", "initial_distance"), ("seed", "seed")):
+        v = getattr(args, attr)
+        if v is not None:
+            setattr(sc, key, v)
+    if args.initial_tilt is not None:
+        sc.initial_tilt_deg = list(args.initial_tilt)
+    if sc.period == 0:
+        sc.pixel_noise_std = 0.0  # noise is sampled at the control period
+    return sc.validate()
+
+
+def simulate_main(args) -> int:
+    """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise."""
+    from .simulate import simulate, write_outputs
+    sc = _scenario_from_args(args)
+    result = simulate(sc, args.features, args.law, args.plant)
+    write_outputs(result, args.out)
+    if not args.no_plots and len(result.t) > 1:
+        from .plotting import plot_result
+        plot_result(result, args.out)
+    s = result.summary()
+    norms = (f"||e|| {s['initial_error_norm']:.4g} -> {s['final_error_norm']:.4g} "
+             if s["initial_error_norm"] is not None else "")
+    print(f"{s['features']} / {s['law']} / {s['scenario']}: {s['reason']} ({norms}in {s['sim_time_s']:.2f} s, "
+          f"wall {s['wall_time_s']:.2f} s) -> {args.out}")
+    if not result.converged:
+        print(f"run ended: {s['reason']}: {s['message']}", file=sys.stderr)
+    return 0 if result.converged else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ptp-drake", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_simulate(sub)
+    try:
+        from . import cli_stability
+    except ImportError:
+        cli_stability = None
+    if cli_stability is not None:
+        for name in ("add_stability_parser", "add_table2_parser", "add_maps_parser"):
+            if hasattr(cli_stability, name):
+                getattr(cli_stability, name)(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "simulate":
+            return simulate_main(args)
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"ptp-drake: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,283 @@
+"""Local asymptotic stability at the goal (paper Sections 4.3, 6.2-6.3, 7.2-7.3, 8.3-8.6).
+
+The closed loop e_dot = -lambda M(e) e (eqs. 36-37) is locally asymptotically
+stable iff every eigenvalue sigma of M(e*) = C L_s(e*) (C L^)^+ has a positive
+real part. Two independent routes give the sigmas:
+
+* :func:`linearized_sigma`: Drake's ``Linearize`` of the continuous free-camera
+  servo diagram at the goal pose. The camera state has 6 components, so A has
+  the 3 task eigenvalues -lambda sigma_i and 3 structural zeros (the motions
+  the plane-to-plane link leaves free, eq. 25).
+* :func:`direct_sigma`: M(e*) built from the interaction matrices: L_s(e*) =
+  ds/dx~ (x~*) diag(K_u, K_v, ...) L_x(e*) with L_x the stacked eq. 18 matrices
+  of the *actual* sensor at n = (0, 0, 1), D = -Z*, and the intrinsic-error
+  scaling of eqs. 69-71.
+
+:func:`direct_sigma_batch` is the vectorized form of the direct route for maps.
+"""
+from __future__ import annotations
+
+import dataclasses as dc
+from typing import Sequence
+
+import numpy as np
+from pydrake.math import RollPitchYaw
+from pydrake.systems.primitives import Linearize
+
+from .control import LAWS, ServoLaw, combination_matrix
+from .diagrams import MakeFreeCameraServoDiagram, initial_camera_pose, make_sensor_model, N_W, D_W
+from .errors import ConfigError, ServoTermination
+from .features import FEATURE_SETS, FeatureContext, PlaneFeatures, CorrectedFeatures, make_feature_set
+from .geometry import intersect_plane, laser_rays_C, plane_in_camera, reference_points_X0
+from .interaction import spots_interaction
+from .plane_fit import fit_plane_float, residual_jacobian
+from .scenarios import LaserCross, load_scenario
+
+#: Task eigenvalues are those of A with the 3 smallest moduli removed.
+N_STRUCTURAL_ZEROS = 3
+
+
+class NoEquilibriumError(ConfigError):
+    """The configuration has no usable equilibrium at the goal (laser misses, singular features)."""
+
+
+@dc.dataclass
+class StabilityConfig:
+    """One sensor/controller configuration whose goal equilibrium is analysed.
+
+    ``rotation_deg`` is the laser-cross (roll, pitch, yaw) in the camera frame
+    (Drake RollPitchYaw): Rot(X, psi) of the paper is roll = psi.
+    ``intrinsics_error`` is (K_u, K_v, U_0, V_0) of eq. 68.
+    """
+
+    features: str = "corrected"
+    law: str = "constant"
+    depth: float = 0.60
+    baseline: float = 0.15
+    translation: Sequence[float] = (0.0, 0.0, 0.0)
+    rotation_deg: Sequence[float] = (0.0, 0.0, 0.0)
+    intrinsics_error: Sequence[float] = (1.0, 1.0, 0.0, 0.0)
+    gain: float = 0.12
+    #: First camera pose (Appendix A tilt, distance), defaults of the ``ideal`` scenario.
+    #: Only the ``plane`` features depend on it: their laser-direction prior is
+    #: identified from the first image (plane_fit). For every other feature set
+    #: the first image is irrelevant to the goal equilibrium (at x = x* the plane
+    #: fit returns the desired plane whatever the prior), so a parallel first
+    #: image is used, which keeps that identification from failing spuriously.
+    initial_tilt_deg: Sequence[float] = (-30.0, 15.0)
+    initial_distance: float = 1.05
+
+    def scenario(self):
+        """The continuous, noise-free ``ideal`` scenario with this sensor (validated).
+
+        Image bounds are not enforced: local stability is a property of the
+        equilibrium, whatever the image size.
+        """
+        if self.features not in FEATURE_SETS:
+            make_feature_set(self.features)  # raises ConfigError listing the names
+        if self.law not in LAWS:
+            raise ConfigError(f"law: unknown control law {self.law!r}; choose one of {', '.join(LAWS)}")
+        sc = load_scenario("ideal")
+        sc.period, sc.pixel_noise_std, sc.image_bounds = 0.0, 0.0, False
+        sc.depth, sc.gain = float(self.depth), float(self.gain)
+        sc.initial_distance = float(self.initial_distance)
+        sc.initial_tilt_deg = [float(v) for v in self.initial_tilt_deg] if self.features == "plane" else [0.0, 0.0]
+        sc.intrinsics_error = [float(v) for v in self.intrinsics_error]
+        sc.cross = LaserCross(baseline=float(self.baseline), translation=[float(v) for v in self.translation],
+                              rpy_deg=[float(v) for v in self.rotation_deg])
+        return sc.validate()
+
+
+def _sensor_and_law(cfg: StabilityConfig):
+    """Sensor model and law of ``cfg``; NoEquilibriumError if the goal is not a valid equilibrium."""
+    sc = cfg.scenario()
+    try:
+        sensor = make_sensor_model(sc, cfg.features)
+    except ServoTermination as exc:
+        raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
+    return sc, sensor, ServoLaw(sensor.features, sensor.ctx, cfg.law, sc.gain)
+
+
+def sort_eigenvalues(ev) -> np.ndarray:
+    """Eigenvalues sorted by real part (to 1e-9), then imaginary part."""
+    ev = np.asarray(ev, complex)
+    return np.array(sorted(ev, key=lambda z: (round(z.real, 9), z.imag)))
+
+
+def _pairs(ev) -> list:
+    return [[float(z.real), float(z.imag)] for z in ev]
+
+
+def _result(sigma, A_eig, route: str) -> dict:
+    sigma = sort_eigenvalues(sigma)
+    return {"sigma": _pairs(sigma), "stable": bool(np.all(sigma.real > 0)),
+            "A_eigenvalues": _pairs(sort_eigenvalues(A_eig)), "route": route}
+
+
+def goal_state(depth: float) -> np.ndarray:
+    """Camera state q = (p_WC, rpy_WC) parallel to the plane z_W = 0 at distance Z*."""
+    return np.array([0.0, 0.0, depth, np.pi, 0.0, 0.0])
+
+
+def linearized_sigma(cfg: StabilityConfig) -> dict:
+    """sigma from Drake's Linearize of the continuous servo diagram at the goal.
+
+    Returns:
+        {"sigma": [[re, im]] x 3, "stable": bool, "A_eigenvalues": [[re, im]] x 6, "route"}.
+    Raises:
+        NoEquilibriumError (a ConfigError) when the goal is not an equilibrium.
+    """
+    sc, _, _ = _sensor_and_law(cfg)
+    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False)
+    ctx = sd.diagram.CreateDefaultContext()
+    # Linearize on a mixed continuous/discrete diagram aborts the process: refuse it here.
+    if ctx.num_discrete_state_groups() or ctx.num_abstract_states():
+        raise ConfigError("linearization needs a purely continuous diagram (period = 0)")
+    sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(
+        goal_state(sc.depth))
+    try:
+        lin = Linearize(sd.diagram, ctx, equilibrium_check_tolerance=1e-6)
+    except ServoTermination as exc:
+        raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
+    A_eig = np.linalg.eigvals(lin.A())
+    task = A_eig[np.argsort(np.abs(A_eig))[N_STRUCTURAL_ZEROS:]]
+    return _result(-task / sc.gain, A_eig, "linearize")
+
+
+def intrinsic_scaling(KU: float, KV: float) -> np.ndarray:
+    """diag(K_u, K_v, ..., K_u, K_v) (8x8): L_x~ = K_u L_x, L_y~ = K_v L_y (eq. 71)."""
+    return np.diag(np.tile([KU, KV], 4))
+
+
+def closed_loop_matrix(L_s: np.ndarray, L_hat: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """M(e*) = C L_s(e*) (C L^)^+ with C = W L^+ (eqs. 27, 36, 61)."""
+    C = combination_matrix(L_hat, W)
+    return C @ L_s @ np.linalg.pinv(C @ L_hat)
+
+
+def direct_M(cfg: StabilityConfig) -> np.ndarray:
+    """M(e*) of ``cfg`` from the interaction matrices (eqs. 18, 61, 69-72)."""
+    sc, sensor, law = _sensor_and_law(cfg)
+    n_star = np.array([0.0, 0.0, 1.0])
+    p_CS = intersect_plane(n_star, -sc.depth, sensor.p_CO, sensor.u_C)
+    L_x = spots_interaction(reference_points_X0(sensor.p_CO, sensor.u_C), p_CS, n_star)
+    KU, KV = sc.intrinsics_error[:2]
+    try:
+        J = np.asarray(sensor.features.jacobian(sensor.ctx.x_star, sensor.ctx), float)
+    except ServoTermination as exc:
+        raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
+    L_s = J @ intrinsic_scaling(KU, KV) @ L_x
+    return closed_loop_matrix(L_s, law.L_star, law.W)
+
+
+def direct_sigma(cfg: StabilityConfig) -> dict:
+    """sigma = eig(M(e*)) from the interaction matrices; A eigenvalues implied: -lambda sigma and 3 zeros."""
+    sigma = np.linalg.eigvals(direct_M(cfg))
+    return _result(sigma, np.concatenate([-cfg.gain * sigma, np.zeros(N_STRUCTURAL_ZEROS)]), "direct")
+
+
+# ----------------------------------------------------------------------------
+# Vectorized direct route for stability maps.
+# ----------------------------------------------------------------------------
+
+def spots_interaction_batch(X0: np.ndarray, x: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """(N, 8, 6) stacked eq. 18 matrices at the plane n = (0, 0, 1) for N sensors.
+
+    With n = (0, 0, 1): Pi0 = -Z, eps = n x (x, y, 1) = (-y, x, 0), so row i of
+    spot (X0, Y0) is X0 / Pi0 (0, 0, -1/Z, -y, x, 0), likewise for Y0.
+    Args: X0 (N, 4, 3), x (N, 4, 2) true normalized points, Z (N, 4) depths.
+    """
+    row = np.zeros(x.shape[:2] + (6,))
+    row[..., 2] = -1.0 / Z
+    row[..., 3] = -x[..., 1]
+    row[..., 4] = x[..., 0]
+    pi0 = -Z
+    out = np.stack([X0[..., 0:1] * row, X0[..., 1:2] * row], axis=2) / pi0[..., None, None]
+    return out.reshape(x.shape[0], 8, 6)
+
+
+def plane_features_jacobian(x_star: np.ndarray, Z_star: float, u_prior, w: float) -> np.ndarray:
+    """d(gamma, beta, alpha)/dx at x = x* by the implicit function theorem on eq. 52.
+
+    At x = x* the fit is xi* = (0, 0, Z*, u_prior) with zero residual, and the
+    residual Jacobian in x is Z* times a permutation (rx_i depends on x_i, ry_i
+    on y_i), so dxi/dx = -Z* (J^T J)^-1 J_r^T P.
+    """
+    xi = np.array([0.0, 0.0, Z_star, u_prior[0], u_prior[1]])
+    J = residual_jacobian(xi, x_star, x_star, Z_star, w)
+    P = np.zeros((10, 8))
+    for i in range(4):
+        P[i, 2 * i] = P[4 + i, 2 * i + 1] = 1.0
+    dxi = -Z_star * np.linalg.solve(J.T @ J, J.T @ P)
+    return dxi[[2, 1, 0]]
+
+
+def _rays_batch(baseline, rotations_deg, translations):
+    p_CO, u_C = [], []
+    for rpy, t in zip(rotations_deg, translations):
+        o, u = laser_rays_C(baseline, RollPitchYaw(np.radians(rpy)).ToRotationMatrix().matrix(), np.asarray(t))
+        p_CO.append(o)
+        u_C.append(u)
+    return np.array(p_CO), np.array(u_C)
+
+
+def direct_sigma_batch(features: str, translations, rotations_deg, intrinsics_errors=None,
+                       depth: float = 0.60, baseline: float = 0.15, law: str = "constant") -> dict:
+    """Vectorized direct route over N sensors sharing features, Z*, L.
+
+    Args:
+        translations, rotations_deg: (N, 3) cross poses; intrinsics_errors: (N, 4) or None.
+    Returns:
+        {"sigma": (N, 3) complex (NaN where there is no equilibrium), "stable": (N,) bool,
+         "errors": {index: message}}. Same numbers as :func:`direct_sigma` (tested).
+    """
+    base = StabilityConfig(features=features, law=law, depth=depth, baseline=baseline)
+    sc = base.scenario()
+    t = np.asarray(translations, float).reshape(-1, 3)
+    r = np.asarray(rotations_deg, float).reshape(-1, 3)
+    N = len(t)
+    K = np.tile([1.0, 1.0, 0.0, 0.0], (N, 1)) if intrinsics_errors is None else \
+        np.asarray(intrinsics_errors, float).reshape(N, 4)
+    fs = make_feature_set(features)
+    p_CO, u_C = _rays_batch(baseline, r, t)
+    errors = {}
+    # Lasers hit Z = Z* (n = (0, 0, 1)) iff u_z > 0 and the origin is in front of the plane.
+    bad = (u_C[..., 2] <= 1e-9) | (p_CO[..., 2] >= depth) | np.any(np.abs(r[:, :2]) >= 90.0, axis=1)[:, None]
+    bad |= (K[:, :2] <= 0.0)[:, :1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mu = (depth - p_CO[..., 2]) / u_C[..., 2]
+        p_CS = p_CO + mu[..., None] * u_C
+        x = p_CS[..., :2] / p_CS[..., 2:3]
+        X0 = p_CO - (p_CO[..., 2] / u_C[..., 2])[..., None] * u_C
+    x_t = x * K[:, None, :2] + K[:, None, 2:]          # eq. 69
+    L_x = spots_interaction_batch(X0, x, p_CS[..., 2])
+    L_x = L_x * np.tile(K[:, :2], 4)[:, :, None]        # eq. 71
+    ctx0 = FeatureContext(L=baseline, Z_star=depth)
+    ideal = ServoLaw(fs, ctx0, law, sc.gain) if not isinstance(fs, CorrectedFeatures) else None
+    if isinstance(fs, PlaneFeatures):
+        X_WC0 = initial_camera_pose(sc)
+        n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
+    sigma = np.full((N, 3), np.nan, complex)
+    for i in range(N):
+        if np.any(bad[i]):
+            errors[i] = "laser_missed_plane: a laser does not reach the desired plane" \
+                if not np.any(K[i, :2] <= 0) else "intrinsics_error: KU and KV must be > 0"
+            continue
+        ctx = FeatureContext(L=baseline, Z_star=depth, x_star=x_t[i])
+        try:
+            if isinstance(fs, PlaneFeatures):
+                px0 = intersect_plane(n0, D0, p_CO[i], u_C[i])
+                x0 = (px0[:, :2] / px0[:, 2:3]) * K[i, :2] + K[i, 2:]
+                u_prior = fit_plane_float(x0, x_t[i], depth)[3:]
+                J = plane_features_jacobian(x_t[i], depth, u_prior, ctx.prior_weight)
+            else:
+                fs.value(x_t[i], ctx)  # raises on singular features, as make_sensor_model does
+                J = fs.jacobian(x_t[i], ctx)
+        except ServoTermination as exc:
+            errors[i] = str(exc)
+            continue
+        law_i = ideal if ideal is not None else ServoLaw(fs, ctx, law, sc.gain)
+        sigma[i] = np.linalg.eigvals(closed_loop_matrix(J @ L_x[i], law_i.L_star, law_i.W))
+    sigma = np.array([sort_eigenvalues(s) if np.all(np.isfinite(s)) else s for s in sigma])
+    stable = np.all(sigma.real > 0, axis=1) & np.all(np.isfinite(sigma), axis=1)
+    return {"sigma": sigma, "stable": stable, "errors": errors}
