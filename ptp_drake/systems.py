@@ -72,7 +72,8 @@ def FreeCameraPlant_(T):
             LeafSystem_[T].__init__(self, converter)
             self.q0 = np.asarray(q0, float)
             self.DeclareContinuousState(BasicVector_[T](self.q0))
-            self.DeclareVectorInputPort("V_C", 6)
+            self._RPY, self._Rot = RollPitchYaw_[T], RotationMatrix_[T]  # template lookups are slow
+            self._V_C = self.DeclareVectorInputPort("V_C", 6)
             self.DeclareVectorOutputPort("X_WC", 12, self._calc_pose,
                                          prerequisites_of_calc={SystemBase.xc_ticket()})
             self.DeclareVectorOutputPort("q", 6, self._calc_q,
@@ -83,9 +84,9 @@ def FreeCameraPlant_(T):
 
         def DoCalcTimeDerivatives(self, context, derivatives):
             q = context.get_continuous_state_vector().CopyToVector()
-            v = self.get_input_port(0).Eval(context)
-            rpy = RollPitchYaw_[T](q[3:])
-            R_WC = RotationMatrix_[T](rpy).matrix()
+            v = self._V_C.Eval(context)
+            rpy = self._RPY(q[3:])
+            R_WC = self._Rot(rpy).matrix()
             pdot = R_WC @ v[:3]
             rpydot = rpy.CalcRpyDtFromAngularVelocityInChild(v[3:])
             derivatives.get_mutable_vector().SetFromVector(np.concatenate([pdot, rpydot]))
@@ -95,7 +96,7 @@ def FreeCameraPlant_(T):
 
         def _calc_pose(self, context, output):
             q = context.get_continuous_state_vector().CopyToVector()
-            R_WC = RotationMatrix_[T](RollPitchYaw_[T](q[3:])).matrix()
+            R_WC = self._Rot(self._RPY(q[3:])).matrix()
             output.SetFromVector(pose_to_vector(R_WC, q[:3]))
 
     return Impl
