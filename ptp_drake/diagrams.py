@@ -13,7 +13,6 @@ from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, make_feature_set
 from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
-from .plane_fit import fit_plane_float
 from .scenarios import Scenario
 from .systems import (CameraProjection, FeatureExtractor, FreeCameraPlant, LaserCrossSystem, PlaneSystem,
                       ServoController, normalize, project, check_in_image)
@@ -58,7 +57,7 @@ def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorM
     n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
     pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
     x0 = normalize(scenario.estimated_intrinsics(), pixels0.reshape(8))
-    ctx.u_prior = fit_plane_float(x0, x_star, scenario.depth)[3:]
+    ctx.first_image = x0
     s_star = np.asarray(fs.value(x_star, ctx), float)
     return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8))
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import ConfigError, ServoTermination
 from .interaction import ideal_spots, plane_rates_matrix, spots_interaction
-from .plane_fit import fit_plane
+from .plane_fit import fit_plane, fit_plane_global
 from .scalar import jacobian as ad_jacobian, value
 
 #: Smallest |coordinate| accepted in a division (decoupled features, eq. 115).
@@ -42,12 +42,21 @@ class FeatureContext:
     x_star: np.ndarray = field(default_factory=lambda: np.zeros((4, 2)))
     #: Laser direction (u_xz, u_yz) identified from the first image, and the
     #: weight of its prior in the plane reconstruction (see plane_fit).
-    u_prior: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    u_prior: np.ndarray | None = None
     prior_weight: float = 1e-3
+    #: First image (4x2); the direction prior is identified on it when first needed.
+    first_image: np.ndarray | None = None
+
+    def direction_prior(self) -> np.ndarray:
+        """u_prior, identified once from ``first_image`` (global scan, no prior) if not given."""
+        if self.u_prior is None:
+            self.u_prior = (fit_plane_global(self.first_image, self.x_star, self.Z_star)[3:]
+                            if self.first_image is not None else np.zeros(2))
+        return self.u_prior
 
     def fit_plane(self, x):
         """xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52 for image points x."""
-        return fit_plane(x, self.x_star, self.Z_star, self.u_prior, self.prior_weight)
+        return fit_plane(x, self.x_star, self.Z_star, self.direction_prior(), self.prior_weight)
 
 
 def plane_from_gba(gamma, beta, alpha):

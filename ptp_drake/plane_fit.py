@@ -109,3 +109,22 @@ def fit_plane(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior=(0.0, 0.
         damping = 1e-13 * float(np.trace(value(JtJ)))
         xi = xi - solve(JtJ + damping * np.eye(5), J.T @ r)
     return xi
+
+
+def fit_plane_global(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_max: float = 1.5,
+                     n_grid: int = 21) -> np.ndarray:
+    """Eq. 52 without a prior, robust to local minima (used once, on the first image).
+
+    The residuals are linear in (alpha, beta, gamma) for a fixed direction, so the
+    reduced cost is scanned on a grid of (u_xz, u_yz) in [-u_max, u_max]^2 and the
+    best point seeds Levenberg-Marquardt.
+    """
+    best_cost, best_u = np.inf, np.zeros(2)
+    for ux in np.linspace(-u_max, u_max, n_grid):
+        for uy in np.linspace(-u_max, u_max, n_grid):
+            xi = _initial_guess(x, x_star, Z_star, np.array([ux, uy]))
+            r = residuals(xi, x, x_star, Z_star)[:8]
+            cost = r @ r
+            if cost < best_cost:
+                best_cost, best_u = cost, np.array([ux, uy])
+    return fit_plane_float(x, x_star, Z_star, u_prior=best_u, w=0.0)

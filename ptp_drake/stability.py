@@ -30,7 +30,7 @@ from .errors import ConfigError, ServoTermination
 from .features import FEATURE_SETS, FeatureContext, PlaneFeatures, CorrectedFeatures, make_feature_set
 from .geometry import intersect_plane, laser_rays_C, plane_in_camera, reference_points_X0
 from .interaction import spots_interaction
-from .plane_fit import fit_plane_float, residual_jacobian
+from .plane_fit import fit_plane_global, residual_jacobian
 from .scenarios import LaserCross, load_scenario
 
 #: Task eigenvalues are those of A with the 3 smallest moduli removed.
@@ -268,7 +268,7 @@ def direct_sigma_batch(features: str, translations, rotations_deg, intrinsics_er
             if isinstance(fs, PlaneFeatures):
                 px0 = intersect_plane(n0, D0, p_CO[i], u_C[i])
                 x0 = (px0[:, :2] / px0[:, 2:3]) * K[i, :2] + K[i, 2:]
-                u_prior = fit_plane_float(x0, x_t[i], depth)[3:]
+                u_prior = fit_plane_global(x0, x_t[i], depth)[3:]
                 J = plane_features_jacobian(x_t[i], depth, u_prior, ctx.prior_weight)
             else:
                 fs.value(x_t[i], ctx)  # raises on singular features, as make_sensor_model does
