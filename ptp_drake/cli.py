@@ -1,4 +1,4 @@
-"""Command line: ``ptp-drake simulate | stability | table2 | maps``."""
+"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce``."""
 from __future__ import annotations
 
 import argparse
@@ -69,14 +69,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ptp-drake", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_simulate(sub)
-    try:
-        from . import cli_stability
-    except ImportError:
-        cli_stability = None
-    if cli_stability is not None:
-        for name in ("add_stability_parser", "add_table2_parser", "add_maps_parser"):
-            if hasattr(cli_stability, name):
-                getattr(cli_stability, name)(sub)
+    import importlib
+    for mod_name in ("cli_stability", "cli_reproduce"):
+        try:
+            mod = importlib.import_module(f".{mod_name}", __package__)
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__package__}.{mod_name}":
+                raise
+            continue
+        for name in dir(mod):
+            if name.startswith("add_") and name.endswith("_parser"):
+                getattr(mod, name)(sub)
     return parser
 
 
