@@ -70,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_simulate(sub)
     import importlib
-    for mod_name in ("cli_stability", "cli_reproduce"):
+    for mod_name in ("cli_stability", "cli_maps", "cli_reproduce"):
         try:
             mod = importlib.import_module(f".{mod_name}", __package__)
         except ModuleNotFoundError as exc:
