@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ServoTermination
+from .scalar import scalar_value
 
 #: Laser origins in the cross frame L, in units of the baseline L (Table 1):
 #: laser 1 on +Y, laser 2 on -X, laser 3 on -Y, laser 4 on +X.
@@ -79,7 +80,7 @@ def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np
     n_u = u_C @ n_C
     dist = p_CO @ n_C + D
     for i in range(4):
-        nu, di = float(_val(n_u[i])), float(_val(dist[i]))
+        nu, di = scalar_value(n_u[i]), scalar_value(dist[i])
         # A laser reaches the plane iff it points towards it (n.u > 0 with the
         # convention n away from the camera) and its origin is on the camera side.
         if nu <= 1e-9 or di >= 0.0:
@@ -90,10 +91,10 @@ def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np
     mu = -dist / n_u
     p_CS = p_CO + mu[:, None] * u_C
     for i in range(4):
-        if float(_val(p_CS[i, 2])) <= 1e-9:
+        if scalar_value(p_CS[i, 2]) <= 1e-9:
             raise ServoTermination(
                 "laser_missed_plane",
-                f"spot of laser {i + 1} is behind the camera (Z = {float(_val(p_CS[i, 2])):.3g} m)")
+                f"spot of laser {i + 1} is behind the camera (Z = {scalar_value(p_CS[i, 2]):.3g} m)")
     return p_CS
 
 
@@ -117,8 +118,3 @@ def plane_from_tilt(alpha_x: float, alpha_y: float, distance: float):
     tx, ty = np.tan(alpha_x), np.tan(alpha_y)
     h = np.sqrt(tx * tx + ty * ty + 1.0)
     return np.array([tx / h, -ty / h, 1.0 / h]), -float(distance)
-
-
-def _val(x):
-    """Float value of a float or AutoDiffXd scalar."""
-    return x.value() if hasattr(x, "value") else x

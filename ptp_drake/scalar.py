@@ -12,6 +12,11 @@ def is_symbolic(a) -> bool:
     return a.dtype == object
 
 
+def scalar_value(x) -> float:
+    """Float value of one float or AutoDiffXd scalar (fast path for per-step checks)."""
+    return float(x.value() if isinstance(x, AutoDiffXd) else x)
+
+
 def value(a) -> np.ndarray:
     """Float values of a float or AutoDiffXd array."""
     a = np.asarray(a)
