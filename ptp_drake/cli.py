@@ -9,7 +9,8 @@ from .control import LAWS
 from .errors import ConfigError
 from .features import FEATURE_SETS
 
-PLANTS = ("camera",)
+PLANTS = ("camera", "arm")
+ARM_MODES = ("kinematic", "dynamic")
 
 
 def _add_simulate(sub) -> None:
@@ -17,8 +18,16 @@ def _add_simulate(sub) -> None:
     p.add_argument("--features", choices=list(FEATURE_SETS), default="corrected")
     p.add_argument("--law", choices=list(LAWS), default="constant")
     p.add_argument("--scenario", default="ideal",
-                   help="built-in scenario (ideal, misaligned) or a YAML file of a Scenario")
-    p.add_argument("--plant", choices=list(PLANTS), default="camera")
+                   help="built-in scenario (ideal, misaligned, coarse, large-misalignment) or a YAML file "
+                        "of a Scenario")
+    p.add_argument("--plant", choices=list(PLANTS), default="camera",
+                   help="free-flying camera or the 6-DOF arm (models/ptp_arm.urdf)")
+    p.add_argument("--arm-mode", choices=list(ARM_MODES), default="kinematic",
+                   help="arm: exact joint-velocity integration or a 1 ms MultibodyPlant with torque control")
+    p.add_argument("--limits", action=argparse.BooleanOptionalAction, default=True,
+                   help="arm: limit-aware differential IK; a binding joint limit ends the run (joint_limit)")
+    p.add_argument("--meshcat-html", type=Path, metavar="FILE",
+                   help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML")
     p.add_argument("--duration", type=float, help="simulated time (s)")
     p.add_argument("--period", type=float, help="control period (s); 0 = continuous")
     p.add_argument("--gain", type=float, help="lambda (1/s)")
@@ -50,7 +59,14 @@ def simulate_main(args) -> int:
     """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise."""
     from .simulate import simulate, write_outputs
     sc = _scenario_from_args(args)
-    result = simulate(sc, args.features, args.law, args.plant)
+    if args.plant == "arm":
+        from .arm import ArmConfig
+        result = simulate(sc, args.features, args.law, "arm", arm_mode=args.arm_mode,
+                          arm_config=ArmConfig(limits=args.limits), meshcat_html=args.meshcat_html)
+    else:
+        if args.meshcat_html is not None:
+            raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
+        result = simulate(sc, args.features, args.law, args.plant)
     write_outputs(result, args.out)
     if not args.no_plots and len(result.t) > 1:
         from .plotting import plot_result

@@ -11,7 +11,7 @@ from .control import LAWS
 from .errors import ConfigError
 from .features import FEATURE_SETS
 
-PLANTS = ("camera",)
+PLANTS = ("camera", "arm")
 
 
 def add_stability_parser(subparsers) -> argparse.ArgumentParser:
@@ -43,7 +43,11 @@ def stability_main(args) -> int:
                           translation=args.translation, rotation_deg=args.rotation,
                           intrinsics_error=args.intrinsics_error, gain=getattr(args, "gain", 0.12))
     try:
-        out = (linearized_sigma if args.route == "linearize" else direct_sigma)(cfg)
+        if getattr(args, "plant", "camera") == "arm":
+            from .arm_stability import arm_linearized_sigma
+            out = arm_linearized_sigma(cfg)
+        else:
+            out = (linearized_sigma if args.route == "linearize" else direct_sigma)(cfg)
     except ConfigError as exc:
         print(f"ptp-drake stability: error: {exc}", file=sys.stderr)
         return 2

@@ -1,6 +1,7 @@
 """Scenarios as data: dataclasses loadable from YAML with Drake's ``yaml_load_typed``.
 
-Built-in: ``ideal`` (paper Sections 5.1, 5.1.1) and ``misaligned`` (Section 5.1.2).
+Built-in: ``ideal`` (paper Sections 5.1, 5.1.1), ``misaligned`` (Section 5.1.2) and the
+Section 9 experiments ``coarse`` (9.0.3) and ``large-misalignment`` (9.0.4).
 """
 
 import copy
@@ -147,6 +148,24 @@ _BUILTIN = {
         name="misaligned", initial_tilt_deg=[-25.0, 15.0], pixel_noise_std=0.5, image_bounds=False,
         cross=LaserCross(translation=[0.04, 0.10, 0.09], rpy_deg=[-15.0, 9.0, 12.0])),
 }
+
+#: Section 9 "unknown" sensor errors (the paper gives no values; ours, documented in docs/arm.md):
+#: the cross off by (5, -4, 10) mm and (1, -1, 2) deg, each laser tilted by <= 0.5 deg, focal
+#: lengths 3 % off and the principal point 10 px off (K_u, K_v, U_0, V_0 of eq. 68), 0.5 px noise.
+_S9_DIRECTION_ERRORS_DEG = [[0.5, -0.3], [-0.4, 0.2], [0.3, 0.5], [-0.2, -0.4]]
+_S9_INTRINSICS_ERROR = [1.03, 0.97, 0.01, -0.01]
+
+
+def _section9(name: str, translation, rpy_deg) -> Scenario:
+    return Scenario(name=name, initial_tilt_deg=[-20.0, 20.0], depth=0.60, initial_distance=1.05,
+                    intrinsics_error=list(_S9_INTRINSICS_ERROR), pixel_noise_std=0.5,
+                    cross=LaserCross(translation=list(translation), rpy_deg=list(rpy_deg),
+                                     direction_errors_deg=[list(r) for r in _S9_DIRECTION_ERRORS_DEG]))
+
+
+_BUILTIN["coarse"] = _section9("coarse", [0.005, -0.004, 0.01], [1.0, -1.0, 2.0])
+#: Section 9.0.4: additionally the cross 6 cm along -X_C and 7 deg about Z_C.
+_BUILTIN["large-misalignment"] = _section9("large-misalignment", [-0.06, -0.004, 0.01], [1.0, -1.0, 7.0])
 
 SCENARIO_NAMES = tuple(_BUILTIN)
 

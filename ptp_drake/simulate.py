@@ -41,6 +41,8 @@ class SimulationResult:
     s_star: np.ndarray
     x_star_pixels: np.ndarray
     extra: dict = field(default_factory=dict)
+    #: Joint angles (arm runs only), one row per sample.
+    q: np.ndarray | None = None
 
     @property
     def converged(self) -> bool:
@@ -85,12 +87,15 @@ def classify(e: np.ndarray, ratio: float) -> str:
 
 
 def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, plant: str = "camera",
-              t_start: float | None = None, accuracy: float | None = None) -> SimulationResult:
+              t_start: float | None = None, accuracy: float | None = None,
+              on_start=None, on_finish=None) -> SimulationResult:
     """Simulate a built servo diagram to ``scenario.duration`` and classify the run.
 
     A ServoTermination raised by a block (laser off the plane, spot off the
-    image, singular features) ends the run with that reason; the histories keep
-    the samples logged before it.
+    image, singular features, joint limit) ends the run with that reason; the
+    histories keep the samples logged before it. ``on_start(root_context)`` runs
+    before the simulation, ``on_finish(root_context) -> dict`` after it (its dict
+    goes into ``extra``).
     """
     t_start = time.perf_counter() if t_start is None else t_start
     sim = Simulator(sd.diagram)
@@ -121,6 +126,8 @@ def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, pla
         return EventStatus.Succeeded()
 
     sim.set_monitor(monitor)
+    if on_start is not None:
+        on_start(ctx)
     reason, message = None, ""
     try:
         sim.Initialize()
@@ -152,21 +159,77 @@ def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, pla
         message = {"converged": f"||e(T)|| <= {scenario.convergence_ratio} ||e(0)||",
                    "diverged": "||e(T)|| > ||e(0)||",
                    "time_limit": "still converging at the end of the run"}[reason]
+    extra = on_finish(ctx) if on_finish is not None else {}
+    q = hist["q"][:, :6] if "q" in hist else None
     return SimulationResult(features, law, scenario, plant, t, e, hist["v"], hist["X_WC"], hist["pixels"],
-                            reason, message, wall, sd.sensor.s_star, sd.sensor.x_star_pixels)
+                            reason, message, wall, sd.sensor.s_star, sd.sensor.x_star_pixels, extra, q)
+
+
+PLANTS = ("camera", "arm")
 
 
 def simulate(scenario: Scenario, features: str, law: str = "constant", plant: str = "camera",
-             log_period: float | None = None) -> SimulationResult:
-    """Build and simulate the loop of one scenario (wall time covers building and simulating)."""
+             log_period: float | None = None, arm_mode: str = "kinematic", arm_config=None,
+             meshcat_html: Path | str | None = None, accuracy: float | None = None) -> SimulationResult:
+    """Build and simulate the loop of one scenario (wall time covers building and simulating).
+
+    ``plant``: ``camera`` (free-flying camera) or ``arm`` (the 6-DOF arm in
+    ``arm_mode`` ``kinematic`` or ``dynamic``, configured by ``arm_config``,
+    an ``arm.ArmConfig``). ``meshcat_html`` (arm only): save a Meshcat recording there.
+    """
     t0 = time.perf_counter()
     scenario.validate()
-    if plant != "camera":
+    if plant not in PLANTS:
         from .errors import ConfigError
-        raise ConfigError(f"plant: {plant!r} is not available; choose 'camera'")
+        raise ConfigError(f"plant: {plant!r} is not available; choose one of {', '.join(PLANTS)}")
     lp = log_period if log_period is not None else (scenario.period if scenario.period > 0 else 0.04)
-    sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp)
-    return run_servo(sd, scenario, features, law, plant, t_start=t0)
+    if plant == "camera":
+        if meshcat_html is not None:
+            from .errors import ConfigError
+            raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
+        sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp)
+        return run_servo(sd, scenario, features, law, plant, t_start=t0, accuracy=accuracy)
+    return _simulate_arm(scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0)
+
+
+def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0):
+    from .arm_diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
+    meshcat = None
+    if meshcat_html is not None:
+        from .meshcat_viz import StartMeshcat
+        meshcat = StartMeshcat()
+    sd = MakeArmServoDiagram(scenario, features, law, arm_config, arm_mode, log_period=log_period, meshcat=meshcat)
+    arm = sd.arm
+
+    def on_start(ctx):
+        if sd.visualizer is not None:
+            sd.visualizer.start_recording()
+
+    def on_finish(ctx):
+        extra = {"arm_mode": arm_mode, "joint_limits": bool(arm.config.limits),
+                 "q0": [float(v) for v in sd.q0],
+                 "min_singular_value_q0": arm.min_singular_value(sd.q0)}
+        if sd.tracking_loggers:
+            q_ref = sd.tracking_loggers["q_ref"].FindLog(ctx).data().T
+            x = sd.tracking_loggers["x"].FindLog(ctx).data().T
+            n = min(len(q_ref), len(x))
+            q_ref, q = q_ref[:n], x[:n, :6]
+            err_p, err_R = 0.0, 0.0
+            for i in range(0, n, 10):
+                X_ref = arm.X_WC(q_ref[i])
+                dp, dR = arm.pose_error(q[i], X_ref)
+                err_p, err_R = max(err_p, dp), max(err_R, dR)
+            extra.update({"time_step_s": DYNAMIC_TIME_STEP,
+                          "max_joint_tracking_error_rad": float(np.max(np.abs(q - q_ref))) if n else None,
+                          "final_joint_tracking_error_rad": float(np.max(np.abs(q[-1] - q_ref[-1]))) if n else None,
+                          "max_camera_position_error_m": err_p, "max_camera_rotation_error_rad": float(np.arcsin(
+                              min(err_R, 1.0)))})
+        if sd.visualizer is not None:
+            extra["meshcat_html"] = str(sd.visualizer.save_recording(Path(meshcat_html)))
+        return extra
+
+    return run_servo(sd, scenario, features, law, "arm", t_start=t0, accuracy=accuracy,
+                     on_start=on_start, on_finish=on_finish)
 
 
 def write_outputs(result: SimulationResult, out_dir: Path) -> None:
@@ -176,9 +239,12 @@ def write_outputs(result: SimulationResult, out_dir: Path) -> None:
     fp = result.fixed_point_C()
     with open(out_dir / "trajectory.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["t"] + [f"e{i + 1}" for i in range(k)] + ["vx", "vy", "vz", "wx", "wy", "wz", "X", "Y", "Z"])
+        q = result.q
+        w.writerow(["t"] + [f"e{i + 1}" for i in range(k)] + ["vx", "vy", "vz", "wx", "wy", "wz", "X", "Y", "Z"]
+                   + ([f"q{j + 1}" for j in range(6)] if q is not None else []))
         for i in range(len(result.t)):
             w.writerow([f"{result.t[i]:.6g}"] + [f"{v:.10g}" for v in result.e[i]]
-                       + [f"{v:.10g}" for v in result.v[i]] + [f"{v:.10g}" for v in fp[i]])
+                       + [f"{v:.10g}" for v in result.v[i]] + [f"{v:.10g}" for v in fp[i]]
+                       + ([f"{v:.10g}" for v in q[i]] if q is not None else []))
     with open(out_dir / "summary.json", "w") as f:
         json.dump(result.summary(), f, indent=2, allow_nan=False)

@@ -1,0 +1,196 @@
+"""The servo loop on the 6-DOF arm: kinematic (exact joint-velocity integration) and dynamic (torque control).
+
+Kinematic::
+
+    plane(panel) ─▶ laser_cross ─▶ projection ─▶ features ─▶ controller ─V_C─▶ diff_ik ─qdot─▶ joints (q)
+                        ▲                                                         ▲              │
+                        └──── X_WC ──── camera_fk ◀──────────── q ─────────────────┴──────────────┘
+
+Dynamic: ``joints`` integrates the reference q_ref; an InverseDynamicsController
+makes the discrete MultibodyPlant (1 ms) track (q_ref, qdot_ref); the camera
+pose fed to the sensor is the FK of the *measured* plant state.
+The sensor blocks are the same LeafSystems as the free camera (systems.py).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.common import RandomDistribution
+from pydrake.geometry import Box, SceneGraph
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.systems.controllers import InverseDynamicsController
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, Multiplexer, RandomSource
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
+
+from .arm import AddArm, ArmConfig, ArmModel, CameraForwardKinematics, DifferentialIK, JointIntegrator
+from .control import ServoLaw
+from .diagrams import D_W, N_W, SensorModel, initial_camera_pose, make_sensor_model
+from .errors import ConfigError
+from .features import FeatureSet
+from .scenarios import Scenario
+from .systems import CameraProjection, FeatureExtractor, LaserCrossSystem, PlaneSystem, ServoController
+
+ARM_MODES = ("kinematic", "dynamic")
+#: Time step of the discrete MultibodyPlant in the dynamic mode (s).
+DYNAMIC_TIME_STEP = 1e-3
+#: Inverse-dynamics PD gains (computed torque: natural frequency sqrt(kp) = 40 rad/s, critically damped).
+KP, KD = 1600.0, 80.0
+
+
+@dataclass
+class ArmServoDiagram:
+    """A built arm servo loop and its named parts (run_servo needs diagram, sensor and loggers)."""
+
+    diagram: Diagram
+    sensor: SensorModel
+    law: ServoLaw
+    arm: ArmModel
+    mode: str
+    q0: np.ndarray
+    joints: object
+    camera_fk: object
+    diff_ik: object
+    extractor: object
+    controller: object
+    loggers: dict
+    plant: object = None
+    scene_graph: object = None
+    tracking_loggers: dict = field(default_factory=dict)
+    visualizer: object = None
+    meshcat: object = None
+
+
+def panel_plane_W(X_WP: RigidTransform) -> tuple[np.ndarray, float]:
+    """(n_W, d_W) of the panel surface z_P = 0 with normal -z_P (the free-camera convention N_W, D_W)."""
+    n_W = X_WP.rotation().matrix() @ N_W
+    return n_W, float(D_W - n_W @ X_WP.translation())
+
+
+def AddSceneVisuals(plant: MultibodyPlant, arm: ArmModel, scenario: Scenario) -> None:
+    """Panel (box under z_P = 0) on the world body and the laser cross (boxes at X_CL) on the camera body."""
+    sx, sy, sz = arm.config.panel_size
+    X_WPanel = arm.X_WP @ RigidTransform([0.0, 0.0, -sz / 2.0])
+    plant.RegisterVisualGeometry(plant.world_body(), X_WPanel, Box(sx, sy, sz), "panel",
+                                 np.array([0.85, 0.8, 0.6, 1.0]))
+    cam = plant.GetBodyByName("camera_link")
+    L = scenario.cross.baseline
+    X_CL = scenario.cross.X_CL()
+    for i, size in enumerate(((2 * L + 0.02, 0.012, 0.012), (0.012, 2 * L + 0.02, 0.012))):
+        plant.RegisterVisualGeometry(cam, X_CL, Box(*size), f"laser_cross_{i}", np.array([0.7, 0.1, 0.1, 1.0]))
+
+
+def arm_initial_configuration(arm: ArmModel, scenario: Scenario) -> np.ndarray:
+    """q(0) by IK for X_WC(0) = X_WP X_PC(0) (ConfigError if unreachable or singular)."""
+    return arm.solve_ik(arm.X_WP @ initial_camera_pose(scenario), what="initial camera pose")
+
+
+def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str = "constant",
+                        arm_config: ArmConfig | None = None, mode: str = "kinematic",
+                        log_period: float | None = None, with_noise: bool = True,
+                        with_scene_graph: bool = True, meshcat=None, q0=None) -> ArmServoDiagram:
+    """The closed loop on the arm.
+
+    Args:
+        scenario: validated scenario; features, law: as MakeFreeCameraServoDiagram.
+        arm_config: panel pose, limits, IK seed (default ArmConfig()).
+        mode: ``kinematic`` (continuous q, converts to AutoDiffXd without the scene graph)
+            or ``dynamic`` (discrete MultibodyPlant at 1 ms, inverse-dynamics control).
+        log_period: period of the loggers (None: none; 0: every step).
+        with_scene_graph: kinematic mode: add a SceneGraph fed by the FK of q (needed for meshcat;
+            leave it out to Linearize: MultibodyPositionToGeometryPose is float-only).
+        meshcat: a pydrake Meshcat: adds MeshcatVisualizer and the laser rays/spots.
+        q0: initial joint angles (default: IK of the scenario's initial camera pose).
+    """
+    if mode not in ARM_MODES:
+        raise ConfigError(f"arm_mode: unknown mode {mode!r}; choose one of {', '.join(ARM_MODES)}")
+    arm = ArmModel(arm_config)
+    sensor = make_sensor_model(scenario, features)
+    servo_law = ServoLaw(sensor.features, sensor.ctx, law, scenario.gain)
+    q0 = arm_initial_configuration(arm, scenario) if q0 is None else np.asarray(q0, float)
+    lookahead = arm.config.lookahead or (scenario.period if scenario.period > 0 else 1e-3)
+
+    b = DiagramBuilder()
+    n_W, d_W = panel_plane_W(arm.X_WP)
+    plane = b.AddNamedSystem("plane", PlaneSystem(n_W, d_W))
+    cross = scenario.cross
+    X_CL = cross.X_CL()
+    lasers = b.AddNamedSystem("laser_cross", LaserCrossSystem(
+        cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()))
+    noise_std = scenario.pixel_noise_std if with_noise else 0.0
+    camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
+    extractor = b.AddNamedSystem("features", FeatureExtractor(
+        sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star))
+    controller = b.AddNamedSystem("controller", ServoController(servo_law, scenario.period))
+    joints = b.AddNamedSystem("joints", JointIntegrator(q0))
+    diff_ik = b.AddNamedSystem("diff_ik", DifferentialIK(arm, arm.config.limits, lookahead))
+
+    plant = scene_graph = None
+    tracking = {}
+    if mode == "kinematic":
+        camera_fk = b.AddNamedSystem("camera_fk", CameraForwardKinematics(arm, False))
+        b.Connect(joints.GetOutputPort("q"), camera_fk.GetInputPort("q"))
+        if with_scene_graph or meshcat is not None:
+            scene_graph = b.AddNamedSystem("scene_graph", SceneGraph())
+            plant = MultibodyPlant(0.0)  # geometry source only; its state is not simulated
+            plant.RegisterAsSourceForSceneGraph(scene_graph)
+            AddArm(plant)
+            AddSceneVisuals(plant, arm, scenario)
+            plant.Finalize()
+            to_pose = b.AddNamedSystem("to_geometry_pose", MultibodyPositionToGeometryPose(plant))
+            b.Connect(joints.GetOutputPort("q"), to_pose.get_input_port())
+            b.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+    else:
+        plant, scene_graph = AddMultibodyPlantSceneGraph(b, DYNAMIC_TIME_STEP)
+        plant.set_name("arm_plant")
+        instance = AddArm(plant)
+        AddSceneVisuals(plant, arm, scenario)
+        plant.Finalize()
+        plant.SetDefaultPositions(instance, q0)
+        camera_fk = b.AddNamedSystem("camera_fk", CameraForwardKinematics(arm, True))
+        b.Connect(plant.get_state_output_port(instance), camera_fk.GetInputPort("q"))
+        idc = b.AddNamedSystem("joint_control", InverseDynamicsController(
+            arm.plant, np.full(6, KP), np.zeros(6), np.full(6, KD), False))
+        mux = b.AddNamedSystem("desired_state", Multiplexer([6, 6]))
+        b.Connect(joints.GetOutputPort("q"), mux.get_input_port(0))
+        b.Connect(diff_ik.GetOutputPort("qdot"), mux.get_input_port(1))
+        b.Connect(mux.get_output_port(0), idc.get_input_port_desired_state())
+        b.Connect(plant.get_state_output_port(instance), idc.get_input_port_estimated_state())
+        b.Connect(idc.get_output_port_control(), plant.get_actuation_input_port(instance))
+        tracking["q_ref"] = LogVectorOutput(joints.GetOutputPort("q"), b, DYNAMIC_TIME_STEP)
+        tracking["x"] = LogVectorOutput(plant.get_state_output_port(instance), b, DYNAMIC_TIME_STEP)
+
+    b.Connect(joints.GetOutputPort("q"), diff_ik.GetInputPort("q"))
+    b.Connect(diff_ik.GetOutputPort("qdot"), joints.GetInputPort("qdot"))
+    b.Connect(camera_fk.GetOutputPort("X_WC"), lasers.GetInputPort("X_WC"))
+    b.Connect(plane.GetOutputPort("plane_W"), lasers.GetInputPort("plane_W"))
+    b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
+    b.Connect(camera.GetOutputPort("pixels"), extractor.GetInputPort("pixels"))
+    for name in ("x", "s", "e"):
+        b.Connect(extractor.GetOutputPort(name), controller.GetInputPort(name))
+    b.Connect(controller.GetOutputPort("V_C"), diff_ik.GetInputPort("V_C"))
+    if noise_std > 0:
+        rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
+        b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
+
+    visualizer = None
+    if meshcat is not None:
+        from .meshcat_viz import AddServoMeshcat
+        visualizer = AddServoMeshcat(b, scene_graph, meshcat, camera_fk.GetOutputPort("X_WC"),
+                                     lasers.GetOutputPort("p_CS"), lasers,
+                                     scenario.period if scenario.period > 0 else 0.04)
+
+    # Logged joint angles: q in the kinematic mode, the measured (q, v) in the dynamic mode.
+    q_port = joints.GetOutputPort("q") if mode == "kinematic" else plant.get_state_output_port()
+    loggers = {}
+    if log_period is not None:
+        for key, port in (("e", extractor.GetOutputPort("e")), ("v", controller.GetOutputPort("V_C")),
+                          ("X_WC", camera_fk.GetOutputPort("X_WC")), ("pixels", camera.GetOutputPort("pixels")),
+                          ("q", q_port)):
+            loggers[key] = LogVectorOutput(port, b, log_period)
+    diagram = b.Build()
+    diagram.set_name(f"ptp_servo_arm_{mode}")
+    return ArmServoDiagram(diagram, sensor, servo_law, arm, mode, q0, joints, camera_fk, diff_ik, extractor,
+                           controller, loggers, plant, scene_graph, tracking, visualizer, meshcat)

@@ -1,0 +1,53 @@
+"""Local stability at the goal on the arm: Drake ``Linearize`` of the continuous kinematic arm loop.
+
+The state is q (6 joint angles); at a non-singular goal configuration q* the
+joint-space A = J^-1 A_cam J is similar to the free-camera A (the camera pose is
+a local diffeomorphism of q), so it has the same 3 task eigenvalues
+-lambda sigma_i and 3 structural zeros.
+"""
+from __future__ import annotations
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.primitives import Linearize
+
+from .arm import ArmConfig, ArmModel
+from .arm_diagrams import MakeArmServoDiagram
+from .errors import ConfigError, ServoTermination
+from .stability import N_STRUCTURAL_ZEROS, NoEquilibriumError, StabilityConfig, _result, _sensor_and_law, goal_state
+
+
+def goal_camera_pose_W(arm: ArmModel, depth: float) -> RigidTransform:
+    """X_WC* = X_WP X_PC*: the camera parallel to the panel at Z* (stability.goal_state in the panel frame)."""
+    g = goal_state(depth)
+    return arm.X_WP @ RigidTransform(RollPitchYaw(g[3:]), g[:3])
+
+
+def arm_linearized_sigma(cfg: StabilityConfig, arm_config: ArmConfig | None = None) -> dict:
+    """sigma from Linearize of the kinematic arm diagram at the goal configuration q* (IK of X_WC*).
+
+    Same dict as stability.linearized_sigma (route ``linearize-arm``), plus
+    ``q_goal`` and ``min_singular_value`` of J_V_WC(q*).
+    Raises ConfigError when q* is unreachable/singular, NoEquilibriumError when
+    the goal is not an equilibrium.
+    """
+    sc, _, _ = _sensor_and_law(cfg)
+    arm = ArmModel(arm_config or ArmConfig(limits=False))
+    q_goal = arm.solve_ik(goal_camera_pose_W(arm, sc.depth), what="goal camera pose")
+    sd = MakeArmServoDiagram(sc, cfg.features, cfg.law, arm.config, "kinematic", log_period=None,
+                             with_noise=False, with_scene_graph=False, q0=q_goal)
+    ctx = sd.diagram.CreateDefaultContext()
+    if ctx.num_discrete_state_groups() or ctx.num_abstract_states():
+        raise ConfigError("linearization needs a purely continuous diagram (period = 0)")
+    sd.joints.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(q_goal)
+    try:
+        lin = Linearize(sd.diagram, ctx, equilibrium_check_tolerance=1e-6)
+    except ServoTermination as exc:
+        raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
+    A = lin.A()
+    A_eig = np.linalg.eigvals(A)
+    task = A_eig[np.argsort(np.abs(A_eig))[N_STRUCTURAL_ZEROS:]]
+    out = _result(-task / sc.gain, A_eig, "linearize-arm")
+    out["q_goal"] = [float(v) for v in q_goal]
+    out["min_singular_value"] = arm.min_singular_value(q_goal)
+    return out
