@@ -28,7 +28,7 @@ from .control import LAWS, ServoLaw, combination_matrix
 from .diagrams import MakeFreeCameraServoDiagram, initial_camera_pose, make_sensor_model, N_W, D_W
 from .errors import ConfigError, ServoTermination
 from .features import FEATURE_SETS, FeatureContext, PlaneFeatures, CorrectedFeatures, make_feature_set
-from .geometry import intersect_plane, laser_rays_C, plane_in_camera, reference_points_X0
+from .geometry import LASER_AXES_L, intersect_plane, laser_rays_C, plane_in_camera, reference_points_X0
 from .interaction import spots_interaction
 from .plane_fit import fit_plane_global, residual_jacobian
 from .scenarios import LaserCross, load_scenario
@@ -212,13 +212,186 @@ def plane_features_jacobian(x_star: np.ndarray, Z_star: float, u_prior, w: float
     return dxi[[2, 1, 0]]
 
 
+def rpy_matrices(rotations_deg: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) R = Rz(yaw) Ry(pitch) Rx(roll), Drake's RollPitchYaw convention (vectorized)."""
+    r, p, y = np.radians(np.asarray(rotations_deg, float).reshape(-1, 3)).T
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.stack([np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+                     np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+                     np.stack([-sp, cp * sr, cp * cr], -1)], axis=1)
+
+
 def _rays_batch(baseline, rotations_deg, translations):
-    p_CO, u_C = [], []
-    for rpy, t in zip(rotations_deg, translations):
-        o, u = laser_rays_C(baseline, RollPitchYaw(np.radians(rpy)).ToRotationMatrix().matrix(), np.asarray(t))
-        p_CO.append(o)
-        u_C.append(u)
-    return np.array(p_CO), np.array(u_C)
+    """Laser origins and directions (N, 4, 3) of eqs. 202-203 for N ideal-direction crosses."""
+    R = rpy_matrices(rotations_deg)
+    p_CO = np.einsum("nij,kj->nki", R, baseline * LASER_AXES_L) + np.asarray(translations, float)[:, None, :]
+    u_C = np.repeat(R[:, None, :, 2], 4, axis=1)
+    return p_CO, u_C
+
+
+# --------------------------------------------------------- batched plane fit (eq. 52)
+def _residuals_batch(xi, x, x_star, Z_star):
+    """The 8 residuals of eq. 52 (plane_fit.residuals with w = 0) for N problems: (N, 8)."""
+    a, b, g, ux, uy = (xi[:, j, None] for j in range(5))
+    px, py = x[..., 0], x[..., 1]
+    sx, sy = x_star[..., 0] - ux, x_star[..., 1] - uy
+    plane = a * px * Z_star + b * py * Z_star - Z_star
+    return np.concatenate([sx * plane + g * (px - ux), sy * plane + g * (py - uy)], axis=1)
+
+
+def _residual_jacobian_batch(xi, x, x_star, Z_star):
+    """(N, 8, 5) Jacobian of :func:`_residuals_batch` (plane_fit.residual_jacobian, w = 0)."""
+    a, b, g, ux, uy = (xi[:, j, None] for j in range(5))
+    px, py = x[..., 0], x[..., 1]
+    sx, sy = x_star[..., 0] - ux, x_star[..., 1] - uy
+    dpl = -(a * px * Z_star + b * py * Z_star + g - Z_star)
+    z = np.zeros_like(px)
+    Jx = np.stack([sx * px * Z_star, sx * py * Z_star, px - ux, dpl, z], -1)
+    Jy = np.stack([sy * px * Z_star, sy * py * Z_star, py - uy, z, dpl], -1)
+    return np.concatenate([Jx, Jy], axis=1)
+
+
+def _linear_abg(x, x_star, Z_star, u):
+    """(alpha, beta, gamma) by linear least squares at direction u (plane_fit._initial_guess), batched.
+
+    Args: x, x_star (..., 4, 2), u (..., 2). Returns xi (..., 5) and the cost |r|^2 (...).
+    """
+    px, py = x[..., 0], x[..., 1]
+    sx, sy = x_star[..., 0] - u[..., :1], x_star[..., 1] - u[..., 1:]
+    J = np.concatenate([np.stack([sx * px * Z_star, sx * py * Z_star, px - u[..., :1]], -1),
+                        np.stack([sy * px * Z_star, sy * py * Z_star, py - u[..., 1:]], -1)], axis=-2)
+    r0 = -Z_star * np.concatenate([sx, sy], axis=-1)
+    abg = np.einsum("...ij,...j->...i", np.linalg.pinv(J), -r0)
+    r = r0 + np.einsum("...ij,...j->...i", J, abg)
+    return np.concatenate([abg, u], axis=-1), np.einsum("...i,...i->...", r, r)
+
+
+def _scan_costs(x, x_star, Z_star, U):
+    """Reduced cost of eq. 52 (best (alpha, beta, gamma) for each direction u), (n, G).
+
+    The 3x3 normal equations written out (|r|^2 = |r0|^2 - rhs . abg); near-singular
+    ones fall back to the pseudo-inverse like lstsq. Args: x, x_star (n, 4, 2), U (G, 2).
+    """
+    px, py = x[:, None, :, 0], x[:, None, :, 1]
+    sx = x_star[:, None, :, 0] - U[None, :, None, 0]
+    sy = x_star[:, None, :, 1] - U[None, :, None, 1]
+    dx, dy = px - U[None, :, None, 0], py - U[None, :, None, 1]
+    s2, q = sx * sx + sy * sy, sx * dx + sy * dy
+    Z, Z2 = Z_star, Z_star * Z_star
+    a00, a01, a11 = Z2 * (s2 * px * px).sum(-1), Z2 * (s2 * px * py).sum(-1), Z2 * (s2 * py * py).sum(-1)
+    a02, a12, a22 = Z * (px * q).sum(-1), Z * (py * q).sum(-1), (dx * dx + dy * dy).sum(-1)
+    b0, b1, b2 = Z2 * (s2 * px).sum(-1), Z2 * (s2 * py).sum(-1), Z * q.sum(-1)
+    c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
+    c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    with np.errstate(divide="ignore", invalid="ignore"):
+        quad = (b0 * (c00 * b0 + c01 * b1 + c02 * b2) + b1 * (c01 * b0 + c11 * b1 + c12 * b2)
+                + b2 * (c02 * b0 + c12 * b1 + c22 * b2)) / det
+    cost = Z2 * s2.sum(-1) - quad
+    sing = ~(np.abs(det) > 1e-10 * (a00 + a11 + a22) ** 3)
+    if np.any(sing):
+        i, j = np.nonzero(sing)
+        cost[i, j] = _linear_abg(x[i], x_star[i], Z_star, U[j])[1]
+    return cost
+
+
+def fit_plane_global_batch(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_max: float = 1.5,
+                           n_grid: int = 21, max_iter: int = 50, tol: float = 1e-13):
+    """plane_fit.fit_plane_global for N images at once (same grid scan, same Levenberg-Marquardt steps).
+
+    Args:
+        x, x_star: (N, 4, 2) first and desired images.
+    Returns:
+        (xi (N, 5), ok (N,) bool): ok is False where fit_plane_float would raise (xi not finite, gamma <= 0).
+    """
+    N = len(x)
+    grid = np.linspace(-u_max, u_max, n_grid)
+    U = np.stack(np.meshgrid(grid, grid, indexing="ij"), -1).reshape(-1, 2)  # ux outer, uy inner
+    best = np.empty((N, 2))
+    for lo in range(0, N, 256):  # (chunk, grid, 8, 3) arrays
+        sl = slice(lo, min(N, lo + 256))
+        best[sl] = U[np.argmin(_scan_costs(x[sl], x_star[sl], Z_star, U), axis=1)]
+    xi, _ = _linear_abg(x, x_star, Z_star, best)
+    r = _residuals_batch(xi, x, x_star, Z_star)
+    cost = np.einsum("ni,ni->n", r, r)
+    mu = np.full(N, 1e-6)
+    active = np.ones(N, bool)
+    for _ in range(max_iter):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        J = _residual_jacobian_batch(xi[idx], x[idx], x_star[idx], Z_star)
+        JtJ = np.einsum("nki,nkj->nij", J, J)
+        g = np.einsum("nki,nk->ni", J, r[idx])
+        tr = np.trace(JtJ, axis1=1, axis2=2)
+        scale = np.maximum(np.diagonal(JtJ, axis1=1, axis2=2), (1e-12 * np.maximum(tr, 1e-300))[:, None])
+        m = mu[idx]
+        step = np.zeros((idx.size, 5))
+        xi_new, cost_new = xi[idx].copy(), np.full(idx.size, np.inf)
+        pending = np.ones(idx.size, bool)
+        while np.any(pending):
+            p = np.flatnonzero(pending)
+            A = JtJ[p] + m[p, None, None] * (np.eye(5) * scale[p, None, :])
+            st = np.linalg.solve(A, -g[p][..., None])[..., 0]
+            xn = xi[idx[p]] + st
+            rn = _residuals_batch(xn, x[idx[p]], x_star[idx[p]], Z_star)
+            cn = np.einsum("ni,ni->n", rn, rn)
+            cn = np.where(np.isfinite(cn), cn, np.inf)
+            done = (cn <= cost[idx[p]]) | (m[p] > 1e12)
+            step[p[done]], xi_new[p[done]], cost_new[p[done]] = st[done], xn[done], cn[done]
+            m[p[~done]] *= 10.0
+            pending[p[done]] = False
+        worse = cost_new > cost[idx]
+        acc = idx[~worse]
+        improvement = cost[acc] - cost_new[~worse]
+        xi[acc], cost[acc] = xi_new[~worse], cost_new[~worse]
+        r[acc] = _residuals_batch(xi[acc], x[acc], x_star[acc], Z_star)
+        mu[idx] = m
+        mu[acc] = np.maximum(m[~worse] / 10.0, 1e-12)
+        stop = (improvement <= tol * np.maximum(cost[acc], 1e-30)) | (cost[acc] < 1e-28) | \
+            (np.max(np.abs(step[~worse]), axis=1) < 1e-14)
+        active[idx[worse]] = False
+        active[acc[stop]] = False
+    ok = np.all(np.isfinite(xi), axis=1) & (xi[:, 2] > 0.0)
+    return xi, ok
+
+
+def plane_features_jacobian_batch(x_star: np.ndarray, Z_star: float, u_prior: np.ndarray, w: float) -> np.ndarray:
+    """(N, 3, 8) :func:`plane_features_jacobian` for N desired images and direction priors."""
+    N = len(x_star)
+    xi = np.column_stack([np.zeros((N, 2)), np.full(N, Z_star), u_prior])
+    J = np.concatenate([_residual_jacobian_batch(xi, x_star, x_star, Z_star),
+                        np.broadcast_to(np.array([[0, 0, 0, w, 0], [0, 0, 0, 0, w]], float), (N, 2, 5))], axis=1)
+    P = np.zeros((10, 8))
+    for i in range(4):
+        P[i, 2 * i] = P[4 + i, 2 * i + 1] = 1.0
+    JtJ = np.einsum("nki,nkj->nij", J, J)
+    dxi = -Z_star * np.linalg.solve(JtJ, np.einsum("nki,kj->nij", J, P))
+    return dxi[:, [2, 1, 0]]
+
+
+def _plane_jacobians(sc, p_CO, u_C, K, x_t, depth, w, ok):
+    """Jacobians (N, 3, 8) of the plane features at x*, direction prior from the first image; updates ok."""
+    N = len(p_CO)
+    X_WC0 = initial_camera_pose(sc)
+    n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
+    n_u = u_C @ n0
+    dist = p_CO @ n0 + D0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p0 = p_CO - (dist / n_u)[..., None] * u_C
+        x0 = p0[..., :2] / p0[..., 2:3] * K[:, None, :2] + K[:, None, 2:]
+    hit = np.all((n_u > 1e-9) & (dist < 0.0), axis=1) & np.all(p0[..., 2] > 1e-9, axis=1) & ok
+    J = np.full((N, 3, 8), np.nan)
+    idx = np.flatnonzero(hit)
+    if idx.size:
+        xi, fit_ok = fit_plane_global_batch(x0[idx], x_t[idx], depth)
+        J[idx[fit_ok]] = plane_features_jacobian_batch(x_t[idx[fit_ok]], depth, xi[fit_ok, 3:], w)
+        hit[idx[~fit_ok]] = False
+    msgs = {}
+    for i in np.flatnonzero(ok & ~hit):
+        msgs[int(i)] = "singular_features: plane reconstruction (eq. 52) of the first image failed or " \
+                       "a laser misses the plane at the first pose"
+    return J, msgs
 
 
 def direct_sigma_batch(features: str, translations, rotations_deg, intrinsics_errors=None,
@@ -242,42 +415,50 @@ def direct_sigma_batch(features: str, translations, rotations_deg, intrinsics_er
     p_CO, u_C = _rays_batch(baseline, r, t)
     errors = {}
     # Lasers hit Z = Z* (n = (0, 0, 1)) iff u_z > 0 and the origin is in front of the plane.
-    bad = (u_C[..., 2] <= 1e-9) | (p_CO[..., 2] >= depth) | np.any(np.abs(r[:, :2]) >= 90.0, axis=1)[:, None]
-    bad |= (K[:, :2] <= 0.0)[:, :1]
+    bad_k = np.any(K[:, :2] <= 0.0, axis=1)
+    bad = np.any((u_C[..., 2] <= 1e-9) | (p_CO[..., 2] >= depth), axis=1) | np.any(np.abs(r[:, :2]) >= 90.0, axis=1)
+    for i in np.flatnonzero(bad | bad_k):
+        errors[int(i)] = "intrinsics_error: KU and KV must be > 0" if bad_k[i] else \
+            "laser_missed_plane: a laser does not reach the desired plane"
+    ok = ~(bad | bad_k)
     with np.errstate(divide="ignore", invalid="ignore"):
         mu = (depth - p_CO[..., 2]) / u_C[..., 2]
         p_CS = p_CO + mu[..., None] * u_C
         x = p_CS[..., :2] / p_CS[..., 2:3]
         X0 = p_CO - (p_CO[..., 2] / u_C[..., 2])[..., None] * u_C
-    x_t = x * K[:, None, :2] + K[:, None, 2:]          # eq. 69
-    L_x = spots_interaction_batch(X0, x, p_CS[..., 2])
+        x_t = x * K[:, None, :2] + K[:, None, 2:]          # eq. 69
+        L_x = spots_interaction_batch(X0, x, p_CS[..., 2])
     L_x = L_x * np.tile(K[:, :2], 4)[:, :, None]        # eq. 71
     ctx0 = FeatureContext(L=baseline, Z_star=depth)
-    ideal = ServoLaw(fs, ctx0, law, sc.gain) if not isinstance(fs, CorrectedFeatures) else None
+    corrected = isinstance(fs, CorrectedFeatures)
+    ideal = None if corrected else ServoLaw(fs, ctx0, law, sc.gain)
+    J = np.full((N, fs.k, 8), np.nan)
     if isinstance(fs, PlaneFeatures):
-        X_WC0 = initial_camera_pose(sc)
-        n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
-    sigma = np.full((N, 3), np.nan, complex)
-    for i in range(N):
-        if np.any(bad[i]):
-            errors[i] = "laser_missed_plane: a laser does not reach the desired plane" \
-                if not np.any(K[i, :2] <= 0) else "intrinsics_error: KU and KV must be > 0"
-            continue
-        ctx = FeatureContext(L=baseline, Z_star=depth, x_star=x_t[i])
-        try:
-            if isinstance(fs, PlaneFeatures):
-                px0 = intersect_plane(n0, D0, p_CO[i], u_C[i])
-                x0 = (px0[:, :2] / px0[:, 2:3]) * K[i, :2] + K[i, 2:]
-                u_prior = fit_plane_global(x0, x_t[i], depth)[3:]
-                J = plane_features_jacobian(x_t[i], depth, u_prior, ctx.prior_weight)
-            else:
+        J, msgs = _plane_jacobians(sc, p_CO, u_C, K, x_t, depth, ctx0.prior_weight, ok)
+        errors.update(msgs)
+        ok &= np.all(np.isfinite(J), axis=(1, 2))
+    else:
+        for i in np.flatnonzero(ok):
+            ctx = FeatureContext(L=baseline, Z_star=depth, x_star=x_t[i])
+            try:
                 fs.value(x_t[i], ctx)  # raises on singular features, as make_sensor_model does
-                J = fs.jacobian(x_t[i], ctx)
-        except ServoTermination as exc:
-            errors[i] = str(exc)
-            continue
-        law_i = ideal if ideal is not None else ServoLaw(fs, ctx, law, sc.gain)
-        sigma[i] = np.linalg.eigvals(closed_loop_matrix(J @ L_x[i], law_i.L_star, law_i.W))
-    sigma = np.array([sort_eigenvalues(s) if np.all(np.isfinite(s)) else s for s in sigma])
+                J[i] = fs.jacobian(x_t[i], ctx)
+            except ServoTermination as exc:
+                errors[int(i)] = str(exc)
+                ok[i] = False
+    M = np.full((N, 3, 3), np.nan)
+    idx = np.flatnonzero(ok)
+    if ideal is not None:
+        C = combination_matrix(ideal.L_star, ideal.W)
+        right = np.linalg.pinv(C @ ideal.L_star)
+        M[idx] = np.einsum("ij,njk,nkl,lm->nim", C, J[idx], L_x[idx], right)
+    else:
+        for i in idx:
+            law_i = ServoLaw(fs, FeatureContext(L=baseline, Z_star=depth, x_star=x_t[i]), law, sc.gain)
+            M[i] = closed_loop_matrix(J[i] @ L_x[i], law_i.L_star, law_i.W)
+    sigma = np.full((N, 3), np.nan, complex)
+    if idx.size:
+        ev = np.linalg.eigvals(M[idx])
+        sigma[idx] = np.array([sort_eigenvalues(s) for s in ev])
     stable = np.all(sigma.real > 0, axis=1) & np.all(np.isfinite(sigma), axis=1)
-    return {"sigma": sigma, "stable": stable, "errors": errors}
+    return {"sigma": sigma, "stable": stable, "errors": errors, "M": M}
