@@ -1,0 +1,168 @@
+"""``ptp-drake reproduce --quick``: report contents, numbers against independent computations, determinism."""
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ptp_drake.cli import main
+from ptp_drake.diagrams import initial_camera_pose, MakeFreeCameraServoDiagram, N_W, D_W
+from ptp_drake.geometry import plane_in_camera
+from ptp_drake.scenarios import load_scenario
+from ptp_drake.simulate import simulate
+
+#: Paper figures of Sections 5-8 the report must regenerate.
+EXPECTED_FIGURES = (6, 7, 8, 9, 10, 11, 13, 15, 16, 24, 25, 26, 27, 28)
+FIGURE_RE = re.compile(r'<figure id="[^"]*" data-paper-figure="([^"]*)"><img src="([^"]*)"[^>]*>'
+                       r"<figcaption>(.*?)</figcaption></figure>", re.S)
+
+
+@pytest.fixture(scope="module")
+def reports(tmp_path_factory):
+    """Two quick reports with the same seed (the second checks determinism)."""
+    out = []
+    for k in range(2):
+        d = tmp_path_factory.mktemp(f"report{k}")
+        assert main(["reproduce", "--quick", "--quiet", "--out", str(d)]) == 0
+        out.append(d)
+    return out
+
+
+@pytest.fixture(scope="module")
+def report(reports):
+    d = reports[0]
+    return d, (d / "index.html").read_text(), json.loads((d / "results.json").read_text())
+
+
+def _run(results, scenario, features, law):
+    (rec,) = [r for r in results["runs"] if (r["scenario"], r["features"], r["law"], r["plant"])
+              == (scenario, features, law, "camera")]
+    return rec
+
+
+def test_index_lists_every_paper_figure_with_caption(report):
+    d, page, _ = report
+    figs = {p: (src, cap) for p, src, cap in FIGURE_RE.findall(page)}
+    for n in EXPECTED_FIGURES:
+        src, cap = figs[f"Fig. {n}"]
+        assert cap.startswith(f"Fig. {n} analogue.")
+        assert "Scenario:" in cap and "Paper" in cap and "Ours:" in cap and "Differences:" in cap
+        png = d / src
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    # The misaligned captions carry the image-bounds difference of the README.
+    assert "(490, 981)" in figs["Fig. 9"][1] and "(490, 981)" in figs["Fig. 28"][1]
+    assert "diagram" in figs and (d / figs["diagram"][0]).stat().st_size > 5000
+
+
+def test_table2_has_ours_beside_the_paper(report):
+    from ptp_drake.cli_stability import COLUMNS, table2
+    _, page, results = report
+    table = re.search(r'<table class="table2">(.*?)</table>', page, re.S).group(1)
+    assert table.count("<th>ours</th><th>paper</th>") == len(COLUMNS)
+    rows = re.findall(r"<tr><td>(.*?)</tr>", table, re.S)
+    independent = table2(n=7, seed=0)
+    assert results["table2"] == json.loads(json.dumps(independent, ensure_ascii=False))
+    assert len(rows) == len(independent)
+    for row, cells in zip(rows, independent):
+        tds = re.findall(r"<td[^>]*>(.*?)</td>", "<td>" + row)
+        import html
+        tds = [html.unescape(t) for t in tds]
+        assert tds[0] == cells["label"]
+        for j, (key, _) in enumerate(COLUMNS):
+            assert tds[1 + 2 * j] == cells["ours"][key]
+            assert tds[2 + 2 * j] == cells["paper"].get(key, "—")
+
+
+def test_initial_error_matches_the_plane_geometry(report):
+    """e(0) of s' (ideal) from eqs. 122-124 inverted at the initial plane, and the paper's Section 8.7.1 value."""
+    _, _, results = report
+    sc = load_scenario("ideal")
+    X = initial_camera_pose(sc)
+    (A, B, C), D = plane_in_camera(X.rotation().matrix(), X.translation(), N_W, D_W)
+    L, Zs = sc.cross.baseline, sc.depth
+    e0 = np.array([(-2 * D / C - 2 * Zs) / L, -2 * B / C, -2 * A / C])
+    for feat in ("decoupled", "corrected"):
+        np.testing.assert_allclose(_run(results, "ideal", feat, "constant")["e0"], e0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(results["fig26"]["e0"], e0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(e0, [8.5953, 0.5359, 1.1547], atol=5e-5)
+
+
+def test_run_numbers_match_a_direct_simulation(report):
+    _, _, results = report
+    sc = load_scenario("misaligned")
+    sc.duration = results["duration_s"]
+    sc.seed = results["seed"]
+    res = simulate(sc, "corrected", "constant")
+    rec = _run(results, "misaligned", "corrected", "constant")
+    assert rec["reason"] == res.reason and rec["samples"] == len(res.t)
+    np.testing.assert_allclose(rec["e0"], res.e[0], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(rec["eT"], res.e[-1], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(rec["s_star"], res.s_star, rtol=1e-12, atol=0)
+    assert rec["ratio"] == pytest.approx(np.linalg.norm(res.e[-1]) / np.linalg.norm(res.e[0]), rel=1e-12)
+    assert len(results["runs"]) >= 24
+    # Section 6.4.2 says diverged: the report marks our converging-or-not outcome as a difference.
+    pts = _run(results, "misaligned", "points", "constant")
+    assert pts["paper"]["expected"] == "diverged" and pts["agrees"] is False
+
+
+def test_fixed_point_limits_of_eqs_154_158(report):
+    """RK4 of eq. 149 with the eq. 147 twist, 300 s, against the closed-form limits (Z: D(0) + Z*, eq. 158)."""
+    _, _, results = report
+    sc = load_scenario("ideal")
+    lim = results["fig26"]["fixed_point_limit_eqs154_158"]
+    assert lim[2] == pytest.approx(-sc.initial_distance + sc.depth, abs=1e-12)
+    np.testing.assert_allclose(results["fig26"]["analytic_fixed_point_300s"], lim, atol=1e-6)
+    assert results["fig26"]["max_rel_error_e"] < 1e-6
+
+
+def test_epipolar_lines_meet_at_the_principal_point_in_the_ideal_image(report):
+    _, _, results = report
+    sc = load_scenario("ideal")
+    epi = results["epipolar"]["Fig. 6"]
+    np.testing.assert_allclose(epi["point_px"], [sc.intrinsics.u0, sc.intrinsics.v0], atol=1e-9)
+    assert epi["angle_1_2_deg"] == pytest.approx(90.0, abs=1e-9)
+
+
+def test_same_seed_gives_identical_results_json(reports):
+    a, b = ((d / "results.json").read_bytes() for d in reports)
+    assert a == b
+    assert "wall" not in a.decode()
+
+
+def test_out_pointing_at_a_file_exits_2(tmp_path, capsys):
+    f = tmp_path / "file.txt"
+    f.write_text("x")
+    assert main(["reproduce", "--quick", "--quiet", "--out", str(f)]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert main(["reproduce", "--quick", "--quiet", "--seed", "-1", "--out", str(tmp_path / "r")]) == 2
+
+
+def test_diagram_fallback_draws_every_system_and_connection(tmp_path, monkeypatch):
+    from ptp_drake import reproduce
+    monkeypatch.setattr(reproduce.shutil, "which", lambda name: None)
+    d = MakeFreeCameraServoDiagram(load_scenario("misaligned").validate(), "corrected", "constant").diagram
+    path, how = reproduce.render_diagram(tmp_path / "d.png", d)
+    assert how.startswith("matplotlib") and path.stat().st_size > 5000
+    blocks, edges = reproduce.diagram_blocks(d)
+    assert sorted(blocks) == sorted(s.get_name() for s in d.GetSystems())
+    pairs = {(src.get_name(), dst.get_name()) for (dst, _), (src, _) in d.connection_map().items()}
+    assert {(a, b) for a, b, _ in edges} == pairs
+    assert ("features", "controller", "e, s, x") in edges and ("controller", "camera", "V_C") in edges
+    assert blocks.index("camera") < blocks.index("laser_cross") < blocks.index("projection")
+
+
+def test_maps_section_present_once_the_module_exists(report):
+    pytest.importorskip("ptp_drake.maps")
+    _, page, results = report
+    assert results["sections"]["maps"]["available"], results["sections"]["maps"]["note"]
+    assert 'data-paper-figure="Fig. 12"' in page
+
+
+def test_arm_section_present_once_the_module_exists(report):
+    pytest.importorskip("ptp_drake.arm_diagrams")
+    _, page, results = report
+    assert results["sections"]["arm"]["available"], results["sections"]["arm"]["note"]
+    for n in range(29, 37):
+        assert f'data-paper-figure="Fig. {n}"' in page
+    assert any(r["plant"] == "arm" for r in results["runs"])
