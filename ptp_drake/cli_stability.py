@@ -65,7 +65,7 @@ def add_table2_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("table2", help="Table 2 of the paper, each cell decided numerically")
     p.add_argument("--depth", type=float, default=0.60, help="desired depth Z* (m)")
     p.add_argument("--baseline", type=float, default=0.15, help="laser baseline L (m)")
-    p.add_argument("--points", type=int, default=61, help="samples per sweep")
+    p.add_argument("--points", type=int, default=179, help="samples per rotation sweep over [-89, 89] deg")
     p.add_argument("--json", action="store_true", help="print the cells as JSON instead of Markdown")
     p.set_defaults(func=table2_main)
     return p
@@ -107,21 +107,26 @@ def _verdict(stable, valid, n_valid=None):
 
 
 def _angle_verdict(angles, stable, valid):
+    """Verdict of a rotation sweep: ✓, or the smallest unstable angle; samples without an equilibrium counted."""
+    missing = ""
+    if (~valid).any():
+        missing = f"; no equilibrium at {(~valid).sum()} samples from |a| = {np.abs(angles[~valid]).min():.1f}°"
     if valid.any() and stable[valid].all():
-        return "✓" + (f" ({(~valid).sum()} singular)" if (~valid).any() else "")
+        return "✓" + missing
     bad = np.abs(angles[valid & ~stable])
-    return f"first unstable sample at |a| = {bad.min():.1f}°; {100 * stable[valid].mean():.0f}% of samples stable"
+    return (f"first unstable sample at |a| = {bad.min():.1f}°; {100 * stable[valid].mean():.0f}% of samples "
+            f"stable{missing}")
 
 
-def table2(depth=0.60, baseline=0.15, n=61, seed=0) -> list:
-    """Cells of Table 2 decided over ranges: |t_x,y| <= 1.5 L (t_z = +-5 cm); angles in [-60, 60] deg;
+def table2(depth=0.60, baseline=0.15, n=179, seed=0) -> list:
+    """Cells of Table 2 decided over ranges: |t_x,y| <= 1.5 L (t_z = +-5 cm); angles in [-89, 89] deg;
     K_u, K_v in [0.5, 2], U0, V0 in [-0.1, 0.1]; combined: |t| < 0.5 L, +-20 deg, K in (0.7, 1.4)."""
     from .stability import direct_sigma_batch
     L = baseline
     g = np.linspace(-1.5 * L, 1.5 * L, 21)
     tx, ty, tz = (a.ravel() for a in np.meshgrid(g, g, [-0.05, 0.05], indexing="ij"))
     T = np.column_stack([tx, ty, tz])
-    ang = np.linspace(-60.0, 60.0, n)
+    ang = np.linspace(-89.0, 89.0, n)
     k = np.linspace(0.5, 2.0, 5)
     u = np.linspace(-0.1, 0.1, 3)
     K = np.array(np.meshgrid(k, k, u, u, indexing="ij")).reshape(4, -1).T
