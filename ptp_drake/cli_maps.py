@@ -51,6 +51,8 @@ def _validate(args) -> None:
 
 
 def _sigma_cols(sig: np.ndarray) -> list:
+    """Re, Im of sigma_1..3; both empty in the CSV where there is no equilibrium (sigma not finite)."""
+    sig = np.where(np.isfinite(sig.real), sig, complex(np.nan, np.nan))
     return [c for j in range(3) for c in (sig[..., j].real, sig[..., j].imag)]
 
 
@@ -59,7 +61,8 @@ def _write_csv(path: Path, header: list, cols: list) -> None:
         w = csv.writer(f)
         w.writerow(header)
         for row in zip(*cols):
-            w.writerow([v if isinstance(v, (str, int, np.integer)) else f"{v:.10g}" for v in row])
+            w.writerow([v if isinstance(v, (str, int, np.integer)) else (f"{v:.10g}" if np.isfinite(v) else "")
+                        for v in row])
 
 
 def _finite(x: float):
@@ -114,10 +117,12 @@ def maps_main(args) -> int:
                            [Zg.ravel(), A.ravel(), [mp.STATUS_NAMES[s] for s in sw.status.ravel()]]
                            + [c.ravel() for c in _sigma_cols(sw.sigma)])
                 mp.plot_rotation_sweep(sw, out / f"rotation_{axis}_{fs}.png")
-                entry["rotation"][axis] = {f"{z:.2f}": {
-                    "stable_interval_deg": list(sw.stable_interval(z)),
+                # The paper's two depths (Z* and 1.1 m) when they are on the grid, else every grid depth.
+                report_depths = [z for z in depths if np.any(np.isclose(z, (0.60, 1.10)))] or list(depths)
+                entry["rotation"][axis] = {f"{z:.3f}": {
+                    "stable_interval_deg": [_finite(a) for a in sw.stable_interval(z)],
                     "stable_fraction": float(np.mean(sw.status[int(np.argmin(np.abs(depths - z)))] == mp.STABLE))}
-                    for z in (0.60, 1.10)}
+                    for z in report_depths}
             summary["features"][fs] = entry
         if not args.no_global:
             from .global_analysis import plot_fig26, plot_fig42_43

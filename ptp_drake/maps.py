@@ -239,14 +239,17 @@ def plot_rotation_sweep(sw: RotationSweep, path, curve_depths: Sequence[float] =
     name = "ψ (Rot X)" if sw.axis == "x" else "θ (Rot Y)"
     figs = "18-19" if sw.axis == "x" else "20-21"
     fig, axes = plt.subplots(2, 3, figsize=(14, 7.5))
-    ext = [sw.angles_deg[0], sw.angles_deg[-1], sw.depths[0], sw.depths[-1]]
+    z_lo, z_hi = sw.depths[0], sw.depths[-1]
+    if z_hi - z_lo < 1e-9:  # one depth: a band of finite height
+        z_lo, z_hi = z_lo - 0.05, z_hi + 0.05
+    ext = [sw.angles_deg[0], sw.angles_deg[-1], z_lo, z_hi]
     for j in range(3):
         ax = axes[0, j]
         re = sw.sigma[..., j].real
         shown = np.sign(re) * np.minimum(np.abs(re), 3.0) ** 0.3  # compressed so that small negatives show
         im = ax.imshow(shown, origin="lower", aspect="auto", extent=ext, cmap="RdYlGn",
                        vmin=-3 ** 0.3, vmax=3 ** 0.3, interpolation="nearest")
-        if np.any(np.isfinite(re)) and np.nanmin(re) < 0 < np.nanmax(re):
+        if len(sw.depths) > 1 and np.any(np.isfinite(re)) and np.nanmin(re) < 0 < np.nanmax(re):
             A, Zg = np.meshgrid(sw.angles_deg, sw.depths)
             ax.contour(A, Zg, np.nan_to_num(re, nan=1.0), levels=[0.0], colors="k", linewidths=0.8)
         fig.colorbar(im, ax=ax)

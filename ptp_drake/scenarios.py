@@ -81,6 +81,10 @@ class LaserCross:
             raise ConfigError(f"cross.baseline: L must be > 0 m, got {self.baseline}")
         if len(self.translation) != 3 or len(self.rpy_deg) != 3:
             raise ConfigError("cross.translation and cross.rpy_deg take 3 numbers each")
+        for name, v in (("translation", self.translation), ("rpy_deg", self.rpy_deg),
+                        ("direction_errors_deg", self.direction_errors_deg)):
+            if len(v) and not np.all(np.isfinite(np.asarray(v, float))):
+                raise ConfigError(f"cross.{name}: every entry must be a finite number, got {v}")
         if any(abs(a) >= 90.0 for a in self.rpy_deg[:2]):
             raise ConfigError(f"cross.rpy_deg: roll and pitch must be in (-90, 90) deg, got {self.rpy_deg}")
         if self.direction_errors_deg and np.shape(self.direction_errors_deg) != (4, 2):

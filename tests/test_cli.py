@@ -114,3 +114,28 @@ def test_yaml_scenario_round_trip(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text(yaml_dump_typed(sc))
     assert load_scenario(str(path)) == sc
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--rotation", "0", "nan", "0"], "cross.rpy_deg"),
+    (["--translation", "nan", "0", "0"], "cross.translation"),
+    (["--plant", "arm", "--rotation", "0", "nan", "0"], "cross.rpy_deg"),
+])
+def test_stability_rejects_non_finite_cross(args, field):
+    r = run_cli("stability", "--features", "corrected", *args, "--json")
+    assert r.returncode == 2 and field in r.stderr and "Traceback" not in r.stderr
+
+
+def test_maps_one_depth_and_no_nan_in_csv(tmp_path):
+    """One depth used to crash the contour; cells without an equilibrium are empty, never NaN."""
+    rc = main(["maps", "--out", str(tmp_path), "--features", "plane", "decoupled", "--n", "5", "--angles", "21",
+               "--depths", "0.6", "--no-global", "--quiet"])
+    assert rc == 0
+    text = (tmp_path / "rotation_x_decoupled.csv").read_text()
+    assert "nan" not in text.lower()
+    rows = list(csv.DictReader(text.splitlines()))
+    empty = [r for r in rows if r["status"] == "no_equilibrium"]
+    full = [r for r in rows if r["status"] in ("stable", "unstable")]
+    assert full and all(r["sigma1_re"] for r in full) and all(not r["sigma1_re"] for r in empty)
+    s = json.loads((tmp_path / "maps_summary.json").read_text())
+    assert list(s["features"]["decoupled"]["rotation"]["x"]) == ["0.600"]

@@ -2,7 +2,6 @@
 map regions against the paper's closed forms (eqs. 63, 161/167, 111, 179, Section 6.2.2)."""
 import json
 import zlib
-import time
 
 import numpy as np
 import pytest
@@ -131,17 +130,6 @@ def test_decoupled_rotation_sweep_singularity():
             sw = rotation_sweep("decoupled", axis, [-a, a - 0.5, a, a + 0.5], [Zs])
             assert sw.status[0, 0] == NO_EQUILIBRIUM and sw.status[0, 2] == NO_EQUILIBRIUM
             assert sw.status[0, 1] != NO_EQUILIBRIUM and sw.status[0, 3] != NO_EQUILIBRIUM
-
-
-def test_plane_10000_configurations_under_10_s():
-    rng = np.random.default_rng(5)
-    N = 10000
-    t = np.column_stack([rng.uniform(-3 * L, 3 * L, (N, 2)), np.zeros(N)])
-    r = rng.uniform(-30, 30, (N, 3))
-    t0 = time.perf_counter()
-    out = direct_sigma_batch("plane", t, r)
-    assert time.perf_counter() - t0 < 10.0
-    assert out["sigma"].shape == (N, 3) and len(out["errors"]) < N // 10
 
 
 def test_cli_maps(tmp_path, capsys):

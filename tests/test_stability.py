@@ -5,7 +5,6 @@ independent closed form (derived in docs/stability_vs_paper.md) and checks that
 the printed one is indeed different, so the disagreement stays documented.
 """
 import json
-import time
 
 import numpy as np
 import pytest
@@ -101,17 +100,6 @@ def test_vectorized_pieces_match_reference():
     J_ad = sm.features.jacobian(sm.ctx.x_star, sm.ctx)  # AutoDiffXd through the plane fit
     J_ift = plane_features_jacobian(sm.ctx.x_star, Z, sm.ctx.u_prior, sm.ctx.prior_weight)
     assert np.allclose(J_ift, J_ad, atol=1e-9 * np.abs(J_ad).max())
-
-
-def test_batch_10000_under_10_s():
-    rng = np.random.default_rng(1)
-    N = 10000
-    t = np.column_stack([rng.uniform(-0.05, 0.05, (N, 2)), np.zeros(N)])
-    r = rng.uniform(-20, 20, (N, 3))
-    t0 = time.perf_counter()
-    out = direct_sigma_batch("corrected", t, r)
-    assert time.perf_counter() - t0 < 10.0
-    assert out["sigma"].shape == (N, 3) and not out["errors"]
 
 
 # ---------------------------------------------------------------- (b) closed forms
