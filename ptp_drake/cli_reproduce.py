@@ -14,7 +14,7 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
         The sub-parser.
     """
     p = subparsers.add_parser(
-        "reproduce", help="regenerate the paper's simulation study (Figs. 6-28, Table 2, ...) into DIR/index.html")
+        "reproduce", help="regenerate the paper's simulation study (Figs. 6-36, Table 2, maps) into DIR/index.html")
     p.add_argument("--out", required=True, type=Path, help="report directory (index.html, fig/, results.json)")
     p.add_argument("--quick", action="store_true", help="short runs and a coarse Table 2 (for tests)")
     p.add_argument("--seed", type=int, default=0, help="seed of the pixel noise (default 0)")
@@ -25,12 +25,10 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
 
 def reproduce_main(args) -> int:
     """Run the report; 0 on success (ConfigError propagates to ``cli.main``: exit 2)."""
-    from .reproduce import ReproduceConfig, reproduce
+    from .report import ReproduceConfig, reproduce
     cfg = ReproduceConfig(out=args.out, quick=args.quick, seed=args.seed, quiet=args.quiet)
     res = reproduce(cfg)
     n = len(res["runs"])
     conv = sum(r["converged"] for r in res["runs"])
-    na = [k for k, v in res["sections"].items() if not v["available"]]
-    print(f"reproduce: {n} runs ({conv} converged), {len(res['figures'])} figures -> {args.out / 'index.html'}"
-          + (f"; not available: {', '.join(na)}" if na else ""))
+    print(f"reproduce: {n} runs ({conv} converged), {len(res['figures'])} figures -> {args.out / 'index.html'}")
     return 0

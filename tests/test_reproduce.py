@@ -1,7 +1,6 @@
 """``ptp-drake reproduce --quick``: report contents, numbers against independent computations, determinism."""
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,14 +105,16 @@ def test_run_numbers_match_a_direct_simulation(report):
     assert pts["paper"]["expected"] == "diverged" and pts["agrees"] is False
 
 
-def test_fixed_point_limits_of_eqs_154_158(report):
-    """RK4 of eq. 149 with the eq. 147 twist, 300 s, against the closed-form limits (Z: D(0) + Z*, eq. 158)."""
+def test_fig26_uses_the_closed_form_and_its_limits(report):
+    """Fig. 26 data: closed form vs simulation, limit Z = D(0) + Z* (eq. 158), closed form at 300 s = limit."""
     _, _, results = report
     sc = load_scenario("ideal")
-    lim = results["fig26"]["fixed_point_limit_eqs154_158"]
+    f26 = results["fig26"]
+    lim = f26["fixed_point_limit_eqs154_158"]
     assert lim[2] == pytest.approx(-sc.initial_distance + sc.depth, abs=1e-12)
-    np.testing.assert_allclose(results["fig26"]["analytic_fixed_point_300s"], lim, atol=1e-6)
-    assert results["fig26"]["max_rel_error_e"] < 1e-6
+    np.testing.assert_allclose(f26["analytic_fixed_point_300s"], lim, atol=1e-6)
+    assert f26["max_error"]["e"] < 1e-6 * np.linalg.norm(f26["e0"])
+    assert f26["max_error"]["X"] < 1e-8 and f26["T"] == results["duration_s"]
 
 
 def test_epipolar_lines_meet_at_the_principal_point_in_the_ideal_image(report):
@@ -139,12 +140,13 @@ def test_out_pointing_at_a_file_exits_2(tmp_path, capsys):
 
 
 def test_diagram_fallback_draws_every_system_and_connection(tmp_path, monkeypatch):
-    from ptp_drake import reproduce
-    monkeypatch.setattr(reproduce.shutil, "which", lambda name: None)
+    import ptp_drake.report.diagram as rd
+    from ptp_drake.reproduce import diagram_blocks, render_diagram  # the README's import path
+    monkeypatch.setattr(rd.shutil, "which", lambda name: None)
     d = MakeFreeCameraServoDiagram(load_scenario("misaligned").validate(), "corrected", "constant").diagram
-    path, how = reproduce.render_diagram(tmp_path / "d.png", d)
+    path, how = render_diagram(tmp_path / "d.png", d)
     assert how.startswith("matplotlib") and path.stat().st_size > 5000
-    blocks, edges = reproduce.diagram_blocks(d)
+    blocks, edges = diagram_blocks(d)
     assert sorted(blocks) == sorted(s.get_name() for s in d.GetSystems())
     pairs = {(src.get_name(), dst.get_name()) for (dst, _), (src, _) in d.connection_map().items()}
     assert {(a, b) for a, b, _ in edges} == pairs
@@ -152,17 +154,35 @@ def test_diagram_fallback_draws_every_system_and_connection(tmp_path, monkeypatc
     assert blocks.index("camera") < blocks.index("laser_cross") < blocks.index("projection")
 
 
-def test_maps_section_present_once_the_module_exists(report):
-    pytest.importorskip("ptp_drake.maps")
+def test_maps_section_lists_figs_12_17_to_21_42_43(report):
     _, page, results = report
-    assert results["sections"]["maps"]["available"], results["sections"]["maps"]["note"]
-    assert 'data-paper-figure="Fig. 12"' in page
+    for fig in ("Fig. 12", "Fig. 17", "Figs. 18-19", "Figs. 20-21", "Figs. 42-43"):
+        assert f'data-paper-figure="{fig}"' in page
+    assert results["maps"]["fig12"]["agreement_with_paper_region"] > 0.9
 
 
-def test_arm_section_present_once_the_module_exists(report):
-    pytest.importorskip("ptp_drake.arm_diagrams")
-    _, page, results = report
-    assert results["sections"]["arm"]["available"], results["sections"]["arm"]["note"]
+def test_arm_section_has_figs_29_36_and_the_section9_claim_runs(report):
+    from ptp_drake.report.figures import agrees
+    d, page, results = report
+    figs = {p: (src, cap) for p, src, cap in FIGURE_RE.findall(page)}
     for n in range(29, 37):
-        assert f'data-paper-figure="Fig. {n}"' in page
-    assert any(r["plant"] == "arm" for r in results["runs"])
+        src, cap = figs[f"Fig. {n}"]
+        assert cap.startswith(f"Fig. {n} analogue (simulated arm") and "Paper (" in cap and "Ours:" in cap
+        assert (d / src).stat().st_size > 5000
+    arm = {(r["scenario"], r["features"], r["law"]): r for r in results["runs"] if r["plant"] == "arm"}
+    claims = {("large-misalignment", "corrected", "current"): "joint_limit",
+              ("large-misalignment", "points", "constant"): "diverged"}
+    for key, expected in claims.items():
+        rec = arm[key]
+        assert rec["paper"]["expected"] == expected and rec["paper"]["where"] == "Section 9"
+        assert rec["agrees"] == agrees(expected, rec["reason"])
+        assert f"fig/{rec['id']}.png" in page
+    table = re.search(r'<section id="arm">.*?<table class="runs">(.*?)</table>', page, re.S).group(1)
+    assert table.count("<tr>") == len(arm) + 1 and "reached a joint limit" in table
+    # e(0) of a claim run against a direct arm simulation.
+    sc = load_scenario("large-misalignment")
+    sc.duration, sc.seed = results["duration_s"], results["seed"]
+    res = simulate(sc, "corrected", "current", plant="arm", arm_mode="kinematic")
+    rec = arm[("large-misalignment", "corrected", "current")]
+    np.testing.assert_allclose(rec["e0"], res.e[0], rtol=1e-12, atol=0)
+    assert rec["reason"] == res.reason and rec["samples"] == len(res.t)
