@@ -24,7 +24,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.solvers import Solve
-from pydrake.systems.framework import BasicVector_, LeafSystem_, SystemBase
+from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 import ptp_drake
@@ -203,9 +203,8 @@ class ArmModel:
         """(|p_WC(q) - p_target| in m, rotation angle between R_WC(q) and R_target in rad)."""
         X = self.X_WC(q)
         dp = float(np.linalg.norm(X.translation() - X_WC_target.translation()))
-        R = (X.rotation().inverse() @ X_WC_target.rotation()).matrix()
-        dR = float(np.linalg.norm(R - R.T) / (2.0 * np.sqrt(2.0)))  # sin(angle), exact to rounding near 0
-        return dp, dR
+        R_CT = X.rotation().inverse() @ X_WC_target.rotation()
+        return dp, float(R_CT.ToAngleAxis().angle())  # in [0, pi] (via the quaternion: accurate near 0 and pi)
 
     def joint_limit_binding(self, q, qdot, dt) -> str | None:
         """A message naming the first joint whose position (q + qdot dt) or velocity limit binds, or None."""
@@ -218,33 +217,6 @@ class ArmModel:
                 return (f"{name}: q = {q[i]:.4f} rad reaches its position limit "
                         f"[{self.q_lower[i]:.4f}, {self.q_upper[i]:.4f}] rad")
         return None
-
-
-@TemplateSystem.define("JointIntegrator_", T_list=SCALARS)
-def JointIntegrator_(T):
-    class Impl(LeafSystem_[T]):
-        """Joint positions integrated exactly from joint velocities: continuous state q.
-
-        Input ``qdot`` (6); output ``q`` (6, depends on the state only).
-        """
-
-        def _construct(self, q0=np.zeros(6), converter=None):
-            LeafSystem_[T].__init__(self, converter)
-            self.q0 = np.asarray(q0, float)
-            self.DeclareContinuousState(BasicVector_[T](self.q0))
-            self._qdot = self.DeclareVectorInputPort("qdot", 6)
-            self.DeclareVectorOutputPort("q", 6, self._calc_q, prerequisites_of_calc={SystemBase.xc_ticket()})
-
-        def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other.q0, converter=converter)
-
-        def DoCalcTimeDerivatives(self, context, derivatives):
-            derivatives.get_mutable_vector().SetFromVector(self._qdot.Eval(context))
-
-        def _calc_q(self, context, output):
-            output.SetFromVector(context.get_continuous_state_vector().CopyToVector())
-
-    return Impl
 
 
 @TemplateSystem.define("CameraForwardKinematics_", T_list=SCALARS)
@@ -337,6 +309,5 @@ def DifferentialIK_(T):
     return Impl
 
 
-JointIntegrator = JointIntegrator_[None]
 CameraForwardKinematics = CameraForwardKinematics_[None]
 DifferentialIK = DifferentialIK_[None]

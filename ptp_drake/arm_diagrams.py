@@ -16,22 +16,21 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.common import RandomDistribution
 from pydrake.geometry import Box, SceneGraph
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.controllers import InverseDynamicsController
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, Multiplexer, RandomSource
+from pydrake.systems.primitives import Integrator, LogVectorOutput, Multiplexer
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
-from .arm import AddArm, ArmConfig, ArmModel, CameraForwardKinematics, DifferentialIK, JointIntegrator
+from .arm import AddArm, ArmConfig, ArmModel, CameraForwardKinematics, DifferentialIK
 from .control import ServoLaw
-from .diagrams import D_W, N_W, SensorModel, initial_camera_pose, make_sensor_model
+from .diagrams import D_W, N_W, AddSensorAndController, SensorModel, initial_camera_pose, make_sensor_model
 from .errors import ConfigError
 from .features import FeatureSet
 from .scenarios import Scenario
-from .systems import CameraProjection, FeatureExtractor, LaserCrossSystem, PlaneSystem, ServoController
+from .systems import PlaneSystem
 
 ARM_MODES = ("kinematic", "dynamic")
 #: Time step of the discrete MultibodyPlant in the dynamic mode (s).
@@ -115,23 +114,13 @@ def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str
     b = DiagramBuilder()
     n_W, d_W = panel_plane_W(arm.X_WP)
     plane = b.AddNamedSystem("plane", PlaneSystem(n_W, d_W))
-    cross = scenario.cross
-    X_CL = cross.X_CL()
-    lasers = b.AddNamedSystem("laser_cross", LaserCrossSystem(
-        cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()))
-    noise_std = scenario.pixel_noise_std if with_noise else 0.0
-    camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
-    extractor = b.AddNamedSystem("features", FeatureExtractor(
-        sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star))
-    controller = b.AddNamedSystem("controller", ServoController(servo_law, scenario.period))
-    joints = b.AddNamedSystem("joints", JointIntegrator(q0))
+    joints = b.AddNamedSystem("joints", Integrator(q0))  # q: continuous state, exact joint-velocity integration
     diff_ik = b.AddNamedSystem("diff_ik", DifferentialIK(arm, arm.config.limits, lookahead))
-
     plant = scene_graph = None
     tracking = {}
     if mode == "kinematic":
         camera_fk = b.AddNamedSystem("camera_fk", CameraForwardKinematics(arm, False))
-        b.Connect(joints.GetOutputPort("q"), camera_fk.GetInputPort("q"))
+        b.Connect(joints.get_output_port(), camera_fk.GetInputPort("q"))
         if with_scene_graph or meshcat is not None:
             scene_graph = b.AddNamedSystem("scene_graph", SceneGraph())
             plant = MultibodyPlant(0.0)  # geometry source only; its state is not simulated
@@ -140,7 +129,7 @@ def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str
             AddSceneVisuals(plant, arm, scenario)
             plant.Finalize()
             to_pose = b.AddNamedSystem("to_geometry_pose", MultibodyPositionToGeometryPose(plant))
-            b.Connect(joints.GetOutputPort("q"), to_pose.get_input_port())
+            b.Connect(joints.get_output_port(), to_pose.get_input_port())
             b.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
     else:
         plant, scene_graph = AddMultibodyPlantSceneGraph(b, DYNAMIC_TIME_STEP)
@@ -154,26 +143,20 @@ def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str
         idc = b.AddNamedSystem("joint_control", InverseDynamicsController(
             arm.plant, np.full(6, KP), np.zeros(6), np.full(6, KD), False))
         mux = b.AddNamedSystem("desired_state", Multiplexer([6, 6]))
-        b.Connect(joints.GetOutputPort("q"), mux.get_input_port(0))
+        b.Connect(joints.get_output_port(), mux.get_input_port(0))
         b.Connect(diff_ik.GetOutputPort("qdot"), mux.get_input_port(1))
         b.Connect(mux.get_output_port(0), idc.get_input_port_desired_state())
         b.Connect(plant.get_state_output_port(instance), idc.get_input_port_estimated_state())
         b.Connect(idc.get_output_port_control(), plant.get_actuation_input_port(instance))
-        tracking["q_ref"] = LogVectorOutput(joints.GetOutputPort("q"), b, DYNAMIC_TIME_STEP)
+        tracking["q_ref"] = LogVectorOutput(joints.get_output_port(), b, DYNAMIC_TIME_STEP)
         tracking["x"] = LogVectorOutput(plant.get_state_output_port(instance), b, DYNAMIC_TIME_STEP)
 
-    b.Connect(joints.GetOutputPort("q"), diff_ik.GetInputPort("q"))
-    b.Connect(diff_ik.GetOutputPort("qdot"), joints.GetInputPort("qdot"))
-    b.Connect(camera_fk.GetOutputPort("X_WC"), lasers.GetInputPort("X_WC"))
-    b.Connect(plane.GetOutputPort("plane_W"), lasers.GetInputPort("plane_W"))
-    b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
-    b.Connect(camera.GetOutputPort("pixels"), extractor.GetInputPort("pixels"))
-    for name in ("x", "s", "e"):
-        b.Connect(extractor.GetOutputPort(name), controller.GetInputPort(name))
+    b.Connect(joints.get_output_port(), diff_ik.GetInputPort("q"))
+    b.Connect(diff_ik.GetOutputPort("qdot"), joints.get_input_port())
+    parts = AddSensorAndController(b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"),
+                                   plane.GetOutputPort("plane_W"), with_noise)
+    lasers, camera, extractor, controller = (parts[k] for k in ("laser_cross", "projection", "features", "controller"))
     b.Connect(controller.GetOutputPort("V_C"), diff_ik.GetInputPort("V_C"))
-    if noise_std > 0:
-        rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
-        b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
 
     visualizer = None
     if meshcat is not None:
@@ -183,7 +166,7 @@ def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str
                                      scenario.period if scenario.period > 0 else 0.04)
 
     # Logged joint angles: q in the kinematic mode, the measured (q, v) in the dynamic mode.
-    q_port = joints.GetOutputPort("q") if mode == "kinematic" else plant.get_state_output_port()
+    q_port = joints.get_output_port() if mode == "kinematic" else plant.get_state_output_port()
     loggers = {}
     if log_period is not None:
         for key, port in (("e", extractor.GetOutputPort("e")), ("v", controller.GetOutputPort("V_C")),

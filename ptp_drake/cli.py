@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -55,10 +56,25 @@ def _scenario_from_args(args):
     return sc.validate()
 
 
+def _check_writable_file(path: Path, what: str) -> None:
+    """ConfigError unless ``path`` can be written: its parent directory exists (or can be created) and is writable."""
+    parent = path.expanduser().resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{what}: cannot create the directory {parent} of {path}: {exc.strerror}") from None
+    if path.is_dir():
+        raise ConfigError(f"{what}: {path} is a directory, not a file")
+    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise ConfigError(f"{what}: {path} is not writable")
+
+
 def simulate_main(args) -> int:
     """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise."""
     from .simulate import simulate, write_outputs
     sc = _scenario_from_args(args)
+    if args.meshcat_html is not None:
+        _check_writable_file(args.meshcat_html, "meshcat-html")
     if args.plant == "arm":
         from .arm import ArmConfig
         result = simulate(sc, args.features, args.law, "arm", arm_mode=args.arm_mode,

@@ -73,6 +73,41 @@ def initial_camera_pose(scenario: Scenario) -> RigidTransform:
     return RigidTransform(R_WC, np.array([0.0, 0.0, -D]))
 
 
+def AddSensorAndController(builder: DiagramBuilder, scenario: Scenario, sensor: SensorModel, servo_law: ServoLaw,
+                           X_WC_port, plane_port, with_noise: bool = True) -> dict:
+    """The sensor chain laser_cross -> projection -> features -> controller (+ seeded pixel noise).
+
+    Args:
+        X_WC_port, plane_port: output ports giving the camera pose X_WC and the plane (n_W, d_W).
+        with_noise: add the Gaussian pixel noise (RandomSource at the control period) when the scenario has noise.
+    Returns:
+        The added systems by name: laser_cross, projection, features, controller (output ``V_C``) and,
+        with noise, pixel_noise.
+    """
+    b = builder
+    cross = scenario.cross
+    X_CL = cross.X_CL()
+    lasers = b.AddNamedSystem("laser_cross", LaserCrossSystem(
+        cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()))
+    noise_std = scenario.pixel_noise_std if with_noise else 0.0
+    camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
+    extractor = b.AddNamedSystem("features", FeatureExtractor(
+        sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star))
+    controller = b.AddNamedSystem("controller", ServoController(servo_law, scenario.period))
+    b.Connect(X_WC_port, lasers.GetInputPort("X_WC"))
+    b.Connect(plane_port, lasers.GetInputPort("plane_W"))
+    b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
+    b.Connect(camera.GetOutputPort("pixels"), extractor.GetInputPort("pixels"))
+    for name in ("x", "s", "e"):
+        b.Connect(extractor.GetOutputPort(name), controller.GetInputPort(name))
+    parts = {"laser_cross": lasers, "projection": camera, "features": extractor, "controller": controller}
+    if noise_std > 0:
+        rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
+        b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
+        parts["pixel_noise"] = rnd
+    return parts
+
+
 @dataclass
 class ServoDiagram:
     """A built servo loop and its named parts."""
@@ -107,26 +142,10 @@ def MakeFreeCameraServoDiagram(scenario: Scenario, features: str | FeatureSet, l
     b = DiagramBuilder()
     plane = b.AddNamedSystem("plane", PlaneSystem(N_W, D_W))
     plant = b.AddNamedSystem("camera", FreeCameraPlant(q0))
-    cross = scenario.cross
-    X_CL = cross.X_CL()
-    lasers = b.AddNamedSystem("laser_cross", LaserCrossSystem(
-        cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()))
-    noise_std = scenario.pixel_noise_std if with_noise else 0.0
-    camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
-    extractor = b.AddNamedSystem("features", FeatureExtractor(
-        sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star))
-    controller = b.AddNamedSystem("controller", ServoController(servo_law, scenario.period))
-
-    b.Connect(plant.GetOutputPort("X_WC"), lasers.GetInputPort("X_WC"))
-    b.Connect(plane.GetOutputPort("plane_W"), lasers.GetInputPort("plane_W"))
-    b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
-    b.Connect(camera.GetOutputPort("pixels"), extractor.GetInputPort("pixels"))
-    for name in ("x", "s", "e"):
-        b.Connect(extractor.GetOutputPort(name), controller.GetInputPort(name))
+    parts = AddSensorAndController(b, scenario, sensor, servo_law, plant.GetOutputPort("X_WC"),
+                                   plane.GetOutputPort("plane_W"), with_noise)
+    extractor, controller, camera = parts["features"], parts["controller"], parts["projection"]
     b.Connect(controller.GetOutputPort("V_C"), plant.GetInputPort("V_C"))
-    if noise_std > 0:
-        rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
-        b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
 
     loggers = {}
     if log_period is not None:

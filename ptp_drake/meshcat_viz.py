@@ -13,6 +13,7 @@ from pydrake.geometry import Cylinder, Meshcat, MeshcatVisualizer, MeshcatVisual
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
+from .errors import ServoTermination
 from .systems import vector_to_pose
 
 RAY_RGBA = Rgba(1.0, 0.1, 0.1, 0.8)
@@ -47,7 +48,7 @@ class LaserRayVisualizer(LeafSystem):
         try:
             R_WC, p_WC = vector_to_pose(self.get_input_port(0).Eval(context))
             p_CS = self.get_input_port(1).Eval(context).reshape(4, 3)
-        except RuntimeError:  # a laser misses the plane (ServoTermination is a RuntimeError): keep the last frame
+        except ServoTermination:  # a laser misses the plane: keep the last frame
             return
         t = context.get_time() if self.recording else None
         for i in range(4):

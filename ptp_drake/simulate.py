@@ -222,8 +222,7 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
             extra.update({"time_step_s": DYNAMIC_TIME_STEP,
                           "max_joint_tracking_error_rad": float(np.max(np.abs(q - q_ref))) if n else None,
                           "final_joint_tracking_error_rad": float(np.max(np.abs(q[-1] - q_ref[-1]))) if n else None,
-                          "max_camera_position_error_m": err_p, "max_camera_rotation_error_rad": float(np.arcsin(
-                              min(err_R, 1.0)))})
+                          "max_camera_position_error_m": err_p, "max_camera_rotation_error_rad": float(err_R)})
         if sd.visualizer is not None:
             extra["meshcat_html"] = str(sd.visualizer.save_recording(Path(meshcat_html)))
         return extra

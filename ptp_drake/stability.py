@@ -30,7 +30,7 @@ from .errors import ConfigError, ServoTermination
 from .features import FEATURE_SETS, FeatureContext, PlaneFeatures, CorrectedFeatures, make_feature_set
 from .geometry import LASER_AXES_L, intersect_plane, laser_rays_C, plane_in_camera, reference_points_X0
 from .interaction import spots_interaction
-from .plane_fit import fit_plane_global, residual_jacobian
+from .plane_fit import fit_plane_global_batch, residual_jacobian
 from .scenarios import LaserCross, load_scenario
 
 #: Task eigenvalues are those of A with the 3 smallest moduli removed.
@@ -202,14 +202,18 @@ def plane_features_jacobian(x_star: np.ndarray, Z_star: float, u_prior, w: float
     At x = x* the fit is xi* = (0, 0, Z*, u_prior) with zero residual, and the
     residual Jacobian in x is Z* times a permutation (rx_i depends on x_i, ry_i
     on y_i), so dxi/dx = -Z* (J^T J)^-1 J_r^T P.
+    One problem or a batch: x_star (4, 2) or (N, 4, 2), u_prior (2,) or (N, 2) -> (3, 8) or (N, 3, 8).
     """
-    xi = np.array([0.0, 0.0, Z_star, u_prior[0], u_prior[1]])
+    u_prior = np.asarray(u_prior, float)
+    xi = np.concatenate([np.zeros(u_prior.shape[:-1] + (2,)), np.full(u_prior.shape[:-1] + (1,), Z_star),
+                         u_prior], axis=-1)
     J = residual_jacobian(xi, x_star, x_star, Z_star, w)
     P = np.zeros((10, 8))
     for i in range(4):
         P[i, 2 * i] = P[4 + i, 2 * i + 1] = 1.0
-    dxi = -Z_star * np.linalg.solve(J.T @ J, J.T @ P)
-    return dxi[[2, 1, 0]]
+    Jt = np.swapaxes(J, -1, -2)
+    dxi = -Z_star * np.linalg.solve(Jt @ J, Jt @ P)
+    return dxi[..., [2, 1, 0], :]
 
 
 def rpy_matrices(rotations_deg: np.ndarray) -> np.ndarray:
@@ -229,147 +233,6 @@ def _rays_batch(baseline, rotations_deg, translations):
     return p_CO, u_C
 
 
-# --------------------------------------------------------- batched plane fit (eq. 52)
-def _residuals_batch(xi, x, x_star, Z_star):
-    """The 8 residuals of eq. 52 (plane_fit.residuals with w = 0) for N problems: (N, 8)."""
-    a, b, g, ux, uy = (xi[:, j, None] for j in range(5))
-    px, py = x[..., 0], x[..., 1]
-    sx, sy = x_star[..., 0] - ux, x_star[..., 1] - uy
-    plane = a * px * Z_star + b * py * Z_star - Z_star
-    return np.concatenate([sx * plane + g * (px - ux), sy * plane + g * (py - uy)], axis=1)
-
-
-def _residual_jacobian_batch(xi, x, x_star, Z_star):
-    """(N, 8, 5) Jacobian of :func:`_residuals_batch` (plane_fit.residual_jacobian, w = 0)."""
-    a, b, g, ux, uy = (xi[:, j, None] for j in range(5))
-    px, py = x[..., 0], x[..., 1]
-    sx, sy = x_star[..., 0] - ux, x_star[..., 1] - uy
-    dpl = -(a * px * Z_star + b * py * Z_star + g - Z_star)
-    z = np.zeros_like(px)
-    Jx = np.stack([sx * px * Z_star, sx * py * Z_star, px - ux, dpl, z], -1)
-    Jy = np.stack([sy * px * Z_star, sy * py * Z_star, py - uy, z, dpl], -1)
-    return np.concatenate([Jx, Jy], axis=1)
-
-
-def _linear_abg(x, x_star, Z_star, u):
-    """(alpha, beta, gamma) by linear least squares at direction u (plane_fit._initial_guess), batched.
-
-    Args: x, x_star (..., 4, 2), u (..., 2). Returns xi (..., 5) and the cost |r|^2 (...).
-    """
-    px, py = x[..., 0], x[..., 1]
-    sx, sy = x_star[..., 0] - u[..., :1], x_star[..., 1] - u[..., 1:]
-    J = np.concatenate([np.stack([sx * px * Z_star, sx * py * Z_star, px - u[..., :1]], -1),
-                        np.stack([sy * px * Z_star, sy * py * Z_star, py - u[..., 1:]], -1)], axis=-2)
-    r0 = -Z_star * np.concatenate([sx, sy], axis=-1)
-    abg = np.einsum("...ij,...j->...i", np.linalg.pinv(J), -r0)
-    r = r0 + np.einsum("...ij,...j->...i", J, abg)
-    return np.concatenate([abg, u], axis=-1), np.einsum("...i,...i->...", r, r)
-
-
-def _scan_costs(x, x_star, Z_star, U):
-    """Reduced cost of eq. 52 (best (alpha, beta, gamma) for each direction u), (n, G).
-
-    The 3x3 normal equations written out (|r|^2 = |r0|^2 - rhs . abg); near-singular
-    ones fall back to the pseudo-inverse like lstsq. Args: x, x_star (n, 4, 2), U (G, 2).
-    """
-    px, py = x[:, None, :, 0], x[:, None, :, 1]
-    sx = x_star[:, None, :, 0] - U[None, :, None, 0]
-    sy = x_star[:, None, :, 1] - U[None, :, None, 1]
-    dx, dy = px - U[None, :, None, 0], py - U[None, :, None, 1]
-    s2, q = sx * sx + sy * sy, sx * dx + sy * dy
-    Z, Z2 = Z_star, Z_star * Z_star
-    a00, a01, a11 = Z2 * (s2 * px * px).sum(-1), Z2 * (s2 * px * py).sum(-1), Z2 * (s2 * py * py).sum(-1)
-    a02, a12, a22 = Z * (px * q).sum(-1), Z * (py * q).sum(-1), (dx * dx + dy * dy).sum(-1)
-    b0, b1, b2 = Z2 * (s2 * px).sum(-1), Z2 * (s2 * py).sum(-1), Z * q.sum(-1)
-    c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
-    c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    with np.errstate(divide="ignore", invalid="ignore"):
-        quad = (b0 * (c00 * b0 + c01 * b1 + c02 * b2) + b1 * (c01 * b0 + c11 * b1 + c12 * b2)
-                + b2 * (c02 * b0 + c12 * b1 + c22 * b2)) / det
-    cost = Z2 * s2.sum(-1) - quad
-    sing = ~(np.abs(det) > 1e-10 * (a00 + a11 + a22) ** 3)
-    if np.any(sing):
-        i, j = np.nonzero(sing)
-        cost[i, j] = _linear_abg(x[i], x_star[i], Z_star, U[j])[1]
-    return cost
-
-
-def fit_plane_global_batch(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_max: float = 1.5,
-                           n_grid: int = 21, max_iter: int = 50, tol: float = 1e-13):
-    """plane_fit.fit_plane_global for N images at once (same grid scan, same Levenberg-Marquardt steps).
-
-    Args:
-        x, x_star: (N, 4, 2) first and desired images.
-    Returns:
-        (xi (N, 5), ok (N,) bool): ok is False where fit_plane_float would raise (xi not finite, gamma <= 0).
-    """
-    N = len(x)
-    grid = np.linspace(-u_max, u_max, n_grid)
-    U = np.stack(np.meshgrid(grid, grid, indexing="ij"), -1).reshape(-1, 2)  # ux outer, uy inner
-    best = np.empty((N, 2))
-    for lo in range(0, N, 256):  # (chunk, grid, 8, 3) arrays
-        sl = slice(lo, min(N, lo + 256))
-        best[sl] = U[np.argmin(_scan_costs(x[sl], x_star[sl], Z_star, U), axis=1)]
-    xi, _ = _linear_abg(x, x_star, Z_star, best)
-    r = _residuals_batch(xi, x, x_star, Z_star)
-    cost = np.einsum("ni,ni->n", r, r)
-    mu = np.full(N, 1e-6)
-    active = np.ones(N, bool)
-    for _ in range(max_iter):
-        idx = np.flatnonzero(active)
-        if idx.size == 0:
-            break
-        J = _residual_jacobian_batch(xi[idx], x[idx], x_star[idx], Z_star)
-        JtJ = np.einsum("nki,nkj->nij", J, J)
-        g = np.einsum("nki,nk->ni", J, r[idx])
-        tr = np.trace(JtJ, axis1=1, axis2=2)
-        scale = np.maximum(np.diagonal(JtJ, axis1=1, axis2=2), (1e-12 * np.maximum(tr, 1e-300))[:, None])
-        m = mu[idx]
-        step = np.zeros((idx.size, 5))
-        xi_new, cost_new = xi[idx].copy(), np.full(idx.size, np.inf)
-        pending = np.ones(idx.size, bool)
-        while np.any(pending):
-            p = np.flatnonzero(pending)
-            A = JtJ[p] + m[p, None, None] * (np.eye(5) * scale[p, None, :])
-            st = np.linalg.solve(A, -g[p][..., None])[..., 0]
-            xn = xi[idx[p]] + st
-            rn = _residuals_batch(xn, x[idx[p]], x_star[idx[p]], Z_star)
-            cn = np.einsum("ni,ni->n", rn, rn)
-            cn = np.where(np.isfinite(cn), cn, np.inf)
-            done = (cn <= cost[idx[p]]) | (m[p] > 1e12)
-            step[p[done]], xi_new[p[done]], cost_new[p[done]] = st[done], xn[done], cn[done]
-            m[p[~done]] *= 10.0
-            pending[p[done]] = False
-        worse = cost_new > cost[idx]
-        acc = idx[~worse]
-        improvement = cost[acc] - cost_new[~worse]
-        xi[acc], cost[acc] = xi_new[~worse], cost_new[~worse]
-        r[acc] = _residuals_batch(xi[acc], x[acc], x_star[acc], Z_star)
-        mu[idx] = m
-        mu[acc] = np.maximum(m[~worse] / 10.0, 1e-12)
-        stop = (improvement <= tol * np.maximum(cost[acc], 1e-30)) | (cost[acc] < 1e-28) | \
-            (np.max(np.abs(step[~worse]), axis=1) < 1e-14)
-        active[idx[worse]] = False
-        active[acc[stop]] = False
-    ok = np.all(np.isfinite(xi), axis=1) & (xi[:, 2] > 0.0)
-    return xi, ok
-
-
-def plane_features_jacobian_batch(x_star: np.ndarray, Z_star: float, u_prior: np.ndarray, w: float) -> np.ndarray:
-    """(N, 3, 8) :func:`plane_features_jacobian` for N desired images and direction priors."""
-    N = len(x_star)
-    xi = np.column_stack([np.zeros((N, 2)), np.full(N, Z_star), u_prior])
-    J = np.concatenate([_residual_jacobian_batch(xi, x_star, x_star, Z_star),
-                        np.broadcast_to(np.array([[0, 0, 0, w, 0], [0, 0, 0, 0, w]], float), (N, 2, 5))], axis=1)
-    P = np.zeros((10, 8))
-    for i in range(4):
-        P[i, 2 * i] = P[4 + i, 2 * i + 1] = 1.0
-    JtJ = np.einsum("nki,nkj->nij", J, J)
-    dxi = -Z_star * np.linalg.solve(JtJ, np.einsum("nki,kj->nij", J, P))
-    return dxi[:, [2, 1, 0]]
-
-
 def _plane_jacobians(sc, p_CO, u_C, K, x_t, depth, w, ok):
     """Jacobians (N, 3, 8) of the plane features at x*, direction prior from the first image; updates ok."""
     N = len(p_CO)
@@ -385,7 +248,7 @@ def _plane_jacobians(sc, p_CO, u_C, K, x_t, depth, w, ok):
     idx = np.flatnonzero(hit)
     if idx.size:
         xi, fit_ok = fit_plane_global_batch(x0[idx], x_t[idx], depth)
-        J[idx[fit_ok]] = plane_features_jacobian_batch(x_t[idx[fit_ok]], depth, xi[fit_ok, 3:], w)
+        J[idx[fit_ok]] = plane_features_jacobian(x_t[idx[fit_ok]], depth, xi[fit_ok, 3:], w)
         hit[idx[~fit_ok]] = False
     msgs = {}
     for i in np.flatnonzero(ok & ~hit):

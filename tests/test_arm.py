@@ -1,5 +1,8 @@
 """The servo loop on the 6-DOF arm (issue 4): FK/J/IK, diff IK and limits, kinematic/dynamic runs, stability."""
+import base64
 import json
+import os
+import re
 import subprocess
 import sys
 
@@ -224,3 +227,30 @@ def test_meshcat_recording_is_saved(tmp_path):
     assert r.extra["meshcat_html"] == str(tmp_path / "rec.html")
     assert html.lstrip().lower().startswith("<!doctype html") or "<html" in html[:2000]
     assert len(html) > 100_000
+    # The meshcat commands are embedded as base64 msgpack; the animation must carry the laser rays and spots.
+    commands = [base64.b64decode(c) for c in re.findall(r'data:application/octet-binary;base64,([A-Za-z0-9+/=]+)', html)]
+    animation = [c for c in commands if b"set_animation" in c]
+    assert len(animation) == 1
+    for i in range(1, 5):
+        assert b"/lasers/ray%d" % i in animation[0] and b"/lasers/spot%d" % i in animation[0]
+    assert any(b"/lasers/ray1/beam" in c and b"set_object" in c for c in commands)
+
+
+@pytest.mark.parametrize("where", ["missing_parent_file", "read_only_dir"])
+def test_cli_unwritable_meshcat_html_exits_2_before_the_run(tmp_path, where):
+    if where == "missing_parent_file":
+        blocker = tmp_path / "file"
+        blocker.write_text("")
+        target = blocker / "sub" / "rec.html"  # the parent cannot be created under a file
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        target = ro / "rec.html"
+        if os.access(ro, os.W_OK):  # root ignores permissions
+            pytest.skip("directory permissions are not enforced for this user")
+    p = subprocess.run([sys.executable, "-m", "ptp_drake.cli", "simulate", "--plant", "arm", "--duration", "30",
+                        "--meshcat-html", str(target), "--no-plots", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "meshcat-html" in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "o").exists()  # rejected up front, before the simulation

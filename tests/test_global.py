@@ -7,8 +7,8 @@ eigenvalues / determinants; the Drake simulation of the loop (period 0, no noise
 import numpy as np
 import pytest
 
-from ptp_drake.analytic import (decoupled_error_closed_form, decoupled_fixed_point, decoupled_fixed_point_limit,
-                                decoupled_velocities)
+from ptp_drake.analytic import (decoupled_error_closed_form, decoupled_error_rates, decoupled_fixed_point,
+                                decoupled_fixed_point_limit, decoupled_velocities)
 from ptp_drake.features import DecoupledFeatures, FeatureContext
 from ptp_drake.geometry import plane_from_tilt
 from ptp_drake.global_analysis import (decoupled_det_M, decoupled_det_M_printed, decoupled_M, e1_extremum_f,
@@ -140,9 +140,11 @@ def test_e1_derivative_sign_is_arctan_minus_f(rng):
         u = b * (a - 2) / (b * b + 2 * a)
         pred = -(2 * lam * b * Z / (L * a ** 3)) * (a * a + b * b) * (e1_extremum_f(u, e0[0], b, L, Z) - np.arctan(u))
         assert np.allclose(de / 2e-6, pred, atol=1e-6 * np.abs(pred).max())
-        assert np.allclose(pred, np.array([-lam * np.array([1, 0, 0]) @ np.array(
-            [(x[0] * (4 * L + (x[1] ** 2 + x[2] ** 2) * L) + 2 * Z * (x[1] ** 2 + x[2] ** 2)) / (4 * L), 0, 0])
-            for x in e]), atol=1e-9 * np.abs(pred).max())
+        rates = np.array([decoupled_error_rates(x, lam, L, Z) for x in e])  # eqs. 133-135
+        assert np.allclose(pred, rates[:, 0], atol=1e-9 * np.abs(pred).max())
+        de_all = (decoupled_error_closed_form(t + 1e-6, e0, lam, L, Z)
+                  - decoupled_error_closed_form(t - 1e-6, e0, lam, L, Z)) / 2e-6
+        assert np.allclose(de_all, rates, atol=1e-6 * np.abs(rates).max())
 
 
 def _monotonic(x):

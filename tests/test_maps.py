@@ -80,6 +80,22 @@ def test_vectorized_rotations_and_plane_fit_match_drake_and_scalar():
         assert ok[k]
         assert np.allclose(xi[k], fit_plane_global(x[k], x_star[k], Z), atol=1e-9)
 
+        def res(z):  # eq. 52 written out independently of plane_fit
+            sx, sy = x_star[k, :, 0] - z[3], x_star[k, :, 1] - z[4]
+            pl = z[0] * x[k, :, 0] * Z + z[1] * x[k, :, 1] * Z - Z
+            return np.concatenate([sx * pl + z[2] * (x[k, :, 0] - z[3]), sy * pl + z[2] * (x[k, :, 1] - z[4])])
+        grid_costs = []
+        for ux in np.linspace(-1.5, 1.5, 21):  # the global scan by lstsq (linear in alpha, beta, gamma)
+            for uy in np.linspace(-1.5, 1.5, 21):
+                r0 = res(np.r_[0, 0, 0, ux, uy])
+                A = np.column_stack([res(np.r_[np.eye(3)[j], ux, uy]) - r0 for j in range(3)])
+                r = r0 + A @ np.linalg.lstsq(A, -r0, rcond=None)[0]
+                grid_costs.append(r @ r)
+        c = res(xi[k]) @ res(xi[k])
+        assert c <= min(grid_costs) * (1 + 1e-9)
+        grad = [(res(xi[k] + h) @ res(xi[k] + h) - res(xi[k] - h) @ res(xi[k] - h)) / 2e-7 for h in 1e-7 * np.eye(5)]
+        assert np.abs(grad).max() < 1e-6
+
 
 def test_points_map_is_the_eq63_disc():
     m = translation_map("points", n=41, extent=3 * L)
