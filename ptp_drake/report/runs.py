@@ -90,11 +90,74 @@ def run_record(result: SimulationResult, paper: tuple | None = None) -> dict:
            "s_star": floats(result.s_star), "e0": floats(e0) if e0 is not None else [],
            "eT": floats(eT) if eT is not None else [], "seed": result.scenario.seed,
            "period": result.scenario.period}
+    rec["shape"] = shape_record(result)
     if paper is not None:
         expected, claim, where = paper
         rec["paper"] = {"expected": expected, "claim": claim, "where": where}
         rec["agrees"] = agrees(expected, result.reason)
+        shape_ok = shape_agrees(claim, rec["shape"]) if rec["agrees"] else None
+        if shape_ok is not None:
+            rec["agrees_shape"] = shape_ok
+            rec["agrees"] = shape_ok
     return rec
+
+
+TWIST_NAMES = ("Vx", "Vy", "Vz", "Wx", "Wy", "Wz")
+
+
+def is_monotonic(x: np.ndarray, rtol: float = 1e-9) -> bool:
+    """Whether a sampled signal never changes direction (steps below rtol * max|x| are ignored)."""
+    d = np.diff(np.asarray(x, float))
+    tol = rtol * max(float(np.max(np.abs(x))) if len(x) else 0.0, 1e-12)
+    return bool(np.all(d <= tol) or np.all(d >= -tol))
+
+
+def shape_record(result: SimulationResult) -> dict:
+    """Monotonicity of each e_i and of each non-zero twist component, and ‖e‖/‖e(0)‖ against exp(-λt).
+
+    These are what the paper's captions claim ("strictly monotonic e and v", "pure exponential
+    decrease", "non-monotonic rotations"), so the report checks them instead of only the end reason.
+    """
+    if len(result.t) < 3:
+        return {}
+    active = [i for i in range(6) if np.max(np.abs(result.v[:, i])) > 1e-9]
+    ratio = np.linalg.norm(result.e, axis=1) / np.linalg.norm(result.e[0])
+    return {"monotonic_e": [is_monotonic(result.e[:, i]) for i in range(result.e.shape[1])],
+            "monotonic_v": {TWIST_NAMES[i]: is_monotonic(result.v[:, i]) for i in active},
+            "max_deviation_from_exp": float(np.max(np.abs(ratio - np.exp(-result.scenario.gain * result.t))))}
+
+
+#: Largest |‖e‖/‖e(0)‖ - exp(-λt)| that still counts as "exponential" (the 40 ms hold gives ~5e-4).
+EXPONENTIAL_TOL = 2e-3
+
+
+def shape_agrees(claim: str, shape: dict) -> bool | None:
+    """Check the shape words of a paper claim against :func:`shape_record` (None: nothing to check)."""
+    if not shape:
+        return None
+    checks = []
+    if "strictly monotonic e and v" in claim:
+        checks.append(all(shape["monotonic_e"]) and all(shape["monotonic_v"].values()))
+    if "non-monotonic rotations" in claim:
+        checks.append(not all(v for k, v in shape["monotonic_v"].items() if k.startswith("W")))
+    if "not pure exponential" in claim:
+        checks.append(shape["max_deviation_from_exp"] > EXPONENTIAL_TOL)
+    elif "exponential decrease" in claim:
+        checks.append(shape["max_deviation_from_exp"] <= EXPONENTIAL_TOL)
+    return all(checks) if checks else None
+
+
+def shape_text(shape: dict) -> str:
+    """e.g. 'e monotonic: all; v monotonic: Vz, Wx (not Wy); max |‖e‖/‖e(0)‖ - exp(-λt)| = 5.4e-04'."""
+    if not shape:
+        return ""
+    me = shape["monotonic_e"]
+    e_txt = "all" if all(me) else ", ".join(f"e{i + 1}" for i, m in enumerate(me) if m) or "none"
+    v_yes = [k for k, m in shape["monotonic_v"].items() if m]
+    v_no = [k for k, m in shape["monotonic_v"].items() if not m]
+    v_txt = ("all non-zero" if not v_no else (", ".join(v_yes) or "none") + f" (not {', '.join(v_no)})")
+    return (f"e monotonic: {e_txt}; v monotonic: {v_txt}; max |‖e‖/‖e(0)‖ - exp(-λt)| = "
+            f"{shape['max_deviation_from_exp']:.1e}")
 
 
 def outcome_text(rec: dict) -> str:
@@ -105,8 +168,9 @@ def outcome_text(rec: dict) -> str:
 
 def ours_text(rec: dict) -> str:
     """Our outcome in words: reason, ‖e(0)‖ → ‖e(T)‖, ratio, T."""
+    shape = shape_text(rec.get("shape", {}))
     return (f"{outcome_text(rec)}, ‖e‖ {fmt(rec['e0_norm'])} → {fmt(rec['eT_norm'])} "
-            f"(ratio {fmt(rec['ratio'], 3)}) at T = {rec['T']:.2f} s")
+            f"(ratio {fmt(rec['ratio'], 3)}) at T = {rec['T']:.2f} s" + (f"; {shape}" if shape else ""))
 
 
 def verdict_text(rec: dict) -> str:
