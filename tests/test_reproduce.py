@@ -186,3 +186,24 @@ def test_arm_section_has_figs_29_36_and_the_section9_claim_runs(report):
     rec = arm[("large-misalignment", "corrected", "current")]
     np.testing.assert_allclose(rec["e0"], res.e[0], rtol=1e-12, atol=0)
     assert rec["reason"] == res.reason and rec["samples"] == len(res.t)
+
+
+def test_shape_checks_against_closed_forms():
+    """The report's shape checks: the current law at period 0 is e(0) exp(-λt) (eq. 129); points with
+    the constant law has non-monotonic rotations (Fig. 13)."""
+    import numpy as np
+    from ptp_drake.report.runs import is_monotonic, shape_agrees, shape_record
+    from ptp_drake.scenarios import load_scenario
+    from ptp_drake.simulate import simulate
+
+    t = np.linspace(0, 5, 200)
+    assert is_monotonic(np.exp(-t)) and not is_monotonic(np.sin(t))
+    sc = load_scenario("ideal")
+    sc.period, sc.duration = 0.0, 10.0
+    shape = shape_record(simulate(sc.validate(), "corrected", "current"))
+    assert shape["max_deviation_from_exp"] < 1e-6 and all(shape["monotonic_e"])
+    assert shape_agrees("pure exponential decrease", shape) is True
+    assert shape_agrees("not pure exponential", shape) is False
+    pts = shape_record(simulate(load_scenario("ideal"), "points", "constant"))
+    assert shape_agrees("not pure exponential; non-monotonic rotations", pts) is True
+    assert shape_agrees("strictly monotonic e and v", pts) is False
