@@ -16,6 +16,16 @@ import numpy as np  # noqa: E402
 from .simulate import SimulationResult  # noqa: E402
 
 
+def _save(fig, path: Path, dpi: int) -> Path:
+    """Lay out, write (creating the folder) and close a figure."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def plot_result(result: SimulationResult, out_dir: Path, title: str = "") -> list[Path]:
     """(a) e vs t, (b) velocities, (c) fixed-point coordinates, (d) 3-D trajectory; and the image.
 
@@ -48,10 +58,7 @@ def plot_image(result: SimulationResult, path: Path) -> Path:
     ax.plot(p0[:, 0], p0[:, 1], "r.", ms=10, label="initial")
     ax.plot(ps[:, 0], ps[:, 1], "ko", mfc="none", ms=10, label="desired")
     _image_frame(ax, intr, np.vstack([p0, ps]), "image: initial (red), desired (circles), epipolar lines (blue)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, path, 90)
 
 
 def _servo_panels(fig, result: SimulationResult) -> None:
@@ -109,14 +116,10 @@ def plot_servo_figure(result: SimulationResult, path: Path, title: str = "", dpi
     Returns:
         ``path``.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig = plt.figure(figsize=(11, 8))
     _servo_panels(fig, result)
     fig.suptitle(title or f"{result.features} / {result.law} / {result.scenario.name}: {result.reason}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi)
 
 
 def plot_experiment_figure(result: SimulationResult, path: Path, title: str = "", dpi: int = 80) -> Path:
@@ -130,7 +133,6 @@ def plot_experiment_figure(result: SimulationResult, path: Path, title: str = ""
     Returns:
         ``path``.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig, axs = plt.subplots(1, 3, figsize=(13, 4))
     _error_axes(axs[0], result)
     axs[1].plot(result.t, np.linalg.norm(result.e, axis=1))
@@ -138,10 +140,7 @@ def plot_experiment_figure(result: SimulationResult, path: Path, title: str = ""
     _velocity_axes(axs[2], result, "c) camera velocities (m/s, rad/s)")
     fig.suptitle(title or f"{result.features} / {result.law} / {result.scenario.name} ({result.plant}): "
                  f"{result.reason}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi)
 
 
 def plot_image_traces(result: SimulationResult, path: Path, title: str = "", dpi: int = 80) -> Path:
@@ -155,7 +154,6 @@ def plot_image_traces(result: SimulationResult, path: Path, title: str = "", dpi
     Returns:
         ``path``.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
     intr = result.scenario.intrinsics
     px = result.pixels.reshape(len(result.pixels), 4, 2)
     ps = result.x_star_pixels.reshape(4, 2)
@@ -172,10 +170,7 @@ def plot_image_traces(result: SimulationResult, path: Path, title: str = "", dpi
             ax.annotate(str(i + 1), cur[i], textcoords="offset points", xytext=(5, 5))
         _image_frame(ax, intr, allp, "a) initial image" if k == 0 else "b) final image and spot traces")
     fig.suptitle(title or f"{result.scenario.name}: image")
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi)
 
 
 def plot_block_diagram(blocks: list[str], edges: list[tuple[str, str, str]], path: Path,
@@ -191,7 +186,6 @@ def plot_block_diagram(blocks: list[str], edges: list[tuple[str, str, str]], pat
     Returns:
         ``path``.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
     n = len(blocks)
     xs = {b: 2.6 * i for i, b in enumerate(blocks)}
     fig, ax = plt.subplots(figsize=(2.1 * n + 1, 4.2))
@@ -219,7 +213,4 @@ def plot_block_diagram(blocks: list[str], edges: list[tuple[str, str, str]], pat
     ax.axis("off")
     if title:
         ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi)
