@@ -43,7 +43,10 @@ def stability_main(args) -> int:
                           translation=args.translation, rotation_deg=args.rotation,
                           intrinsics_error=args.intrinsics_error, gain=getattr(args, "gain", 0.12))
     try:
-        if getattr(args, "plant", "camera") == "arm":
+        if args.plant == "arm" and args.route == "direct":
+            raise ConfigError("route: the direct M(e*) route does not depend on the plant; use --route "
+                              "linearize with --plant arm, or --plant camera with --route direct")
+        if args.plant == "arm":
             from .arm_stability import arm_linearized_sigma
             out = arm_linearized_sigma(cfg)
         else:

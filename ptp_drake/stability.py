@@ -105,7 +105,8 @@ def sort_eigenvalues(ev) -> np.ndarray:
 
 
 def _pairs(ev) -> list:
-    return [[float(z.real), float(z.imag)] for z in ev]
+    """[[re, im], ...] for JSON (+ 0.0 turns -0.0 into 0.0)."""
+    return [[float(z.real) + 0.0, float(z.imag) + 0.0] for z in ev]
 
 
 def _result(sigma, A_eig, route: str) -> dict:

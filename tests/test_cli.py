@@ -139,3 +139,8 @@ def test_maps_one_depth_and_no_nan_in_csv(tmp_path):
     assert full and all(r["sigma1_re"] for r in full) and all(not r["sigma1_re"] for r in empty)
     s = json.loads((tmp_path / "maps_summary.json").read_text())
     assert list(s["features"]["decoupled"]["rotation"]["x"]) == ["0.600"]
+
+
+def test_stability_arm_refuses_direct_route():
+    r = run_cli("stability", "--features", "corrected", "--plant", "arm", "--route", "direct")
+    assert r.returncode == 2 and "route" in r.stderr and "Traceback" not in r.stderr
