@@ -9,6 +9,7 @@ from pathlib import Path
 from .control import LAWS
 from .errors import ConfigError
 from .features import FEATURE_SETS
+from .scenarios import SCENARIO_NAMES
 
 PLANTS = ("camera", "arm")
 ARM_MODES = ("kinematic", "dynamic")
@@ -19,8 +20,7 @@ def _add_simulate(sub) -> None:
     p.add_argument("--features", choices=list(FEATURE_SETS), default="corrected")
     p.add_argument("--law", choices=list(LAWS), default="constant")
     p.add_argument("--scenario", default="ideal",
-                   help="built-in scenario (ideal, misaligned, coarse, large-misalignment) or a YAML file "
-                        "of a Scenario")
+                   help="built-in scenario (" + ", ".join(SCENARIO_NAMES) + ") or a YAML file of a Scenario")
     p.add_argument("--plant", choices=list(PLANTS), default="camera",
                    help="free-flying camera or the 6-DOF arm (models/ptp_arm.urdf)")
     p.add_argument("--arm-mode", choices=list(ARM_MODES), default="kinematic",

@@ -151,6 +151,13 @@ _BUILTIN = {
     "misaligned": Scenario(
         name="misaligned", initial_tilt_deg=[-25.0, 15.0], pixel_noise_std=0.5, image_bounds=False,
         cross=LaserCross(translation=[0.04, 0.10, 0.09], rpy_deg=[-15.0, 9.0, 12.0])),
+    #: The same sensor with the rotation about X of the opposite sign (+15 deg). In every one of the
+    #: 6 rotation orders `points` then leaves the plane after 7-8 s (the paper's "rapidly diverged",
+    #: Section 6.4.2), while with -15 deg it converges in 23 of the 24 order/sign readings of the
+    #: other two angles (README, "Where this project and the paper differ").
+    "misaligned-flipped-x": Scenario(
+        name="misaligned-flipped-x", initial_tilt_deg=[-25.0, 15.0], pixel_noise_std=0.5, image_bounds=False,
+        cross=LaserCross(translation=[0.04, 0.10, 0.09], rpy_deg=[15.0, 9.0, 12.0])),
 }
 
 #: Section 9 "unknown" sensor errors (the paper gives no values; ours, documented in docs/arm.md):

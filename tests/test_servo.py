@@ -5,6 +5,7 @@ import pytest
 from ptp_drake.analytic import decoupled_error_closed_form
 from ptp_drake.diagrams import MakeFreeCameraServoDiagram, make_sensor_model
 from ptp_drake.features import PointsCombinationFeatures, make_feature_set
+from ptp_drake.scenarios import load_scenario
 from ptp_drake.simulate import run_servo, simulate
 
 
@@ -53,6 +54,42 @@ def test_points_under_misalignment_converge_unlike_section_6_4_2(misaligned):
     the local stability region, sigma = 0.35, 0.98, 2.60)."""
     r = simulate(misaligned, "points", "constant")
     assert r.reason == "converged"
+
+
+def _R_CL(order: str, deg: dict):
+    """R_CL composed as the product of elementary rotations in ``order`` (e.g. "zyx": Rz Ry Rx)."""
+    from pydrake.math import RotationMatrix
+    make = {"x": RotationMatrix.MakeXRotation, "y": RotationMatrix.MakeYRotation, "z": RotationMatrix.MakeZRotation}
+    R = RotationMatrix()
+    for ax in order:
+        R = R @ make[ax](np.radians(deg[ax]))
+    return R
+
+
+@pytest.mark.parametrize("order", ["xyz", "xzy", "yxz", "yzx", "zxy", "zyx"])
+def test_points_diverges_iff_the_x_rotation_is_flipped(order):
+    """Section 6.4.2's "rapidly diverged" appears, in every rotation order, exactly when the cross is rotated
+    +15 deg about X instead of -15 deg, although the goal stays locally stable (sigma from eq. 61)."""
+    from pydrake.math import RollPitchYaw
+    from ptp_drake.stability import StabilityConfig, direct_sigma
+    outcomes = {}
+    for x_deg in (-15.0, 15.0):
+        rpy = np.degrees(RollPitchYaw(_R_CL(order, {"x": x_deg, "y": 9.0, "z": 12.0})).vector()).tolist()
+        sc = load_scenario("misaligned")
+        sc.cross.rpy_deg = rpy
+        sigma = direct_sigma(StabilityConfig(features="points", translation=sc.cross.translation, rotation_deg=rpy))
+        assert sigma["stable"] and min(re for re, _ in sigma["sigma"]) > 0.3
+        r = simulate(sc.validate(), "points", "constant")
+        outcomes[x_deg] = (r.reason, np.max(np.linalg.norm(r.e, axis=1)) / np.linalg.norm(r.e[0]))
+    assert outcomes[-15.0][0] == "converged"
+    assert outcomes[15.0][0] == "laser_missed_plane" and outcomes[15.0][1] > 1.5
+
+
+@pytest.mark.parametrize("features", ["plane", "area-angles", "corrected"])
+def test_robust_features_converge_with_the_flipped_x_rotation(features):
+    """The robust sets of Sections 5.1.2, 7.4.2, 8.7.2 also converge in the reading where points diverges."""
+    r = simulate(load_scenario("misaligned-flipped-x"), features, "constant")
+    assert r.reason == "converged" and np.linalg.norm(r.e[-1]) < 0.1 * np.linalg.norm(r.e[0])
 
 
 def test_points_combination_eq83_equals_points_up_to_D_eq86(misaligned):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses as dc
 
 LAWS_ORDER = ("constant", "current")
-SCENARIOS_ORDER = ("ideal", "misaligned")
+SCENARIOS_ORDER = ("ideal", "misaligned", "misaligned-flipped-x")
 
 #: End reasons that are failures (the paper's "diverged" / "joint limit" are compared as failures).
 FAILURES = ("diverged", "joint_limit", "laser_missed_plane", "singular_features", "spot_left_image")
@@ -39,8 +39,11 @@ DIFFERENCES = {
     "rotation": "The misalignment rotation '12° about Z, 9° about Y, -15° about X' is read as "
                 "R_CL = Rz(12°) Ry(9°) Rx(-15°) (Drake RollPitchYaw).",
     "points_diverge": "Section 6.4.2 reports that s = (y1, x2, y3, x4) rapidly diverges under the Section 5.1.2 "
-                      "errors; our run converges. The linearized loop has σ = 0.351, 0.979, 2.600 (all > 0): "
-                      "t = (4, 10) cm is inside t_x² + t_y² < 2L² (eq. 63).",
+                      "errors; with the rotation read as printed (-15° about X) our run converges: the linearized "
+                      "loop has σ = 0.351, 0.979, 2.600 (all > 0) and t = (4, 10) cm is inside t_x² + t_y² < 2L² "
+                      "(eq. 63). With +15° about X (scenario misaligned-flipped-x) it leaves the plane after "
+                      "7.6 s, as the paper reports, although it is still locally stable: the divergence is global, "
+                      "and every other claim of Sections 5-8 holds in both readings.",
     "angles": "The angles α_j (eq. 93) take k = j-1, i = j+1 (the other choice flips the sign of √2 in eq. "
               "100); eqs. 94, 100 are read as L_α13 = (0,0,0,2L/Z,0,0), L_α24 = (0,0,0,0,2L/Z,0); eqs. 98-99 "
               "as α13n = α13/√a.",
@@ -103,6 +106,10 @@ PAPER_CLAIMS = {
     ("corrected", "misaligned", "current"): ("converged", "almost unaffected by the calibration errors", "Fig. 27"),
     ("corrected", "misaligned", "constant"): ("converged", "robust against the misalignment", "Fig. 28"),
 }
+
+# The flipped-X reading of the Section 5.1.2 sensor carries the same claims.
+PAPER_CLAIMS.update({(f, "misaligned-flipped-x", law): claim for (f, sc, law), claim in list(PAPER_CLAIMS.items())
+                     if sc == "misaligned"})
 
 
 @dc.dataclass(frozen=True)
