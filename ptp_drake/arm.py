@@ -11,6 +11,7 @@ spatial velocities are (omega, v), hence the row swap in :meth:`ArmModel.J_C`.
 from __future__ import annotations
 
 import dataclasses as dc
+import sys
 from pathlib import Path
 from typing import List, Optional
 
@@ -33,8 +34,11 @@ from .errors import ConfigError, ServoTermination
 from .scalar import solve
 from .systems import SCALARS, pose_to_vector
 
-#: The models directory of the (editable) package.
-MODELS_DIR = Path(ptp_drake.__file__).resolve().parents[1] / "models"
+#: The models directory: ``models/`` of the source tree (editable install), else the copy a regular
+#: install puts in ``<prefix>/share/ptp_drake/models`` (pyproject data-files).
+_MODEL_DIRS = (Path(ptp_drake.__file__).resolve().parents[1] / "models",
+               Path(sys.prefix) / "share" / "ptp_drake" / "models")
+MODELS_DIR = next((d for d in _MODEL_DIRS if (d / "ptp_arm.urdf").is_file()), _MODEL_DIRS[0])
 ARM_URDF = MODELS_DIR / "ptp_arm.urdf"
 JOINT_NAMES = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",
                "wrist_1_joint", "wrist_2_joint", "wrist_3_joint")
