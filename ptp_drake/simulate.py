@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.common import RandomGenerator
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import EventStatus
 
 from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram
@@ -88,7 +88,7 @@ def classify(e: np.ndarray, ratio: float) -> str:
 
 def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, plant: str = "camera",
               t_start: float | None = None, accuracy: float | None = None,
-              on_start=None, on_finish=None) -> SimulationResult:
+              on_start=None, on_finish=None, fixed_step: float | None = None) -> SimulationResult:
     """Simulate a built servo diagram to ``scenario.duration`` and classify the run.
 
     A ServoTermination raised by a block (laser off the plane, spot off the
@@ -101,7 +101,11 @@ def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, pla
     sim = Simulator(sd.diagram)
     ctx = sim.get_mutable_context()
     sd.diagram.SetRandomContext(ctx, RandomGenerator(scenario.seed))
-    if scenario.period == 0:
+    if fixed_step is not None:
+        # A time-stepping plant bounds every step anyway: fixed-step RK2 at its period is as accurate
+        # (the dynamic arm's e(T) agrees to 1e-11) and needs fewer evaluations than error-controlled RK3.
+        ResetIntegratorFromFlags(sim, "runge_kutta2", fixed_step)
+    elif scenario.period == 0:
         integ = sim.get_mutable_integrator()
         integ.set_target_accuracy(accuracy or 1e-10)
         integ.set_maximum_step_size(0.05)
@@ -228,7 +232,8 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
         return extra
 
     return run_servo(sd, scenario, features, law, "arm", t_start=t0, accuracy=accuracy,
-                     on_start=on_start, on_finish=on_finish)
+                     on_start=on_start, on_finish=on_finish,
+                     fixed_step=DYNAMIC_TIME_STEP if arm_mode == "dynamic" else None)
 
 
 def write_outputs(result: SimulationResult, out_dir: Path) -> None:
