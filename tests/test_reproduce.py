@@ -55,17 +55,19 @@ def test_index_lists_every_paper_figure_with_caption(report):
 
 
 def test_table2_has_ours_beside_the_paper(report):
+    """Rendering: every cell of ``table2()`` (decided numerically, checked against the closed forms in
+    test_stability.py) appears in the report with the paper's verdict beside it."""
+    import html
     from ptp_drake.cli_stability import COLUMNS, table2
     _, page, results = report
     table = re.search(r'<table class="table2">(.*?)</table>', page, re.S).group(1)
     assert table.count("<th>ours</th><th>paper</th>") == len(COLUMNS)
     rows = re.findall(r"<tr><td>(.*?)</tr>", table, re.S)
-    independent = table2(n=7, seed=0)
-    assert results["table2"] == json.loads(json.dumps(independent, ensure_ascii=False))
-    assert len(rows) == len(independent)
-    for row, cells in zip(rows, independent):
+    expected = table2(n=7, seed=0)
+    assert results["table2"] == json.loads(json.dumps(expected, ensure_ascii=False))
+    assert len(rows) == len(expected)
+    for row, cells in zip(rows, expected):
         tds = re.findall(r"<td[^>]*>(.*?)</td>", "<td>" + row)
-        import html
         tds = [html.unescape(t) for t in tds]
         assert tds[0] == cells["label"]
         for j, (key, _) in enumerate(COLUMNS):
