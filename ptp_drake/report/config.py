@@ -28,7 +28,7 @@ class ReproduceConfig:
     quiet: bool = False
     duration: float = 30.0
     quick_duration: float = 4.0
-    table2_points: int = 61
+    table2_points: int = 179
     quick_table2_points: int = 7
 
     @property
