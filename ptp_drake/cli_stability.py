@@ -31,18 +31,26 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
                    metavar=("KU", "KV", "U0", "V0"), help="ratios of eq. 68")
     p.add_argument("--route", choices=("linearize", "direct"), default="linearize",
                    help="Drake Linearize of the continuous diagram (default) or M(e*) built directly")
+    p.add_argument("--period", type=float, default=0.0,
+                   help="control period T (s): 0 = continuous loop (default); T > 0 linearizes the sampled "
+                        "loop (discrete camera): z = 1 - lambda T sigma, stable iff |z| < 1, max stable gain")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=stability_main)
     return p
 
 
 def stability_main(args) -> int:
-    """Print sigma, stable and the A eigenvalues; 0 on success, 2 on invalid input or no equilibrium."""
+    """Print sigma, stable and the A eigenvalues (with --period T > 0 also z, max_stable_gain);
+    0 on success, 2 on invalid input or no equilibrium."""
     from .stability import StabilityConfig, direct_sigma, linearized_sigma
     cfg = StabilityConfig(features=args.features, law=args.law, depth=args.depth, baseline=args.baseline,
                           translation=args.translation, rotation_deg=args.rotation,
-                          intrinsics_error=args.intrinsics_error, gain=getattr(args, "gain", 0.12))
+                          intrinsics_error=args.intrinsics_error, gain=getattr(args, "gain", 0.12),
+                          period=getattr(args, "period", 0.0))
     try:
+        period = cfg.checked_period()
+        if args.plant == "arm" and period > 0:
+            raise ConfigError("period: the sampled-loop analysis (--period > 0) is available for --plant camera only")
         if args.plant == "arm" and args.route == "direct":
             raise ConfigError("route: the direct M(e*) route does not depend on the plant; use --route "
                               "linearize with --plant arm, or --plant camera with --route direct")
@@ -59,6 +67,11 @@ def stability_main(args) -> int:
         return 0
     sig = ", ".join(f"{re:.6g}{im:+.6g}i" if abs(im) > 1e-12 else f"{re:.6g}" for re, im in out["sigma"])
     verdict = "locally asymptotically stable" if out["stable"] else "NOT locally stable"
+    if "z" in out:
+        z = ", ".join(f"{re:.9g}{im:+.3g}i" if abs(im) > 1e-12 else f"{re:.9g}" for re, im in out["z"])
+        print(f"{args.features} / {args.law}: sigma = {sig}; T = {out['period']:g} s, lambda = {cfg.gain:g}: "
+              f"z = {z} -> {verdict} (max stable gain {out['max_stable_gain']:.6g} 1/s) ({out['route']})")
+        return 0
     print(f"{args.features} / {args.law}: sigma = {sig} -> {verdict} ({out['route']})")
     return 0
 

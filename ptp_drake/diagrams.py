@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, RandomSource
+from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderHold
 from pydrake.common import RandomDistribution
 
 from .control import ServoLaw
@@ -14,8 +14,14 @@ from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, make_feature_set
 from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
 from .scenarios import Scenario
-from .systems import (CameraProjection, FeatureExtractor, FreeCameraPlant, LaserCrossSystem, PlaneSystem,
-                      ServoController, normalize, project, check_in_image)
+from .systems import (CameraProjection, DiscreteFreeCameraPlant, FeatureExtractor, FreeCameraPlant, LaserCrossSystem,
+                      PlaneSystem, ServoController, normalize, pose_to_vector, project, check_in_image)
+
+#: Camera model of a sampled free-camera loop when ``discrete_camera`` is None (MakeFreeCameraServoDiagram,
+#: simulate): True = DiscreteFreeCameraPlant, False = the mixed diagram (docs/sampled.md). Kept False:
+#: notebooks/01_build_and_simulate.ipynb compares the builder's default with a hand-built mixed diagram
+#: at 1e-12, and the two models differ by the integrator error of the mixed one (~1e-8).
+DISCRETE_CAMERA_DEFAULT = False
 
 #: World plane of the free-camera scenes: z_W = 0, normal pointing away from the camera (-z_W).
 N_W = np.array([0.0, 0.0, -1.0])
@@ -74,12 +80,15 @@ def initial_camera_pose(scenario: Scenario) -> RigidTransform:
 
 
 def AddSensorAndController(builder: DiagramBuilder, scenario: Scenario, sensor: SensorModel, servo_law: ServoLaw,
-                           X_WC_port, plane_port, with_noise: bool = True) -> dict:
+                           X_WC_port, plane_port, with_noise: bool = True,
+                           controller_period: float | None = None) -> dict:
     """The sensor chain laser_cross -> projection -> features -> controller (+ seeded pixel noise).
 
     Args:
         X_WC_port, plane_port: output ports giving the camera pose X_WC and the plane (n_W, d_W).
         with_noise: add the Gaussian pixel noise (RandomSource at the control period) when the scenario has noise.
+        controller_period: period of the ServoController (None: ``scenario.period``, a zero-order hold when
+            > 0; 0: direct feedthrough, used when the plant itself is sampled). The noise keeps ``scenario.period``.
     Returns:
         The added systems by name: laser_cross, projection, features, controller (output ``V_C``) and,
         with noise, pixel_noise.
@@ -93,7 +102,8 @@ def AddSensorAndController(builder: DiagramBuilder, scenario: Scenario, sensor: 
     camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
     extractor = b.AddNamedSystem("features", FeatureExtractor(
         sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star))
-    controller = b.AddNamedSystem("controller", ServoController(servo_law, scenario.period))
+    period = scenario.period if controller_period is None else controller_period
+    controller = b.AddNamedSystem("controller", ServoController(servo_law, period))
     b.Connect(X_WC_port, lasers.GetInputPort("X_WC"))
     b.Connect(plane_port, lasers.GetInputPort("plane_W"))
     b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
@@ -119,11 +129,25 @@ class ServoDiagram:
     extractor: object
     controller: object
     loggers: dict
+    #: True when the camera is the DiscreteFreeCameraPlant with a feedthrough controller (the ``v``
+    #: logger then reads the ZeroOrderHold ``applied_twist``, see run_servo).
+    discrete_camera: bool = False
 
 
 def MakeFreeCameraServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str = "constant",
-                               log_period: float | None = None, with_noise: bool = True) -> ServoDiagram:
+                               log_period: float | None = None, with_noise: bool = True,
+                               discrete_camera: bool | None = None) -> ServoDiagram:
     """The closed loop plane -> laser cross -> projection -> features -> controller -> free camera.
+
+    Two plant models of the sampled loop (period T = ``scenario.period`` > 0), same e(t) to
+    integration accuracy (tests/test_sampled.py, docs/sampled.md):
+
+    * ``discrete_camera=False`` (mixed): continuous FreeCameraPlant (RPY state, integrated) driven by
+      the zero-order-hold ServoController (discrete state, period T).
+    * ``discrete_camera=True`` (purely discrete): DiscreteFreeCameraPlant at period T, the exact
+      zero-order-hold motion X_WC(k+1) = X_WC(k) exp(T [V, Omega]^), driven by the feedthrough
+      (period 0) ServoController: the twist applied on [t_k, t_k+1) is computed from X_WC(t_k),
+      as in the mixed loop, with no extra delay. Without noise it can be linearized (stability.py).
 
     Args:
         scenario: validated scenario.
@@ -131,9 +155,16 @@ def MakeFreeCameraServoDiagram(scenario: Scenario, features: str | FeatureSet, l
         law: ``constant`` or ``current``.
         log_period: period of the loggers (None: no loggers; 0: every step).
         with_noise: add the seeded Gaussian pixel noise (RandomSource) when the scenario has noise.
+        discrete_camera: True: the DiscreteFreeCameraPlant (needs ``scenario.period`` > 0); False: the
+            continuous camera (the mixed diagram when sampled); None (default): DISCRETE_CAMERA_DEFAULT
+            when ``scenario.period`` > 0, the continuous camera at period 0.
     Returns:
         The ServoDiagram with its parts.
     """
+    if discrete_camera is None:
+        discrete_camera = DISCRETE_CAMERA_DEFAULT and scenario.period > 0
+    if discrete_camera and not scenario.period > 0:
+        raise ConfigError(f"discrete_camera: the sampled camera needs period > 0 s, got {scenario.period}")
     sensor = make_sensor_model(scenario, features)
     servo_law = ServoLaw(sensor.features, sensor.ctx, law, scenario.gain)
     X_WC0 = initial_camera_pose(scenario)
@@ -141,17 +172,30 @@ def MakeFreeCameraServoDiagram(scenario: Scenario, features: str | FeatureSet, l
 
     b = DiagramBuilder()
     plane = b.AddNamedSystem("plane", PlaneSystem(N_W, D_W))
-    plant = b.AddNamedSystem("camera", FreeCameraPlant(q0))
+    if discrete_camera:
+        X0 = pose_to_vector(X_WC0.rotation().matrix(), X_WC0.translation())
+        plant = b.AddNamedSystem("camera", DiscreteFreeCameraPlant(X0, scenario.period))
+    else:
+        plant = b.AddNamedSystem("camera", FreeCameraPlant(q0))
     parts = AddSensorAndController(b, scenario, sensor, servo_law, plant.GetOutputPort("X_WC"),
-                                   plane.GetOutputPort("plane_W"), with_noise)
+                                   plane.GetOutputPort("plane_W"), with_noise,
+                                   controller_period=0.0 if discrete_camera else None)
     extractor, controller, camera = parts["features"], parts["controller"], parts["projection"]
     b.Connect(controller.GetOutputPort("V_C"), plant.GetInputPort("V_C"))
 
     loggers = {}
+    twist_port = controller.GetOutputPort("V_C")
+    if log_period is not None and discrete_camera:
+        # The twist applied on [t_k, t_k+1) is the feedthrough output evaluated at the plant update,
+        # i.e. after the noise update at t_k; a logger at t_k would see it with the previous noise
+        # sample. Hold it at the same updates so that the log matches the mixed controller state.
+        hold = b.AddNamedSystem("applied_twist", ZeroOrderHold(scenario.period, 6))
+        b.Connect(twist_port, hold.get_input_port(0))
+        twist_port = hold.get_output_port(0)
     if log_period is not None:
-        for key, port in (("e", extractor.GetOutputPort("e")), ("v", controller.GetOutputPort("V_C")),
+        for key, port in (("e", extractor.GetOutputPort("e")), ("v", twist_port),
                           ("X_WC", plant.GetOutputPort("X_WC")), ("pixels", camera.GetOutputPort("pixels"))):
             loggers[key] = LogVectorOutput(port, b, log_period)
     diagram = b.Build()
     diagram.set_name("ptp_servo_free_camera")
-    return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers)
+    return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers, discrete_camera)

@@ -95,7 +95,8 @@ def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, pla
     image, singular features, joint limit) ends the run with that reason; the
     histories keep the samples logged before it. ``on_start(root_context)`` runs
     before the simulation, ``on_finish(root_context) -> dict`` after it (its dict
-    goes into ``extra``).
+    goes into ``extra``). ``accuracy`` is the integrator's target accuracy (continuous states only;
+    the DiscreteFreeCameraPlant loop has none and ignores it).
     """
     t_start = time.perf_counter() if t_start is None else t_start
     sim = Simulator(sd.diagram)
@@ -148,8 +149,13 @@ def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, pla
     hist = {k: logs[k].data()[:, :n].T for k in logs}
     t = t[:n]
     if scenario.period > 0 and n > 1:
-        # The logger samples the held twist before the update at the same
-        # instant: shift it so that v[k] is the twist applied from t[k] on.
+        # The logger samples the held twist before the update at the same instant: shift it so
+        # that v[k] is the twist applied from t[k] on. Mixed diagram: the held twist is the
+        # controller's state. Discrete camera (sd.discrete_camera): the controller is feedthrough,
+        # but its output at the publish instant t[k] uses the previous pixel-noise sample (the
+        # RandomSource's unrestricted update runs before the discrete updates at t[k]), so the
+        # diagram logs the twist through a ZeroOrderHold ("applied_twist") that samples it
+        # together with the plant update: the same shift then applies.
         hist = {k: (v[1:] if k == "v" else v[:-1]) for k, v in hist.items()}
         t = t[:-1]
     e = hist["e"]
@@ -174,12 +180,16 @@ PLANTS = ("camera", "arm")
 
 def simulate(scenario: Scenario, features: str, law: str = "constant", plant: str = "camera",
              log_period: float | None = None, arm_mode: str = "kinematic", arm_config=None,
-             meshcat_html: Path | str | None = None, accuracy: float | None = None) -> SimulationResult:
+             meshcat_html: Path | str | None = None, accuracy: float | None = None,
+             discrete_camera: bool | None = None) -> SimulationResult:
     """Build and simulate the loop of one scenario (wall time covers building and simulating).
 
     ``plant``: ``camera`` (free-flying camera) or ``arm`` (the 6-DOF arm in
     ``arm_mode`` ``kinematic`` or ``dynamic``, configured by ``arm_config``,
     an ``arm.ArmConfig``). ``meshcat_html`` (arm only): save a Meshcat recording there.
+    ``discrete_camera`` (free camera only): True runs the purely discrete DiscreteFreeCameraPlant
+    loop (needs period > 0), False the continuous camera (with a zero-order-hold controller when
+    sampled), None (default) diagrams.DISCRETE_CAMERA_DEFAULT when sampled (docs/sampled.md).
     """
     t0 = time.perf_counter()
     scenario.validate()
@@ -191,8 +201,11 @@ def simulate(scenario: Scenario, features: str, law: str = "constant", plant: st
         if meshcat_html is not None:
             from .errors import ConfigError
             raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
-        sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp)
+        sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp, discrete_camera=discrete_camera)
         return run_servo(sd, scenario, features, law, plant, t_start=t0, accuracy=accuracy)
+    if discrete_camera:
+        from .errors import ConfigError
+        raise ConfigError("discrete_camera: the discrete camera model is for --plant camera only")
     return _simulate_arm(scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0)
 
 

@@ -23,6 +23,7 @@ from .errors import ServoTermination
 from .features import FeatureContext, FeatureSet
 from .geometry import intersect_plane, laser_rays_C, plane_in_camera
 from .scenarios import Intrinsics
+from .se3 import se3_exp_body
 
 
 #: Scalar types every system converts to (symbolic Expression is not supported).
@@ -98,6 +99,50 @@ def FreeCameraPlant_(T):
             q = context.get_continuous_state_vector().CopyToVector()
             R_WC = self._Rot(self._RPY(q[3:])).matrix()
             output.SetFromVector(pose_to_vector(R_WC, q[:3]))
+
+    return Impl
+
+
+@TemplateSystem.define("DiscreteFreeCameraPlant_", T_list=SCALARS)
+def DiscreteFreeCameraPlant_(T):
+    class Impl(LeafSystem_[T]):
+        """Free-flying camera sampled at ``period``: the exact zero-order-hold motion of eq. 1.
+
+        Discrete state: the 12-vector X_WC (R_WC column-major, p_WC), updated every
+        period (first update at t = 0) by the SE(3) exponential of the held body twist
+        (se3.se3_exp_body): X_WC(k+1) = X_WC(k) exp(period [V, Omega]^).
+        Input ``V_C`` (6); outputs ``X_WC`` (12, the state) and ``q`` (6: p_WC, rpy_WC),
+        the ports of FreeCameraPlant.
+        """
+
+        def _construct(self, X_WC0=None, period=0.04, converter=None):
+            LeafSystem_[T].__init__(self, converter)
+            self.X_WC0 = np.asarray(pose_to_vector(np.eye(3), np.zeros(3)) if X_WC0 is None else X_WC0, float)
+            self.period = float(period)
+            if not self.period > 0:
+                from .errors import ConfigError
+                raise ConfigError(f"period: the discrete camera needs a period > 0 s, got {period}")
+            self._RPY, self._Rot = RollPitchYaw_[T], RotationMatrix_[T]
+            state = self.DeclareDiscreteState(BasicVector_[T](self.X_WC0))
+            self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+            self._V_C = self.DeclareVectorInputPort("V_C", 6)
+            self.DeclareStateOutputPort("X_WC", state)
+            self.DeclareVectorOutputPort("q", 6, self._calc_q,
+                                         prerequisites_of_calc={SystemBase.xd_ticket()})
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, other.X_WC0, other.period, converter=converter)
+
+        def _update(self, context, discrete_state):
+            R_WC, p_WC = vector_to_pose(context.get_discrete_state_vector().CopyToVector())
+            v = self._V_C.Eval(context)
+            R_next, p_next = se3_exp_body(R_WC, p_WC, v[:3], v[3:], self.period)
+            discrete_state.set_value(0, pose_to_vector(R_next, p_next))
+
+        def _calc_q(self, context, output):
+            R_WC, p_WC = vector_to_pose(context.get_discrete_state_vector().CopyToVector())
+            rpy = self._RPY(self._Rot(R_WC)).vector()
+            output.SetFromVector(np.concatenate([p_WC, rpy]))
 
     return Impl
 
@@ -267,6 +312,7 @@ def ServoController_(T):
 
 PlaneSystem = PlaneSystem_[None]
 FreeCameraPlant = FreeCameraPlant_[None]
+DiscreteFreeCameraPlant = DiscreteFreeCameraPlant_[None]
 LaserCrossSystem = LaserCrossSystem_[None]
 CameraProjection = CameraProjection_[None]
 FeatureExtractor = FeatureExtractor_[None]
