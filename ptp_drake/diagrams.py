@@ -18,10 +18,10 @@ from .systems import (CameraProjection, DiscreteFreeCameraPlant, FeatureExtracto
                       PlaneSystem, ServoController, normalize, pose_to_vector, project, check_in_image)
 
 #: Camera model of a sampled free-camera loop when ``discrete_camera`` is None (MakeFreeCameraServoDiagram,
-#: simulate): True = DiscreteFreeCameraPlant, False = the mixed diagram (docs/sampled.md). Kept False:
-#: notebooks/01_build_and_simulate.ipynb compares the builder's default with a hand-built mixed diagram
-#: at 1e-12, and the two models differ by the integrator error of the mixed one (~1e-8).
-DISCRETE_CAMERA_DEFAULT = False
+#: simulate): True = DiscreteFreeCameraPlant, the exact zero-order-hold motion (and 1.3-1.6x faster);
+#: False = the mixed diagram (continuous camera + discrete controller), which agrees with it to its
+#: integrator error (~1e-8 relative at the default accuracy, docs/sampled.md).
+DISCRETE_CAMERA_DEFAULT = True
 
 #: World plane of the free-camera scenes: z_W = 0, normal pointing away from the camera (-z_W).
 N_W = np.array([0.0, 0.0, -1.0])
