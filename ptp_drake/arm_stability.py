@@ -7,14 +7,11 @@ a local diffeomorphism of q), so it has the same 3 task eigenvalues
 """
 from __future__ import annotations
 
-import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.systems.primitives import Linearize
 
 from .arm import ArmConfig, ArmModel
 from .arm_diagrams import MakeArmServoDiagram
-from .errors import ConfigError, ServoTermination
-from .stability import N_STRUCTURAL_ZEROS, NoEquilibriumError, StabilityConfig, _result, _sensor_and_law, goal_state
+from .stability import StabilityConfig, _sensor_and_law, goal_state, linearize_continuous_goal
 
 
 def goal_camera_pose_W(arm: ArmModel, depth: float) -> RigidTransform:
@@ -37,17 +34,8 @@ def arm_linearized_sigma(cfg: StabilityConfig, arm_config: ArmConfig | None = No
     sd = MakeArmServoDiagram(sc, cfg.features, cfg.law, arm.config, "kinematic", log_period=None,
                              with_noise=False, with_scene_graph=False, q0=q_goal)
     ctx = sd.diagram.CreateDefaultContext()
-    if ctx.num_discrete_state_groups() or ctx.num_abstract_states():
-        raise ConfigError("linearization needs a purely continuous diagram (period = 0)")
     sd.joints.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(q_goal)
-    try:
-        lin = Linearize(sd.diagram, ctx, equilibrium_check_tolerance=1e-6)
-    except ServoTermination as exc:
-        raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
-    A = lin.A()
-    A_eig = np.linalg.eigvals(A)
-    task = A_eig[np.argsort(np.abs(A_eig))[N_STRUCTURAL_ZEROS:]]
-    out = _result(-task / sc.gain, A_eig, "linearize-arm")
+    out = linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize-arm")
     out["q_goal"] = [float(v) for v in q_goal]
     out["min_singular_value"] = arm.min_singular_value(q_goal)
     return out

@@ -150,18 +150,29 @@ def linearized_sigma(cfg: StabilityConfig) -> dict:
     sc, _, _ = _sensor_and_law(cfg)
     sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False)
     ctx = sd.diagram.CreateDefaultContext()
-    # Linearize on a mixed continuous/discrete diagram aborts the process: refuse it here.
-    if ctx.num_discrete_state_groups() or ctx.num_abstract_states():
-        raise ConfigError("linearization needs a purely continuous diagram (period = 0)")
     sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(
         goal_state(sc.depth))
+    return linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize")
+
+
+def linearize_continuous_goal(diagram, context, gain: float, route: str) -> dict:
+    """Drake ``Linearize`` of a purely continuous servo diagram whose context holds the goal state.
+
+    A has the task eigenvalues -lambda sigma and N_STRUCTURAL_ZEROS zeros (eq. 25); the zeros are the
+    smallest in modulus. Used by the free camera (q = (p_WC, rpy)) and the kinematic arm (q = joints).
+    Raises:
+        ConfigError if the diagram has discrete or abstract state (Linearize would abort the process);
+        NoEquilibriumError if a block cannot evaluate the goal (laser off the plane, singular features).
+    """
+    if context.num_discrete_state_groups() or context.num_abstract_states():
+        raise ConfigError("linearization needs a purely continuous diagram (period = 0)")
     try:
-        lin = Linearize(sd.diagram, ctx, equilibrium_check_tolerance=1e-6)
+        lin = Linearize(diagram, context, equilibrium_check_tolerance=1e-6)
     except ServoTermination as exc:
         raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
     A_eig = np.linalg.eigvals(lin.A())
     task = A_eig[np.argsort(np.abs(A_eig))[N_STRUCTURAL_ZEROS:]]
-    return _result(-task / sc.gain, A_eig, "linearize")
+    return _result(-task / gain, A_eig, route)
 
 
 #: Body-twist components (V, Omega) left free by the plane-to-plane link at the parallel goal
