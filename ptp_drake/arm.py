@@ -47,6 +47,8 @@ CAMERA_FRAME = "camera_link"
 MIN_SINGULAR_VALUE = 0.02
 #: Largest accepted IK pose error (m, rad).
 IK_TOLERANCE = 1e-6
+#: Policies of the limit-aware differential IK when a joint limit binds.
+ON_LIMIT = ("stop", "saturate")
 
 
 @dc.dataclass
@@ -70,6 +72,10 @@ class ArmConfig:
     velocity_limit: Optional[List[float]] = None
     limits: bool = True
     lookahead: Optional[float] = None
+    #: What the limit-aware IK does when a limit binds: ``stop`` ends the run with ``joint_limit``;
+    #: ``saturate`` applies the limit-respecting velocities of Drake's QP and goes on (the run's
+    #: summary reports the fraction of samples with a binding limit and the first time).
+    on_limit: str = "stop"
 
     def X_WP(self) -> RigidTransform:
         from pydrake.math import RollPitchYaw
@@ -88,6 +94,8 @@ class ArmConfig:
                 raise ConfigError(f"arm.{name}: takes 6 finite numbers (one per joint), got {v}")
         if self.velocity_limit is not None and min(self.velocity_limit) <= 0:
             raise ConfigError(f"arm.velocity_limit: must be > 0 rad/s, got {self.velocity_limit}")
+        if self.on_limit not in ON_LIMIT:
+            raise ConfigError(f"arm.on_limit: choose one of {', '.join(ON_LIMIT)}, got {self.on_limit!r}")
         if self.lookahead is not None and not self.lookahead > 0:
             raise ConfigError(f"arm.lookahead: must be > 0 s, got {self.lookahead}")
         return self
@@ -256,42 +264,58 @@ def DifferentialIK_(T):
     class Impl(LeafSystem_[T]):
         """Commanded camera twist V_C -> joint velocities: qdot = J_V_WC(q)^-1 V_C (J expressed in C).
 
-        Inputs ``V_C`` (6, (V, Omega) in C) and ``q`` (6); output ``qdot`` (6).
+        Inputs ``V_C`` (6, (V, Omega) in C) and ``q`` (6); outputs ``qdot`` (6) and
+        ``limit_active`` (1: 1.0 while a joint limit binds, else 0.0).
 
         With ``limits`` (float only) the joint position limits (over the horizon
         ``dt``: q + qdot dt) and velocity limits are respected: when the exact
         solution violates one, Drake's DoDifferentialInverseKinematics QP gives
-        the limit-respecting velocity, which can no longer realise V_C, and the
-        block raises ServoTermination('joint_limit') naming the joint. While no
-        limit binds, the QP's solution is the exact one (J is square and
+        the limit-respecting velocity, which realises only a fraction alpha of V_C.
+        ``on_limit = "stop"`` then raises ServoTermination('joint_limit') naming the
+        joint; ``"saturate"`` outputs the QP's velocities and the run goes on. While
+        no limit binds, the QP's solution is the exact one (J is square and
         invertible, alpha = 1), so it is not solved.
         """
 
-        def _construct(self, arm: ArmModel = None, limits: bool = True, dt: float = 1e-3, converter=None):
+        def _construct(self, arm: ArmModel = None, limits: bool = True, dt: float = 1e-3,
+                       on_limit: str = "stop", converter=None):
             LeafSystem_[T].__init__(self, converter)
-            self.arm, self.limits, self.dt = arm, bool(limits), float(dt)
+            self.arm, self.limits, self.dt, self.on_limit = arm, bool(limits), float(dt), on_limit
             self._T = T
             arm.for_scalar(T)
             self._V = self.DeclareVectorInputPort("V_C", 6)
             self._q = self.DeclareVectorInputPort("q", 6)
             self.DeclareVectorOutputPort("qdot", 6, self._calc)
+            self.DeclareVectorOutputPort("limit_active", 1, self._calc_active)
             self.qp_calls = 0
+            self._last = (None, None, None)  # (q, V) -> (qdot, active): the QP is solved once per input
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other.arm, other.limits, other.dt, converter=converter)
+            Impl._construct(self, other.arm, other.limits, other.dt, other.on_limit, converter=converter)
 
-        def _calc(self, context, output):
+        def _solve(self, context):
             q, V = self._q.Eval(context), self._V.Eval(context)
+            if self._T is float and self._last[0] is not None and np.array_equal(q, self._last[0]) \
+                    and np.array_equal(V, self._last[1]):
+                return self._last[2]
             J = self.arm.J_C(q, self._T)
-            qdot = solve(J, V)
+            qdot, active = solve(J, V), False
             if self.limits and self._T is float:
                 why = self.arm.joint_limit_binding(q, qdot, self.dt)
                 if why is not None:
-                    self._limited(q, V, J, why)
-            output.SetFromVector(qdot)
+                    qdot, active = self._limited(q, V, J, why), True
+            if self._T is float:
+                self._last = (np.array(q), np.array(V), (qdot, active))
+            return qdot, active
+
+        def _calc(self, context, output):
+            output.SetFromVector(self._solve(context)[0])
+
+        def _calc_active(self, context, output):
+            output.SetFromVector([1.0 if self._solve(context)[1] else 0.0])
 
         def _limited(self, q, V, J, why):
-            """Drake's limit-aware diff IK; always ends the run (the commanded twist is not realisable)."""
+            """Drake's limit-aware diff IK: its velocities (``saturate``) or the end of the run (``stop``)."""
             self.qp_calls += 1
             p = DifferentialInverseKinematicsParameters(6, 6)
             p.set_time_step(self.dt)
@@ -302,7 +326,11 @@ def DifferentialIK_(T):
             V_drake = np.concatenate([V[3:], V[:3]])
             J_drake = np.vstack([J[3:], J[:3]])
             res = DoDifferentialInverseKinematics(np.asarray(q, float), np.zeros(6), V_drake, J_drake, p)
-            if res.status == DifferentialInverseKinematicsStatus.kSolutionFound and res.joint_velocities is not None:
+            found = res.status == DifferentialInverseKinematicsStatus.kSolutionFound and \
+                res.joint_velocities is not None
+            if found and self.on_limit == "saturate":
+                return np.asarray(res.joint_velocities, float)
+            if found:
                 achieved = J @ res.joint_velocities
                 alpha = float(np.linalg.norm(achieved) / max(np.linalg.norm(V), 1e-300))
                 detail = f"limit-aware diff IK scales the twist to {alpha:.3f} of V_C"

@@ -115,7 +115,7 @@ def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str
     n_W, d_W = panel_plane_W(arm.X_WP)
     plane = b.AddNamedSystem("plane", PlaneSystem(n_W, d_W))
     joints = b.AddNamedSystem("joints", Integrator(q0))  # q: continuous state, exact joint-velocity integration
-    diff_ik = b.AddNamedSystem("diff_ik", DifferentialIK(arm, arm.config.limits, lookahead))
+    diff_ik = b.AddNamedSystem("diff_ik", DifferentialIK(arm, arm.config.limits, lookahead, arm.config.on_limit))
     plant = scene_graph = None
     tracking = {}
     if mode == "kinematic":
@@ -173,6 +173,7 @@ def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str
                           ("X_WC", camera_fk.GetOutputPort("X_WC")), ("pixels", camera.GetOutputPort("pixels")),
                           ("q", q_port)):
             loggers[key] = LogVectorOutput(port, b, log_period)
+        tracking["limit_active"] = LogVectorOutput(diff_ik.GetOutputPort("limit_active"), b, log_period)
     diagram = b.Build()
     diagram.set_name(f"ptp_servo_arm_{mode}")
     return ArmServoDiagram(diagram, sensor, servo_law, arm, mode, q0, joints, camera_fk, diff_ik, extractor,

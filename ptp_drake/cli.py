@@ -26,7 +26,10 @@ def _add_simulate(sub) -> None:
     p.add_argument("--arm-mode", choices=list(ARM_MODES), default="kinematic",
                    help="arm: exact joint-velocity integration or a 1 ms MultibodyPlant with torque control")
     p.add_argument("--limits", action=argparse.BooleanOptionalAction, default=True,
-                   help="arm: limit-aware differential IK; a binding joint limit ends the run (joint_limit)")
+                   help="arm: limit-aware differential IK (see --on-limit)")
+    p.add_argument("--on-limit", choices=("stop", "saturate"), default="stop",
+                   help="arm, with --limits: end the run with joint_limit when a limit binds (stop), or apply "
+                        "Drake's limit-respecting joint velocities and go on (saturate)")
     p.add_argument("--meshcat-html", type=Path, metavar="FILE",
                    help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML")
     p.add_argument("--duration", type=float, help="simulated time (s)")
@@ -78,7 +81,7 @@ def simulate_main(args) -> int:
     if args.plant == "arm":
         from .arm import ArmConfig
         result = simulate(sc, args.features, args.law, "arm", arm_mode=args.arm_mode,
-                          arm_config=ArmConfig(limits=args.limits), meshcat_html=args.meshcat_html)
+                          arm_config=ArmConfig(limits=args.limits, on_limit=args.on_limit), meshcat_html=args.meshcat_html)
     else:
         if args.meshcat_html is not None:
             raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")

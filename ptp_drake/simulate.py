@@ -226,7 +226,13 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
         extra = {"arm_mode": arm_mode, "joint_limits": bool(arm.config.limits),
                  "q0": [float(v) for v in sd.q0],
                  "min_singular_value_q0": arm.min_singular_value(sd.q0)}
-        if sd.tracking_loggers:
+        if "limit_active" in sd.tracking_loggers:
+            log = sd.tracking_loggers["limit_active"].FindLog(ctx)
+            active = log.data()[0] > 0.5
+            extra.update({"on_limit": arm.config.on_limit,
+                          "limit_active_fraction": float(active.mean()) if active.size else 0.0,
+                          "first_limit_time_s": float(log.sample_times()[active][0]) if active.any() else None})
+        if "q_ref" in sd.tracking_loggers:
             q_ref = sd.tracking_loggers["q_ref"].FindLog(ctx).data().T
             x = sd.tracking_loggers["x"].FindLog(ctx).data().T
             n = min(len(q_ref), len(x))

@@ -254,3 +254,34 @@ def test_cli_unwritable_meshcat_html_exits_2_before_the_run(tmp_path, where):
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "meshcat-html" in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "o").exists()  # rejected up front, before the simulation
+
+
+def test_saturate_keeps_the_joint_velocities_within_the_limit_and_converges():
+    """on_limit='saturate': Drake's QP velocities are applied, so |qdot| <= v_max holds on the logged joint
+    path (finite differences), the limit binds for part of the run, and the servo still converges."""
+    sc = load_scenario("ideal")
+    vmax = 0.05
+    stop = simulate(sc, "corrected", "constant", plant="arm", arm_config=ArmConfig(velocity_limit=[vmax] * 6))
+    assert stop.reason == "joint_limit" and "velocity limit" in stop.message
+    sat = simulate(sc, "corrected", "constant", plant="arm",
+                   arm_config=ArmConfig(velocity_limit=[vmax] * 6, on_limit="saturate"))
+    assert sat.reason == "converged"
+    qdot = np.diff(sat.q, axis=0) / np.diff(sat.t)[:, None]
+    assert np.abs(qdot).max() <= vmax * (1 + 1e-6)
+    assert 0.05 < sat.extra["limit_active_fraction"] < 0.5 and sat.extra["first_limit_time_s"] == pytest.approx(0.04)
+    free = simulate(sc, "corrected", "constant", plant="arm", arm_config=ArmConfig(limits=False))
+    assert np.abs(np.diff(free.q, axis=0) / np.diff(free.t)[:, None]).max() > vmax  # the limit does bind
+
+
+def test_saturate_at_a_position_limit_ends_when_drake_reports_stuck():
+    sc = load_scenario("ideal")
+    lower = [-2.8798, -3.1416, -2.7925, -2.0, -3.1416, -6.2832]
+    r = simulate(sc, "corrected", "constant", plant="arm",
+                 arm_config=ArmConfig(position_lower=lower, on_limit="saturate"))
+    assert r.reason == "joint_limit" and "kStuck" in r.message and "wrist_1_joint" in r.message
+    assert r.q[:, 3].min() >= -2.0 - 1e-6
+
+
+def test_on_limit_is_validated():
+    with pytest.raises(ConfigError, match="arm.on_limit"):
+        ArmConfig(on_limit="ignore").validate()
