@@ -2,7 +2,8 @@
 
 ``discrete``: DiscreteFreeCameraPlant + feedthrough controller (simulate(..., discrete_camera=True));
 ``mixed``: continuous FreeCameraPlant (RK3, default accuracy) + zero-order-hold controller
-(discrete_camera=False, the default while diagrams.DISCRETE_CAMERA_DEFAULT is False; docs/sampled.md).
+(discrete_camera=False). The default of simulate() is the discrete one (diagrams.DISCRETE_CAMERA_DEFAULT;
+docs/sampled.md).
 
 Run: python benchmarks/bench_simulate.py [--camera discrete|mixed|both] [--repeat 3]
 """

@@ -96,6 +96,8 @@ class ArmConfig:
             raise ConfigError(f"arm.velocity_limit: must be > 0 rad/s, got {self.velocity_limit}")
         if self.on_limit not in ON_LIMIT:
             raise ConfigError(f"arm.on_limit: choose one of {', '.join(ON_LIMIT)}, got {self.on_limit!r}")
+        if self.on_limit == "saturate" and not self.limits:
+            raise ConfigError("arm.on_limit: 'saturate' needs the limit-aware IK (limits on, not --no-limits)")
         if self.lookahead is not None and not self.lookahead > 0:
             raise ConfigError(f"arm.lookahead: must be > 0 s, got {self.lookahead}")
         return self

@@ -45,8 +45,7 @@ def stability_main(args) -> int:
     from .stability import StabilityConfig, direct_sigma, linearized_sigma
     cfg = StabilityConfig(features=args.features, law=args.law, depth=args.depth, baseline=args.baseline,
                           translation=args.translation, rotation_deg=args.rotation,
-                          intrinsics_error=args.intrinsics_error, gain=getattr(args, "gain", 0.12),
-                          period=getattr(args, "period", 0.0))
+                          intrinsics_error=args.intrinsics_error, gain=args.gain, period=args.period)
     try:
         period = cfg.checked_period()
         if args.plant == "arm" and period > 0:

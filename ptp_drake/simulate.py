@@ -14,7 +14,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import EventStatus
 
 from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram
-from .errors import ServoTermination
+from .errors import ConfigError, ServoTermination
 from .scenarios import Scenario
 from .systems import vector_to_pose
 
@@ -194,23 +194,23 @@ def simulate(scenario: Scenario, features: str, law: str = "constant", plant: st
     t0 = time.perf_counter()
     scenario.validate()
     if plant not in PLANTS:
-        from .errors import ConfigError
         raise ConfigError(f"plant: {plant!r} is not available; choose one of {', '.join(PLANTS)}")
     lp = log_period if log_period is not None else (scenario.period if scenario.period > 0 else 0.04)
     if plant == "camera":
         if meshcat_html is not None:
-            from .errors import ConfigError
             raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
         sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp, discrete_camera=discrete_camera)
         return run_servo(sd, scenario, features, law, plant, t_start=t0, accuracy=accuracy)
     if discrete_camera:
-        from .errors import ConfigError
         raise ConfigError("discrete_camera: the discrete camera model is for --plant camera only")
     return _simulate_arm(scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0)
 
 
 def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0):
     from .arm_diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
+    if arm_mode == "dynamic" and accuracy is not None:
+        raise ConfigError("accuracy: the dynamic arm integrates with fixed-step RK2 at the plant period "
+                          f"({DYNAMIC_TIME_STEP} s); an integrator accuracy does not apply")
     meshcat = None
     if meshcat_html is not None:
         from .meshcat_viz import StartMeshcat
@@ -266,8 +266,8 @@ def write_outputs(result: SimulationResult, out_dir: Path) -> None:
         w.writerow(["t"] + [f"e{i + 1}" for i in range(k)] + ["vx", "vy", "vz", "wx", "wy", "wz", "X", "Y", "Z"]
                    + ([f"q{j + 1}" for j in range(6)] if q is not None else []))
         for i in range(len(result.t)):
-            w.writerow([f"{result.t[i]:.6g}"] + [f"{v:.10g}" for v in result.e[i]]
-                       + [f"{v:.10g}" for v in result.v[i]] + [f"{v:.10g}" for v in fp[i]]
+            w.writerow([f"{result.t[i]:.6g}"] + [f"{v + 0.0:.10g}" for v in result.e[i]]
+                       + [f"{v + 0.0:.10g}" for v in result.v[i]] + [f"{v + 0.0:.10g}" for v in fp[i]]
                        + ([f"{v:.10g}" for v in q[i]] if q is not None else []))
     with open(out_dir / "summary.json", "w") as f:
         json.dump(result.summary(), f, indent=2, allow_nan=False)

@@ -39,6 +39,10 @@ from .scenarios import LaserCross, load_scenario
 N_STRUCTURAL_ZEROS = 3
 
 
+#: Smallest lambda T of the sampled-loop linearization (z = 1 - lambda T sigma keeps ~8 digits of sigma).
+MIN_GAIN_PERIOD = 1e-8
+
+
 class NoEquilibriumError(ConfigError):
     """The configuration has no usable equilibrium at the goal (laser misses, singular features)."""
 
@@ -79,6 +83,10 @@ class StabilityConfig:
             raise ConfigError(f"period: must be a number of seconds >= 0, got {self.period!r}") from None
         if not (np.isfinite(T) and T >= 0.0):
             raise ConfigError(f"period: must be finite and >= 0 s (0 = continuous loop), got {self.period}")
+        if 0.0 < T * self.gain < MIN_GAIN_PERIOD:
+            # z = 1 - lambda T sigma is rounded at 1: sigma = (1 - z)/(lambda T) would be meaningless.
+            raise ConfigError(f"period: lambda T = {T * self.gain:.3g} is below {MIN_GAIN_PERIOD:g}, where the "
+                              f"sampled linearization cannot resolve sigma; use period 0 (continuous loop)")
         return T
 
     def scenario(self):

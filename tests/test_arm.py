@@ -263,11 +263,11 @@ def test_saturate_keeps_the_joint_velocities_within_the_limit_and_converges():
     vmax = 0.05
     stop = simulate(sc, "corrected", "constant", plant="arm", arm_config=ArmConfig(velocity_limit=[vmax] * 6))
     assert stop.reason == "joint_limit" and "velocity limit" in stop.message
-    sat = simulate(sc, "corrected", "constant", plant="arm",
+    sat = simulate(sc, "corrected", "constant", plant="arm", log_period=0.002,  # 2 ms joint log
                    arm_config=ArmConfig(velocity_limit=[vmax] * 6, on_limit="saturate"))
     assert sat.reason == "converged"
     qdot = np.diff(sat.q, axis=0) / np.diff(sat.t)[:, None]
-    assert np.abs(qdot).max() <= vmax * (1 + 1e-6)
+    assert np.abs(qdot).max() <= vmax * (1 + 1e-3)  # Drake's QP meets the bound to its solver tolerance (1.4e-4)
     assert 0.05 < sat.extra["limit_active_fraction"] < 0.5 and sat.extra["first_limit_time_s"] == pytest.approx(0.04)
     free = simulate(sc, "corrected", "constant", plant="arm", arm_config=ArmConfig(limits=False))
     assert np.abs(np.diff(free.q, axis=0) / np.diff(free.t)[:, None]).max() > vmax  # the limit does bind
@@ -285,3 +285,5 @@ def test_saturate_at_a_position_limit_ends_when_drake_reports_stuck():
 def test_on_limit_is_validated():
     with pytest.raises(ConfigError, match="arm.on_limit"):
         ArmConfig(on_limit="ignore").validate()
+    with pytest.raises(ConfigError, match="saturate"):
+        ArmConfig(on_limit="saturate", limits=False).validate()

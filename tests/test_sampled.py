@@ -159,7 +159,7 @@ def test_discrete_camera_matches_the_mixed_diagram(scenario, features, law):
     assert len(mixed.t) == len(disc.t) == round(sc.duration / sc.period)
     np.testing.assert_array_equal(mixed.t, disc.t)
     for a, b in ((mixed.e, disc.e), (mixed.v, disc.v), (mixed.X_WC, disc.X_WC), (mixed.pixels, disc.pixels)):
-        assert np.abs(a - b).max() <= 1e-6 * np.abs(a).max()
+        assert np.abs(a - b).max() <= 1e-9 * np.abs(a).max()
     assert mixed.reason == disc.reason == "converged"
 
 
@@ -170,7 +170,7 @@ def test_camera_model_selection():
     same = simulate(sc, "corrected", "constant", discrete_camera=DISCRETE_CAMERA_DEFAULT)
     other = simulate(sc, "corrected", "constant", discrete_camera=not DISCRETE_CAMERA_DEFAULT)
     np.testing.assert_array_equal(default.e, same.e)
-    assert 0 < np.abs(default.e - other.e).max() < 1e-6 * np.abs(default.e).max()
+    assert 0 < np.abs(default.e - other.e).max() < 3e-8 * np.abs(default.e).max()
     assert MakeFreeCameraServoDiagram(sc, "corrected").discrete_camera is DISCRETE_CAMERA_DEFAULT
     assert MakeFreeCameraServoDiagram(sc, "corrected", discrete_camera=True).discrete_camera is True
     with pytest.raises(ConfigError, match="discrete_camera"):
@@ -271,3 +271,9 @@ def test_cli_period(capsys):
         assert rc == 2 and "period" in out.err and out.out == ""
     rc, out = _cli(["stability", "--features", "corrected", "--period", "0.04", "--plant", "arm"], capsys)
     assert rc == 2 and "period" in out.err
+
+
+def test_too_small_gain_period_is_refused():
+    """z = 1 - lambda T sigma rounds to 1 when lambda T ~ eps: refused instead of a meaningless sigma."""
+    with pytest.raises(ConfigError, match="period"):
+        linearized_sigma(StabilityConfig(features="corrected", period=1e-300))
