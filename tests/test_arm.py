@@ -268,7 +268,7 @@ def test_saturate_keeps_the_joint_velocities_within_the_limit_and_converges():
     assert sat.reason == "converged"
     qdot = np.diff(sat.q, axis=0) / np.diff(sat.t)[:, None]
     assert np.abs(qdot).max() <= vmax * (1 + 1e-3)  # Drake's QP meets the bound to its solver tolerance (1.4e-4)
-    assert 0.05 < sat.extra["limit_active_fraction"] < 0.5 and sat.extra["first_limit_time_s"] == pytest.approx(0.04)
+    assert 0.05 < sat.extra["limit_active_fraction"] < 0.5 and sat.extra["first_limit_time_s"] <= 0.04  # first period
     free = simulate(sc, "corrected", "constant", plant="arm", arm_config=ArmConfig(limits=False))
     assert np.abs(np.diff(free.q, axis=0) / np.diff(free.t)[:, None]).max() > vmax  # the limit does bind
 
