@@ -26,7 +26,7 @@ from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
 from .arm import AddArm, ArmConfig, ArmModel, CameraForwardKinematics, DifferentialIK
 from .control import ServoLaw
-from .diagrams import D_W, N_W, AddSensorAndController, SensorModel, initial_camera_pose, make_sensor_model
+from .diagrams import D_W, N_W, AddSensorAndController, AddServoLoggers, aligned_histories, SensorModel, initial_camera_pose, make_sensor_model
 from .errors import ConfigError
 from .features import FeatureSet
 from .scenarios import Scenario
@@ -60,6 +60,12 @@ class ArmServoDiagram:
     tracking_loggers: dict = field(default_factory=dict)
     visualizer: object = None
     meshcat: object = None
+    #: Logs sampled at the control updates (diagrams.AddServoLoggers), shifted by run_servo.
+    held_logs: tuple = ()
+
+    def histories(self, root_context) -> tuple[np.ndarray, dict]:
+        """(t, {"e", "v", "X_WC", "pixels", "q": arrays}) aligned on the control instants."""
+        return aligned_histories(self.loggers, self.held_logs, root_context)
 
 
 def panel_plane_W(X_WP: RigidTransform) -> tuple[np.ndarray, float]:
@@ -167,14 +173,13 @@ def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str
 
     # Logged joint angles: q in the kinematic mode, the measured (q, v) in the dynamic mode.
     q_port = joints.get_output_port() if mode == "kinematic" else plant.get_state_output_port()
-    loggers = {}
+    loggers, held = AddServoLoggers(b, scenario, log_period, {
+        "e": extractor.GetOutputPort("e"), "v": controller.GetOutputPort("V_C"),
+        "X_WC": camera_fk.GetOutputPort("X_WC"), "pixels": camera.GetOutputPort("pixels"), "q": q_port},
+        feedthrough_twist=False)
     if log_period is not None:
-        for key, port in (("e", extractor.GetOutputPort("e")), ("v", controller.GetOutputPort("V_C")),
-                          ("X_WC", camera_fk.GetOutputPort("X_WC")), ("pixels", camera.GetOutputPort("pixels")),
-                          ("q", q_port)):
-            loggers[key] = LogVectorOutput(port, b, log_period)
         tracking["limit_active"] = LogVectorOutput(diff_ik.GetOutputPort("limit_active"), b, log_period)
     diagram = b.Build()
     diagram.set_name(f"ptp_servo_arm_{mode}")
     return ArmServoDiagram(diagram, sensor, servo_law, arm, mode, q0, joints, camera_fk, diff_ik, extractor,
-                           controller, loggers, plant, scene_graph, tracking, visualizer, meshcat)
+                           controller, loggers, plant, scene_graph, tracking, visualizer, meshcat, held)

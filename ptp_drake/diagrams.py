@@ -129,9 +129,55 @@ class ServoDiagram:
     extractor: object
     controller: object
     loggers: dict
-    #: True when the camera is the DiscreteFreeCameraPlant with a feedthrough controller (the ``v``
-    #: logger then reads the ZeroOrderHold ``applied_twist``, see run_servo).
+    #: True when the camera is the DiscreteFreeCameraPlant with a feedthrough controller.
     discrete_camera: bool = False
+    #: Logs sampled at the control updates (see AddServoLoggers): run_servo shifts them by one sample.
+    held_logs: tuple = ()
+
+    def histories(self, root_context) -> tuple[np.ndarray, dict]:
+        """(t, {"e", "v", "X_WC", "pixels": arrays}) aligned on the control instants (aligned_histories)."""
+        return aligned_histories(self.loggers, self.held_logs, root_context)
+
+
+def aligned_histories(loggers: dict, held: tuple, root_context) -> tuple[np.ndarray, dict]:
+    """(t, {key: (n, size) array}) from the loggers of a servo diagram, row k being the control instant t_k.
+
+    Logs in ``held`` (AddServoLoggers) show at t_k+1 what the controller used at t_k: they are
+    shifted by one sample, the others truncated to the same length.
+    """
+    logs = {k: lg.FindLog(root_context) for k, lg in loggers.items()}
+    n = min(len(log.sample_times()) for log in logs.values())
+    t = logs["e"].sample_times()[:n]
+    hist = {k: log.data()[:, :n].T for k, log in logs.items()}
+    if held and n >= 1:
+        hist = {k: (v[1:] if k in held else v[:-1]) for k, v in hist.items()}
+        t = t[:-1]
+    return t, hist
+
+
+def AddServoLoggers(builder: DiagramBuilder, scenario: Scenario, log_period: float | None, ports: dict,
+                    feedthrough_twist: bool) -> tuple[dict, tuple]:
+    """LogVectorOutput of each port in ``ports`` (``e``, ``v``, ``pixels``, ``X_WC``, ...); returns (loggers, held).
+
+    In a sampled loop the controller acts at t_k on the image taken at t_k, whose pixel noise the
+    RandomSource draws at t_k before the discrete updates, while a logger publishing at t_k still
+    sees the previous draw. So ``e`` and ``pixels`` (and ``v`` when it is a feedthrough output) are
+    logged through a ZeroOrderHold at the control period, updated with the controller: row k of
+    the shifted logs holds the image, the error and the twist of the control instant t_k. The
+    mixed diagram's ``v`` is the controller's own held state already. ``held`` names the logs that
+    run_servo shifts by one sample.
+    """
+    if log_period is None:
+        return {}, ()
+    held = []
+    if scenario.period > 0:
+        for key in ("e", "pixels") + (("v",) if feedthrough_twist else ()):
+            size = ports[key].size()
+            hold = builder.AddNamedSystem(f"logged_{key}", ZeroOrderHold(scenario.period, size))
+            builder.Connect(ports[key], hold.get_input_port(0))
+            ports = {**ports, key: hold.get_output_port(0)}
+        held = ["e", "pixels", "v"]
+    return {key: LogVectorOutput(port, builder, log_period) for key, port in ports.items()}, tuple(held)
 
 
 def MakeFreeCameraServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str = "constant",
@@ -183,19 +229,10 @@ def MakeFreeCameraServoDiagram(scenario: Scenario, features: str | FeatureSet, l
     extractor, controller, camera = parts["features"], parts["controller"], parts["projection"]
     b.Connect(controller.GetOutputPort("V_C"), plant.GetInputPort("V_C"))
 
-    loggers = {}
-    twist_port = controller.GetOutputPort("V_C")
-    if log_period is not None and discrete_camera:
-        # The twist applied on [t_k, t_k+1) is the feedthrough output evaluated at the plant update,
-        # i.e. after the noise update at t_k; a logger at t_k would see it with the previous noise
-        # sample. Hold it at the same updates so that the log matches the mixed controller state.
-        hold = b.AddNamedSystem("applied_twist", ZeroOrderHold(scenario.period, 6))
-        b.Connect(twist_port, hold.get_input_port(0))
-        twist_port = hold.get_output_port(0)
-    if log_period is not None:
-        for key, port in (("e", extractor.GetOutputPort("e")), ("v", twist_port),
-                          ("X_WC", plant.GetOutputPort("X_WC")), ("pixels", camera.GetOutputPort("pixels"))):
-            loggers[key] = LogVectorOutput(port, b, log_period)
+    loggers, held = AddServoLoggers(b, scenario, log_period, {
+        "e": extractor.GetOutputPort("e"), "v": controller.GetOutputPort("V_C"),
+        "X_WC": plant.GetOutputPort("X_WC"), "pixels": camera.GetOutputPort("pixels")},
+        feedthrough_twist=discrete_camera)
     diagram = b.Build()
     diagram.set_name("ptp_servo_free_camera")
-    return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers, discrete_camera)
+    return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers, discrete_camera, held)

@@ -13,7 +13,7 @@ from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import EventStatus
 
-from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram
+from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
 from .scenarios import Scenario
 from .systems import vector_to_pose
@@ -118,13 +118,15 @@ def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, pla
     e_log = sd.loggers["e"]
     e_scale = {}
 
+    first = 1 if "e" in sd.held_logs else 0  # a held log starts with the hold's initial 0
+
     def monitor(root_context):
         log_ctx = e_log.GetMyContextFromRoot(root_context)
         data = e_log.GetLog(log_ctx).data()
-        if data.shape[1] == 0:
+        if data.shape[1] <= first:
             return EventStatus.Succeeded()
         if "e0" not in e_scale:
-            e_scale["e0"] = max(float(np.linalg.norm(data[:, 0])), 1e-12)
+            e_scale["e0"] = max(float(np.linalg.norm(data[:, first])), 1e-12)
         en = float(np.linalg.norm(data[:, -1]))
         if not math.isfinite(en) or en > DIVERGENCE_RATIO * e_scale["e0"]:
             return EventStatus.ReachedTermination(sd.diagram, "diverged")
@@ -143,21 +145,7 @@ def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, pla
         reason, message = exc.reason, exc.detail
     wall = time.perf_counter() - t_start
 
-    logs = {k: lg.FindLog(ctx) for k, lg in sd.loggers.items()}
-    t = logs["e"].sample_times()
-    n = min(len(logs[k].sample_times()) for k in logs)
-    hist = {k: logs[k].data()[:, :n].T for k in logs}
-    t = t[:n]
-    if scenario.period > 0 and n > 1:
-        # The logger samples the held twist before the update at the same instant: shift it so
-        # that v[k] is the twist applied from t[k] on. Mixed diagram: the held twist is the
-        # controller's state. Discrete camera (sd.discrete_camera): the controller is feedthrough,
-        # but its output at the publish instant t[k] uses the previous pixel-noise sample (the
-        # RandomSource's unrestricted update runs before the discrete updates at t[k]), so the
-        # diagram logs the twist through a ZeroOrderHold ("applied_twist") that samples it
-        # together with the plant update: the same shift then applies.
-        hist = {k: (v[1:] if k == "v" else v[:-1]) for k, v in hist.items()}
-        t = t[:-1]
+    t, hist = aligned_histories(sd.loggers, sd.held_logs, ctx)
     e = hist["e"]
     good = np.all(np.isfinite(e), axis=1) & np.all(np.isfinite(hist["v"]), axis=1)
     t, e = t[good], e[good]
