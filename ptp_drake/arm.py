@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import List, Optional
 
 import numpy as np
-from pydrake.autodiffutils import AutoDiffXd
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsParameters,
                                                   DifferentialInverseKinematicsStatus,

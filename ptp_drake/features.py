@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ConfigError, ServoTermination
-from .interaction import ideal_spots, plane_rates_matrix, spots_interaction
+from .interaction import ideal_spots, spots_interaction
 from .plane_fit import fit_plane, fit_plane_global
 from .scalar import jacobian as ad_jacobian, value
 

@@ -30,7 +30,7 @@ from .control import LAWS, ServoLaw, combination_matrix
 from .diagrams import MakeFreeCameraServoDiagram, initial_camera_pose, make_sensor_model, N_W, D_W
 from .errors import ConfigError, ServoTermination
 from .features import FEATURE_SETS, FeatureContext, PlaneFeatures, CorrectedFeatures, make_feature_set
-from .geometry import LASER_AXES_L, intersect_plane, laser_rays_C, plane_in_camera, reference_points_X0
+from .geometry import LASER_AXES_L, intersect_plane, plane_in_camera, reference_points_X0
 from .interaction import spots_interaction
 from .plane_fit import fit_plane_global_batch, residual_jacobian
 from .scenarios import LaserCross, load_scenario

@@ -11,7 +11,6 @@ Port conventions:
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.value import Value
 from pydrake.math import RollPitchYaw_, RotationMatrix_
 from pydrake.systems.framework import BasicVector_, LeafSystem_, SystemBase
 from pydrake.systems.scalar_conversion import TemplateSystem

@@ -20,7 +20,7 @@ from ptp_drake.scenarios import load_scenario
 from ptp_drake.se3 import SERIES_THETA, rodrigues_coefficients, se3_exp_body, so3_exp, so3_left_jacobian
 from ptp_drake.simulate import simulate
 from ptp_drake.stability import StabilityConfig, direct_sigma, linearized_sigma, max_stable_gain
-from ptp_drake.systems import DiscreteFreeCameraPlant, DiscreteFreeCameraPlant_, pose_to_vector, vector_to_pose
+from ptp_drake.systems import DiscreteFreeCameraPlant, DiscreteFreeCameraPlant_, pose_to_vector
 
 
 def _c(pairs):

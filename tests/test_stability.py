@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from ptp_drake.cli_stability import add_stability_parser, add_table2_parser, stability_main
+from ptp_drake.cli_stability import add_stability_parser, add_table2_parser
 from ptp_drake.diagrams import make_sensor_model
 from ptp_drake.features import FEATURE_SETS
 from ptp_drake.geometry import intersect_plane, reference_points_X0
