@@ -158,12 +158,12 @@ def test_eq270_274_monotonicity_vs_simulation():
     rng = np.random.default_rng(2024)
     counts = {"n": 0, "sufficient": 0, "sim_monotonic": 0, "printed_273_false_positive": 0}
     gain, T = 0.3, 20.0
-    for k in range(16):
+    for k in range(24):
         tilt = rng.uniform(-40, 40, 2)
         dist = rng.uniform(0.7, 1.5)
         Zs = (0.6, 1.2, 1.6)[k % 3]
         sc, res = simulate_decoupled_ideal(duration=T, gain=gain, initial_tilt_deg=tilt, initial_distance=dist,
-                                           depth=Zs, log_period=0.25)
+                                           depth=Zs, log_period=0.04)  # fine enough for an early dip (0.12 s)
         assert res.converged and res.t[-1] > T - 0.05
         e0 = res.e[0]
         mono = _monotonic(res.e[:, 0])
