@@ -2,6 +2,7 @@
 
 Run: python benchmarks/bench_arm.py
 """
+
 import time
 
 from ptp_drake.scenarios import load_scenario
@@ -15,11 +16,15 @@ def main() -> None:
             for _ in range(3 if mode == "kinematic" else 1):
                 r = simulate(load_scenario(scenario), features, "constant", plant="arm", arm_mode=mode)
                 best = min(best, r.wall_time_s)
-            print(f"{mode:9s} {scenario:8s} {features:10s} constant  sim {r.sim_time_s:5.2f} s  wall {best:6.3f} s  "
-                  f"real-time factor {r.sim_time_s / best:7.1f}x  ({r.reason})")
+            print(
+                f"{mode:9s} {scenario:8s} {features:10s} constant  sim {r.sim_time_s:5.2f} s  wall {best:6.3f} s  "
+                f"real-time factor {r.sim_time_s / best:7.1f}x  ({r.reason})"
+            )
     r = simulate(load_scenario("ideal"), "corrected", "constant")
-    print(f"camera    ideal    corrected  constant  sim {r.sim_time_s:5.2f} s  wall {r.wall_time_s:6.3f} s  "
-          f"real-time factor {r.sim_time_s / r.wall_time_s:7.1f}x  (free camera, for reference)")
+    print(
+        f"camera    ideal    corrected  constant  sim {r.sim_time_s:5.2f} s  wall {r.wall_time_s:6.3f} s  "
+        f"real-time factor {r.sim_time_s / r.wall_time_s:7.1f}x  (free camera, for reference)"
+    )
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ Run: ``python benchmarks/bench_maps.py [N]`` (default N = 10000). Prints configu
 best of 3, for N random sensors (|t_x,y| <= 3 L, rotations within +-30 deg about every axis).
 Not a test: the numbers depend on the machine and its load.
 """
+
 from __future__ import annotations
 
 import sys

@@ -7,6 +7,7 @@ docs/sampled.md).
 
 Run: python benchmarks/bench_simulate.py [--camera discrete|mixed|both] [--repeat 3]
 """
+
 import argparse
 import time
 
@@ -36,13 +37,17 @@ def main() -> None:
                     runs[cam] = r
                     total[cam][0] += r.sim_time_s
                     total[cam][1] += best
-                    print(f"{scenario:10s} {features:19s} {law:8s} {cam:8s} sim {r.sim_time_s:5.2f} s  "
-                          f"wall {best:6.3f} s  real-time factor {r.sim_time_s / best:7.1f}x  ({r.reason})")
+                    print(
+                        f"{scenario:10s} {features:19s} {law:8s} {cam:8s} sim {r.sim_time_s:5.2f} s  "
+                        f"wall {best:6.3f} s  real-time factor {r.sim_time_s / best:7.1f}x  ({r.reason})"
+                    )
                 if len(runs) == 2:
                     a, b = runs["mixed"].e, runs["discrete"].e
                     n = min(len(a), len(b))
-                    print(f"{'':39s} max |e_mixed - e_discrete| / max |e| = "
-                          f"{np.abs(a[:n] - b[:n]).max() / np.abs(a[:n]).max():.2e}")
+                    print(
+                        f"{'':39s} max |e_mixed - e_discrete| / max |e| = "
+                        f"{np.abs(a[:n] - b[:n]).max() / np.abs(a[:n]).max():.2e}"
+                    )
     for cam, (sim, wall) in total.items():
         print(f"all runs {cam:8s}: sim {sim:.0f} s, wall {wall:.2f} s, real-time factor {sim / wall:.1f}x")
 

@@ -4,12 +4,13 @@ Run: ``python benchmarks/bench_stability.py``. Prints the median and best of 5 q
 ``misaligned`` sensor errors for every feature set, on the free camera and on the kinematic arm.
 Not a test: the numbers depend on the machine and its load.
 """
+
 from __future__ import annotations
 
 import statistics
 import time
 
-from ptp_drake.arm_stability import arm_linearized_sigma
+from ptp_drake.arm.stability import arm_linearized_sigma
 from ptp_drake.features import FEATURE_SETS
 from ptp_drake.stability import StabilityConfig, linearized_sigma
 

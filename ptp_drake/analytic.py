@@ -1,4 +1,5 @@
 """Closed-form behaviour of the decoupled features with the constant law (Section 8.1-8.2, App. D)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -33,9 +34,13 @@ def decoupled_error_rates(e: np.ndarray, lam: float, L: float, Z_star: float) ->
     """Right-hand side of the closed loop, eqs. 133-135."""
     e1, e2, e3 = e
     r2 = e2 * e2 + e3 * e3
-    return -lam * np.array([(e1 * (4 * L + r2 * L) + 2 * Z_star * r2) / (4 * L),
-                            (e2 ** 3 + 4 * e2 + e2 * e3 * e3) / 4,
-                            (e3 ** 3 + 4 * e3 + e3 * e2 * e2) / 4])
+    return -lam * np.array(
+        [
+            (e1 * (4 * L + r2 * L) + 2 * Z_star * r2) / (4 * L),
+            (e2**3 + 4 * e2 + e2 * e3 * e3) / 4,
+            (e3**3 + 4 * e3 + e3 * e2 * e2) / 4,
+        ]
+    )
 
 
 def decoupled_velocities(t: np.ndarray, e0: np.ndarray, lam: float, L: float, Z_star: float) -> np.ndarray:
@@ -56,12 +61,13 @@ def decoupled_fixed_point(t: np.ndarray, e0: np.ndarray, lam: float, L: float, Z
     e10, e20, e30 = (float(v) for v in e0)
     a, b, u = decoupled_a_b_u(t, e0, lam)
     E = np.exp(lam * t)
-    h2 = b * b + 4.0                               # h(0)^2, eq. 123
+    h2 = b * b + 4.0  # h(0)^2, eq. 123
     Zt = -(-b * b * Z_star * (E - 1.0) + e10 * L * (a - 2.0) + 2.0 * Z_star * (a - 2.0 * E)) / (h2 * E)
     if b == 0.0:
         return np.column_stack([0.0 * t, 0.0 * t, Zt])
-    F = (E * b * b * Z_star * h2 * np.arctan(u) - e10 * L * b * (E * h2 - b * b - 2.0 * a)
-         - b ** 3 * Z_star * (a - 2.0)) / (E * h2 * b ** 3)
+    F = (
+        E * b * b * Z_star * h2 * np.arctan(u) - e10 * L * b * (E * h2 - b * b - 2.0 * a) - b**3 * Z_star * (a - 2.0)
+    ) / (E * h2 * b**3)
     return np.column_stack([e30 * F, e20 * F, Zt])
 
 
@@ -76,6 +82,7 @@ def decoupled_fixed_point_limit(e0: np.ndarray, L: float, Z_star: float) -> np.n
     Zinf = (h * Z_star - e10 * L - 2.0 * Z_star) / h
     if b == 0.0:
         return np.array([0.0, 0.0, Zinf])
-    G = (-2 * b * b * Z_star * (h * np.arctan(2.0 / b) + b) + np.pi * b * b * Z_star * h
-         + 2 * b * e10 * L * (2.0 - h)) / (2 * b ** 3 * h)  # eq. 157
+    G = (
+        -2 * b * b * Z_star * (h * np.arctan(2.0 / b) + b) + np.pi * b * b * Z_star * h + 2 * b * e10 * L * (2.0 - h)
+    ) / (2 * b**3 * h)  # eq. 157
     return np.array([e30 * G, e20 * G, Zinf])

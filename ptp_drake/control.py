@@ -1,16 +1,16 @@
 """Task function and proportional control laws (paper Section 4, eqs. 26-33)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from .choices import LAWS, check_choice  # noqa: F401 (LAWS re-exported)
 from .errors import ConfigError
 from .features import DecoupledFeatures, FeatureContext, FeatureSet
 from .interaction import kernel_projector
 from .scalar import pinv_with_kernel
-
-LAWS = ("constant", "current")
 
 
 def constant_gain_matrix(L_hat: np.ndarray, W: np.ndarray) -> np.ndarray:
@@ -48,8 +48,7 @@ class ServoLaw:
     gain: float = 0.12
 
     def __post_init__(self):
-        if self.law not in LAWS:
-            raise ConfigError(f"law: unknown control law {self.law!r}; choose one of {', '.join(LAWS)}")
+        check_choice(self.law, LAWS, "law")
         if not (np.isfinite(self.gain) and self.gain > 0):
             raise ConfigError(f"gain: lambda must be a positive number, got {self.gain}")
         self.L_star = self.features.interaction_desired(self.ctx)

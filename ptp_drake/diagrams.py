@@ -1,21 +1,33 @@
 """Diagram builders: assemble the servo loop from the LeafSystems."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.common import RandomDistribution
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderHold
-from pydrake.common import RandomDistribution
 
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, make_feature_set
 from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
 from .scenarios import Scenario
-from .systems import (CameraProjection, DiscreteFreeCameraPlant, FeatureExtractor, FreeCameraPlant, LaserCrossSystem,
-                      PlaneSystem, ServoController, normalize, pose_to_vector, project, check_in_image)
+from .systems import (
+    CameraProjection,
+    DiscreteFreeCameraPlant,
+    FeatureExtractor,
+    FreeCameraPlant,
+    LaserCrossSystem,
+    PlaneSystem,
+    ServoController,
+    check_in_image,
+    normalize,
+    pose_to_vector,
+    project,
+)
 
 #: Camera model of a sampled free-camera loop when ``discrete_camera`` is None (MakeFreeCameraServoDiagram,
 #: simulate): True = DiscreteFreeCameraPlant, the exact zero-order-hold motion (and 1.3-1.6x faster);
@@ -46,8 +58,7 @@ def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorM
     fs = make_feature_set(features) if isinstance(features, str) else features
     cross = scenario.cross
     X_CL = cross.X_CL()
-    p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(),
-                             cross.direction_errors())
+    p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors())
     n_star, D_star = np.array([0.0, 0.0, 1.0]), -scenario.depth
     try:
         pixels = project(scenario.intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
@@ -79,9 +90,16 @@ def initial_camera_pose(scenario: Scenario) -> RigidTransform:
     return RigidTransform(R_WC, np.array([0.0, 0.0, -D]))
 
 
-def AddSensorAndController(builder: DiagramBuilder, scenario: Scenario, sensor: SensorModel, servo_law: ServoLaw,
-                           X_WC_port, plane_port, with_noise: bool = True,
-                           controller_period: float | None = None) -> dict:
+def AddSensorAndController(
+    builder: DiagramBuilder,
+    scenario: Scenario,
+    sensor: SensorModel,
+    servo_law: ServoLaw,
+    X_WC_port,
+    plane_port,
+    with_noise: bool = True,
+    controller_period: float | None = None,
+) -> dict:
     """The sensor chain laser_cross -> projection -> features -> controller (+ seeded pixel noise).
 
     Args:
@@ -96,12 +114,15 @@ def AddSensorAndController(builder: DiagramBuilder, scenario: Scenario, sensor: 
     b = builder
     cross = scenario.cross
     X_CL = cross.X_CL()
-    lasers = b.AddNamedSystem("laser_cross", LaserCrossSystem(
-        cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()))
+    lasers = b.AddNamedSystem(
+        "laser_cross",
+        LaserCrossSystem(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()),
+    )
     noise_std = scenario.pixel_noise_std if with_noise else 0.0
     camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
-    extractor = b.AddNamedSystem("features", FeatureExtractor(
-        sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star))
+    extractor = b.AddNamedSystem(
+        "features", FeatureExtractor(sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star)
+    )
     period = scenario.period if controller_period is None else controller_period
     controller = b.AddNamedSystem("controller", ServoController(servo_law, period))
     b.Connect(X_WC_port, lasers.GetInputPort("X_WC"))
@@ -155,8 +176,9 @@ def aligned_histories(loggers: dict, held: tuple, root_context) -> tuple[np.ndar
     return t, hist
 
 
-def AddServoLoggers(builder: DiagramBuilder, scenario: Scenario, log_period: float | None, ports: dict,
-                    feedthrough_twist: bool) -> tuple[dict, tuple]:
+def AddServoLoggers(
+    builder: DiagramBuilder, scenario: Scenario, log_period: float | None, ports: dict, feedthrough_twist: bool
+) -> tuple[dict, tuple]:
     """LogVectorOutput of each port in ``ports`` (``e``, ``v``, ``pixels``, ``X_WC``, ...); returns (loggers, held).
 
     In a sampled loop the controller acts at t_k on the image taken at t_k, whose pixel noise the
@@ -180,9 +202,14 @@ def AddServoLoggers(builder: DiagramBuilder, scenario: Scenario, log_period: flo
     return {key: LogVectorOutput(port, builder, log_period) for key, port in ports.items()}, tuple(held)
 
 
-def MakeFreeCameraServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str = "constant",
-                               log_period: float | None = None, with_noise: bool = True,
-                               discrete_camera: bool | None = None) -> ServoDiagram:
+def MakeFreeCameraServoDiagram(
+    scenario: Scenario,
+    features: str | FeatureSet,
+    law: str = "constant",
+    log_period: float | None = None,
+    with_noise: bool = True,
+    discrete_camera: bool | None = None,
+) -> ServoDiagram:
     """The closed loop plane -> laser cross -> projection -> features -> controller -> free camera.
 
     Two plant models of the sampled loop (period T = ``scenario.period`` > 0), same e(t) to
@@ -223,16 +250,31 @@ def MakeFreeCameraServoDiagram(scenario: Scenario, features: str | FeatureSet, l
         plant = b.AddNamedSystem("camera", DiscreteFreeCameraPlant(X0, scenario.period))
     else:
         plant = b.AddNamedSystem("camera", FreeCameraPlant(q0))
-    parts = AddSensorAndController(b, scenario, sensor, servo_law, plant.GetOutputPort("X_WC"),
-                                   plane.GetOutputPort("plane_W"), with_noise,
-                                   controller_period=0.0 if discrete_camera else None)
+    parts = AddSensorAndController(
+        b,
+        scenario,
+        sensor,
+        servo_law,
+        plant.GetOutputPort("X_WC"),
+        plane.GetOutputPort("plane_W"),
+        with_noise,
+        controller_period=0.0 if discrete_camera else None,
+    )
     extractor, controller, camera = parts["features"], parts["controller"], parts["projection"]
     b.Connect(controller.GetOutputPort("V_C"), plant.GetInputPort("V_C"))
 
-    loggers, held = AddServoLoggers(b, scenario, log_period, {
-        "e": extractor.GetOutputPort("e"), "v": controller.GetOutputPort("V_C"),
-        "X_WC": plant.GetOutputPort("X_WC"), "pixels": camera.GetOutputPort("pixels")},
-        feedthrough_twist=discrete_camera)
+    loggers, held = AddServoLoggers(
+        b,
+        scenario,
+        log_period,
+        {
+            "e": extractor.GetOutputPort("e"),
+            "v": controller.GetOutputPort("V_C"),
+            "X_WC": plant.GetOutputPort("X_WC"),
+            "pixels": camera.GetOutputPort("pixels"),
+        },
+        feedthrough_twist=discrete_camera,
+    )
     diagram = b.Build()
     diagram.set_name("ptp_servo_free_camera")
     return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers, discrete_camera, held)

@@ -1,9 +1,17 @@
 """Exceptions shared by the package."""
+
 from __future__ import annotations
 
 #: Reasons a servo run can end, as written in ``summary.json``.
-REASONS = ("converged", "diverged", "laser_missed_plane", "spot_left_image",
-           "singular_features", "time_limit", "joint_limit")
+REASONS = (
+    "converged",
+    "diverged",
+    "laser_missed_plane",
+    "spot_left_image",
+    "singular_features",
+    "time_limit",
+    "joint_limit",
+)
 
 
 class ServoTermination(RuntimeError):

@@ -11,6 +11,7 @@ Feature sets: ``plane`` (gamma, beta, alpha), Section 5; ``points``
 (a_n, alpha13n, alpha24n), Section 7; ``decoupled`` s, eq. 115; ``corrected``
 s', eqs. 169-176.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -20,7 +21,8 @@ import numpy as np
 from .errors import ConfigError, ServoTermination
 from .interaction import ideal_spots, spots_interaction
 from .plane_fit import fit_plane, fit_plane_global
-from .scalar import jacobian as ad_jacobian, value
+from .scalar import jacobian as ad_jacobian
+from .scalar import value
 
 #: Smallest |coordinate| accepted in a division (decoupled features, eq. 115).
 SINGULAR_EPS = 1e-6
@@ -50,8 +52,11 @@ class FeatureContext:
     def direction_prior(self) -> np.ndarray:
         """u_prior, identified once from ``first_image`` (global scan, no prior) if not given."""
         if self.u_prior is None:
-            self.u_prior = (fit_plane_global(self.first_image, self.x_star, self.Z_star)[3:]
-                            if self.first_image is not None else np.zeros(2))
+            self.u_prior = (
+                fit_plane_global(self.first_image, self.x_star, self.Z_star)[3:]
+                if self.first_image is not None
+                else np.zeros(2)
+            )
         return self.u_prior
 
     def fit_plane(self, x):
@@ -103,8 +108,10 @@ class FeatureSet:
 def _check_nonzero(values, what):
     for i, v in enumerate(values):
         if abs(float(v.value() if hasattr(v, "value") else v)) < SINGULAR_EPS:
-            raise ServoTermination("singular_features", f"{what}[{i}] = {float(value(v)):.3g} "
-                                   "is too close to 0 for the division in the features")
+            raise ServoTermination(
+                "singular_features",
+                f"{what}[{i}] = {float(value(v)):.3g} is too close to 0 for the division in the features",
+            )
 
 
 class PlaneFeatures(FeatureSet):
@@ -123,9 +130,9 @@ class PlaneFeatures(FeatureSet):
         """Eq. 42 written in (gamma, beta, alpha)."""
         g, b, a = -D / n_C[2], -n_C[1] / n_C[2], -n_C[0] / n_C[2]
         z = 0.0 * g
-        return np.array([[a, b, z - 1.0, -g * b, g * a, z],
-                         [z, z, z, -1.0 - b * b, b * a, -a],
-                         [z, z, z, -b * a, 1.0 + a * a, b]])
+        return np.array(
+            [[a, b, z - 1.0, -g * b, g * a, z], [z, z, z, -1.0 - b * b, b * a, -a], [z, z, z, -b * a, 1.0 + a * a, b]]
+        )
 
     def estimate_plane(self, x, s, e, ctx):
         return plane_from_gba(s[0], s[1], s[2])
@@ -174,8 +181,7 @@ def _polygon_area(p):
     """Area a of the quadrilateral of the four points (eq. 87) and da/dx (8)."""
     (x1, y1), (x2, y2), (x3, y3), (x4, y4) = p
     a = 0.5 * ((x3 - x1) * (y4 - y2) + (x2 - x4) * (y3 - y1))
-    da = 0.5 * np.array([-(y4 - y2), -(x2 - x4), (y3 - y1), -(x3 - x1),
-                         (y4 - y2), (x2 - x4), -(y3 - y1), (x3 - x1)])
+    da = 0.5 * np.array([-(y4 - y2), -(x2 - x4), (y3 - y1), -(x3 - x1), (y4 - y2), (x2 - x4), -(y3 - y1), (x3 - x1)])
     return a, da
 
 
@@ -197,9 +203,9 @@ def _vertex_angle(p, j):
     d_v = (M * np.array([-u[1], u[0]]) - N * u) / den
     grad = np.zeros(8, dtype=np.result_type(d_u, d_v))
     grad = grad + 0.0 * den
-    grad[2 * k:2 * k + 2] += d_u
-    grad[2 * i:2 * i + 2] += d_v
-    grad[2 * j:2 * j + 2] -= d_u + d_v
+    grad[2 * k : 2 * k + 2] += d_u
+    grad[2 * i : 2 * i + 2] += d_v
+    grad[2 * j : 2 * j + 2] -= d_u + d_v
     return np.arctan2(N, M), grad
 
 
@@ -212,8 +218,7 @@ class AreaAnglesFeatures(FeatureSet):
         p = x.reshape(4, 2)
         a, da = _polygon_area(p)
         if float(value(a)) <= 0.0:
-            raise ServoTermination("singular_features",
-                                   f"image polygon area {float(value(a)):.3g} is not positive")
+            raise ServoTermination("singular_features", f"image polygon area {float(value(a)):.3g} is not positive")
         al = [_vertex_angle(p, j) for j in range(4)]
         return a, da, al
 
@@ -258,9 +263,13 @@ class DecoupledFeatures(FeatureSet):
         y1, x2, y3, x4 = self._from_points(self.corrected_points(x, ctx))
         zero = 0.0 * y1
         d1, d2, d3, d4 = -1.0 / (y1 * y1), -1.0 / (x2 * x2), -1.0 / (y3 * y3), -1.0 / (x4 * x4)
-        J = np.array([[zero, d1, zero, zero, zero, -d3, zero, zero],
-                      [zero, d1, zero, zero, zero, d3, zero, zero],
-                      [zero, zero, d2, zero, zero, zero, d4, zero]])
+        J = np.array(
+            [
+                [zero, d1, zero, zero, zero, -d3, zero, zero],
+                [zero, d1, zero, zero, zero, d3, zero, zero],
+                [zero, zero, d2, zero, zero, zero, d4, zero],
+            ]
+        )
         return J @ self.corrected_points_jacobian(ctx)
 
     def interaction_model(self, n_C, D, ctx):
@@ -268,20 +277,26 @@ class DecoupledFeatures(FeatureSet):
         A, B, C = n_C
         L = ctx.L
         z = 0.0 * A
-        return np.array([
-            [-2 * A / (L * C), -2 * B / (L * C), z - 2.0 / L, -2 * B * D / (L * C * C), 2 * A * D / (L * C * C), z],
-            [z, z, z, -2 * (1 - A * A) / (C * C), 2 * A * B / (C * C), 2 * A / C],
-            [z, z, z, -2 * A * B / (C * C), 2 * (1 - B * B) / (C * C), -2 * B / C]])
+        return np.array(
+            [
+                [-2 * A / (L * C), -2 * B / (L * C), z - 2.0 / L, -2 * B * D / (L * C * C), 2 * A * D / (L * C * C), z],
+                [z, z, z, -2 * (1 - A * A) / (C * C), 2 * A * B / (C * C), 2 * A / C],
+                [z, z, z, -2 * A * B / (C * C), 2 * (1 - B * B) / (C * C), -2 * B / C],
+            ]
+        )
 
     def interaction_from_error(self, e, ctx):
         """Eq. 125: L_s(e), the ideal-model interaction matrix written in e = s - s*."""
         e1, e2, e3 = e
         L, Zs = ctx.L, ctx.Z_star
         z = 0.0 * e1
-        return np.array([
-            [e3 / L, e2 / L, z - 2.0 / L, -e2 * (e1 * L + 2 * Zs) / (2 * L), e3 * (e1 * L + 2 * Zs) / (2 * L), z],
-            [z, z, z, -0.5 * e2 * e2 - 2.0, 0.5 * e2 * e3, -e3],
-            [z, z, z, -0.5 * e2 * e3, 2.0 + 0.5 * e3 * e3, e2]])
+        return np.array(
+            [
+                [e3 / L, e2 / L, z - 2.0 / L, -e2 * (e1 * L + 2 * Zs) / (2 * L), e3 * (e1 * L + 2 * Zs) / (2 * L), z],
+                [z, z, z, -0.5 * e2 * e2 - 2.0, 0.5 * e2 * e3, -e3],
+                [z, z, z, -0.5 * e2 * e3, 2.0 + 0.5 * e3 * e3, e2],
+            ]
+        )
 
     def estimate_plane(self, x, s, e, ctx):
         """Eqs. 122-124: the plane from the task error e = s - s*."""
@@ -328,8 +343,17 @@ class CorrectedFeatures(DecoupledFeatures):
         return big_T - np.tile(np.eye(2), (4, 1)) @ G @ big_T
 
 
-FEATURE_SETS = {cls.name: cls for cls in (PlaneFeatures, PointsFeatures, PointsCombinationFeatures,
-                                          AreaAnglesFeatures, DecoupledFeatures, CorrectedFeatures)}
+FEATURE_SETS = {
+    cls.name: cls
+    for cls in (
+        PlaneFeatures,
+        PointsFeatures,
+        PointsCombinationFeatures,
+        AreaAnglesFeatures,
+        DecoupledFeatures,
+        CorrectedFeatures,
+    )
+}
 
 
 def make_feature_set(name: str) -> FeatureSet:
@@ -337,5 +361,4 @@ def make_feature_set(name: str) -> FeatureSet:
     try:
         return FEATURE_SETS[name]()
     except KeyError:
-        raise ConfigError(f"features: unknown feature set {name!r}; choose one of "
-                          f"{', '.join(FEATURE_SETS)}") from None
+        raise ConfigError(f"features: unknown feature set {name!r}; choose one of {', '.join(FEATURE_SETS)}") from None

@@ -8,6 +8,7 @@ Conventions (paper Section 3.1): the object plane in the camera frame C is
 ``n_C . X + D = 0`` with unit normal ``n_C = (A, B, C)`` pointing away from the
 camera, ``C > 0`` and ``D < 0`` for a plane in front of the camera.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,17 +18,12 @@ from .scalar import scalar_value
 
 #: Laser origins in the cross frame L, in units of the baseline L (Table 1):
 #: laser 1 on +Y, laser 2 on -X, laser 3 on -Y, laser 4 on +X.
-LASER_AXES_L = np.array([[0.0, 1.0, 0.0],
-                         [-1.0, 0.0, 0.0],
-                         [0.0, -1.0, 0.0],
-                         [1.0, 0.0, 0.0]])
+LASER_AXES_L = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
 
 
 def skew(w: np.ndarray) -> np.ndarray:
     """[w]x, the antisymmetric matrix with [w]x v = w x v."""
-    return np.array([[0.0 * w[0], -w[2], w[1]],
-                     [w[2], 0.0 * w[0], -w[0]],
-                     [-w[1], w[0], 0.0 * w[0]]])
+    return np.array([[0.0 * w[0], -w[2], w[1]], [w[2], 0.0 * w[0], -w[0]], [-w[1], w[0], 0.0 * w[0]]])
 
 
 def rot_x(a):
@@ -42,8 +38,7 @@ def rot_y(a):
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def laser_rays_C(L: float, R_CL: np.ndarray, p_CL: np.ndarray,
-                 direction_errors: np.ndarray | None = None):
+def laser_rays_C(L: float, R_CL: np.ndarray, p_CL: np.ndarray, direction_errors: np.ndarray | None = None):
     """Origins p_CO (4x3) and unit directions u_C (4x3) of the lasers (eqs. 202-203).
 
     Args:
@@ -56,8 +51,9 @@ def laser_rays_C(L: float, R_CL: np.ndarray, p_CL: np.ndarray,
     """
     u_L = np.tile(np.array([0.0, 0.0, 1.0]), (4, 1))
     if direction_errors is not None:
-        u_L = np.array([rot_x(ex) @ rot_y(ey) @ np.array([0.0, 0.0, 1.0])
-                        for ex, ey in np.asarray(direction_errors, float)])
+        u_L = np.array(
+            [rot_x(ex) @ rot_y(ey) @ np.array([0.0, 0.0, 1.0]) for ex, ey in np.asarray(direction_errors, float)]
+        )
     p_LO = L * LASER_AXES_L
     p_CO = p_LO @ R_CL.T + p_CL
     u_C = u_L @ R_CL.T
@@ -86,15 +82,16 @@ def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np
         if nu <= 1e-9 or di >= 0.0:
             raise ServoTermination(
                 "laser_missed_plane",
-                f"laser {i + 1} does not reach the plane (n.u = {nu:.3g}, "
-                f"signed distance of its origin = {di:.3g} m)")
+                f"laser {i + 1} does not reach the plane (n.u = {nu:.3g}, signed distance of its origin = {di:.3g} m)",
+            )
     mu = -dist / n_u
     p_CS = p_CO + mu[:, None] * u_C
     for i in range(4):
         if scalar_value(p_CS[i, 2]) <= 1e-9:
             raise ServoTermination(
                 "laser_missed_plane",
-                f"spot of laser {i + 1} is behind the camera (Z = {scalar_value(p_CS[i, 2]):.3g} m)")
+                f"spot of laser {i + 1} is behind the camera (Z = {scalar_value(p_CS[i, 2]):.3g} m)",
+            )
     return p_CS
 
 

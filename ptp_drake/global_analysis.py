@@ -7,14 +7,20 @@ monotonicity conditions of e1(t) (eqs. 251-274) and the figures 26, 42 and 43.
 Where the print is wrong the function computes the corrected formula and the docstring
 gives the printed one (docs/maps_and_global.md lists both values).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-from .analytic import (decoupled_a_b_u, decoupled_error_closed_form, decoupled_fixed_point,
-                       decoupled_fixed_point_limit, decoupled_velocities)
+from .analytic import (
+    decoupled_a_b_u,
+    decoupled_error_closed_form,
+    decoupled_fixed_point,
+    decoupled_fixed_point_limit,
+    decoupled_velocities,
+)
 
 
 # ------------------------------------------------------------------ eqs. 130-131, 227-228
@@ -22,9 +28,9 @@ def decoupled_M(e: np.ndarray, L: float, Z_star: float) -> np.ndarray:
     """M(e) = L_s(e) L*^+ of eq. 130, with M22 = e2^2/4 + 1 (printed e2/4 + 1)."""
     e1, e2, e3 = (float(v) for v in e)
     k = (e1 * L + 2.0 * Z_star) / (4.0 * L)
-    return np.array([[1.0, e2 * k, e3 * k],
-                     [0.0, e2 * e2 / 4.0 + 1.0, e2 * e3 / 4.0],
-                     [0.0, e2 * e3 / 4.0, e3 * e3 / 4.0 + 1.0]])
+    return np.array(
+        [[1.0, e2 * k, e3 * k], [0.0, e2 * e2 / 4.0 + 1.0, e2 * e3 / 4.0], [0.0, e2 * e3 / 4.0, e3 * e3 / 4.0 + 1.0]]
+    )
 
 
 def decoupled_det_M(e: np.ndarray) -> np.ndarray:
@@ -116,8 +122,9 @@ def e1_monotonic_sufficient(e0: np.ndarray, L: float, Z_star: float) -> bool:
     return Z_star < -2.0 * L * e10 / b
 
 
-def e1_monotonic_exact(e0: np.ndarray, L: float, Z_star: float, lam: float = 1.0,
-                       t_max: float = np.inf, n: int = 4001) -> bool:
+def e1_monotonic_exact(
+    e0: np.ndarray, L: float, Z_star: float, lam: float = 1.0, t_max: float = np.inf, n: int = 4001
+) -> bool:
     """Whether e1(t) of eq. 136 is monotonic on [0, t_max]: arctan(u) - f(u) keeps its sign for u in [0, u(t_max)]."""
     e10, e20, e30 = (float(v) for v in e0)
     b = np.hypot(e20, e30)
@@ -144,7 +151,7 @@ def e1_monotonic_sufficient_pose(D0: float, C0: float, Z_star: float) -> bool:
     if Z_star < -D0 / (C0 + s * np.arccos(C0)):
         return True
     if s <= C0:  # b = 2 s / C <= 2
-        return Z_star > -D0 / C0 ** 3
+        return Z_star > -D0 / C0**3
     return bool(2 * C0 > s and Z_star > -2 * D0 / (2 * C0 - s))
 
 
@@ -154,7 +161,7 @@ def e1_monotonic_sufficient_pose_printed(D0: float, C0: float, Z_star: float) ->
     if Z_star < -2 * D0 / (C0 * (2 + s * np.arctan(s / 2))):
         return True
     if s <= C0:
-        return Z_star > -D0 / C0 ** 3
+        return Z_star > -D0 / C0**3
     return bool(Z_star > -2 * D0 / (2 * C0 - s))
 
 
@@ -171,6 +178,7 @@ def plot_fig42_43(out_dir: Path, x_max: float = 1.5, y_max: float = 8.0, n: int 
     Returns: {"png", "csv"} paths; the CSV holds the V = 0 curve |Y|(X).
     """
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -191,8 +199,14 @@ def plot_fig42_43(out_dir: Path, x_max: float = 1.5, y_max: float = 8.0, n: int 
     Z_over_L = 0.60 / 0.15
     ax2.axhline(Z_over_L, color="C0", ls="--", lw=1)
     ax2.axhline(-Z_over_L, color="C0", ls="--", lw=1, label="goal |d| = Z*/L = 4")
-    xs = 2.0 / np.sqrt(Z_over_L ** 2 - 4.0)
-    ax2.plot([xs, -xs], [Z_over_L, -Z_over_L], "o", color="C0", label=f"V = 0 at X = {xs:.4f} (tilt {np.degrees(np.arctan(xs)):.1f}°)")
+    xs = 2.0 / np.sqrt(Z_over_L**2 - 4.0)
+    ax2.plot(
+        [xs, -xs],
+        [Z_over_L, -Z_over_L],
+        "o",
+        color="C0",
+        label=f"V = 0 at X = {xs:.4f} (tilt {np.degrees(np.arctan(xs)):.1f}°)",
+    )
     ax2.set_xlabel("X")
     ax2.set_ylabel("Y")
     ax2.set_title("Fig. 43: V = 0 (green: S > 0)")
@@ -203,14 +217,20 @@ def plot_fig42_43(out_dir: Path, x_max: float = 1.5, y_max: float = 8.0, n: int 
     plt.close(fig)
     xc = np.linspace(0.05, x_max, 60)
     csv = out_dir / "fig43_V0_curve.csv"
-    np.savetxt(csv, np.column_stack([xc, lyapunov_V_zero_Y(xc)]), delimiter=",", header="X,absY_V0",
-               comments="", fmt="%.10g")
+    np.savetxt(
+        csv, np.column_stack([xc, lyapunov_V_zero_Y(xc)]), delimiter=",", header="X,absY_V0", comments="", fmt="%.10g"
+    )
     return {"png": str(png), "csv": str(csv)}
 
 
-def simulate_decoupled_ideal(duration: float = 30.0, gain: float | None = None, initial_tilt_deg=None,
-                             initial_distance: float | None = None, depth: float | None = None,
-                             log_period: float | None = None):
+def simulate_decoupled_ideal(
+    duration: float = 30.0,
+    gain: float | None = None,
+    initial_tilt_deg=None,
+    initial_distance: float | None = None,
+    depth: float | None = None,
+    log_period: float | None = None,
+):
     """The continuous, noise-free run of Section 8.7.1 (decoupled s, constant law, ideal sensor)."""
     from .scenarios import load_scenario
     from .simulate import simulate
@@ -234,11 +254,20 @@ def fig26_data(duration: float = 30.0) -> dict:
     L, Zs, lam = sc.cross.baseline, sc.depth, sc.gain
     e0 = res.e[0]
     t = res.t
-    out = {"t": t, "e0": e0, "L": L, "Z_star": Zs, "gain": lam,
-           "e_closed": decoupled_error_closed_form(t, e0, lam, L, Zs), "e_sim": res.e,
-           "v_closed": decoupled_velocities(t, e0, lam, L, Zs), "v_sim": res.v[:, [2, 3, 4]],
-           "X_closed": decoupled_fixed_point(t, e0, lam, L, Zs), "X_sim": res.fixed_point_C(),
-           "X_limit": decoupled_fixed_point_limit(e0, L, Zs)}
+    out = {
+        "t": t,
+        "e0": e0,
+        "L": L,
+        "Z_star": Zs,
+        "gain": lam,
+        "e_closed": decoupled_error_closed_form(t, e0, lam, L, Zs),
+        "e_sim": res.e,
+        "v_closed": decoupled_velocities(t, e0, lam, L, Zs),
+        "v_sim": res.v[:, [2, 3, 4]],
+        "X_closed": decoupled_fixed_point(t, e0, lam, L, Zs),
+        "X_sim": res.fixed_point_C(),
+        "X_limit": decoupled_fixed_point_limit(e0, L, Zs),
+    }
     out["max_error"] = {k: float(np.abs(out[f"{k}_closed"] - out[f"{k}_sim"]).max()) for k in ("e", "v", "X")}
     return out
 
@@ -249,6 +278,7 @@ def plot_fig26(out_dir: Path, duration: float = 30.0) -> dict:
     Returns: {"png", "csv", "max_error": {"e", "v", "X"}, "X_limit", "X_end"}.
     """
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -257,9 +287,11 @@ def plot_fig26(out_dir: Path, duration: float = 30.0) -> dict:
     d = fig26_data(duration)
     t = d["t"]
     fig = plt.figure(figsize=(12, 9))
-    panels = [("e", ["e1", "e2", "e3"], "a) e(t) (eqs. 136-138)"),
-              ("v", ["Vz (m/s)", "Ωx (rad/s)", "Ωy (rad/s)"], "b) velocities (eq. 147)"),
-              ("X", ["X", "Y", "Z"], "c) initial camera origin in the camera frame (eq. 150, m)")]
+    panels = [
+        ("e", ["e1", "e2", "e3"], "a) e(t) (eqs. 136-138)"),
+        ("v", ["Vz (m/s)", "Ωx (rad/s)", "Ωy (rad/s)"], "b) velocities (eq. 147)"),
+        ("X", ["X", "Y", "Z"], "c) initial camera origin in the camera frame (eq. 150, m)"),
+    ]
     for k, (key, names, title) in enumerate(panels):
         ax = fig.add_subplot(2, 2, k + 1)
         for j, name in enumerate(names):
@@ -286,5 +318,11 @@ def plot_fig26(out_dir: Path, duration: float = 30.0) -> dict:
     cols = [t] + [d[f"{k}_{w}"][:, j] for k in ("e", "v", "X") for w in ("closed", "sim") for j in range(3)]
     header = "t," + ",".join(f"{k}{j + 1}_{w}" for k in ("e", "v", "X") for w in ("closed", "sim") for j in range(3))
     np.savetxt(csv, np.column_stack(cols), delimiter=",", header=header, comments="", fmt="%.12g")
-    return {"png": str(png), "csv": str(csv), "max_error": d["max_error"],
-            "X_limit": d["X_limit"].tolist(), "X_end": d["X_sim"][-1].tolist(), "e0": d["e0"].tolist()}
+    return {
+        "png": str(png),
+        "csv": str(csv),
+        "max_error": d["max_error"],
+        "X_limit": d["X_limit"].tolist(),
+        "X_end": d["X_sim"][-1].tolist(),
+        "e0": d["e0"].tolist(),
+    }

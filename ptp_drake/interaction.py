@@ -2,6 +2,7 @@
 
 Twists are v = (V, Omega) of the camera, expressed in the camera frame.
 """
+
 from __future__ import annotations
 
 import numpy as np

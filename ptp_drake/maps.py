@@ -8,10 +8,11 @@
 
 Every function returns numpy arrays computed by :func:`ptp_drake.stability.direct_sigma_batch`.
 """
+
 from __future__ import annotations
 
 import dataclasses as dc
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -43,10 +44,10 @@ class TranslationMap:
     law: str
     baseline: float
     depth: float
-    tx: np.ndarray          #: (n,) m
-    ty: np.ndarray          #: (n,) m
-    sigma: np.ndarray       #: (n_ty, n_tx, 3) complex, NaN without equilibrium
-    status: np.ndarray      #: (n_ty, n_tx) STABLE / UNSTABLE / NO_EQUILIBRIUM
+    tx: np.ndarray  #: (n,) m
+    ty: np.ndarray  #: (n,) m
+    sigma: np.ndarray  #: (n_ty, n_tx, 3) complex, NaN without equilibrium
+    status: np.ndarray  #: (n_ty, n_tx) STABLE / UNSTABLE / NO_EQUILIBRIUM
     predicted: np.ndarray | None  #: (n_ty, n_tx) bool, the paper's stable region, None if it gives none
 
     def agreement(self) -> float | None:
@@ -83,9 +84,16 @@ def predicted_radius(features: str, angle: np.ndarray, L: float) -> np.ndarray:
     return np.full(angle.shape, np.inf)
 
 
-def translation_map(features: str, n: int = 101, extent: float = 0.45, law: str = "constant",
-                    depth: float = 0.60, baseline: float = 0.15, progress: Callable[[int], None] | None = None,
-                    chunk: int = 4096) -> TranslationMap:
+def translation_map(
+    features: str,
+    n: int = 101,
+    extent: float = 0.45,
+    law: str = "constant",
+    depth: float = 0.60,
+    baseline: float = 0.15,
+    progress: Callable[[int], None] | None = None,
+    chunk: int = 4096,
+) -> TranslationMap:
     """Figs. 12/17: status over (t_x, t_y) in [-extent, extent]^2 (m) on an n x n grid.
 
     Args:
@@ -99,18 +107,35 @@ def translation_map(features: str, n: int = 101, extent: float = 0.45, law: str 
     st = np.empty(len(t), int)
     for lo in range(0, len(t), chunk):
         sl = slice(lo, min(len(t), lo + chunk))
-        out = direct_sigma_batch(features, t[sl], np.zeros((sl.stop - sl.start, 3)), depth=depth,
-                                 baseline=baseline, law=law)
+        out = direct_sigma_batch(
+            features, t[sl], np.zeros((sl.stop - sl.start, 3)), depth=depth, baseline=baseline, law=law
+        )
         sig[sl], st[sl] = out["sigma"], _status(out)
         if progress is not None:
             progress(sl.stop - sl.start)
-    return TranslationMap(features, law, baseline, depth, tx, tx.copy(), sig.reshape(n, n, 3), st.reshape(n, n),
-                          predicted_translation_region(features, TX, TY, baseline))
+    return TranslationMap(
+        features,
+        law,
+        baseline,
+        depth,
+        tx,
+        tx.copy(),
+        sig.reshape(n, n, 3),
+        st.reshape(n, n),
+        predicted_translation_region(features, TX, TY, baseline),
+    )
 
 
-def stable_radius(features: str, angles: np.ndarray, r_max: float = 0.6, n_coarse: int = 121,
-                  n_bisect: int = 40, law: str = "constant", depth: float = 0.60,
-                  baseline: float = 0.15) -> np.ndarray:
+def stable_radius(
+    features: str,
+    angles: np.ndarray,
+    r_max: float = 0.6,
+    n_coarse: int = 121,
+    n_bisect: int = 40,
+    law: str = "constant",
+    depth: float = 0.60,
+    baseline: float = 0.15,
+) -> np.ndarray:
     """First offset |t| (m) along each ray t = r (cos a, sin a, 0) where the goal stops being stable.
 
     A coarse scan over [0, r_max] then bisection (to r_max 2^-n_bisect / n_coarse). inf where the ray
@@ -131,8 +156,9 @@ def stable_radius(features: str, angles: np.ndarray, r_max: float = 0.6, n_coars
         dirs = np.column_stack([np.cos(angles[rows]), np.sin(angles[rows]), np.zeros(rows.size)])
         for _ in range(n_bisect):
             mid = 0.5 * (lo + hi)
-            s = direct_sigma_batch(features, dirs * mid[:, None], np.zeros_like(dirs), depth=depth,
-                                   baseline=baseline, law=law)["stable"]
+            s = direct_sigma_batch(
+                features, dirs * mid[:, None], np.zeros_like(dirs), depth=depth, baseline=baseline, law=law
+            )["stable"]
             lo, hi = np.where(s, mid, lo), np.where(s, hi, mid)
         out[rows] = 0.5 * (lo + hi)
     out[first_bad == 0] = 0.0
@@ -145,12 +171,12 @@ class RotationSweep:
 
     features: str
     law: str
-    axis: str                #: "x" (psi, Figs. 18-19) or "y" (theta, Figs. 20-21)
+    axis: str  #: "x" (psi, Figs. 18-19) or "y" (theta, Figs. 20-21)
     baseline: float
-    angles_deg: np.ndarray   #: (n_a,)
-    depths: np.ndarray       #: (n_z,) Z* (m)
-    sigma: np.ndarray        #: (n_z, n_a, 3) complex, NaN without equilibrium
-    status: np.ndarray       #: (n_z, n_a)
+    angles_deg: np.ndarray  #: (n_a,)
+    depths: np.ndarray  #: (n_z,) Z* (m)
+    sigma: np.ndarray  #: (n_z, n_a, 3) complex, NaN without equilibrium
+    status: np.ndarray  #: (n_z, n_a)
 
     def at_depth(self, depth: float) -> np.ndarray:
         """sigma (n_a, 3) at the grid depth closest to ``depth``."""
@@ -171,9 +197,15 @@ class RotationSweep:
         return float(self.angles_deg[lo]), float(self.angles_deg[hi])
 
 
-def rotation_sweep(features: str, axis: str, angles_deg: Sequence[float], depths: Sequence[float],
-                   law: str = "constant", baseline: float = 0.15,
-                   progress: Callable[[int], None] | None = None) -> RotationSweep:
+def rotation_sweep(
+    features: str,
+    axis: str,
+    angles_deg: Sequence[float],
+    depths: Sequence[float],
+    law: str = "constant",
+    baseline: float = 0.15,
+    progress: Callable[[int], None] | None = None,
+) -> RotationSweep:
     """Figs. 18-21: sigma vs the cross rotation about camera X (psi = roll) or Y (theta = pitch), per Z*."""
     _check_features(features)
     if axis not in ("x", "y"):
@@ -193,25 +225,39 @@ def rotation_sweep(features: str, axis: str, angles_deg: Sequence[float], depths
 
 
 # ------------------------------------------------------------------ plotting (separate from computation)
-def plot_translation_map(m: TranslationMap, path, radius: np.ndarray | None = None,
-                         radius_angles: np.ndarray | None = None) -> None:
+def plot_translation_map(
+    m: TranslationMap, path, radius: np.ndarray | None = None, radius_angles: np.ndarray | None = None
+) -> None:
     """Figs. 12/17: status map, the paper's boundary dashed, our bisected boundary as dots."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
 
     L = m.baseline
     fig, ax = plt.subplots(figsize=(5.6, 5))
-    ax.imshow(m.status, origin="lower", extent=[m.tx[0] / L, m.tx[-1] / L, m.ty[0] / L, m.ty[-1] / L],
-              cmap=ListedColormap(["#c8e6c9", "#f4c7c3", "#bdbdbd"]), vmin=-0.5, vmax=2.5, interpolation="nearest")
+    ax.imshow(
+        m.status,
+        origin="lower",
+        extent=[m.tx[0] / L, m.tx[-1] / L, m.ty[0] / L, m.ty[-1] / L],
+        cmap=ListedColormap(["#c8e6c9", "#f4c7c3", "#bdbdbd"]),
+        vmin=-0.5,
+        vmax=2.5,
+        interpolation="nearest",
+    )
     if m.predicted is not None and not np.all(m.predicted):
         TX, TY = np.meshgrid(m.tx, m.ty)
         ax.contour(TX / L, TY / L, m.predicted.astype(float), levels=[0.5], colors="k", linestyles="--")
     if radius is not None:
         fin = np.isfinite(radius)
-        ax.plot(radius[fin] * np.cos(radius_angles[fin]) / L, radius[fin] * np.sin(radius_angles[fin]) / L,
-                ".", color="C0", ms=3)
+        ax.plot(
+            radius[fin] * np.cos(radius_angles[fin]) / L,
+            radius[fin] * np.sin(radius_angles[fin]) / L,
+            ".",
+            color="C0",
+            ms=3,
+        )
     handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in ("#c8e6c9", "#f4c7c3", "#bdbdbd")]
     labels = ["stable", "unstable", "no equilibrium"]
     if m.predicted is not None and not np.all(m.predicted):
@@ -223,8 +269,10 @@ def plot_translation_map(m: TranslationMap, path, radius: np.ndarray | None = No
     ax.legend(handles, labels, loc="upper right", fontsize=7)
     ax.set_xlabel("t_x / L")
     ax.set_ylabel("t_y / L")
-    ax.set_title(f"{m.features}, {m.law} law: goal stability vs cross offset\n(L = {L} m, Z* = {m.depth} m; "
-                 f"Figs. 12, 17)", fontsize=9)
+    ax.set_title(
+        f"{m.features}, {m.law} law: goal stability vs cross offset\n(L = {L} m, Z* = {m.depth} m; Figs. 12, 17)",
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -233,6 +281,7 @@ def plot_translation_map(m: TranslationMap, path, radius: np.ndarray | None = No
 def plot_rotation_sweep(sw: RotationSweep, path, curve_depths: Sequence[float] = (0.60, 1.10)) -> None:
     """Figs. 18-21: top, Re sigma_1..3 over (angle, Z*); bottom, sigma vs angle at the ``curve_depths``."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -247,8 +296,16 @@ def plot_rotation_sweep(sw: RotationSweep, path, curve_depths: Sequence[float] =
         ax = axes[0, j]
         re = sw.sigma[..., j].real
         shown = np.sign(re) * np.minimum(np.abs(re), 3.0) ** 0.3  # compressed so that small negatives show
-        im = ax.imshow(shown, origin="lower", aspect="auto", extent=ext, cmap="RdYlGn",
-                       vmin=-3 ** 0.3, vmax=3 ** 0.3, interpolation="nearest")
+        im = ax.imshow(
+            shown,
+            origin="lower",
+            aspect="auto",
+            extent=ext,
+            cmap="RdYlGn",
+            vmin=-(3**0.3),
+            vmax=3**0.3,
+            interpolation="nearest",
+        )
         if len(sw.depths) > 1 and np.any(np.isfinite(re)) and np.nanmin(re) < 0 < np.nanmax(re):
             A, Zg = np.meshgrid(sw.angles_deg, sw.depths)
             ax.contour(A, Zg, np.nan_to_num(re, nan=1.0), levels=[0.0], colors="k", linewidths=0.8)
@@ -275,8 +332,11 @@ def plot_rotation_sweep(sw: RotationSweep, path, curve_depths: Sequence[float] =
     ax.set_yticks([0, 1, 2], ["stable", "unstable", "no eq."])
     ax.set_xlabel(f"{name} (deg)")
     ax.legend(fontsize=7)
-    fig.suptitle(f"{sw.features}, {sw.law} law: cross rotated about camera {sw.axis.upper()} (Figs. {figs}), "
-                 f"L = {sw.baseline} m", fontsize=10)
+    fig.suptitle(
+        f"{sw.features}, {sw.law} law: cross rotated about camera {sw.axis.upper()} (Figs. {figs}), "
+        f"L = {sw.baseline} m",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

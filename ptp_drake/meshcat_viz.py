@@ -4,6 +4,7 @@
 recorded animation as one self-contained HTML file (``meshcat.StaticHtml()``).
 Meshcat serves on a free localhost port, which also works headless.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -82,8 +83,9 @@ class ServoMeshcat:
         return path
 
 
-def AddServoMeshcat(builder, scene_graph, meshcat: Meshcat, X_WC_port, p_CS_port, lasers,
-                    period: float = 0.04) -> ServoMeshcat:
+def AddServoMeshcat(
+    builder, scene_graph, meshcat: Meshcat, X_WC_port, p_CS_port, lasers, period: float = 0.04
+) -> ServoMeshcat:
     """MeshcatVisualizer of the scene graph (illustration role) and the laser rays/spots."""
     params = MeshcatVisualizerParams()
     params.role = Role.kIllustration

@@ -21,6 +21,7 @@ Levenberg-Marquardt iteration is the per-frame one (called every control step),
 which the batched first-image fit of the stability maps
 (:func:`fit_plane_global_batch`, vectorized grid scan) runs per problem.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,8 +33,9 @@ from .scalar import is_symbolic, solve, value
 _PRIOR_ROWS = np.array([[0, 0, 0, 1, 0], [0, 0, 0, 0, 1]], dtype=float)
 
 
-def residuals(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float,
-              u_prior=(0.0, 0.0), w: float = 0.0) -> np.ndarray:
+def residuals(
+    xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior=(0.0, 0.0), w: float = 0.0
+) -> np.ndarray:
     """The 8 residuals of eq. 52 (two per laser, eq. 51: 4 r_x then 4 r_y), then 2 prior rows w (u - u_prior).
 
     One problem or a batch: xi (5,) or (N, 5), x and x_star (4, 2) or (N, 4, 2), u_prior (2,) or (N, 2)
@@ -49,8 +51,7 @@ def residuals(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float,
     return np.concatenate([rx, ry, w * (uxz - up[..., 0:1]), w * (uyz - up[..., 1:2])], axis=-1)
 
 
-def residual_jacobian(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float,
-                      w: float = 0.0) -> np.ndarray:
+def residual_jacobian(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float, w: float = 0.0) -> np.ndarray:
     """(10, 5) or (N, 10, 5) Jacobian of :func:`residuals` with respect to xi."""
     a, b, g, uxz, uyz = xi.T[..., None]
     px, py = x[..., 0], x[..., 1]
@@ -74,8 +75,9 @@ def _initial_guess(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior) ->
     return np.concatenate([abg, xi0[3:]]), float(r @ r)
 
 
-def _levenberg_marquardt(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior,
-                         w: float, max_iter: int, tol: float) -> np.ndarray:
+def _levenberg_marquardt(
+    xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior, w: float, max_iter: int, tol: float
+) -> np.ndarray:
     """Levenberg-Marquardt on eq. 52 (+ prior) from xi, float; the result is not checked.
 
     Marquardt scaling diag(J^T J); mu x10 until the cost does not increase, /10 after an accepted step;
@@ -109,20 +111,28 @@ def _ok(xi: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(xi)) and xi[2] > 0.0)
 
 
-def fit_plane_float(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior=(0.0, 0.0),
-                    w: float = 0.0, max_iter: int = 50, tol: float = 1e-13) -> np.ndarray:
+def fit_plane_float(
+    x: np.ndarray,
+    x_star: np.ndarray,
+    Z_star: float,
+    u_prior=(0.0, 0.0),
+    w: float = 0.0,
+    max_iter: int = 50,
+    tol: float = 1e-13,
+) -> np.ndarray:
     """Levenberg-Marquardt solution xi of eq. 52 for float image points (4, 2), from the linear fit at u_prior."""
     u_prior = np.asarray(u_prior, float)
-    xi = _levenberg_marquardt(_initial_guess(x, x_star, Z_star, u_prior)[0], x, x_star, Z_star, u_prior, w,
-                              max_iter, tol)
+    xi = _levenberg_marquardt(
+        _initial_guess(x, x_star, Z_star, u_prior)[0], x, x_star, Z_star, u_prior, w, max_iter, tol
+    )
     if not _ok(xi):
-        raise ServoTermination("singular_features",
-                               f"plane reconstruction (eq. 52) failed: xi = {xi}")
+        raise ServoTermination("singular_features", f"plane reconstruction (eq. 52) failed: xi = {xi}")
     return xi
 
 
-def fit_plane(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior=(0.0, 0.0),
-              w: float = 0.0, refine_steps: int = 3) -> np.ndarray:
+def fit_plane(
+    x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior=(0.0, 0.0), w: float = 0.0, refine_steps: int = 3
+) -> np.ndarray:
     """Solution xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52, float or AutoDiffXd.
 
     Args:
@@ -160,8 +170,11 @@ def _scan_costs(x: np.ndarray, x_star: np.ndarray, Z_star: float, U: np.ndarray)
     c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
     det = a00 * c00 + a01 * c01 + a02 * c02
     with np.errstate(divide="ignore", invalid="ignore"):
-        quad = (b0 * (c00 * b0 + c01 * b1 + c02 * b2) + b1 * (c01 * b0 + c11 * b1 + c12 * b2)
-                + b2 * (c02 * b0 + c12 * b1 + c22 * b2)) / det
+        quad = (
+            b0 * (c00 * b0 + c01 * b1 + c02 * b2)
+            + b1 * (c01 * b0 + c11 * b1 + c12 * b2)
+            + b2 * (c02 * b0 + c12 * b1 + c22 * b2)
+        ) / det
     cost = Z2 * s2.sum(-1) - quad
     sing = ~(np.abs(det) > 1e-10 * (a00 + a11 + a22) ** 3)
     if np.any(sing):
@@ -170,8 +183,15 @@ def _scan_costs(x: np.ndarray, x_star: np.ndarray, Z_star: float, U: np.ndarray)
     return cost
 
 
-def fit_plane_global_batch(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_max: float = 1.5,
-                           n_grid: int = 21, max_iter: int = 50, tol: float = 1e-13):
+def fit_plane_global_batch(
+    x: np.ndarray,
+    x_star: np.ndarray,
+    Z_star: float,
+    u_max: float = 1.5,
+    n_grid: int = 21,
+    max_iter: int = 50,
+    tol: float = 1e-13,
+):
     """Eq. 52 without a prior for N images, robust to local minima (used on the first image).
 
     The residuals are linear in (alpha, beta, gamma) for a fixed direction, so the
@@ -192,18 +212,20 @@ def fit_plane_global_batch(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_m
         best[sl] = U[np.argmin(_scan_costs(x[sl], x_star[sl], Z_star, U), axis=1)]
     xi = np.empty((N, 5))
     for k in range(N):  # the per-frame solver: a vectorized one costs the simulation loop more than it saves here
-        xi[k] = _levenberg_marquardt(_initial_guess(x[k], x_star[k], Z_star, best[k])[0], x[k], x_star[k], Z_star,
-                                     (0.0, 0.0), 0.0, max_iter, tol)
+        xi[k] = _levenberg_marquardt(
+            _initial_guess(x[k], x_star[k], Z_star, best[k])[0], x[k], x_star[k], Z_star, (0.0, 0.0), 0.0, max_iter, tol
+        )
     ok = np.all(np.isfinite(xi), axis=1) & (xi[:, 2] > 0.0)
     return xi, ok
 
 
-def fit_plane_global(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_max: float = 1.5,
-                     n_grid: int = 21) -> np.ndarray:
+def fit_plane_global(
+    x: np.ndarray, x_star: np.ndarray, Z_star: float, u_max: float = 1.5, n_grid: int = 21
+) -> np.ndarray:
     """:func:`fit_plane_global_batch` for one image (4, 2); raises ServoTermination if the fit fails."""
-    xi = fit_plane_global_batch(np.asarray(x, float)[None], np.asarray(x_star, float)[None], Z_star,
-                                u_max, n_grid)[0][0]
+    xi = fit_plane_global_batch(np.asarray(x, float)[None], np.asarray(x_star, float)[None], Z_star, u_max, n_grid)[0][
+        0
+    ]
     if not _ok(xi):
-        raise ServoTermination("singular_features",
-                               f"plane reconstruction (eq. 52) failed: xi = {xi}")
+        raise ServoTermination("singular_features", f"plane reconstruction (eq. 52) failed: xi = {xi}")
     return xi

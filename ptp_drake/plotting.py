@@ -3,6 +3,7 @@
 Stability maps and the Fig. 26/42-43 figures are drawn by :mod:`ptp_drake.maps` and
 :mod:`ptp_drake.global_analysis`.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -37,8 +38,7 @@ def plot_result(result: SimulationResult, out_dir: Path, title: str = "") -> lis
         The two paths.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    return [plot_servo_figure(result, out_dir / "servo.png", title, dpi=90),
-            plot_image(result, out_dir / "image.png")]
+    return [plot_servo_figure(result, out_dir / "servo.png", title, dpi=90), plot_image(result, out_dir / "image.png")]
 
 
 def plot_image(result: SimulationResult, path: Path) -> Path:
@@ -100,8 +100,7 @@ def _image_frame(ax, intr, points: np.ndarray, title: str) -> None:
     lo = np.minimum(points.min(axis=0) - 40, [0, 0])
     hi = np.maximum(points.max(axis=0) + 40, [intr.width, intr.height])
     ax.add_patch(plt.Rectangle((0, 0), intr.width, intr.height, fill=False, ls="--", color="gray"))
-    ax.set(xlim=(lo[0], hi[0]), ylim=(hi[1], lo[1]), xlabel="u (px)", ylabel="v (px)", aspect="equal",
-           title=title)
+    ax.set(xlim=(lo[0], hi[0]), ylim=(hi[1], lo[1]), xlabel="u (px)", ylabel="v (px)", aspect="equal", title=title)
     ax.legend(fontsize=8)
 
 
@@ -138,8 +137,9 @@ def plot_experiment_figure(result: SimulationResult, path: Path, title: str = ""
     axs[1].plot(result.t, np.linalg.norm(result.e, axis=1))
     axs[1].set(title="b) ||e||", xlabel="t (s)")
     _velocity_axes(axs[2], result, "c) camera velocities (m/s, rad/s)")
-    fig.suptitle(title or f"{result.features} / {result.law} / {result.scenario.name} ({result.plant}): "
-                 f"{result.reason}")
+    fig.suptitle(
+        title or f"{result.features} / {result.law} / {result.scenario.name} ({result.plant}): {result.reason}"
+    )
     return _save(fig, path, dpi)
 
 
@@ -173,8 +173,9 @@ def plot_image_traces(result: SimulationResult, path: Path, title: str = "", dpi
     return _save(fig, path, dpi)
 
 
-def plot_block_diagram(blocks: list[str], edges: list[tuple[str, str, str]], path: Path,
-                       title: str = "", dpi: int = 100) -> Path:
+def plot_block_diagram(
+    blocks: list[str], edges: list[tuple[str, str, str]], path: Path, title: str = "", dpi: int = 100
+) -> Path:
     """A block diagram drawn with matplotlib (fallback when Graphviz ``dot`` is absent).
 
     Args:
@@ -207,8 +208,14 @@ def plot_block_diagram(blocks: list[str], edges: list[tuple[str, str, str]], pat
         x1 -= 0.3 * (1 if forward else -1)
         ax.plot([x0, x0, x1], [y, y + lift, y + lift], "k-", lw=0.8)
         ax.annotate("", (x1, y), (x1, y + lift), arrowprops=dict(arrowstyle="->", lw=0.8, shrinkA=0, shrinkB=0))
-        ax.text((x0 + x1) / 2, y + lift + (0.03 if forward else -0.03), lab, ha="center",
-                va="bottom" if forward else "top", fontsize=7)
+        ax.text(
+            (x0 + x1) / 2,
+            y + lift + (0.03 if forward else -0.03),
+            lab,
+            ha="center",
+            va="bottom" if forward else "top",
+            fontsize=7,
+        )
     ax.set(xlim=(-1.3, 2.6 * (n - 1) + 1.3), ylim=(-1.9, 1.9), aspect="equal")
     ax.axis("off")
     if title:

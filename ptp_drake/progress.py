@@ -1,4 +1,5 @@
 """A dependency-free text progress bar for long batch jobs (maps, reproduce)."""
+
 from __future__ import annotations
 
 import sys
@@ -17,8 +18,15 @@ class Progress:
         min_interval: seconds between redraws.
     """
 
-    def __init__(self, total: int, label: str = "", stream: TextIO | None = None, enabled: bool = True,
-                 width: int = 30, min_interval: float = 0.1):
+    def __init__(
+        self,
+        total: int,
+        label: str = "",
+        stream: TextIO | None = None,
+        enabled: bool = True,
+        width: int = 30,
+        min_interval: float = 0.1,
+    ):
         if total <= 0:
             raise ValueError(f"total: must be > 0, got {total}")
         self.total, self.label, self.width = int(total), label, width
@@ -26,7 +34,7 @@ class Progress:
         self.enabled, self.min_interval = enabled, min_interval
         self.done, self._t0, self._last = 0, time.perf_counter(), -1.0
 
-    def __enter__(self) -> "Progress":
+    def __enter__(self) -> Progress:
         self._draw(force=True)
         return self
 
@@ -52,6 +60,8 @@ class Progress:
         self._last = now
         frac = self.done / self.total
         fill = int(round(frac * self.width))
-        self.stream.write(f"\r{self.label} [{'#' * fill}{'.' * (self.width - fill)}] {100 * frac:3.0f}% "
-                          f"{self.done}/{self.total} {now - self._t0:.1f} s")
+        self.stream.write(
+            f"\r{self.label} [{'#' * fill}{'.' * (self.width - fill)}] {100 * frac:3.0f}% "
+            f"{self.done}/{self.total} {now - self._t0:.1f} s"
+        )
         self.stream.flush()

@@ -1,4 +1,5 @@
 """Scalar-type helpers so one formula serves float and AutoDiffXd arrays."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -22,8 +23,7 @@ def value(a) -> np.ndarray:
     a = np.asarray(a)
     if a.dtype != object:
         return a.astype(float)
-    return np.vectorize(lambda z: z.value() if isinstance(z, AutoDiffXd) else float(z),
-                        otypes=[float])(a)
+    return np.vectorize(lambda z: z.value() if isinstance(z, AutoDiffXd) else float(z), otypes=[float])(a)
 
 
 def inv(A: np.ndarray) -> np.ndarray:
@@ -54,5 +54,15 @@ def jacobian(fun, x: np.ndarray) -> np.ndarray:
     return ExtractGradient(y.reshape(-1, 1)).reshape(len(y), len(x))
 
 
-__all__ = ["AutoDiffXd", "ExtractGradient", "ExtractValue", "InitializeAutoDiff",
-           "inv", "is_symbolic", "jacobian", "pinv_with_kernel", "solve", "value"]
+__all__ = [
+    "AutoDiffXd",
+    "ExtractGradient",
+    "ExtractValue",
+    "InitializeAutoDiff",
+    "inv",
+    "is_symbolic",
+    "jacobian",
+    "pinv_with_kernel",
+    "solve",
+    "value",
+]

@@ -8,7 +8,6 @@ import copy
 import dataclasses as dc
 import math
 from pathlib import Path
-from typing import List
 
 import numpy as np
 from pydrake.common.yaml import yaml_load_typed
@@ -62,9 +61,9 @@ class LaserCross:
     """
 
     baseline: float = 0.15
-    translation: List[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    rpy_deg: List[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    direction_errors_deg: List[List[float]] = dc.field(default_factory=list)
+    translation: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    rpy_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    direction_errors_deg: list[list[float]] = dc.field(default_factory=list)
 
     def X_CL(self) -> RigidTransform:
         """Pose of the cross frame L in the camera frame C."""
@@ -81,8 +80,11 @@ class LaserCross:
             raise ConfigError(f"cross.baseline: L must be > 0 m, got {self.baseline}")
         if len(self.translation) != 3 or len(self.rpy_deg) != 3:
             raise ConfigError("cross.translation and cross.rpy_deg take 3 numbers each")
-        for name, v in (("translation", self.translation), ("rpy_deg", self.rpy_deg),
-                        ("direction_errors_deg", self.direction_errors_deg)):
+        for name, v in (
+            ("translation", self.translation),
+            ("rpy_deg", self.rpy_deg),
+            ("direction_errors_deg", self.direction_errors_deg),
+        ):
             if len(v) and not np.all(np.isfinite(np.asarray(v, float))):
                 raise ConfigError(f"cross.{name}: every entry must be a finite number, got {v}")
         if any(abs(a) >= 90.0 for a in self.rpy_deg[:2]):
@@ -101,9 +103,9 @@ class Scenario:
     gain: float = 0.12
     depth: float = 0.60
     initial_distance: float = 1.05
-    initial_tilt_deg: List[float] = dc.field(default_factory=lambda: [-30.0, 15.0])
+    initial_tilt_deg: list[float] = dc.field(default_factory=lambda: [-30.0, 15.0])
     intrinsics: Intrinsics = dc.field(default_factory=Intrinsics)
-    intrinsics_error: List[float] = dc.field(default_factory=lambda: [1.0, 1.0, 0.0, 0.0])
+    intrinsics_error: list[float] = dc.field(default_factory=lambda: [1.0, 1.0, 0.0, 0.0])
     cross: LaserCross = dc.field(default_factory=LaserCross)
     pixel_noise_std: float = 0.0
     #: Stop with `spot_left_image` when a spot leaves the image. The paper's
@@ -119,9 +121,11 @@ class Scenario:
 
     def validate(self) -> "Scenario":
         """Check every field; raise ConfigError naming the field and its range."""
+
         def positive(name, v):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name}: must be a positive number, got {v}")
+
         if not (math.isfinite(self.period) and self.period >= 0):
             raise ConfigError(f"period: must be >= 0 s (0 = continuous), got {self.period}")
         positive("duration", self.duration)
@@ -129,8 +133,9 @@ class Scenario:
         positive("depth", self.depth)
         positive("initial_distance", self.initial_distance)
         if len(self.initial_tilt_deg) != 2 or any(not (abs(a) < 90.0) for a in self.initial_tilt_deg):
-            raise ConfigError(f"initial_tilt_deg: alpha_x, alpha_y must be in (-90, 90) deg, got "
-                              f"{self.initial_tilt_deg}")
+            raise ConfigError(
+                f"initial_tilt_deg: alpha_x, alpha_y must be in (-90, 90) deg, got {self.initial_tilt_deg}"
+            )
         self.intrinsics.validate("intrinsics")
         if len(self.intrinsics_error) != 4 or not all(math.isfinite(v) for v in self.intrinsics_error):
             raise ConfigError("intrinsics_error: takes 4 finite numbers KU KV U0 V0 (eq. 68)")
@@ -149,15 +154,23 @@ class Scenario:
 _BUILTIN = {
     "ideal": Scenario(),
     "misaligned": Scenario(
-        name="misaligned", initial_tilt_deg=[-25.0, 15.0], pixel_noise_std=0.5, image_bounds=False,
-        cross=LaserCross(translation=[0.04, 0.10, 0.09], rpy_deg=[-15.0, 9.0, 12.0])),
+        name="misaligned",
+        initial_tilt_deg=[-25.0, 15.0],
+        pixel_noise_std=0.5,
+        image_bounds=False,
+        cross=LaserCross(translation=[0.04, 0.10, 0.09], rpy_deg=[-15.0, 9.0, 12.0]),
+    ),
     #: The same sensor with the rotation about X of the opposite sign (+15 deg). In every one of the
     #: 6 rotation orders `points` then leaves the plane after 7-8 s (the paper's "rapidly diverged",
     #: Section 6.4.2), while with -15 deg it converges in 23 of the 24 order/sign readings of the
     #: other two angles (README, "Where this project and the paper differ").
     "misaligned-flipped-x": Scenario(
-        name="misaligned-flipped-x", initial_tilt_deg=[-25.0, 15.0], pixel_noise_std=0.5, image_bounds=False,
-        cross=LaserCross(translation=[0.04, 0.10, 0.09], rpy_deg=[15.0, 9.0, 12.0])),
+        name="misaligned-flipped-x",
+        initial_tilt_deg=[-25.0, 15.0],
+        pixel_noise_std=0.5,
+        image_bounds=False,
+        cross=LaserCross(translation=[0.04, 0.10, 0.09], rpy_deg=[15.0, 9.0, 12.0]),
+    ),
 }
 
 #: Section 9 "unknown" sensor errors (the paper gives no values; ours, documented in docs/arm.md):
@@ -168,10 +181,19 @@ _S9_INTRINSICS_ERROR = [1.03, 0.97, 0.01, -0.01]
 
 
 def _section9(name: str, translation, rpy_deg) -> Scenario:
-    return Scenario(name=name, initial_tilt_deg=[-20.0, 20.0], depth=0.60, initial_distance=1.05,
-                    intrinsics_error=list(_S9_INTRINSICS_ERROR), pixel_noise_std=0.5,
-                    cross=LaserCross(translation=list(translation), rpy_deg=list(rpy_deg),
-                                     direction_errors_deg=[list(r) for r in _S9_DIRECTION_ERRORS_DEG]))
+    return Scenario(
+        name=name,
+        initial_tilt_deg=[-20.0, 20.0],
+        depth=0.60,
+        initial_distance=1.05,
+        intrinsics_error=list(_S9_INTRINSICS_ERROR),
+        pixel_noise_std=0.5,
+        cross=LaserCross(
+            translation=list(translation),
+            rpy_deg=list(rpy_deg),
+            direction_errors_deg=[list(r) for r in _S9_DIRECTION_ERRORS_DEG],
+        ),
+    )
 
 
 _BUILTIN["coarse"] = _section9("coarse", [0.005, -0.004, 0.01], [1.0, -1.0, 2.0])
@@ -193,5 +215,6 @@ def load_scenario(name_or_path: str) -> Scenario:
             return yaml_load_typed(schema=Scenario, filename=str(path))
         except Exception as exc:  # Drake raises RuntimeError with the YAML location
             raise ConfigError(f"scenario: cannot read {path}: {exc}") from None
-    raise ConfigError(f"scenario: unknown scenario {name_or_path!r}; choose one of "
-                      f"{', '.join(SCENARIO_NAMES)} or give a .yaml file")
+    raise ConfigError(
+        f"scenario: unknown scenario {name_or_path!r}; choose one of {', '.join(SCENARIO_NAMES)} or give a .yaml file"
+    )

@@ -17,6 +17,7 @@ exact and finite; its truncation error is below theta^8/8! < 1e-20. The threshol
 1e-2 (not smaller) keeps the cancellation in 1 - cos and theta - sin of the closed
 form just above it at ~1e-11 relative (tests/test_sampled.py).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,11 +32,13 @@ SERIES_THETA = 1e-2
 
 def rodrigues_coefficients(theta2):
     """(a, b, c) of the module docstring as functions of theta^2 (float or AutoDiffXd)."""
-    if scalar_value(theta2) < SERIES_THETA ** 2:
+    if scalar_value(theta2) < SERIES_THETA**2:
         t = theta2
-        return (1.0 - t / 6.0 * (1.0 - t / 20.0 * (1.0 - t / 42.0)),
-                0.5 - t / 24.0 * (1.0 - t / 30.0 * (1.0 - t / 56.0)),
-                1.0 / 6.0 - t / 120.0 * (1.0 - t / 42.0 * (1.0 - t / 72.0)))
+        return (
+            1.0 - t / 6.0 * (1.0 - t / 20.0 * (1.0 - t / 42.0)),
+            0.5 - t / 24.0 * (1.0 - t / 30.0 * (1.0 - t / 56.0)),
+            1.0 / 6.0 - t / 120.0 * (1.0 - t / 42.0 * (1.0 - t / 72.0)),
+        )
     theta = dmath.sqrt(theta2)
     s, c = dmath.sin(theta), dmath.cos(theta)
     return s / theta, (1.0 - c) / theta2, (theta - s) / (theta2 * theta)

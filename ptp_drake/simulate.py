@@ -1,4 +1,5 @@
 """Run a servo diagram, classify the outcome and write the result files."""
+
 from __future__ import annotations
 
 import csv
@@ -13,6 +14,7 @@ from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import EventStatus
 
+from .choices import PLANTS, check_choice
 from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
 from .scenarios import Scenario
@@ -66,12 +68,23 @@ class SimulationResult:
     def summary(self) -> dict:
         e0 = float(np.linalg.norm(self.e[0])) if len(self.e) else None
         ef = float(np.linalg.norm(self.e[-1])) if len(self.e) else None
-        out = {"features": self.features, "law": self.law, "scenario": self.scenario.name,
-               "plant": self.plant, "converged": self.converged, "reason": self.reason,
-               "message": self.message, "initial_error_norm": e0, "final_error_norm": ef,
-               "sim_time_s": self.sim_time_s, "wall_time_s": self.wall_time_s,
-               "period_s": self.scenario.period, "gain": self.scenario.gain,
-               "seed": self.scenario.seed, "s_star": [float(v) for v in self.s_star]}
+        out = {
+            "features": self.features,
+            "law": self.law,
+            "scenario": self.scenario.name,
+            "plant": self.plant,
+            "converged": self.converged,
+            "reason": self.reason,
+            "message": self.message,
+            "initial_error_norm": e0,
+            "final_error_norm": ef,
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "period_s": self.scenario.period,
+            "gain": self.scenario.gain,
+            "seed": self.scenario.seed,
+            "s_star": [float(v) for v in self.s_star],
+        }
         out.update(self.extra)
         return out
 
@@ -86,9 +99,18 @@ def classify(e: np.ndarray, ratio: float) -> str:
     return "time_limit"
 
 
-def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, plant: str = "camera",
-              t_start: float | None = None, accuracy: float | None = None,
-              on_start=None, on_finish=None, fixed_step: float | None = None) -> SimulationResult:
+def run_servo(
+    sd: ServoDiagram,
+    scenario: Scenario,
+    features: str,
+    law: str,
+    plant: str = "camera",
+    t_start: float | None = None,
+    accuracy: float | None = None,
+    on_start=None,
+    on_finish=None,
+    fixed_step: float | None = None,
+) -> SimulationResult:
     """Simulate a built servo diagram to ``scenario.duration`` and classify the run.
 
     A ServoTermination raised by a block (laser off the plane, spot off the
@@ -154,22 +176,45 @@ def run_servo(sd: ServoDiagram, scenario: Scenario, features: str, law: str, pla
         reason, message = "time_limit", "no sample was logged"
     if reason is None:
         reason = classify(e, scenario.convergence_ratio)
-        message = {"converged": f"||e(T)|| <= {scenario.convergence_ratio} ||e(0)||",
-                   "diverged": "||e(T)|| > ||e(0)||",
-                   "time_limit": "still converging at the end of the run"}[reason]
+        message = {
+            "converged": f"||e(T)|| <= {scenario.convergence_ratio} ||e(0)||",
+            "diverged": "||e(T)|| > ||e(0)||",
+            "time_limit": "still converging at the end of the run",
+        }[reason]
     extra = on_finish(ctx) if on_finish is not None else {}
     q = hist["q"][:, :6] if "q" in hist else None
-    return SimulationResult(features, law, scenario, plant, t, e, hist["v"], hist["X_WC"], hist["pixels"],
-                            reason, message, wall, sd.sensor.s_star, sd.sensor.x_star_pixels, extra, q)
+    return SimulationResult(
+        features,
+        law,
+        scenario,
+        plant,
+        t,
+        e,
+        hist["v"],
+        hist["X_WC"],
+        hist["pixels"],
+        reason,
+        message,
+        wall,
+        sd.sensor.s_star,
+        sd.sensor.x_star_pixels,
+        extra,
+        q,
+    )
 
 
-PLANTS = ("camera", "arm")
-
-
-def simulate(scenario: Scenario, features: str, law: str = "constant", plant: str = "camera",
-             log_period: float | None = None, arm_mode: str = "kinematic", arm_config=None,
-             meshcat_html: Path | str | None = None, accuracy: float | None = None,
-             discrete_camera: bool | None = None) -> SimulationResult:
+def simulate(
+    scenario: Scenario,
+    features: str,
+    law: str = "constant",
+    plant: str = "camera",
+    log_period: float | None = None,
+    arm_mode: str = "kinematic",
+    arm_config=None,
+    meshcat_html: Path | str | None = None,
+    accuracy: float | None = None,
+    discrete_camera: bool | None = None,
+) -> SimulationResult:
     """Build and simulate the loop of one scenario (wall time covers building and simulating).
 
     ``plant``: ``camera`` (free-flying camera) or ``arm`` (the 6-DOF arm in
@@ -181,8 +226,7 @@ def simulate(scenario: Scenario, features: str, law: str = "constant", plant: st
     """
     t0 = time.perf_counter()
     scenario.validate()
-    if plant not in PLANTS:
-        raise ConfigError(f"plant: {plant!r} is not available; choose one of {', '.join(PLANTS)}")
+    check_choice(plant, PLANTS, "plant")
     lp = log_period if log_period is not None else (scenario.period if scenario.period > 0 else 0.04)
     if plant == "camera":
         if meshcat_html is not None:
@@ -195,13 +239,17 @@ def simulate(scenario: Scenario, features: str, law: str = "constant", plant: st
 
 
 def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0):
-    from .arm_diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
+    from .arm.diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
+
     if arm_mode == "dynamic" and accuracy is not None:
-        raise ConfigError("accuracy: the dynamic arm integrates with fixed-step RK2 at the plant period "
-                          f"({DYNAMIC_TIME_STEP} s); an integrator accuracy does not apply")
+        raise ConfigError(
+            "accuracy: the dynamic arm integrates with fixed-step RK2 at the plant period "
+            f"({DYNAMIC_TIME_STEP} s); an integrator accuracy does not apply"
+        )
     meshcat = None
     if meshcat_html is not None:
         from .meshcat_viz import StartMeshcat
+
         meshcat = StartMeshcat()
     sd = MakeArmServoDiagram(scenario, features, law, arm_config, arm_mode, log_period=log_period, meshcat=meshcat)
     arm = sd.arm
@@ -211,15 +259,22 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
             sd.visualizer.start_recording()
 
     def on_finish(ctx):
-        extra = {"arm_mode": arm_mode, "joint_limits": bool(arm.config.limits),
-                 "q0": [float(v) for v in sd.q0],
-                 "min_singular_value_q0": arm.min_singular_value(sd.q0)}
+        extra = {
+            "arm_mode": arm_mode,
+            "joint_limits": bool(arm.config.limits),
+            "q0": [float(v) for v in sd.q0],
+            "min_singular_value_q0": arm.min_singular_value(sd.q0),
+        }
         if "limit_active" in sd.tracking_loggers:
             log = sd.tracking_loggers["limit_active"].FindLog(ctx)
             active = log.data()[0] > 0.5
-            extra.update({"on_limit": arm.config.on_limit,
-                          "limit_active_fraction": float(active.mean()) if active.size else 0.0,
-                          "first_limit_time_s": float(log.sample_times()[active][0]) if active.any() else None})
+            extra.update(
+                {
+                    "on_limit": arm.config.on_limit,
+                    "limit_active_fraction": float(active.mean()) if active.size else 0.0,
+                    "first_limit_time_s": float(log.sample_times()[active][0]) if active.any() else None,
+                }
+            )
         if "q_ref" in sd.tracking_loggers:
             q_ref = sd.tracking_loggers["q_ref"].FindLog(ctx).data().T
             x = sd.tracking_loggers["x"].FindLog(ctx).data().T
@@ -230,17 +285,31 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
                 X_ref = arm.X_WC(q_ref[i])
                 dp, dR = arm.pose_error(q[i], X_ref)
                 err_p, err_R = max(err_p, dp), max(err_R, dR)
-            extra.update({"time_step_s": DYNAMIC_TIME_STEP,
-                          "max_joint_tracking_error_rad": float(np.max(np.abs(q - q_ref))) if n else None,
-                          "final_joint_tracking_error_rad": float(np.max(np.abs(q[-1] - q_ref[-1]))) if n else None,
-                          "max_camera_position_error_m": err_p, "max_camera_rotation_error_rad": float(err_R)})
+            extra.update(
+                {
+                    "time_step_s": DYNAMIC_TIME_STEP,
+                    "max_joint_tracking_error_rad": float(np.max(np.abs(q - q_ref))) if n else None,
+                    "final_joint_tracking_error_rad": float(np.max(np.abs(q[-1] - q_ref[-1]))) if n else None,
+                    "max_camera_position_error_m": err_p,
+                    "max_camera_rotation_error_rad": float(err_R),
+                }
+            )
         if sd.visualizer is not None:
             extra["meshcat_html"] = str(sd.visualizer.save_recording(Path(meshcat_html)))
         return extra
 
-    return run_servo(sd, scenario, features, law, "arm", t_start=t0, accuracy=accuracy,
-                     on_start=on_start, on_finish=on_finish,
-                     fixed_step=DYNAMIC_TIME_STEP if arm_mode == "dynamic" else None)
+    return run_servo(
+        sd,
+        scenario,
+        features,
+        law,
+        "arm",
+        t_start=t0,
+        accuracy=accuracy,
+        on_start=on_start,
+        on_finish=on_finish,
+        fixed_step=DYNAMIC_TIME_STEP if arm_mode == "dynamic" else None,
+    )
 
 
 def write_outputs(result: SimulationResult, out_dir: Path) -> None:
@@ -251,11 +320,19 @@ def write_outputs(result: SimulationResult, out_dir: Path) -> None:
     with open(out_dir / "trajectory.csv", "w", newline="") as f:
         w = csv.writer(f)
         q = result.q
-        w.writerow(["t"] + [f"e{i + 1}" for i in range(k)] + ["vx", "vy", "vz", "wx", "wy", "wz", "X", "Y", "Z"]
-                   + ([f"q{j + 1}" for j in range(6)] if q is not None else []))
+        w.writerow(
+            ["t"]
+            + [f"e{i + 1}" for i in range(k)]
+            + ["vx", "vy", "vz", "wx", "wy", "wz", "X", "Y", "Z"]
+            + ([f"q{j + 1}" for j in range(6)] if q is not None else [])
+        )
         for i in range(len(result.t)):
-            w.writerow([f"{result.t[i]:.6g}"] + [f"{v + 0.0:.10g}" for v in result.e[i]]
-                       + [f"{v + 0.0:.10g}" for v in result.v[i]] + [f"{v + 0.0:.10g}" for v in fp[i]]
-                       + ([f"{v:.10g}" for v in q[i]] if q is not None else []))
+            w.writerow(
+                [f"{result.t[i]:.6g}"]
+                + [f"{v + 0.0:.10g}" for v in result.e[i]]
+                + [f"{v + 0.0:.10g}" for v in result.v[i]]
+                + [f"{v + 0.0:.10g}" for v in fp[i]]
+                + ([f"{v:.10g}" for v in q[i]] if q is not None else [])
+            )
     with open(out_dir / "summary.json", "w") as f:
         json.dump(result.summary(), f, indent=2, allow_nan=False)

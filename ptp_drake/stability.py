@@ -17,19 +17,21 @@ real part. Two independent routes give the sigmas:
 
 :func:`direct_sigma_batch` is the vectorized form of the direct route for maps.
 """
+
 from __future__ import annotations
 
 import dataclasses as dc
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from pydrake.math import RollPitchYaw
 from pydrake.systems.primitives import Linearize
 
-from .control import LAWS, ServoLaw, combination_matrix
-from .diagrams import MakeFreeCameraServoDiagram, initial_camera_pose, make_sensor_model, N_W, D_W
+from .choices import LAWS, check_choice
+from .control import ServoLaw, combination_matrix
+from .diagrams import D_W, N_W, MakeFreeCameraServoDiagram, initial_camera_pose, make_sensor_model
 from .errors import ConfigError, ServoTermination
-from .features import FEATURE_SETS, FeatureContext, PlaneFeatures, CorrectedFeatures, make_feature_set
+from .features import FEATURE_SETS, CorrectedFeatures, FeatureContext, PlaneFeatures, make_feature_set
 from .geometry import LASER_AXES_L, intersect_plane, plane_in_camera, reference_points_X0
 from .interaction import spots_interaction
 from .plane_fit import fit_plane_global_batch, residual_jacobian
@@ -85,8 +87,10 @@ class StabilityConfig:
             raise ConfigError(f"period: must be finite and >= 0 s (0 = continuous loop), got {self.period}")
         if 0.0 < T * self.gain < MIN_GAIN_PERIOD:
             # z = 1 - lambda T sigma is rounded at 1: sigma = (1 - z)/(lambda T) would be meaningless.
-            raise ConfigError(f"period: lambda T = {T * self.gain:.3g} is below {MIN_GAIN_PERIOD:g}, where the "
-                              f"sampled linearization cannot resolve sigma; use period 0 (continuous loop)")
+            raise ConfigError(
+                f"period: lambda T = {T * self.gain:.3g} is below {MIN_GAIN_PERIOD:g}, where the "
+                f"sampled linearization cannot resolve sigma; use period 0 (continuous loop)"
+            )
         return T
 
     def scenario(self):
@@ -98,16 +102,18 @@ class StabilityConfig:
         """
         if self.features not in FEATURE_SETS:
             make_feature_set(self.features)  # raises ConfigError listing the names
-        if self.law not in LAWS:
-            raise ConfigError(f"law: unknown control law {self.law!r}; choose one of {', '.join(LAWS)}")
+        check_choice(self.law, LAWS, "law")
         sc = load_scenario("ideal")
         sc.period, sc.pixel_noise_std, sc.image_bounds = 0.0, 0.0, False
         sc.depth, sc.gain = float(self.depth), float(self.gain)
         sc.initial_distance = float(self.initial_distance)
         sc.initial_tilt_deg = [float(v) for v in self.initial_tilt_deg] if self.features == "plane" else [0.0, 0.0]
         sc.intrinsics_error = [float(v) for v in self.intrinsics_error]
-        sc.cross = LaserCross(baseline=float(self.baseline), translation=[float(v) for v in self.translation],
-                              rpy_deg=[float(v) for v in self.rotation_deg])
+        sc.cross = LaserCross(
+            baseline=float(self.baseline),
+            translation=[float(v) for v in self.translation],
+            rpy_deg=[float(v) for v in self.rotation_deg],
+        )
         return sc.validate()
 
 
@@ -134,8 +140,12 @@ def _pairs(ev) -> list:
 
 def _result(sigma, A_eig, route: str) -> dict:
     sigma = sort_eigenvalues(sigma)
-    return {"sigma": _pairs(sigma), "stable": bool(np.all(sigma.real > 0)),
-            "A_eigenvalues": _pairs(sort_eigenvalues(A_eig)), "route": route}
+    return {
+        "sigma": _pairs(sigma),
+        "stable": bool(np.all(sigma.real > 0)),
+        "A_eigenvalues": _pairs(sort_eigenvalues(A_eig)),
+        "route": route,
+    }
 
 
 def goal_state(depth: float) -> np.ndarray:
@@ -158,8 +168,7 @@ def linearized_sigma(cfg: StabilityConfig) -> dict:
     sc, _, _ = _sensor_and_law(cfg)
     sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False)
     ctx = sd.diagram.CreateDefaultContext()
-    sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(
-        goal_state(sc.depth))
+    sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(goal_state(sc.depth))
     return linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize")
 
 
@@ -191,8 +200,10 @@ TASK_TWIST = (2, 3, 4)
 
 def goal_pose_vector(depth: float) -> np.ndarray:
     """The 12-vector X_WC (R_WC column-major, p_WC) of :func:`goal_state`."""
-    from .systems import pose_to_vector
     from pydrake.math import RotationMatrix
+
+    from .systems import pose_to_vector
+
     q = goal_state(depth)
     return pose_to_vector(RotationMatrix(RollPitchYaw(q[3:])).matrix(), q[:3])
 
@@ -204,6 +215,7 @@ def tangent_basis(X_WC: np.ndarray) -> np.ndarray:
     """
     from .geometry import skew
     from .systems import pose_to_vector, vector_to_pose
+
     R, _ = vector_to_pose(X_WC)
     E = np.zeros((12, 6))
     for i in range(3):
@@ -227,8 +239,12 @@ def max_stable_gain(sigma, period: float) -> float:
 def sampled_fields(sigma, gain: float, period: float) -> dict:
     """z = 1 - lambda T sigma (sorted), stable = all |z| < 1, max_stable_gain, period."""
     z = sort_eigenvalues(1.0 - gain * period * np.asarray(sigma, complex))
-    return {"z": _pairs(z), "stable": bool(np.all(np.abs(z) < 1.0)),
-            "max_stable_gain": max_stable_gain(sigma, period), "period": float(period)}
+    return {
+        "z": _pairs(z),
+        "stable": bool(np.all(np.abs(z) < 1.0)),
+        "max_stable_gain": max_stable_gain(sigma, period),
+        "period": float(period),
+    }
 
 
 def linearized_sampled(cfg: StabilityConfig) -> dict:
@@ -262,8 +278,7 @@ def linearized_sampled(cfg: StabilityConfig) -> dict:
     T = cfg.checked_period()
     sc, _, _ = _sensor_and_law(cfg)
     sc.period = T
-    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False,
-                                    discrete_camera=True)
+    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True)
     ctx = sd.diagram.CreateDefaultContext()
     # Linearize on a mixed continuous/discrete diagram aborts the process: refuse it here.
     if ctx.num_continuous_states() or ctx.num_abstract_states() or ctx.num_discrete_state_groups() != 1:
@@ -280,10 +295,13 @@ def linearized_sampled(cfg: StabilityConfig) -> dict:
     E = tangent_basis(X_star)
     A_t = np.linalg.pinv(E) @ A_d @ E
     scale = max(1.0, np.abs(A_d).max())
-    if np.abs(A_d @ E - E @ A_t).max() > 1e-9 * scale or \
-            np.abs(A_t[:, STRUCTURAL_TWIST] - np.eye(6)[:, STRUCTURAL_TWIST]).max() > 1e-9 * scale:
-        raise ConfigError("linearization: the tangent space or the structural directions (eq. 25) are not "
-                          "invariant at the goal")
+    if (
+        np.abs(A_d @ E - E @ A_t).max() > 1e-9 * scale
+        or np.abs(A_t[:, STRUCTURAL_TWIST] - np.eye(6)[:, STRUCTURAL_TWIST]).max() > 1e-9 * scale
+    ):
+        raise ConfigError(
+            "linearization: the tangent space or the structural directions (eq. 25) are not invariant at the goal"
+        )
     z = np.linalg.eigvals(A_t[np.ix_(TASK_TWIST, TASK_TWIST)])
     sigma = (1.0 - z) / (sc.gain * T)
     out = _result(sigma, np.linalg.eigvals(A_d), "linearize-discrete")
@@ -333,6 +351,7 @@ def direct_sigma(cfg: StabilityConfig) -> dict:
 # Vectorized direct route for stability maps.
 # ----------------------------------------------------------------------------
 
+
 def spots_interaction_batch(X0: np.ndarray, x: np.ndarray, Z: np.ndarray) -> np.ndarray:
     """(N, 8, 6) stacked eq. 18 matrices at the plane n = (0, 0, 1) for N sensors.
 
@@ -358,8 +377,9 @@ def plane_features_jacobian(x_star: np.ndarray, Z_star: float, u_prior, w: float
     One problem or a batch: x_star (4, 2) or (N, 4, 2), u_prior (2,) or (N, 2) -> (3, 8) or (N, 3, 8).
     """
     u_prior = np.asarray(u_prior, float)
-    xi = np.concatenate([np.zeros(u_prior.shape[:-1] + (2,)), np.full(u_prior.shape[:-1] + (1,), Z_star),
-                         u_prior], axis=-1)
+    xi = np.concatenate(
+        [np.zeros(u_prior.shape[:-1] + (2,)), np.full(u_prior.shape[:-1] + (1,), Z_star), u_prior], axis=-1
+    )
     J = residual_jacobian(xi, x_star, x_star, Z_star, w)
     P = np.zeros((10, 8))
     for i in range(4):
@@ -373,9 +393,14 @@ def rpy_matrices(rotations_deg: np.ndarray) -> np.ndarray:
     """(N, 3, 3) R = Rz(yaw) Ry(pitch) Rx(roll), Drake's RollPitchYaw convention (vectorized)."""
     r, p, y = np.radians(np.asarray(rotations_deg, float).reshape(-1, 3)).T
     cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.stack([np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-                     np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-                     np.stack([-sp, cp * sr, cp * cr], -1)], axis=1)
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+            np.stack([-sp, cp * sr, cp * cr], -1),
+        ],
+        axis=1,
+    )
 
 
 def _rays_batch(baseline, rotations_deg, translations):
@@ -405,13 +430,22 @@ def _plane_jacobians(sc, p_CO, u_C, K, x_t, depth, w, ok):
         hit[idx[~fit_ok]] = False
     msgs = {}
     for i in np.flatnonzero(ok & ~hit):
-        msgs[int(i)] = "singular_features: plane reconstruction (eq. 52) of the first image failed or " \
-                       "a laser misses the plane at the first pose"
+        msgs[int(i)] = (
+            "singular_features: plane reconstruction (eq. 52) of the first image failed or "
+            "a laser misses the plane at the first pose"
+        )
     return J, msgs
 
 
-def direct_sigma_batch(features: str, translations, rotations_deg, intrinsics_errors=None,
-                       depth: float = 0.60, baseline: float = 0.15, law: str = "constant") -> dict:
+def direct_sigma_batch(
+    features: str,
+    translations,
+    rotations_deg,
+    intrinsics_errors=None,
+    depth: float = 0.60,
+    baseline: float = 0.15,
+    law: str = "constant",
+) -> dict:
     """Vectorized direct route over N sensors sharing features, Z*, L.
 
     Args:
@@ -425,8 +459,11 @@ def direct_sigma_batch(features: str, translations, rotations_deg, intrinsics_er
     t = np.asarray(translations, float).reshape(-1, 3)
     r = np.asarray(rotations_deg, float).reshape(-1, 3)
     N = len(t)
-    K = np.tile([1.0, 1.0, 0.0, 0.0], (N, 1)) if intrinsics_errors is None else \
-        np.asarray(intrinsics_errors, float).reshape(N, 4)
+    K = (
+        np.tile([1.0, 1.0, 0.0, 0.0], (N, 1))
+        if intrinsics_errors is None
+        else np.asarray(intrinsics_errors, float).reshape(N, 4)
+    )
     fs = make_feature_set(features)
     p_CO, u_C = _rays_batch(baseline, r, t)
     errors = {}
@@ -434,17 +471,20 @@ def direct_sigma_batch(features: str, translations, rotations_deg, intrinsics_er
     bad_k = np.any(K[:, :2] <= 0.0, axis=1)
     bad = np.any((u_C[..., 2] <= 1e-9) | (p_CO[..., 2] >= depth), axis=1) | np.any(np.abs(r[:, :2]) >= 90.0, axis=1)
     for i in np.flatnonzero(bad | bad_k):
-        errors[int(i)] = "intrinsics_error: KU and KV must be > 0" if bad_k[i] else \
-            "laser_missed_plane: a laser does not reach the desired plane"
+        errors[int(i)] = (
+            "intrinsics_error: KU and KV must be > 0"
+            if bad_k[i]
+            else "laser_missed_plane: a laser does not reach the desired plane"
+        )
     ok = ~(bad | bad_k)
     with np.errstate(divide="ignore", invalid="ignore"):
         mu = (depth - p_CO[..., 2]) / u_C[..., 2]
         p_CS = p_CO + mu[..., None] * u_C
         x = p_CS[..., :2] / p_CS[..., 2:3]
         X0 = p_CO - (p_CO[..., 2] / u_C[..., 2])[..., None] * u_C
-        x_t = x * K[:, None, :2] + K[:, None, 2:]          # eq. 69
+        x_t = x * K[:, None, :2] + K[:, None, 2:]  # eq. 69
         L_x = spots_interaction_batch(X0, x, p_CS[..., 2])
-    L_x = L_x * np.tile(K[:, :2], 4)[:, :, None]        # eq. 71
+    L_x = L_x * np.tile(K[:, :2], 4)[:, :, None]  # eq. 71
     ctx0 = FeatureContext(L=baseline, Z_star=depth)
     corrected = isinstance(fs, CorrectedFeatures)
     ideal = None if corrected else ServoLaw(fs, ctx0, law, sc.gain)

@@ -8,36 +8,24 @@ Port conventions:
     ``x``: estimated normalized points (x1, y1, ..., x4, y4).
     ``V_C``: camera twist (V, Omega) in the camera frame (eq. 1).
 """
+
 from __future__ import annotations
 
 import numpy as np
+from pydrake.autodiffutils import AutoDiffXd
 from pydrake.math import RollPitchYaw_, RotationMatrix_
 from pydrake.systems.framework import BasicVector_, LeafSystem_, SystemBase
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from pydrake.autodiffutils import AutoDiffXd
-
+from .camera import check_in_image, normalize, pose_to_vector, project, vector_to_pose  # noqa: F401 (re-exported)
 from .control import ServoLaw
-from .errors import ServoTermination
 from .features import FeatureContext, FeatureSet
 from .geometry import intersect_plane, laser_rays_C, plane_in_camera
 from .scenarios import Intrinsics
 from .se3 import se3_exp_body
 
-
 #: Scalar types every system converts to (symbolic Expression is not supported).
 SCALARS = [float, AutoDiffXd]
-
-
-def pose_to_vector(R_WC: np.ndarray, p_WC: np.ndarray) -> np.ndarray:
-    """The 12-vector of an ``X_WC`` port."""
-    return np.concatenate([np.asarray(R_WC).reshape(9, order="F"), np.asarray(p_WC)])
-
-
-def vector_to_pose(X: np.ndarray):
-    """(R_WC, p_WC) from an ``X_WC`` port value."""
-    X = np.asarray(X)
-    return X[:9].reshape(3, 3, order="F"), X[9:12]
 
 
 @TemplateSystem.define("PlaneSystem_", T_list=SCALARS)
@@ -74,10 +62,8 @@ def FreeCameraPlant_(T):
             self.DeclareContinuousState(BasicVector_[T](self.q0))
             self._RPY, self._Rot = RollPitchYaw_[T], RotationMatrix_[T]  # template lookups are slow
             self._V_C = self.DeclareVectorInputPort("V_C", 6)
-            self.DeclareVectorOutputPort("X_WC", 12, self._calc_pose,
-                                         prerequisites_of_calc={SystemBase.xc_ticket()})
-            self.DeclareVectorOutputPort("q", 6, self._calc_q,
-                                         prerequisites_of_calc={SystemBase.xc_ticket()})
+            self.DeclareVectorOutputPort("X_WC", 12, self._calc_pose, prerequisites_of_calc={SystemBase.xc_ticket()})
+            self.DeclareVectorOutputPort("q", 6, self._calc_q, prerequisites_of_calc={SystemBase.xc_ticket()})
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.q0, converter=converter)
@@ -120,14 +106,14 @@ def DiscreteFreeCameraPlant_(T):
             self.period = float(period)
             if not self.period > 0:
                 from .errors import ConfigError
+
                 raise ConfigError(f"period: the discrete camera needs a period > 0 s, got {period}")
             self._RPY, self._Rot = RollPitchYaw_[T], RotationMatrix_[T]
             state = self.DeclareDiscreteState(BasicVector_[T](self.X_WC0))
             self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
             self._V_C = self.DeclareVectorInputPort("V_C", 6)
             self.DeclareStateOutputPort("X_WC", state)
-            self.DeclareVectorOutputPort("q", 6, self._calc_q,
-                                         prerequisites_of_calc={SystemBase.xd_ticket()})
+            self.DeclareVectorOutputPort("q", 6, self._calc_q, prerequisites_of_calc={SystemBase.xd_ticket()})
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.X_WC0, other.period, converter=converter)
@@ -154,8 +140,7 @@ def LaserCrossSystem_(T):
         Inputs ``X_WC`` (12), ``plane_W`` (4); output ``p_CS`` (12).
         """
 
-        def _construct(self, L=0.15, R_CL=np.eye(3), p_CL=np.zeros(3), direction_errors=None,
-                       converter=None):
+        def _construct(self, L=0.15, R_CL=np.eye(3), p_CL=np.zeros(3), direction_errors=None, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self.args = (L, np.asarray(R_CL, float), np.asarray(p_CL, float), direction_errors)
             self.p_CO, self.u_C = laser_rays_C(*self.args)
@@ -173,22 +158,6 @@ def LaserCrossSystem_(T):
             output.SetFromVector(intersect_plane(n_C, D, self.p_CO, self.u_C).reshape(12))
 
     return Impl
-
-
-def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:
-    """Pixels (4x2) of the spots with the pinhole model of eqs. 64-65."""
-    x = p_CS[:, :2] / p_CS[:, 2:3]
-    return np.column_stack([intr.fku * x[:, 0] + intr.u0, intr.fkv * x[:, 1] + intr.v0])
-
-
-def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
-    """ServoTermination('spot_left_image') if a spot is outside the image."""
-    for i, (u, v) in enumerate(np.asarray(pixels, dtype=object).reshape(4, 2)):
-        uf, vf = float(getattr(u, "value", lambda: u)()), float(getattr(v, "value", lambda: v)())
-        if not (0.0 <= uf <= intr.width and 0.0 <= vf <= intr.height):
-            raise ServoTermination("spot_left_image",
-                                   f"spot {i + 1} at pixel ({uf:.1f}, {vf:.1f}) is outside the "
-                                   f"{intr.width}x{intr.height} image")
 
 
 @TemplateSystem.define("CameraProjection_", T_list=SCALARS)
@@ -224,12 +193,6 @@ def CameraProjection_(T):
     return Impl
 
 
-def normalize(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
-    """Estimated normalized points (4x2) from pixels with estimated intrinsics (eq. 66)."""
-    px = pixels.reshape(4, 2)
-    return np.column_stack([(px[:, 0] - intr.u0) / intr.fku, (px[:, 1] - intr.v0) / intr.fkv])
-
-
 @TemplateSystem.define("FeatureExtractor_", T_list=SCALARS)
 def FeatureExtractor_(T):
     class Impl(LeafSystem_[T]):
@@ -238,21 +201,25 @@ def FeatureExtractor_(T):
         Input ``pixels`` (8); outputs ``x`` (8), ``s`` (k) and ``e`` = s - s* (k).
         """
 
-        def _construct(self, features: FeatureSet = None, ctx: FeatureContext = None,
-                       intrinsics: Intrinsics = Intrinsics(), s_star=None, converter=None):
+        def _construct(
+            self,
+            features: FeatureSet = None,
+            ctx: FeatureContext = None,
+            intrinsics: Intrinsics = Intrinsics(),
+            s_star=None,
+            converter=None,
+        ):
             LeafSystem_[T].__init__(self, converter)
             self.features, self.ctx, self.intrinsics = features, ctx, intrinsics
             self.s_star = np.asarray(s_star, float)
             k = features.k
             self.DeclareVectorInputPort("pixels", 8)
             self._x = self.DeclareVectorOutputPort("x", 8, self._calc_x)
-            self._s = self.DeclareVectorOutputPort(
-                "s", k, self._calc_s)
+            self._s = self.DeclareVectorOutputPort("s", k, self._calc_s)
             self.DeclareVectorOutputPort("e", k, self._calc_e)
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other.features, other.ctx, other.intrinsics, other.s_star,
-                            converter=converter)
+            Impl._construct(self, other.features, other.ctx, other.intrinsics, other.s_star, converter=converter)
 
         def _calc_x(self, context, output):
             output.SetFromVector(normalize(self.intrinsics, self.get_input_port(0).Eval(context)).reshape(8))

@@ -1,4 +1,5 @@
 """The servo loop on the 6-DOF arm (issue 4): FK/J/IK, diff IK and limits, kinematic/dynamic runs, stability."""
+
 import base64
 import json
 import os
@@ -9,11 +10,13 @@ import sys
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
-from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsParameters,
-                                                  DoDifferentialInverseKinematics)
+from pydrake.multibody.inverse_kinematics import (
+    DifferentialInverseKinematicsParameters,
+    DoDifferentialInverseKinematics,
+)
 
 from ptp_drake.arm import ARM_URDF, ArmConfig, ArmModel, DifferentialIK
-from ptp_drake.arm_stability import arm_linearized_sigma, goal_camera_pose_W
+from ptp_drake.arm.stability import arm_linearized_sigma, goal_camera_pose_W
 from ptp_drake.diagrams import initial_camera_pose
 from ptp_drake.errors import ConfigError, ServoTermination
 from ptp_drake.scenarios import load_scenario
@@ -27,24 +30,30 @@ def arm():
 
 
 def rot(axis, a):
-    return {"x": RotationMatrix.MakeXRotation, "y": RotationMatrix.MakeYRotation,
-            "z": RotationMatrix.MakeZRotation}[axis](a).matrix()
+    return {"x": RotationMatrix.MakeXRotation, "y": RotationMatrix.MakeYRotation, "z": RotationMatrix.MakeZRotation}[
+        axis
+    ](a).matrix()
 
 
 def hand_fk(q):
     """X_WC from the URDF joint origins, composed by hand with numpy (independent of MultibodyPlant)."""
+
     def T(R=np.eye(3), p=(0, 0, 0)):
         out = np.eye(4)
         out[:3, :3], out[:3, 3] = R, p
         return out
+
     h = np.pi / 2
-    chain = [T(p=(0, 0, 0.089159)) @ T(rot("z", q[0])),
-             T(rot("y", h), (0, 0.13585, 0)) @ T(rot("y", q[1])),
-             T(p=(0, -0.1197, 0.425)) @ T(rot("y", q[2])),
-             T(rot("y", h), (0, 0, 0.39225)) @ T(rot("y", q[3])),
-             T(p=(0, 0.093, 0)) @ T(rot("z", q[4])),
-             T(p=(0, 0, 0.09465)) @ T(rot("y", q[5])),
-             T(rot("x", -h), (0, 0.0823, 0)), T(p=(0, 0, 0.06))]
+    chain = [
+        T(p=(0, 0, 0.089159)) @ T(rot("z", q[0])),
+        T(rot("y", h), (0, 0.13585, 0)) @ T(rot("y", q[1])),
+        T(p=(0, -0.1197, 0.425)) @ T(rot("y", q[2])),
+        T(rot("y", h), (0, 0, 0.39225)) @ T(rot("y", q[3])),
+        T(p=(0, 0.093, 0)) @ T(rot("z", q[4])),
+        T(p=(0, 0, 0.09465)) @ T(rot("y", q[5])),
+        T(rot("x", -h), (0, 0.0823, 0)),
+        T(p=(0, 0, 0.06)),
+    ]
     X = np.eye(4)
     for Ti in chain:
         X = X @ Ti
@@ -101,9 +110,25 @@ def test_singular_and_unreachable_starts_are_config_errors(arm):
 def test_cli_unreachable_start_exits_2_without_traceback(tmp_path):
     yml = tmp_path / "far.yaml"
     yml.write_text("name: far\ninitial_distance: 1.9\n")
-    p = subprocess.run([sys.executable, "-m", "ptp_drake.cli", "simulate", "--plant", "arm", "--scenario", str(yml),
-                        "--duration", "0.1", "--no-plots", "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ptp_drake.cli",
+            "simulate",
+            "--plant",
+            "arm",
+            "--scenario",
+            str(yml),
+            "--duration",
+            "0.1",
+            "--no-plots",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 2 and "not reachable" in p.stderr and "initial camera pose" in p.stderr
     assert "Traceback" not in p.stderr
 
@@ -184,11 +209,13 @@ def test_dynamic_arm_converges_and_reports_tracking_errors():
     assert np.abs(r.e - kin.e).max() < 0.02 * np.linalg.norm(kin.e[0])
 
 
-CASES = [("points", (0.04, 0.10, 0.09), (-15, 9, 12), (1, 1, 0, 0)),
-         ("corrected", (-0.06, 0.0, 0.0), (0, 0, 7), (1.05, 0.95, 0.01, -0.02)),
-         ("area-angles", (0.02, -0.03, 0.01), (5, -4, 20), (0.9, 1.1, 0, 0)),
-         ("decoupled", (0.01, 0.0, 0.0), (0, 0, 0), (1, 1, 0, 0)),
-         ("plane", (0.0, 0.02, 0.0), (3, 0, 0), (1.1, 1.0, 0, 0))]
+CASES = [
+    ("points", (0.04, 0.10, 0.09), (-15, 9, 12), (1, 1, 0, 0)),
+    ("corrected", (-0.06, 0.0, 0.0), (0, 0, 7), (1.05, 0.95, 0.01, -0.02)),
+    ("area-angles", (0.02, -0.03, 0.01), (5, -4, 20), (0.9, 1.1, 0, 0)),
+    ("decoupled", (0.01, 0.0, 0.0), (0, 0, 0), (1, 1, 0, 0)),
+    ("plane", (0.0, 0.02, 0.0), (3, 0, 0), (1.1, 1.0, 0, 0)),
+]
 
 
 @pytest.mark.parametrize("features,t,r,k", CASES)
@@ -210,10 +237,28 @@ def test_goal_configuration_puts_the_camera_parallel_at_depth():
 
 def test_cli_stability_arm_json_matches_camera():
     def run(plant):
-        p = subprocess.run([sys.executable, "-m", "ptp_drake.cli", "stability", "--features", "points", "--plant", plant,
-                            "--translation", "0.04", "0.1", "0.09", "--json"], capture_output=True, text=True)
+        p = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "ptp_drake.cli",
+                "stability",
+                "--features",
+                "points",
+                "--plant",
+                plant,
+                "--translation",
+                "0.04",
+                "0.1",
+                "0.09",
+                "--json",
+            ],
+            capture_output=True,
+            text=True,
+        )
         assert p.returncode == 0, p.stderr
         return json.loads(p.stdout)
+
     a, c = run("arm"), run("camera")
     np.testing.assert_allclose(a["sigma"], c["sigma"], atol=1e-6)
     assert a["route"] == "linearize-arm" and set(c) <= set(a)
@@ -228,7 +273,9 @@ def test_meshcat_recording_is_saved(tmp_path):
     assert html.lstrip().lower().startswith("<!doctype html") or "<html" in html[:2000]
     assert len(html) > 100_000
     # The meshcat commands are embedded as base64 msgpack; the animation must carry the laser rays and spots.
-    commands = [base64.b64decode(c) for c in re.findall(r'data:application/octet-binary;base64,([A-Za-z0-9+/=]+)', html)]
+    commands = [
+        base64.b64decode(c) for c in re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
+    ]
     animation = [c for c in commands if b"set_animation" in c]
     assert len(animation) == 1
     for i in range(1, 5):
@@ -249,9 +296,26 @@ def test_cli_unwritable_meshcat_html_exits_2_before_the_run(tmp_path, where):
         target = ro / "rec.html"
         if os.access(ro, os.W_OK):  # root ignores permissions
             pytest.skip("directory permissions are not enforced for this user")
-    p = subprocess.run([sys.executable, "-m", "ptp_drake.cli", "simulate", "--plant", "arm", "--duration", "30",
-                        "--meshcat-html", str(target), "--no-plots", "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ptp_drake.cli",
+            "simulate",
+            "--plant",
+            "arm",
+            "--duration",
+            "30",
+            "--meshcat-html",
+            str(target),
+            "--no-plots",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 2 and "meshcat-html" in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "o").exists()  # rejected up front, before the simulation
 
@@ -263,8 +327,14 @@ def test_saturate_keeps_the_joint_velocities_within_the_limit_and_converges():
     vmax = 0.05
     stop = simulate(sc, "corrected", "constant", plant="arm", arm_config=ArmConfig(velocity_limit=[vmax] * 6))
     assert stop.reason == "joint_limit" and "velocity limit" in stop.message
-    sat = simulate(sc, "corrected", "constant", plant="arm", log_period=0.002,  # 2 ms joint log
-                   arm_config=ArmConfig(velocity_limit=[vmax] * 6, on_limit="saturate"))
+    sat = simulate(
+        sc,
+        "corrected",
+        "constant",
+        plant="arm",
+        log_period=0.002,  # 2 ms joint log
+        arm_config=ArmConfig(velocity_limit=[vmax] * 6, on_limit="saturate"),
+    )
     assert sat.reason == "converged"
     qdot = np.diff(sat.q, axis=0) / np.diff(sat.t)[:, None]
     assert np.abs(qdot).max() <= vmax * (1 + 1e-3)  # Drake's QP meets the bound to its solver tolerance (1.4e-4)
@@ -276,8 +346,9 @@ def test_saturate_keeps_the_joint_velocities_within_the_limit_and_converges():
 def test_saturate_at_a_position_limit_ends_when_drake_reports_stuck():
     sc = load_scenario("ideal")
     lower = [-2.8798, -3.1416, -2.7925, -2.0, -3.1416, -6.2832]
-    r = simulate(sc, "corrected", "constant", plant="arm",
-                 arm_config=ArmConfig(position_lower=lower, on_limit="saturate"))
+    r = simulate(
+        sc, "corrected", "constant", plant="arm", arm_config=ArmConfig(position_lower=lower, on_limit="saturate")
+    )
     assert r.reason == "joint_limit" and "kStuck" in r.message and "wrist_1_joint" in r.message
     assert r.q[:, 3].min() >= -2.0 - 1e-6
 

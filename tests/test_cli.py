@@ -1,4 +1,5 @@
 """Command line: outputs, early stops and bad input."""
+
 import csv
 import json
 import math
@@ -39,8 +40,18 @@ def test_default_run_converges(tmp_path):
 
 
 def test_spot_leaving_the_image_stops_cleanly(tmp_path):
-    r = run_cli("simulate", "--features", "points", "--initial-distance", "0.5", "--initial-tilt", "-30", "15",
-                "--out", str(tmp_path))
+    r = run_cli(
+        "simulate",
+        "--features",
+        "points",
+        "--initial-distance",
+        "0.5",
+        "--initial-tilt",
+        "-30",
+        "15",
+        "--out",
+        str(tmp_path),
+    )
     assert r.returncode == 1 and "Traceback" not in r.stderr
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["reason"] == "spot_left_image"
@@ -58,23 +69,25 @@ def test_spots_outside_the_image_at_start_or_goal(tmp_path):
 
 
 def test_decoupled_under_misalignment_ends_with_a_reason(tmp_path):
-    r = run_cli("simulate", "--features", "decoupled", "--scenario", "misaligned", "--no-plots",
-                "--out", str(tmp_path))
+    r = run_cli("simulate", "--features", "decoupled", "--scenario", "misaligned", "--no-plots", "--out", str(tmp_path))
     s = json.loads((tmp_path / "summary.json").read_text())
     assert r.returncode == 1 and s["reason"] in ("laser_missed_plane", "diverged", "singular_features")
     assert "Traceback" not in r.stderr
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--features", "nope"], "invalid choice"),
-    (["--scenario", "nope"], "unknown scenario 'nope'"),
-    (["--law", "bad"], "invalid choice"),
-    (["--initial-distance", "-1"], "initial_distance: must be a positive number"),
-    (["--depth", "0"], "depth: must be a positive number"),
-    (["--initial-tilt", "95", "0"], "initial_tilt_deg"),
-    (["--gain", "-0.1"], "gain: must be a positive number"),
-    (["--period", "-1"], "period: must be >= 0"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--features", "nope"], "invalid choice"),
+        (["--scenario", "nope"], "unknown scenario 'nope'"),
+        (["--law", "bad"], "invalid choice"),
+        (["--initial-distance", "-1"], "initial_distance: must be a positive number"),
+        (["--depth", "0"], "depth: must be a positive number"),
+        (["--initial-tilt", "95", "0"], "initial_tilt_deg"),
+        (["--gain", "-0.1"], "gain: must be a positive number"),
+        (["--period", "-1"], "period: must be >= 0"),
+    ],
+)
 def test_bad_input_gives_clear_error_and_nonzero_exit(tmp_path, args, message):
     r = run_cli("simulate", *args, "--out", str(tmp_path))
     assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
@@ -110,17 +123,21 @@ def test_plane_behind_camera_and_lasers_missing_plane():
 
 def test_yaml_scenario_round_trip(tmp_path):
     from pydrake.common.yaml import yaml_dump_typed
+
     sc = load_scenario("misaligned")
     path = tmp_path / "s.yaml"
     path.write_text(yaml_dump_typed(sc))
     assert load_scenario(str(path)) == sc
 
 
-@pytest.mark.parametrize("args, field", [
-    (["--rotation", "0", "nan", "0"], "cross.rpy_deg"),
-    (["--translation", "nan", "0", "0"], "cross.translation"),
-    (["--plant", "arm", "--rotation", "0", "nan", "0"], "cross.rpy_deg"),
-])
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        (["--rotation", "0", "nan", "0"], "cross.rpy_deg"),
+        (["--translation", "nan", "0", "0"], "cross.translation"),
+        (["--plant", "arm", "--rotation", "0", "nan", "0"], "cross.rpy_deg"),
+    ],
+)
 def test_stability_rejects_non_finite_cross(args, field):
     r = run_cli("stability", "--features", "corrected", *args, "--json")
     assert r.returncode == 2 and field in r.stderr and "Traceback" not in r.stderr
@@ -128,8 +145,24 @@ def test_stability_rejects_non_finite_cross(args, field):
 
 def test_maps_one_depth_and_no_nan_in_csv(tmp_path):
     """One depth used to crash the contour; cells without an equilibrium are empty, never NaN."""
-    rc = main(["maps", "--out", str(tmp_path), "--features", "plane", "decoupled", "--n", "5", "--angles", "21",
-               "--depths", "0.6", "--no-global", "--quiet"])
+    rc = main(
+        [
+            "maps",
+            "--out",
+            str(tmp_path),
+            "--features",
+            "plane",
+            "decoupled",
+            "--n",
+            "5",
+            "--angles",
+            "21",
+            "--depths",
+            "0.6",
+            "--no-global",
+            "--quiet",
+        ]
+    )
     assert rc == 0
     text = (tmp_path / "rotation_x_decoupled.csv").read_text()
     assert "nan" not in text.lower()

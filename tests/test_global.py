@@ -4,19 +4,39 @@ Independent sources: M(e) from the ideal-model interaction matrix at the plane o
 (eq. 116, itself checked against Drake autodiff in test_interaction.py) times L*^+; numpy
 eigenvalues / determinants; the Drake simulation of the loop (period 0, no noise).
 """
+
 import numpy as np
 import pytest
 
-from ptp_drake.analytic import (decoupled_error_closed_form, decoupled_error_rates, decoupled_fixed_point,
-                                decoupled_fixed_point_limit, decoupled_velocities)
+from ptp_drake.analytic import (
+    decoupled_error_closed_form,
+    decoupled_error_rates,
+    decoupled_fixed_point,
+    decoupled_fixed_point_limit,
+    decoupled_velocities,
+)
 from ptp_drake.features import DecoupledFeatures, FeatureContext
 from ptp_drake.geometry import plane_from_tilt
-from ptp_drake.global_analysis import (decoupled_det_M, decoupled_det_M_printed, decoupled_M, e1_extremum_f,
-                                       e1_monotonic_exact, e1_monotonic_sufficient, e1_monotonic_sufficient_pose,
-                                       e1_monotonic_sufficient_pose_printed, error_from_plane, fig26_data,
-                                       lyapunov_abd, lyapunov_sufficient, lyapunov_V, lyapunov_V_zero_Y,
-                                       lyapunov_XY, plot_fig42_43, simulate_decoupled_ideal,
-                                       symmetric_part_eigenvalues)
+from ptp_drake.global_analysis import (
+    decoupled_det_M,
+    decoupled_det_M_printed,
+    decoupled_M,
+    e1_extremum_f,
+    e1_monotonic_exact,
+    e1_monotonic_sufficient,
+    e1_monotonic_sufficient_pose,
+    e1_monotonic_sufficient_pose_printed,
+    error_from_plane,
+    fig26_data,
+    lyapunov_abd,
+    lyapunov_sufficient,
+    lyapunov_V,
+    lyapunov_V_zero_Y,
+    lyapunov_XY,
+    plot_fig42_43,
+    simulate_decoupled_ideal,
+    symmetric_part_eigenvalues,
+)
 
 L, Z = 0.15, 0.60
 FS = DecoupledFeatures()
@@ -38,8 +58,9 @@ def test_eq130_M_and_eq131_det(rng):
     for e in random_errors(rng):
         M = M_independent(e)
         assert np.allclose(decoupled_M(e, L, Z), M, atol=1e-12)
-        assert np.allclose(FS.interaction_from_error(e, CTX) @ np.linalg.pinv(FS.interaction_desired(CTX)), M,
-                           atol=1e-12)  # eq. 125 agrees with eq. 116
+        assert np.allclose(
+            FS.interaction_from_error(e, CTX) @ np.linalg.pinv(FS.interaction_desired(CTX)), M, atol=1e-12
+        )  # eq. 125 agrees with eq. 116
         assert abs(decoupled_det_M(e) - np.linalg.det(M)) < 1e-10 * np.linalg.det(M)
         # printed eq. 131 has sqrt(h^2)/4: wrong as soon as the camera is tilted
         assert abs(decoupled_det_M_printed(e) - np.linalg.det(M)) > 0.2
@@ -99,8 +120,9 @@ def test_eq150_trajectory_vs_simulation(fig26):
     h2, E = b * b + 4, np.exp(d["gain"] * t)
     a = np.sqrt(h2 * E * E - b * b)
     u = b * (a - 2) / (b * b + 2 * a)
-    F_printed = (E * b * b * Z * h2 * np.arctan(u) - e0[0] * L * b * (E * h2 - b * b - 2 * a)
-                 + b ** 3 * Z * (a - 2)) / (E * h2 * b ** 3)
+    F_printed = (E * b * b * Z * h2 * np.arctan(u) - e0[0] * L * b * (E * h2 - b * b - 2 * a) + b**3 * Z * (a - 2)) / (
+        E * h2 * b**3
+    )
     assert np.abs(e0[2] * F_printed - d["X_sim"][:, 0]).max() > 0.1
 
 
@@ -133,17 +155,20 @@ def test_e1_derivative_sign_is_arctan_minus_f(rng):
     for e0 in random_errors(rng, 10):
         t = np.linspace(0.0, 40.0, 401)
         e = decoupled_error_closed_form(t, e0, lam, L, Z)
-        de = decoupled_error_closed_form(t + 1e-6, e0, lam, L, Z)[:, 0] - decoupled_error_closed_form(
-            t - 1e-6, e0, lam, L, Z)[:, 0]
+        de = (
+            decoupled_error_closed_form(t + 1e-6, e0, lam, L, Z)[:, 0]
+            - decoupled_error_closed_form(t - 1e-6, e0, lam, L, Z)[:, 0]
+        )
         b = np.hypot(e0[1], e0[2])
         a = np.sqrt((b * b + 4) * np.exp(2 * lam * t) - b * b)
         u = b * (a - 2) / (b * b + 2 * a)
-        pred = -(2 * lam * b * Z / (L * a ** 3)) * (a * a + b * b) * (e1_extremum_f(u, e0[0], b, L, Z) - np.arctan(u))
+        pred = -(2 * lam * b * Z / (L * a**3)) * (a * a + b * b) * (e1_extremum_f(u, e0[0], b, L, Z) - np.arctan(u))
         assert np.allclose(de / 2e-6, pred, atol=1e-6 * np.abs(pred).max())
         rates = np.array([decoupled_error_rates(x, lam, L, Z) for x in e])  # eqs. 133-135
         assert np.allclose(pred, rates[:, 0], atol=1e-9 * np.abs(pred).max())
-        de_all = (decoupled_error_closed_form(t + 1e-6, e0, lam, L, Z)
-                  - decoupled_error_closed_form(t - 1e-6, e0, lam, L, Z)) / 2e-6
+        de_all = (
+            decoupled_error_closed_form(t + 1e-6, e0, lam, L, Z) - decoupled_error_closed_form(t - 1e-6, e0, lam, L, Z)
+        ) / 2e-6
         assert np.allclose(de_all, rates, atol=1e-6 * np.abs(rates).max())
 
 
@@ -162,8 +187,9 @@ def test_eq270_274_monotonicity_vs_simulation():
         tilt = rng.uniform(-40, 40, 2)
         dist = rng.uniform(0.7, 1.5)
         Zs = (0.6, 1.2, 1.6)[k % 3]
-        sc, res = simulate_decoupled_ideal(duration=T, gain=gain, initial_tilt_deg=tilt, initial_distance=dist,
-                                           depth=Zs, log_period=0.04)  # fine enough for an early dip (0.12 s)
+        sc, res = simulate_decoupled_ideal(
+            duration=T, gain=gain, initial_tilt_deg=tilt, initial_distance=dist, depth=Zs, log_period=0.04
+        )  # fine enough for an early dip (0.12 s)
         assert res.converged and res.t[-1] > T - 0.05
         e0 = res.e[0]
         mono = _monotonic(res.e[:, 0])
@@ -208,7 +234,8 @@ def test_eq273_printed_bound_is_not_sufficient():
     n, D = plane_from_tilt(*np.radians(tilt), dist)
     assert e1_monotonic_sufficient_pose_printed(D, n[2], Zs)
     assert not e1_monotonic_sufficient_pose(D, n[2], Zs)
-    sc, res = simulate_decoupled_ideal(duration=20.0, gain=0.3, initial_tilt_deg=tilt, initial_distance=dist,
-                                       depth=Zs, log_period=0.25)
+    sc, res = simulate_decoupled_ideal(
+        duration=20.0, gain=0.3, initial_tilt_deg=tilt, initial_distance=dist, depth=Zs, log_period=0.25
+    )
     assert not _monotonic(res.e[:, 0]) and res.e[0, 0] > 0 and res.e[:, 0].min() < -0.5
     assert not e1_monotonic_exact(res.e[0], L, Zs, sc.gain, res.t[-1])

@@ -1,8 +1,9 @@
 """Interaction matrices: analytic forms vs Drake autodiff of the true geometry, and vs the print."""
+
 import numpy as np
 import pytest
 from pydrake.autodiffutils import AutoDiffXd
-from pydrake.math import RigidTransform_, RollPitchYaw_, RollPitchYaw
+from pydrake.math import RigidTransform_, RollPitchYaw, RollPitchYaw_
 
 from ptp_drake.diagrams import make_sensor_model
 from ptp_drake.features import FEATURE_SETS, FeatureContext, make_feature_set
@@ -15,10 +16,12 @@ L, ZS = 0.15, 0.60
 
 def true_interaction(fn, n, D, p_CO, u_C):
     """d s / d v by autodiff through a Drake rigid motion of the camera (independent of eq. 12)."""
+
     def s_of(delta):
         X = RigidTransform_[AutoDiffXd](RollPitchYaw_[AutoDiffXd](delta[3:]), delta[:3])
         R, p = X.rotation().matrix(), X.translation()
         return fn(normalized_points(intersect_plane(R.T @ n, n @ p + D, p_CO, u_C)))
+
     return jacobian(s_of, np.zeros(6))
 
 
@@ -61,8 +64,9 @@ def test_feature_jacobians_match_autodiff(name, misaligned, rng):
     fs, ctx = sensor.features, sensor.ctx
     for _ in range(5):
         x = ctx.x_star + rng.normal(0, 0.02, (4, 2))
-        np.testing.assert_allclose(fs.jacobian(x, ctx), jacobian(lambda z: fs.value(z.reshape(4, 2), ctx), x),
-                                   atol=1e-9, rtol=1e-9)
+        np.testing.assert_allclose(
+            fs.jacobian(x, ctx), jacobian(lambda z: fs.value(z.reshape(4, 2), ctx), x), atol=1e-9, rtol=1e-9
+        )
 
 
 def test_decoupled_eq125_equals_eq116(rng):
@@ -84,10 +88,17 @@ def test_decoupled_eq125_equals_eq116(rng):
 r2 = np.sqrt(2.0)
 PAPER_L_STAR = {
     "plane": [[0, 0, -1, 0, 0, 0], [0, 0, 0, -1, 0, 0], [0, 0, 0, 0, 1, 0]],
-    "points": [[0, 0, L / ZS**2, L**2 / ZS**2, 0, 0], [0, 0, -L / ZS**2, 0, -L**2 / ZS**2, 0],
-               [0, 0, -L / ZS**2, L**2 / ZS**2, 0, 0], [0, 0, L / ZS**2, 0, -L**2 / ZS**2, 0]],
-    "points-combination": [[0, 0, 2 * L / ZS**2, 0, 0, 0], [0, 0, 0, 2 * L**2 / ZS**2, 0, 0],
-                           [0, 0, 0, 0, -2 * L**2 / ZS**2, 0]],
+    "points": [
+        [0, 0, L / ZS**2, L**2 / ZS**2, 0, 0],
+        [0, 0, -L / ZS**2, 0, -(L**2) / ZS**2, 0],
+        [0, 0, -L / ZS**2, L**2 / ZS**2, 0, 0],
+        [0, 0, L / ZS**2, 0, -(L**2) / ZS**2, 0],
+    ],
+    "points-combination": [
+        [0, 0, 2 * L / ZS**2, 0, 0, 0],
+        [0, 0, 0, 2 * L**2 / ZS**2, 0, 0],
+        [0, 0, 0, 0, -2 * L**2 / ZS**2, 0],
+    ],
     "area-angles": [[0, 0, -1 / (r2 * L), 0, 0, 0], [0, 0, 0, r2, 0, 0], [0, 0, 0, 0, r2, 0]],
     "decoupled": [[0, 0, -2 / L, 0, 0, 0], [0, 0, 0, -2, 0, 0], [0, 0, 0, 0, 2, 0]],
     "corrected": [[0, 0, -2 / L, 0, 0, 0], [0, 0, 0, -2, 0, 0], [0, 0, 0, 0, 2, 0]],

@@ -1,19 +1,27 @@
 """Stability maps (Figs. 12, 17-21): the batch route against the single-configuration routes, and the
 map regions against the paper's closed forms (eqs. 63, 161/167, 111, 179, Section 6.2.2)."""
+
 import json
 import zlib
 
 import numpy as np
 import pytest
+from pydrake.math import RollPitchYaw
 
 from ptp_drake import cli
 from ptp_drake.features import FEATURE_SETS
-from ptp_drake.maps import (NO_EQUILIBRIUM, STABLE, predicted_radius, rotation_sweep, stable_radius,
-                            translation_map)
-from ptp_drake.stability import (NoEquilibriumError, StabilityConfig, direct_M, direct_sigma, direct_sigma_batch,
-                                 fit_plane_global_batch, linearized_sigma, rpy_matrices)
+from ptp_drake.maps import NO_EQUILIBRIUM, STABLE, predicted_radius, rotation_sweep, stable_radius, translation_map
 from ptp_drake.plane_fit import fit_plane_global
-from pydrake.math import RollPitchYaw
+from ptp_drake.stability import (
+    NoEquilibriumError,
+    StabilityConfig,
+    direct_M,
+    direct_sigma,
+    direct_sigma_batch,
+    fit_plane_global_batch,
+    linearized_sigma,
+    rpy_matrices,
+)
 
 L, Z = 0.15, 0.60
 
@@ -27,7 +35,7 @@ def _single(cfg, route=direct_sigma):
 
 def _match(got, ref, tol):
     """Multiset equality; a repeated (defective) eigenvalue is only determined to ~eps^(1/3), so it gets 1e-4."""
-    gaps = [abs(a - b) for i, a in enumerate(ref) for b in ref[i + 1:]]
+    gaps = [abs(a - b) for i, a in enumerate(ref) for b in ref[i + 1 :]]
     if gaps and min(gaps) < 1e-3:
         tol = max(tol, 1e-4)
     got = list(got)
@@ -45,10 +53,10 @@ def test_batch_equals_single_routes_at_random_grid_points(features, seed=0):
     ang = np.linspace(-89, 89, 179)
     t = np.zeros((12, 3))
     r = np.zeros((12, 3))
-    t[:4, :2] = rng.choice(grid, (4, 2))                       # translation map cells
+    t[:4, :2] = rng.choice(grid, (4, 2))  # translation map cells
     r[4:8, 0] = rng.choice(ang, 2).repeat(2)[:4] * [1, 1, 0, 0]  # Rot X sweep cells
-    r[6:8, 1] = rng.choice(ang, 2)                             # Rot Y sweep cells
-    t[8:, :2] = rng.uniform(-0.6 * L, 0.6 * L, (4, 2))          # combined
+    r[6:8, 1] = rng.choice(ang, 2)  # Rot Y sweep cells
+    t[8:, :2] = rng.uniform(-0.6 * L, 0.6 * L, (4, 2))  # combined
     r[8:] = rng.uniform(-25, 25, (4, 3))
     for law in ("constant", "current"):
         out = direct_sigma_batch(features, t, r, law=law)
@@ -84,6 +92,7 @@ def test_vectorized_rotations_and_plane_fit_match_drake_and_scalar():
             sx, sy = x_star[k, :, 0] - z[3], x_star[k, :, 1] - z[4]
             pl = z[0] * x[k, :, 0] * Z + z[1] * x[k, :, 1] * Z - Z
             return np.concatenate([sx * pl + z[2] * (x[k, :, 0] - z[3]), sy * pl + z[2] * (x[k, :, 1] - z[4])])
+
         grid_costs = []
         for ux in np.linspace(-1.5, 1.5, 21):  # the global scan by lstsq (linear in alpha, beta, gamma)
             for uy in np.linspace(-1.5, 1.5, 21):
@@ -100,7 +109,7 @@ def test_vectorized_rotations_and_plane_fit_match_drake_and_scalar():
 def test_points_map_is_the_eq63_disc():
     m = translation_map("points", n=41, extent=3 * L)
     TX, TY = np.meshgrid(m.tx, m.ty)
-    r2 = TX ** 2 + TY ** 2
+    r2 = TX**2 + TY**2
     far = np.abs(np.sqrt(r2) - np.sqrt(2) * L) > 1e-9
     assert np.all((m.status == STABLE)[far] == (r2 < 2 * L * L)[far])
     assert m.agreement() == 1.0
@@ -149,21 +158,47 @@ def test_decoupled_rotation_sweep_singularity():
 
 
 def test_cli_maps(tmp_path, capsys):
-    rc = cli.main(["maps", "--out", str(tmp_path), "--features", "points", "decoupled", "--n", "11",
-                   "--angles", "9", "--depths", "0.6", "1.1", "--no-global", "--quiet"])
+    rc = cli.main(
+        [
+            "maps",
+            "--out",
+            str(tmp_path),
+            "--features",
+            "points",
+            "decoupled",
+            "--n",
+            "11",
+            "--angles",
+            "9",
+            "--depths",
+            "0.6",
+            "1.1",
+            "--no-global",
+            "--quiet",
+        ]
+    )
     assert rc == 0
     s = json.loads((tmp_path / "maps_summary.json").read_text())
-    assert np.isclose(s["features"]["points"]["translation"]["first_unstable_radius_m"]["min"], np.sqrt(2) * L,
-                      atol=1e-6)
+    assert np.isclose(
+        s["features"]["points"]["translation"]["first_unstable_radius_m"]["min"], np.sqrt(2) * L, atol=1e-6
+    )
     assert s["features"]["decoupled"]["translation"]["agreement_with_paper_region"] == 1.0
-    for name in ("translation_points.png", "translation_points.csv", "rotation_x_decoupled.png",
-                 "rotation_y_points.csv"):
+    for name in (
+        "translation_points.png",
+        "translation_points.csv",
+        "rotation_x_decoupled.png",
+        "rotation_y_points.csv",
+    ):
         assert (tmp_path / name).stat().st_size > 200
     rows = (tmp_path / "translation_points.csv").read_text().splitlines()
     assert len(rows) == 1 + 121 and rows[0].startswith("tx,ty,status")
     capsys.readouterr()
-    for argv, word in ((["--n", "3"], "n:"), (["--extent", "0"], "extent"), (["--angles", "2"], "angles"),
-                       (["--depths", "0.1"], "depths")):
+    for argv, word in (
+        (["--n", "3"], "n:"),
+        (["--extent", "0"], "extent"),
+        (["--angles", "2"], "angles"),
+        (["--depths", "0.1"], "depths"),
+    ):
         rc = cli.main(["maps", "--out", str(tmp_path / "bad"), "--features", "points", "--quiet"] + argv)
         err = capsys.readouterr().err
         assert rc == 2 and word in err

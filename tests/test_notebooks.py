@@ -1,4 +1,5 @@
 """Every notebook in notebooks/ runs top to bottom (nbclient, kernel python3 on this interpreter)."""
+
 import os
 import sys
 import time
@@ -20,8 +21,12 @@ class _ThisInterpreter(KernelSpecManager):
     """The ``python3`` kernel always runs on ``sys.executable`` (the venv under test)."""
 
     def get_kernel_spec(self, kernel_name):
-        return KernelSpec(argv=[sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
-                          display_name="Python 3", language="python", env={"MPLBACKEND": "Agg"})
+        return KernelSpec(
+            argv=[sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+            display_name="Python 3",
+            language="python",
+            env={"MPLBACKEND": "Agg"},
+        )
 
 
 def test_the_four_notebooks_exist_without_outputs():
@@ -38,8 +43,9 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(path, as_version=4)
     km = KernelManager(kernel_name="python3", kernel_spec_manager=_ThisInterpreter())
-    client = nbclient.NotebookClient(nb, km=km, timeout=120, kernel_name="python3",
-                                     resources={"metadata": {"path": str(tmp_path)}})
+    client = nbclient.NotebookClient(
+        nb, km=km, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    )
     t0 = time.perf_counter()
     client.execute()
     wall = time.perf_counter() - t0

@@ -1,4 +1,5 @@
 """``ptp-drake reproduce --quick``: report contents, numbers against independent computations, determinism."""
+
 import json
 import re
 
@@ -6,15 +7,18 @@ import numpy as np
 import pytest
 
 from ptp_drake.cli import main
-from ptp_drake.diagrams import initial_camera_pose, MakeFreeCameraServoDiagram, N_W, D_W
+from ptp_drake.diagrams import D_W, N_W, MakeFreeCameraServoDiagram, initial_camera_pose
 from ptp_drake.geometry import plane_in_camera
 from ptp_drake.scenarios import load_scenario
 from ptp_drake.simulate import simulate
 
 #: Paper figures of Sections 5-8 the report must regenerate.
 EXPECTED_FIGURES = (6, 7, 8, 9, 10, 11, 13, 15, 16, 24, 25, 26, 27, 28)
-FIGURE_RE = re.compile(r'<figure id="[^"]*" data-paper-figure="([^"]*)"><img src="([^"]*)"[^>]*>'
-                       r"<figcaption>(.*?)</figcaption></figure>", re.S)
+FIGURE_RE = re.compile(
+    r'<figure id="[^"]*" data-paper-figure="([^"]*)"><img src="([^"]*)"[^>]*>'
+    r"<figcaption>(.*?)</figcaption></figure>",
+    re.S,
+)
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +39,11 @@ def report(reports):
 
 
 def _run(results, scenario, features, law):
-    (rec,) = [r for r in results["runs"] if (r["scenario"], r["features"], r["law"], r["plant"])
-              == (scenario, features, law, "camera")]
+    (rec,) = [
+        r
+        for r in results["runs"]
+        if (r["scenario"], r["features"], r["law"], r["plant"]) == (scenario, features, law, "camera")
+    ]
     return rec
 
 
@@ -58,7 +65,9 @@ def test_table2_has_ours_beside_the_paper(report):
     """Rendering: every cell of ``table2()`` (decided numerically, checked against the closed forms in
     test_stability.py) appears in the report with the paper's verdict beside it."""
     import html
-    from ptp_drake.cli_stability import COLUMNS, table2
+
+    from ptp_drake.table2 import COLUMNS, table2
+
     _, page, results = report
     table = re.search(r'<table class="table2">(.*?)</table>', page, re.S).group(1)
     assert table.count("<th>ours</th><th>paper</th>") == len(COLUMNS)
@@ -144,6 +153,7 @@ def test_out_pointing_at_a_file_exits_2(tmp_path, capsys):
 def test_diagram_fallback_draws_every_system_and_connection(tmp_path, monkeypatch):
     import ptp_drake.report.diagram as rd
     from ptp_drake.reproduce import diagram_blocks, render_diagram  # the README's import path
+
     monkeypatch.setattr(rd.shutil, "which", lambda name: None)
     d = MakeFreeCameraServoDiagram(load_scenario("misaligned").validate(), "corrected", "constant").diagram
     path, how = render_diagram(tmp_path / "d.png", d)
@@ -165,6 +175,7 @@ def test_maps_section_lists_figs_12_17_to_21_42_43(report):
 
 def test_arm_section_has_figs_29_36_and_the_section9_claim_runs(report):
     from ptp_drake.report.figures import agrees
+
     d, page, results = report
     figs = {p: (src, cap) for p, src, cap in FIGURE_RE.findall(page)}
     for n in range(29, 37):
@@ -172,8 +183,10 @@ def test_arm_section_has_figs_29_36_and_the_section9_claim_runs(report):
         assert cap.startswith(f"Fig. {n} analogue (simulated arm") and "Paper (" in cap and "Ours:" in cap
         assert (d / src).stat().st_size > 5000
     arm = {(r["scenario"], r["features"], r["law"]): r for r in results["runs"] if r["plant"] == "arm"}
-    claims = {("large-misalignment", "corrected", "current"): "joint_limit",
-              ("large-misalignment", "points", "constant"): "diverged"}
+    claims = {
+        ("large-misalignment", "corrected", "current"): "joint_limit",
+        ("large-misalignment", "points", "constant"): "diverged",
+    }
     for key, expected in claims.items():
         rec = arm[key]
         assert rec["paper"]["expected"] == expected and rec["paper"]["where"] == "Section 9"
@@ -194,6 +207,7 @@ def test_shape_checks_against_closed_forms():
     """The report's shape checks: the current law at period 0 is e(0) exp(-λt) (eq. 129); points with
     the constant law has non-monotonic rotations (Fig. 13)."""
     import numpy as np
+
     from ptp_drake.report.runs import is_monotonic, shape_agrees, shape_record
     from ptp_drake.scenarios import load_scenario
     from ptp_drake.simulate import simulate

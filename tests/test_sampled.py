@@ -1,5 +1,6 @@
 """The exact sampled-data loop (docs/sampled.md): SE(3) exponential, DiscreteFreeCameraPlant,
 agreement with the mixed diagram, and the stability of the sampled loop from Drake's discrete Linearize."""
+
 import argparse
 import json
 
@@ -12,7 +13,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from ptp_drake.cli_stability import add_stability_parser
+from ptp_drake.cli.stability import add_stability_parser
 from ptp_drake.diagrams import DISCRETE_CAMERA_DEFAULT, MakeFreeCameraServoDiagram
 from ptp_drake.errors import ConfigError
 from ptp_drake.features import FEATURE_SETS
@@ -38,9 +39,15 @@ def _match(got, expected, tol):
 
 
 # ---------------------------------------------------------------- SO(3) / SE(3) exponential
-W_CASES = [np.array([0.3, -0.7, 1.1]), np.array([2.5, 0.4, -1.9]), np.array([1e-5, -3e-5, 2e-5]),
-           np.array([0.0, 0.0, 0.0]), np.array([0.9 * SERIES_THETA, 0.0, 0.0]),
-           np.array([0.0, 1.1 * SERIES_THETA, 0.0]), np.array([3e-3, -4e-3, 5e-3])]
+W_CASES = [
+    np.array([0.3, -0.7, 1.1]),
+    np.array([2.5, 0.4, -1.9]),
+    np.array([1e-5, -3e-5, 2e-5]),
+    np.array([0.0, 0.0, 0.0]),
+    np.array([0.9 * SERIES_THETA, 0.0, 0.0]),
+    np.array([0.0, 1.1 * SERIES_THETA, 0.0]),
+    np.array([3e-3, -4e-3, 5e-3]),
+]
 
 
 @pytest.mark.parametrize("w", W_CASES)
@@ -53,12 +60,14 @@ def test_so3_exp_matches_drake_angle_axis(w):
 def _series_reference(th, n=12):
     """a, b, c by their alternating Taylor series summed to n terms (no cancellation for th <= 0.1)."""
     from math import factorial
+
     t = th * th
     return [sum((-t) ** k / factorial(2 * k + j) for k in range(n)) for j in (1, 2, 3)]
 
 
-@pytest.mark.parametrize("th", [0.0, 1e-6, 0.5 * SERIES_THETA, 0.999 * SERIES_THETA, 1.001 * SERIES_THETA,
-                                2 * SERIES_THETA, 0.1])
+@pytest.mark.parametrize(
+    "th", [0.0, 1e-6, 0.5 * SERIES_THETA, 0.999 * SERIES_THETA, 1.001 * SERIES_THETA, 2 * SERIES_THETA, 0.1]
+)
 def test_rodrigues_coefficients_on_both_sides_of_the_series_threshold(th):
     got = rodrigues_coefficients(th * th)
     tol = 1e-15 if th < SERIES_THETA else 1e-10  # closed form: cancellation in 1 - cos, th - sin
@@ -67,8 +76,10 @@ def test_rodrigues_coefficients_on_both_sides_of_the_series_threshold(th):
 
 def _rk4_constant_twist(R, p, V, W, T, n=4000):
     """Reference: classical RK4 on R' = R [W]x, p' = R V (eq. 1 with the body twist held)."""
+
     def f(R):
         return R @ np.array([[0, -W[2], W[1]], [W[2], 0, -W[0]], [-W[1], W[0], 0]]), R @ V
+
     h = T / n
     for _ in range(n):
         k1 = f(R)
@@ -98,8 +109,10 @@ def test_se3_exp_body_matches_integration_and_drake_composition(W):
 
 def test_se3_exp_matches_drake_simulator_of_the_continuous_camera():
     """Independent integrator: FreeCameraPlant (RPY state) under a constant twist, RK3 at 1e-13."""
-    from ptp_drake.systems import FreeCameraPlant
     from pydrake.math import RollPitchYaw
+
+    from ptp_drake.systems import FreeCameraPlant
+
     q0 = np.array([0.1, -0.2, 0.8, 2.9, 0.2, -0.4])
     v = np.array([0.05, -0.03, 0.08, 0.3, -0.5, 0.4])
     b = DiagramBuilder()
@@ -183,9 +196,12 @@ def test_camera_model_selection():
 
 # ---------------------------------------------------------------- sampled-loop stability
 T = 0.04
-SAMPLED_CONFIGS = [dict(), dict(translation=(0.03, -0.02, 0.01)), dict(rotation_deg=(6, -9, 12)),
-                   dict(translation=(0.02, 0.04, -0.03), rotation_deg=(-8, 5, -15),
-                        intrinsics_error=(1.15, 0.9, 0.02, -0.01))]
+SAMPLED_CONFIGS = [
+    dict(),
+    dict(translation=(0.03, -0.02, 0.01)),
+    dict(rotation_deg=(6, -9, 12)),
+    dict(translation=(0.02, 0.04, -0.03), rotation_deg=(-8, 5, -15), intrinsics_error=(1.15, 0.9, 0.02, -0.01)),
+]
 
 
 @pytest.mark.parametrize("features", list(FEATURE_SETS))
@@ -204,10 +220,15 @@ def test_discrete_linearize_gives_z_equal_one_minus_lambda_T_sigma(features):
             assert out["max_stable_gain"] == pytest.approx(max_stable_gain(sigma_d, T), rel=1e-9)
 
 
-@pytest.mark.parametrize("features,kw", [("corrected", dict(rotation_deg=(10, -5, 20))),
-                                         ("points", dict(translation=(0.05, 0.02, 0.0))),
-                                         ("decoupled", dict()),
-                                         ("area-angles", dict(intrinsics_error=(1.2, 0.8, 0.0, 0.0)))])
+@pytest.mark.parametrize(
+    "features,kw",
+    [
+        ("corrected", dict(rotation_deg=(10, -5, 20))),
+        ("points", dict(translation=(0.05, 0.02, 0.0))),
+        ("decoupled", dict()),
+        ("area-angles", dict(intrinsics_error=(1.2, 0.8, 0.0, 0.0))),
+    ],
+)
 def test_max_stable_gain_is_the_sampled_stability_limit(features, kw):
     g = linearized_sigma(StabilityConfig(features, period=T, **kw))["max_stable_gain"]
     assert 5.0 < g < 100.0

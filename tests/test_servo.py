@@ -1,4 +1,5 @@
 """Closed-loop behaviour against the paper's closed forms and claims."""
+
 import numpy as np
 import pytest
 
@@ -59,6 +60,7 @@ def test_points_under_misalignment_converge_unlike_section_6_4_2(misaligned):
 def _R_CL(order: str, deg: dict):
     """R_CL composed as the product of elementary rotations in ``order`` (e.g. "zyx": Rz Ry Rx)."""
     from pydrake.math import RotationMatrix
+
     make = {"x": RotationMatrix.MakeXRotation, "y": RotationMatrix.MakeYRotation, "z": RotationMatrix.MakeZRotation}
     R = RotationMatrix()
     for ax in order:
@@ -71,7 +73,9 @@ def test_points_diverges_iff_the_x_rotation_is_flipped(order):
     """Section 6.4.2's "rapidly diverged" appears, in every rotation order, exactly when the cross is rotated
     +15 deg about X instead of -15 deg, although the goal stays locally stable (sigma from eq. 61)."""
     from pydrake.math import RollPitchYaw
+
     from ptp_drake.stability import StabilityConfig, direct_sigma
+
     outcomes = {}
     for x_deg in (-15.0, 15.0):
         rpy = np.degrees(RollPitchYaw(_R_CL(order, {"x": x_deg, "y": 9.0, "z": 12.0})).vector()).tolist()

@@ -4,27 +4,36 @@ Where our numbers disagree with the printed formula the test asserts an
 independent closed form (derived in docs/stability_vs_paper.md) and checks that
 the printed one is indeed different, so the disagreement stays documented.
 """
+
 import json
 
 import numpy as np
 import pytest
 
-from ptp_drake.cli_stability import add_stability_parser, add_table2_parser
+from ptp_drake.cli.stability import add_stability_parser, add_table2_parser
 from ptp_drake.diagrams import make_sensor_model
 from ptp_drake.features import FEATURE_SETS
 from ptp_drake.geometry import intersect_plane, reference_points_X0
 from ptp_drake.interaction import spots_interaction
-from ptp_drake.stability import (NoEquilibriumError, StabilityConfig, direct_M, direct_sigma,
-                                 direct_sigma_batch, linearized_sigma, plane_features_jacobian,
-                                 spots_interaction_batch)
+from ptp_drake.stability import (
+    NoEquilibriumError,
+    StabilityConfig,
+    direct_M,
+    direct_sigma,
+    direct_sigma_batch,
+    linearized_sigma,
+    plane_features_jacobian,
+    spots_interaction_batch,
+)
 
 L, Z = 0.15, 0.60
 TOL = 1e-9
 
 
 def sig(features, t=(0, 0, 0), r=(0, 0, 0), k=(1, 1, 0, 0), depth=Z, law="constant"):
-    out = direct_sigma(StabilityConfig(features, law, depth=depth, baseline=L, translation=t,
-                                       rotation_deg=r, intrinsics_error=k))
+    out = direct_sigma(
+        StabilityConfig(features, law, depth=depth, baseline=L, translation=t, rotation_deg=r, intrinsics_error=k)
+    )
     return np.array([a + 1j * b for a, b in out["sigma"]])
 
 
@@ -45,8 +54,13 @@ def random_configs(rng, features, n=10):
         r, a = 0.5 * L * np.sqrt(rng.uniform()), rng.uniform(0, 2 * np.pi)
         t = (r * np.cos(a), r * np.sin(a), rng.uniform(-0.05, 0.05))
         k = (*rng.uniform(0.7, 1.4, 2), *rng.uniform(-0.03, 0.03, 2))
-        cfg = StabilityConfig(features, rng.choice(["constant", "current"]), translation=t,
-                              rotation_deg=tuple(rng.uniform(-20, 20, 3)), intrinsics_error=k)
+        cfg = StabilityConfig(
+            features,
+            rng.choice(["constant", "current"]),
+            translation=t,
+            rotation_deg=tuple(rng.uniform(-20, 20, 3)),
+            intrinsics_error=k,
+        )
         try:
             direct_sigma(cfg)
         except NoEquilibriumError:
@@ -65,8 +79,9 @@ def test_linearize_matches_direct(features):
         assert a["stable"] == b["stable"]
         ev = np.array([x + 1j * y for x, y in a["A_eigenvalues"]])
         assert np.sum(np.abs(ev) < 1e-9) == 3  # structural zeros of the plane-to-plane link
-        assert_same_spectrum(ev[np.abs(ev) >= 1e-9], -cfg.gain * np.array([x + 1j * y for x, y in a["sigma"]]),
-                             tol=1e-9)
+        assert_same_spectrum(
+            ev[np.abs(ev) >= 1e-9], -cfg.gain * np.array([x + 1j * y for x, y in a["sigma"]]), tol=1e-9
+        )
 
 
 @pytest.mark.parametrize("features", list(FEATURE_SETS))
@@ -74,8 +89,13 @@ def test_batch_matches_direct(features):
     rng = np.random.default_rng(7)
     cfgs = [c for c in random_configs(rng, features, 6)]
     for law in ("constant", "current"):
-        out = direct_sigma_batch(features, [c.translation for c in cfgs], [c.rotation_deg for c in cfgs],
-                                 [c.intrinsics_error for c in cfgs], law=law)
+        out = direct_sigma_batch(
+            features,
+            [c.translation for c in cfgs],
+            [c.rotation_deg for c in cfgs],
+            [c.intrinsics_error for c in cfgs],
+            law=law,
+        )
         for c, s in zip(cfgs, out["sigma"]):
             c.law = law
             assert_same_spectrum(s, [x + 1j * y for x, y in direct_sigma(c)["sigma"]], tol=1e-10)
@@ -88,8 +108,9 @@ def test_batch_reports_missing_equilibria():
 
 
 def test_vectorized_pieces_match_reference():
-    sc = StabilityConfig("plane", translation=(0.02, -0.03, 0.01), rotation_deg=(4, -6, 9),
-                         intrinsics_error=(1.1, 0.9, 0.01, -0.02)).scenario()
+    sc = StabilityConfig(
+        "plane", translation=(0.02, -0.03, 0.01), rotation_deg=(4, -6, 9), intrinsics_error=(1.1, 0.9, 0.01, -0.02)
+    ).scenario()
     sm = make_sensor_model(sc, "plane")
     n = np.array([0.0, 0.0, 1.0])
     p_CS = intersect_plane(n, -Z, sm.p_CO, sm.u_C)
@@ -112,8 +133,9 @@ def eq63(tx, ty):
     return [1.0, (t2 + 2 * L * L + root) / (2 * L * L), (t2 + 2 * L * L - root) / (2 * L * L)]
 
 
-@pytest.mark.parametrize("tx,ty,tz", [(0.05, 0.0, 0.0), (0.0, -0.08, 0.03), (0.1, 0.12, -0.04),
-                                      (-0.2, 0.05, 0.0), (0.15, -0.15, 0.1)])
+@pytest.mark.parametrize(
+    "tx,ty,tz", [(0.05, 0.0, 0.0), (0.0, -0.08, 0.03), (0.1, 0.12, -0.04), (-0.2, 0.05, 0.0), (0.15, -0.15, 0.1)]
+)
 def test_eq63_points_translation(tx, ty, tz):
     s = sig("points", (tx, ty, tz))
     assert_same_spectrum(s, eq63(tx, ty))
@@ -124,7 +146,7 @@ def test_section_6_2_2_points_rotations():
     for a in SWEEP:
         c, s = np.cos(np.radians(a)), np.sin(np.radians(a))
         for r in ((a, 0, 0), (0, a, 0)):
-            assert_same_spectrum(sig("points", r=r), [1.0, (1 + c) / (2 * c), 1 / c ** 2])
+            assert_same_spectrum(sig("points", r=r), [1.0, (1 + c) / (2 * c), 1 / c**2])
         # cos^2 +- sqrt(cos^2 (cos^2 - 1)) = cos^2 +- i cos sin
         assert_same_spectrum(sig("points", r=(0, 0, a)), [c, c * c + 1j * c * abs(s), c * c - 1j * c * abs(s)])
 
@@ -157,7 +179,7 @@ def test_eq114_area_angles_intrinsics(k):
     """Ours: 1/sqrt(Ku Kv) and twice 2 sqrt(Ku Kv)/(Ku^2 + Kv^2); the printed eq. 114 is not this."""
     KU, KV = k[:2]
     s = sig("area-angles", k=k)
-    ours = [1 / np.sqrt(KU * KV)] + [2 * np.sqrt(KU * KV) / (KU ** 2 + KV ** 2)] * 2
+    ours = [1 / np.sqrt(KU * KV)] + [2 * np.sqrt(KU * KV) / (KU**2 + KV**2)] * 2
     assert_same_spectrum(s, ours, tol=1e-7)
     paper = [(KU + KV) / 2, np.sqrt(2) * L * KV / (np.sqrt(KU) * Z), np.sqrt(2 * KU) * L / Z]
     assert max(abs(np.sort(s.real) - np.sort(paper))) > 0.05
@@ -233,8 +255,13 @@ def test_eq191_corrected_intrinsics(k):
 
 
 def test_current_law_equals_constant_at_goal():
-    cfg = StabilityConfig("corrected", "current", translation=(0.03, -0.02, 0.01), rotation_deg=(5, 8, -12),
-                          intrinsics_error=(1.1, 0.9, 0.01, 0.02))
+    cfg = StabilityConfig(
+        "corrected",
+        "current",
+        translation=(0.03, -0.02, 0.01),
+        rotation_deg=(5, 8, -12),
+        intrinsics_error=(1.1, 0.9, 0.01, 0.02),
+    )
     a = linearized_sigma(cfg)
     cfg.law = "constant"
     assert np.allclose(a["sigma"], linearized_sigma(cfg)["sigma"], atol=1e-10)
@@ -243,6 +270,7 @@ def test_current_law_equals_constant_at_goal():
 # ---------------------------------------------------------------- CLI
 def _run(argv, capsys):
     import argparse
+
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
     add_stability_parser(sub)

@@ -5,6 +5,7 @@ Modules: :mod:`.figures` (the paper's figures, claims and our known differences)
 :mod:`.diagram` (the loop picture). ``results.json`` holds only numbers that a rerun with the same
 seed reproduces bit for bit; wall times go to ``timings.json``.
 """
+
 from __future__ import annotations
 
 import json
@@ -19,8 +20,7 @@ from .figures import ARM_CLAIM_RUNS, ARM_FIGURES, EXTRA_FIGURES, SIM_FIGURES
 from .html import build_html
 from .runs import run_matrix, write_runs_csv
 
-__all__ = ["ReproduceConfig", "Figure", "Section", "reproduce", "check_out_dir", "render_diagram",
-           "diagram_blocks"]
+__all__ = ["ReproduceConfig", "Figure", "Section", "reproduce", "check_out_dir", "render_diagram", "diagram_blocks"]
 
 
 def reproduce(cfg: ReproduceConfig) -> dict:
@@ -38,20 +38,37 @@ def reproduce(cfg: ReproduceConfig) -> dict:
         raise ConfigError(f"--seed: must be a non-negative integer, got {cfg.seed}")
     check_out_dir(cfg.out)
     t_start = time.perf_counter()
-    total = (1 + len(S.CAMERA_RUNS) + len(SIM_FIGURES) + len(EXTRA_FIGURES) + 3  # diagram, runs, figs, 26/T2/maps
-             + len(S.ARM_RUNS) + len(ARM_FIGURES) + len(ARM_CLAIM_RUNS))
+    total = (
+        1
+        + len(S.CAMERA_RUNS)
+        + len(SIM_FIGURES)
+        + len(EXTRA_FIGURES)
+        + 3  # diagram, runs, figs, 26/T2/maps
+        + len(S.ARM_RUNS)
+        + len(ARM_FIGURES)
+        + len(ARM_CLAIM_RUNS)
+    )
     with Progress(total, "reproduce".ljust(48), enabled=not cfg.quiet) as bar:
         diagram = S.diagram_section(cfg, bar)
         results, walls = run_matrix(S.CAMERA_RUNS, cfg, bar=bar)
         runs = S.runs_section(results, walls)
         figures = S.figures_section(results, cfg, bar)
-        sections = [diagram, runs, figures, S.fig26_section(cfg, bar), S.table2_section(cfg, bar),
-                    S.maps_section(cfg, bar), S.arm_section(cfg, bar)]
+        sections = [
+            diagram,
+            runs,
+            figures,
+            S.fig26_section(cfg, bar),
+            S.table2_section(cfg, bar),
+            S.maps_section(cfg, bar),
+            S.arm_section(cfg, bar),
+        ]
     by_key = {s.key: s for s in sections}
     all_runs = list(runs.data) + list(by_key["arm"].data)
     results_json = {
         "paper": "Pages, Collewet, Chaumette, Salvi: plane-to-plane positioning by structured light",
-        "quick": cfg.quick, "seed": cfg.seed, "duration_s": cfg.run_duration,
+        "quick": cfg.quick,
+        "seed": cfg.seed,
+        "duration_s": cfg.run_duration,
         "runs": all_runs,
         "epipolar": figures.data["epipolar"],
         "fig26": by_key["fig26"].data,
@@ -60,8 +77,9 @@ def reproduce(cfg: ReproduceConfig) -> dict:
         "figures": [f.to_json() for s in sections for f in s.figures],
         "sections": {s.key: s.title for s in sections},
     }
-    (cfg.out / "results.json").write_text(json.dumps(results_json, indent=1, allow_nan=False,
-                                                     ensure_ascii=False) + "\n")
+    (cfg.out / "results.json").write_text(
+        json.dumps(results_json, indent=1, allow_nan=False, ensure_ascii=False) + "\n"
+    )
     write_runs_csv(cfg.out / "runs.csv", all_runs)
     (cfg.out / "index.html").write_text(build_html(sections, cfg))
     timings = {k: v for s in sections for k, v in s.timings.items()}

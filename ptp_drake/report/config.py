@@ -1,4 +1,5 @@
 """Settings of one report and the two containers the sections fill (:class:`Figure`, :class:`Section`)."""
+
 from __future__ import annotations
 
 import dataclasses as dc

@@ -1,4 +1,5 @@
 """The servo loop as a picture: Graphviz ``dot`` on ``GetGraphvizString`` or a matplotlib fallback."""
+
 from __future__ import annotations
 
 import shutil
@@ -59,8 +60,9 @@ def render_diagram(path: Path, diagram=None) -> tuple[Path, str]:
     dot = shutil.which("dot")
     if dot:
         try:
-            subprocess.run([dot, "-Tpng", "-o", str(path)], input=dot_src, text=True, check=True,
-                           capture_output=True, timeout=60)
+            subprocess.run(
+                [dot, "-Tpng", "-o", str(path)], input=dot_src, text=True, check=True, capture_output=True, timeout=60
+            )
             return path, "Graphviz dot"
         except (subprocess.SubprocessError, OSError):
             pass

@@ -1,9 +1,10 @@
 """Runs of the report: scenarios, simulation, the deterministic record of a run, captions and drawing."""
+
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
@@ -42,8 +43,9 @@ def scenario_for(name: str, cfg: ReproduceConfig) -> Scenario:
     return sc.validate()
 
 
-def run_matrix(keys: Iterable[RunKey], cfg: ReproduceConfig, plant: str = "camera",
-               bar: Progress | None = None) -> tuple[dict[RunKey, SimulationResult], dict[str, float]]:
+def run_matrix(
+    keys: Iterable[RunKey], cfg: ReproduceConfig, plant: str = "camera", bar: Progress | None = None
+) -> tuple[dict[RunKey, SimulationResult], dict[str, float]]:
     """Simulate each (scenario, features, law) once (the arm in its kinematic mode).
 
     Args:
@@ -82,14 +84,26 @@ def run_record(result: SimulationResult, paper: tuple | None = None) -> dict:
     n0 = float(np.linalg.norm(e0)) if e0 is not None else None
     nT = float(np.linalg.norm(eT)) if eT is not None else None
     prefix = "" if result.plant == "camera" else f"{result.plant}-"
-    rec = {"id": f"{prefix}{result.scenario.name}-{result.features}-{result.law}",
-           "features": result.features, "law": result.law, "scenario": result.scenario.name,
-           "plant": result.plant, "reason": result.reason, "message": result.message,
-           "converged": result.converged, "T": result.sim_time_s, "samples": int(len(result.t)),
-           "e0_norm": n0, "eT_norm": nT, "ratio": (nT / n0) if (n0 and nT is not None) else None,
-           "s_star": floats(result.s_star), "e0": floats(e0) if e0 is not None else [],
-           "eT": floats(eT) if eT is not None else [], "seed": result.scenario.seed,
-           "period": result.scenario.period}
+    rec = {
+        "id": f"{prefix}{result.scenario.name}-{result.features}-{result.law}",
+        "features": result.features,
+        "law": result.law,
+        "scenario": result.scenario.name,
+        "plant": result.plant,
+        "reason": result.reason,
+        "message": result.message,
+        "converged": result.converged,
+        "T": result.sim_time_s,
+        "samples": int(len(result.t)),
+        "e0_norm": n0,
+        "eT_norm": nT,
+        "ratio": (nT / n0) if (n0 and nT is not None) else None,
+        "s_star": floats(result.s_star),
+        "e0": floats(e0) if e0 is not None else [],
+        "eT": floats(eT) if eT is not None else [],
+        "seed": result.scenario.seed,
+        "period": result.scenario.period,
+    }
     rec["shape"] = shape_record(result)
     if paper is not None:
         expected, claim, where = paper
@@ -122,9 +136,11 @@ def shape_record(result: SimulationResult) -> dict:
         return {}
     active = [i for i in range(6) if np.max(np.abs(result.v[:, i])) > 1e-9]
     ratio = np.linalg.norm(result.e, axis=1) / np.linalg.norm(result.e[0])
-    return {"monotonic_e": [is_monotonic(result.e[:, i]) for i in range(result.e.shape[1])],
-            "monotonic_v": {TWIST_NAMES[i]: is_monotonic(result.v[:, i]) for i in active},
-            "max_deviation_from_exp": float(np.max(np.abs(ratio - np.exp(-result.scenario.gain * result.t))))}
+    return {
+        "monotonic_e": [is_monotonic(result.e[:, i]) for i in range(result.e.shape[1])],
+        "monotonic_v": {TWIST_NAMES[i]: is_monotonic(result.v[:, i]) for i in active},
+        "max_deviation_from_exp": float(np.max(np.abs(ratio - np.exp(-result.scenario.gain * result.t)))),
+    }
 
 
 #: Largest |‖e‖/‖e(0)‖ - exp(-λt)| that still counts as "exponential" (the 40 ms hold gives ~5e-4).
@@ -155,9 +171,11 @@ def shape_text(shape: dict) -> str:
     e_txt = "all" if all(me) else ", ".join(f"e{i + 1}" for i, m in enumerate(me) if m) or "none"
     v_yes = [k for k, m in shape["monotonic_v"].items() if m]
     v_no = [k for k, m in shape["monotonic_v"].items() if not m]
-    v_txt = ("all non-zero" if not v_no else (", ".join(v_yes) or "none") + f" (not {', '.join(v_no)})")
-    return (f"e monotonic: {e_txt}; v monotonic: {v_txt}; max |‖e‖/‖e(0)‖ - exp(-λt)| = "
-            f"{shape['max_deviation_from_exp']:.1e}")
+    v_txt = "all non-zero" if not v_no else (", ".join(v_yes) or "none") + f" (not {', '.join(v_no)})"
+    return (
+        f"e monotonic: {e_txt}; v monotonic: {v_txt}; max |‖e‖/‖e(0)‖ - exp(-λt)| = "
+        f"{shape['max_deviation_from_exp']:.1e}"
+    )
 
 
 def outcome_text(rec: dict) -> str:
@@ -169,8 +187,10 @@ def outcome_text(rec: dict) -> str:
 def ours_text(rec: dict) -> str:
     """Our outcome in words: reason, ‖e(0)‖ → ‖e(T)‖, ratio, T."""
     shape = shape_text(rec.get("shape", {}))
-    return (f"{outcome_text(rec)}, ‖e‖ {fmt(rec['e0_norm'])} → {fmt(rec['eT_norm'])} "
-            f"(ratio {fmt(rec['ratio'], 3)}) at T = {rec['T']:.2f} s" + (f"; {shape}" if shape else ""))
+    return (
+        f"{outcome_text(rec)}, ‖e‖ {fmt(rec['e0_norm'])} → {fmt(rec['eT_norm'])} "
+        f"(ratio {fmt(rec['ratio'], 3)}) at T = {rec['T']:.2f} s" + (f"; {shape}" if shape else "")
+    )
 
 
 def verdict_text(rec: dict) -> str:
@@ -194,8 +214,11 @@ def caption(spec: FigureSpec, rec: dict, prefix: str = "") -> str:
     Returns:
         The caption.
     """
-    parts = [f"{prefix}{spec.paper_caption}", f"Scenario: {spec.scenario}; features {spec.features} "
-             f"({FEATURE_LABELS.get(spec.features, spec.features)}), {spec.law} law."]
+    parts = [
+        f"{prefix}{spec.paper_caption}",
+        f"Scenario: {spec.scenario}; features {spec.features} "
+        f"({FEATURE_LABELS.get(spec.features, spec.features)}), {spec.law} law.",
+    ]
     if "paper" in rec:
         parts.append(f"Paper ({rec['paper']['where']}): {rec['paper']['claim']}.")
     parts.append(f"Ours: {ours_text(rec)}" + (f"; {verdict_text(rec)}." if rec.get("agrees") is not None else "."))
@@ -244,8 +267,13 @@ def epipolar_intersection(result: SimulationResult) -> dict:
     pt = np.linalg.lstsq(nrm, np.sum(nrm * ps, axis=1), rcond=None)[0]
     dist = np.abs(nrm @ pt - np.sum(nrm * ps, axis=1))
     ang = math.degrees(math.acos(min(1.0, abs(float(d[0] @ d[1])))))
-    return {"point_px": floats(pt), "max_distance_px": float(dist.max()), "angle_1_2_deg": ang,
-            "initial_px": floats(p0), "desired_px": floats(ps)}
+    return {
+        "point_px": floats(pt),
+        "max_distance_px": float(dist.max()),
+        "angle_1_2_deg": ang,
+        "initial_px": floats(p0),
+        "desired_px": floats(ps),
+    }
 
 
 def write_runs_csv(path: Path, recs: list[dict]) -> None:
@@ -256,12 +284,40 @@ def write_runs_csv(path: Path, recs: list[dict]) -> None:
         recs: run records (:func:`run_record`).
     """
     import csv
+
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["id", "plant", "scenario", "features", "law", "reason", "e0_norm", "eT_norm", "ratio", "T",
-                    "paper_expected", "agrees"])
+        w.writerow(
+            [
+                "id",
+                "plant",
+                "scenario",
+                "features",
+                "law",
+                "reason",
+                "e0_norm",
+                "eT_norm",
+                "ratio",
+                "T",
+                "paper_expected",
+                "agrees",
+            ]
+        )
         for r in recs:
             p = r.get("paper") or {}
-            w.writerow([r["id"], r["plant"], r["scenario"], r["features"], r["law"], r["reason"],
-                        repr(r["e0_norm"]), repr(r["eT_norm"]), repr(r["ratio"]), repr(r["T"]),
-                        p.get("expected") or "", "" if r.get("agrees") is None else r["agrees"]])
+            w.writerow(
+                [
+                    r["id"],
+                    r["plant"],
+                    r["scenario"],
+                    r["features"],
+                    r["law"],
+                    r["reason"],
+                    repr(r["e0_norm"]),
+                    repr(r["eT_norm"]),
+                    repr(r["ratio"]),
+                    repr(r["T"]),
+                    p.get("expected") or "",
+                    "" if r.get("agrees") is None else r["agrees"],
+                ]
+            )

@@ -1,4 +1,5 @@
 """``ptp-drake maps``: stability maps (Figs. 12, 17-21) and the global analysis figures (Figs. 26, 42, 43)."""
+
 from __future__ import annotations
 
 import argparse
@@ -9,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .control import LAWS
-from .errors import ConfigError
-from .features import FEATURE_SETS
-from .progress import Progress
+from ..choices import LAWS
+from ..errors import ConfigError
+from ..features import FEATURE_SETS
+from ..progress import Progress
 
 #: Default desired depths Z* of the rotation sweeps (panel a of Figs. 18-21), plus the two curves.
 DEFAULT_DEPTHS = tuple(np.round(np.union1d(np.linspace(0.30, 1.50, 17), [0.60, 1.10]), 6))
@@ -21,17 +22,26 @@ N_RAYS = 72
 
 def add_maps_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``maps``."""
-    p = subparsers.add_parser("maps", help="stability maps over cross offsets and rotations (Figs. 12, 17-21) "
-                                           "and the decoupled global-analysis figures (Figs. 26, 42, 43)")
+    p = subparsers.add_parser(
+        "maps",
+        help="stability maps over cross offsets and rotations (Figs. 12, 17-21) "
+        "and the decoupled global-analysis figures (Figs. 26, 42, 43)",
+    )
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--features", nargs="+", choices=list(FEATURE_SETS), default=list(FEATURE_SETS))
     p.add_argument("--law", choices=list(LAWS), default="constant")
     p.add_argument("--n", type=int, default=101, help="translation grid size n (n x n cells, 5..801)")
-    p.add_argument("--extent", type=float, default=3.0,
-                   help="half-width of the translation grid in units of L (0 < E <= 10)")
+    p.add_argument(
+        "--extent", type=float, default=3.0, help="half-width of the translation grid in units of L (0 < E <= 10)"
+    )
     p.add_argument("--angles", type=int, default=179, help="rotation samples over (-90, 90) deg (5..1001)")
-    p.add_argument("--depths", type=float, nargs="+", default=list(DEFAULT_DEPTHS),
-                   help="desired depths Z* (m) of the rotation sweeps (0.2..5)")
+    p.add_argument(
+        "--depths",
+        type=float,
+        nargs="+",
+        default=list(DEFAULT_DEPTHS),
+        help="desired depths Z* (m) of the rotation sweeps (0.2..5)",
+    )
     p.add_argument("--no-global", action="store_true", help="skip Figs. 26, 42, 43 (decoupled global analysis)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=maps_main)
@@ -61,8 +71,9 @@ def _write_csv(path: Path, header: list, cols: list) -> None:
         w = csv.writer(f)
         w.writerow(header)
         for row in zip(*cols):
-            w.writerow([v if isinstance(v, (str, int, np.integer)) else (f"{v:.10g}" if np.isfinite(v) else "")
-                        for v in row])
+            w.writerow(
+                [v if isinstance(v, (str, int, np.integer)) else (f"{v:.10g}" if np.isfinite(v) else "") for v in row]
+            )
 
 
 def _finite(x: float):
@@ -71,7 +82,7 @@ def _finite(x: float):
 
 def maps_main(args) -> int:
     """Compute, plot and write every map; exit 0."""
-    from . import maps as mp
+    from .. import maps as mp
 
     _validate(args)
     out: Path = args.out
@@ -80,58 +91,81 @@ def maps_main(args) -> int:
     angles = np.linspace(-89.0, 89.0, args.angles)
     depths = np.unique(np.asarray(args.depths, float))
     rays = np.linspace(0.0, 2 * np.pi, N_RAYS, endpoint=False)
-    per_set = args.n ** 2 + 2 * len(angles) * len(depths) + N_RAYS
-    summary = {"law": args.law, "L": L, "Z_star": Z_star, "grid_n": args.n, "extent_L": args.extent,
-               "angles": len(angles), "depths": depths.tolist(), "features": {}}
+    per_set = args.n**2 + 2 * len(angles) * len(depths) + N_RAYS
+    summary = {
+        "law": args.law,
+        "L": L,
+        "Z_star": Z_star,
+        "grid_n": args.n,
+        "extent_L": args.extent,
+        "angles": len(angles),
+        "depths": depths.tolist(),
+        "features": {},
+    }
     t0 = time.perf_counter()
-    with Progress(per_set * len(args.features) + (0 if args.no_global else N_RAYS), "maps",
-                  enabled=not args.quiet) as bar:
+    with Progress(
+        per_set * len(args.features) + (0 if args.no_global else N_RAYS), "maps", enabled=not args.quiet
+    ) as bar:
         for fs in args.features:
             bar.update(0, label=f"maps {fs}")
             m = mp.translation_map(fs, args.n, args.extent * L, args.law, Z_star, L, progress=bar.update)
             radius = mp.stable_radius(fs, rays, r_max=args.extent * L, law=args.law, depth=Z_star, baseline=L)
             bar.update(N_RAYS)
             TX, TY = np.meshgrid(m.tx, m.ty)
-            _write_csv(out / f"translation_{fs}.csv",
-                       ["tx", "ty", "status"] + [f"sigma{j}_{p}" for j in (1, 2, 3) for p in ("re", "im")],
-                       [TX.ravel(), TY.ravel(), [mp.STATUS_NAMES[s] for s in m.status.ravel()]]
-                       + [c.ravel() for c in _sigma_cols(m.sigma)])
+            _write_csv(
+                out / f"translation_{fs}.csv",
+                ["tx", "ty", "status"] + [f"sigma{j}_{p}" for j in (1, 2, 3) for p in ("re", "im")],
+                [TX.ravel(), TY.ravel(), [mp.STATUS_NAMES[s] for s in m.status.ravel()]]
+                + [c.ravel() for c in _sigma_cols(m.sigma)],
+            )
             mp.plot_translation_map(m, out / f"translation_{fs}.png", radius, rays)
             pred_r = mp.predicted_radius(fs, rays, L)
-            entry = {"translation": {
-                "stable_fraction": float(np.mean(m.status == mp.STABLE)),
-                "no_equilibrium_fraction": float(np.mean(m.status == mp.NO_EQUILIBRIUM)),
-                "agreement_with_paper_region": m.agreement(),
-                "first_unstable_radius_m": {"min": _finite(radius.min()), "max": _finite(radius.max()),
-                                            "min_over_L": _finite(radius.min() / L),
-                                            "max_over_L": _finite(radius.max() / L)},
-                "paper_radius_m": {"min": _finite(pred_r.min()), "max": _finite(pred_r.max())},
-                "max_abs_radius_error_m": _finite(np.max(np.abs(radius - pred_r)))
-                if np.all(np.isfinite(pred_r)) and np.all(np.isfinite(radius)) else None}}
+            entry = {
+                "translation": {
+                    "stable_fraction": float(np.mean(m.status == mp.STABLE)),
+                    "no_equilibrium_fraction": float(np.mean(m.status == mp.NO_EQUILIBRIUM)),
+                    "agreement_with_paper_region": m.agreement(),
+                    "first_unstable_radius_m": {
+                        "min": _finite(radius.min()),
+                        "max": _finite(radius.max()),
+                        "min_over_L": _finite(radius.min() / L),
+                        "max_over_L": _finite(radius.max() / L),
+                    },
+                    "paper_radius_m": {"min": _finite(pred_r.min()), "max": _finite(pred_r.max())},
+                    "max_abs_radius_error_m": _finite(np.max(np.abs(radius - pred_r)))
+                    if np.all(np.isfinite(pred_r)) and np.all(np.isfinite(radius))
+                    else None,
+                }
+            }
             entry["rotation"] = {}
             for axis in ("x", "y"):
                 sw = mp.rotation_sweep(fs, axis, angles, depths, args.law, L, progress=bar.update)
                 A, Zg = np.meshgrid(sw.angles_deg, sw.depths)
-                _write_csv(out / f"rotation_{axis}_{fs}.csv",
-                           ["depth", "angle_deg", "status"] + [f"sigma{j}_{p}" for j in (1, 2, 3) for p in ("re", "im")],
-                           [Zg.ravel(), A.ravel(), [mp.STATUS_NAMES[s] for s in sw.status.ravel()]]
-                           + [c.ravel() for c in _sigma_cols(sw.sigma)])
+                _write_csv(
+                    out / f"rotation_{axis}_{fs}.csv",
+                    ["depth", "angle_deg", "status"] + [f"sigma{j}_{p}" for j in (1, 2, 3) for p in ("re", "im")],
+                    [Zg.ravel(), A.ravel(), [mp.STATUS_NAMES[s] for s in sw.status.ravel()]]
+                    + [c.ravel() for c in _sigma_cols(sw.sigma)],
+                )
                 mp.plot_rotation_sweep(sw, out / f"rotation_{axis}_{fs}.png")
                 # The paper's two depths (Z* and 1.1 m) when they are on the grid, else every grid depth.
                 report_depths = [z for z in depths if np.any(np.isclose(z, (0.60, 1.10)))] or list(depths)
-                entry["rotation"][axis] = {f"{z:.3f}": {
-                    "stable_interval_deg": [_finite(a) for a in sw.stable_interval(z)],
-                    "stable_fraction": float(np.mean(sw.status[int(np.argmin(np.abs(depths - z)))] == mp.STABLE))}
-                    for z in report_depths}
+                entry["rotation"][axis] = {
+                    f"{z:.3f}": {
+                        "stable_interval_deg": [_finite(a) for a in sw.stable_interval(z)],
+                        "stable_fraction": float(np.mean(sw.status[int(np.argmin(np.abs(depths - z)))] == mp.STABLE)),
+                    }
+                    for z in report_depths
+                }
             summary["features"][fs] = entry
         if not args.no_global:
-            from .global_analysis import plot_fig26, plot_fig42_43
+            from ..global_analysis import plot_fig26, plot_fig42_43
+
             bar.update(0, label="maps global (Figs. 26, 42, 43)")
             summary["global"] = {"fig26": plot_fig26(out), "fig42_43": plot_fig42_43(out)}
             bar.update(N_RAYS)
     summary["wall_time_s"] = time.perf_counter() - t0
     with open(out / "maps_summary.json", "w") as f:
         json.dump(summary, f, indent=2, allow_nan=False)
-    print(f"maps: {len(args.features)} feature set(s), {args.law} law, wrote {out} "
-          f"in {summary['wall_time_s']:.1f} s")
+    print(f"maps: {len(args.features)} feature set(s), {args.law} law, wrote {out} in {summary['wall_time_s']:.1f} s")
     return 0

@@ -5,13 +5,14 @@ joint-space A = J^-1 A_cam J is similar to the free-camera A (the camera pose is
 a local diffeomorphism of q), so it has the same 3 task eigenvalues
 -lambda sigma_i and 3 structural zeros.
 """
+
 from __future__ import annotations
 
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from .arm import ArmConfig, ArmModel
-from .arm_diagrams import MakeArmServoDiagram
-from .stability import StabilityConfig, _sensor_and_law, goal_state, linearize_continuous_goal
+from ..stability import StabilityConfig, _sensor_and_law, goal_state, linearize_continuous_goal
+from .diagrams import MakeArmServoDiagram
+from .model import ArmConfig, ArmModel
 
 
 def goal_camera_pose_W(arm: ArmModel, depth: float) -> RigidTransform:
@@ -31,8 +32,17 @@ def arm_linearized_sigma(cfg: StabilityConfig, arm_config: ArmConfig | None = No
     sc, _, _ = _sensor_and_law(cfg)
     arm = ArmModel(arm_config or ArmConfig(limits=False))
     q_goal = arm.solve_ik(goal_camera_pose_W(arm, sc.depth), what="goal camera pose")
-    sd = MakeArmServoDiagram(sc, cfg.features, cfg.law, arm.config, "kinematic", log_period=None,
-                             with_noise=False, with_scene_graph=False, q0=q_goal)
+    sd = MakeArmServoDiagram(
+        sc,
+        cfg.features,
+        cfg.law,
+        arm.config,
+        "kinematic",
+        log_period=None,
+        with_noise=False,
+        with_scene_graph=False,
+        q0=q_goal,
+    )
     ctx = sd.diagram.CreateDefaultContext()
     sd.joints.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(q_goal)
     out = linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize-arm")

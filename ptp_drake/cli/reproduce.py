@@ -1,4 +1,5 @@
 """``ptp-drake reproduce``: the paper's simulation study regenerated into one HTML report."""
+
 from __future__ import annotations
 
 import argparse
@@ -14,7 +15,8 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
         The sub-parser.
     """
     p = subparsers.add_parser(
-        "reproduce", help="regenerate the paper's simulation study (Figs. 6-36, Table 2, maps) into DIR/index.html")
+        "reproduce", help="regenerate the paper's simulation study (Figs. 6-36, Table 2, maps) into DIR/index.html"
+    )
     p.add_argument("--out", required=True, type=Path, help="report directory (index.html, fig/, results.json)")
     p.add_argument("--quick", action="store_true", help="short runs and a coarse Table 2 (for tests)")
     p.add_argument("--seed", type=int, default=0, help="seed of the pixel noise (default 0)")
@@ -25,7 +27,8 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
 
 def reproduce_main(args) -> int:
     """Run the report; 0 on success (ConfigError propagates to ``cli.main``: exit 2)."""
-    from .report import ReproduceConfig, reproduce
+    from ..report import ReproduceConfig, reproduce
+
     cfg = ReproduceConfig(out=args.out, quick=args.quick, seed=args.seed, quiet=args.quiet)
     res = reproduce(cfg)
     n = len(res["runs"])

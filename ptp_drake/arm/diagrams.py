@@ -11,6 +11,7 @@ makes the discrete MultibodyPlant (1 ms) track (q_ref, qdot_ref); the camera
 pose fed to the sensor is the FK of the *measured* plant state.
 The sensor blocks are the same LeafSystems as the free camera (systems.py).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -24,15 +25,23 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Integrator, LogVectorOutput, Multiplexer
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
-from .arm import AddArm, ArmConfig, ArmModel, CameraForwardKinematics, DifferentialIK
-from .control import ServoLaw
-from .diagrams import D_W, N_W, AddSensorAndController, AddServoLoggers, aligned_histories, SensorModel, initial_camera_pose, make_sensor_model
-from .errors import ConfigError
-from .features import FeatureSet
-from .scenarios import Scenario
-from .systems import PlaneSystem
+from ..choices import ARM_MODES, check_choice
+from ..control import ServoLaw
+from ..diagrams import (
+    D_W,
+    N_W,
+    AddSensorAndController,
+    AddServoLoggers,
+    SensorModel,
+    aligned_histories,
+    initial_camera_pose,
+    make_sensor_model,
+)
+from ..features import FeatureSet
+from ..scenarios import Scenario
+from ..systems import PlaneSystem
+from .model import AddArm, ArmConfig, ArmModel, CameraForwardKinematics, DifferentialIK
 
-ARM_MODES = ("kinematic", "dynamic")
 #: Time step of the discrete MultibodyPlant in the dynamic mode (s).
 DYNAMIC_TIME_STEP = 1e-3
 #: Inverse-dynamics PD gains (computed torque: natural frequency sqrt(kp) = 40 rad/s, critically damped).
@@ -78,8 +87,9 @@ def AddSceneVisuals(plant: MultibodyPlant, arm: ArmModel, scenario: Scenario) ->
     """Panel (box under z_P = 0) on the world body and the laser cross (boxes at X_CL) on the camera body."""
     sx, sy, sz = arm.config.panel_size
     X_WPanel = arm.X_WP @ RigidTransform([0.0, 0.0, -sz / 2.0])
-    plant.RegisterVisualGeometry(plant.world_body(), X_WPanel, Box(sx, sy, sz), "panel",
-                                 np.array([0.85, 0.8, 0.6, 1.0]))
+    plant.RegisterVisualGeometry(
+        plant.world_body(), X_WPanel, Box(sx, sy, sz), "panel", np.array([0.85, 0.8, 0.6, 1.0])
+    )
     cam = plant.GetBodyByName("camera_link")
     L = scenario.cross.baseline
     X_CL = scenario.cross.X_CL()
@@ -92,10 +102,18 @@ def arm_initial_configuration(arm: ArmModel, scenario: Scenario) -> np.ndarray:
     return arm.solve_ik(arm.X_WP @ initial_camera_pose(scenario), what="initial camera pose")
 
 
-def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str = "constant",
-                        arm_config: ArmConfig | None = None, mode: str = "kinematic",
-                        log_period: float | None = None, with_noise: bool = True,
-                        with_scene_graph: bool = True, meshcat=None, q0=None) -> ArmServoDiagram:
+def MakeArmServoDiagram(
+    scenario: Scenario,
+    features: str | FeatureSet,
+    law: str = "constant",
+    arm_config: ArmConfig | None = None,
+    mode: str = "kinematic",
+    log_period: float | None = None,
+    with_noise: bool = True,
+    with_scene_graph: bool = True,
+    meshcat=None,
+    q0=None,
+) -> ArmServoDiagram:
     """The closed loop on the arm.
 
     Args:
@@ -109,8 +127,7 @@ def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str
         meshcat: a pydrake Meshcat: adds MeshcatVisualizer and the laser rays/spots.
         q0: initial joint angles (default: IK of the scenario's initial camera pose).
     """
-    if mode not in ARM_MODES:
-        raise ConfigError(f"arm_mode: unknown mode {mode!r}; choose one of {', '.join(ARM_MODES)}")
+    check_choice(mode, ARM_MODES, "arm_mode")
     arm = ArmModel(arm_config)
     sensor = make_sensor_model(scenario, features)
     servo_law = ServoLaw(sensor.features, sensor.ctx, law, scenario.gain)
@@ -146,8 +163,9 @@ def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str
         plant.SetDefaultPositions(instance, q0)
         camera_fk = b.AddNamedSystem("camera_fk", CameraForwardKinematics(arm, True))
         b.Connect(plant.get_state_output_port(instance), camera_fk.GetInputPort("q"))
-        idc = b.AddNamedSystem("joint_control", InverseDynamicsController(
-            arm.plant, np.full(6, KP), np.zeros(6), np.full(6, KD), False))
+        idc = b.AddNamedSystem(
+            "joint_control", InverseDynamicsController(arm.plant, np.full(6, KP), np.zeros(6), np.full(6, KD), False)
+        )
         mux = b.AddNamedSystem("desired_state", Multiplexer([6, 6]))
         b.Connect(joints.get_output_port(), mux.get_input_port(0))
         b.Connect(diff_ik.GetOutputPort("qdot"), mux.get_input_port(1))
@@ -159,27 +177,62 @@ def MakeArmServoDiagram(scenario: Scenario, features: str | FeatureSet, law: str
 
     b.Connect(joints.get_output_port(), diff_ik.GetInputPort("q"))
     b.Connect(diff_ik.GetOutputPort("qdot"), joints.get_input_port())
-    parts = AddSensorAndController(b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"),
-                                   plane.GetOutputPort("plane_W"), with_noise)
+    parts = AddSensorAndController(
+        b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise
+    )
     lasers, camera, extractor, controller = (parts[k] for k in ("laser_cross", "projection", "features", "controller"))
     b.Connect(controller.GetOutputPort("V_C"), diff_ik.GetInputPort("V_C"))
 
     visualizer = None
     if meshcat is not None:
-        from .meshcat_viz import AddServoMeshcat
-        visualizer = AddServoMeshcat(b, scene_graph, meshcat, camera_fk.GetOutputPort("X_WC"),
-                                     lasers.GetOutputPort("p_CS"), lasers,
-                                     scenario.period if scenario.period > 0 else 0.04)
+        from ..meshcat_viz import AddServoMeshcat
+
+        visualizer = AddServoMeshcat(
+            b,
+            scene_graph,
+            meshcat,
+            camera_fk.GetOutputPort("X_WC"),
+            lasers.GetOutputPort("p_CS"),
+            lasers,
+            scenario.period if scenario.period > 0 else 0.04,
+        )
 
     # Logged joint angles: q in the kinematic mode, the measured (q, v) in the dynamic mode.
     q_port = joints.get_output_port() if mode == "kinematic" else plant.get_state_output_port()
-    loggers, held = AddServoLoggers(b, scenario, log_period, {
-        "e": extractor.GetOutputPort("e"), "v": controller.GetOutputPort("V_C"),
-        "X_WC": camera_fk.GetOutputPort("X_WC"), "pixels": camera.GetOutputPort("pixels"), "q": q_port},
-        feedthrough_twist=False)
+    loggers, held = AddServoLoggers(
+        b,
+        scenario,
+        log_period,
+        {
+            "e": extractor.GetOutputPort("e"),
+            "v": controller.GetOutputPort("V_C"),
+            "X_WC": camera_fk.GetOutputPort("X_WC"),
+            "pixels": camera.GetOutputPort("pixels"),
+            "q": q_port,
+        },
+        feedthrough_twist=False,
+    )
     if log_period is not None:
         tracking["limit_active"] = LogVectorOutput(diff_ik.GetOutputPort("limit_active"), b, log_period)
     diagram = b.Build()
     diagram.set_name(f"ptp_servo_arm_{mode}")
-    return ArmServoDiagram(diagram, sensor, servo_law, arm, mode, q0, joints, camera_fk, diff_ik, extractor,
-                           controller, loggers, plant, scene_graph, tracking, visualizer, meshcat, held)
+    return ArmServoDiagram(
+        diagram,
+        sensor,
+        servo_law,
+        arm,
+        mode,
+        q0,
+        joints,
+        camera_fk,
+        diff_ik,
+        extractor,
+        controller,
+        loggers,
+        plant,
+        scene_graph,
+        tracking,
+        visualizer,
+        meshcat,
+        held,
+    )

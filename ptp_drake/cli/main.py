@@ -1,54 +1,87 @@
 """Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce``."""
+
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 from pathlib import Path
 
-from .control import LAWS
-from .errors import ConfigError
-from .features import FEATURE_SETS
-from .scenarios import SCENARIO_NAMES
+from ..choices import ARM_MODES, LAWS, ON_LIMIT, PLANTS
+from ..errors import ConfigError
+from ..features import FEATURE_SETS
+from ..scenarios import SCENARIO_NAMES
 
-PLANTS = ("camera", "arm")
-ARM_MODES = ("kinematic", "dynamic")
+#: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
+COMMAND_MODULES = ("stability", "maps", "reproduce")
 
 
 def _add_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="simulate one servo run and write its CSV, JSON and figures")
     p.add_argument("--features", choices=list(FEATURE_SETS), default="corrected")
     p.add_argument("--law", choices=list(LAWS), default="constant")
-    p.add_argument("--scenario", default="ideal",
-                   help="built-in scenario (" + ", ".join(SCENARIO_NAMES) + ") or a YAML file of a Scenario")
-    p.add_argument("--plant", choices=list(PLANTS), default="camera",
-                   help="free-flying camera or the 6-DOF arm (models/ptp_arm.urdf)")
-    p.add_argument("--arm-mode", choices=list(ARM_MODES), default="kinematic",
-                   help="arm: exact joint-velocity integration or a 1 ms MultibodyPlant with torque control")
-    p.add_argument("--limits", action=argparse.BooleanOptionalAction, default=True,
-                   help="arm: limit-aware differential IK (see --on-limit)")
-    p.add_argument("--on-limit", choices=("stop", "saturate"), default="stop",
-                   help="arm, with --limits: end the run with joint_limit when a limit binds (stop), or apply "
-                        "Drake's limit-respecting joint velocities and go on (saturate)")
-    p.add_argument("--meshcat-html", type=Path, metavar="FILE",
-                   help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML")
+    p.add_argument(
+        "--scenario",
+        default="ideal",
+        help="built-in scenario (" + ", ".join(SCENARIO_NAMES) + ") or a YAML file of a Scenario",
+    )
+    p.add_argument(
+        "--plant",
+        choices=list(PLANTS),
+        default="camera",
+        help="free-flying camera or the 6-DOF arm (models/ptp_arm.urdf)",
+    )
+    p.add_argument(
+        "--arm-mode",
+        choices=list(ARM_MODES),
+        default="kinematic",
+        help="arm: exact joint-velocity integration or a 1 ms MultibodyPlant with torque control",
+    )
+    p.add_argument(
+        "--limits",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="arm: limit-aware differential IK (see --on-limit)",
+    )
+    p.add_argument(
+        "--on-limit",
+        choices=list(ON_LIMIT),
+        default="stop",
+        help="arm, with --limits: end the run with joint_limit when a limit binds (stop), or apply "
+        "Drake's limit-respecting joint velocities and go on (saturate)",
+    )
+    p.add_argument(
+        "--meshcat-html",
+        type=Path,
+        metavar="FILE",
+        help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML",
+    )
     p.add_argument("--duration", type=float, help="simulated time (s)")
     p.add_argument("--period", type=float, help="control period (s); 0 = continuous")
     p.add_argument("--gain", type=float, help="lambda (1/s)")
     p.add_argument("--depth", type=float, help="desired depth Z* (m)")
     p.add_argument("--initial-distance", type=float, help="initial distance to the plane D(0) (m)")
-    p.add_argument("--initial-tilt", type=float, nargs=2, metavar=("AX", "AY"),
-                   help="initial alpha_x, alpha_y (deg, Appendix A)")
+    p.add_argument(
+        "--initial-tilt", type=float, nargs=2, metavar=("AX", "AY"), help="initial alpha_x, alpha_y (deg, Appendix A)"
+    )
     p.add_argument("--seed", type=int, help="seed of the pixel noise")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, type=Path, help="output directory")
 
 
 def _scenario_from_args(args):
-    from .scenarios import load_scenario
+    from ..scenarios import load_scenario
+
     sc = load_scenario(args.scenario)
-    for attr, key in (("duration", "duration"), ("period", "period"), ("gain", "gain"), ("depth", "depth"),
-                      ("initial_distance", "initial_distance"), ("seed", "seed")):
+    for attr, key in (
+        ("duration", "duration"),
+        ("period", "period"),
+        ("gain", "gain"),
+        ("depth", "depth"),
+        ("initial_distance", "initial_distance"),
+        ("seed", "seed"),
+    ):
         v = getattr(args, attr)
         if v is not None:
             setattr(sc, key, v)
@@ -74,27 +107,42 @@ def _check_writable_file(path: Path, what: str) -> None:
 
 def simulate_main(args) -> int:
     """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise."""
-    from .simulate import simulate, write_outputs
+    from ..simulate import simulate, write_outputs
+
     sc = _scenario_from_args(args)
     if args.meshcat_html is not None:
         _check_writable_file(args.meshcat_html, "meshcat-html")
     if args.plant == "arm":
-        from .arm import ArmConfig
-        result = simulate(sc, args.features, args.law, "arm", arm_mode=args.arm_mode,
-                          arm_config=ArmConfig(limits=args.limits, on_limit=args.on_limit), meshcat_html=args.meshcat_html)
+        from ..arm.model import ArmConfig
+
+        result = simulate(
+            sc,
+            args.features,
+            args.law,
+            "arm",
+            arm_mode=args.arm_mode,
+            arm_config=ArmConfig(limits=args.limits, on_limit=args.on_limit),
+            meshcat_html=args.meshcat_html,
+        )
     else:
         if args.meshcat_html is not None:
             raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
         result = simulate(sc, args.features, args.law, args.plant)
     write_outputs(result, args.out)
     if not args.no_plots and len(result.t) > 1:
-        from .plotting import plot_result
+        from ..plotting import plot_result
+
         plot_result(result, args.out)
     s = result.summary()
-    norms = (f"||e|| {s['initial_error_norm']:.4g} -> {s['final_error_norm']:.4g} "
-             if s["initial_error_norm"] is not None else "")
-    print(f"{s['features']} / {s['law']} / {s['scenario']}: {s['reason']} ({norms}in {s['sim_time_s']:.2f} s, "
-          f"wall {s['wall_time_s']:.2f} s) -> {args.out}")
+    norms = (
+        f"||e|| {s['initial_error_norm']:.4g} -> {s['final_error_norm']:.4g} "
+        if s["initial_error_norm"] is not None
+        else ""
+    )
+    print(
+        f"{s['features']} / {s['law']} / {s['scenario']}: {s['reason']} ({norms}in {s['sim_time_s']:.2f} s, "
+        f"wall {s['wall_time_s']:.2f} s) -> {args.out}"
+    )
     if not result.converged:
         print(f"run ended: {s['reason']}: {s['message']}", file=sys.stderr)
     return 0 if result.converged else 1
@@ -104,14 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ptp-drake", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_simulate(sub)
-    import importlib
-    for mod_name in ("cli_stability", "cli_maps", "cli_reproduce"):
-        try:
-            mod = importlib.import_module(f".{mod_name}", __package__)
-        except ModuleNotFoundError as exc:
-            if exc.name != f"{__package__}.{mod_name}":
-                raise
-            continue
+    for mod_name in COMMAND_MODULES:
+        mod = importlib.import_module(f"{__package__}.{mod_name}")
         for name in dir(mod):
             if name.startswith("add_") and name.endswith("_parser"):
                 getattr(mod, name)(sub)

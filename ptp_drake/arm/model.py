@@ -8,18 +8,21 @@ the free-camera scenes (``diagrams.initial_camera_pose`` gives X_PC).
 Twists on ports are the paper's (V, Omega) in the camera frame (eq. 1); Drake's
 spatial velocities are (omega, v), hence the row swap in :meth:`ArmModel.J_C`.
 """
+
 from __future__ import annotations
 
 import dataclasses as dc
 import sys
 from pathlib import Path
-from typing import List, Optional
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsParameters,
-                                                  DifferentialInverseKinematicsStatus,
-                                                  DoDifferentialInverseKinematics, InverseKinematics)
+from pydrake.multibody.inverse_kinematics import (
+    DifferentialInverseKinematicsParameters,
+    DifferentialInverseKinematicsStatus,
+    DoDifferentialInverseKinematics,
+    InverseKinematics,
+)
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
@@ -29,25 +32,33 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 import ptp_drake
 
-from .errors import ConfigError, ServoTermination
-from .scalar import solve
-from .systems import SCALARS, pose_to_vector
+from ..choices import ON_LIMIT, check_choice
+from ..errors import ConfigError, ServoTermination
+from ..scalar import solve
+from ..systems import SCALARS, pose_to_vector
 
 #: The models directory: ``models/`` of the source tree (editable install), else the copy a regular
 #: install puts in ``<prefix>/share/ptp_drake/models`` (pyproject data-files).
-_MODEL_DIRS = (Path(ptp_drake.__file__).resolve().parents[1] / "models",
-               Path(sys.prefix) / "share" / "ptp_drake" / "models")
+_MODEL_DIRS = (
+    Path(ptp_drake.__file__).resolve().parents[1] / "models",
+    Path(sys.prefix) / "share" / "ptp_drake" / "models",
+)
 MODELS_DIR = next((d for d in _MODEL_DIRS if (d / "ptp_arm.urdf").is_file()), _MODEL_DIRS[0])
 ARM_URDF = MODELS_DIR / "ptp_arm.urdf"
-JOINT_NAMES = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",
-               "wrist_1_joint", "wrist_2_joint", "wrist_3_joint")
+JOINT_NAMES = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+)
 CAMERA_FRAME = "camera_link"
 #: The arm starts (IK target) no closer than this to a singularity: sigma_min of the 6x6 J_V_WC.
 MIN_SINGULAR_VALUE = 0.02
 #: Largest accepted IK pose error (m, rad).
 IK_TOLERANCE = 1e-6
 #: Policies of the limit-aware differential IK when a joint limit binds.
-ON_LIMIT = ("stop", "saturate")
 
 
 @dc.dataclass
@@ -62,15 +73,15 @@ class ArmConfig:
     constraint q + v dt (defaults to the control period, 1 ms if continuous).
     """
 
-    panel_xyz: List[float] = dc.field(default_factory=lambda: [0.40, 0.10, -0.55])
-    panel_rpy_deg: List[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    panel_size: List[float] = dc.field(default_factory=lambda: [0.8, 0.8, 0.02])
-    q_nominal: List[float] = dc.field(default_factory=lambda: [0.0, -1.3, 1.6, -1.9, -1.5708, 0.0])
-    position_lower: Optional[List[float]] = None
-    position_upper: Optional[List[float]] = None
-    velocity_limit: Optional[List[float]] = None
+    panel_xyz: list[float] = dc.field(default_factory=lambda: [0.40, 0.10, -0.55])
+    panel_rpy_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    panel_size: list[float] = dc.field(default_factory=lambda: [0.8, 0.8, 0.02])
+    q_nominal: list[float] = dc.field(default_factory=lambda: [0.0, -1.3, 1.6, -1.9, -1.5708, 0.0])
+    position_lower: list[float] | None = None
+    position_upper: list[float] | None = None
+    velocity_limit: list[float] | None = None
     limits: bool = True
-    lookahead: Optional[float] = None
+    lookahead: float | None = None
     #: What the limit-aware IK does when a limit binds: ``stop`` ends the run with ``joint_limit``;
     #: ``saturate`` applies the limit-respecting velocities of Drake's QP and goes on (the run's
     #: summary reports the fraction of samples with a binding limit and the first time).
@@ -78,9 +89,10 @@ class ArmConfig:
 
     def X_WP(self) -> RigidTransform:
         from pydrake.math import RollPitchYaw
+
         return RigidTransform(RollPitchYaw(np.radians(self.panel_rpy_deg)), np.asarray(self.panel_xyz, float))
 
-    def validate(self) -> "ArmConfig":
+    def validate(self) -> ArmConfig:
         for name in ("panel_xyz", "panel_rpy_deg", "panel_size"):
             v = getattr(self, name)
             if len(v) != 3 or not np.all(np.isfinite(v)):
@@ -93,8 +105,7 @@ class ArmConfig:
                 raise ConfigError(f"arm.{name}: takes 6 finite numbers (one per joint), got {v}")
         if self.velocity_limit is not None and min(self.velocity_limit) <= 0:
             raise ConfigError(f"arm.velocity_limit: must be > 0 rad/s, got {self.velocity_limit}")
-        if self.on_limit not in ON_LIMIT:
-            raise ConfigError(f"arm.on_limit: choose one of {', '.join(ON_LIMIT)}, got {self.on_limit!r}")
+        check_choice(self.on_limit, ON_LIMIT, "arm.on_limit")
         if self.on_limit == "saturate" and not self.limits:
             raise ConfigError("arm.on_limit: 'saturate' needs the limit-aware IK (limits on, not --no-limits)")
         if self.lookahead is not None and not self.lookahead > 0:
@@ -135,9 +146,13 @@ class ArmModel:
     def for_scalar(self, T):
         if T not in self._per_T:
             plant = self.plant if T is float else self.plant.ToAutoDiffXd()
-            self._per_T[T] = dict(plant=plant, context=plant.CreateDefaultContext(),
-                                  frame_C=plant.GetFrameByName(CAMERA_FRAME), frame_W=plant.world_frame(),
-                                  last_q=None)
+            self._per_T[T] = dict(
+                plant=plant,
+                context=plant.CreateDefaultContext(),
+                frame_C=plant.GetFrameByName(CAMERA_FRAME),
+                frame_W=plant.world_frame(),
+                last_q=None,
+            )
         return self._per_T[T]
 
     def _set_q(self, d, q):
@@ -158,8 +173,9 @@ class ArmModel:
         """6x6 Jacobian of the camera twist (V, Omega) expressed in C (paper order) w.r.t. qdot."""
         d = self.for_scalar(T)
         self._set_q(d, q)
-        J = d["plant"].CalcJacobianSpatialVelocity(d["context"], JacobianWrtVariable.kV, d["frame_C"],
-                                                   np.zeros(3), d["frame_W"], d["frame_C"])
+        J = d["plant"].CalcJacobianSpatialVelocity(
+            d["context"], JacobianWrtVariable.kV, d["frame_C"], np.zeros(3), d["frame_W"], d["frame_C"]
+        )
         return np.vstack([J[3:], J[:3]])
 
     def min_singular_value(self, q) -> float:
@@ -176,8 +192,7 @@ class ArmModel:
         frame_C = self.plant.GetFrameByName(CAMERA_FRAME)
         p = X_WC_target.translation()
         ik.AddPositionConstraint(frame_C, np.zeros(3), self.plant.world_frame(), p, p)
-        ik.AddOrientationConstraint(self.plant.world_frame(), X_WC_target.rotation(), frame_C,
-                                    RotationMatrix(), 0.0)
+        ik.AddOrientationConstraint(self.plant.world_frame(), X_WC_target.rotation(), frame_C, RotationMatrix(), 0.0)
         prog = ik.get_mutable_prog()
         prog.AddQuadraticErrorCost(np.eye(6), seed, ik.q())
         prog.AddBoundingBoxConstraint(self.q_lower, self.q_upper, ik.q())
@@ -190,12 +205,15 @@ class ArmModel:
                 f"{what}: the camera pose p_WC = {np.round(p, 4).tolist()} m is not reachable by the arm within "
                 f"its joint limits (IK {'failed' if not result.is_success() else 'succeeded'}, position error "
                 f"{err_p:.3g} m, rotation error {err_R:.3g} rad); change arm.panel_xyz, initial_distance, "
-                f"depth or initial_tilt_deg")
+                f"depth or initial_tilt_deg"
+            )
         smin = self.min_singular_value(q)
         if smin < MIN_SINGULAR_VALUE:
-            raise ConfigError(f"{what}: the arm configuration q = {np.round(q, 4).tolist()} is singular "
-                              f"(smallest singular value of J_V_WC {smin:.3g} < {MIN_SINGULAR_VALUE}); "
-                              f"change arm.panel_xyz or the initial pose")
+            raise ConfigError(
+                f"{what}: the arm configuration q = {np.round(q, 4).tolist()} is singular "
+                f"(smallest singular value of J_V_WC {smin:.3g} < {MIN_SINGULAR_VALUE}); "
+                f"change arm.panel_xyz or the initial pose"
+            )
         return q
 
     def _polish(self, q, X_WC_target: RigidTransform, iterations: int = 4) -> np.ndarray:
@@ -227,8 +245,10 @@ class ArmModel:
             if abs(qdot[i]) > self.v_max[i]:
                 return f"{name}: |qdot| = {abs(qdot[i]):.4g} rad/s exceeds the velocity limit {self.v_max[i]:.4g} rad/s"
             if q_next[i] > self.q_upper[i] or q_next[i] < self.q_lower[i]:
-                return (f"{name}: q = {q[i]:.4f} rad reaches its position limit "
-                        f"[{self.q_lower[i]:.4f}, {self.q_upper[i]:.4f}] rad")
+                return (
+                    f"{name}: q = {q[i]:.4f} rad reaches its position limit "
+                    f"[{self.q_lower[i]:.4f}, {self.q_upper[i]:.4f}] rad"
+                )
         return None
 
 
@@ -278,8 +298,9 @@ def DifferentialIK_(T):
         invertible, alpha = 1), so it is not solved.
         """
 
-        def _construct(self, arm: ArmModel = None, limits: bool = True, dt: float = 1e-3,
-                       on_limit: str = "stop", converter=None):
+        def _construct(
+            self, arm: ArmModel = None, limits: bool = True, dt: float = 1e-3, on_limit: str = "stop", converter=None
+        ):
             LeafSystem_[T].__init__(self, converter)
             self.arm, self.limits, self.dt, self.on_limit = arm, bool(limits), float(dt), on_limit
             self._T = T
@@ -296,8 +317,12 @@ def DifferentialIK_(T):
 
         def _solve(self, context):
             q, V = self._q.Eval(context), self._V.Eval(context)
-            if self._T is float and self._last[0] is not None and np.array_equal(q, self._last[0]) \
-                    and np.array_equal(V, self._last[1]):
+            if (
+                self._T is float
+                and self._last[0] is not None
+                and np.array_equal(q, self._last[0])
+                and np.array_equal(V, self._last[1])
+            ):
                 return self._last[2]
             J = self.arm.J_C(q, self._T)
             qdot, active = solve(J, V), False
@@ -327,8 +352,9 @@ def DifferentialIK_(T):
             V_drake = np.concatenate([V[3:], V[:3]])
             J_drake = np.vstack([J[3:], J[:3]])
             res = DoDifferentialInverseKinematics(np.asarray(q, float), np.zeros(6), V_drake, J_drake, p)
-            found = res.status == DifferentialInverseKinematicsStatus.kSolutionFound and \
-                res.joint_velocities is not None
+            found = (
+                res.status == DifferentialInverseKinematicsStatus.kSolutionFound and res.joint_velocities is not None
+            )
             if found and self.on_limit == "saturate":
                 return np.asarray(res.joint_velocities, float)
             if found:

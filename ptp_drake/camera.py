@@ -1,0 +1,47 @@
+"""Camera math shared by the LeafSystems, the batched routes and the sensing code.
+
+Pixel convention (everywhere in the project): OpenCV's, the centre of the top-left pixel is (0, 0);
+pixel (u, v) = (fk_u x + u_0, fk_v y + v_0) (eqs. 64-65).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ServoTermination
+from .scalar import scalar_value as value
+from .scenarios import Intrinsics
+
+
+def pose_to_vector(R_WC: np.ndarray, p_WC: np.ndarray) -> np.ndarray:
+    """The 12-vector of an ``X_WC`` port."""
+    return np.concatenate([np.asarray(R_WC).reshape(9, order="F"), np.asarray(p_WC)])
+
+
+def vector_to_pose(X: np.ndarray):
+    """(R_WC, p_WC) from an ``X_WC`` port value."""
+    X = np.asarray(X)
+    return X[:9].reshape(3, 3, order="F"), X[9:12]
+
+
+def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:
+    """Pixels (4x2) of the spots with the pinhole model of eqs. 64-65."""
+    x = p_CS[:, :2] / p_CS[:, 2:3]
+    return np.column_stack([intr.fku * x[:, 0] + intr.u0, intr.fkv * x[:, 1] + intr.v0])
+
+
+def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
+    """ServoTermination('spot_left_image') if a spot is outside the image."""
+    for i, (u, v) in enumerate(np.asarray(pixels, dtype=object).reshape(4, 2)):
+        uf, vf = value(u), value(v)
+        if not (0.0 <= uf <= intr.width and 0.0 <= vf <= intr.height):
+            raise ServoTermination(
+                "spot_left_image",
+                f"spot {i + 1} at pixel ({uf:.1f}, {vf:.1f}) is outside the {intr.width}x{intr.height} image",
+            )
+
+
+def normalize(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
+    """Estimated normalized points (4x2) from pixels with estimated intrinsics (eq. 66)."""
+    px = pixels.reshape(4, 2)
+    return np.column_stack([(px[:, 0] - intr.u0) / intr.fku, (px[:, 1] - intr.v0) / intr.fkv])

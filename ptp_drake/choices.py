@@ -1,0 +1,32 @@
+"""One source for every enumerated choice: the ``Literal`` type, its tuple of values, one check.
+
+The config dataclasses validate their fields with :func:`check_choice` and the command line takes
+its ``choices=`` from the tuples, so a new value is added here once.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+from .errors import ConfigError
+
+Law = Literal["constant", "current"]
+Plant = Literal["camera", "arm"]
+ArmMode = Literal["kinematic", "dynamic"]
+OnLimit = Literal["stop", "saturate"]
+Sensing = Literal["analytic", "rendered"]
+StabilityRoute = Literal["linearize", "direct"]
+
+LAWS: tuple[str, ...] = get_args(Law)
+PLANTS: tuple[str, ...] = get_args(Plant)
+ARM_MODES: tuple[str, ...] = get_args(ArmMode)
+ON_LIMIT: tuple[str, ...] = get_args(OnLimit)
+SENSING: tuple[str, ...] = get_args(Sensing)
+STABILITY_ROUTES: tuple[str, ...] = get_args(StabilityRoute)
+
+
+def check_choice(value: object, choices: tuple[str, ...], what: str) -> str:
+    """``value`` if it is one of ``choices``, else ConfigError naming ``what`` and the choices."""
+    if not isinstance(value, str) or value not in choices:
+        raise ConfigError(f"{what}: {value!r} is not one of {', '.join(choices)}")
+    return value

@@ -1,0 +1,7 @@
+"""``python -m ptp_drake.cli``."""
+
+import sys
+
+from .main import main
+
+sys.exit(main())

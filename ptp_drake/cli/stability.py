@@ -1,0 +1,138 @@
+"""``ptp-drake stability`` and ``ptp-drake table2`` (local stability at the goal, Section 4.3, Table 2)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ..choices import LAWS, PLANTS, STABILITY_ROUTES
+from ..errors import ConfigError
+from ..features import FEATURE_SETS
+from ..table2 import table2, table2_markdown
+
+
+def add_stability_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``stability``: eigenvalues sigma of M(e*) for one configuration."""
+    p = subparsers.add_parser("stability", help="local stability at the goal: sigma = eig M(e*) (eq. 61)")
+    p.add_argument("--features", required=True, choices=list(FEATURE_SETS))
+    p.add_argument("--law", choices=list(LAWS), default="constant")
+    p.add_argument("--plant", choices=list(PLANTS), default="camera")
+    p.add_argument("--depth", type=float, default=0.60, help="desired depth Z* (m)")
+    p.add_argument("--baseline", type=float, default=0.15, help="laser baseline L (m)")
+    p.add_argument("--gain", type=float, default=0.12, help="lambda (1/s)")
+    p.add_argument(
+        "--translation",
+        type=float,
+        nargs=3,
+        default=[0.0, 0.0, 0.0],
+        metavar=("TX", "TY", "TZ"),
+        help="laser-cross translation in the camera frame (m)",
+    )
+    p.add_argument(
+        "--rotation",
+        type=float,
+        nargs=3,
+        default=[0.0, 0.0, 0.0],
+        metavar=("ROLL", "PITCH", "YAW"),
+        help="laser-cross roll pitch yaw in the camera frame (deg); Rot(X, psi) is roll = psi",
+    )
+    p.add_argument(
+        "--intrinsics-error",
+        type=float,
+        nargs=4,
+        default=[1.0, 1.0, 0.0, 0.0],
+        metavar=("KU", "KV", "U0", "V0"),
+        help="ratios of eq. 68",
+    )
+    p.add_argument(
+        "--route",
+        choices=list(STABILITY_ROUTES),
+        default="linearize",
+        help="Drake Linearize of the continuous diagram (default) or M(e*) built directly",
+    )
+    p.add_argument(
+        "--period",
+        type=float,
+        default=0.0,
+        help="control period T (s): 0 = continuous loop (default); T > 0 linearizes the sampled "
+        "loop (discrete camera): z = 1 - lambda T sigma, stable iff |z| < 1, max stable gain",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=stability_main)
+    return p
+
+
+def stability_main(args) -> int:
+    """Print sigma, stable and the A eigenvalues (with --period T > 0 also z, max_stable_gain);
+    0 on success, 2 on invalid input or no equilibrium."""
+    from ..stability import StabilityConfig, direct_sigma, linearized_sigma
+
+    cfg = StabilityConfig(
+        features=args.features,
+        law=args.law,
+        depth=args.depth,
+        baseline=args.baseline,
+        translation=args.translation,
+        rotation_deg=args.rotation,
+        intrinsics_error=args.intrinsics_error,
+        gain=args.gain,
+        period=args.period,
+    )
+    try:
+        period = cfg.checked_period()
+        if args.plant == "arm" and period > 0:
+            raise ConfigError("period: the sampled-loop analysis (--period > 0) is available for --plant camera only")
+        if args.plant == "arm" and args.route == "direct":
+            raise ConfigError(
+                "route: the direct M(e*) route does not depend on the plant; use --route "
+                "linearize with --plant arm, or --plant camera with --route direct"
+            )
+        if args.plant == "arm":
+            from ..arm.stability import arm_linearized_sigma
+
+            out = arm_linearized_sigma(cfg)
+        else:
+            out = (linearized_sigma if args.route == "linearize" else direct_sigma)(cfg)
+    except ConfigError as exc:
+        print(f"ptp-drake stability: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    sig = ", ".join(f"{re:.6g}{im:+.6g}i" if abs(im) > 1e-12 else f"{re:.6g}" for re, im in out["sigma"])
+    verdict = "locally asymptotically stable" if out["stable"] else "NOT locally stable"
+    if "z" in out:
+        z = ", ".join(f"{re:.9g}{im:+.3g}i" if abs(im) > 1e-12 else f"{re:.9g}" for re, im in out["z"])
+        print(
+            f"{args.features} / {args.law}: sigma = {sig}; T = {out['period']:g} s, lambda = {cfg.gain:g}: "
+            f"z = {z} -> {verdict} (max stable gain {out['max_stable_gain']:.6g} 1/s) ({out['route']})"
+        )
+        return 0
+    print(f"{args.features} / {args.law}: sigma = {sig} -> {verdict} ({out['route']})")
+    return 0
+
+
+def add_table2_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``table2``: Table 2 of the paper decided numerically."""
+    p = subparsers.add_parser("table2", help="Table 2 of the paper, each cell decided numerically")
+    p.add_argument("--depth", type=float, default=0.60, help="desired depth Z* (m)")
+    p.add_argument("--baseline", type=float, default=0.15, help="laser baseline L (m)")
+    p.add_argument("--points", type=int, default=179, help="samples per rotation sweep over [-89, 89] deg")
+    p.add_argument("--json", action="store_true", help="print the cells as JSON instead of Markdown")
+    p.set_defaults(func=table2_main)
+    return p
+
+
+def table2_main(args) -> int:
+    """Print Table 2 as Markdown (ours beside the paper's verdict)."""
+    if args.points < 3:
+        print("ptp-drake table2: error: --points must be >= 3", file=sys.stderr)
+        return 2
+    try:
+        cells = table2(depth=args.depth, baseline=args.baseline, n=args.points)
+    except ConfigError as exc:
+        print(f"ptp-drake table2: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(cells, indent=1) if args.json else table2_markdown(cells))
+    return 0
