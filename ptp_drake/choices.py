@@ -15,6 +15,8 @@ Plant = Literal["camera", "arm"]
 ArmMode = Literal["kinematic", "dynamic"]
 OnLimit = Literal["stop", "saturate"]
 Sensing = Literal["analytic", "rendered"]
+#: Image channel the spots are detected in (sensing/detect.py).
+Channel = Literal["red", "green", "gray"]
 StabilityRoute = Literal["linearize", "direct"]
 
 LAWS: tuple[str, ...] = get_args(Law)
@@ -22,6 +24,7 @@ PLANTS: tuple[str, ...] = get_args(Plant)
 ARM_MODES: tuple[str, ...] = get_args(ArmMode)
 ON_LIMIT: tuple[str, ...] = get_args(OnLimit)
 SENSING: tuple[str, ...] = get_args(Sensing)
+CHANNELS: tuple[str, ...] = get_args(Channel)
 STABILITY_ROUTES: tuple[str, ...] = get_args(StabilityRoute)
 
 

@@ -11,6 +11,8 @@ REASONS = (
     "singular_features",
     "time_limit",
     "joint_limit",
+    #: --sensing rendered: a spot stayed undetected longer than --spot-timeout (sensing/loop.py).
+    "spot_lost",
 )
 
 

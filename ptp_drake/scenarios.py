@@ -14,6 +14,7 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from .errors import ConfigError
+from .sensing.config import SensingConfig
 
 #: Experimental camera of Section 9: 8.5 mm lens, 8.3 um pixels, 782 x 582 image.
 FOCAL_PX = 8.5e-3 / 8.3e-6
@@ -114,6 +115,8 @@ class Scenario:
     image_bounds: bool = True
     seed: int = 0
     convergence_ratio: float = 0.10
+    #: Rendered scene, image formation and detector (``--sensing rendered``, ``ptp-drake detect``).
+    sensing: SensingConfig = dc.field(default_factory=SensingConfig)
 
     def estimated_intrinsics(self) -> Intrinsics:
         """Intrinsics used by the feature extractor (eq. 68 ratios applied)."""
@@ -148,6 +151,7 @@ class Scenario:
             raise ConfigError("pixel_noise_std: image noise needs a sampled loop (period > 0)")
         if not (0 < self.convergence_ratio < 1):
             raise ConfigError(f"convergence_ratio: must be in (0, 1), got {self.convergence_ratio}")
+        self.sensing.validate()
         return self
 
 

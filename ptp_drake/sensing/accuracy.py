@@ -1,0 +1,147 @@
+"""Detection accuracy over a sweep of camera poses: rendered, formed and detected spots vs the analytic projection.
+
+Each pose is a camera at a random distance and tilt (Appendix A angles, diagrams.initial_camera_pose)
+from the free camera's plane z_W = 0, turned about its optical axis, with every spot at least
+``border_px`` inside the image. ``kind``: ``plain`` frames; ``distractor`` frames (the scenario's
+SensingConfig.distractor, or a default reflection of spot 1); ``hidden`` frames (a sphere in front of
+the lens on the line of sight of one spot, chosen in turn). Errors are in the project's pixel
+convention (camera.project with the TRUE intrinsics). An identification is correct when every laser
+that is visible is found within ``match_px`` of its own true pixel and a hidden one is reported invalid;
+it is swapped when a laser is given a blob within ``match_px`` of another laser's spot.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses as dc
+import time
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+
+from ..camera import project
+from ..diagrams import initial_camera_pose
+from ..errors import ConfigError, ServoTermination
+from ..scenarios import Scenario
+from .detect import detect
+from .identify import EpipolarModel
+from .render import FrameRenderer
+
+KINDS = ("plain", "distractor", "hidden")
+#: Default distractor of the sweep: a reflection 6 cm right and 6 cm down the panel from spot 1, 60 % as bright.
+DEFAULT_DISTRACTOR = [1.0, 0.06, 0.06, 0.6]
+
+
+@dc.dataclass
+class SweepResult:
+    """Per-frame figures of one sweep."""
+
+    kind: str
+    #: Detection error (n, 4, 2) px (NaN where the laser was not found or is hidden).
+    errors: np.ndarray
+    #: Which laser was hidden in each frame (-1: none), and the valid flags (n, 4).
+    hidden: np.ndarray
+    valid: np.ndarray
+    correct: np.ndarray
+    swapped: np.ndarray
+    #: Frames with a blob rejected (far from every epipolar segment).
+    rejected_frames: int
+    ms_render: float
+    ms_detect: float
+
+    def stats(self) -> dict:
+        """RMS and max error (px), identification rate, swaps, timings."""
+        r = np.linalg.norm(self.errors, axis=2)
+        r = r[np.isfinite(r)]
+        return {
+            "kind": self.kind,
+            "frames": int(len(self.errors)),
+            "spots": int(r.size),
+            "rms_px": float(np.sqrt(np.mean(r**2))) if r.size else None,
+            "max_px": float(r.max()) if r.size else None,
+            "identification_correct": float(np.mean(self.correct)) if len(self.correct) else None,
+            "swapped": int(self.swapped.sum()),
+            "rejected_frames": int(self.rejected_frames),
+            "ms_render_formation": self.ms_render,
+            "ms_detect_identify": self.ms_detect,
+        }
+
+
+def sample_pose(scenario: Scenario, rng: np.random.Generator, distance=(0.45, 1.1), tilt_deg=30.0, spin_deg=180.0):
+    """A random camera pose X_WC over the plane z_W = 0 (distance, tilts within +-tilt_deg, spin about z_C)."""
+    sc = copy.deepcopy(scenario)
+    sc.initial_tilt_deg = list(rng.uniform(-tilt_deg, tilt_deg, 2))
+    sc.initial_distance = float(rng.uniform(*distance))
+    spin = np.radians(rng.uniform(-spin_deg, spin_deg))
+    return initial_camera_pose(sc) @ RigidTransform(RotationMatrix.MakeZRotation(spin), np.zeros(3))
+
+
+def accuracy_sweep(
+    scenario: Scenario, n: int = 50, kind: str = "plain", seed: int = 0, border_px: float = 12.0, match_px: float = 1.0
+) -> SweepResult:
+    """Render, form, detect and identify ``n`` frames of the scenario's free-camera scene (see the module)."""
+    if kind not in KINDS:
+        raise ConfigError(f"kind: {kind!r} is not one of {', '.join(KINDS)}")
+    sc = copy.deepcopy(scenario)
+    if kind == "distractor" and not sc.sensing.distractor:
+        sc.sensing.distractor = list(DEFAULT_DISTRACTOR)
+    if kind == "hidden":
+        sc.sensing.occluder = [0.0, 0.0, 0.2, 0.012, 0.0, 1e9]  # a 12 mm sphere 20 cm in front of the lens
+    renderer = FrameRenderer(sc)
+    model = EpipolarModel.from_scenario(sc)
+    intr = sc.intrinsics
+    rng = np.random.default_rng(seed)
+    errors, hidden, valid, correct, swapped = [], [], [], [], []
+    rejected, t_render, t_detect = 0, 0.0, 0.0
+    k = 0
+    while len(errors) < n:
+        X_WC = sample_pose(sc, rng, spin_deg=0.0 if kind == "distractor" else 180.0)
+        try:
+            true = project(intr, renderer.spots_C(X_WC))
+        except ServoTermination:
+            continue
+        inside = np.all(true >= border_px) and np.all(true <= [intr.width - 1 - border_px, intr.height - 1 - border_px])
+        if not inside:
+            continue
+        h = -1
+        occ = None
+        if kind == "hidden":
+            h = k % 4
+            p_CS = renderer.spots_C(X_WC)[h]
+            occ = p_CS * (sc.sensing.occluder[2] / p_CS[2])  # on the line of sight, 20 cm from the lens
+        t0 = time.perf_counter()
+        img = renderer.render(X_WC, t=k * max(sc.period, 0.04), occluder_C=occ)
+        t1 = time.perf_counter()
+        det = detect(img, model, sc.sensing)
+        t2 = time.perf_counter()
+        t_render += t1 - t0
+        t_detect += t2 - t1
+        err = det.pixels - true
+        if h >= 0:
+            err[h] = np.nan
+        d_all = np.linalg.norm(det.pixels[:, None, :] - true[None, :, :], axis=2)  # (laser, true spot)
+        ok = np.array(
+            [(not det.valid[i]) if i == h else bool(det.valid[i] and d_all[i, i] <= match_px) for i in range(4)]
+        )
+        swap = sum(
+            1 for i in range(4) for j in range(4) if i != j and det.valid[i] and j != h and d_all[i, j] <= match_px
+        )
+        errors.append(err)
+        hidden.append(h)
+        valid.append(det.valid.copy())
+        correct.append(bool(ok.all()))
+        swapped.append(swap)
+        rejected += bool(det.identification.rejected)
+        k += 1
+    m = max(len(errors), 1)
+    return SweepResult(
+        kind,
+        np.array(errors),
+        np.array(hidden),
+        np.array(valid),
+        np.array(correct),
+        np.array(swapped),
+        rejected,
+        1e3 * t_render / m,
+        1e3 * t_detect / m,
+    )

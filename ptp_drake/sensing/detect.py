@@ -1,0 +1,212 @@
+"""Spot detector: adaptive threshold, connected components (OpenCV), intensity-weighted sub-pixel centroids.
+
+Pixel convention: OpenCV's, the centre of the top-left pixel is (0, 0); a centroid (u, v) is (column, row)
+(the convention of ``ptp_drake.camera.project`` and of the rendered frames, render.camera_info).
+
+Steps (:func:`detect_blobs`): the local background is the grey opening of the image by a
+``BACKGROUND_KERNEL``-pixel square (it follows the ambient level, the panel's shading and its edges;
+the white top-hat is the image minus it); the noise std is the MAD of neighbouring-pixel differences;
+a pixel is a candidate when its top-hat exceeds ``threshold_sigmas`` noise stds and ``min_contrast``
+(so the threshold adapts to the ambient level and the noise); 8-connected components (OpenCV) of
+``min_area_px`` to ``max_area_px`` pixels are blobs; each blob's centre is the centroid of (top-hat -
+the median of a ring around the blob) over the blob grown by ``MARGIN_PX`` pixels, so the blurred
+tails count. A blob within MARGIN_PX of the image border is dropped (its centroid would be biased).
+:func:`detect` adds the identification (identify.py): image in, per-laser pixels and validity out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..choices import CHANNELS, check_choice
+from ..errors import ConfigError
+from .config import SensingConfig
+from .identify import EpipolarModel, Identification, identify
+
+#: Side (px) of the square of the grey opening giving the local background (wider than any spot).
+BACKGROUND_KERNEL = 31
+#: Pixels added around a thresholded blob for its centroid (the blurred tails below the threshold).
+MARGIN_PX = 2
+#: Width (px) of the ring around a blob whose median is the blob's own background.
+RING_PX = 3
+#: The noise std is estimated on every NOISE_STRIDE-th row.
+NOISE_STRIDE = 4
+
+
+@dataclass
+class DetectorParams:
+    """Thresholds of the detector (from a SensingConfig with :meth:`from_sensing`)."""
+
+    min_area_px: int = 3
+    max_area_px: int = 2000
+    threshold_sigmas: float = 6.0
+    min_contrast: float = 0.08
+
+    @classmethod
+    def from_sensing(cls, sensing: SensingConfig) -> DetectorParams:
+        """The detector settings of a scenario's sensing block."""
+        return cls(sensing.min_area_px, sensing.max_area_px, sensing.threshold_sigmas, sensing.min_contrast)
+
+
+@dataclass
+class Blobs:
+    """Detected blobs: centroids (n, 2) as (u, v) px, areas (px), peak and summed intensity above background."""
+
+    centroids: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    areas: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    peaks: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sums: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: Estimated noise std and the threshold above background used (fractions of full scale).
+    noise_std: float = 0.0
+    threshold: float = 0.0
+    #: Blobs dropped because they touch the image border (within MARGIN_PX).
+    truncated: int = 0
+
+    def __len__(self) -> int:
+        return len(self.centroids)
+
+
+def to_channel(image: np.ndarray, channel: str = "red") -> np.ndarray:
+    """A (H, W) image of one channel: uint8 stays uint8 (full scale 255), anything else float32 in [0, 1].
+
+    ``image``: grey (H, W), RGB or RGBA (H, W, 3|4), uint8, uint16 or float in [0, 1], colour in RGB
+    order (convert OpenCV's BGR first). ``channel``: ``red``, ``green`` or ``gray`` (ITU-R 601 luma); a
+    grey image is used as it is.
+    """
+    check_choice(channel, CHANNELS, "channel")
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[..., 0]
+    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (3, 4)):
+        raise ConfigError(f"image: expected a grey, RGB or RGBA image, got an array of shape {img.shape}")
+    if img.dtype == np.uint16:
+        img = img.astype(np.float32) * np.float32(1.0 / 65535.0)
+    elif np.issubdtype(img.dtype, np.floating):
+        img = img.astype(np.float32)
+    elif img.dtype != np.uint8:
+        raise ConfigError(f"image: unsupported pixel type {img.dtype} (uint8, uint16 or float)")
+    if img.ndim == 3:
+        if channel == "red":
+            img = img[..., 0]
+        elif channel == "green":
+            img = img[..., 1]
+        else:
+            img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2GRAY)
+    return np.ascontiguousarray(img)
+
+
+def estimate_noise(gray: np.ndarray) -> float:
+    """Noise std of an image (its units): MAD of the differences of horizontal neighbours on every 4th row / sqrt 2."""
+    rows = gray[::NOISE_STRIDE].astype(np.float32)
+    d = np.abs(rows[:, 1:] - rows[:, :-1]).ravel()
+    return float(1.4826 * np.median(d) / np.sqrt(2.0))
+
+
+def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blobs:
+    """Bright blobs of a (H, W) image (uint8, or float in [0, 1]): sub-pixel centroids (OpenCV convention).
+
+    Intensities in the result (noise_std, threshold, peaks, sums) are fractions of full scale.
+    """
+    p = params or DetectorParams()
+    g = np.ascontiguousarray(gray)
+    if g.dtype != np.uint8:
+        g = g.astype(np.float32)
+    full = 255.0 if g.dtype == np.uint8 else 1.0
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (BACKGROUND_KERNEL, BACKGROUND_KERNEL))
+    top = cv2.morphologyEx(g, cv2.MORPH_TOPHAT, kernel)  # g - its grey opening: features narrower than the kernel
+    noise = estimate_noise(g)
+    thr = max(p.threshold_sigmas * noise, p.min_contrast * full)
+    mask = (top > thr).astype(np.uint8)
+    H, W = g.shape
+    rows = np.flatnonzero(cv2.reduce(mask, 1, cv2.REDUCE_MAX).ravel())
+    cents, areas, peaks, sums = [], [], [], []
+    truncated = 0
+    if len(rows) == 0:
+        return Blobs(noise_std=noise / full, threshold=thr / full)
+    # Connected components of each band of consecutive rows holding candidate pixels (blobs cannot cross a
+    # band's edge), cropped to the band's columns: the same components as on the whole mask, far fewer pixels.
+    breaks = np.flatnonzero(np.diff(rows) > 1)
+    starts, ends = np.r_[rows[0], rows[breaks + 1]], np.r_[rows[breaks], rows[-1]] + 1
+    kernel_margin = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * MARGIN_PX + 1,) * 2)
+    kernel_ring = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * (MARGIN_PX + RING_PX) + 1,) * 2)
+    pad = MARGIN_PX + RING_PX
+    for r0, r1 in zip(starts, ends):
+        cols = np.flatnonzero(cv2.reduce(mask[r0:r1], 0, cv2.REDUCE_MAX).ravel())
+        c0, c1 = cols[0], cols[-1] + 1
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(np.ascontiguousarray(mask[r0:r1, c0:c1]), connectivity=8)
+        for lab in range(1, n):
+            x, y, w, h, area = stats[lab]
+            if not (p.min_area_px <= area <= p.max_area_px):
+                continue
+            x, y = x + c0, y + r0  # image coordinates of the blob's box
+            if x < MARGIN_PX or y < MARGIN_PX or x + w > W - MARGIN_PX or y + h > H - MARGIN_PX:
+                truncated += 1  # cut by the image border: its centroid would be biased
+                continue
+            x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H)
+            win = top[y0:y1, x0:x1].astype(np.float64)
+            own = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            ly0, lx0 = y0 - r0, x0 - c0  # window origin in the band's label image
+            sub = labels[max(ly0, 0) : ly0 + (y1 - y0), max(lx0, 0) : lx0 + (x1 - x0)]
+            oy, ox = max(-ly0, 0), max(-lx0, 0)
+            own[oy : oy + sub.shape[0], ox : ox + sub.shape[1]] = sub == lab
+            other = mask[y0:y1, x0:x1].astype(bool) & (own == 0)
+            core = cv2.dilate(own, kernel_margin) > 0
+            ring = (cv2.dilate(own, kernel_ring) > 0) & ~core & ~other
+            b = float(np.median(win[ring])) if ring.any() else 0.0
+            wts = np.where(core & ~other, np.maximum(win - b, 0.0), 0.0)
+            total = float(wts.sum())
+            if total <= 0:
+                continue
+            u = float(wts.sum(axis=0) @ np.arange(x0, x1, dtype=np.float64)) / total
+            v = float(wts.sum(axis=1) @ np.arange(y0, y1, dtype=np.float64)) / total
+            cents.append((u, v))
+            areas.append(int(area))
+            peaks.append((float(win[own > 0].max()) - b) / full)
+            sums.append(total / full)
+    return Blobs(
+        np.array(cents, float).reshape(-1, 2),
+        np.array(areas, int),
+        np.array(peaks, float),
+        np.array(sums, float),
+        noise / full,
+        thr / full,
+        truncated,
+    )
+
+
+@dataclass
+class SpotDetection:
+    """Detection and identification of one image: per-laser pixels (4, 2) and validity (4,), with the details."""
+
+    pixels: np.ndarray
+    valid: np.ndarray
+    identification: Identification
+    blobs: Blobs
+
+    @property
+    def all_valid(self) -> bool:
+        return bool(np.all(self.valid))
+
+
+def detect(
+    image: np.ndarray,
+    model: EpipolarModel,
+    sensing: SensingConfig | None = None,
+    channel: str | None = None,
+) -> SpotDetection:
+    """Find the four laser spots in an image: pixels (4, 2, OpenCV convention; NaN where invalid) and valid flags.
+
+    Args:
+        image: grey (H, W) or RGB/RGBA (H, W, 3|4) array (RGB order), uint8, uint16 or float in [0, 1].
+        model: the sensor model giving each laser's epipolar segment (EpipolarModel.from_scenario).
+        sensing: detector and identification settings (default SensingConfig()).
+        channel: ``red``, ``green`` or ``gray`` (default ``sensing.channel``).
+    """
+    s = sensing or SensingConfig()
+    gray = to_channel(image, channel or s.channel)
+    blobs = detect_blobs(gray, DetectorParams.from_sensing(s))
+    ident = identify(blobs.centroids, model, s.epipolar_tolerance_px)
+    return SpotDetection(ident.pixels, ident.valid, ident, blobs)

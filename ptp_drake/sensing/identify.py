@@ -1,0 +1,135 @@
+"""Identification of the blobs: each laser's epipolar segment, from the sensor model (paper Figs. 6, 9).
+
+A laser's spot moves, as the depth of the plane changes, along the image of its ray p_CO + mu u_C: a
+straight line through the laser's vanishing point (the image of u_C). Only the part of positive depth
+is seen, a half-line ending at the vanishing point; for lasers parallel to the optical axis lasers 1
+and 3 (and 2 and 4) share one line, on opposite sides of the vanishing point (the principal point).
+We use the segment of the ray between the camera depths Z_min and Z_max of ``depth_range``, which
+keeps those half-lines apart.
+
+Assignment (:func:`identify`): a blob is a candidate for laser i when it lies within
+``tolerance_px`` of i's segment. Laser i gets blob b iff b is i's only candidate and i is b's only
+laser; a laser with no candidate is ``missing``, one with several, or whose blob is also another
+laser's candidate, is ``ambiguous``; blobs near no segment are rejected. Nothing is ever guessed: an
+ambiguous laser is reported invalid, not assigned.
+
+The sensor model is an explicit input (:class:`EpipolarModel`: laser rays p_CO, u_C in the camera
+frame, e.g. ``geometry.laser_rays_C``, and intrinsics), so a calibrated model can replace the
+scenario's (:meth:`EpipolarModel.from_scenario`: the scenario's cross and laser directions with the
+ESTIMATED intrinsics).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..camera import project
+from ..errors import ConfigError
+from ..geometry import laser_rays_C
+from ..scenarios import Intrinsics, Scenario
+
+#: Status of a laser after identification.
+STATUS_OK, STATUS_MISSING, STATUS_AMBIGUOUS = "ok", "missing", "ambiguous"
+
+
+@dataclass
+class EpipolarModel:
+    """Sensor model of the identification: laser rays in the camera frame, intrinsics, depth range (m)."""
+
+    p_CO: np.ndarray
+    u_C: np.ndarray
+    intrinsics: Intrinsics
+    depth_range: tuple[float, float] = (0.2, 2.5)
+
+    def __post_init__(self):
+        self.p_CO = np.asarray(self.p_CO, float).reshape(4, 3)
+        self.u_C = np.asarray(self.u_C, float).reshape(4, 3)
+        z0, z1 = (float(z) for z in self.depth_range)
+        if not 0 < z0 < z1:
+            raise ConfigError(f"depth_range: needs 0 < Z_min < Z_max (m), got {self.depth_range}")
+        if np.any(self.u_C[:, 2] <= 1e-9):
+            raise ConfigError("laser directions: every laser must point forward (u_C z > 0) to be identified")
+        self.depth_range = (z0, z1)
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> EpipolarModel:
+        """The scenario's cross pose and laser directions with its estimated intrinsics."""
+        cross = scenario.cross
+        X_CL = cross.X_CL()
+        p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors())
+        return cls(p_CO, u_C, scenario.estimated_intrinsics(), tuple(scenario.sensing.depth_range))
+
+    def points_at_depth(self, Z: float) -> np.ndarray:
+        """The 3-D points (4x3) of the rays at camera depth Z."""
+        mu = (Z - self.p_CO[:, 2]) / self.u_C[:, 2]
+        return self.p_CO + mu[:, None] * self.u_C
+
+    def segments(self) -> np.ndarray:
+        """Pixel end points (4, 2, 2) of each laser's segment: [i, 0] at Z_min, [i, 1] at Z_max."""
+        z0, z1 = self.depth_range
+        return np.stack([project(self.intrinsics, self.points_at_depth(z0)),
+                         project(self.intrinsics, self.points_at_depth(z1))], axis=1)  # fmt: skip
+
+    def vanishing_points(self) -> np.ndarray:
+        """Pixels (4x2) of the lasers' vanishing points (the end of each half-line of positive depth)."""
+        return project(self.intrinsics, self.u_C)
+
+    def distances(self, pixels: np.ndarray) -> np.ndarray:
+        """Distance (px, shape (4, n)) of each pixel (n, 2) to each laser's segment."""
+        px = np.asarray(pixels, float).reshape(-1, 2)
+        seg = self.segments()
+        a, d = seg[:, 0], seg[:, 1] - seg[:, 0]  # (4, 2)
+        rel = px[None, :, :] - a[:, None, :]  # (4, n, 2)
+        s = np.clip(np.einsum("inj,ij->in", rel, d) / np.einsum("ij,ij->i", d, d)[:, None], 0.0, 1.0)
+        return np.linalg.norm(rel - s[..., None] * d[:, None, :], axis=2)
+
+
+@dataclass
+class Identification:
+    """Blobs assigned to lasers 1-4: pixels (4, 2) (NaN where not valid), valid flags and a status each."""
+
+    pixels: np.ndarray
+    valid: np.ndarray
+    status: list[str]
+    #: Index of the blob given to each laser (-1: none) and the blobs near no segment.
+    blob_of_laser: np.ndarray
+    rejected: list[int] = field(default_factory=list)
+    #: Distances (4, n) of the blobs to the segments (px).
+    distances: np.ndarray = field(default_factory=lambda: np.zeros((4, 0)))
+
+    @property
+    def all_valid(self) -> bool:
+        return bool(np.all(self.valid))
+
+    def message(self) -> str:
+        """One line: which lasers were found, missing or ambiguous, and how many blobs were rejected."""
+        bad = [f"laser {i + 1} {s}" for i, s in enumerate(self.status) if s != STATUS_OK]
+        text = "all four spots identified" if not bad else "; ".join(bad)
+        if self.rejected:
+            text += f"; {len(self.rejected)} blob(s) far from every epipolar line rejected"
+        return text
+
+
+def identify(centroids: np.ndarray, model: EpipolarModel, tolerance_px: float = 20.0) -> Identification:
+    """Assign blob centroids (n, 2) to the four lasers by their epipolar segments (see the module docstring)."""
+    c = np.asarray(centroids, float).reshape(-1, 2)
+    n = len(c)
+    dist = model.distances(c) if n else np.zeros((4, 0))
+    cand = dist <= tolerance_px
+    pixels = np.full((4, 2), np.nan)
+    valid = np.zeros(4, bool)
+    status, blob_of = [], np.full(4, -1, int)
+    for i in range(4):
+        blobs_i = np.flatnonzero(cand[i])
+        if len(blobs_i) == 0:
+            status.append(STATUS_MISSING)
+        elif len(blobs_i) == 1 and cand[:, blobs_i[0]].sum() == 1:
+            status.append(STATUS_OK)
+            valid[i], blob_of[i] = True, blobs_i[0]
+            pixels[i] = c[blobs_i[0]]
+        else:
+            status.append(STATUS_AMBIGUOUS)
+    rejected = [int(b) for b in range(n) if not cand[:, b].any()]
+    return Identification(pixels, valid, status, blob_of, rejected, dist)
