@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common import RandomDistribution
@@ -10,6 +10,7 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderHold
 
+from .choices import SENSING, check_choice
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, make_feature_set
@@ -99,6 +100,8 @@ def AddSensorAndController(
     plane_port,
     with_noise: bool = True,
     controller_period: float | None = None,
+    sensing: str = "analytic",
+    rendered: dict | None = None,
 ) -> dict:
     """The sensor chain laser_cross -> projection -> features -> controller (+ seeded pixel noise).
 
@@ -107,10 +110,15 @@ def AddSensorAndController(
         with_noise: add the Gaussian pixel noise (RandomSource at the control period) when the scenario has noise.
         controller_period: period of the ServoController (None: ``scenario.period``, a zero-order hold when
             > 0; 0: direct feedthrough, used when the plant itself is sampled). The noise keeps ``scenario.period``.
+        sensing: ``analytic`` (pixels from the projection) or ``rendered`` (sensing.diagrams.AddRenderedSensing:
+            rendered, formed and detected frames; the projection stays, noise-free, as the true pixels).
+        rendered: keyword arguments of AddRenderedSensing (scene_graph, camera_frame_id, X_WP, save_frames, ...).
     Returns:
-        The added systems by name: laser_cross, projection, features, controller (output ``V_C``) and,
-        with noise, pixel_noise.
+        The added systems by name: laser_cross, projection, features, controller (output ``V_C``), with
+        noise pixel_noise, rendered the systems of AddRenderedSensing; ``pixels_port``: the pixels fed to the
+        features.
     """
+    check_choice(sensing, SENSING, "sensing")
     b = builder
     cross = scenario.cross
     X_CL = cross.X_CL()
@@ -118,7 +126,7 @@ def AddSensorAndController(
         "laser_cross",
         LaserCrossSystem(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()),
     )
-    noise_std = scenario.pixel_noise_std if with_noise else 0.0
+    noise_std = scenario.pixel_noise_std if with_noise and sensing == "analytic" else 0.0
     camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
     extractor = b.AddNamedSystem(
         "features", FeatureExtractor(sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star)
@@ -128,10 +136,21 @@ def AddSensorAndController(
     b.Connect(X_WC_port, lasers.GetInputPort("X_WC"))
     b.Connect(plane_port, lasers.GetInputPort("plane_W"))
     b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
-    b.Connect(camera.GetOutputPort("pixels"), extractor.GetInputPort("pixels"))
+    parts = {"laser_cross": lasers, "projection": camera, "features": extractor, "controller": controller}
+    pixels = camera.GetOutputPort("pixels")
+    if sensing == "rendered":
+        from .sensing.diagrams import AddRenderedSensing
+
+        chain = AddRenderedSensing(
+            b, scenario, sensor.x_star_pixels, X_WC_port, lasers.GetOutputPort("p_CS"), **(rendered or {}),
+            with_noise=with_noise,
+        )  # fmt: skip
+        pixels = chain.pop("pixels")
+        parts.update(chain)
+    b.Connect(pixels, extractor.GetInputPort("pixels"))
+    parts["pixels_port"] = pixels
     for name in ("x", "s", "e"):
         b.Connect(extractor.GetOutputPort(name), controller.GetInputPort(name))
-    parts = {"laser_cross": lasers, "projection": camera, "features": extractor, "controller": controller}
     if noise_std > 0:
         rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
         b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
@@ -154,6 +173,8 @@ class ServoDiagram:
     discrete_camera: bool = False
     #: Logs sampled at the control updates (see AddServoLoggers): run_servo shifts them by one sample.
     held_logs: tuple = ()
+    #: The sensor chain's systems (AddSensorAndController), e.g. spot_sensor and frame_recorder when rendered.
+    parts: dict = field(default_factory=dict)
 
     def histories(self, root_context) -> tuple[np.ndarray, dict]:
         """(t, {"e", "v", "X_WC", "pixels": arrays}) aligned on the control instants (aligned_histories)."""
@@ -209,6 +230,8 @@ def MakeFreeCameraServoDiagram(
     log_period: float | None = None,
     with_noise: bool = True,
     discrete_camera: bool | None = None,
+    sensing: str = "analytic",
+    save_frames: int = 0,
 ) -> ServoDiagram:
     """The closed loop plane -> laser cross -> projection -> features -> controller -> free camera.
 
@@ -231,6 +254,8 @@ def MakeFreeCameraServoDiagram(
         discrete_camera: True: the DiscreteFreeCameraPlant (needs ``scenario.period`` > 0); False: the
             continuous camera (the mixed diagram when sampled); None (default): DISCRETE_CAMERA_DEFAULT
             when ``scenario.period`` > 0, the continuous camera at period 0.
+        sensing: ``analytic`` or ``rendered`` (AddSensorAndController; rendered: simulation only).
+        save_frames: rendered: keep that many frames (ServoDiagram.parts["frame_recorder"]).
     Returns:
         The ServoDiagram with its parts.
     """
@@ -259,8 +284,10 @@ def MakeFreeCameraServoDiagram(
         plane.GetOutputPort("plane_W"),
         with_noise,
         controller_period=0.0 if discrete_camera else None,
+        sensing=sensing,
+        rendered={"save_frames": save_frames} if sensing == "rendered" else None,
     )
-    extractor, controller, camera = parts["features"], parts["controller"], parts["projection"]
+    extractor, controller = parts["features"], parts["controller"]
     b.Connect(controller.GetOutputPort("V_C"), plant.GetInputPort("V_C"))
 
     loggers, held = AddServoLoggers(
@@ -271,10 +298,18 @@ def MakeFreeCameraServoDiagram(
             "e": extractor.GetOutputPort("e"),
             "v": controller.GetOutputPort("V_C"),
             "X_WC": plant.GetOutputPort("X_WC"),
-            "pixels": camera.GetOutputPort("pixels"),
+            "pixels": parts["pixels_port"],
+            **rendered_log_ports(parts),
         },
         feedthrough_twist=discrete_camera,
     )
     diagram = b.Build()
     diagram.set_name("ptp_servo_free_camera")
-    return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers, discrete_camera, held)
+    return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers, discrete_camera, held, parts)
+
+
+def rendered_log_ports(parts: dict) -> dict:
+    """Extra logged ports of a rendered sensor chain: the true (projected) pixels and the detector's valid flags."""
+    if "spot_sensor" not in parts:
+        return {}
+    return {"true_pixels": parts["projection"].GetOutputPort("pixels"), "valid": parts["valid"]}

@@ -14,7 +14,7 @@ from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import EventStatus
 
-from .choices import PLANTS, check_choice
+from .choices import PLANTS, SENSING, check_choice
 from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
 from .scenarios import Scenario
@@ -45,6 +45,8 @@ class SimulationResult:
     extra: dict = field(default_factory=dict)
     #: Joint angles (arm runs only), one row per sample.
     q: np.ndarray | None = None
+    #: ``--sensing rendered --save-frames N``: (t, RGBA image, SpotDetection) of the kept frames.
+    frames: list = field(default_factory=list)
 
     @property
     def converged(self) -> bool:
@@ -214,6 +216,8 @@ def simulate(
     meshcat_html: Path | str | None = None,
     accuracy: float | None = None,
     discrete_camera: bool | None = None,
+    sensing: str = "analytic",
+    save_frames: int = 0,
 ) -> SimulationResult:
     """Build and simulate the loop of one scenario (wall time covers building and simulating).
 
@@ -223,22 +227,62 @@ def simulate(
     ``discrete_camera`` (free camera only): True runs the purely discrete DiscreteFreeCameraPlant
     loop (needs period > 0), False the continuous camera (with a zero-order-hold controller when
     sampled), None (default) diagrams.DISCRETE_CAMERA_DEFAULT when sampled (docs/sampled.md).
+    ``sensing``: ``analytic`` (pixels from the geometry) or ``rendered`` (rendered, formed and detected
+    frames, sensing/; ends with ``spot_lost`` per the lost-spot policy); ``save_frames`` (rendered): keep
+    that many frames in ``result.frames`` (write_outputs draws them).
     """
     t0 = time.perf_counter()
     scenario.validate()
     check_choice(plant, PLANTS, "plant")
+    check_choice(sensing, SENSING, "sensing")
+    if sensing == "rendered" and not scenario.period > 0:
+        raise ConfigError(
+            f"period: the rendered camera takes frames at the control period, needs > 0 s, got {scenario.period}"
+        )
+    if not (isinstance(save_frames, int) and save_frames >= 0) or (save_frames and sensing != "rendered"):
+        raise ConfigError(f"save_frames: a count >= 0 of rendered frames (needs --sensing rendered), got {save_frames}")
     lp = log_period if log_period is not None else (scenario.period if scenario.period > 0 else 0.04)
     if plant == "camera":
         if meshcat_html is not None:
             raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
-        sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp, discrete_camera=discrete_camera)
-        return run_servo(sd, scenario, features, law, plant, t_start=t0, accuracy=accuracy)
+        sd = MakeFreeCameraServoDiagram(
+            scenario, features, law, log_period=lp, discrete_camera=discrete_camera, sensing=sensing,
+            save_frames=save_frames,
+        )  # fmt: skip
+        result = run_servo(
+            sd, scenario, features, law, plant, t_start=t0, accuracy=accuracy,
+            on_finish=(lambda ctx: _rendered_extra(sd, ctx)) if sensing == "rendered" else None,
+        )  # fmt: skip
+        return _with_frames(result, sd)
     if discrete_camera:
         raise ConfigError("discrete_camera: the discrete camera model is for --plant camera only")
-    return _simulate_arm(scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0)
+    return _simulate_arm(
+        scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0, sensing, save_frames
+    )
 
 
-def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0):
+def _rendered_extra(sd, ctx) -> dict:
+    """summary.json figures of a rendered run (sensing.frames.rendered_summary)."""
+    from .sensing.frames import rendered_summary
+
+    return rendered_summary(sd.histories(ctx)[1], sd.sensor.scenario.sensing.spot_timeout)
+
+
+def _with_frames(result: SimulationResult, sd) -> SimulationResult:
+    """Attach the frames kept by a rendered run's frame_recorder (and the frame it ended on)."""
+    rec = sd.parts.get("frame_recorder")
+    if rec is not None:
+        frames = list(rec.frames)
+        if rec.last is not None and all(abs(f[0] - rec.last[0]) > 1e-9 for f in frames):
+            frames.append(rec.last)
+        result.frames = frames
+    return result
+
+
+def _simulate_arm(
+    scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0, sensing="analytic",
+    save_frames=0,
+):  # fmt: skip
     from .arm.diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
 
     if arm_mode == "dynamic" and accuracy is not None:
@@ -251,7 +295,10 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
         from .meshcat_viz import StartMeshcat
 
         meshcat = StartMeshcat()
-    sd = MakeArmServoDiagram(scenario, features, law, arm_config, arm_mode, log_period=log_period, meshcat=meshcat)
+    sd = MakeArmServoDiagram(
+        scenario, features, law, arm_config, arm_mode, log_period=log_period, meshcat=meshcat, sensing=sensing,
+        save_frames=save_frames,
+    )  # fmt: skip
     arm = sd.arm
 
     def on_start(ctx):
@@ -296,9 +343,11 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
             )
         if sd.visualizer is not None:
             extra["meshcat_html"] = str(sd.visualizer.save_recording(Path(meshcat_html)))
+        if sensing == "rendered":
+            extra.update(_rendered_extra(sd, ctx))
         return extra
 
-    return run_servo(
+    result = run_servo(
         sd,
         scenario,
         features,
@@ -310,6 +359,7 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
         on_finish=on_finish,
         fixed_step=DYNAMIC_TIME_STEP if arm_mode == "dynamic" else None,
     )
+    return _with_frames(result, sd)
 
 
 def write_outputs(result: SimulationResult, out_dir: Path) -> None:
@@ -336,3 +386,8 @@ def write_outputs(result: SimulationResult, out_dir: Path) -> None:
             )
     with open(out_dir / "summary.json", "w") as f:
         json.dump(result.summary(), f, indent=2, allow_nan=False)
+    if result.frames:
+        from .sensing.frames import write_frames
+        from .sensing.identify import EpipolarModel
+
+        write_frames(result.frames, EpipolarModel.from_scenario(result.scenario), out_dir / "frames")

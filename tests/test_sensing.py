@@ -12,7 +12,7 @@ from ptp_drake.scenarios import Scenario, load_scenario
 from ptp_drake.sensing.accuracy import accuracy_sweep
 from ptp_drake.sensing.config import SensingConfig
 from ptp_drake.sensing.detect import detect, detect_blobs, estimate_noise, to_channel
-from ptp_drake.sensing.formation import form_image, frame_seed
+from ptp_drake.sensing.formation import NoiseBank, form_image
 from ptp_drake.sensing.identify import EpipolarModel, identify
 from ptp_drake.sensing.render import DRAKE_PIXEL_OFFSET, FrameRenderer, camera_info
 
@@ -66,9 +66,11 @@ def test_rendered_spots_are_at_the_analytic_pixels():
 def test_formation_is_seeded_and_models_noise_blur_and_saturation():
     s = SensingConfig(blur_sigma_px=1.2, ambient=0.1, noise_std=0.02, shot_noise=0.0)
     flat = np.full((200, 300, 4), 100, np.uint8)
-    a, b = form_image(flat, s, frame_seed(3, 0.04, 0.04)), form_image(flat, s, frame_seed(3, 0.04, 0.04))
-    c = form_image(flat, s, frame_seed(3, 0.08, 0.04))
+    bank, other = NoiseBank(3, 200 * 300 * 3), NoiseBank(3, 200 * 300 * 3)
+    a, b = form_image(flat, s, bank.frame(1)), form_image(flat, s, other.frame(1))
+    c = form_image(flat, s, bank.frame(2))
     assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert abs(np.corrcoef(a[..., 0].ravel(), c[..., 0].ravel())[0, 1]) < 0.02  # frames' noise uncorrelated
     # mean 100/255 + ambient, std noise_std (in 8-bit levels, quantization adds 1/12 level^2)
     x = a[..., 0].astype(float)
     assert abs(x.mean() - (100 + 0.1 * 255)) < 0.2

@@ -36,6 +36,7 @@ from ..diagrams import (
     aligned_histories,
     initial_camera_pose,
     make_sensor_model,
+    rendered_log_ports,
 )
 from ..features import FeatureSet
 from ..scenarios import Scenario
@@ -71,6 +72,8 @@ class ArmServoDiagram:
     meshcat: object = None
     #: Logs sampled at the control updates (diagrams.AddServoLoggers), shifted by run_servo.
     held_logs: tuple = ()
+    #: The sensor chain's systems (diagrams.AddSensorAndController), e.g. spot_sensor when rendered.
+    parts: dict = field(default_factory=dict)
 
     def histories(self, root_context) -> tuple[np.ndarray, dict]:
         """(t, {"e", "v", "X_WC", "pixels", "q": arrays}) aligned on the control instants."""
@@ -113,6 +116,8 @@ def MakeArmServoDiagram(
     with_scene_graph: bool = True,
     meshcat=None,
     q0=None,
+    sensing: str = "analytic",
+    save_frames: int = 0,
 ) -> ArmServoDiagram:
     """The closed loop on the arm.
 
@@ -126,6 +131,8 @@ def MakeArmServoDiagram(
             leave it out to Linearize: MultibodyPositionToGeometryPose is float-only).
         meshcat: a pydrake Meshcat: adds MeshcatVisualizer and the laser rays/spots.
         q0: initial joint angles (default: IK of the scenario's initial camera pose).
+        sensing: ``analytic`` or ``rendered`` (the arm's scene graph renders the panel, the spots and the
+            robot's links, which can hide a spot; needs the scene graph); save_frames: as the free camera.
     """
     check_choice(mode, ARM_MODES, "arm_mode")
     arm = ArmModel(arm_config)
@@ -177,9 +184,15 @@ def MakeArmServoDiagram(
 
     b.Connect(joints.get_output_port(), diff_ik.GetInputPort("q"))
     b.Connect(diff_ik.GetOutputPort("qdot"), joints.get_input_port())
+    rendered = None
+    if sensing == "rendered":
+        from ..sensing.diagrams import arm_rendering
+
+        rendered = arm_rendering(plant, scene_graph, arm.X_WP, save_frames)
     parts = AddSensorAndController(
-        b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise
-    )
+        b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise,
+        sensing=sensing, rendered=rendered,
+    )  # fmt: skip
     lasers, camera, extractor, controller = (parts[k] for k in ("laser_cross", "projection", "features", "controller"))
     b.Connect(controller.GetOutputPort("V_C"), diff_ik.GetInputPort("V_C"))
 
@@ -207,8 +220,9 @@ def MakeArmServoDiagram(
             "e": extractor.GetOutputPort("e"),
             "v": controller.GetOutputPort("V_C"),
             "X_WC": camera_fk.GetOutputPort("X_WC"),
-            "pixels": camera.GetOutputPort("pixels"),
+            "pixels": parts["pixels_port"],
             "q": q_port,
+            **rendered_log_ports(parts),
         },
         feedthrough_twist=False,
     )
@@ -235,4 +249,5 @@ def MakeArmServoDiagram(
         visualizer,
         meshcat,
         held,
+        parts,
     )

@@ -1,4 +1,4 @@
-"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce``."""
+"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce | detect``."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import os
 import sys
 from pathlib import Path
 
-from ..choices import ARM_MODES, LAWS, ON_LIMIT, PLANTS
+from ..choices import ARM_MODES, LAWS, ON_LIMIT, PLANTS, SENSING
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..scenarios import SCENARIO_NAMES
 
 #: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
-COMMAND_MODULES = ("stability", "maps", "reproduce")
+COMMAND_MODULES = ("stability", "maps", "reproduce", "detect")
 
 
 def _add_simulate(sub) -> None:
@@ -57,6 +57,25 @@ def _add_simulate(sub) -> None:
         metavar="FILE",
         help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML",
     )
+    p.add_argument(
+        "--sensing",
+        choices=list(SENSING),
+        default="analytic",
+        help="pixels from the geometry (analytic) or from frames rendered by Drake, formed and detected (rendered)",
+    )
+    p.add_argument(
+        "--spot-timeout",
+        type=float,
+        metavar="S",
+        help="rendered: end with spot_lost when a spot stays lost longer than S seconds (default: the scenario's, 0.2)",
+    )
+    p.add_argument(
+        "--save-frames",
+        type=int,
+        default=0,
+        metavar="N",
+        help="rendered: write N frames (evenly spread, plus the last) with the detections to OUT/frames/",
+    )
     p.add_argument("--duration", type=float, help="simulated time (s)")
     p.add_argument("--period", type=float, help="control period (s); 0 = continuous")
     p.add_argument("--gain", type=float, help="lambda (1/s)")
@@ -87,6 +106,8 @@ def _scenario_from_args(args):
             setattr(sc, key, v)
     if args.initial_tilt is not None:
         sc.initial_tilt_deg = list(args.initial_tilt)
+    if getattr(args, "spot_timeout", None) is not None:
+        sc.sensing.spot_timeout = args.spot_timeout
     if sc.period == 0:
         sc.pixel_noise_std = 0.0  # noise is sampled at the control period
     return sc.validate()
@@ -110,6 +131,12 @@ def simulate_main(args) -> int:
     from ..simulate import simulate, write_outputs
 
     sc = _scenario_from_args(args)
+    if args.spot_timeout is not None and args.sensing != "rendered":
+        raise ConfigError("--spot-timeout: applies to --sensing rendered only")
+    if args.save_frames < 0 or (args.save_frames and args.sensing != "rendered"):
+        raise ConfigError(
+            f"--save-frames: a count >= 0 of rendered frames (needs --sensing rendered), got {args.save_frames}"
+        )
     if args.meshcat_html is not None:
         _check_writable_file(args.meshcat_html, "meshcat-html")
     if args.plant == "arm":
@@ -123,11 +150,13 @@ def simulate_main(args) -> int:
             arm_mode=args.arm_mode,
             arm_config=ArmConfig(limits=args.limits, on_limit=args.on_limit),
             meshcat_html=args.meshcat_html,
+            sensing=args.sensing,
+            save_frames=args.save_frames,
         )
     else:
         if args.meshcat_html is not None:
             raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
-        result = simulate(sc, args.features, args.law, args.plant)
+        result = simulate(sc, args.features, args.law, args.plant, sensing=args.sensing, save_frames=args.save_frames)
     write_outputs(result, args.out)
     if not args.no_plots and len(result.t) > 1:
         from ..plotting import plot_result

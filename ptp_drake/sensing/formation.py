@@ -6,8 +6,8 @@ For each colour channel, with intensities as fractions of full scale (x = render
 
 G_sigma a Gaussian blur of ``blur_sigma_px`` (defocus and the beam profile), n Gaussian with the
 variance ``noise_std**2 + shot_noise**2 * signal`` (read and shot noise). The noise of frame k
-(t = k * period) is drawn by OpenCV's generator reseeded with a hash of (seed, k) (frame_seed): the
-same seed gives the same images, whatever was rendered before.
+(t = k * period) is a function of (seed, k) (NoiseBank): the same seed gives the same images,
+whatever was rendered before.
 """
 
 from __future__ import annotations
@@ -22,47 +22,71 @@ from ..scenarios import Scenario
 from .config import SensingConfig
 
 
-def form_image(rendered: np.ndarray, sensing: SensingConfig, noise_seed: int | None) -> np.ndarray:
+class NoiseBank:
+    """Standard Gaussian noise for the frames: one seeded bank, read by each frame from its own offset.
+
+    The bank holds BANK_FRAMES frames' worth of N(0, 1) samples drawn once from
+    ``numpy.random.default_rng(seed)``; frame k reads ``size`` consecutive samples from an offset drawn
+    from ``default_rng((seed, k))``. Every pixel's noise is N(0, 1) and independent of its neighbours;
+    two frames see the same field shifted by a random offset, which the servo loop cannot tell from fresh
+    noise, at the cost of a slice instead of 1.4 million draws per frame. Same seed, same images.
+    """
+
+    BANK_FRAMES = 4
+
+    def __init__(self, seed: int, size: int):
+        self.seed, self.size = int(seed), int(size)
+        self._bank = np.random.default_rng(self.seed).standard_normal(self.BANK_FRAMES * self.size, np.float32)
+
+    def frame(self, k: int) -> np.ndarray:
+        """The noise (``size`` samples, a read-only view) of frame k."""
+        off = int(np.random.default_rng((self.seed, int(k))).integers(0, len(self._bank) - self.size))
+        view = self._bank[off : off + self.size]
+        view.flags.writeable = False
+        return view
+
+
+def form_image(rendered: np.ndarray, sensing: SensingConfig, noise: np.ndarray | None) -> np.ndarray:
     """The formed (H, W, 4) uint8 RGBA image from a rendered RGBA (or RGB) uint8 image.
 
-    ``noise_seed``: seed of the frame's noise (frame_seed), None for no noise.
+    ``noise``: standard Gaussian samples, one per pixel and colour (H * W * 3, e.g. NoiseBank.frame),
+    or None for no noise. The blur runs on the 8-bit rendering (OpenCV's fixed-point Gaussian: rounding
+    below half a level, under the sensor noise).
     """
-    rgb = cv2.cvtColor(rendered, cv2.COLOR_RGBA2RGB) if rendered.shape[-1] == 4 else np.ascontiguousarray(rendered)
-    x = rgb.astype(np.float32)
-    x *= np.float32(1.0 / 255.0)
+    img = rendered
     if sensing.blur_sigma_px > 0:
-        x = cv2.GaussianBlur(x, (0, 0), sensing.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
-    # exposure * (x + ambient), the ambient light blurred with the scene (a constant stays constant).
-    x = cv2.addWeighted(x, sensing.exposure, x, 0.0, sensing.exposure * sensing.ambient)
-    if noise_seed is not None and (sensing.noise_std > 0 or sensing.shot_noise > 0):
-        n = np.empty_like(x)
-        cv2.setRNGSeed(noise_seed)  # reseeded every frame: the noise is a function of (seed, frame)
-        cv2.randn(n, 0.0, 1.0)
+        img = cv2.GaussianBlur(img, (0, 0), sensing.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+    rgb = cv2.cvtColor(img, cv2.COLOR_RGBA2RGB) if img.shape[-1] == 4 else np.ascontiguousarray(img)
+    x = rgb.astype(np.float32)
+    # y = exposure (x / 255 + ambient) in fractions of full scale
+    x *= np.float32(sensing.exposure / 255.0)
+    x += np.float32(sensing.exposure * sensing.ambient)
+    if noise is not None and (sensing.noise_std > 0 or sensing.shot_noise > 0):
+        n = np.asarray(noise, np.float32).reshape(x.shape)
         if sensing.shot_noise > 0:
-            var = cv2.threshold(x, 0.0, 0.0, cv2.THRESH_TOZERO)[1]
-            var = cv2.addWeighted(var, sensing.shot_noise**2, var, 0.0, sensing.noise_std**2)
-            x = cv2.add(x, cv2.multiply(n, cv2.sqrt(var)))
+            std = np.maximum(x, 0.0)
+            std *= np.float32(sensing.shot_noise**2)
+            std += np.float32(sensing.noise_std**2)
+            cv2.sqrt(std, std)
+            std *= n
+            x += std
         else:
-            x = cv2.scaleAdd(n, sensing.noise_std, x)
-    x = cv2.threshold(x, 0.0, 0.0, cv2.THRESH_TOZERO)[1]  # clip below 0; convertScaleAbs saturates at 255
-    out = np.empty(rendered.shape[:2] + (4,), np.uint8)
-    out[..., :3] = cv2.convertScaleAbs(x, alpha=255.0 / sensing.saturation)
-    out[..., 3] = 255
-    return out
+            x += np.float32(sensing.noise_std) * n
+    x *= np.float32(255.0 / sensing.saturation)
+    np.clip(x, 0.0, 255.0, out=x)  # saturation at full scale
+    return cv2.cvtColor(cv2.convertScaleAbs(x), cv2.COLOR_RGB2RGBA)  # rounds; alpha 255
 
 
-def frame_seed(seed: int, t: float, period: float) -> int:
-    """The noise seed of the frame at time t: a function of (seed, frame index round(t / period))."""
-    k = int(round(t / period)) if period > 0 else int(round(t * 1e6))
-    return int(np.random.SeedSequence((int(seed), k)).generate_state(1)[0] & 0x7FFFFFFF)
+def frame_index(t: float, period: float) -> int:
+    """Index k of the frame at time t = k period."""
+    return int(round(t / period))
 
 
 class ImageFormation(LeafSystem):
     """Input ``rendered`` (ImageRgba8U, the RgbdSensor's colour image); output ``image`` (ImageRgba8U).
 
     Applies :func:`form_image` with the scenario's SensingConfig; the noise of the frame at time t is
-    seeded by (scenario.seed, t / period) (:func:`frame_seed`), so the output is a function of the input
-    and the time only.
+    NoiseBank(scenario.seed).frame(t / period), so the output is a function of the input and the time only.
     """
 
     def __init__(self, scenario: Scenario, with_noise: bool = True):
@@ -70,6 +94,8 @@ class ImageFormation(LeafSystem):
         self.sensing, self.seed, self.with_noise = scenario.sensing, scenario.seed, with_noise
         self.period = scenario.period if scenario.period > 0 else 0.04
         w, h = scenario.intrinsics.width, scenario.intrinsics.height
+        self._noise = None
+        self._size = w * h * 3
         self._in = self.DeclareAbstractInputPort("rendered", AbstractValue.Make(ImageRgba8U(w, h)))
         self.DeclareAbstractOutputPort(
             "image",
@@ -80,6 +106,9 @@ class ImageFormation(LeafSystem):
 
     def _calc(self, context, output):
         rendered = self._in.Eval(context).data
-        t = context.get_time()
-        seed = frame_seed(self.seed, t, self.period) if self.with_noise else None
-        output.get_mutable_value().mutable_data[:] = form_image(rendered, self.sensing, seed)
+        noise = None
+        if self.with_noise:
+            if self._noise is None:
+                self._noise = NoiseBank(self.seed, self._size)  # built on the first frame, then read-only
+            noise = self._noise.frame(frame_index(context.get_time(), self.period))
+        output.get_mutable_value().mutable_data[:] = form_image(rendered, self.sensing, noise)

@@ -255,13 +255,13 @@ def AddSpotScene(
     return {"scene_graph": scene_graph, "spot_poses": poses, "camera": sensor, "source_id": source_id}
 
 
-def hide_from_camera(scene_graph: SceneGraph, name_contains: str) -> int:
-    """Remove the perception role of the geometries whose name contains ``name_contains``; returns how many."""
+def hide_from_camera(scene_graph: SceneGraph, source_id, name_contains: str) -> int:
+    """Remove the perception role of the source's geometries whose name contains ``name_contains``; returns how many."""
     inspector = scene_graph.model_inspector()
     n = 0
     for gid in inspector.GetAllGeometryIds(Role.kPerception):
         if name_contains in inspector.GetName(gid):
-            scene_graph.RemoveRole(inspector.GetOwningSourceId(gid), gid, Role.kPerception)
+            scene_graph.RemoveRole(source_id, gid, Role.kPerception)
             n += 1
     return n
 

@@ -1,0 +1,79 @@
+"""Rendered-loop outputs: frames with the detections and epipolar segments drawn, and the run's sensing figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .detect import SpotDetection
+from .identify import EpipolarModel
+
+#: Drawing colours (RGB) of lasers 1-4, as in the project's epipolar figure.
+LASER_COLOURS = ((60, 160, 255), (255, 200, 0), (0, 220, 120), (255, 80, 255))
+_SHIFT = 4  # sub-pixel drawing: coordinates in 1/16 px
+
+
+def _pt(p) -> tuple[int, int]:
+    return int(round(p[0] * (1 << _SHIFT))), int(round(p[1] * (1 << _SHIFT)))
+
+
+def draw_detections(image: np.ndarray, detection: SpotDetection, model: EpipolarModel, label: str = "") -> np.ndarray:
+    """An RGB copy of ``image`` with each laser's epipolar segment, its identified spot (circle and number),
+    the rejected blobs (grey crosses) and a status line."""
+    rgb = cv2.cvtColor(image, cv2.COLOR_RGBA2RGB) if image.ndim == 3 and image.shape[2] == 4 else image.copy()
+    if rgb.ndim == 2:
+        rgb = cv2.cvtColor(rgb, cv2.COLOR_GRAY2RGB)
+    rgb = np.ascontiguousarray(rgb)
+    h, w = rgb.shape[:2]
+    for i, (a, b) in enumerate(model.segments()):
+        ok, p, q = cv2.clipLine((0, 0, w, h), tuple(int(round(c)) for c in a), tuple(int(round(c)) for c in b))
+        if ok:
+            cv2.line(rgb, p, q, LASER_COLOURS[i], 1, cv2.LINE_AA)
+    ident = detection.identification
+    for j in ident.rejected:
+        u, v = detection.blobs.centroids[j]
+        cv2.drawMarker(rgb, (int(round(u)), int(round(v))), (160, 160, 160), cv2.MARKER_TILTED_CROSS, 10, 1)
+    for i in range(4):
+        if detection.valid[i]:
+            c = detection.pixels[i]
+            cv2.circle(rgb, _pt(c), 8 << _SHIFT, LASER_COLOURS[i], 1, cv2.LINE_AA, _SHIFT)
+            cv2.putText(rgb, str(i + 1), (int(c[0]) + 10, int(c[1]) - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                        LASER_COLOURS[i], 1, cv2.LINE_AA)  # fmt: skip
+    text = (label + "  " if label else "") + ident.message()
+    cv2.putText(rgb, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    return rgb
+
+
+def write_frames(frames: list, model: EpipolarModel, out_dir: Path) -> list[str]:
+    """Write ``frames`` ((t, RGBA image, SpotDetection) tuples) as ``frame_XXXX.png`` in ``out_dir``; returns names."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    names = []
+    for n, (t, image, det) in enumerate(sorted(frames, key=lambda f: f[0])):
+        name = f"frame_{n:04d}_t{t:07.3f}.png"
+        rgb = draw_detections(image, det, model, f"t = {t:.3f} s")
+        cv2.imwrite(str(out_dir / name), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        names.append(name)
+    return names
+
+
+def rendered_summary(hist: dict, spot_timeout: float) -> dict:
+    """Figures of a rendered run from its aligned histories (``pixels``, ``true_pixels``, ``valid``).
+
+    ``lost_frames``: control instants with a spot not identified; ``detection_rms_px``/``max_px``: the
+    detected pixels against the true projection over the frames with all four spots.
+    """
+    valid = hist["valid"] > 0.5
+    good = valid.all(axis=1)
+    err = np.linalg.norm((hist["pixels"] - hist["true_pixels"]).reshape(-1, 4, 2), axis=2)[good]
+    return {
+        "sensing": "rendered",
+        "frames": int(len(valid)),
+        "lost_frames": int((~good).sum()),
+        "lost_spot_frames": [int(v) for v in (~valid).sum(axis=0)],
+        "detection_rms_px": float(np.sqrt(np.mean(err**2))) if err.size else None,
+        "detection_max_px": float(err.max()) if err.size else None,
+        "spot_timeout_s": float(spot_timeout),
+    }

@@ -1,0 +1,131 @@
+"""The loop on pixels: detection, identification and the lost-spot policy as Drake systems.
+
+Lost-spot policy (:class:`SpotSensor`): a frame in which any of the four spots is not identified
+(missing, ambiguous, hidden) is a lost frame; the sensor then outputs the pixels of the last frame in
+which all four were found, so the feature extractor and the controller -- functions of the pixels
+alone -- repeat the last command exactly. Before the first good frame that is the desired image (zero
+error, zero twist). When the last good frame is older than ``spot_timeout`` at a control instant, the
+run ends with ``spot_lost`` (ServoTermination). With the 40 ms period and the default 0.2 s, five lost
+frames in a row are tolerated and the sixth ends the run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
+
+from ..errors import ServoTermination
+from ..scenarios import Scenario
+from .detect import Blobs, SpotDetection, detect
+from .identify import EpipolarModel, Identification
+
+#: Slack on the timeout comparison (s), against round-off in the event times.
+TIME_EPS = 1e-9
+
+
+def _empty_detection() -> SpotDetection:
+    ident = Identification(np.full((4, 2), np.nan), np.zeros(4, bool), ["missing"] * 4, np.full(4, -1))
+    return SpotDetection(ident.pixels, ident.valid, ident, Blobs())
+
+
+class SpotSensor(LeafSystem):
+    """Image -> per-laser pixels with the lost-spot policy (module docstring).
+
+    Input ``image`` (ImageRgba8U, the formed frame). Outputs ``detection`` (a SpotDetection: pixels,
+    valid flags, blobs), ``pixels`` (8: this frame's if all four spots are valid, else the last good
+    frame's), ``valid`` (4: this frame's flags) and ``time_since_good`` (1, s). Discrete state: the last
+    good pixels (8) and the time of that frame (1), updated every ``period``.
+    """
+
+    def __init__(self, scenario: Scenario, model: EpipolarModel, initial_pixels: np.ndarray, period: float):
+        super().__init__()
+        self.sensing, self.model = scenario.sensing, model
+        self.period, self.timeout = float(period), float(scenario.sensing.spot_timeout)
+        w, h = scenario.intrinsics.width, scenario.intrinsics.height
+        self._image = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageRgba8U(w, h)))
+        self._held = self.DeclareDiscreteState(BasicVector(np.asarray(initial_pixels, float).reshape(8)))
+        self._t_good = self.DeclareDiscreteState(BasicVector([0.0]))
+        self._detection = self.DeclareAbstractOutputPort(
+            "detection",
+            lambda: AbstractValue.Make(_empty_detection()),
+            self._calc_detection,
+            {self._image.ticket(), self.time_ticket()},
+        )
+        self.DeclareVectorOutputPort("pixels", 8, self._calc_pixels)
+        self.DeclareVectorOutputPort("valid", 4, self._calc_valid)
+        self.DeclareVectorOutputPort(
+            "time_since_good", 1, self._calc_since, {self.time_ticket(), self.discrete_state_ticket(self._t_good)}
+        )
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+
+    def _calc_detection(self, context, output):
+        image = self._image.Eval(context).data
+        output.set_value(detect(image, self.model, self.sensing))
+
+    def _calc_pixels(self, context, output):
+        det = self._detection.Eval(context)
+        if det.all_valid:
+            output.SetFromVector(det.pixels.reshape(8))
+        else:
+            output.SetFromVector(context.get_discrete_state(self._held).get_value())
+
+    def _calc_valid(self, context, output):
+        output.SetFromVector(self._detection.Eval(context).valid.astype(float))
+
+    def _calc_since(self, context, output):
+        output.SetFromVector([context.get_time() - context.get_discrete_state(self._t_good).get_value()[0]])
+
+    def _update(self, context, discrete_state):
+        det = self._detection.Eval(context)
+        t = context.get_time()
+        if det.all_valid:
+            discrete_state.get_mutable_vector(self._held).SetFromVector(det.pixels.reshape(8))
+            discrete_state.get_mutable_vector(self._t_good).SetFromVector([t])
+            return EventStatus.Succeeded()
+        t_good = context.get_discrete_state(self._t_good).get_value()[0]
+        if t - t_good > self.timeout + TIME_EPS:
+            raise ServoTermination(
+                "spot_lost",
+                f"{det.identification.message()} at t = {t:.3f} s; last frame with all four spots at "
+                f"t = {t_good:.3f} s (timeout {self.timeout:g} s)",
+            )
+        return EventStatus.Succeeded()
+
+
+def frame_indices(n_frames: int, duration: float, period: float) -> set[int]:
+    """Indices k (t = k period) of ``n_frames`` frames evenly spread over [0, duration]."""
+    last = int(np.floor(duration / period + 1e-9))
+    if n_frames <= 0:
+        return set()
+    if n_frames == 1:
+        return {0}
+    return {int(round(j * last / (n_frames - 1))) for j in range(n_frames)}
+
+
+class FrameRecorder(LeafSystem):
+    """Keeps copies of chosen frames (a recorder, like a logger): inputs ``image`` and ``detection``.
+
+    Publishes every ``period``; stores (t, RGBA array, SpotDetection) for the frame indices in ``keep`` in
+    ``self.frames`` and always the latest one in ``self.last`` (the frame a run ended on).
+    """
+
+    def __init__(self, scenario: Scenario, period: float, keep: set[int]):
+        super().__init__()
+        self.period, self.keep = float(period), set(keep)
+        self.frames: list = []
+        self.last = None
+        w, h = scenario.intrinsics.width, scenario.intrinsics.height
+        self._image = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageRgba8U(w, h)))
+        self._detection = self.DeclareAbstractInputPort("detection", AbstractValue.Make(_empty_detection()))
+        self.DeclarePeriodicPublishEvent(self.period, 0.0, self._publish)
+
+    def _publish(self, context):
+        t = context.get_time()
+        k = int(round(t / self.period))
+        record = (t, np.array(self._image.Eval(context).data, copy=True), self._detection.Eval(context))
+        self.last = record
+        if k in self.keep and all(abs(f[0] - t) > 1e-9 for f in self.frames):
+            self.frames.append(record)
+        return EventStatus.Succeeded()
