@@ -66,24 +66,24 @@ def test_rendered_spots_are_at_the_analytic_pixels():
 def test_formation_is_seeded_and_models_noise_blur_and_saturation():
     s = SensingConfig(blur_sigma_px=1.2, ambient=0.1, noise_std=0.02, shot_noise=0.0)
     flat = np.full((200, 300, 4), 100, np.uint8)
-    bank, other = NoiseBank(3, 200 * 300 * 3), NoiseBank(3, 200 * 300 * 3)
+    bank, other = NoiseBank(3, 200 * 300), NoiseBank(3, 200 * 300)
     a, b = form_image(flat, s, bank.frame(1)), form_image(flat, s, other.frame(1))
     c = form_image(flat, s, bank.frame(2))
     assert np.array_equal(a, b) and not np.array_equal(a, c)
-    assert abs(np.corrcoef(a[..., 0].ravel(), c[..., 0].ravel())[0, 1]) < 0.02  # frames' noise uncorrelated
+    assert abs(np.corrcoef(a.ravel(), c.ravel())[0, 1]) < 0.02  # frames' noise uncorrelated
     # mean 100/255 + ambient, std noise_std (in 8-bit levels, quantization adds 1/12 level^2)
-    x = a[..., 0].astype(float)
+    x = a.astype(float)
     assert abs(x.mean() - (100 + 0.1 * 255)) < 0.2
     assert abs(np.sqrt(x.var() - 1 / 12) - 0.02 * 255) < 0.1
-    assert abs(estimate_noise(a[..., 0]) - np.sqrt(0.02**2 * 255**2 + 1 / 12)) < 0.25
+    assert abs(estimate_noise(a) - np.sqrt(0.02**2 * 255**2 + 1 / 12)) < 0.25
     # blur: a point's second moment is sigma^2; saturation clips at 255
     point = np.zeros((41, 41, 4), np.uint8)
     point[20, 20, :3] = 255
-    p = form_image(point, SensingConfig(blur_sigma_px=1.2, ambient=0.0), None)[..., 0].astype(float)
+    p = form_image(point, SensingConfig(blur_sigma_px=1.2, ambient=0.0), None).astype(float)
     rows, cols = np.mgrid[0:41, 0:41]
     assert abs(np.sqrt((p * (cols - 20) ** 2).sum() / p.sum()) - 1.2) < 0.05
     bright = form_image(flat, SensingConfig(exposure=4.0, noise_std=0.0, shot_noise=0.0, blur_sigma_px=0.0), None)
-    assert bright[..., 0].max() == 255 and bright[..., 0].min() == 255
+    assert bright.max() == 255 and bright.min() == 255
 
 
 def test_detect_numpy_image_subpixel_spots():

@@ -9,7 +9,7 @@ the white top-hat is the image minus it); the noise std is the MAD of neighbouri
 a pixel is a candidate when its top-hat exceeds ``threshold_sigmas`` noise stds and ``min_contrast``
 (so the threshold adapts to the ambient level and the noise); 8-connected components (OpenCV) of
 ``min_area_px`` to ``max_area_px`` pixels are blobs; each blob's centre is the centroid of (top-hat -
-the median of a ring around the blob) over the blob grown by ``MARGIN_PX`` pixels, so the blurred
+the mean of a ring around the blob) over the blob grown by ``MARGIN_PX`` pixels, so the blurred
 tails count. A blob within MARGIN_PX of the image border is dropped (its centroid would be biased).
 :func:`detect` adds the identification (identify.py): image in, per-laser pixels and validity out.
 """
@@ -34,6 +34,9 @@ MARGIN_PX = 2
 RING_PX = 3
 #: The noise std is estimated on every NOISE_STRIDE-th row.
 NOISE_STRIDE = 4
+_KERNEL_BACKGROUND = cv2.getStructuringElement(cv2.MORPH_RECT, (BACKGROUND_KERNEL, BACKGROUND_KERNEL))
+_KERNEL_MARGIN = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * MARGIN_PX + 1,) * 2)
+_KERNEL_RING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * (MARGIN_PX + RING_PX) + 1,) * 2)
 
 
 @dataclass
@@ -99,10 +102,20 @@ def to_channel(image: np.ndarray, channel: str = "red") -> np.ndarray:
 
 
 def estimate_noise(gray: np.ndarray) -> float:
-    """Noise std of an image (its units): MAD of the differences of horizontal neighbours on every 4th row / sqrt 2."""
-    rows = gray[::NOISE_STRIDE].astype(np.float32)
-    d = np.abs(rows[:, 1:] - rows[:, :-1]).ravel()
-    return float(1.4826 * np.median(d) / np.sqrt(2.0))
+    """Noise std of an image (its units): MAD of the differences of horizontal neighbours on every
+    NOISE_STRIDE-th row, / sqrt 2 (smooth shading and edges barely move the median)."""
+    rows = gray[::NOISE_STRIDE]
+    if rows.dtype == np.uint8:
+        d = np.abs(np.diff(rows.astype(np.int16), axis=1)).ravel()
+        counts = np.bincount(d, minlength=256)
+        cdf = np.cumsum(counts)
+        k = int(np.searchsorted(cdf, len(d) / 2.0))  # the median's integer level, interpolated in its bin
+        below = cdf[k - 1] if k > 0 else 0
+        med = max(k - 0.5, 0.0) + (len(d) / 2.0 - below) / counts[k] * (1.0 if k > 0 else 0.5)
+    else:
+        d = np.abs(np.diff(rows.astype(np.float32), axis=1)).ravel()
+        med = float(np.median(d))
+    return 1.4826 * med / np.sqrt(2.0)
 
 
 def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blobs:
@@ -115,27 +128,31 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
     if g.dtype != np.uint8:
         g = g.astype(np.float32)
     full = 255.0 if g.dtype == np.uint8 else 1.0
-    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (BACKGROUND_KERNEL, BACKGROUND_KERNEL))
-    top = cv2.morphologyEx(g, cv2.MORPH_TOPHAT, kernel)  # g - its grey opening: features narrower than the kernel
+    top = cv2.morphologyEx(
+        g, cv2.MORPH_TOPHAT, _KERNEL_BACKGROUND
+    )  # g - its grey opening: features narrower than the kernel
     noise = estimate_noise(g)
     thr = max(p.threshold_sigmas * noise, p.min_contrast * full)
     mask = (top > thr).astype(np.uint8)
     H, W = g.shape
-    rows = np.flatnonzero(cv2.reduce(mask, 1, cv2.REDUCE_MAX).ravel())
+    pts = cv2.findNonZero(mask)
     cents, areas, peaks, sums = [], [], [], []
     truncated = 0
-    if len(rows) == 0:
+    if pts is None:
         return Blobs(noise_std=noise / full, threshold=thr / full)
+    pts = pts.reshape(-1, 2)
+    xs, ys = pts[:, 0], pts[:, 1]  # row-major order: ys sorted
+    rows = np.unique(ys)
     # Connected components of each band of consecutive rows holding candidate pixels (blobs cannot cross a
     # band's edge), cropped to the band's columns: the same components as on the whole mask, far fewer pixels.
     breaks = np.flatnonzero(np.diff(rows) > 1)
     starts, ends = np.r_[rows[0], rows[breaks + 1]], np.r_[rows[breaks], rows[-1]] + 1
-    kernel_margin = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * MARGIN_PX + 1,) * 2)
-    kernel_ring = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * (MARGIN_PX + RING_PX) + 1,) * 2)
+    first = np.searchsorted(ys, starts)
+    last = np.searchsorted(ys, ends)
+    kernel_margin, kernel_ring = _KERNEL_MARGIN, _KERNEL_RING
     pad = MARGIN_PX + RING_PX
-    for r0, r1 in zip(starts, ends):
-        cols = np.flatnonzero(cv2.reduce(mask[r0:r1], 0, cv2.REDUCE_MAX).ravel())
-        c0, c1 = cols[0], cols[-1] + 1
+    for r0, r1, i0, i1 in zip(starts, ends, first, last):
+        c0, c1 = int(xs[i0:i1].min()), int(xs[i0:i1].max()) + 1
         n, labels, stats, _ = cv2.connectedComponentsWithStats(np.ascontiguousarray(mask[r0:r1, c0:c1]), connectivity=8)
         for lab in range(1, n):
             x, y, w, h, area = stats[lab]
@@ -155,7 +172,7 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
             other = mask[y0:y1, x0:x1].astype(bool) & (own == 0)
             core = cv2.dilate(own, kernel_margin) > 0
             ring = (cv2.dilate(own, kernel_ring) > 0) & ~core & ~other
-            b = float(np.median(win[ring])) if ring.any() else 0.0
+            b = float(win[ring].mean()) if ring.any() else 0.0
             wts = np.where(core & ~other, np.maximum(win - b, 0.0), 0.0)
             total = float(wts.sum())
             if total <= 0:

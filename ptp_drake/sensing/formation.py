@@ -1,6 +1,7 @@
 """Image formation beyond the renderer: blur, ambient light, exposure, noise and saturation (seeded).
 
-For each colour channel, with intensities as fractions of full scale (x = rendered / 255):
+The sensor is monochrome behind a filter passing the lasers' colour (SensingConfig.channel). With
+intensities as fractions of full scale (x = that channel of the rendering / 255):
 
     y = clip(exposure * G_sigma * (x + ambient) + n, 0, saturation) / saturation,   quantized to 8 bits,
 
@@ -16,7 +17,7 @@ import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
-from pydrake.systems.sensors import ImageRgba8U
+from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
 
 from ..scenarios import Scenario
 from .config import SensingConfig
@@ -46,35 +47,37 @@ class NoiseBank:
         return view
 
 
-def form_image(rendered: np.ndarray, sensing: SensingConfig, noise: np.ndarray | None) -> np.ndarray:
-    """The formed (H, W, 4) uint8 RGBA image from a rendered RGBA (or RGB) uint8 image.
+def _luts(sensing: SensingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and noise std (8-bit levels, float32) of the formed image for each blurred 8-bit level."""
+    y = sensing.exposure * (np.arange(256) / 255.0 + sensing.ambient)  # fractions of full scale
+    std = np.sqrt(sensing.noise_std**2 + sensing.shot_noise**2 * np.maximum(y, 0.0))
+    scale = 255.0 / sensing.saturation
+    return (y * scale).astype(np.float32), (std * scale).astype(np.float32)
 
-    ``noise``: standard Gaussian samples, one per pixel and colour (H * W * 3, e.g. NoiseBank.frame),
-    or None for no noise. The blur runs on the 8-bit rendering (OpenCV's fixed-point Gaussian: rounding
-    below half a level, under the sensor noise).
+
+def form_image(rendered: np.ndarray, sensing: SensingConfig, noise: np.ndarray | None) -> np.ndarray:
+    """The formed (H, W) uint8 image of the sensor from a rendered RGBA, RGB or grey uint8 image.
+
+    The sensor is monochrome behind a filter passing the lasers' ``channel`` (red, green, or gray: no
+    filter), so the formed image is that channel of the rendering, blurred, exposed, noisy and saturated.
+    ``noise``: standard Gaussian samples, one per pixel (H * W, e.g. NoiseBank.frame), or None for no
+    noise. The blur runs on the 8-bit channel (OpenCV's fixed-point Gaussian: rounding below half a
+    level, under the sensor noise); the mean and the std of each blurred level are look-up tables.
     """
-    img = rendered
+    from .detect import to_channel
+
+    img = to_channel(rendered, sensing.channel)  # uint8 stays uint8
+    if img.dtype != np.uint8:
+        img = cv2.convertScaleAbs(img, alpha=255.0)
     if sensing.blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), sensing.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
-    rgb = cv2.cvtColor(img, cv2.COLOR_RGBA2RGB) if img.shape[-1] == 4 else np.ascontiguousarray(img)
-    x = rgb.astype(np.float32)
-    # y = exposure (x / 255 + ambient) in fractions of full scale
-    x *= np.float32(sensing.exposure / 255.0)
-    x += np.float32(sensing.exposure * sensing.ambient)
+    mean_lut, std_lut = _luts(sensing)
+    x = cv2.LUT(img, mean_lut)
     if noise is not None and (sensing.noise_std > 0 or sensing.shot_noise > 0):
         n = np.asarray(noise, np.float32).reshape(x.shape)
-        if sensing.shot_noise > 0:
-            std = np.maximum(x, 0.0)
-            std *= np.float32(sensing.shot_noise**2)
-            std += np.float32(sensing.noise_std**2)
-            cv2.sqrt(std, std)
-            std *= n
-            x += std
-        else:
-            x += np.float32(sensing.noise_std) * n
-    x *= np.float32(255.0 / sensing.saturation)
-    np.clip(x, 0.0, 255.0, out=x)  # saturation at full scale
-    return cv2.cvtColor(cv2.convertScaleAbs(x), cv2.COLOR_RGB2RGBA)  # rounds; alpha 255
+        x = cv2.add(x, cv2.multiply(cv2.LUT(img, std_lut), n))
+    x = cv2.max(x, 0.0)  # convertScaleAbs then saturates at 255 (full scale) and rounds
+    return cv2.convertScaleAbs(x)
 
 
 def frame_index(t: float, period: float) -> int:
@@ -83,7 +86,8 @@ def frame_index(t: float, period: float) -> int:
 
 
 class ImageFormation(LeafSystem):
-    """Input ``rendered`` (ImageRgba8U, the RgbdSensor's colour image); output ``image`` (ImageRgba8U).
+    """Input ``rendered`` (ImageRgba8U, the RgbdSensor's colour image); output ``image`` (ImageGrey8U, the
+    monochrome sensor's frame, form_image).
 
     Applies :func:`form_image` with the scenario's SensingConfig; the noise of the frame at time t is
     NoiseBank(scenario.seed).frame(t / period), so the output is a function of the input and the time only.
@@ -95,11 +99,11 @@ class ImageFormation(LeafSystem):
         self.period = scenario.period if scenario.period > 0 else 0.04
         w, h = scenario.intrinsics.width, scenario.intrinsics.height
         self._noise = None
-        self._size = w * h * 3
+        self._size = w * h
         self._in = self.DeclareAbstractInputPort("rendered", AbstractValue.Make(ImageRgba8U(w, h)))
         self.DeclareAbstractOutputPort(
             "image",
-            lambda: AbstractValue.Make(ImageRgba8U(w, h)),
+            lambda: AbstractValue.Make(ImageGrey8U(w, h)),
             self._calc,
             {self.time_ticket(), self._in.ticket()},
         )
@@ -111,4 +115,4 @@ class ImageFormation(LeafSystem):
             if self._noise is None:
                 self._noise = NoiseBank(self.seed, self._size)  # built on the first frame, then read-only
             noise = self._noise.frame(frame_index(context.get_time(), self.period))
-        output.get_mutable_value().mutable_data[:] = form_image(rendered, self.sensing, noise)
+        output.get_mutable_value().mutable_data[:, :, 0] = form_image(rendered, self.sensing, noise)

@@ -47,7 +47,7 @@ def draw_detections(image: np.ndarray, detection: SpotDetection, model: Epipolar
 
 
 def write_frames(frames: list, model: EpipolarModel, out_dir: Path) -> list[str]:
-    """Write ``frames`` ((t, RGBA image, SpotDetection) tuples) as ``frame_XXXX.png`` in ``out_dir``; returns names."""
+    """Write ``frames`` ((t, image, SpotDetection) tuples) as ``frame_XXXX.png`` in ``out_dir``; returns names."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     names = []

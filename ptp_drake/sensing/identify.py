@@ -22,6 +22,7 @@ ESTIMATED intrinsics).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -36,7 +37,10 @@ STATUS_OK, STATUS_MISSING, STATUS_AMBIGUOUS = "ok", "missing", "ambiguous"
 
 @dataclass
 class EpipolarModel:
-    """Sensor model of the identification: laser rays in the camera frame, intrinsics, depth range (m)."""
+    """Sensor model of the identification: laser rays in the camera frame, intrinsics, depth range (m).
+
+    Treat it as immutable: the segments are computed once.
+    """
 
     p_CO: np.ndarray
     u_C: np.ndarray
@@ -67,7 +71,11 @@ class EpipolarModel:
         return self.p_CO + mu[:, None] * self.u_C
 
     def segments(self) -> np.ndarray:
-        """Pixel end points (4, 2, 2) of each laser's segment: [i, 0] at Z_min, [i, 1] at Z_max."""
+        """Pixel end points (4, 2, 2) of each laser's segment: [i, 0] at Z_min, [i, 1] at Z_max (a copy)."""
+        return self._segments.copy()
+
+    @cached_property
+    def _segments(self) -> np.ndarray:
         z0, z1 = self.depth_range
         return np.stack([project(self.intrinsics, self.points_at_depth(z0)),
                          project(self.intrinsics, self.points_at_depth(z1))], axis=1)  # fmt: skip
@@ -79,7 +87,7 @@ class EpipolarModel:
     def distances(self, pixels: np.ndarray) -> np.ndarray:
         """Distance (px, shape (4, n)) of each pixel (n, 2) to each laser's segment."""
         px = np.asarray(pixels, float).reshape(-1, 2)
-        seg = self.segments()
+        seg = self._segments
         a, d = seg[:, 0], seg[:, 1] - seg[:, 0]  # (4, 2)
         rel = px[None, :, :] - a[:, None, :]  # (4, n, 2)
         s = np.clip(np.einsum("inj,ij->in", rel, d) / np.einsum("ij,ij->i", d, d)[:, None], 0.0, 1.0)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
-from pydrake.systems.sensors import ImageRgba8U
+from pydrake.systems.sensors import ImageGrey8U
 
 from ..errors import ServoTermination
 from ..scenarios import Scenario
@@ -33,7 +33,7 @@ def _empty_detection() -> SpotDetection:
 class SpotSensor(LeafSystem):
     """Image -> per-laser pixels with the lost-spot policy (module docstring).
 
-    Input ``image`` (ImageRgba8U, the formed frame). Outputs ``detection`` (a SpotDetection: pixels,
+    Input ``image`` (ImageGrey8U, the formed frame). Outputs ``detection`` (a SpotDetection: pixels,
     valid flags, blobs), ``pixels`` (8: this frame's if all four spots are valid, else the last good
     frame's), ``valid`` (4: this frame's flags) and ``time_since_good`` (1, s). Discrete state: the last
     good pixels (8) and the time of that frame (1), updated every ``period``.
@@ -44,7 +44,7 @@ class SpotSensor(LeafSystem):
         self.sensing, self.model = scenario.sensing, model
         self.period, self.timeout = float(period), float(scenario.sensing.spot_timeout)
         w, h = scenario.intrinsics.width, scenario.intrinsics.height
-        self._image = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageRgba8U(w, h)))
+        self._image = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageGrey8U(w, h)))
         self._held = self.DeclareDiscreteState(BasicVector(np.asarray(initial_pixels, float).reshape(8)))
         self._t_good = self.DeclareDiscreteState(BasicVector([0.0]))
         self._detection = self.DeclareAbstractOutputPort(
@@ -61,7 +61,7 @@ class SpotSensor(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
 
     def _calc_detection(self, context, output):
-        image = self._image.Eval(context).data
+        image = self._image.Eval(context).data[:, :, 0]
         output.set_value(detect(image, self.model, self.sensing))
 
     def _calc_pixels(self, context, output):
@@ -107,7 +107,7 @@ def frame_indices(n_frames: int, duration: float, period: float) -> set[int]:
 class FrameRecorder(LeafSystem):
     """Keeps copies of chosen frames (a recorder, like a logger): inputs ``image`` and ``detection``.
 
-    Publishes every ``period``; stores (t, RGBA array, SpotDetection) for the frame indices in ``keep`` in
+    Publishes every ``period``; stores (t, (H, W) uint8 array, SpotDetection) for the frame indices in ``keep`` in
     ``self.frames`` and always the latest one in ``self.last`` (the frame a run ended on).
     """
 
@@ -117,14 +117,14 @@ class FrameRecorder(LeafSystem):
         self.frames: list = []
         self.last = None
         w, h = scenario.intrinsics.width, scenario.intrinsics.height
-        self._image = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageRgba8U(w, h)))
+        self._image = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageGrey8U(w, h)))
         self._detection = self.DeclareAbstractInputPort("detection", AbstractValue.Make(_empty_detection()))
         self.DeclarePeriodicPublishEvent(self.period, 0.0, self._publish)
 
     def _publish(self, context):
         t = context.get_time()
         k = int(round(t / self.period))
-        record = (t, np.array(self._image.Eval(context).data, copy=True), self._detection.Eval(context))
+        record = (t, np.array(self._image.Eval(context).data[:, :, 0], copy=True), self._detection.Eval(context))
         self.last = record
         if k in self.keep and all(abs(f[0] - t) > 1e-9 for f in self.frames):
             self.frames.append(record)

@@ -14,7 +14,7 @@ reflection of a spot elsewhere on the panel) and an optional occluder sphere in 
 step by :class:`SpotPoses` from the camera pose and the ray-plane intersections. Lighting is
 RenderEngineVtk's default, a directional light fixed to the camera.
 
-Quick use (free camera): ``FrameRenderer(scenario).render(X_WC)`` -> (H, W, 4) uint8 RGBA array.
+Quick use (free camera): ``FrameRenderer(scenario).render(X_WC)`` -> (H, W) uint8 formed frame.
 """
 
 from __future__ import annotations
@@ -270,7 +270,7 @@ class FrameRenderer:
     """Render single frames of a scenario's free-camera scene (panel z_W = 0, spots of the scenario's cross).
 
     ``render(X_WC, t)`` returns the formed image (image formation applied, seeded by the scenario's seed
-    and the frame index t / period) or, with ``formed=False``, the raw rendering, as (H, W, 4) uint8 RGBA.
+    and the frame index t / period; (H, W) uint8) or, with ``formed=False``, the raw (H, W, 4) RGBA rendering.
     Build once, render many times (the VTK scene is kept).
     """
 
@@ -318,7 +318,7 @@ class FrameRenderer:
     def render(
         self, X_WC: RigidTransform, t: float = 0.0, formed: bool = True, occluder_C: np.ndarray | None = None
     ) -> np.ndarray:
-        """The (H, W, 4) uint8 RGBA frame seen from X_WC at time t (formed, or the raw rendering).
+        """The frame seen from X_WC at time t: formed, (H, W) uint8 (the sensor's), or the raw (H, W, 4) RGBA rendering.
 
         ``occluder_C``: put the scenario's occluder (it must have one) at this point of the camera frame.
         """
@@ -331,6 +331,6 @@ class FrameRenderer:
             port.FixValue(self.spot_poses.GetMyMutableContextFromRoot(self.context), np.asarray(p_C, float))
         if formed:
             img = self.formation.GetOutputPort("image").Eval(self.formation.GetMyContextFromRoot(self.context))
-        else:
-            img = self.camera.color_image_output_port().Eval(self.camera.GetMyContextFromRoot(self.context))
+            return np.array(img.data[:, :, 0], copy=True)
+        img = self.camera.color_image_output_port().Eval(self.camera.GetMyContextFromRoot(self.context))
         return np.array(img.data, copy=True)
