@@ -187,3 +187,15 @@ def test_to_channel_and_blobs_on_uint16_and_float():
         np.testing.assert_allclose(b.centroids[0], [50.25, 40.75], atol=0.03)
     with pytest.raises(ConfigError, match="channel"):
         to_channel(img, "blue")
+
+
+@pytest.mark.parametrize("centre", [(300.3, 4.6), (3.2, 200.7), (778.9, 120.2), (500.5, 579.1), (4.1, 5.3)])
+def test_spot_cut_by_the_border_is_measured_with_a_mirrored_window(centre):
+    """A Gaussian spot whose disc is cut by the image border: centroid to 0.1 px (measured <= 0.016 px; the plain
+    centroid is off by up to 0.42 px at these positions); a centre within 1.5 px of the border is not measured."""
+    img = gaussian_image((582, 782), [centre], sigma=2.0, noise=0.005)
+    b = detect_blobs(to_channel(img, "gray"))
+    assert len(b) == 1 and b.truncated == 0
+    np.testing.assert_allclose(b.centroids[0], centre, atol=0.1)
+    edge = gaussian_image((582, 782), [(300.0, 0.8)], sigma=2.0, noise=0.005)
+    assert len(detect_blobs(to_channel(edge, "gray"))) == 0

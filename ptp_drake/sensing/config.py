@@ -49,6 +49,8 @@ class SensingConfig:
     max_area_px: int = 2000
     threshold_sigmas: float = 6.0
     min_contrast: float = 0.08
+    #: Largest ratio of a blob's principal standard deviations (a round beam on a plane tilted by theta: 1/cos).
+    max_elongation: float = 3.0
     #: Identification: a blob farther than this (px) from every laser's epipolar segment is rejected; the
     #: segment is the image of the ray between the depths ``depth_range`` (m, camera Z).
     epipolar_tolerance_px: float = 20.0
@@ -96,6 +98,7 @@ class SensingConfig:
         finite("shot_noise", 0.0, hi=0.5)
         finite("threshold_sigmas", 0.0, lo_open=True)
         finite("min_contrast", 0.0, lo_open=True, hi=1.0)
+        finite("max_elongation", 1.0)
         finite("epipolar_tolerance_px", 0.0, lo_open=True)
         finite("spot_timeout", 0.0)
         if not (isinstance(self.min_area_px, int) and 1 <= self.min_area_px <= self.max_area_px):

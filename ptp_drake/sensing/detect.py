@@ -10,8 +10,11 @@ a pixel is a candidate when its top-hat exceeds ``threshold_sigmas`` noise stds 
 (so the threshold adapts to the ambient level and the noise); 8-connected components (OpenCV) of
 ``min_area_px`` to ``max_area_px`` pixels are blobs; each blob's centre is the centroid of (top-hat -
 the mean of a ring around the blob) over the blob grown by ``MARGIN_PX`` pixels, so the blurred
-tails count. A blob within MARGIN_PX of the image border is dropped (its centroid would be biased).
-:func:`detect` adds the identification (identify.py): image in, per-laser pixels and validity out.
+tails count. A blob cut by the image border is measured in a window mirrored at the border (iterated: the
+window is symmetric about the centre found), and dropped if its centre is within BORDER_MIN_PX of it.
+A blob more elongated than ``max_elongation`` (ratio of the principal standard deviations of its
+intensity) or flat-topped below saturation (more than MAX_PLATEAU of its pixels above half its peak) is
+not a beam and is dropped. :func:`detect` adds the identification (identify.py): image in, per-laser pixels and validity out.
 """
 
 from __future__ import annotations
@@ -32,6 +35,11 @@ BACKGROUND_KERNEL = 31
 MARGIN_PX = 2
 #: Width (px) of the ring around a blob whose median is the blob's own background.
 RING_PX = 3
+#: A blob cut by the image border is measured (mirrored window) only if its centre is this far inside (px).
+BORDER_MIN_PX = 1.5
+#: Largest fraction of a blob's pixels at or above half its peak, unless it reaches saturation: a Gaussian
+#: beam thresholded at 1/7 of its peak has 0.36, a flat patch close to 1 (a saturated beam is flat too).
+MAX_PLATEAU = 0.8
 #: The noise std is estimated on every NOISE_STRIDE-th row.
 NOISE_STRIDE = 4
 _KERNEL_BACKGROUND = cv2.getStructuringElement(cv2.MORPH_RECT, (BACKGROUND_KERNEL, BACKGROUND_KERNEL))
@@ -47,11 +55,17 @@ class DetectorParams:
     max_area_px: int = 2000
     threshold_sigmas: float = 6.0
     min_contrast: float = 0.08
+    #: Largest ratio of a blob's principal standard deviations (its intensity moments): a round beam on a
+    #: plane tilted by theta gives 1 / cos(theta), 2.9 at 70 deg.
+    max_elongation: float = 3.0
 
     @classmethod
     def from_sensing(cls, sensing: SensingConfig) -> DetectorParams:
         """The detector settings of a scenario's sensing block."""
-        return cls(sensing.min_area_px, sensing.max_area_px, sensing.threshold_sigmas, sensing.min_contrast)
+        return cls(
+            sensing.min_area_px, sensing.max_area_px, sensing.threshold_sigmas, sensing.min_contrast,
+            sensing.max_elongation,
+        )  # fmt: skip
 
 
 @dataclass
@@ -65,8 +79,12 @@ class Blobs:
     #: Estimated noise std and the threshold above background used (fractions of full scale).
     noise_std: float = 0.0
     threshold: float = 0.0
-    #: Blobs dropped because they touch the image border (within MARGIN_PX).
+    #: Blobs dropped because their centre is within BORDER_MIN_PX of the image border, or because they are
+    #: not beam-shaped (longer than max_elongation times their width, or flat-topped).
     truncated: int = 0
+    elongated: int = 0
+    #: Principal standard deviations (n, 2: minor, major) of each blob's intensity (px).
+    sigmas: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def __len__(self) -> int:
         return len(self.centroids)
@@ -106,16 +124,48 @@ def estimate_noise(gray: np.ndarray) -> float:
     NOISE_STRIDE-th row, / sqrt 2 (smooth shading and edges barely move the median)."""
     rows = gray[::NOISE_STRIDE]
     if rows.dtype == np.uint8:
-        d = np.abs(np.diff(rows.astype(np.int16), axis=1)).ravel()
-        counts = np.bincount(d, minlength=256)
+        d = cv2.absdiff(rows[:, 1:], rows[:, :-1])  # exact in uint8
+        counts = cv2.calcHist([d], [0], None, [256], [0, 256]).ravel()
         cdf = np.cumsum(counts)
-        k = int(np.searchsorted(cdf, len(d) / 2.0))  # the median's integer level, interpolated in its bin
-        below = cdf[k - 1] if k > 0 else 0
-        med = max(k - 0.5, 0.0) + (len(d) / 2.0 - below) / counts[k] * (1.0 if k > 0 else 0.5)
+        half = cdf[-1] / 2.0
+        k = int(np.searchsorted(cdf, half))  # the median's integer level, interpolated in its bin
+        below = cdf[k - 1] if k > 0 else 0.0
+        med = max(k - 0.5, 0.0) + (half - below) / counts[k] * (1.0 if k > 0 else 0.5)
     else:
         d = np.abs(np.diff(rows.astype(np.float32), axis=1)).ravel()
         med = float(np.median(d))
     return 1.4826 * med / np.sqrt(2.0)
+
+
+def _mirrored_centroid(wts, cols, rows, centre, cut, W: int, H: int):
+    """Centroid of a blob cut by the image border: the weights are windowed to the interval symmetric about
+    the estimate whose edge is the border (pixel coverage), iterated to the fixed point, where the window is
+    symmetric about the true centre of a symmetric spot. Returns (u, v, windowed weights), or None when the
+    centre is within BORDER_MIN_PX."""
+    u, v = centre
+    left, right, top, bottom = cut
+    for _ in range(30):
+        wu = np.ones_like(cols)
+        wv = np.ones_like(rows)
+        if left or right:
+            hu = (u + 0.5) if left else (W - 0.5 - u)  # distance from the centre to the border (pixel edges)
+            if hu < BORDER_MIN_PX + 0.5:
+                return None
+            wu = np.clip(hu + 0.5 - np.abs(cols - u), 0.0, 1.0)
+        if top or bottom:
+            hv = (v + 0.5) if top else (H - 0.5 - v)
+            if hv < BORDER_MIN_PX + 0.5:
+                return None
+            wv = np.clip(hv + 0.5 - np.abs(rows - v), 0.0, 1.0)
+        ww = wts * wv[:, None] * wu[None, :]
+        total = float(ww.sum())
+        if total <= 0:
+            return None
+        u_new, v_new = float(ww.sum(axis=0) @ cols) / total, float(ww.sum(axis=1) @ rows) / total
+        if abs(u_new - u) < 1e-4 and abs(v_new - v) < 1e-4:
+            return u_new, v_new, ww
+        u, v = u_new, v_new
+    return u, v, ww
 
 
 def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blobs:
@@ -133,11 +183,11 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
     )  # g - its grey opening: features narrower than the kernel
     noise = estimate_noise(g)
     thr = max(p.threshold_sigmas * noise, p.min_contrast * full)
-    mask = (top > thr).astype(np.uint8)
+    mask = cv2.threshold(top, thr, 1, cv2.THRESH_BINARY)[1].astype(np.uint8, copy=False)  # top > thr
     H, W = g.shape
     pts = cv2.findNonZero(mask)
-    cents, areas, peaks, sums = [], [], [], []
-    truncated = 0
+    cents, areas, peaks, sums, sigmas = [], [], [], [], []
+    truncated = elongated = 0
     if pts is None:
         return Blobs(noise_std=noise / full, threshold=thr / full)
     pts = pts.reshape(-1, 2)
@@ -159,9 +209,8 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
             if not (p.min_area_px <= area <= p.max_area_px):
                 continue
             x, y = x + c0, y + r0  # image coordinates of the blob's box
-            if x < MARGIN_PX or y < MARGIN_PX or x + w > W - MARGIN_PX or y + h > H - MARGIN_PX:
-                truncated += 1  # cut by the image border: its centroid would be biased
-                continue
+            # a blob reaching the border is cut: its centroid uses a window mirrored at the border (below)
+            cut = (x < MARGIN_PX, x + w > W - MARGIN_PX, y < MARGIN_PX, y + h > H - MARGIN_PX)
             x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H)
             win = top[y0:y1, x0:x1].astype(np.float64)
             own = np.zeros((y1 - y0, x1 - x0), np.uint8)
@@ -177,11 +226,36 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
             total = float(wts.sum())
             if total <= 0:
                 continue
-            u = float(wts.sum(axis=0) @ np.arange(x0, x1, dtype=np.float64)) / total
-            v = float(wts.sum(axis=1) @ np.arange(y0, y1, dtype=np.float64)) / total
+            cols, rows = np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64)
+            u = float(wts.sum(axis=0) @ cols) / total
+            v = float(wts.sum(axis=1) @ rows) / total
+            if any(cut):
+                centre = _mirrored_centroid(wts, cols, rows, (u, v), cut, W, H)
+                if centre is None:
+                    truncated += 1  # its centre is within BORDER_MIN_PX of the border: not measurable
+                    continue
+                u, v, wts = centre
+                total = float(wts.sum())
+            du, dv = cols - u, rows - v
+            cuu = float(wts.sum(axis=0) @ (du * du)) / total
+            cvv = float(wts.sum(axis=1) @ (dv * dv)) / total
+            cuv = float(dv @ wts @ du) / total
+            tr, det = cuu + cvv, cuu * cvv - cuv * cuv
+            lam = np.sqrt(max(tr * tr / 4.0 - det, 0.0))
+            elong = float(np.sqrt((tr / 2.0 + lam) / max(tr / 2.0 - lam, 1e-12)))
+            vals = win[own > 0] - b
+            peak = float(vals.max())
+            plateau = float(np.mean(vals >= 0.5 * peak))
+            saturated = float(g[y0:y1, x0:x1][own > 0].max()) >= 0.999 * full  # a clipped beam is flat-topped
+            if elong > p.max_elongation or (plateau > MAX_PLATEAU and not saturated):
+                # not a beam: a ridge, a strip or a flat bright patch (e.g. panel between a dark object and the
+                # image border, which the top-hat cannot tell from a spot by its level)
+                elongated += 1
+                continue
             cents.append((u, v))
+            sigmas.append((float(np.sqrt(max(tr / 2.0 - lam, 0.0))), float(np.sqrt(tr / 2.0 + lam))))
             areas.append(int(area))
-            peaks.append((float(win[own > 0].max()) - b) / full)
+            peaks.append(peak / full)
             sums.append(total / full)
     return Blobs(
         np.array(cents, float).reshape(-1, 2),
@@ -191,6 +265,8 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
         noise / full,
         thr / full,
         truncated,
+        elongated,
+        np.array(sigmas, float).reshape(-1, 2),
     )
 
 
@@ -225,5 +301,7 @@ def detect(
     s = sensing or SensingConfig()
     gray = to_channel(image, channel or s.channel)
     blobs = detect_blobs(gray, DetectorParams.from_sensing(s))
-    ident = identify(blobs.centroids, model, s.epipolar_tolerance_px)
+    ident = identify(
+        blobs.centroids, model, s.epipolar_tolerance_px, blobs.sigmas[:, 0], s.beam_diameter / 4.0, s.blur_sigma_px
+    )
     return SpotDetection(ident.pixels, ident.valid, ident, blobs)

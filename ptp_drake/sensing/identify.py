@@ -31,6 +31,8 @@ from ..errors import ConfigError
 from ..geometry import laser_rays_C
 from ..scenarios import Intrinsics, Scenario
 
+#: A blob's size may differ from a spot's at its depth by this factor (identify).
+SIZE_RATIO = 2.0
 #: Status of a laser after identification.
 STATUS_OK, STATUS_MISSING, STATUS_AMBIGUOUS = "ok", "missing", "ambiguous"
 
@@ -84,6 +86,20 @@ class EpipolarModel:
         """Pixels (4x2) of the lasers' vanishing points (the end of each half-line of positive depth)."""
         return project(self.intrinsics, self.u_C)
 
+    def focal_px(self) -> float:
+        """Mean focal length (px) of the intrinsics."""
+        return 0.5 * (self.intrinsics.fku + self.intrinsics.fkv)
+
+    def depths(self, pixels: np.ndarray) -> np.ndarray:
+        """Camera depth Z (4, n) of each laser's ray point nearest (in the image) to each pixel (n, 2), from its
+        place along the segment (perspective: 1/Z is affine along the image of the ray), clipped to depth_range."""
+        px = np.asarray(pixels, float).reshape(-1, 2)
+        seg = self._segments
+        a, d = seg[:, 0], seg[:, 1] - seg[:, 0]
+        s = np.clip(np.einsum("inj,ij->in", px[None] - a[:, None], d) / np.einsum("ij,ij->i", d, d)[:, None], 0, 1)
+        z0, z1 = self.depth_range
+        return 1.0 / ((1 - s) / z0 + s / z1)
+
     def distances(self, pixels: np.ndarray) -> np.ndarray:
         """Distance (px, shape (4, n)) of each pixel (n, 2) to each laser's segment."""
         px = np.asarray(pixels, float).reshape(-1, 2)
@@ -120,12 +136,29 @@ class Identification:
         return text
 
 
-def identify(centroids: np.ndarray, model: EpipolarModel, tolerance_px: float = 20.0) -> Identification:
-    """Assign blob centroids (n, 2) to the four lasers by their epipolar segments (see the module docstring)."""
+def identify(
+    centroids: np.ndarray,
+    model: EpipolarModel,
+    tolerance_px: float = 20.0,
+    blob_sigma_px: np.ndarray | None = None,
+    beam_sigma_m: float | None = None,
+    blur_sigma_px: float = 0.0,
+) -> Identification:
+    """Assign blob centroids (n, 2) to the four lasers by their epipolar segments (see the module docstring).
+
+    With ``blob_sigma_px`` (each blob's minor standard deviation, px) and ``beam_sigma_m`` (the beam's, m:
+    a quarter of its 1/e^2 diameter), a blob is a laser's candidate only if its size fits a spot at the
+    depth its place on the segment implies: sigma within SIZE_RATIO of sqrt((f sigma_beam / Z)^2 + blur^2
+    + 1/12) (the minor axis is not stretched by the plane's tilt).
+    """
     c = np.asarray(centroids, float).reshape(-1, 2)
     n = len(c)
     dist = model.distances(c) if n else np.zeros((4, 0))
     cand = dist <= tolerance_px
+    if blob_sigma_px is not None and beam_sigma_m is not None and n:
+        expected = np.sqrt((model.focal_px() * beam_sigma_m / model.depths(c)) ** 2 + blur_sigma_px**2 + 1 / 12)
+        ratio = np.asarray(blob_sigma_px, float)[None, :] / expected
+        cand &= (ratio <= SIZE_RATIO) & (ratio >= 1.0 / SIZE_RATIO)
     pixels = np.full((4, 2), np.nan)
     valid = np.zeros(4, bool)
     status, blob_of = [], np.full(4, -1, int)
