@@ -25,7 +25,7 @@ def main(repeats: int = 5) -> None:
                 t0 = time.perf_counter()
                 out = query(cfg)
                 times.append(time.perf_counter() - t0)
-            sig = ", ".join(f"{re:.4f}{im:+.4f}i" for re, im in out["sigma"])
+            sig = ", ".join(f"{z.real:.4f}{z.imag:+.4f}i" for z in out.sigma)
             print(f"{fs:20s} {plant:7s} {1e3 * statistics.median(times):10.1f} {1e3 * min(times):8.1f}  {sig}")
 
 

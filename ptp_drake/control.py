@@ -8,7 +8,7 @@ import numpy as np
 
 from .choices import LAWS, check_choice  # noqa: F401 (LAWS re-exported)
 from .errors import ConfigError
-from .features import DecoupledFeatures, FeatureContext, FeatureSet
+from .features import FeatureContext, FeatureSet
 from .interaction import kernel_projector
 from .scalar import pinv_with_kernel
 
@@ -57,11 +57,7 @@ class ServoLaw:
 
     def interaction_estimate(self, x, s, e) -> tuple[np.ndarray, np.ndarray]:
         """(L^, N N^T) of the `current` law at the current measurement."""
-        n_hat, D_hat = self.features.estimate_plane(x, s, e, self.ctx)
-        if isinstance(self.features, DecoupledFeatures):
-            L_hat = self.features.interaction_from_error(e, self.ctx)
-        else:
-            L_hat = self.features.interaction_model(n_hat, D_hat, self.ctx)
+        L_hat, n_hat = self.features.interaction_current(x, s, e, self.ctx)
         return L_hat, kernel_projector(n_hat)
 
     def twist(self, x, s, e) -> np.ndarray:

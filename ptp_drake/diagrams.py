@@ -12,7 +12,7 @@ from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderH
 
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
-from .features import FeatureContext, FeatureSet, make_feature_set
+from .features import FeatureContext, FeatureSet, as_feature_set
 from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
 from .scenarios import Scenario
 from .systems import (
@@ -55,7 +55,7 @@ class SensorModel:
 
 def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorModel:
     """Desired image and s* measured with the actual sensor at the desired pose (Section 4.1)."""
-    fs = make_feature_set(features) if isinstance(features, str) else features
+    fs = as_feature_set(features)
     cross = scenario.cross
     X_CL = cross.X_CL()
     p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors())
@@ -75,6 +75,7 @@ def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorM
     pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
     x0 = normalize(scenario.estimated_intrinsics(), pixels0.reshape(8))
     ctx.first_image = x0
+    fs.prepare(ctx)
     s_star = np.asarray(fs.value(x_star, ctx), float)
     return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8))
 

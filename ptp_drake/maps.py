@@ -17,23 +17,13 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .errors import ConfigError
-from .features import FEATURE_SETS
-from .stability import direct_sigma_batch
-
-#: Status codes of a map cell.
-STABLE, UNSTABLE, NO_EQUILIBRIUM = 0, 1, 2
-STATUS_NAMES = ("stable", "unstable", "no_equilibrium")
-
-
-def _status(out: dict) -> np.ndarray:
-    st = np.where(out["stable"], STABLE, UNSTABLE)
-    st[list(out["errors"])] = NO_EQUILIBRIUM
-    return st
+from .features import make_feature_set
+from .stability import NO_EQUILIBRIUM, STABLE, STATUS_NAMES, UNSTABLE, direct_sigma_batch  # noqa: F401 (re-exported)
 
 
 def _check_features(features: str) -> None:
-    if features not in FEATURE_SETS:
-        raise ConfigError(f"features: unknown feature set {features!r}; choose one of {', '.join(FEATURE_SETS)}")
+    """ConfigError unless ``features`` names a registered feature set."""
+    make_feature_set(features)
 
 
 @dc.dataclass
@@ -60,28 +50,16 @@ class TranslationMap:
 def predicted_translation_region(features: str, tx: np.ndarray, ty: np.ndarray, L: float) -> np.ndarray | None:
     """The paper's local-stability region over (t_x, t_y) (bool array of the broadcast shape), or None.
 
-    points, points-combination: disc t_x^2 + t_y^2 < 2 L^2 (eq. 63; eq. 86 claims the same dynamics);
-    decoupled: square |t_x|, |t_y| < L (eqs. 161, 167, Fig. 17); area-angles (eq. 111) and corrected
-    (eq. 179): everywhere; plane: none (Table 2 '?').
+    Asked of the feature set (``FeatureSet.translation_region``): points and points-combination the
+    disc of eq. 63 (eq. 86 claims the same dynamics), decoupled the square of eqs. 161/167,
+    area-angles (eq. 111) and corrected (eq. 179) everywhere, plane none (Table 2 '?').
     """
-    tx, ty = np.broadcast_arrays(np.asarray(tx, float), np.asarray(ty, float))
-    if features in ("points", "points-combination"):
-        return tx * tx + ty * ty < 2.0 * L * L
-    if features == "decoupled":
-        return (np.abs(tx) < L) & (np.abs(ty) < L)
-    if features in ("area-angles", "corrected"):
-        return np.ones(tx.shape, bool)
-    return None
+    return make_feature_set(features).translation_region(tx, ty, L)
 
 
 def predicted_radius(features: str, angle: np.ndarray, L: float) -> np.ndarray:
     """Distance from the origin to the paper's region boundary along direction ``angle`` (rad); inf if unbounded."""
-    angle = np.asarray(angle, float)
-    if features in ("points", "points-combination"):
-        return np.full(angle.shape, np.sqrt(2.0) * L)
-    if features == "decoupled":
-        return L / np.maximum(np.abs(np.cos(angle)), np.abs(np.sin(angle)))
-    return np.full(angle.shape, np.inf)
+    return make_feature_set(features).region_radius(np.asarray(angle, float), L)
 
 
 def translation_map(
@@ -110,7 +88,7 @@ def translation_map(
         out = direct_sigma_batch(
             features, t[sl], np.zeros((sl.stop - sl.start, 3)), depth=depth, baseline=baseline, law=law
         )
-        sig[sl], st[sl] = out["sigma"], _status(out)
+        sig[sl], st[sl] = out.sigma, out.status
         if progress is not None:
             progress(sl.stop - sl.start)
     return TranslationMap(
@@ -146,7 +124,7 @@ def stable_radius(
     r = np.linspace(0.0, r_max, n_coarse)
     R, A = np.meshgrid(r, angles)
     t = np.column_stack([(R * np.cos(A)).ravel(), (R * np.sin(A)).ravel(), np.zeros(R.size)])
-    ok = direct_sigma_batch(features, t, np.zeros_like(t), depth=depth, baseline=baseline, law=law)["stable"]
+    ok = direct_sigma_batch(features, t, np.zeros_like(t), depth=depth, baseline=baseline, law=law).stable
     ok = ok.reshape(R.shape)
     first_bad = np.where(np.all(ok, axis=1), -1, np.argmax(~ok, axis=1))
     out = np.full(len(angles), np.inf)
@@ -158,7 +136,7 @@ def stable_radius(
             mid = 0.5 * (lo + hi)
             s = direct_sigma_batch(
                 features, dirs * mid[:, None], np.zeros_like(dirs), depth=depth, baseline=baseline, law=law
-            )["stable"]
+            ).stable
             lo, hi = np.where(s, mid, lo), np.where(s, hi, mid)
         out[rows] = 0.5 * (lo + hi)
     out[first_bad == 0] = 0.0
@@ -218,7 +196,7 @@ def rotation_sweep(
     st = np.empty((len(depths), len(angles)), int)
     for k, Z in enumerate(depths):
         out = direct_sigma_batch(features, np.zeros_like(r), r, depth=float(Z), baseline=baseline, law=law)
-        sig[k], st[k] = out["sigma"], _status(out)
+        sig[k], st[k] = out.sigma, out.status
         if progress is not None:
             progress(len(angles))
     return RotationSweep(features, law, axis, baseline, angles, depths, sig, st)

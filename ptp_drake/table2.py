@@ -1,17 +1,19 @@
-"""Table 2 of the paper decided numerically (direct route, vectorized), beside the paper's verdicts."""
+"""Table 2 of the paper decided numerically (direct route, vectorized), beside the paper's verdicts.
+
+Every registered feature set gets a row; the paper's verdicts come from ``FeatureSet.paper_table2``
+(``—`` for sets the paper's table does not have).
+"""
 
 from __future__ import annotations
 
+import dataclasses as dc
+
 import numpy as np
 
-#: Table 2 of the paper: (features, label, {column: verdict}).
-PAPER_TABLE2 = (
-    ("plane", "(gamma, beta, alpha)", {"local": "✓", "t": "?", "rx": "?", "ry": "?", "rz": "?", "K": "?"}),
-    ("points", "(y1, x2, y3, x4)", {"local": "✓", "t": "tx²+ty²<2L²", "rx": "✓", "ry": "✓", "rz": "✓", "K": "✓"}),
-    ("area-angles", "(a_n, α13n, α24n)", {"local": "✓", "t": "✓", "rx": "✓", "ry": "✓", "rz": "✓", "K": "✓"}),
-    ("decoupled", "s", {"local": "✓", "t": "|tx,y|<L", "rx": "restricted", "ry": "✓", "rz": "✓", "K": "?"}),
-    ("corrected", "s'", {"local": "✓", "t": "✓", "rx": "(✓)", "ry": "✓", "rz": "(✓)", "K": "✓"}),
-)
+from .features import FEATURE_SETS, FeatureSet
+from .stability import direct_sigma_batch
+
+#: Columns decided numerically: (key, header).
 COLUMNS = (
     ("local", "ideal local"),
     ("t", "(tx, ty, tz)"),
@@ -21,14 +23,49 @@ COLUMNS = (
     ("K", "intrinsics"),
     ("combined", "combined errors"),
 )
+#: The paper's global-stability column (ideal system), shown beside ours, not decided numerically.
+GLOBAL_COLUMN = ("global", "global (paper)")
+
+#: Closed-form translation regions recognised in a verdict (eqs. 63 and 161).
+_REGIONS = (
+    (lambda tx, ty, L: tx**2 + ty**2 < 2 * L * L, "tx²+ty²<2L²"),
+    (lambda tx, ty, L: (np.abs(tx) < L) & (np.abs(ty) < L), "|tx,y|<L"),
+)
 
 
-def _verdict(stable, valid, n_valid=None):
+@dc.dataclass
+class Table2Samples:
+    """The sensor configurations each column is decided over."""
+
+    translations: np.ndarray  #: (M, 3): |t_x,y| <= 1.5 L on a 21 x 21 grid, t_z = +-5 cm
+    angles: np.ndarray  #: (n,) deg in [-89, 89]
+    intrinsics: np.ndarray  #: (P, 4): K_u, K_v in [0.5, 2], U0, V0 in [-0.1, 0.1]
+    combined: tuple  #: (t, rpy, K): |t| < 0.5 L, +-20 deg, K in (0.7, 1.4), 200 random draws
+
+
+def table2_samples(baseline: float, n: int, seed: int) -> Table2Samples:
+    """The grids of :func:`table2` (the combined column drawn with ``seed``)."""
+    L = baseline
+    g = np.linspace(-1.5 * L, 1.5 * L, 21)
+    T = np.column_stack([a.ravel() for a in np.meshgrid(g, g, [-0.05, 0.05], indexing="ij")])
+    k, u = np.linspace(0.5, 2.0, 5), np.linspace(-0.1, 0.1, 3)
+    K = np.array(np.meshgrid(k, k, u, u, indexing="ij")).reshape(4, -1).T
+    rng = np.random.default_rng(seed)
+    m = 200
+    rad, phi = 0.5 * L * np.sqrt(rng.uniform(size=m)), rng.uniform(0, 2 * np.pi, m)
+    Tc = np.column_stack([rad * np.cos(phi), rad * np.sin(phi), rng.uniform(-0.05, 0.05, m)])
+    Rc = rng.uniform(-20, 20, (m, 3))
+    Kc = np.column_stack([rng.uniform(0.7, 1.4, (m, 2)), rng.uniform(-0.03, 0.03, (m, 2))])
+    return Table2Samples(T, np.linspace(-89.0, 89.0, n), K, (Tc, Rc, Kc))
+
+
+def _verdict(stable, valid) -> str:
+    """✓ when every sample with an equilibrium is stable, else the stable percentage."""
     frac = stable[valid].mean() if valid.any() else float("nan")
     return "✓" if valid.any() and frac == 1.0 else f"{100 * frac:.0f}% stable"
 
 
-def _angle_verdict(angles, stable, valid):
+def _angle_verdict(angles, stable, valid) -> str:
     """Verdict of a rotation sweep: ✓, or the smallest unstable angle; samples without an equilibrium counted."""
     missing = ""
     if (~valid).any():
@@ -41,66 +78,45 @@ def _angle_verdict(angles, stable, valid):
     )
 
 
+def table2_row(fs: FeatureSet, samples: Table2Samples, depth: float, baseline: float) -> dict:
+    """Our verdict in every column for one feature set: {"features", "label", "paper", "ours"}."""
+
+    def run(t, r, kk=None):
+        out = direct_sigma_batch(fs, t, r, kk, depth=depth, baseline=baseline)
+        return out.stable, out.valid
+
+    ours = {"local": _verdict(*run(np.zeros((1, 3)), np.zeros((1, 3))))}
+    T = samples.translations
+    st, va = run(T, np.zeros_like(T))
+    ours["t"] = _verdict(st, va)
+    if ours["t"] != "✓":
+        for region, text in _REGIONS:
+            if np.array_equal(st[va], region(T[:, 0], T[:, 1], baseline)[va]):
+                ours["t"] = text
+    n = len(samples.angles)
+    for key, axis in (("rx", 0), ("ry", 1), ("rz", 2)):
+        R = np.zeros((n, 3))
+        R[:, axis] = samples.angles
+        ours[key] = _angle_verdict(samples.angles, *run(np.zeros((n, 3)), R))
+    K = samples.intrinsics
+    ours["K"] = _verdict(*run(np.zeros((len(K), 3)), np.zeros((len(K), 3)), K))
+    st, va = run(*samples.combined)
+    ours["combined"] = _verdict(st, va) + (f" ({(~va).sum()} no equilibrium)" if (~va).any() else "")
+    return {"features": fs.name, "label": fs.symbol, "paper": dict(fs.paper_table2 or {}), "ours": ours}
+
+
 def table2(depth=0.60, baseline=0.15, n=179, seed=0) -> list:
-    """Cells of Table 2 decided over ranges: |t_x,y| <= 1.5 L (t_z = +-5 cm); angles in [-89, 89] deg;
-    K_u, K_v in [0.5, 2], U0, V0 in [-0.1, 0.1]; combined: |t| < 0.5 L, +-20 deg, K in (0.7, 1.4)."""
-    from .stability import direct_sigma_batch
-
-    L = baseline
-    g = np.linspace(-1.5 * L, 1.5 * L, 21)
-    tx, ty, tz = (a.ravel() for a in np.meshgrid(g, g, [-0.05, 0.05], indexing="ij"))
-    T = np.column_stack([tx, ty, tz])
-    ang = np.linspace(-89.0, 89.0, n)
-    k = np.linspace(0.5, 2.0, 5)
-    u = np.linspace(-0.1, 0.1, 3)
-    K = np.array(np.meshgrid(k, k, u, u, indexing="ij")).reshape(4, -1).T
-    rng = np.random.default_rng(seed)
-    m = 200
-    rad, phi = 0.5 * L * np.sqrt(rng.uniform(size=m)), rng.uniform(0, 2 * np.pi, m)
-    Tc = np.column_stack([rad * np.cos(phi), rad * np.sin(phi), rng.uniform(-0.05, 0.05, m)])
-    Rc, Kc = (
-        rng.uniform(-20, 20, (m, 3)),
-        np.column_stack([rng.uniform(0.7, 1.4, (m, 2)), rng.uniform(-0.03, 0.03, (m, 2))]),
-    )
-    rows = []
-    for name, label, paper in PAPER_TABLE2:
-
-        def run(t, r, kk=None, name=name):
-            out = direct_sigma_batch(name, t, r, kk, depth=depth, baseline=L)
-            valid = np.all(np.isfinite(out["sigma"]), axis=1)
-            return out["stable"], valid
-
-        ours = {}
-        st, va = run(np.zeros((1, 3)), np.zeros((1, 3)))
-        ours["local"] = _verdict(st, va)
-        st, va = run(T, np.zeros_like(T))
-        v = _verdict(st, va)
-        if v != "✓":
-            for cond, text in (
-                ((tx**2 + ty**2) < 2 * L * L, "tx²+ty²<2L²"),
-                ((np.abs(tx) < L) & (np.abs(ty) < L), "|tx,y|<L"),
-            ):
-                if np.array_equal(st[va], cond[va]):
-                    v = text
-        ours["t"] = v
-        for key, ax in (("rx", 0), ("ry", 1), ("rz", 2)):
-            R = np.zeros((n, 3))
-            R[:, ax] = ang
-            st, va = run(np.zeros((n, 3)), R)
-            ours[key] = _angle_verdict(ang, st, va)
-        st, va = run(np.zeros((len(K), 3)), np.zeros((len(K), 3)), K)
-        ours["K"] = _verdict(st, va)
-        st, va = run(Tc, Rc, Kc)
-        ours["combined"] = _verdict(st, va) + (f" ({(~va).sum()} no equilibrium)" if (~va).any() else "")
-        rows.append({"features": name, "label": label, "paper": paper, "ours": ours})
-    return rows
+    """Table 2 decided over ranges (:func:`table2_samples`) for every registered feature set."""
+    samples = table2_samples(baseline, n, seed)
+    return [table2_row(cls(), samples, depth, baseline) for cls in FEATURE_SETS.values()]
 
 
 def table2_markdown(rows) -> str:
-    """Markdown table: each cell 'ours (paper: ...)'."""
-    head = "| features | " + " | ".join(c for _, c in COLUMNS) + " |"
-    lines = [head, "|" + "---|" * (len(COLUMNS) + 1)]
+    """Markdown table: each cell 'ours (paper: ...)', then the paper's global column."""
+    head = "| features | " + " | ".join(c for _, c in COLUMNS) + f" | {GLOBAL_COLUMN[1]} |"
+    lines = [head, "|" + "---|" * (len(COLUMNS) + 2)]
     for row in rows:
         cells = [f"{row['ours'][k]} (paper: {row['paper'].get(k, '—')})".replace("|", "\\|") for k, _ in COLUMNS]
+        cells.append(row["paper"].get(GLOBAL_COLUMN[0], "—"))
         lines.append(f"| {row['label']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

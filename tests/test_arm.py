@@ -222,9 +222,9 @@ CASES = [
 def test_arm_linearization_gives_the_free_camera_sigma(features, t, r, k):
     cfg = StabilityConfig(features=features, translation=t, rotation_deg=r, intrinsics_error=k)
     a, c = arm_linearized_sigma(cfg), linearized_sigma(cfg)
-    np.testing.assert_allclose(np.array(a["sigma"]), np.array(c["sigma"]), atol=1e-6)
-    assert a["stable"] == c["stable"] and a["min_singular_value"] > 0.1 and len(a["A_eigenvalues"]) == 6
-    assert sorted(abs(complex(*z)) for z in a["A_eigenvalues"])[2] < 1e-9  # 3 structural zeros
+    np.testing.assert_allclose(a.sigma, c.sigma, atol=1e-6)
+    assert a.stable == c.stable and a.extra["min_singular_value"] > 0.1 and len(a.A_eigenvalues) == 6
+    assert sorted(abs(a.A_eigenvalues))[2] < 1e-9  # 3 structural zeros
 
 
 def test_goal_configuration_puts_the_camera_parallel_at_depth():

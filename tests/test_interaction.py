@@ -52,6 +52,7 @@ def test_ideal_model_interaction_matches_autodiff_at_random_poses(name, rng):
     """interaction_model (eqs. 42, 116 or chain rule) equals d s/d v of the true geometry."""
     fs = make_feature_set(name)
     ctx, p_CO, u_C = ideal_ctx()
+    fs.prepare(ctx)
     for _ in range(8):
         n, D = random_plane(rng)
         truth = true_interaction(lambda x: fs.value(x, ctx), n, D, p_CO, u_C)
@@ -108,7 +109,8 @@ PAPER_L_STAR = {
 @pytest.mark.parametrize("name", list(FEATURE_SETS))
 def test_L_star_equals_paper(name):
     ctx, _, _ = ideal_ctx()
-    np.testing.assert_allclose(make_feature_set(name).interaction_desired(ctx), PAPER_L_STAR[name], atol=1e-12)
+    fs = make_feature_set(name)
+    np.testing.assert_allclose(fs.interaction_desired(fs.prepare(ctx)), PAPER_L_STAR[name], atol=1e-12)
 
 
 def test_points_combination_eq74_has_L_star_D_W_but_is_not_eq83():

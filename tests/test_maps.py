@@ -11,14 +11,13 @@ from pydrake.math import RollPitchYaw
 from ptp_drake import cli
 from ptp_drake.features import FEATURE_SETS
 from ptp_drake.maps import NO_EQUILIBRIUM, STABLE, predicted_radius, rotation_sweep, stable_radius, translation_map
-from ptp_drake.plane_fit import fit_plane_global
+from ptp_drake.plane_fit import fit_plane_global, fit_plane_global_batch
 from ptp_drake.stability import (
     NoEquilibriumError,
     StabilityConfig,
     direct_M,
     direct_sigma,
     direct_sigma_batch,
-    fit_plane_global_batch,
     linearized_sigma,
     rpy_matrices,
 )
@@ -28,7 +27,7 @@ L, Z = 0.15, 0.60
 
 def _single(cfg, route=direct_sigma):
     try:
-        return np.array([a + 1j * b for a, b in route(cfg)["sigma"]])
+        return route(cfg).sigma
     except NoEquilibriumError:
         return None
 
@@ -63,16 +62,16 @@ def test_batch_equals_single_routes_at_random_grid_points(features, seed=0):
         for i in range(len(t)):
             cfg = StabilityConfig(features, law, translation=t[i], rotation_deg=r[i])
             ref = _single(cfg)
-            assert (ref is None) == (i in out["errors"]), (i, out["errors"].get(i))
+            assert (ref is None) == (i in out.errors), (i, out.errors.get(i))
             if ref is not None:
-                _match(out["sigma"][i], ref, 1e-8)
-                assert np.allclose(out["M"][i], direct_M(cfg), atol=1e-10)
+                _match(out.sigma[i], ref, 1e-8)
+                assert np.allclose(out.M[i], direct_M(cfg), atol=1e-10)
     # and against Drake's Linearize of the diagram at two equilibria
     out = direct_sigma_batch(features, t, r)
-    for i in [i for i in range(len(t) - 1, -1, -1) if i not in out["errors"]][:2]:
+    for i in [i for i in range(len(t) - 1, -1, -1) if i not in out.errors][:2]:
         ref = _single(StabilityConfig(features, translation=t[i], rotation_deg=r[i]), linearized_sigma)
         assert ref is not None
-        _match(out["sigma"][i], ref, 1e-8)
+        _match(out.sigma[i], ref, 1e-8)
 
 
 def test_vectorized_rotations_and_plane_fit_match_drake_and_scalar():

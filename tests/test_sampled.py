@@ -210,14 +210,14 @@ def test_discrete_linearize_gives_z_equal_one_minus_lambda_T_sigma(features):
         for law, gain in (("constant", 0.12), ("current", 2.0)):
             cfg = StabilityConfig(features, law, gain=gain, period=T, **kw)
             out = linearized_sigma(cfg)
-            sigma_d = _c(direct_sigma(StabilityConfig(features, law, gain=gain, **kw))["sigma"])
-            assert out["route"] == "linearize-discrete" and out["period"] == T
-            _match(_c(out["z"]), 1.0 - gain * T * sigma_d, 1e-9)
-            _match(_c(out["sigma"]), sigma_d, 1e-9 / (gain * T))
-            A = _c(out["A_eigenvalues"])
+            sigma_d = direct_sigma(StabilityConfig(features, law, gain=gain, **kw)).sigma
+            assert out.route == "linearize-discrete" and out.period == T
+            _match(out.z, 1.0 - gain * T * sigma_d, 1e-9)
+            _match(out.sigma, sigma_d, 1e-9 / (gain * T))
+            A = out.A_eigenvalues
             assert len(A) == 12 and np.sum(np.abs(A - 1.0) < 1e-6) == 9  # 3 structural + 6 off SO(3)
-            assert out["stable"] == bool(np.all(np.abs(1.0 - gain * T * sigma_d) < 1.0))
-            assert out["max_stable_gain"] == pytest.approx(max_stable_gain(sigma_d, T), rel=1e-9)
+            assert out.stable == bool(np.all(np.abs(1.0 - gain * T * sigma_d) < 1.0))
+            assert out.max_stable_gain == pytest.approx(max_stable_gain(sigma_d, T), rel=1e-9)
 
 
 @pytest.mark.parametrize(
@@ -230,12 +230,12 @@ def test_discrete_linearize_gives_z_equal_one_minus_lambda_T_sigma(features):
     ],
 )
 def test_max_stable_gain_is_the_sampled_stability_limit(features, kw):
-    g = linearized_sigma(StabilityConfig(features, period=T, **kw))["max_stable_gain"]
+    g = linearized_sigma(StabilityConfig(features, period=T, **kw)).max_stable_gain
     assert 5.0 < g < 100.0
     below = linearized_sigma(StabilityConfig(features, gain=0.99 * g, period=T, **kw))
     above = linearized_sigma(StabilityConfig(features, gain=1.01 * g, period=T, **kw))
-    assert below["stable"] and max(abs(_c(below["z"]))) < 1
-    assert not above["stable"] and max(abs(_c(above["z"]))) > 1
+    assert below.stable and max(abs(below.z)) < 1
+    assert not above.stable and max(abs(above.z)) > 1
 
 
 def test_max_stable_gain_closed_form():
@@ -247,15 +247,15 @@ def test_max_stable_gain_closed_form():
 def test_unstable_configuration_has_zero_max_stable_gain():
     """Decoupled with Rot(Y, 17 deg): Re sigma < 0 (test_stability), so unstable at any sampled gain."""
     out = linearized_sigma(StabilityConfig("decoupled", rotation_deg=(0, 17, 0), period=T))
-    assert not out["stable"] and out["max_stable_gain"] == 0.0
+    assert not out.stable and out.max_stable_gain == 0.0
 
 
 def test_period_zero_path_is_unchanged():
     cfg = StabilityConfig("points", translation=(0.05, 0.05, 0.0))
     out = linearized_sigma(cfg)
-    assert set(out) == {"sigma", "stable", "A_eigenvalues", "route"} and out["route"] == "linearize"
-    assert len(out["A_eigenvalues"]) == 6
-    assert set(direct_sigma(cfg)) == {"sigma", "stable", "A_eigenvalues", "route"}
+    assert set(out.to_json()) == {"sigma", "stable", "A_eigenvalues", "route"} and out.route == "linearize"
+    assert len(out.A_eigenvalues) == 6 and out.z is None
+    assert set(direct_sigma(cfg).to_json()) == {"sigma", "stable", "A_eigenvalues", "route"}
 
 
 @pytest.mark.parametrize("bad", [-0.01, float("nan"), float("inf"), "x"])
@@ -268,8 +268,8 @@ def test_direct_route_with_period_matches_linearize():
     kw = dict(translation=(0.02, -0.03, 0.0), rotation_deg=(4, 7, -9))
     a = linearized_sigma(StabilityConfig("area-angles", period=T, **kw))
     b = direct_sigma(StabilityConfig("area-angles", period=T, **kw))
-    _match(_c(a["z"]), _c(b["z"]), 1e-9)
-    assert a["max_stable_gain"] == pytest.approx(b["max_stable_gain"], rel=1e-9)
+    _match(a.z, b.z, 1e-9)
+    assert a.max_stable_gain == pytest.approx(b.max_stable_gain, rel=1e-9)
 
 
 def _cli(argv, capsys):

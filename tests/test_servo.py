@@ -82,7 +82,7 @@ def test_points_diverges_iff_the_x_rotation_is_flipped(order):
         sc = load_scenario("misaligned")
         sc.cross.rpy_deg = rpy
         sigma = direct_sigma(StabilityConfig(features="points", translation=sc.cross.translation, rotation_deg=rpy))
-        assert sigma["stable"] and min(re for re, _ in sigma["sigma"]) > 0.3
+        assert sigma.stable and min(sigma.sigma.real) > 0.3
         r = simulate(sc.validate(), "points", "constant")
         outcomes[x_deg] = (r.reason, np.max(np.linalg.norm(r.e, axis=1)) / np.linalg.norm(r.e[0]))
     assert outcomes[-15.0][0] == "converged"

@@ -12,7 +12,7 @@ import pytest
 
 from ptp_drake.cli.stability import add_stability_parser, add_table2_parser
 from ptp_drake.diagrams import make_sensor_model
-from ptp_drake.features import FEATURE_SETS
+from ptp_drake.features import FEATURE_SETS, plane_features_jacobian
 from ptp_drake.geometry import intersect_plane, reference_points_X0
 from ptp_drake.interaction import spots_interaction
 from ptp_drake.stability import (
@@ -22,7 +22,6 @@ from ptp_drake.stability import (
     direct_sigma,
     direct_sigma_batch,
     linearized_sigma,
-    plane_features_jacobian,
     spots_interaction_batch,
 )
 
@@ -34,7 +33,7 @@ def sig(features, t=(0, 0, 0), r=(0, 0, 0), k=(1, 1, 0, 0), depth=Z, law="consta
     out = direct_sigma(
         StabilityConfig(features, law, depth=depth, baseline=L, translation=t, rotation_deg=r, intrinsics_error=k)
     )
-    return np.array([a + 1j * b for a, b in out["sigma"]])
+    return out.sigma
 
 
 def assert_same_spectrum(got, expected, tol=TOL):
@@ -75,12 +74,12 @@ def test_linearize_matches_direct(features):
     rng = np.random.default_rng(abs(hash(features)) % 2**32)
     for cfg in random_configs(rng, features):
         a, b = linearized_sigma(cfg), direct_sigma(cfg)
-        assert np.allclose(a["sigma"], b["sigma"], atol=1e-8, rtol=0), (cfg, a, b)
-        assert a["stable"] == b["stable"]
-        ev = np.array([x + 1j * y for x, y in a["A_eigenvalues"]])
+        assert np.allclose(a.sigma, b.sigma, atol=1e-8, rtol=0), (cfg, a, b)
+        assert a.stable == b.stable
+        ev = a.A_eigenvalues
         assert np.sum(np.abs(ev) < 1e-9) == 3  # structural zeros of the plane-to-plane link
         assert_same_spectrum(
-            ev[np.abs(ev) >= 1e-9], -cfg.gain * np.array([x + 1j * y for x, y in a["sigma"]]), tol=1e-9
+            ev[np.abs(ev) >= 1e-9], -cfg.gain * a.sigma, tol=1e-9
         )
 
 
@@ -96,15 +95,15 @@ def test_batch_matches_direct(features):
             [c.intrinsics_error for c in cfgs],
             law=law,
         )
-        for c, s in zip(cfgs, out["sigma"]):
+        for c, s in zip(cfgs, out.sigma):
             c.law = law
-            assert_same_spectrum(s, [x + 1j * y for x, y in direct_sigma(c)["sigma"]], tol=1e-10)
+            assert_same_spectrum(s, direct_sigma(c).sigma, tol=1e-10)
 
 
 def test_batch_reports_missing_equilibria():
     out = direct_sigma_batch("decoupled", [[0, 0.15, 0], [0, 0, 0.7], [0, 0, 0]], np.zeros((3, 3)))
-    assert set(out["errors"]) == {0, 1} and out["stable"].tolist() == [False, False, True]
-    assert "singular_features" in out["errors"][0] and "laser_missed_plane" in out["errors"][1]
+    assert set(out.errors) == {0, 1} and out.stable.tolist() == [False, False, True]
+    assert "singular_features" in out.errors[0] and "laser_missed_plane" in out.errors[1]
 
 
 def test_vectorized_pieces_match_reference():
@@ -264,7 +263,7 @@ def test_current_law_equals_constant_at_goal():
     )
     a = linearized_sigma(cfg)
     cfg.law = "constant"
-    assert np.allclose(a["sigma"], linearized_sigma(cfg)["sigma"], atol=1e-10)
+    assert np.allclose(a.sigma, linearized_sigma(cfg).sigma, atol=1e-10)
 
 
 # ---------------------------------------------------------------- CLI

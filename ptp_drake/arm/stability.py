@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from ..stability import StabilityConfig, _sensor_and_law, goal_state, linearize_continuous_goal
+from ..stability import StabilityConfig, StabilityResult, goal_state, linearize_continuous_goal, sensor_and_law
 from .diagrams import MakeArmServoDiagram
 from .model import ArmConfig, ArmModel
 
@@ -21,15 +21,15 @@ def goal_camera_pose_W(arm: ArmModel, depth: float) -> RigidTransform:
     return arm.X_WP @ RigidTransform(RollPitchYaw(g[3:]), g[:3])
 
 
-def arm_linearized_sigma(cfg: StabilityConfig, arm_config: ArmConfig | None = None) -> dict:
+def arm_linearized_sigma(cfg: StabilityConfig, arm_config: ArmConfig | None = None) -> StabilityResult:
     """sigma from Linearize of the kinematic arm diagram at the goal configuration q* (IK of X_WC*).
 
-    Same dict as stability.linearized_sigma (route ``linearize-arm``), plus
-    ``q_goal`` and ``min_singular_value`` of J_V_WC(q*).
+    A StabilityResult as stability.linearized_sigma (route ``linearize-arm``), with ``extra``
+    holding ``q_goal`` and ``min_singular_value`` of J_V_WC(q*).
     Raises ConfigError when q* is unreachable/singular, NoEquilibriumError when
     the goal is not an equilibrium.
     """
-    sc, _, _ = _sensor_and_law(cfg)
+    sc, _, _ = sensor_and_law(cfg)
     arm = ArmModel(arm_config or ArmConfig(limits=False))
     q_goal = arm.solve_ik(goal_camera_pose_W(arm, sc.depth), what="goal camera pose")
     sd = MakeArmServoDiagram(
@@ -46,6 +46,5 @@ def arm_linearized_sigma(cfg: StabilityConfig, arm_config: ArmConfig | None = No
     ctx = sd.diagram.CreateDefaultContext()
     sd.joints.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(q_goal)
     out = linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize-arm")
-    out["q_goal"] = [float(v) for v in q_goal]
-    out["min_singular_value"] = arm.min_singular_value(q_goal)
+    out.extra = {"q_goal": [float(v) for v in q_goal], "min_singular_value": arm.min_singular_value(q_goal)}
     return out

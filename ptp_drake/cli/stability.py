@@ -63,6 +63,16 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _format_complex(values, digits: int) -> str:
+    """'a, b+ci, ...' with ``digits`` significant digits; imaginary parts below 1e-12 dropped."""
+    return ", ".join(
+        f"{z.real:.{digits}g}{z.imag:+.{3 if digits > 6 else digits}g}i"
+        if abs(z.imag) > 1e-12
+        else f"{z.real:.{digits}g}"
+        for z in values
+    )
+
+
 def stability_main(args) -> int:
     """Print sigma, stable and the A eigenvalues (with --period T > 0 also z, max_stable_gain);
     0 on success, 2 on invalid input or no equilibrium."""
@@ -98,18 +108,18 @@ def stability_main(args) -> int:
         print(f"ptp-drake stability: error: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps(out))
+        print(json.dumps(out.to_json()))
         return 0
-    sig = ", ".join(f"{re:.6g}{im:+.6g}i" if abs(im) > 1e-12 else f"{re:.6g}" for re, im in out["sigma"])
-    verdict = "locally asymptotically stable" if out["stable"] else "NOT locally stable"
-    if "z" in out:
-        z = ", ".join(f"{re:.9g}{im:+.3g}i" if abs(im) > 1e-12 else f"{re:.9g}" for re, im in out["z"])
+    sig = _format_complex(out.sigma, 6)
+    verdict = "locally asymptotically stable" if out.stable else "NOT locally stable"
+    if out.z is not None:
+        z = _format_complex(out.z, 9)
         print(
-            f"{args.features} / {args.law}: sigma = {sig}; T = {out['period']:g} s, lambda = {cfg.gain:g}: "
-            f"z = {z} -> {verdict} (max stable gain {out['max_stable_gain']:.6g} 1/s) ({out['route']})"
+            f"{args.features} / {args.law}: sigma = {sig}; T = {out.period:g} s, lambda = {cfg.gain:g}: "
+            f"z = {z} -> {verdict} (max stable gain {out.max_stable_gain:.6g} 1/s) ({out.route})"
         )
         return 0
-    print(f"{args.features} / {args.law}: sigma = {sig} -> {verdict} ({out['route']})")
+    print(f"{args.features} / {args.law}: sigma = {sig} -> {verdict} ({out.route})")
     return 0
 
 

@@ -16,16 +16,6 @@ SCENARIOS_ORDER = ("ideal", "misaligned", "misaligned-flipped-x")
 #: End reasons that are failures (the paper's "diverged" / "joint limit" are compared as failures).
 FAILURES = ("diverged", "joint_limit", "laser_missed_plane", "singular_features", "spot_left_image")
 
-#: Feature sets as the paper writes them.
-FEATURE_LABELS = {
-    "plane": "s = (γ, β, α) (eq. 53)",
-    "points": "s = (y1, x2, y3, x4) (eq. 55)",
-    "points-combination": "f (eq. 74)",
-    "area-angles": "s = (a_n, α13n, α24n) (eq. 101)",
-    "decoupled": "s (eq. 115)",
-    "corrected": "s' (eqs. 170-172)",
-}
-
 #: Where this project and the paper differ (README "Where this project and the paper differ",
 #: docs/stability_vs_paper.md), keyed for the captions.
 DIFFERENCES = {

@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 
 from .. import plotting
+from ..features import feature_label
 from ..progress import Progress
 from ..scenarios import Scenario, load_scenario
 from ..simulate import SimulationResult, simulate
 from .config import ReproduceConfig
-from .figures import DIFFERENCES, FEATURE_LABELS, FigureSpec, agrees
+from .figures import DIFFERENCES, FigureSpec, agrees
 
 RunKey = tuple[str, str, str]  # (scenario, features, law)
 
@@ -216,8 +217,7 @@ def caption(spec: FigureSpec, rec: dict, prefix: str = "") -> str:
     """
     parts = [
         f"{prefix}{spec.paper_caption}",
-        f"Scenario: {spec.scenario}; features {spec.features} "
-        f"({FEATURE_LABELS.get(spec.features, spec.features)}), {spec.law} law.",
+        f"Scenario: {spec.scenario}; features {spec.features} ({feature_label(spec.features)}), {spec.law} law.",
     ]
     if "paper" in rec:
         parts.append(f"Paper ({rec['paper']['where']}): {rec['paper']['claim']}.")

@@ -14,7 +14,7 @@ import numpy as np
 
 from .. import maps as mp
 from ..analytic import decoupled_fixed_point
-from ..features import FEATURE_SETS
+from ..features import FEATURE_SETS, feature_label
 from ..global_analysis import plot_fig26, plot_fig42_43
 from ..progress import Progress
 from ..scenarios import load_scenario
@@ -28,7 +28,6 @@ from .figures import (
     ARM_FIGURES,
     DIFFERENCES,
     EXTRA_FIGURES,
-    FEATURE_LABELS,
     LAWS_ORDER,
     PAPER_CLAIMS,
     SCENARIOS_ORDER,
@@ -73,7 +72,7 @@ def _runs_table(recs: list[dict]) -> str:
     rows = [
         [
             esc(r["scenario"]),
-            esc(FEATURE_LABELS[r["features"]]),
+            esc(feature_label(r["features"])),
             r["law"],
             esc(outcome_text(r)),
             fmt(r["e0_norm"]),
@@ -316,7 +315,7 @@ def maps_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section:
                 f"Fig. {num}",
                 (
                     f"Fig. {num} analogue. Local asymptotic stability at the goal over the laser-cross centre offset "
-                    f"(t_x, t_y), t_z = 0, features {feat} ({FEATURE_LABELS[feat]}), constant law, Z* = 60 cm, L = 15 cm, "
+                    f"(t_x, t_y), t_z = 0, features {feat} ({feature_label(feat)}), constant law, Z* = 60 cm, L = 15 cm, "
                     f"{n}×{n} grid. Paper: stable for {region}. Ours: σ = eig M(e*) on the grid agrees with the paper's "
                     f"region on {100 * agree:.1f}% of the cells; first unstable offset along {n_rays} rays at "
                     f"{r_over_L[0]:.3f}-{r_over_L[1]:.3f} L. Differences: {diff}"

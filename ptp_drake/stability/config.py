@@ -1,0 +1,99 @@
+"""The configuration whose goal equilibrium is analysed, and its sensor model and law."""
+
+from __future__ import annotations
+
+import dataclasses as dc
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..choices import LAWS, check_choice
+from ..control import ServoLaw
+from ..diagrams import make_sensor_model
+from ..errors import ConfigError, ServoTermination
+from ..features import make_feature_set
+from ..scenarios import LaserCross, load_scenario
+
+#: Smallest lambda T of the sampled-loop linearization (z = 1 - lambda T sigma keeps ~8 digits of sigma).
+MIN_GAIN_PERIOD = 1e-8
+
+
+class NoEquilibriumError(ConfigError):
+    """The configuration has no usable equilibrium at the goal (laser misses, singular features)."""
+
+
+@dc.dataclass
+class StabilityConfig:
+    """One sensor/controller configuration whose goal equilibrium is analysed.
+
+    ``rotation_deg`` is the laser-cross (roll, pitch, yaw) in the camera frame
+    (Drake RollPitchYaw): Rot(X, psi) of the paper is roll = psi.
+    ``intrinsics_error`` is (K_u, K_v, U_0, V_0) of eq. 68.
+    """
+
+    features: str = "corrected"
+    law: str = "constant"
+    depth: float = 0.60
+    baseline: float = 0.15
+    translation: Sequence[float] = (0.0, 0.0, 0.0)
+    rotation_deg: Sequence[float] = (0.0, 0.0, 0.0)
+    intrinsics_error: Sequence[float] = (1.0, 1.0, 0.0, 0.0)
+    gain: float = 0.12
+    #: First camera pose (Appendix A tilt, distance), defaults of the ``ideal`` scenario.
+    #: Only the ``plane`` features depend on it: their laser-direction prior is
+    #: identified from the first image (plane_fit). For every other feature set
+    #: the first image is irrelevant to the goal equilibrium (at x = x* the plane
+    #: fit returns the desired plane whatever the prior), so a parallel first
+    #: image is used, which keeps that identification from failing spuriously.
+    initial_tilt_deg: Sequence[float] = (-30.0, 15.0)
+    initial_distance: float = 1.05
+    #: Control period T (s): 0 analyses the continuous loop; T > 0 the sampled (zero-order-hold) loop.
+    period: float = 0.0
+
+    def checked_period(self) -> float:
+        """``period`` as a float; ConfigError unless it is finite and >= 0."""
+        try:
+            T = float(self.period)
+        except (TypeError, ValueError):
+            raise ConfigError(f"period: must be a number of seconds >= 0, got {self.period!r}") from None
+        if not (np.isfinite(T) and T >= 0.0):
+            raise ConfigError(f"period: must be finite and >= 0 s (0 = continuous loop), got {self.period}")
+        if 0.0 < T * self.gain < MIN_GAIN_PERIOD:
+            # z = 1 - lambda T sigma is rounded at 1: sigma = (1 - z)/(lambda T) would be meaningless.
+            raise ConfigError(
+                f"period: lambda T = {T * self.gain:.3g} is below {MIN_GAIN_PERIOD:g}, where the "
+                f"sampled linearization cannot resolve sigma; use period 0 (continuous loop)"
+            )
+        return T
+
+    def scenario(self):
+        """The continuous, noise-free ``ideal`` scenario with this sensor (validated; period 0 whatever
+        ``period``: :func:`linearized_sigma` sets the sampled period itself).
+
+        Image bounds are not enforced: local stability is a property of the
+        equilibrium, whatever the image size.
+        """
+        fs = make_feature_set(self.features)  # raises ConfigError listing the names
+        check_choice(self.law, LAWS, "law")
+        sc = load_scenario("ideal")
+        sc.period, sc.pixel_noise_std, sc.image_bounds = 0.0, 0.0, False
+        sc.depth, sc.gain = float(self.depth), float(self.gain)
+        sc.initial_distance = float(self.initial_distance)
+        sc.initial_tilt_deg = [float(v) for v in self.initial_tilt_deg] if fs.needs_first_image else [0.0, 0.0]
+        sc.intrinsics_error = [float(v) for v in self.intrinsics_error]
+        sc.cross = LaserCross(
+            baseline=float(self.baseline),
+            translation=[float(v) for v in self.translation],
+            rpy_deg=[float(v) for v in self.rotation_deg],
+        )
+        return sc.validate()
+
+
+def sensor_and_law(cfg: StabilityConfig):
+    """Sensor model and law of ``cfg``; NoEquilibriumError if the goal is not a valid equilibrium."""
+    sc = cfg.scenario()
+    try:
+        sensor = make_sensor_model(sc, cfg.features)
+    except ServoTermination as exc:
+        raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
+    return sc, sensor, ServoLaw(sensor.features, sensor.ctx, cfg.law, sc.gain)

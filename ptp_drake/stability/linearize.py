@@ -1,0 +1,158 @@
+"""Drake's ``Linearize`` of the servo loop at the goal: the continuous loop and the sampled one."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.math import RollPitchYaw, RotationMatrix
+from pydrake.systems.primitives import Linearize
+
+from ..camera import pose_to_vector, vector_to_pose
+from ..diagrams import MakeFreeCameraServoDiagram
+from ..errors import ConfigError, ServoTermination
+from ..geometry import skew
+from .config import NoEquilibriumError, StabilityConfig, sensor_and_law
+from .results import StabilityResult
+
+#: Task eigenvalues are those of A with the 3 smallest moduli removed.
+N_STRUCTURAL_ZEROS = 3
+
+
+def goal_state(depth: float) -> np.ndarray:
+    """Camera state q = (p_WC, rpy_WC) parallel to the plane z_W = 0 at distance Z*."""
+    return np.array([0.0, 0.0, depth, np.pi, 0.0, 0.0])
+
+
+def linearized_sigma(cfg: StabilityConfig) -> StabilityResult:
+    """sigma from Drake's Linearize of the servo diagram at the goal.
+
+    ``cfg.period == 0``: the continuous loop; ``cfg.period > 0``: the sampled loop
+    (:func:`linearized_sampled`, other keys documented there).
+    Returns:
+        StabilityResult (A_eigenvalues: 6 for the continuous loop).
+    Raises:
+        NoEquilibriumError (a ConfigError) when the goal is not an equilibrium.
+    """
+    if cfg.checked_period() > 0:
+        return linearized_sampled(cfg)
+    sc, _, _ = sensor_and_law(cfg)
+    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False)
+    ctx = sd.diagram.CreateDefaultContext()
+    sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(goal_state(sc.depth))
+    return linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize")
+
+
+def linearize_continuous_goal(diagram, context, gain: float, route: str) -> StabilityResult:
+    """Drake ``Linearize`` of a purely continuous servo diagram whose context holds the goal state.
+
+    A has the task eigenvalues -lambda sigma and N_STRUCTURAL_ZEROS zeros (eq. 25); the zeros are the
+    smallest in modulus. Used by the free camera (q = (p_WC, rpy)) and the kinematic arm (q = joints).
+    Raises:
+        ConfigError if the diagram has discrete or abstract state (Linearize would abort the process);
+        NoEquilibriumError if a block cannot evaluate the goal (laser off the plane, singular features).
+    """
+    if context.num_discrete_state_groups() or context.num_abstract_states():
+        raise ConfigError("linearization needs a purely continuous diagram (period = 0)")
+    try:
+        lin = Linearize(diagram, context, equilibrium_check_tolerance=1e-6)
+    except ServoTermination as exc:
+        raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
+    A_eig = np.linalg.eigvals(lin.A())
+    task = A_eig[np.argsort(np.abs(A_eig))[N_STRUCTURAL_ZEROS:]]
+    return StabilityResult.continuous(-task / gain, A_eig, route)
+
+
+#: Body-twist components (V, Omega) left free by the plane-to-plane link at the parallel goal
+#: (eq. 25): V_x, V_y, Omega_z; the task ones are V_z, Omega_x, Omega_y.
+STRUCTURAL_TWIST = (0, 1, 5)
+TASK_TWIST = (2, 3, 4)
+
+
+def goal_pose_vector(depth: float) -> np.ndarray:
+    """The 12-vector X_WC (R_WC column-major, p_WC) of :func:`goal_state`."""
+    q = goal_state(depth)
+    return pose_to_vector(RotationMatrix(RollPitchYaw(q[3:])).matrix(), q[:3])
+
+
+def tangent_basis(X_WC: np.ndarray) -> np.ndarray:
+    """E (12x6): the variation of the 12-vector X_WC under a body twist xi = (v, w) at X_WC.
+
+    d/ds [X_WC exp(s xi^)] at s = 0 = (vec(R_WC [w]x), R_WC v) (column-major vec, as the port).
+    """
+    R, _ = vector_to_pose(X_WC)
+    E = np.zeros((12, 6))
+    for i in range(3):
+        E[:, i] = pose_to_vector(np.zeros((3, 3)), R[:, i])
+        E[:, 3 + i] = pose_to_vector(R @ skew(np.eye(3)[i]), np.zeros(3))
+    return E
+
+
+def max_stable_gain(sigma, period: float) -> float:
+    """Largest lambda keeping |1 - lambda T sigma_i| < 1 for all i: min 2 Re(sigma_i) / (T |sigma_i|^2).
+
+    |1 - lambda T sigma|^2 < 1 <=> lambda T |sigma|^2 < 2 Re(sigma) for lambda > 0; 0.0 if some
+    Re(sigma_i) <= 0 (then the sampled loop is unstable at every gain, like the continuous one).
+    """
+    sigma = np.asarray(sigma, complex)
+    if np.any(sigma.real <= 0):
+        return 0.0
+    return float(np.min(2.0 * sigma.real / (period * np.abs(sigma) ** 2)))
+
+
+def linearized_sampled(cfg: StabilityConfig) -> StabilityResult:
+    """The sampled loop (period T > 0) linearized by Drake at the goal.
+
+    The purely discrete diagram (DiscreteFreeCameraPlant + feedthrough controller, no
+    noise) has the 12-vector state X = (vec R_WC, p_WC) and the update
+    X+ = F(X) = X exp(T xi(X)^), xi the twist of eq. 33. ``Linearize`` gives
+    A_d = dF/dX (12x12) at the goal X* (parallel to the plane at Z*), where xi = 0.
+
+    Separating the eigenvalues. Write E (12x6, :func:`tangent_basis`) for the
+    variation of X under a body twist at X*. Since xi(X*) = 0,
+    A_d = I + T E K with K = dxi/dX (6x12), hence A_d E = E (I + T K E): range(E),
+    the tangent space of SE(3), is invariant and A_t = E^+ A_d E = I + T K E (6x6) is
+    the map in the body-twist chart. The other 6 eigenvalues of A_d equal 1: they
+    belong to the directions leaving SO(3) (R^T dR symmetric), the redundancy of the
+    rotation-matrix parametrization, never reached by the loop. In A_t the
+    columns of V_x, V_y, Omega_z are unit vectors (eq. 25: those motions leave the
+    features unchanged, K E e_i = 0), so A_t is block triangular: 3 structural
+    eigenvalues 1 and the 3 task eigenvalues z = eig of A_t restricted to
+    (V_z, Omega_x, Omega_y). With K E = -lambda (C L^)^+ C L_s (eq. 33 linearized,
+    ds = L_s xi dt), z_i = 1 - lambda T sigma_i, sigma_i = eig M(e*) (eq. 61):
+    e_k+1 = (I - lambda T M) e_k to first order. Both properties are checked.
+
+    Returns:
+        StabilityResult with z, sigma = (1 - z)/(lambda T), stable = all |z| < 1, the 12 eigenvalues
+        of A_d, max_stable_gain, period and route ``linearize-discrete``.
+    Raises:
+        NoEquilibriumError (a ConfigError) when the goal is not an equilibrium.
+    """
+    T = cfg.checked_period()
+    sc, _, _ = sensor_and_law(cfg)
+    sc.period = T
+    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True)
+    ctx = sd.diagram.CreateDefaultContext()
+    # Linearize on a mixed continuous/discrete diagram aborts the process: refuse it here.
+    if ctx.num_continuous_states() or ctx.num_abstract_states() or ctx.num_discrete_state_groups() != 1:
+        raise ConfigError("linearization of the sampled loop needs a purely discrete diagram with one state group")
+    X_star = goal_pose_vector(sc.depth)
+    sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_discrete_state_vector().SetFromVector(X_star)
+    try:
+        lin = Linearize(sd.diagram, ctx, equilibrium_check_tolerance=1e-9)
+    except ServoTermination as exc:
+        raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
+    A_d = lin.A()
+    if abs(lin.time_period() - T) > 1e-15:
+        raise ConfigError(f"period: the linearization has period {lin.time_period()}, expected {T}")
+    E = tangent_basis(X_star)
+    A_t = np.linalg.pinv(E) @ A_d @ E
+    scale = max(1.0, np.abs(A_d).max())
+    if (
+        np.abs(A_d @ E - E @ A_t).max() > 1e-9 * scale
+        or np.abs(A_t[:, STRUCTURAL_TWIST] - np.eye(6)[:, STRUCTURAL_TWIST]).max() > 1e-9 * scale
+    ):
+        raise ConfigError(
+            "linearization: the tangent space or the structural directions (eq. 25) are not invariant at the goal"
+        )
+    z = np.linalg.eigvals(A_t[np.ix_(TASK_TWIST, TASK_TWIST)])
+    sigma = (1.0 - z) / (sc.gain * T)
+    return StabilityResult.sampled(sigma, np.linalg.eigvals(A_d), "linearize-discrete", sc.gain, T)
