@@ -78,9 +78,7 @@ def test_linearize_matches_direct(features):
         assert a.stable == b.stable
         ev = a.A_eigenvalues
         assert np.sum(np.abs(ev) < 1e-9) == 3  # structural zeros of the plane-to-plane link
-        assert_same_spectrum(
-            ev[np.abs(ev) >= 1e-9], -cfg.gain * a.sigma, tol=1e-9
-        )
+        assert_same_spectrum(ev[np.abs(ev) >= 1e-9], -cfg.gain * a.sigma, tol=1e-9)
 
 
 @pytest.mark.parametrize("features", list(FEATURE_SETS))
