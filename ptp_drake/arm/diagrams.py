@@ -102,6 +102,56 @@ def arm_initial_configuration(arm: ArmModel, scenario: Scenario) -> np.ndarray:
     return arm.solve_ik(arm.X_WP @ initial_camera_pose(scenario), what="initial camera pose")
 
 
+def _AddKinematicArm(b: DiagramBuilder, arm: ArmModel, scenario: Scenario, joints, with_scene_graph: bool):
+    """Kinematic mode: camera FK of the integrated q; optionally a SceneGraph posed from q (Meshcat).
+
+    Returns (camera_fk, plant, scene_graph); plant and scene_graph are None without the scene graph.
+    """
+    camera_fk = b.AddNamedSystem("camera_fk", CameraForwardKinematics(arm, False))
+    b.Connect(joints.get_output_port(), camera_fk.GetInputPort("q"))
+    if not with_scene_graph:
+        return camera_fk, None, None
+    scene_graph = b.AddNamedSystem("scene_graph", SceneGraph())
+    plant = MultibodyPlant(0.0)  # geometry source only; its state is not simulated
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    AddArm(plant)
+    AddSceneVisuals(plant, arm, scenario)
+    plant.Finalize()
+    to_pose = b.AddNamedSystem("to_geometry_pose", MultibodyPositionToGeometryPose(plant))
+    b.Connect(joints.get_output_port(), to_pose.get_input_port())
+    b.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
+    return camera_fk, plant, scene_graph
+
+
+def _AddDynamicArm(b: DiagramBuilder, arm: ArmModel, scenario: Scenario, joints, diff_ik, q0: np.ndarray):
+    """Dynamic mode: a time-stepping MultibodyPlant tracking the integrated (q, qdot) by inverse dynamics.
+
+    Returns (camera_fk, plant, scene_graph, tracking loggers of the reference and the measured state).
+    """
+    plant, scene_graph = AddMultibodyPlantSceneGraph(b, DYNAMIC_TIME_STEP)
+    plant.set_name("arm_plant")
+    instance = AddArm(plant)
+    AddSceneVisuals(plant, arm, scenario)
+    plant.Finalize()
+    plant.SetDefaultPositions(instance, q0)
+    camera_fk = b.AddNamedSystem("camera_fk", CameraForwardKinematics(arm, True))
+    b.Connect(plant.get_state_output_port(instance), camera_fk.GetInputPort("q"))
+    idc = b.AddNamedSystem(
+        "joint_control", InverseDynamicsController(arm.plant, np.full(6, KP), np.zeros(6), np.full(6, KD), False)
+    )
+    mux = b.AddNamedSystem("desired_state", Multiplexer([6, 6]))
+    b.Connect(joints.get_output_port(), mux.get_input_port(0))
+    b.Connect(diff_ik.GetOutputPort("qdot"), mux.get_input_port(1))
+    b.Connect(mux.get_output_port(0), idc.get_input_port_desired_state())
+    b.Connect(plant.get_state_output_port(instance), idc.get_input_port_estimated_state())
+    b.Connect(idc.get_output_port_control(), plant.get_actuation_input_port(instance))
+    tracking = {
+        "q_ref": LogVectorOutput(joints.get_output_port(), b, DYNAMIC_TIME_STEP),
+        "x": LogVectorOutput(plant.get_state_output_port(instance), b, DYNAMIC_TIME_STEP),
+    }
+    return camera_fk, plant, scene_graph, tracking
+
+
 def MakeArmServoDiagram(
     scenario: Scenario,
     features: str | FeatureSet,
@@ -139,42 +189,14 @@ def MakeArmServoDiagram(
     plane = b.AddNamedSystem("plane", PlaneSystem(n_W, d_W))
     joints = b.AddNamedSystem("joints", Integrator(q0))  # q: continuous state, exact joint-velocity integration
     diff_ik = b.AddNamedSystem("diff_ik", DifferentialIK(arm, arm.config.limits, lookahead, arm.config.on_limit))
-    plant = scene_graph = None
-    tracking = {}
     if mode == "kinematic":
-        camera_fk = b.AddNamedSystem("camera_fk", CameraForwardKinematics(arm, False))
-        b.Connect(joints.get_output_port(), camera_fk.GetInputPort("q"))
-        if with_scene_graph or meshcat is not None:
-            scene_graph = b.AddNamedSystem("scene_graph", SceneGraph())
-            plant = MultibodyPlant(0.0)  # geometry source only; its state is not simulated
-            plant.RegisterAsSourceForSceneGraph(scene_graph)
-            AddArm(plant)
-            AddSceneVisuals(plant, arm, scenario)
-            plant.Finalize()
-            to_pose = b.AddNamedSystem("to_geometry_pose", MultibodyPositionToGeometryPose(plant))
-            b.Connect(joints.get_output_port(), to_pose.get_input_port())
-            b.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
-    else:
-        plant, scene_graph = AddMultibodyPlantSceneGraph(b, DYNAMIC_TIME_STEP)
-        plant.set_name("arm_plant")
-        instance = AddArm(plant)
-        AddSceneVisuals(plant, arm, scenario)
-        plant.Finalize()
-        plant.SetDefaultPositions(instance, q0)
-        camera_fk = b.AddNamedSystem("camera_fk", CameraForwardKinematics(arm, True))
-        b.Connect(plant.get_state_output_port(instance), camera_fk.GetInputPort("q"))
-        idc = b.AddNamedSystem(
-            "joint_control", InverseDynamicsController(arm.plant, np.full(6, KP), np.zeros(6), np.full(6, KD), False)
+        camera_fk, plant, scene_graph = _AddKinematicArm(
+            b, arm, scenario, joints, with_scene_graph or meshcat is not None
         )
-        mux = b.AddNamedSystem("desired_state", Multiplexer([6, 6]))
-        b.Connect(joints.get_output_port(), mux.get_input_port(0))
-        b.Connect(diff_ik.GetOutputPort("qdot"), mux.get_input_port(1))
-        b.Connect(mux.get_output_port(0), idc.get_input_port_desired_state())
-        b.Connect(plant.get_state_output_port(instance), idc.get_input_port_estimated_state())
-        b.Connect(idc.get_output_port_control(), plant.get_actuation_input_port(instance))
-        tracking["q_ref"] = LogVectorOutput(joints.get_output_port(), b, DYNAMIC_TIME_STEP)
-        tracking["x"] = LogVectorOutput(plant.get_state_output_port(instance), b, DYNAMIC_TIME_STEP)
-
+        tracking, q_port = {}, joints.get_output_port()
+    else:
+        camera_fk, plant, scene_graph, tracking = _AddDynamicArm(b, arm, scenario, joints, diff_ik, q0)
+        q_port = plant.get_state_output_port()  # the measured (q, v)
     b.Connect(joints.get_output_port(), diff_ik.GetInputPort("q"))
     b.Connect(diff_ik.GetOutputPort("qdot"), joints.get_input_port())
     parts = AddSensorAndController(
@@ -197,8 +219,6 @@ def MakeArmServoDiagram(
             scenario.period if scenario.period > 0 else 0.04,
         )
 
-    # Logged joint angles: q in the kinematic mode, the measured (q, v) in the dynamic mode.
-    q_port = joints.get_output_port() if mode == "kinematic" else plant.get_state_output_port()
     loggers, held = AddServoLoggers(
         b,
         scenario,
