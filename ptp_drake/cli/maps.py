@@ -80,22 +80,81 @@ def _finite(x: float):
     return float(x) if np.isfinite(x) else None
 
 
-def maps_main(args) -> int:
-    """Compute, plot and write every map; exit 0."""
+#: The paper's geometry of the maps: L = 15 cm, Z* = 60 cm.
+L_MAPS, Z_STAR_MAPS = 0.15, 0.60
+_SIGMA_HEADER = [f"sigma{j}_{p}" for j in (1, 2, 3) for p in ("re", "im")]
+
+
+def _translation_entry(fs: str, args, out: Path, rays: np.ndarray, bar) -> dict:
+    """Figs. 12/17 for one feature set: CSV, PNG and the summary entry (region, radii against the paper's)."""
     from .. import maps as mp
 
+    L = L_MAPS
+    m = mp.translation_map(fs, args.n, args.extent * L, args.law, Z_STAR_MAPS, L, progress=bar.update)
+    radius = mp.stable_radius(fs, rays, r_max=args.extent * L, law=args.law, depth=Z_STAR_MAPS, baseline=L)
+    bar.update(N_RAYS)
+    TX, TY = np.meshgrid(m.tx, m.ty)
+    _write_csv(
+        out / f"translation_{fs}.csv",
+        ["tx", "ty", "status"] + _SIGMA_HEADER,
+        [TX.ravel(), TY.ravel(), [mp.STATUS_NAMES[s] for s in m.status.ravel()]]
+        + [c.ravel() for c in _sigma_cols(m.sigma)],
+    )
+    mp.plot_translation_map(m, out / f"translation_{fs}.png", radius, rays)
+    pred_r = mp.predicted_radius(fs, rays, L)
+    both_finite = np.all(np.isfinite(pred_r)) and np.all(np.isfinite(radius))
+    return {
+        "stable_fraction": float(np.mean(m.status == mp.STABLE)),
+        "no_equilibrium_fraction": float(np.mean(m.status == mp.NO_EQUILIBRIUM)),
+        "agreement_with_paper_region": m.agreement(),
+        "first_unstable_radius_m": {
+            "min": _finite(radius.min()),
+            "max": _finite(radius.max()),
+            "min_over_L": _finite(radius.min() / L),
+            "max_over_L": _finite(radius.max() / L),
+        },
+        "paper_radius_m": {"min": _finite(pred_r.min()), "max": _finite(pred_r.max())},
+        "max_abs_radius_error_m": _finite(np.max(np.abs(radius - pred_r))) if both_finite else None,
+    }
+
+
+def _rotation_entry(fs: str, axis: str, args, out: Path, angles: np.ndarray, depths: np.ndarray, bar) -> dict:
+    """Figs. 18-21 for one feature set and axis: CSV, PNG and the stable intervals at the paper's depths."""
+    from .. import maps as mp
+
+    sw = mp.rotation_sweep(fs, axis, angles, depths, args.law, L_MAPS, progress=bar.update)
+    A, Zg = np.meshgrid(sw.angles_deg, sw.depths)
+    _write_csv(
+        out / f"rotation_{axis}_{fs}.csv",
+        ["depth", "angle_deg", "status"] + _SIGMA_HEADER,
+        [Zg.ravel(), A.ravel(), [mp.STATUS_NAMES[s] for s in sw.status.ravel()]]
+        + [c.ravel() for c in _sigma_cols(sw.sigma)],
+    )
+    mp.plot_rotation_sweep(sw, out / f"rotation_{axis}_{fs}.png")
+    # The paper's two depths (Z* and 1.1 m) when they are on the grid, else every grid depth.
+    report_depths = [z for z in depths if np.any(np.isclose(z, (0.60, 1.10)))] or list(depths)
+    return {
+        f"{z:.3f}": {
+            "stable_interval_deg": [_finite(a) for a in sw.stable_interval(z)],
+            "stable_fraction": float(np.mean(sw.status[int(np.argmin(np.abs(depths - z)))] == mp.STABLE)),
+        }
+        for z in report_depths
+    }
+
+
+def maps_main(args) -> int:
+    """Compute, plot and write every map; exit 0."""
     _validate(args)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    L, Z_star = 0.15, 0.60
     angles = np.linspace(-89.0, 89.0, args.angles)
     depths = np.unique(np.asarray(args.depths, float))
     rays = np.linspace(0.0, 2 * np.pi, N_RAYS, endpoint=False)
     per_set = args.n**2 + 2 * len(angles) * len(depths) + N_RAYS
     summary = {
         "law": args.law,
-        "L": L,
-        "Z_star": Z_star,
+        "L": L_MAPS,
+        "Z_star": Z_STAR_MAPS,
         "grid_n": args.n,
         "extent_L": args.extent,
         "angles": len(angles),
@@ -103,61 +162,14 @@ def maps_main(args) -> int:
         "features": {},
     }
     t0 = time.perf_counter()
-    with Progress(
-        per_set * len(args.features) + (0 if args.no_global else N_RAYS), "maps", enabled=not args.quiet
-    ) as bar:
+    total = per_set * len(args.features) + (0 if args.no_global else N_RAYS)
+    with Progress(total, "maps", enabled=not args.quiet) as bar:
         for fs in args.features:
             bar.update(0, label=f"maps {fs}")
-            m = mp.translation_map(fs, args.n, args.extent * L, args.law, Z_star, L, progress=bar.update)
-            radius = mp.stable_radius(fs, rays, r_max=args.extent * L, law=args.law, depth=Z_star, baseline=L)
-            bar.update(N_RAYS)
-            TX, TY = np.meshgrid(m.tx, m.ty)
-            _write_csv(
-                out / f"translation_{fs}.csv",
-                ["tx", "ty", "status"] + [f"sigma{j}_{p}" for j in (1, 2, 3) for p in ("re", "im")],
-                [TX.ravel(), TY.ravel(), [mp.STATUS_NAMES[s] for s in m.status.ravel()]]
-                + [c.ravel() for c in _sigma_cols(m.sigma)],
-            )
-            mp.plot_translation_map(m, out / f"translation_{fs}.png", radius, rays)
-            pred_r = mp.predicted_radius(fs, rays, L)
-            entry = {
-                "translation": {
-                    "stable_fraction": float(np.mean(m.status == mp.STABLE)),
-                    "no_equilibrium_fraction": float(np.mean(m.status == mp.NO_EQUILIBRIUM)),
-                    "agreement_with_paper_region": m.agreement(),
-                    "first_unstable_radius_m": {
-                        "min": _finite(radius.min()),
-                        "max": _finite(radius.max()),
-                        "min_over_L": _finite(radius.min() / L),
-                        "max_over_L": _finite(radius.max() / L),
-                    },
-                    "paper_radius_m": {"min": _finite(pred_r.min()), "max": _finite(pred_r.max())},
-                    "max_abs_radius_error_m": _finite(np.max(np.abs(radius - pred_r)))
-                    if np.all(np.isfinite(pred_r)) and np.all(np.isfinite(radius))
-                    else None,
-                }
+            summary["features"][fs] = {
+                "translation": _translation_entry(fs, args, out, rays, bar),
+                "rotation": {ax: _rotation_entry(fs, ax, args, out, angles, depths, bar) for ax in ("x", "y")},
             }
-            entry["rotation"] = {}
-            for axis in ("x", "y"):
-                sw = mp.rotation_sweep(fs, axis, angles, depths, args.law, L, progress=bar.update)
-                A, Zg = np.meshgrid(sw.angles_deg, sw.depths)
-                _write_csv(
-                    out / f"rotation_{axis}_{fs}.csv",
-                    ["depth", "angle_deg", "status"] + [f"sigma{j}_{p}" for j in (1, 2, 3) for p in ("re", "im")],
-                    [Zg.ravel(), A.ravel(), [mp.STATUS_NAMES[s] for s in sw.status.ravel()]]
-                    + [c.ravel() for c in _sigma_cols(sw.sigma)],
-                )
-                mp.plot_rotation_sweep(sw, out / f"rotation_{axis}_{fs}.png")
-                # The paper's two depths (Z* and 1.1 m) when they are on the grid, else every grid depth.
-                report_depths = [z for z in depths if np.any(np.isclose(z, (0.60, 1.10)))] or list(depths)
-                entry["rotation"][axis] = {
-                    f"{z:.3f}": {
-                        "stable_interval_deg": [_finite(a) for a in sw.stable_interval(z)],
-                        "stable_fraction": float(np.mean(sw.status[int(np.argmin(np.abs(depths - z)))] == mp.STABLE)),
-                    }
-                    for z in report_depths
-                }
-            summary["features"][fs] = entry
         if not args.no_global:
             from ..global_analysis import plot_fig26, plot_fig42_43
 
