@@ -152,6 +152,18 @@ def _AddDynamicArm(b: DiagramBuilder, arm: ArmModel, scenario: Scenario, joints,
     return camera_fk, plant, scene_graph, tracking
 
 
+def _AddArmMeshcat(b: DiagramBuilder, scenario: Scenario, scene_graph, meshcat, camera_fk, lasers):
+    """MeshcatVisualizer of the arm and panel with the laser rays and spots (None without ``meshcat``)."""
+    if meshcat is None:
+        return None
+    from ..meshcat_viz import AddServoMeshcat
+
+    period = scenario.period if scenario.period > 0 else 0.04
+    return AddServoMeshcat(
+        b, scene_graph, meshcat, camera_fk.GetOutputPort("X_WC"), lasers.GetOutputPort("p_CS"), lasers, period
+    )
+
+
 def MakeArmServoDiagram(
     scenario: Scenario,
     features: str | FeatureSet,
@@ -205,20 +217,7 @@ def MakeArmServoDiagram(
     lasers, camera, extractor, controller = (parts[k] for k in ("laser_cross", "projection", "features", "controller"))
     b.Connect(controller.GetOutputPort("V_C"), diff_ik.GetInputPort("V_C"))
 
-    visualizer = None
-    if meshcat is not None:
-        from ..meshcat_viz import AddServoMeshcat
-
-        visualizer = AddServoMeshcat(
-            b,
-            scene_graph,
-            meshcat,
-            camera_fk.GetOutputPort("X_WC"),
-            lasers.GetOutputPort("p_CS"),
-            lasers,
-            scenario.period if scenario.period > 0 else 0.04,
-        )
-
+    visualizer = _AddArmMeshcat(b, scenario, scene_graph, meshcat, camera_fk, lasers)
     loggers, held = AddServoLoggers(
         b,
         scenario,
@@ -236,23 +235,5 @@ def MakeArmServoDiagram(
         tracking["limit_active"] = LogVectorOutput(diff_ik.GetOutputPort("limit_active"), b, log_period)
     diagram = b.Build()
     diagram.set_name(f"ptp_servo_arm_{mode}")
-    return ArmServoDiagram(
-        diagram,
-        sensor,
-        servo_law,
-        arm,
-        mode,
-        q0,
-        joints,
-        camera_fk,
-        diff_ik,
-        extractor,
-        controller,
-        loggers,
-        plant,
-        scene_graph,
-        tracking,
-        visualizer,
-        meshcat,
-        held,
-    )
+    parts = (joints, camera_fk, diff_ik, extractor, controller, loggers, plant, scene_graph, tracking)
+    return ArmServoDiagram(diagram, sensor, servo_law, arm, mode, q0, *parts, visualizer, meshcat, held)
