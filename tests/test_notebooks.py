@@ -16,6 +16,8 @@ NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.i
 #: Each notebook is small: it must run well within this budget on a 2-core machine.
 MAX_SECONDS = 60.0
 
+pytestmark = pytest.mark.notebook
+
 
 class _ThisInterpreter(KernelSpecManager):
     """The ``python3`` kernel always runs on ``sys.executable`` (the venv under test)."""
