@@ -22,7 +22,7 @@ LASER_AXES_L = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [1
 
 
 def skew(w: np.ndarray) -> np.ndarray:
-    """[w]x, the antisymmetric matrix with [w]x v = w x v."""
+    """[w]x, the antisymmetric matrix with [w]x v = w x v (the [n]x of eq. 12)."""
     return np.array([[0.0 * w[0], -w[2], w[1]], [w[2], 0.0 * w[0], -w[0]], [-w[1], w[0], 0.0 * w[0]]])
 
 
@@ -96,12 +96,12 @@ def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np
 
 
 def normalized_points(p_CS: np.ndarray) -> np.ndarray:
-    """Normalized image coordinates x = X / Z of the four spots, shape (4, 2)."""
+    """Normalized image coordinates x = X / Z of the four spots (those of eq. 6), shape (4, 2)."""
     return p_CS[:, :2] / p_CS[:, 2:3]
 
 
 def plane_in_camera(R_WC: np.ndarray, p_WC: np.ndarray, n_W: np.ndarray, d_W):
-    """Express the world plane n_W . p + d_W = 0 in the camera frame: (n_C, D)."""
+    """Express the world plane n_W . p + d_W = 0 in the camera frame: (n_C, D) of eq. 3."""
     n_C = R_WC.T @ n_W
     D = n_W @ p_WC + d_W
     return n_C, D

@@ -231,7 +231,7 @@ def simulate_decoupled_ideal(
     depth: float | None = None,
     log_period: float | None = None,
 ):
-    """The continuous, noise-free run of Section 8.7.1 (decoupled s, constant law, ideal sensor)."""
+    """The continuous, noise-free run of Section 8.7.1 (decoupled s, constant law, ideal sensor) behind eqs. 136-158."""
     from .scenarios import load_scenario
     from .simulate import simulate
 
@@ -273,7 +273,7 @@ def fig26_data(duration: float = 30.0) -> dict:
 
 
 def plot_fig26(out_dir: Path, duration: float = 30.0) -> dict:
-    """Fig. 26 (analytic e(t), twist, fixed point, 3-D) overlaid with the simulation: ``out_dir``/fig26_analytic_vs_sim.png.
+    """Fig. 26 (e(t), twist, fixed point of eqs. 136-150, 3-D) over the simulation: ``out_dir``/fig26_analytic_vs_sim.png.
 
     Returns: {"png", "csv", "max_error": {"e", "v", "X"}, "X_limit", "X_end"}.
     """

@@ -19,7 +19,7 @@ def plane_rates_matrix(n_C: np.ndarray) -> np.ndarray:
 
 
 def kernel_projector(n_C: np.ndarray) -> np.ndarray:
-    """N N^T whose range is the 3 motions the plane-to-plane link leaves free (Section 4).
+    """N N^T whose range is the 3 motions the plane-to-plane link leaves free (Section 4, kernel of eq. 24).
 
     Translations orthogonal to n and rotations about n: blockdiag(I - n n^T, n n^T).
     """
@@ -47,7 +47,7 @@ def point_interaction(X0: np.ndarray, x: np.ndarray, Z, n_C: np.ndarray) -> np.n
 
 
 def spots_interaction(X0: np.ndarray, p_CS: np.ndarray, n_C: np.ndarray) -> np.ndarray:
-    """8x6 stacked interaction matrix of the four spots, rows (x1, y1, ..., x4, y4)."""
+    """8x6 stacked interaction matrix of the four spots (eqs. 18-19 per spot), rows (x1, y1, ..., x4, y4)."""
     x = p_CS[:, :2] / p_CS[:, 2:3]
     return np.vstack([point_interaction(X0[i], x[i], p_CS[i, 2], n_C) for i in range(4)])
 

@@ -69,6 +69,7 @@ class ServoMeshcat:
         self.visualizer, self.rays, self.meshcat = visualizer, rays, meshcat
 
     def start_recording(self) -> None:
+        """Record the arm and the laser rays together (replayed by the saved HTML)."""
         self.visualizer.StartRecording(set_transforms_while_recording=True)
         self.rays.recording = True
 

@@ -52,7 +52,7 @@ def residuals(
 
 
 def residual_jacobian(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float, w: float = 0.0) -> np.ndarray:
-    """(10, 5) or (N, 10, 5) Jacobian of :func:`residuals` with respect to xi."""
+    """(10, 5) or (N, 10, 5) Jacobian of :func:`residuals` (eq. 52) with respect to xi."""
     a, b, g, uxz, uyz = xi.T[..., None]
     px, py = x[..., 0], x[..., 1]
     sx, sy = x_star[..., 0] - uxz, x_star[..., 1] - uyz
@@ -222,7 +222,7 @@ def fit_plane_global_batch(
 def fit_plane_global(
     x: np.ndarray, x_star: np.ndarray, Z_star: float, u_max: float = 1.5, n_grid: int = 21
 ) -> np.ndarray:
-    """:func:`fit_plane_global_batch` for one image (4, 2); raises ServoTermination if the fit fails."""
+    """:func:`fit_plane_global_batch` (eq. 52) for one image (4, 2); raises ServoTermination if the fit fails."""
     xi = fit_plane_global_batch(np.asarray(x, float)[None], np.asarray(x_star, float)[None], Z_star, u_max, n_grid)[0][
         0
     ]

@@ -40,6 +40,7 @@ class Intrinsics:
         return dc.replace(self, fku=fku_t, fkv=fkv_t, u0=self.u0 - U0 * fku_t, v0=self.v0 - V0 * fkv_t)
 
     def validate(self, what: str = "intrinsics") -> None:
+        """Check the focal lengths and principal point; ConfigError names ``what``.field."""
         for name in ("fku", "fkv"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -76,6 +77,7 @@ class LaserCross:
         return np.radians(np.asarray(self.direction_errors_deg, float))
 
     def validate(self) -> None:
+        """Check the baseline, pose and direction errors of the cross; raise ConfigError naming the field."""
         if not (math.isfinite(self.baseline) and self.baseline > 0):
             raise ConfigError(f"cross.baseline: L must be > 0 m, got {self.baseline}")
         if len(self.translation) != 3 or len(self.rpy_deg) != 3:

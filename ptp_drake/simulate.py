@@ -48,10 +48,12 @@ class SimulationResult:
 
     @property
     def converged(self) -> bool:
+        """True when the run ended with reason ``converged``."""
         return self.reason == "converged"
 
     @property
     def sim_time_s(self) -> float:
+        """Simulated time of the last logged sample (s)."""
         return float(self.t[-1]) if len(self.t) else 0.0
 
     def fixed_point_C(self) -> np.ndarray:
@@ -66,6 +68,7 @@ class SimulationResult:
         return np.array(out)
 
     def summary(self) -> dict:
+        """The fields of ``summary.json`` (numbers only, no NaN)."""
         e0 = float(np.linalg.norm(self.e[0])) if len(self.e) else None
         ef = float(np.linalg.norm(self.e[-1])) if len(self.e) else None
         out = {

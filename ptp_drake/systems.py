@@ -69,6 +69,7 @@ def FreeCameraPlant_(T):
             Impl._construct(self, other.q0, converter=converter)
 
         def DoCalcTimeDerivatives(self, context, derivatives):
+            """X_WC' = X_WC [V, Omega]^ for the commanded body twist."""
             q = context.get_continuous_state_vector().CopyToVector()
             v = self._V_C.Eval(context)
             rpy = self._RPY(q[3:])

@@ -88,11 +88,13 @@ class ArmConfig:
     on_limit: str = "stop"
 
     def X_WP(self) -> RigidTransform:
+        """Pose of the panel in the world, from ``panel_xyz`` and ``panel_rpy_deg``."""
         from pydrake.math import RollPitchYaw
 
         return RigidTransform(RollPitchYaw(np.radians(self.panel_rpy_deg)), np.asarray(self.panel_xyz, float))
 
     def validate(self) -> ArmConfig:
+        """Check every field; raise ConfigError naming the field and its range."""
         for name in ("panel_xyz", "panel_rpy_deg", "panel_size"):
             v = getattr(self, name)
             if len(v) != 3 or not np.all(np.isfinite(v)):
@@ -144,6 +146,7 @@ class ArmModel:
 
     # --- per-scalar plant, context, frames (template lookups and contexts are cached) ---
     def for_scalar(self, T):
+        """The plant, context and frames for scalar type T (float or AutoDiffXd), built once per type."""
         if T not in self._per_T:
             plant = self.plant if T is float else self.plant.ToAutoDiffXd()
             self._per_T[T] = dict(
@@ -179,6 +182,7 @@ class ArmModel:
         return np.vstack([J[3:], J[:3]])
 
     def min_singular_value(self, q) -> float:
+        """Smallest singular value of the camera Jacobian J_C(q) (distance to a singularity)."""
         return float(np.linalg.svd(self.J_C(q), compute_uv=False)[-1])
 
     def solve_ik(self, X_WC_target: RigidTransform, q_seed=None, what: str = "initial pose") -> np.ndarray:

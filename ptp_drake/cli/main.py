@@ -149,6 +149,7 @@ def simulate_main(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``ptp-drake`` parser with every sub-command of ``COMMAND_MODULES``."""
     parser = argparse.ArgumentParser(prog="ptp-drake", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_simulate(sub)
@@ -161,6 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``ptp-drake``; the exit code (0 success, 1 not converged, 2 bad input)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
