@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import os
 import sys
@@ -19,8 +20,8 @@ COMMAND_MODULES = ("stability", "maps", "reproduce")
 
 def _add_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="simulate one servo run and write its CSV, JSON and figures")
-    p.add_argument("--features", choices=list(FEATURE_SETS), default="corrected")
-    p.add_argument("--law", choices=list(LAWS), default="constant")
+    p.add_argument("--features", choices=list(FEATURE_SETS), default="corrected", help="feature set")
+    p.add_argument("--law", choices=list(LAWS), default="constant", help="control law (eqs. 26-33)")
     p.add_argument(
         "--scenario",
         default="ideal",
@@ -148,10 +149,28 @@ def simulate_main(args) -> int:
     return 0 if result.converged else 1
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` shows each option's default; options whose default is None (taken from the scenario) say nothing."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        d = action.default
+        if d is None or d is False or d is argparse.SUPPRESS or not action.option_strings or not action.help:
+            return action.help
+        if isinstance(d, (list, tuple)):  # as typed on the command line: 0.3 0.375 ...
+            shown = " ".join(f"{float(v):g}" if isinstance(v, float) else str(v) for v in d)
+            return f"{action.help} (default: {shown})"
+        return super()._get_help_string(action)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``ptp-drake`` parser with every sub-command of ``COMMAND_MODULES``."""
-    parser = argparse.ArgumentParser(prog="ptp-drake", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(prog="ptp-drake", description=__doc__, formatter_class=DefaultsHelpFormatter)
+    # every sub-command's --help shows the defaults
+    sub = parser.add_subparsers(
+        dest="command",
+        required=True,
+        parser_class=functools.partial(argparse.ArgumentParser, formatter_class=DefaultsHelpFormatter),
+    )
     _add_simulate(sub)
     for mod_name in COMMAND_MODULES:
         mod = importlib.import_module(f"{__package__}.{mod_name}")

@@ -28,13 +28,13 @@ def add_maps_parser(subparsers) -> argparse.ArgumentParser:
         "and the decoupled global-analysis figures (Figs. 26, 42, 43)",
     )
     p.add_argument("--out", required=True, type=Path, help="output directory")
-    p.add_argument("--features", nargs="+", choices=list(FEATURE_SETS), default=list(FEATURE_SETS))
-    p.add_argument("--law", choices=list(LAWS), default="constant")
+    p.add_argument("--features", nargs="+", choices=list(FEATURE_SETS), default=list(FEATURE_SETS), help="feature sets")
+    p.add_argument("--law", choices=list(LAWS), default="constant", help="control law")
     p.add_argument("--n", type=int, default=101, help="translation grid size n (n x n cells, 5..801)")
     p.add_argument(
         "--extent", type=float, default=3.0, help="half-width of the translation grid in units of L (0 < E <= 10)"
     )
-    p.add_argument("--angles", type=int, default=179, help="rotation samples over (-90, 90) deg (5..1001)")
+    p.add_argument("--angles", type=int, default=179, help="rotation samples over [-89, 89] deg (5..1001)")
     p.add_argument(
         "--depths",
         type=float,

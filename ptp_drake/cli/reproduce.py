@@ -19,7 +19,7 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--out", required=True, type=Path, help="report directory (index.html, fig/, results.json)")
     p.add_argument("--quick", action="store_true", help="short runs and a coarse Table 2 (for tests)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the pixel noise (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the pixel noise")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=reproduce_main)
     return p

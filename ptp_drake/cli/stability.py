@@ -15,9 +15,9 @@ from ..table2 import table2, table2_markdown
 def add_stability_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``stability``: eigenvalues sigma of M(e*) for one configuration."""
     p = subparsers.add_parser("stability", help="local stability at the goal: sigma = eig M(e*) (eq. 61)")
-    p.add_argument("--features", required=True, choices=list(FEATURE_SETS))
-    p.add_argument("--law", choices=list(LAWS), default="constant")
-    p.add_argument("--plant", choices=list(PLANTS), default="camera")
+    p.add_argument("--features", required=True, choices=list(FEATURE_SETS), help="feature set")
+    p.add_argument("--law", choices=list(LAWS), default="constant", help="control law")
+    p.add_argument("--plant", choices=list(PLANTS), default="camera", help="free camera or the kinematic arm")
     p.add_argument("--depth", type=float, default=0.60, help="desired depth Z* (m)")
     p.add_argument("--baseline", type=float, default=0.15, help="laser baseline L (m)")
     p.add_argument("--gain", type=float, default=0.12, help="lambda (1/s)")
