@@ -182,6 +182,8 @@ def plot_fig42_43(out_dir: Path, x_max: float = 1.5, y_max: float = 8.0, n: int 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .plotting import style_3d_axes
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     X, Y = np.meshgrid(np.linspace(-x_max, x_max, n), np.linspace(-y_max, y_max, n))
@@ -189,9 +191,7 @@ def plot_fig42_43(out_dir: Path, x_max: float = 1.5, y_max: float = 8.0, n: int 
     fig = plt.figure(figsize=(11, 4.5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ax.plot_surface(X, Y, np.clip(V, -60, None), cmap="viridis", linewidth=0, antialiased=True)
-    ax.set_xlabel("X = sqrt(a²+b²)")
-    ax.set_ylabel("Y = d = D/(CL)")
-    ax.set_zlabel("V")
+    style_3d_axes(ax, ("X = √(a²+b²)", "Y = D/(CL)", "V"), unit="")
     ax.set_title("Fig. 42: V = 4 + X²(4 - Y²) (eq. 233)")
     ax2 = fig.add_subplot(1, 2, 2)
     ax2.contourf(X, Y, V > 0, levels=[-0.5, 0.5, 1.5], colors=["#f4c7c3", "#c8e6c9"])
@@ -282,6 +282,8 @@ def plot_fig26(out_dir: Path, duration: float = 30.0) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .plotting import style_3d_axes
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     d = fig26_data(duration)
@@ -290,7 +292,7 @@ def plot_fig26(out_dir: Path, duration: float = 30.0) -> dict:
     panels = [
         ("e", ["e1", "e2", "e3"], "a) e(t) (eqs. 136-138)"),
         ("v", ["Vz (m/s)", "Ωx (rad/s)", "Ωy (rad/s)"], "b) velocities (eq. 147)"),
-        ("X", ["X", "Y", "Z"], "c) initial camera origin in the camera frame (eq. 150, m)"),
+        ("X", ["X", "Y", "Z"], "c) camera trajectory: start point in the camera frame (eq. 150, m)"),
     ]
     for k, (key, names, title) in enumerate(panels):
         ax = fig.add_subplot(2, 2, k + 1)
@@ -307,7 +309,8 @@ def plot_fig26(out_dir: Path, duration: float = 30.0) -> dict:
     ax.plot(*Xc[0], "o", color="k")
     ax.plot(*Xc[-1], "*", color="k", ms=10)
     ax.plot(*d["X_limit"], "s", color="r", label="t → ∞ (eqs. 154-158)")
-    ax.set_title("d) fixed point in the camera frame ('o' start, '*' end)", fontsize=9)
+    ax.set_title("d) camera trajectory, 3-D ('o' start, '*' end)", fontsize=9)
+    style_3d_axes(ax)
     ax.legend(fontsize=7)
     fig.suptitle(f"Fig. 26: decoupled s, constant law, ideal sensor, e(0) = {np.round(d['e0'], 4)}", fontsize=10)
     fig.tight_layout()

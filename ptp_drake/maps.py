@@ -309,9 +309,12 @@ def plot_rotation_sweep(sw: RotationSweep, path, curve_depths: Sequence[float] =
         if len(sw.depths) > 1 and np.any(np.isfinite(re)) and np.nanmin(re) < 0 < np.nanmax(re):
             A, Zg = np.meshgrid(sw.angles_deg, sw.depths)
             ax.contour(A, Zg, np.nan_to_num(re, nan=1.0), levels=[0.0], colors="k", linewidths=0.8)
-        fig.colorbar(im, ax=ax)
+        cb = fig.colorbar(im, ax=ax)
+        ticks = np.array([-3.0, -1.0, -0.1, 0.0, 0.1, 1.0, 3.0])  # Re sigma, on the compressed scale
+        cb.set_ticks(np.sign(ticks) * np.abs(ticks) ** 0.3, labels=[f"{v:g}" for v in ticks])
+        cb.set_label(f"Re σ{j + 1} (> 0: stable)", fontsize=10)
         ax.set_facecolor("#bdbdbd")
-        ax.set_title(f"sign(Re σ{j + 1}) |Re σ{j + 1}|^0.3 (σ sorted by Re) vs {name}; grey: no eq.", fontsize=8)
+        ax.set_title(f"σ{j + 1} (ordered by real part)", fontsize=11)
         ax.set_xlabel(f"{name} (deg)")
         ax.set_ylabel("Z* (m)")
     for k, Z in enumerate(curve_depths[:2]):
@@ -322,20 +325,21 @@ def plot_rotation_sweep(sw: RotationSweep, path, curve_depths: Sequence[float] =
             ax.plot(sw.angles_deg, s[:, j].imag, color=f"C{j}", ls=":", label=f"Im σ{j + 1}")
         ax.axhline(0, color="k", lw=0.6)
         ax.set_ylim(-3, 3)
-        ax.set_title(f"Zg = Z* = {sw.depths[int(np.argmin(np.abs(sw.depths - Z)))]:.2f} m", fontsize=9)
+        ax.set_title(f"σ at Z* = {sw.depths[int(np.argmin(np.abs(sw.depths - Z)))]:.2f} m", fontsize=11)
         ax.set_xlabel(f"{name} (deg)")
         ax.legend(fontsize=7, ncol=2)
     ax = axes[1, 2]
     for k, Z in enumerate(curve_depths[:2]):
         st = sw.status[int(np.argmin(np.abs(sw.depths - Z)))]
         ax.plot(sw.angles_deg, st + 0.04 * k, ".", ms=3, label=f"Z* = {Z} m")
-    ax.set_yticks([0, 1, 2], ["stable", "unstable", "no eq."])
+    ax.set_yticks([0, 1, 2], ["stable", "unstable", "no equilibrium"])
+    ax.set_title("goal stability at these depths", fontsize=11)
     ax.set_xlabel(f"{name} (deg)")
     ax.legend(fontsize=7)
     fig.suptitle(
-        f"{sw.features}, {sw.law} law: cross rotated about camera {sw.axis.upper()} (Figs. {figs}), "
-        f"L = {sw.baseline} m",
-        fontsize=10,
+        f"Figs. {figs}: {sw.features} features, {sw.law} law, laser cross rotated about the camera "
+        f"{sw.axis.upper()} axis (L = {sw.baseline} m; grey: no equilibrium)",
+        fontsize=12,
     )
     fig.tight_layout()
     fig.savefig(path, dpi=90)

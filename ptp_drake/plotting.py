@@ -13,6 +13,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from .simulate import SimulationResult  # noqa: E402
 
@@ -21,7 +22,8 @@ def _save(fig, path: Path, dpi: int) -> Path:
     """Lay out, write (creating the folder) and close a figure."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
@@ -61,22 +63,45 @@ def plot_image(result: SimulationResult, path: Path) -> Path:
     return _save(fig, path, 90)
 
 
-def _servo_panels(fig, result: SimulationResult) -> None:
-    """Panels a-d of Figs. 7-28 on ``fig``: e, camera twist, fixed point (c: coordinates, d: 3-D)."""
+def style_3d_axes(ax, names: tuple[str, str, str] = ("X", "Y", "Z"), unit: str = "m", n_ticks: int = 4) -> None:
+    """A 3-D panel that reads: at most ``n_ticks`` ticks per axis (no overlap), small tick labels, units."""
+    for axis, name in zip((ax.xaxis, ax.yaxis, ax.zaxis), names):
+        axis.set_major_locator(MaxNLocator(n_ticks))
+        axis.set_label_text(f"{name} ({unit})" if unit else name, fontsize=8)
+        axis.labelpad = 2
+    ax.tick_params(labelsize=7, pad=0)
+
+
+def _servo_panels(fig, result: SimulationResult, rows: int = 2, cols: int = 2) -> None:
+    """Panels a-d of Figs. 7-28 on ``fig``: e, camera twist, camera trajectory (c: coordinates, d: 3-D).
+
+    The trajectory is drawn as the paper does (Figs. 7c-d): the initial camera origin seen from
+    the moving camera frame, so it ends at (0, 0, -Z*) when the camera reaches the goal.
+    """
     fp = result.fixed_point_C()
-    _error_axes(fig.add_subplot(2, 2, 1), result)
-    _velocity_axes(fig.add_subplot(2, 2, 2), result, "b) camera velocities (m/s, rad/s)")
-    ax = fig.add_subplot(2, 2, 3)
+    _error_axes(fig.add_subplot(rows, cols, 1), result)
+    _velocity_axes(fig.add_subplot(rows, cols, 2), result, "b) camera velocities (m/s, rad/s)")
+    ax = fig.add_subplot(rows, cols, 3)
     for i, lab in enumerate("XYZ"):
         ax.plot(result.t, fp[:, i], label=lab)
-    ax.set(title="c) initial camera origin in the camera frame (m)", xlabel="t (s)")
+    ax.set(title="c) camera trajectory: start point in the camera frame", xlabel="t (s)", ylabel="m")
     ax.legend(fontsize=8)
-    ax = fig.add_subplot(2, 2, 4, projection="3d")
+    ax = fig.add_subplot(rows, cols, 4, projection="3d")
     ax.plot(fp[:, 0], fp[:, 1], fp[:, 2])
     ax.scatter(*fp[0], marker="o", color="g", label="initial")
     ax.scatter(*fp[-1], marker="*", color="r", label="final")
-    ax.set(title="d) fixed-point trajectory", xlabel="X", ylabel="Y", zlabel="Z")
+    ax.set_title("d) camera trajectory (3-D)")
+    style_3d_axes(ax)
     ax.legend(fontsize=8)
+
+
+def _joint_axes(ax, result: SimulationResult) -> None:
+    """Joint angles q1..q6 (rad) vs t of an arm run."""
+    q = np.asarray(result.q)
+    for i in range(q.shape[1]):
+        ax.plot(result.t[: len(q)], q[:, i], label=f"q{i + 1}")
+    ax.set(title="e) joint angles", xlabel="t (s)", ylabel="rad")
+    ax.legend(fontsize=8, ncol=2)
 
 
 def _error_axes(ax, result: SimulationResult) -> None:
@@ -105,7 +130,7 @@ def _image_frame(ax, intr, points: np.ndarray, title: str) -> None:
 
 
 def plot_servo_figure(result: SimulationResult, path: Path, title: str = "", dpi: int = 80) -> Path:
-    """Panels a-d of Figs. 7-28 (same layout as :func:`plot_result`) into one PNG.
+    """Panels a-d of Figs. 7-28 (same layout as :func:`plot_result`) into one PNG; arm runs add e) q(t).
 
     Args:
         result: a finished run.
@@ -115,8 +140,13 @@ def plot_servo_figure(result: SimulationResult, path: Path, title: str = "", dpi
     Returns:
         ``path``.
     """
-    fig = plt.figure(figsize=(11, 8))
-    _servo_panels(fig, result)
+    if result.q is not None and len(result.q):  # the arm: a sixth panel with the joint angles
+        fig = plt.figure(figsize=(15, 8))
+        _servo_panels(fig, result, 2, 3)
+        _joint_axes(fig.add_subplot(2, 3, 5), result)
+    else:
+        fig = plt.figure(figsize=(11, 8))
+        _servo_panels(fig, result)
     fig.suptitle(title or f"{result.features} / {result.law} / {result.scenario.name}: {result.reason}")
     return _save(fig, path, dpi)
 
@@ -157,7 +187,7 @@ def plot_image_traces(result: SimulationResult, path: Path, title: str = "", dpi
     intr = result.scenario.intrinsics
     px = result.pixels.reshape(len(result.pixels), 4, 2)
     ps = result.x_star_pixels.reshape(4, 2)
-    fig, axs = plt.subplots(1, 2, figsize=(12, 5))
+    fig, axs = plt.subplots(1, 2, figsize=(12, 5.5), layout="constrained")
     allp = np.vstack([px.reshape(-1, 2), ps])
     for k, ax in enumerate(axs):
         cur = px[0] if k == 0 else px[-1]
