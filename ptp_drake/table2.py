@@ -6,13 +6,36 @@ import numpy as np
 
 #: Table 2 of the paper: (features, label, {column: verdict}).
 PAPER_TABLE2 = (
-    ("plane", "(gamma, beta, alpha)", {"local": "✓", "t": "?", "rx": "?", "ry": "?", "rz": "?", "K": "?"}),
-    ("points", "(y1, x2, y3, x4)", {"local": "✓", "t": "tx²+ty²<2L²", "rx": "✓", "ry": "✓", "rz": "✓", "K": "✓"}),
-    ("area-angles", "(a_n, α13n, α24n)", {"local": "✓", "t": "✓", "rx": "✓", "ry": "✓", "rz": "✓", "K": "✓"}),
-    ("decoupled", "s", {"local": "✓", "t": "|tx,y|<L", "rx": "restricted", "ry": "✓", "rz": "✓", "K": "?"}),
-    ("corrected", "s'", {"local": "✓", "t": "✓", "rx": "(✓)", "ry": "✓", "rz": "(✓)", "K": "✓"}),
+    (
+        "plane",
+        "(gamma, beta, alpha)",
+        {"global": "✓", "local": "✓", "t": "?", "rx": "?", "ry": "?", "rz": "?", "K": "?"},
+    ),
+    (
+        "points",
+        "(y1, x2, y3, x4)",
+        {"global": "?", "local": "✓", "t": "tx²+ty²<2L²", "rx": "✓", "ry": "✓", "rz": "✓", "K": "✓"},
+    ),
+    (
+        "area-angles",
+        "(a_n, α13n, α24n)",
+        {"global": "?", "local": "✓", "t": "✓", "rx": "✓", "ry": "✓", "rz": "✓", "K": "✓"},
+    ),
+    (
+        "decoupled",
+        "s",
+        {"global": "✓", "local": "✓", "t": "|tx,y|<L", "rx": "restricted", "ry": "✓", "rz": "✓", "K": "?"},
+    ),
+    ("corrected", "s'", {"global": "✓", "local": "✓", "t": "✓", "rx": "(✓)", "ry": "✓", "rz": "(✓)", "K": "✓"}),
 )
+#: Our cell of the paper's "Global" column: global asymptotic stability is a statement over every initial
+#: pose, which the local eigenvalue test of this table cannot decide (the report's Figs. 26 and 42-43 and
+#: docs/maps_and_global.md hold the global analysis of s).
+NOT_DECIDED = "not decided here"
+#: The rotation sweeps of Table 2 cover [-ROTATION_RANGE_DEG, ROTATION_RANGE_DEG] degrees.
+ROTATION_RANGE_DEG = 89.0
 COLUMNS = (
+    ("global", "ideal global"),
     ("local", "ideal local"),
     ("t", "(tx, ty, tz)"),
     ("rx", "Rot(X, ψ)"),
@@ -50,7 +73,7 @@ def table2(depth=0.60, baseline=0.15, n=179, seed=0) -> list:
     g = np.linspace(-1.5 * L, 1.5 * L, 21)
     tx, ty, tz = (a.ravel() for a in np.meshgrid(g, g, [-0.05, 0.05], indexing="ij"))
     T = np.column_stack([tx, ty, tz])
-    ang = np.linspace(-89.0, 89.0, n)
+    ang = np.linspace(-ROTATION_RANGE_DEG, ROTATION_RANGE_DEG, n)
     k = np.linspace(0.5, 2.0, 5)
     u = np.linspace(-0.1, 0.1, 3)
     K = np.array(np.meshgrid(k, k, u, u, indexing="ij")).reshape(4, -1).T
@@ -70,7 +93,7 @@ def table2(depth=0.60, baseline=0.15, n=179, seed=0) -> list:
             valid = np.all(np.isfinite(out["sigma"]), axis=1)
             return out["stable"], valid
 
-        ours = {}
+        ours = {"global": NOT_DECIDED}
         st, va = run(np.zeros((1, 3)), np.zeros((1, 3)))
         ours["local"] = _verdict(st, va)
         st, va = run(T, np.zeros_like(T))

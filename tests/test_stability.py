@@ -25,6 +25,7 @@ from ptp_drake.stability import (
     plane_features_jacobian,
     spots_interaction_batch,
 )
+from ptp_drake.table2 import NOT_DECIDED
 
 L, Z = 0.15, 0.60
 TOL = 1e-9
@@ -305,8 +306,9 @@ def test_cli_table2(capsys):
     assert rc == 0
     rows = {r["features"]: r["ours"] for r in json.loads(out.out)}
     assert rows["points"]["t"] == "tx²+ty²<2L²" and rows["decoupled"]["t"] == "|tx,y|<L"
-    assert all(v.startswith("✓") for v in rows["corrected"].values())
-    assert all(v.startswith("✓") for v in rows["area-angles"].values())
+    assert {r["global"] for r in rows.values()} == {NOT_DECIDED}  # the paper's Global column: not a local test
+    assert all(v.startswith("✓") for k, v in rows["corrected"].items() if k != "global")
+    assert all(v.startswith("✓") for k, v in rows["area-angles"].items() if k != "global")
     assert not rows["decoupled"]["ry"].startswith("✓")  # paper: check mark
     rc, out = _run(["table2", "--points", "1"], capsys)
     assert rc == 2 and out.err

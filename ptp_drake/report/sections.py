@@ -19,7 +19,7 @@ from ..global_analysis import plot_fig26, plot_fig42_43
 from ..progress import Progress
 from ..scenarios import load_scenario
 from ..simulate import SimulationResult
-from ..table2 import COLUMNS, table2
+from ..table2 import COLUMNS, NOT_DECIDED, ROTATION_RANGE_DEG, table2
 from .config import Figure, ReproduceConfig, Section
 from .diagram import render_diagram
 from .figures import (
@@ -253,13 +253,16 @@ def table2_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section
         cells = []
         for k, _ in COLUMNS:
             ours, paper = r["ours"][k], r["paper"].get(k, "—")
-            mark = ' class="differs"' if (paper not in ("—", "?") and ours != paper) else ""
+            mark = ' class="differs"' if (paper not in ("—", "?") and ours not in (paper, NOT_DECIDED)) else ""
             cells.append(f"<td{mark}>{esc(ours)}</td><td>{esc(paper)}</td>")
         body.append(f"<tr><td>{esc(r['label'])}</td>{''.join(cells)}</tr>")
     note = (
         f"σ = eig M(e*) (eq. 61), direct route (eq. 18 interaction matrices of the actual sensor), "
-        f"{n} samples per rotation sweep; ranges: |t_x,y| ≤ 1.5 L (t_z = ±5 cm), angles in [-60°, 60°], "
-        f"K_u, K_v ∈ [0.5, 2], |U0|, |V0| ≤ 0.1. 'combined errors' is ours (no paper column). Differences: "
+        f"{n} samples per rotation sweep; ranges: |t_x,y| ≤ 1.5 L (t_z = ±5 cm), angles in "
+        f"[{-ROTATION_RANGE_DEG:g}°, {ROTATION_RANGE_DEG:g}°], K_u, K_v ∈ [0.5, 2], |U0|, |V0| ≤ 0.1. "
+        f"'ideal global' is the paper's 'Global' column: global asymptotic stability of the ideal system, "
+        f"which this local test cannot decide ({NOT_DECIDED}; the global analysis of s is in Figs. 26, 42-43). "
+        f"'combined errors' is ours (no paper column). Differences: "
         + " ".join(DIFFERENCES[k] for k in ("decoupled_roty", "area_intrinsics", "corrected_signs"))
         + " Full comparison: docs/stability_vs_paper.md."
     )
