@@ -13,8 +13,16 @@ import numpy as np
 from .features import FEATURE_SETS, FeatureSet
 from .stability import direct_sigma_batch
 
-#: Columns decided numerically: (key, header).
+#: Our cell of the paper's "Global" column: global asymptotic stability is a statement over every initial
+#: pose, which the local eigenvalue test of this table cannot decide (the report's Figs. 26 and 42-43 and
+#: docs/maps_and_global.md hold the global analysis of s).
+NOT_DECIDED = "not decided here"
+#: The rotation sweeps of Table 2 cover [-ROTATION_RANGE_DEG, ROTATION_RANGE_DEG] degrees.
+ROTATION_RANGE_DEG = 89.0
+
+#: Columns: (key, header); every column but ``global`` is decided numerically.
 COLUMNS = (
+    ("global", "ideal global"),
     ("local", "ideal local"),
     ("t", "(tx, ty, tz)"),
     ("rx", "Rot(X, ψ)"),
@@ -23,8 +31,6 @@ COLUMNS = (
     ("K", "intrinsics"),
     ("combined", "combined errors"),
 )
-#: The paper's global-stability column (ideal system), shown beside ours, not decided numerically.
-GLOBAL_COLUMN = ("global", "global (paper)")
 
 #: Closed-form translation regions recognised in a verdict (eqs. 63 and 161).
 _REGIONS = (
@@ -38,7 +44,7 @@ class Table2Samples:
     """The sensor configurations each column is decided over."""
 
     translations: np.ndarray  #: (M, 3): |t_x,y| <= 1.5 L on a 21 x 21 grid, t_z = +-5 cm
-    angles: np.ndarray  #: (n,) deg in [-89, 89]
+    angles: np.ndarray  #: (n,) deg in [-ROTATION_RANGE_DEG, ROTATION_RANGE_DEG]
     intrinsics: np.ndarray  #: (P, 4): K_u, K_v in [0.5, 2], U0, V0 in [-0.1, 0.1]
     combined: tuple  #: (t, rpy, K): |t| < 0.5 L, +-20 deg, K in (0.7, 1.4), 200 random draws
 
@@ -56,7 +62,7 @@ def table2_samples(baseline: float, n: int, seed: int) -> Table2Samples:
     Tc = np.column_stack([rad * np.cos(phi), rad * np.sin(phi), rng.uniform(-0.05, 0.05, m)])
     Rc = rng.uniform(-20, 20, (m, 3))
     Kc = np.column_stack([rng.uniform(0.7, 1.4, (m, 2)), rng.uniform(-0.03, 0.03, (m, 2))])
-    return Table2Samples(T, np.linspace(-89.0, 89.0, n), K, (Tc, Rc, Kc))
+    return Table2Samples(T, np.linspace(-ROTATION_RANGE_DEG, ROTATION_RANGE_DEG, n), K, (Tc, Rc, Kc))
 
 
 def _verdict(stable, valid) -> str:
@@ -85,7 +91,7 @@ def table2_row(fs: FeatureSet, samples: Table2Samples, depth: float, baseline: f
         out = direct_sigma_batch(fs, t, r, kk, depth=depth, baseline=baseline)
         return out.stable, out.valid
 
-    ours = {"local": _verdict(*run(np.zeros((1, 3)), np.zeros((1, 3))))}
+    ours = {"global": NOT_DECIDED, "local": _verdict(*run(np.zeros((1, 3)), np.zeros((1, 3))))}
     T = samples.translations
     st, va = run(T, np.zeros_like(T))
     ours["t"] = _verdict(st, va)
@@ -112,11 +118,10 @@ def table2(depth=0.60, baseline=0.15, n=179, seed=0) -> list:
 
 
 def table2_markdown(rows) -> str:
-    """Markdown table: each cell 'ours (paper: ...)', then the paper's global column."""
-    head = "| features | " + " | ".join(c for _, c in COLUMNS) + f" | {GLOBAL_COLUMN[1]} |"
-    lines = [head, "|" + "---|" * (len(COLUMNS) + 2)]
+    """Markdown table: each cell 'ours (paper: ...)'."""
+    head = "| features | " + " | ".join(c for _, c in COLUMNS) + " |"
+    lines = [head, "|" + "---|" * (len(COLUMNS) + 1)]
     for row in rows:
         cells = [f"{row['ours'][k]} (paper: {row['paper'].get(k, '—')})".replace("|", "\\|") for k, _ in COLUMNS]
-        cells.append(row["paper"].get(GLOBAL_COLUMN[0], "—"))
         lines.append(f"| {row['label']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

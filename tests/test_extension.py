@@ -101,7 +101,9 @@ def test_maps_of_the_toy_equal_decoupled(toy, tmp_path):
     assert a.predicted is None and np.any(a.status == STABLE)
     batch = direct_sigma_batch(toy, [[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]], np.zeros((2, 3)))
     assert batch.stable.tolist() == [True, False]  # outside the square |t_x| < L of eq. 161
-    rc = main(["maps", "--out", str(tmp_path), "--features", toy, "--n", "9", "--angles", "7", "--no-global", "--quiet"])
+    rc = main(
+        ["maps", "--out", str(tmp_path), "--features", toy, "--n", "9", "--angles", "7", "--no-global", "--quiet"]
+    )
     assert rc == 0 and toy in json.loads((tmp_path / "maps_summary.json").read_text())["features"]
 
 

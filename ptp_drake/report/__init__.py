@@ -40,7 +40,7 @@ def reproduce(cfg: ReproduceConfig) -> dict:
     t_start = time.perf_counter()
     total = (
         1
-        + len(S.CAMERA_RUNS)
+        + len(S.camera_runs())
         + len(SIM_FIGURES)
         + len(EXTRA_FIGURES)
         + 3  # diagram, runs, figs, 26/T2/maps
@@ -50,7 +50,7 @@ def reproduce(cfg: ReproduceConfig) -> dict:
     )
     with Progress(total, "reproduce".ljust(48), enabled=not cfg.quiet) as bar:
         diagram = S.diagram_section(cfg, bar)
-        results, walls = run_matrix(S.CAMERA_RUNS, cfg, bar=bar)
+        results, walls = run_matrix(S.camera_runs(), cfg, bar=bar)
         runs = S.runs_section(results, walls)
         figures = S.figures_section(results, cfg, bar)
         sections = [
