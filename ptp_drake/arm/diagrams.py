@@ -235,5 +235,23 @@ def MakeArmServoDiagram(
         tracking["limit_active"] = LogVectorOutput(diff_ik.GetOutputPort("limit_active"), b, log_period)
     diagram = b.Build()
     diagram.set_name(f"ptp_servo_arm_{mode}")
-    parts = (joints, camera_fk, diff_ik, extractor, controller, loggers, plant, scene_graph, tracking)
-    return ArmServoDiagram(diagram, sensor, servo_law, arm, mode, q0, *parts, visualizer, meshcat, held)
+    return ArmServoDiagram(
+        diagram,
+        sensor,
+        servo_law,
+        arm,
+        mode,
+        q0,
+        joints,
+        camera_fk,
+        diff_ik,
+        extractor,
+        controller,
+        loggers,
+        plant,
+        scene_graph,
+        tracking,
+        visualizer,
+        meshcat,
+        held,
+    )

@@ -78,7 +78,7 @@ class StabilityResult:
             "A_eigenvalues": pairs(self.A_eigenvalues),
             "route": self.route,
         }
-        if self.z is not None:
+        if self.z is not None and self.max_stable_gain is not None and self.period is not None:
             out.update(z=pairs(self.z), max_stable_gain=float(self.max_stable_gain), period=float(self.period))
         out.update(self.extra)
         return out
