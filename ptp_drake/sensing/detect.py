@@ -281,6 +281,7 @@ class SpotDetection:
 
     @property
     def all_valid(self) -> bool:
+        """True when all four lasers were identified."""
         return bool(np.all(self.valid))
 
 

@@ -125,6 +125,7 @@ class Identification:
 
     @property
     def all_valid(self) -> bool:
+        """True when all four lasers were identified."""
         return bool(np.all(self.valid))
 
     def message(self) -> str:
