@@ -160,14 +160,8 @@ def test_detect_cli_on_numpy_images(tmp_path, capsys):
     for d in lines:
         np.testing.assert_allclose(np.array(d["spots"]), px, atol=0.1)
     # features: every set, equal to the features of the true pixels up to the detection error
-    assert set(lines[0]["features"]) == {
-        "plane",
-        "points",
-        "points-combination",
-        "area-angles",
-        "decoupled",
-        "corrected",
-    }
+    builtin = {"plane", "points", "points-combination", "area-angles", "decoupled", "corrected"}
+    assert builtin <= set(lines[0]["features"])  # every registered set (a test may register more)
     m = make_sensor_model(sc, "corrected")
     s_true = m.features.value(normalize(sc.estimated_intrinsics(), px.reshape(8)), m.ctx)
     np.testing.assert_allclose(lines[0]["features"]["corrected"]["s"], s_true, atol=2e-3)
