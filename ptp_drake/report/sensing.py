@@ -24,8 +24,9 @@ from .config import Figure, ReproduceConfig, Section
 from .html import esc, html_table
 from .runs import fmt, scenario_for
 
-#: Rendered-loop runs (scenario, features, law) of the full report; the quick report runs the first only.
-SENSING_RUNS = (("ideal", "corrected", "constant"), ("coarse", "area-angles", "constant"))
+#: Rendered-loop runs (scenario, features, law) of the report (each costs about its duration in wall time:
+#: rendering is ~27 ms of the 40 ms period; benchmarks/sensing_convergence.py runs the full study).
+SENSING_RUNS = (("ideal", "corrected", "constant"),)
 
 
 def sensing_units(cfg: ReproduceConfig) -> int:
@@ -34,7 +35,7 @@ def sensing_units(cfg: ReproduceConfig) -> int:
 
 
 def _runs(cfg: ReproduceConfig):
-    return SENSING_RUNS[:1] if cfg.quick else SENSING_RUNS
+    return SENSING_RUNS
 
 
 def _tick(bar: Progress | None, label: str) -> None:
@@ -190,7 +191,8 @@ def sensing_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Sectio
         f"Free camera, {cfg.run_duration:g} s per run, --sensing rendered (renderer, image formation, detector, "
         "epipolar identification in front of the feature extractor; a lost frame holds the last command, a spot "
         "lost longer than 0.2 s ends the run with spot_lost). Not in the paper, which reads the spots from its "
-        "images without describing the detector."
+        "images without describing the detector. The full study (corrected, area-angles and plane under ideal, "
+        "coarse and two misalignments, and on the arm), the detector and the conventions: docs/sensing.md."
     )
     return Section(
         "sensing",
