@@ -173,6 +173,11 @@ def test_detect_cli_on_numpy_images(tmp_path, capsys):
     assert lines[0]["spots"][2] is None and lines[0]["status"][2] == "missing" and lines[0]["features"] == {}
     np.testing.assert_allclose(np.array(lines[0]["spots"][:2] + lines[0]["spots"][3:]), px[[0, 1, 3]], atol=0.1)
     assert lines[1]["spots"] == [None] * 4 and lines[1]["reason"] == "missing"
+    # JPEG (quality 90: its chroma subsampling blurs the red channel; within the 0.3 px max)
+    jpg = tmp_path / "good.jpg"
+    cv2.imwrite(str(jpg), cv2.imread(str(good)), [cv2.IMWRITE_JPEG_QUALITY, 90])
+    assert main(["detect", str(jpg), "--scenario", "coarse", "--json"]) == 0
+    np.testing.assert_allclose(np.array(json.loads(capsys.readouterr().out)["spots"]), px, atol=0.3)
     # human-readable output
     assert main(["detect", str(good), "--scenario", "coarse", "--channel", "red"]) == 0
     assert "all four spots identified" in capsys.readouterr().out
