@@ -19,22 +19,8 @@ import time
 import numpy as np
 
 from ptp_drake.scenarios import load_scenario
+from ptp_drake.sensing.accuracy import study_scenarios
 from ptp_drake.simulate import simulate
-
-#: Fraction of the Section 5.1.2 misalignment used (the image admits up to 0.054 with a 10 px margin).
-MISALIGNED_SCALE = 0.05
-
-
-def scenarios() -> list:
-    """The scenarios of the study."""
-    out = [load_scenario(n) for n in ("ideal", "coarse", "large-misalignment")]
-    sc = load_scenario("misaligned")
-    sc.name = f"misaligned x{MISALIGNED_SCALE}"
-    sc.cross.translation = list(np.array(sc.cross.translation) * MISALIGNED_SCALE)
-    sc.cross.rpy_deg = list(np.array(sc.cross.rpy_deg) * MISALIGNED_SCALE)
-    sc.image_bounds = True
-    out.append(sc)
-    return out
 
 
 def compare(sc, features: str, plant: str = "camera") -> dict:
@@ -71,7 +57,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=30.0)
     args = ap.parse_args()
     rows = []
-    runs = [(sc, f, "camera") for sc in scenarios() for f in ("corrected", "area-angles", "plane")]
+    runs = [(sc, f, "camera") for sc in study_scenarios() for f in ("corrected", "area-angles", "plane")]
     if args.arm:
         runs += [(load_scenario("coarse"), f, "arm") for f in ("corrected", "area-angles", "plane")]
     print(

@@ -11,6 +11,7 @@ from ptp_drake.cli.main import main
 from ptp_drake.diagrams import initial_camera_pose, make_sensor_model
 from ptp_drake.geometry import intersect_plane, plane_in_camera
 from ptp_drake.scenarios import load_scenario
+from ptp_drake.sensing.accuracy import study_scenarios
 from ptp_drake.sensing.identify import EpipolarModel
 from ptp_drake.simulate import simulate
 
@@ -193,3 +194,26 @@ def test_detect_cli_bad_input(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith("ptp-drake: error: image:") and "Traceback" not in err
     assert main(["detect", str(small), "--scenario", "nope"]) == 2
+
+
+#: Largest |e_rendered(t) - e_analytic(t)| over a 30 s run (features' units): measured <= 0.012
+#: (benchmarks/sensing_convergence.py, docs/sensing.md); twice that as the stated tolerance.
+FULL_RUN_E_TOL = 0.025
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "scenario, features",
+    [("ideal", "corrected"), ("coarse", "area-angles"), ("large-misalignment", "plane"), ("misaligned", "corrected")],
+)
+def test_rendered_loop_converges_like_the_analytic_loop(scenario, features):
+    """30 s on rendered, formed and detected frames: converged, no lost frame, e(t) within FULL_RUN_E_TOL of the
+    noise-free analytic run ("misaligned": the Section 5.1.2 misalignment scaled to 5 %, what the image admits)."""
+    sc = {s.name.split(" ")[0]: s for s in study_scenarios()}[scenario]
+    sc.duration = 30.0
+    rendered = simulate(sc, features, "constant", sensing="rendered")
+    a_sc = {s.name.split(" ")[0]: s for s in study_scenarios()}[scenario]
+    a_sc.duration, a_sc.pixel_noise_std = 30.0, 0.0
+    analytic = simulate(a_sc, features, "constant")
+    assert rendered.reason == analytic.reason == "converged" and rendered.extra["lost_frames"] == 0
+    assert np.max(np.abs(rendered.e - analytic.e)) < FULL_RUN_E_TOL

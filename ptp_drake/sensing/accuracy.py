@@ -145,3 +145,23 @@ def accuracy_sweep(
         1e3 * t_render / m,
         1e3 * t_detect / m,
     )
+
+
+#: Fraction of the Section 5.1.2 misalignment the image admits: at full size its desired spot 1 is at
+#: v = 981 px in the 582 px image; the largest fraction keeping the desired image and the analytic
+#: trajectories of corrected, area-angles and plane 10 px inside the image is 0.054 (bisection).
+MISALIGNED_SCALE = 0.05
+
+
+def study_scenarios() -> list[Scenario]:
+    """Scenarios of the rendered-loop study: ideal, coarse, large-misalignment and 5.1.2 x MISALIGNED_SCALE."""
+    from ..scenarios import load_scenario
+
+    out = [load_scenario(n) for n in ("ideal", "coarse", "large-misalignment")]
+    sc = load_scenario("misaligned")
+    sc.name = f"misaligned x{MISALIGNED_SCALE}"
+    sc.cross.translation = list(np.array(sc.cross.translation) * MISALIGNED_SCALE)
+    sc.cross.rpy_deg = list(np.array(sc.cross.rpy_deg) * MISALIGNED_SCALE)
+    sc.image_bounds = True
+    out.append(sc)
+    return out
