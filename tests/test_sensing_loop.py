@@ -196,7 +196,7 @@ def test_detect_cli_bad_input(tmp_path, capsys):
     assert main(["detect", str(small), "--scenario", "nope"]) == 2
 
 
-#: Largest |e_rendered(t) - e_analytic(t)| over a 30 s run (features' units): measured <= 0.012
+#: Largest |e_rendered(t) - e_analytic(t)| over a 30 s run (features' units): measured <= 0.0141
 #: (benchmarks/sensing_convergence.py, docs/sensing.md); twice that as the stated tolerance.
 FULL_RUN_E_TOL = 0.025
 
