@@ -95,8 +95,13 @@ class SimulationResult:
 
 
 def classify(e: np.ndarray, ratio: float) -> str:
-    """`converged`, `diverged` or `time_limit` from an error history that ran to the end."""
-    e0, ef = np.linalg.norm(e[0]), np.linalg.norm(e[-1])
+    """`converged`, `diverged` or `time_limit` from an error history that ran to the end.
+
+    e(0) is the first non-zero sample (a rendered run holds the desired image, e = 0, until its first frame
+    with the four spots).
+    """
+    norms = np.linalg.norm(e, axis=1)
+    e0, ef = norms[np.argmax(norms > 0)], norms[-1]
     if ef <= ratio * e0 or ef < 1e-9:
         return "converged"
     if ef > e0:
@@ -153,7 +158,12 @@ def run_servo(
         if data.shape[1] <= first:
             return EventStatus.Succeeded()
         if "e0" not in e_scale:
-            e_scale["e0"] = max(float(np.linalg.norm(data[:, first])), 1e-12)
+            # the first non-zero sample (a rendered run holds e = 0 until its first frame with the four spots)
+            norms = np.linalg.norm(data[:, first:], axis=0)
+            nonzero = np.flatnonzero(norms > 0)
+            if not len(nonzero):
+                return EventStatus.Succeeded()
+            e_scale["e0"] = float(norms[nonzero[0]])
         en = float(np.linalg.norm(data[:, -1]))
         if not math.isfinite(en) or en > DIVERGENCE_RATIO * e_scale["e0"]:
             return EventStatus.ReachedTermination(sd.diagram, "diverged")

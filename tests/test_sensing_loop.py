@@ -217,3 +217,29 @@ def test_rendered_loop_converges_like_the_analytic_loop(scenario, features):
     analytic = simulate(a_sc, features, "constant")
     assert rendered.reason == analytic.reason == "converged" and rendered.extra["lost_frames"] == 0
     assert np.max(np.abs(rendered.e - analytic.e)) < FULL_RUN_E_TOL
+
+
+def test_the_arm_hides_a_spot_and_the_run_ends_with_spot_lost():
+    """On the arm, tilted (-20, 30) deg at 1.05 m (coarse), the wrist is between the camera and spot 1 (the true
+    spot is well inside the image): never a good frame, the held command is zero, spot_lost after 0.2 s."""
+    sc = load_scenario("coarse")
+    sc.initial_tilt_deg, sc.duration = [-20.0, 30.0], 1.0
+    r = simulate(sc, "corrected", "constant", plant="arm", sensing="rendered", save_frames=1)
+    assert r.reason == "spot_lost" and "laser 1 missing" in r.message and "t = 0.240 s" in r.message
+    assert r.extra["lost_spot_frames"][0] == len(r.t) and r.extra["lost_spot_frames"][1:] == [0, 0, 0]
+    np.testing.assert_array_equal(r.v, 0.0)  # before any good frame the held pixels are the desired image
+    true = r.frames[0][2].pixels  # the kept first frame: spots 2-4 found, spot 1 not
+    assert np.isnan(true[0]).all() and np.isfinite(true[1:]).all()
+
+
+def test_a_start_without_the_four_spots_waits_then_converges_normally():
+    """Spot 2 hidden during the first 0.12 s: e = 0 and zero twist (the held desired image) for three frames, then
+    the loop starts; the run's e(0) for the outcome is its first non-zero sample."""
+    sc = load_scenario("ideal")
+    sc.duration = 0.6
+    _occluder_on_spot(sc, 1, -1.0, 0.11)
+    r = simulate(sc, "corrected", "constant", sensing="rendered")
+    assert r.extra["lost_spot_frames"] == [0, 3, 0, 0] and r.reason == "time_limit"
+    np.testing.assert_array_equal(r.e[:3], 0.0)
+    np.testing.assert_array_equal(r.v[:3], 0.0)
+    assert np.linalg.norm(r.e[3]) > 8.0 and np.linalg.norm(r.e[-1]) < np.linalg.norm(r.e[3])

@@ -12,7 +12,8 @@ a pixel is a candidate when its top-hat exceeds ``threshold_sigmas`` noise stds 
 the mean of a ring around the blob) over the blob grown by ``MARGIN_PX`` pixels, so the blurred
 tails count. A blob cut by the image border is measured in a window mirrored at the border (iterated: the
 window is symmetric about the centre found), and dropped if its centre is within BORDER_MIN_PX of it.
-A blob more elongated than ``max_elongation`` (ratio of the principal standard deviations of its
+A blob whose peak above its ring is below the threshold (a lit band beside a shadow, which the top-hat
+lifts), more elongated than ``max_elongation`` (ratio of the principal standard deviations of its
 intensity) or flat-topped below saturation (more than MAX_PLATEAU of its pixels above half its peak) is
 not a beam and is dropped. :func:`detect` adds the identification (identify.py): image in, per-laser pixels and validity out.
 """
@@ -80,9 +81,10 @@ class Blobs:
     noise_std: float = 0.0
     threshold: float = 0.0
     #: Blobs dropped because their centre is within BORDER_MIN_PX of the image border, or because they are
-    #: not beam-shaped (longer than max_elongation times their width, or flat-topped).
+    #: not beams (peak above their ring below the threshold, longer than max_elongation times their width, or
+    #: flat-topped below saturation).
     truncated: int = 0
-    elongated: int = 0
+    not_beam: int = 0
     #: Principal standard deviations (n, 2: minor, major) of each blob's intensity (px).
     sigmas: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
@@ -187,7 +189,7 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
     H, W = g.shape
     pts = cv2.findNonZero(mask)
     cents, areas, peaks, sums, sigmas = [], [], [], [], []
-    truncated = elongated = 0
+    truncated = not_beam = 0
     if pts is None:
         return Blobs(noise_std=noise / full, threshold=thr / full)
     pts = pts.reshape(-1, 2)
@@ -247,10 +249,11 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
             peak = float(vals.max())
             plateau = float(np.mean(vals >= 0.5 * peak))
             saturated = float(g[y0:y1, x0:x1][own > 0].max()) >= 0.999 * full  # a clipped beam is flat-topped
-            if elong > p.max_elongation or (plateau > MAX_PLATEAU and not saturated):
-                # not a beam: a ridge, a strip or a flat bright patch (e.g. panel between a dark object and the
-                # image border, which the top-hat cannot tell from a spot by its level)
-                elongated += 1
+            if peak < thr or elong > p.max_elongation or (plateau > MAX_PLATEAU and not saturated):
+                # not a beam: no contrast above its own surroundings (a lit band next to a shadow, which the
+                # top-hat lifts), a ridge or a strip, or a flat bright patch (e.g. panel between a dark object and
+                # the image border, which the top-hat cannot tell from a spot by its level)
+                not_beam += 1
                 continue
             cents.append((u, v))
             sigmas.append((float(np.sqrt(max(tr / 2.0 - lam, 0.0))), float(np.sqrt(tr / 2.0 + lam))))
@@ -265,7 +268,7 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
         noise / full,
         thr / full,
         truncated,
-        elongated,
+        not_beam,
         np.array(sigmas, float).reshape(-1, 2),
     )
 

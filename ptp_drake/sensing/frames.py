@@ -39,8 +39,8 @@ def draw_detections(image: np.ndarray, detection: SpotDetection, model: Epipolar
         if detection.valid[i]:
             c = detection.pixels[i]
             cv2.circle(rgb, _pt(c), 8 << _SHIFT, LASER_COLOURS[i], 1, cv2.LINE_AA, _SHIFT)
-            cv2.putText(rgb, str(i + 1), (int(c[0]) + 10, int(c[1]) - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
-                        LASER_COLOURS[i], 1, cv2.LINE_AA)  # fmt: skip
+            at = (min(int(c[0]) + 10, w - 12), int(c[1]) - 10 if c[1] > 24 else int(c[1]) + 22)  # inside the image
+            cv2.putText(rgb, str(i + 1), at, cv2.FONT_HERSHEY_SIMPLEX, 0.5, LASER_COLOURS[i], 1, cv2.LINE_AA)
     text = (label + "  " if label else "") + ident.message()
     cv2.putText(rgb, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
     return rgb
