@@ -65,6 +65,7 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None) -
     ident = det.identification
     status = ident.status
     reason = "ok" if det.all_valid else ("ambiguous" if "ambiguous" in status else "missing")
+    features: dict[str, dict] = {}
     out = {
         "image": str(path),
         "spots": [[float(u), float(v)] if ok else None for (u, v), ok in zip(det.pixels, det.valid)],
@@ -73,7 +74,7 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None) -
         "message": ident.message(),
         "blobs": int(len(det.blobs)),
         "rejected_blobs": [[float(u), float(v)] for u, v in det.blobs.centroids[ident.rejected]],
-        "features": {},
+        "features": features,
     }
     if det.all_valid:
         x = normalize(scenario.estimated_intrinsics(), det.pixels.reshape(8))
@@ -85,7 +86,7 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None) -
             except ServoTermination:
                 continue  # singular for this set (e.g. a zero coordinate of `decoupled`)
             if np.all(np.isfinite(s)):
-                out["features"][name] = {"s": s.tolist(), "e": (s - model.s_star).tolist()}
+                features[name] = {"s": s.tolist(), "e": (s - model.s_star).tolist()}
     return out
 
 

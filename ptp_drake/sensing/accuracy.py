@@ -91,7 +91,11 @@ def accuracy_sweep(
     model = EpipolarModel.from_scenario(sc)
     intr = sc.intrinsics
     rng = np.random.default_rng(seed)
-    errors, hidden, valid, correct, swapped = [], [], [], [], []
+    errors: list[np.ndarray] = []
+    hidden: list[int] = []
+    valid: list[np.ndarray] = []
+    correct: list[bool] = []
+    swapped: list[int] = []
     rejected, t_render, t_detect = 0, 0.0, 0.0
     k = 0
     while len(errors) < n:

@@ -199,11 +199,11 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
     # band's edge), cropped to the band's columns: the same components as on the whole mask, far fewer pixels.
     breaks = np.flatnonzero(np.diff(rows) > 1)
     starts, ends = np.r_[rows[0], rows[breaks + 1]], np.r_[rows[breaks], rows[-1]] + 1
-    first = np.searchsorted(ys, starts)
-    last = np.searchsorted(ys, ends)
+    first: np.ndarray = np.asarray(np.searchsorted(ys, starts))
+    last: np.ndarray = np.asarray(np.searchsorted(ys, ends))
     kernel_margin, kernel_ring = _KERNEL_MARGIN, _KERNEL_RING
     pad = MARGIN_PX + RING_PX
-    for r0, r1, i0, i1 in zip(starts, ends, first, last):
+    for r0, r1, i0, i1 in zip(starts.tolist(), ends.tolist(), first.tolist(), last.tolist()):
         c0, c1 = int(xs[i0:i1].min()), int(xs[i0:i1].max()) + 1
         n, labels, stats, _ = cv2.connectedComponentsWithStats(np.ascontiguousarray(mask[r0:r1, c0:c1]), connectivity=8)
         for lab in range(1, n):

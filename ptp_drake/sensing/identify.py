@@ -65,7 +65,8 @@ class EpipolarModel:
         cross = scenario.cross
         X_CL = cross.X_CL()
         p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors())
-        return cls(p_CO, u_C, scenario.estimated_intrinsics(), tuple(scenario.sensing.depth_range))
+        z = scenario.sensing.depth_range
+        return cls(p_CO, u_C, scenario.estimated_intrinsics(), (float(z[0]), float(z[1])))
 
     def points_at_depth(self, Z: float) -> np.ndarray:
         """The 3-D points (4x3) of the rays at camera depth Z."""

@@ -166,7 +166,8 @@ class SpotPoses(LeafSystem):
         for i in range(4):
             poses.set_value(self.frames[f"spot_{i + 1}"], RigidTransform(R_WP, p_WS[i]))
         if "distractor" in self.frames:
-            k, dx, dy = int(self.sensing.distractor[0]) - 1, *self.sensing.distractor[1:3]
+            d = self.sensing.distractor
+            k, dx, dy = int(d[0]) - 1, float(d[1]), float(d[2])
             poses.set_value(self.frames["distractor"], RigidTransform(R_WP, p_WS[k] + self.R_WP @ [dx, dy, 0.0]))
         if "occluder" in self.frames:
             if self._occluder_C.HasValue(context):
