@@ -1,1 +1,15 @@
-"""Sensing from images: rendering the spots with Drake, image formation, spot detection and identification."""
+"""Sensing from images: rendering the spots with Drake, image formation, spot detection and identification.
+
+Entry points (docs/sensing.md):
+
+* ``render.FrameRenderer(scenario).render(X_WC, t=0.0)`` -> the formed (H, W) uint8 frame of the free-camera
+  scene (``formed=False``: the raw RGBA rendering); ``render.camera_info`` fixes the pixel convention.
+* ``detect.detect(image, identify.EpipolarModel(p_CO, u_C, intrinsics), sensing)`` -> ``SpotDetection`` with
+  ``pixels`` (4, 2; OpenCV convention, NaN where not found) and ``valid`` (4,); ``EpipolarModel.from_scenario``
+  takes the scenario's cross and estimated intrinsics.
+* ``diagrams.AddRenderedSensing`` puts renderer, formation and detector in a servo diagram
+  (``--sensing rendered``); ``loop.SpotSensor`` holds the lost-spot policy.
+
+Modules import Drake and OpenCV; this package's ``__init__`` imports nothing (``scenarios`` needs
+``sensing.config`` only).
+"""
