@@ -16,6 +16,10 @@ ArmMode = Literal["kinematic", "dynamic"]
 OnLimit = Literal["stop", "saturate"]
 Sensing = Literal["analytic", "rendered"]
 StabilityRoute = Literal["linearize", "direct"]
+#: Sensor-model parametrisations of ``ptp-drake calibrate`` (calibration/model.py).
+SensorParametrisation = Literal["cross", "lines"]
+#: Where s* comes from: the image at the desired pose (the paper) or the sensor model alone.
+Desired = Literal["image", "model"]
 
 LAWS: tuple[str, ...] = get_args(Law)
 PLANTS: tuple[str, ...] = get_args(Plant)
@@ -23,6 +27,8 @@ ARM_MODES: tuple[str, ...] = get_args(ArmMode)
 ON_LIMIT: tuple[str, ...] = get_args(OnLimit)
 SENSING: tuple[str, ...] = get_args(Sensing)
 STABILITY_ROUTES: tuple[str, ...] = get_args(StabilityRoute)
+SENSOR_PARAMETRISATIONS: tuple[str, ...] = get_args(SensorParametrisation)
+DESIRED: tuple[str, ...] = get_args(Desired)
 
 
 def check_choice(value: object, choices: tuple[str, ...], what: str) -> str:

@@ -10,11 +10,13 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderHold
 
+from .calibration.model import LaserModel
+from .choices import DESIRED, check_choice
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, make_feature_set
 from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
-from .scenarios import Scenario
+from .scenarios import Intrinsics, Scenario
 from .systems import (
     CameraProjection,
     DiscreteFreeCameraPlant,
@@ -42,7 +44,12 @@ D_W = 0.0
 
 @dataclass
 class SensorModel:
-    """Everything the sensor side needs: cross geometry, intrinsics, features, s*."""
+    """Everything the sensor side needs: cross geometry, intrinsics, features, s*.
+
+    ``p_CO``, ``u_C`` are the actual (world) lasers; ``model`` is the estimated sensor the extractor side uses
+    (calibration.model.LaserModel: rays and intrinsics; None: the ideal model of the paper) and ``intrinsics``
+    the estimated intrinsics the feature extractor normalizes with.
+    """
 
     scenario: Scenario
     features: FeatureSet
@@ -51,32 +58,51 @@ class SensorModel:
     p_CO: np.ndarray
     u_C: np.ndarray
     x_star_pixels: np.ndarray
+    intrinsics: Intrinsics | None = None
+    model: LaserModel | None = None
+    desired: str = "image"
 
 
-def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorModel:
-    """Desired image and s* measured with the actual sensor at the desired pose (Section 4.1)."""
+def make_sensor_model(
+    scenario: Scenario, features: str | FeatureSet, model: LaserModel | None = None, desired: str = "image"
+) -> SensorModel:
+    """Desired image and s*: measured with the actual sensor at the desired pose (Section 4.1, ``desired="image"``)
+    or predicted by the sensor model alone (``desired="model"``; ``model`` None: the scenario's nominal cross).
+
+    With a ``model`` the feature extractor normalizes with its intrinsics, the ideal model of the interaction
+    matrices takes its baseline, and the plane is triangulated from its lines (FeatureContext.sensor).
+    """
+    check_choice(desired, DESIRED, "desired")
     fs = make_feature_set(features) if isinstance(features, str) else features
+    if desired == "model" and model is None:
+        model = LaserModel.from_scenario(scenario, "nominal")
+    est_intrinsics = model.intrinsics if model is not None else scenario.estimated_intrinsics()
     cross = scenario.cross
     X_CL = cross.X_CL()
     p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors())
     n_star, D_star = np.array([0.0, 0.0, 1.0]), -scenario.depth
     try:
-        pixels = project(scenario.intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
+        if desired == "image":
+            pixels = project(scenario.intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
+            x_star = normalize(est_intrinsics, pixels.reshape(8))
+        else:
+            pixels = project(model.intrinsics, model.spots(n_star, D_star))
+            x_star = model.desired_points(scenario.depth)
         if scenario.image_bounds:
-            check_in_image(scenario.intrinsics, pixels)
+            check_in_image(scenario.intrinsics if desired == "image" else model.intrinsics, pixels)
     except ServoTermination as exc:
         raise ConfigError(f"depth/cross: no valid desired image at Z* = {scenario.depth} m: {exc.detail}") from None
-    x_star = normalize(scenario.estimated_intrinsics(), pixels.reshape(8))
-    # The ideal model uses the nominal baseline L; x* carries the actual sensor.
-    ctx = FeatureContext(L=cross.baseline, Z_star=scenario.depth, x_star=x_star)
+    # The ideal model uses the nominal baseline L (or the model's); x* carries the actual sensor (or the model).
+    L = model.ideal_baseline() if model is not None else cross.baseline
+    ctx = FeatureContext(L=L, Z_star=scenario.depth, x_star=x_star, sensor=model)
     # The laser direction is identified once from the first (noise-free) image.
     X_WC0 = initial_camera_pose(scenario)
     n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
     pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
-    x0 = normalize(scenario.estimated_intrinsics(), pixels0.reshape(8))
+    x0 = normalize(est_intrinsics, pixels0.reshape(8))
     ctx.first_image = x0
     s_star = np.asarray(fs.value(x_star, ctx), float)
-    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8))
+    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8), est_intrinsics, model, desired)
 
 
 def initial_camera_pose(scenario: Scenario) -> RigidTransform:
@@ -121,7 +147,10 @@ def AddSensorAndController(
     noise_std = scenario.pixel_noise_std if with_noise else 0.0
     camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
     extractor = b.AddNamedSystem(
-        "features", FeatureExtractor(sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star)
+        "features",
+        FeatureExtractor(
+            sensor.features, sensor.ctx, sensor.intrinsics or scenario.estimated_intrinsics(), sensor.s_star
+        ),
     )
     period = scenario.period if controller_period is None else controller_period
     controller = b.AddNamedSystem("controller", ServoController(servo_law, period))
@@ -209,6 +238,8 @@ def MakeFreeCameraServoDiagram(
     log_period: float | None = None,
     with_noise: bool = True,
     discrete_camera: bool | None = None,
+    model: LaserModel | None = None,
+    desired: str = "image",
 ) -> ServoDiagram:
     """The closed loop plane -> laser cross -> projection -> features -> controller -> free camera.
 
@@ -231,6 +262,7 @@ def MakeFreeCameraServoDiagram(
         discrete_camera: True: the DiscreteFreeCameraPlant (needs ``scenario.period`` > 0); False: the
             continuous camera (the mixed diagram when sampled); None (default): DISCRETE_CAMERA_DEFAULT
             when ``scenario.period`` > 0, the continuous camera at period 0.
+        model, desired: the estimated sensor model and where s* comes from (make_sensor_model).
     Returns:
         The ServoDiagram with its parts.
     """
@@ -238,7 +270,7 @@ def MakeFreeCameraServoDiagram(
         discrete_camera = DISCRETE_CAMERA_DEFAULT and scenario.period > 0
     if discrete_camera and not scenario.period > 0:
         raise ConfigError(f"discrete_camera: the sampled camera needs period > 0 s, got {scenario.period}")
-    sensor = make_sensor_model(scenario, features)
+    sensor = make_sensor_model(scenario, features, model, desired)
     servo_law = ServoLaw(sensor.features, sensor.ctx, law, scenario.gain)
     X_WC0 = initial_camera_pose(scenario)
     q0 = np.concatenate([X_WC0.translation(), RollPitchYaw(X_WC0.rotation()).vector()])

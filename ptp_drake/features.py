@@ -48,6 +48,9 @@ class FeatureContext:
     prior_weight: float = 1e-3
     #: First image (4x2); the direction prior is identified on it when first needed.
     first_image: np.ndarray | None = None
+    #: Estimated sensor model (calibration.model.LaserModel, duck-typed: ``fit_plane(x)``); when given, the plane
+    #: is triangulated from the model's laser lines instead of eq. 52.
+    sensor: object | None = None
 
     def direction_prior(self) -> np.ndarray:
         """u_prior, identified once from ``first_image`` (global scan, no prior) if not given."""
@@ -60,7 +63,9 @@ class FeatureContext:
         return self.u_prior
 
     def fit_plane(self, x):
-        """xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52 for image points x."""
+        """xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52 for image points x (or from ``sensor``)."""
+        if self.sensor is not None:
+            return self.sensor.fit_plane(x)
         return fit_plane(x, self.x_star, self.Z_star, self.direction_prior(), self.prior_weight)
 
 

@@ -173,6 +173,16 @@ _BUILTIN = {
     ),
 }
 
+#: A cross misaligned by centimetres and degrees whose four spots stay inside the 782x582 image at every depth from
+#: 0.6 to 1.2 m and every tilt up to 15 deg (the Section 5.1.2 misalignment puts spot 1 outside it at every depth):
+#: the image-compatible misalignment of the calibration study (issue 12, docs/calibration.md).
+_BUILTIN["misaligned-in-image"] = Scenario(
+    name="misaligned-in-image",
+    initial_tilt_deg=[-25.0, 15.0],
+    pixel_noise_std=0.5,
+    cross=LaserCross(translation=[-0.03, 0.01, 0.03], rpy_deg=[2.0, 4.0, 10.0]),
+)
+
 #: Section 9 "unknown" sensor errors (the paper gives no values; ours, documented in docs/arm.md):
 #: the cross off by (5, -4, 10) mm and (1, -1, 2) deg, each laser tilted by <= 0.5 deg, focal
 #: lengths 3 % off and the principal point 10 px off (K_u, K_v, U_0, V_0 of eq. 68), 0.5 px noise.

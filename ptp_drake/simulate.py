@@ -17,6 +17,7 @@ from pydrake.systems.framework import EventStatus
 from .choices import PLANTS, check_choice
 from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
+from .geometry import plane_in_camera
 from .scenarios import Scenario
 from .systems import vector_to_pose
 
@@ -97,6 +98,22 @@ def classify(e: np.ndarray, ratio: float) -> str:
     if ef > e0:
         return "diverged"
     return "time_limit"
+
+
+def final_pose_errors(X_WC: np.ndarray, plane_W: np.ndarray, depth: float) -> dict:
+    """Depth and parallelism errors of the last logged camera pose w.r.t. the goal (parallel to the plane at Z*).
+
+    ``final_depth_error_mm``: (Z - Z*) in mm, Z where the optical axis meets the plane (-D/C); ``final_parallelism
+    _error_deg``: angle between the optical axis and the plane normal. None when nothing was logged.
+    """
+    if len(X_WC) == 0:
+        return {"final_depth_error_mm": None, "final_parallelism_error_deg": None}
+    R_WC, p_WC = vector_to_pose(X_WC[-1])
+    n_C, D = plane_in_camera(R_WC, p_WC, np.asarray(plane_W[:3]), float(plane_W[3]))
+    return {
+        "final_depth_error_mm": float(1e3 * (-D / n_C[2] - depth)) + 0.0,
+        "final_parallelism_error_deg": float(np.degrees(np.arccos(np.clip(n_C[2], -1.0, 1.0)))) + 0.0,
+    }
 
 
 def run_servo(
@@ -182,6 +199,9 @@ def run_servo(
             "time_limit": "still converging at the end of the run",
         }[reason]
     extra = on_finish(ctx) if on_finish is not None else {}
+    plane_sys = sd.diagram.GetSubsystemByName("plane")
+    plane_W = plane_sys.GetOutputPort("plane_W").Eval(plane_sys.GetMyContextFromRoot(ctx))
+    extra = {**final_pose_errors(hist["X_WC"], plane_W, scenario.depth), **extra}
     q = hist["q"][:, :6] if "q" in hist else None
     return SimulationResult(
         features,
@@ -214,6 +234,8 @@ def simulate(
     meshcat_html: Path | str | None = None,
     accuracy: float | None = None,
     discrete_camera: bool | None = None,
+    model=None,
+    desired: str = "image",
 ) -> SimulationResult:
     """Build and simulate the loop of one scenario (wall time covers building and simulating).
 
@@ -223,6 +245,8 @@ def simulate(
     ``discrete_camera`` (free camera only): True runs the purely discrete DiscreteFreeCameraPlant
     loop (needs period > 0), False the continuous camera (with a zero-order-hold controller when
     sampled), None (default) diagrams.DISCRETE_CAMERA_DEFAULT when sampled (docs/sampled.md).
+    ``model`` (a calibration.model.LaserModel) is the estimated sensor the feature side uses while the world keeps
+    the scenario's; ``desired``: s* from the image at the desired pose (``image``) or from the model (``model``).
     """
     t0 = time.perf_counter()
     scenario.validate()
@@ -231,14 +255,23 @@ def simulate(
     if plant == "camera":
         if meshcat_html is not None:
             raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
-        sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp, discrete_camera=discrete_camera)
-        return run_servo(sd, scenario, features, law, plant, t_start=t0, accuracy=accuracy)
-    if discrete_camera:
-        raise ConfigError("discrete_camera: the discrete camera model is for --plant camera only")
-    return _simulate_arm(scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0)
+        sd = MakeFreeCameraServoDiagram(
+            scenario, features, law, log_period=lp, discrete_camera=discrete_camera, model=model, desired=desired
+        )
+        result = run_servo(sd, scenario, features, law, plant, t_start=t0, accuracy=accuracy)
+    else:
+        if discrete_camera:
+            raise ConfigError("discrete_camera: the discrete camera model is for --plant camera only")
+        result = _simulate_arm(
+            scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0, model=model, desired=desired
+        )
+    result.extra.update({"sensor_model": model.name if model is not None else "ideal", "desired": desired})
+    return result
 
 
-def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0):
+def _simulate_arm(
+    scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0, model=None, desired="image"
+):
     from .arm.diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
 
     if arm_mode == "dynamic" and accuracy is not None:
@@ -251,7 +284,17 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
         from .meshcat_viz import StartMeshcat
 
         meshcat = StartMeshcat()
-    sd = MakeArmServoDiagram(scenario, features, law, arm_config, arm_mode, log_period=log_period, meshcat=meshcat)
+    sd = MakeArmServoDiagram(
+        scenario,
+        features,
+        law,
+        arm_config,
+        arm_mode,
+        log_period=log_period,
+        meshcat=meshcat,
+        model=model,
+        desired=desired,
+    )
     arm = sd.arm
 
     def on_start(ctx):

@@ -76,6 +76,9 @@ class StabilityConfig:
     initial_distance: float = 1.05
     #: Control period T (s): 0 analyses the continuous loop; T > 0 the sampled (zero-order-hold) loop.
     period: float = 0.0
+    #: Estimated sensor model of the feature side (calibration.model.resolve_sensor: None, ``nominal``, ``true`` or
+    #: a sensor YAML file); the world keeps the cross above. Its intrinsics replace ``intrinsics_error``.
+    sensor: str | None = None
 
     def checked_period(self) -> float:
         """``period`` as a float; ConfigError unless it is finite and >= 0."""
@@ -119,9 +122,14 @@ class StabilityConfig:
 
 def _sensor_and_law(cfg: StabilityConfig):
     """Sensor model and law of ``cfg``; NoEquilibriumError if the goal is not a valid equilibrium."""
+    from .calibration.model import resolve_sensor
+
     sc = cfg.scenario()
+    if cfg.sensor is not None and [float(v) for v in cfg.intrinsics_error] != [1.0, 1.0, 0.0, 0.0]:
+        raise ConfigError("intrinsics_error: with a sensor model the estimated intrinsics are the model's; drop one")
+    model = resolve_sensor(cfg.sensor, sc)
     try:
-        sensor = make_sensor_model(sc, cfg.features)
+        sensor = make_sensor_model(sc, cfg.features, model)
     except ServoTermination as exc:
         raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
     return sc, sensor, ServoLaw(sensor.features, sensor.ctx, cfg.law, sc.gain)
@@ -165,8 +173,8 @@ def linearized_sigma(cfg: StabilityConfig) -> dict:
     """
     if cfg.checked_period() > 0:
         return linearized_sampled(cfg)
-    sc, _, _ = _sensor_and_law(cfg)
-    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False)
+    sc, sensor, _ = _sensor_and_law(cfg)
+    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, model=sensor.model)
     ctx = sd.diagram.CreateDefaultContext()
     sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(goal_state(sc.depth))
     return linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize")
@@ -276,9 +284,11 @@ def linearized_sampled(cfg: StabilityConfig) -> dict:
         NoEquilibriumError (a ConfigError) when the goal is not an equilibrium.
     """
     T = cfg.checked_period()
-    sc, _, _ = _sensor_and_law(cfg)
+    sc, sensor, _ = _sensor_and_law(cfg)
     sc.period = T
-    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True)
+    sd = MakeFreeCameraServoDiagram(
+        sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True, model=sensor.model
+    )
     ctx = sd.diagram.CreateDefaultContext()
     # Linearize on a mixed continuous/discrete diagram aborts the process: refuse it here.
     if ctx.num_continuous_states() or ctx.num_abstract_states() or ctx.num_discrete_state_groups() != 1:
@@ -326,7 +336,8 @@ def direct_M(cfg: StabilityConfig) -> np.ndarray:
     n_star = np.array([0.0, 0.0, 1.0])
     p_CS = intersect_plane(n_star, -sc.depth, sensor.p_CO, sensor.u_C)
     L_x = spots_interaction(reference_points_X0(sensor.p_CO, sensor.u_C), p_CS, n_star)
-    KU, KV = sc.intrinsics_error[:2]
+    # K_u = fk_u / fk~_u (eq. 68): the intrinsics_error ratios, or those of a sensor model's intrinsics.
+    KU, KV = sc.intrinsics.fku / sensor.intrinsics.fku, sc.intrinsics.fkv / sensor.intrinsics.fkv
     try:
         J = np.asarray(sensor.features.jacobian(sensor.ctx.x_star, sensor.ctx), float)
     except ServoTermination as exc:

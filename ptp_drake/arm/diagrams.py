@@ -113,6 +113,8 @@ def MakeArmServoDiagram(
     with_scene_graph: bool = True,
     meshcat=None,
     q0=None,
+    model=None,
+    desired: str = "image",
 ) -> ArmServoDiagram:
     """The closed loop on the arm.
 
@@ -126,10 +128,12 @@ def MakeArmServoDiagram(
             leave it out to Linearize: MultibodyPositionToGeometryPose is float-only).
         meshcat: a pydrake Meshcat: adds MeshcatVisualizer and the laser rays/spots.
         q0: initial joint angles (default: IK of the scenario's initial camera pose).
+        model, desired: the estimated sensor model (calibration.model.LaserModel) and where s* comes from
+            (diagrams.make_sensor_model).
     """
     check_choice(mode, ARM_MODES, "arm_mode")
     arm = ArmModel(arm_config)
-    sensor = make_sensor_model(scenario, features)
+    sensor = make_sensor_model(scenario, features, model, desired)
     servo_law = ServoLaw(sensor.features, sensor.ctx, law, scenario.gain)
     q0 = arm_initial_configuration(arm, scenario) if q0 is None else np.asarray(q0, float)
     lookahead = arm.config.lookahead or (scenario.period if scenario.period > 0 else 1e-3)

@@ -29,7 +29,7 @@ def arm_linearized_sigma(cfg: StabilityConfig, arm_config: ArmConfig | None = No
     Raises ConfigError when q* is unreachable/singular, NoEquilibriumError when
     the goal is not an equilibrium.
     """
-    sc, _, _ = _sensor_and_law(cfg)
+    sc, sensor, _ = _sensor_and_law(cfg)
     arm = ArmModel(arm_config or ArmConfig(limits=False))
     q_goal = arm.solve_ik(goal_camera_pose_W(arm, sc.depth), what="goal camera pose")
     sd = MakeArmServoDiagram(
@@ -42,6 +42,7 @@ def arm_linearized_sigma(cfg: StabilityConfig, arm_config: ArmConfig | None = No
         with_noise=False,
         with_scene_graph=False,
         q0=q_goal,
+        model=sensor.model,
     )
     ctx = sd.diagram.CreateDefaultContext()
     sd.joints.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(q_goal)

@@ -8,13 +8,13 @@ import os
 import sys
 from pathlib import Path
 
-from ..choices import ARM_MODES, LAWS, ON_LIMIT, PLANTS
+from ..choices import ARM_MODES, DESIRED, LAWS, ON_LIMIT, PLANTS
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..scenarios import SCENARIO_NAMES
 
 #: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
-COMMAND_MODULES = ("stability", "maps", "reproduce")
+COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate")
 
 
 def _add_simulate(sub) -> None:
@@ -66,6 +66,19 @@ def _add_simulate(sub) -> None:
         "--initial-tilt", type=float, nargs=2, metavar=("AX", "AY"), help="initial alpha_x, alpha_y (deg, Appendix A)"
     )
     p.add_argument("--seed", type=int, help="seed of the pixel noise")
+    p.add_argument(
+        "--sensor",
+        metavar="SENSOR.yaml|nominal|true",
+        help="estimated sensor model used by the features, the plane estimate and s* (ptp-drake calibrate "
+        "writes one; nominal: the ideal cross, true: the scenario's); the world keeps the scenario's sensor",
+    )
+    p.add_argument(
+        "--desired",
+        choices=list(DESIRED),
+        default="image",
+        help="s* from the image at the desired pose (the paper) or from the sensor model alone "
+        "(without --sensor: the nominal model)",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, type=Path, help="output directory")
 
@@ -107,9 +120,11 @@ def _check_writable_file(path: Path, what: str) -> None:
 
 def simulate_main(args) -> int:
     """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise."""
+    from ..calibration.model import resolve_sensor
     from ..simulate import simulate, write_outputs
 
     sc = _scenario_from_args(args)
+    model = resolve_sensor(args.sensor, sc)
     if args.meshcat_html is not None:
         _check_writable_file(args.meshcat_html, "meshcat-html")
     if args.plant == "arm":
@@ -123,11 +138,13 @@ def simulate_main(args) -> int:
             arm_mode=args.arm_mode,
             arm_config=ArmConfig(limits=args.limits, on_limit=args.on_limit),
             meshcat_html=args.meshcat_html,
+            model=model,
+            desired=args.desired,
         )
     else:
         if args.meshcat_html is not None:
             raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
-        result = simulate(sc, args.features, args.law, args.plant)
+        result = simulate(sc, args.features, args.law, args.plant, model=model, desired=args.desired)
     write_outputs(result, args.out)
     if not args.no_plots and len(result.t) > 1:
         from ..plotting import plot_result

@@ -58,6 +58,12 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
         help="control period T (s): 0 = continuous loop (default); T > 0 linearizes the sampled "
         "loop (discrete camera): z = 1 - lambda T sigma, stable iff |z| < 1, max stable gain",
     )
+    p.add_argument(
+        "--sensor",
+        metavar="SENSOR.yaml|nominal|true",
+        help="estimated sensor model of the feature side (ptp-drake calibrate writes one); the world keeps the "
+        "cross given by --translation/--rotation; its intrinsics replace --intrinsics-error",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=stability_main)
     return p
@@ -78,6 +84,7 @@ def stability_main(args) -> int:
         intrinsics_error=args.intrinsics_error,
         gain=args.gain,
         period=args.period,
+        sensor=args.sensor,
     )
     try:
         period = cfg.checked_period()

@@ -1,0 +1,263 @@
+"""Calibration observations: OBS.csv (``view,nx,ny,nz,d,laser,u,v``), its checks, and observations made from geometry.
+
+Each row is the pixel (u, v) of laser ``laser`` (1-4) in view ``view``, whose plane is n.p + d = 0 in the camera
+frame (n a unit normal, d in m), known from a calibration target or from the robot's kinematics. Rows may be
+missing (a spot not seen). :func:`check_observations` refuses, with the reason, the inputs from which the lines
+cannot be estimated, before any fitting.
+"""
+
+import csv
+import dataclasses as dc
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..camera import project
+from ..errors import ConfigError
+from ..scenarios import Intrinsics
+
+#: Exact header of OBS.csv.
+HEADER = ("view", "nx", "ny", "nz", "d", "laser", "u", "v")
+#: |n| must be 1 within this.
+UNIT_TOL = 1e-6
+#: Two views whose planes differ by less than this (normal components, d in m) count as the same plane.
+SAME_PLANE_TOL = 1e-6
+#: A laser whose back-projected spots all lie within this distance (m) of each other gives no line.
+MIN_SPREAD_M = 0.01
+
+
+@dc.dataclass
+class Observations:
+    """One row per seen spot: view id, plane (n, d) in the camera frame, laser (1-4), pixel (u, v)."""
+
+    view: np.ndarray
+    n: np.ndarray
+    d: np.ndarray
+    laser: np.ndarray
+    uv: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.view)
+
+    def subset(self, keep: np.ndarray) -> "Observations":
+        """The rows where ``keep`` (bool mask) is True."""
+        return Observations(self.view[keep], self.n[keep], self.d[keep], self.laser[keep], self.uv[keep])
+
+    def views(self) -> np.ndarray:
+        """Sorted distinct view ids."""
+        return np.unique(self.view)
+
+
+def read_observations(path: Path | str) -> Observations:
+    """Parse OBS.csv; ConfigError naming the row and column of any malformed entry."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"observations: file {path} does not exist")
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows or tuple(c.strip() for c in rows[0]) != HEADER:
+        got = ",".join(rows[0]) if rows else "an empty file"
+        raise ConfigError(f"observations: {path} must start with the header {','.join(HEADER)}, got {got}")
+    data = []
+    for k, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != len(HEADER):
+            raise ConfigError(f"observations: {path} line {k} has {len(row)} fields, expected {len(HEADER)}")
+        vals = []
+        for name, cell in zip(HEADER, row):
+            try:
+                v = float(cell)
+            except ValueError:
+                raise ConfigError(f"observations: {path} line {k}, column {name}: {cell!r} is not a number") from None
+            if name in ("view", "laser") and (not math.isfinite(v) or v != int(v)):
+                raise ConfigError(f"observations: {path} line {k}, column {name}: {cell!r} is not an integer")
+            vals.append(v)
+        data.append(vals)
+    if not data:
+        raise ConfigError(f"observations: {path} has no rows")
+    a = np.array(data, float)
+    return Observations(a[:, 0].astype(int), a[:, 1:4], a[:, 4], a[:, 5].astype(int), a[:, 6:8])
+
+
+def write_observations(obs: Observations, path: Path | str) -> None:
+    """Write OBS.csv (17 significant digits, so a round trip is exact)."""
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(HEADER)
+        for i in range(len(obs)):
+            w.writerow(
+                [int(obs.view[i])]
+                + [f"{v + 0.0:.17g}" for v in obs.n[i]]
+                + [f"{obs.d[i] + 0.0:.17g}", int(obs.laser[i])]
+                + [f"{v + 0.0:.17g}" for v in obs.uv[i]]
+            )
+
+
+def back_project(obs: Observations, intr: Intrinsics) -> np.ndarray:
+    """3-D spots (m x 3): each pixel's ray (x, y, 1) t intersected with its view's plane, t = -d / (n . (x, y, 1))."""
+    x = _normalize_rows(intr, obs.uv)
+    r = np.column_stack([x, np.ones(len(x))])
+    t = -obs.d / np.sum(obs.n * r, axis=1)
+    return t[:, None] * r
+
+
+def _normalize_rows(intr: Intrinsics, uv: np.ndarray) -> np.ndarray:
+    """Normalized points (m x 2) of m pixels (eq. 66; camera.normalize is the 4-spot form)."""
+    return np.column_stack([(uv[:, 0] - intr.u0) / intr.fku, (uv[:, 1] - intr.v0) / intr.fkv])
+
+
+def spots_on_planes(p: np.ndarray, u: np.ndarray, n: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row form of eq. 20: the points p + mu u (m x 3) where rays (rows of p, u) meet planes n.X + d = 0 (rows),
+    and a mask of the rows where the ray reaches its plane in front of the camera (n.u > 0, origin on the camera
+    side, Z > 0, the convention of geometry.intersect_plane for n pointing away from the camera)."""
+    nu = np.sum(n * u, axis=1)
+    dist = np.sum(n * p, axis=1) + d
+    sign = np.where(d < 0, 1.0, -1.0)  # flip planes written with n towards the camera
+    ok = (sign * nu > 1e-9) & (sign * dist < 0)
+    mu = -dist / np.where(np.abs(nu) > 1e-12, nu, 1e-12)
+    P = p + mu[:, None] * u
+    return P, ok & (P[:, 2] > 1e-9)
+
+
+def check_observations(obs: Observations, intr: Intrinsics, min_views: int = 2, image_bounds: bool = True) -> None:
+    """ConfigError with the reason if the lines cannot be estimated from ``obs``.
+
+    Refused: non-finite entries, a laser outside 1-4, a repeated (view, laser), a view whose rows disagree on the
+    plane, a normal that is not unit, a plane through the camera centre, pixels outside the image, a pixel whose
+    ray meets its plane behind the camera, every view on one plane (one depth and tilt), a laser seen in fewer
+    than ``min_views`` views or whose spots do not spread along its line (MIN_SPREAD_M). ``image_bounds=False``
+    accepts pixels outside the image (the unbounded virtual camera of the `misaligned` scenario).
+    """
+    if len(obs) == 0:
+        raise ConfigError("observations: no observation")
+    for name, arr in (("nx,ny,nz", obs.n), ("d", obs.d), ("u,v", obs.uv)):
+        bad = ~np.all(np.isfinite(np.reshape(arr, (len(obs), -1))), axis=1)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ConfigError(f"observations: row {i + 1} (view {obs.view[i]}): {name} must be finite numbers")
+    bad = (obs.laser < 1) | (obs.laser > 4)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ConfigError(
+            f"observations: row {i + 1} (view {obs.view[i]}): laser must be 1, 2, 3 or 4, got {obs.laser[i]}"
+        )
+    pairs = set()
+    for i, key in enumerate(zip(obs.view.tolist(), obs.laser.tolist())):
+        if key in pairs:
+            raise ConfigError(f"observations: row {i + 1}: view {key[0]} has laser {key[1]} twice")
+        pairs.add(key)
+    norms = np.linalg.norm(obs.n, axis=1)
+    bad = np.abs(norms - 1.0) > UNIT_TOL
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ConfigError(
+            f"observations: row {i + 1} (view {obs.view[i]}): the normal (nx, ny, nz) = {tuple(obs.n[i])} has norm "
+            f"{norms[i]:.9g}; it must be a unit vector (| |n| - 1 | <= {UNIT_TOL:g})"
+        )
+    planes = {}
+    for i, v in enumerate(obs.view.tolist()):
+        plane = np.concatenate([obs.n[i], [obs.d[i]]])
+        if v in planes and np.max(np.abs(planes[v] - plane)) > SAME_PLANE_TOL:
+            raise ConfigError(f"observations: row {i + 1}: view {v} has two different planes (n, d)")
+        planes.setdefault(v, plane)
+    bad = np.abs(obs.d) < 1e-6
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ConfigError(
+            f"observations: row {i + 1} (view {obs.view[i]}): d = {obs.d[i]} m: the plane passes through the camera centre"
+        )
+    u, v = obs.uv[:, 0], obs.uv[:, 1]
+    bad = ((u < 0) | (u > intr.width) | (v < 0) | (v > intr.height)) & image_bounds
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ConfigError(
+            f"observations: row {i + 1} (view {obs.view[i]}, laser {obs.laser[i]}): pixel ({u[i]:.6g}, {v[i]:.6g}) "
+            f"is outside the {intr.width}x{intr.height} image (0 <= u <= {intr.width}, 0 <= v <= {intr.height})"
+        )
+    x = _normalize_rows(intr, obs.uv)
+    nr = np.sum(obs.n * np.column_stack([x, np.ones(len(x))]), axis=1)
+    with np.errstate(divide="ignore"):
+        t = -obs.d / nr
+    bad = ~(t > 0) | ~np.isfinite(t)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ConfigError(
+            f"observations: row {i + 1} (view {obs.view[i]}, laser {obs.laser[i]}): the pixel's ray meets the plane "
+            "behind the camera or not at all; check the sign of d and n (n.p + d = 0, camera frame)"
+        )
+    all_planes = np.array(list(planes.values()))
+    if len(all_planes) < 2 or np.max(np.ptp(all_planes, axis=0)) <= SAME_PLANE_TOL:
+        n0, d0 = all_planes[0, :3], all_planes[0, 3]
+        tilt = math.degrees(math.acos(min(1.0, abs(n0[2]))))
+        raise ConfigError(
+            f"observations: every view has the same plane (distance {abs(d0):.4g} m, tilt {tilt:.3g} deg): each laser "
+            "gives one point, not a line; take views at different depths and tilts"
+        )
+    P = back_project(obs, intr)
+    for k in range(1, 5):
+        rows = obs.laser == k
+        n_views = len(np.unique(obs.view[rows]))
+        if n_views < min_views:
+            raise ConfigError(
+                f"observations: laser {k} is seen in {n_views} view(s); its line needs at least {min_views} views"
+            )
+        spread = float(np.max(np.linalg.norm(P[rows] - P[rows].mean(axis=0), axis=1))) * 2.0
+        if spread < MIN_SPREAD_M:
+            raise ConfigError(
+                f"observations: the spots of laser {k} lie within {spread * 1e3:.3g} mm of each other (< "
+                f"{MIN_SPREAD_M * 1e3:g} mm): its direction is not observable; vary the depth of the views"
+            )
+
+
+@dc.dataclass
+class ViewPlan:
+    """Calibration views: planes at depths in ``depth_range`` (m, the plane's distance from the camera centre)
+    tilted by at most ``max_tilt_deg`` from fronto-parallel."""
+
+    n_views: int = 10
+    depth_range: tuple[float, float] = (0.65, 1.2)
+    max_tilt_deg: float = 15.0
+
+    def validate(self) -> "ViewPlan":
+        if not (isinstance(self.n_views, int) and self.n_views >= 2):
+            raise ConfigError(f"views: need at least 2 views, got {self.n_views}")
+        lo, hi = self.depth_range
+        if not (0 < lo <= hi and math.isfinite(hi)):
+            raise ConfigError(f"depth_range: needs 0 < min <= max (m), got {self.depth_range}")
+        if not (0 <= self.max_tilt_deg < 60):
+            raise ConfigError(f"max_tilt_deg: must be in [0, 60) deg, got {self.max_tilt_deg}")
+        return self
+
+    def planes(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """(n (N, 3), d (N,)): depths evenly spaced over the range, tilt magnitude uniform in [0, max], random azimuth."""
+        depth = np.linspace(*self.depth_range, self.n_views)
+        tilt = np.radians(rng.uniform(0.0, self.max_tilt_deg, self.n_views))
+        az = rng.uniform(0.0, 2.0 * np.pi, self.n_views)
+        n = np.column_stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)])
+        return n, -depth
+
+
+def observations_from_geometry(
+    p_CO: np.ndarray,
+    u_C: np.ndarray,
+    intr: Intrinsics,
+    n: np.ndarray,
+    d: np.ndarray,
+    noise_px: float,
+    rng: np.random.Generator,
+    image_bounds: bool = True,
+) -> Observations:
+    """Observations of the rays (p_CO, u_C) on the planes (n, d) projected with ``intr``, Gaussian pixel noise of
+    ``noise_px`` on u and v; spots that miss a plane or (``image_bounds``) fall outside the image are dropped."""
+    N = len(d)
+    view, laser = np.repeat(np.arange(N), 4), np.tile(np.arange(1, 5), N)
+    nn, dd = np.repeat(n, 4, axis=0), np.repeat(d, 4)
+    P, ok = spots_on_planes(p_CO[laser - 1], u_C[laser - 1], nn, dd)
+    uv = project(intr, P) + noise_px * rng.standard_normal((4 * N, 2))
+    if image_bounds:
+        ok &= (uv[:, 0] >= 0.0) & (uv[:, 0] <= intr.width) & (uv[:, 1] >= 0.0) & (uv[:, 1] <= intr.height)
+    if not ok.any():
+        raise ConfigError("observations: no spot is inside the image in any view")
+    return Observations(view[ok], nn[ok], dd[ok], laser[ok], uv[ok])

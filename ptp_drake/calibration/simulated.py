@@ -1,0 +1,90 @@
+"""Calibration observations made in simulation: the scenario's true sensor seen on planes at N poses.
+
+``analytic`` sensing computes each spot's pixel from the geometry (ray-plane intersection, projection, Gaussian
+pixel noise; spots outside the image dropped when the scenario enforces image bounds); the plane of each view comes
+from the camera pose (the robot's kinematics). The observations are then calibrated like any OBS.csv.
+"""
+
+import dataclasses as dc
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..choices import SENSING, SENSOR_PARAMETRISATIONS, check_choice
+from ..errors import ConfigError
+from ..scenarios import Scenario
+from .fit import OUTLIER_SIGMA, CalibrationResult, calibrate
+from .model import LaserModel, cross_sensor_file, line_errors, save_sensor_file
+from .observations import Observations, ViewPlan, observations_from_geometry, write_observations
+
+
+@dc.dataclass
+class SimulatedCalibration:
+    """Observations, the calibration and its errors against the scenario's true sensor."""
+
+    observations: Observations
+    result: CalibrationResult
+    truth: LaserModel
+    #: Per laser: distance (m) of the estimated and true lines on the plane Z_C = Z*, angle (rad) between them.
+    position_error_m: np.ndarray
+    direction_error_rad: np.ndarray
+
+    def to_json(self) -> dict:
+        """The calibration's JSON plus the errors against the truth (mm at Z*, deg)."""
+        out = self.result.to_json()
+        out["truth_errors"] = {
+            "position_mm_at_depth": [float(v) * 1e3 for v in self.position_error_m],
+            "direction_deg": [float(np.degrees(v)) for v in self.direction_error_rad],
+        }
+        return out
+
+
+def simulated_observations(
+    scenario: Scenario, plan: ViewPlan, noise_px: float, seed: int, sensing: str = "analytic"
+) -> Observations:
+    """Observations of the scenario's true sensor on the planes of ``plan`` (seeded)."""
+    check_choice(sensing, SENSING, "sensing")
+    plan.validate()
+    if not (np.isfinite(noise_px) and noise_px >= 0):
+        raise ConfigError(f"noise: pixel noise must be >= 0 px, got {noise_px}")
+    rng = np.random.default_rng(seed)
+    n, d = plan.planes(rng)
+    truth = LaserModel.from_scenario(scenario, "true")
+    if sensing == "analytic":
+        return observations_from_geometry(
+            truth.p_CO, truth.u_C, scenario.intrinsics, n, d, noise_px, rng, scenario.image_bounds
+        )
+    raise ConfigError(
+        "sensing: rendered calibration images need ptp_drake.sensing (the Drake renderer and spot detector), "
+        "which this build does not have yet; use --sensing analytic"
+    )
+
+
+def simulate_calibration(
+    scenario: Scenario,
+    plan: ViewPlan,
+    noise_px: float,
+    seed: int,
+    model: str = "cross",
+    sensing: str = "analytic",
+    out_dir: Path | None = None,
+    outlier_sigma: float = OUTLIER_SIGMA,
+) -> SimulatedCalibration:
+    """Observe, calibrate and compare with the truth; with ``out_dir`` write OBS.csv, sensor.yaml (the estimate),
+    true_sensor.yaml and calibration.json."""
+    check_choice(model, SENSOR_PARAMETRISATIONS, "model")
+    scenario.validate()
+    obs = simulated_observations(scenario, plan, noise_px, seed, sensing)
+    result = calibrate(obs, scenario.estimated_intrinsics(), model, float(scenario.cross.translation[2]), outlier_sigma)
+    truth = LaserModel.from_scenario(scenario, "true")
+    ep, ea = line_errors(result.laser_model(), truth, scenario.depth)
+    sim = SimulatedCalibration(obs, result, truth, ep, ea)
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_observations(obs, out_dir / "OBS.csv")
+        save_sensor_file(result.sensor_file(), out_dir / "sensor.yaml")
+        save_sensor_file(cross_sensor_file(scenario.cross, scenario.intrinsics), out_dir / "true_sensor.yaml")
+        (out_dir / "calibration.json").write_text(json.dumps(sim.to_json(), indent=2, allow_nan=False))
+    return sim

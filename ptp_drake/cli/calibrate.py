@@ -1,0 +1,142 @@
+"""``ptp-drake calibrate``: estimate the laser lines from observations (OBS.csv) or from simulated views."""
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from ..choices import SENSING, SENSOR_PARAMETRISATIONS
+from ..errors import ConfigError
+
+
+def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``calibrate``."""
+    p = subparsers.add_parser(
+        "calibrate",
+        help="estimate the laser cross / lines in the camera frame from observations of planes",
+        description="Either --observations OBS.csv --out SENSOR.yaml, or --simulate --views N --seed K --out DIR.",
+    )
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument(
+        "--observations",
+        type=Path,
+        metavar="OBS.csv",
+        help="CSV with header view,nx,ny,nz,d,laser,u,v (plane n.p + d = 0 in the camera frame, n unit, d in m; "
+        "pixel of laser 1-4)",
+    )
+    src.add_argument("--simulate", action="store_true", help="observe the scenario's true sensor on N simulated views")
+    p.add_argument(
+        "--scenario",
+        required=True,
+        help="built-in scenario or a Scenario YAML: its (estimated) intrinsics, and the Z offset of its cross "
+        "(the unobservable translation along the lasers); with --simulate also the true sensor",
+    )
+    p.add_argument("--model", choices=list(SENSOR_PARAMETRISATIONS), default="cross")
+    p.add_argument("--out", required=True, type=Path, help="SENSOR.yaml (with --observations) or a directory")
+    p.add_argument("--json", action="store_true", help="print the estimate as one JSON object")
+    p.add_argument(
+        "--outlier-sigma",
+        type=float,
+        default=5.0,
+        help="reject observations whose reprojection error exceeds this many robust standard deviations (>= 2)",
+    )
+    p.add_argument("--views", type=int, help="--simulate: number of views (>= 2)")
+    p.add_argument("--noise", type=float, default=0.3, help="--simulate: pixel noise standard deviation (px)")
+    p.add_argument("--seed", type=int, help="--simulate: seed of the view poses and the noise")
+    p.add_argument(
+        "--depths",
+        type=float,
+        nargs=2,
+        default=[0.65, 1.2],
+        metavar=("MIN", "MAX"),
+        help="--simulate: distance range of the planes (m)",
+    )
+    p.add_argument("--max-tilt", type=float, default=15.0, help="--simulate: largest plane tilt (deg)")
+    p.add_argument(
+        "--sensing",
+        choices=list(SENSING),
+        default="analytic",
+        help="--simulate: spots from the geometry (analytic) or detected in rendered images (rendered)",
+    )
+    p.set_defaults(func=calibrate_main)
+    return p
+
+
+def _print_text(out: dict, where: Path) -> None:
+    print(
+        f"calibrated `{out['model']}` model: RMS reprojection error {out['rms_px']:.4g} px "
+        f"(noise estimate {out['noise_px']:.3g} px per coordinate), {out['n_observations']} spots in "
+        f"{out['n_views']} views, {len(out['rejected'])} rejected -> {where}"
+    )
+    if out["model"] == "cross":
+        se = out["standard_errors"]
+        t, r = out["translation"], out["rpy_deg"]
+        print(
+            f"  translation (m) = ({t[0]:.5f} +- {se['tx']:.1e}, {t[1]:.5f} +- {se['ty']:.1e}, {t[2]:.5f} fixed)"
+            f"; rpy (deg) = ({r[0]:.4f} +- {se['roll']:.1e}, {r[1]:.4f} +- {se['pitch']:.1e}, "
+            f"{r[2]:.4f} +- {se['yaw']:.1e}); L = {out['baseline']:.5f} +- {se['baseline']:.1e} m"
+        )
+    for line in out["lines"]:
+        p, u = line["point"], line["direction"]
+        print(
+            f"  laser {line['laser']}: point ({p[0]:.5f}, {p[1]:.5f}, 0) m, direction ({u[0]:.6f}, {u[1]:.6f}, {u[2]:.6f})"
+        )
+    for rej in out["rejected"]:
+        print(f"  rejected: view {rej['view']} laser {rej['laser']} ({rej['residual_px']:.3g} px)")
+    if "truth_errors" in out:
+        te = out["truth_errors"]
+        print(
+            f"  against the true sensor: line position at Z* up to {max(te['position_mm_at_depth']):.3g} mm, "
+            f"direction up to {max(te['direction_deg']):.3g} deg"
+        )
+
+
+def calibrate_main(args) -> int:
+    """Run ``ptp-drake calibrate``; 0 on success, 2 on bad or degenerate input."""
+    from ..scenarios import load_scenario
+    from .main import _check_writable_file
+
+    try:
+        from ..calibration.fit import calibrate
+    except ImportError as exc:  # scipy is the `calibration` extra
+        raise ConfigError(f"calibrate needs scipy (pip install 'ptp_drake[calibration]'): {exc}") from None
+    from ..calibration.model import save_sensor_file
+    from ..calibration.observations import ViewPlan, read_observations
+    from ..calibration.simulated import simulate_calibration
+
+    sc = load_scenario(args.scenario).validate()
+    if not (math.isfinite(args.outlier_sigma) and args.outlier_sigma >= 2.0):
+        raise ConfigError(f"outlier-sigma: must be >= 2, got {args.outlier_sigma}")
+    if args.simulate:
+        if args.views is None or args.seed is None:
+            raise ConfigError("--simulate needs --views N (>= 2) and --seed K")
+        plan = ViewPlan(args.views, tuple(args.depths), args.max_tilt).validate()
+        if args.out.exists() and not args.out.is_dir():
+            raise ConfigError(f"out: with --simulate, --out is a directory; {args.out} is a file")
+        sim = simulate_calibration(
+            sc, plan, args.noise, args.seed, args.model, args.sensing, args.out, args.outlier_sigma
+        )
+        out, where = sim.to_json(), args.out
+    else:
+        for name in ("views", "seed"):
+            if getattr(args, name) is not None:
+                raise ConfigError(f"--{name}: only with --simulate")
+        if args.out.suffix not in (".yaml", ".yml"):
+            raise ConfigError(f"out: the sensor file must end in .yaml, got {args.out}")
+        _check_writable_file(args.out, "out")
+        obs = read_observations(args.observations)
+        result = calibrate(
+            obs,
+            sc.estimated_intrinsics(),
+            args.model,
+            float(sc.cross.translation[2]),
+            args.outlier_sigma,
+            sc.image_bounds,
+        )
+        save_sensor_file(result.sensor_file(), args.out)
+        out, where = result.to_json(), args.out
+    if args.json:
+        print(json.dumps(out, allow_nan=False))
+    else:
+        _print_text(out, where)
+    return 0
