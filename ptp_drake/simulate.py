@@ -14,7 +14,7 @@ from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import EventStatus
 
-from .choices import PLANTS, check_choice
+from .choices import DESIRED, PLANTS, check_choice
 from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
 from .geometry import plane_in_camera
@@ -252,6 +252,11 @@ def simulate(
     scenario.validate()
     check_choice(plant, PLANTS, "plant")
     lp = log_period if log_period is not None else (scenario.period if scenario.period > 0 else 0.04)
+    check_choice(desired, DESIRED, "desired")
+    if desired == "model" and model is None:
+        from .calibration.model import LaserModel
+
+        model = LaserModel.from_scenario(scenario, "nominal")
     if plant == "camera":
         if meshcat_html is not None:
             raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")

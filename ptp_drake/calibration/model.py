@@ -261,5 +261,5 @@ def line_errors(model: LaserModel, truth: LaserModel, Z: float) -> tuple[np.ndar
     pa = model.p_CO + ((Z - model.p_CO[:, 2]) / model.u_C[:, 2])[:, None] * model.u_C
     pb = truth.p_CO + ((Z - truth.p_CO[:, 2]) / truth.u_C[:, 2])[:, None] * truth.u_C
     out_p = np.linalg.norm(pa - pb, axis=1)
-    out_a = np.arccos(np.clip(np.sum(model.u_C * truth.u_C, axis=1), -1.0, 1.0))
+    out_a = np.arctan2(np.linalg.norm(np.cross(model.u_C, truth.u_C), axis=1), np.sum(model.u_C * truth.u_C, axis=1))
     return out_p, out_a

@@ -76,7 +76,14 @@ def simulate_calibration(
     check_choice(model, SENSOR_PARAMETRISATIONS, "model")
     scenario.validate()
     obs = simulated_observations(scenario, plan, noise_px, seed, sensing)
-    result = calibrate(obs, scenario.estimated_intrinsics(), model, float(scenario.cross.translation[2]), outlier_sigma)
+    result = calibrate(
+        obs,
+        scenario.estimated_intrinsics(),
+        model,
+        float(scenario.cross.translation[2]),
+        outlier_sigma,
+        scenario.image_bounds,
+    )
     truth = LaserModel.from_scenario(scenario, "true")
     ep, ea = line_errors(result.laser_model(), truth, scenario.depth)
     sim = SimulatedCalibration(obs, result, truth, ep, ea)

@@ -1,0 +1,315 @@
+"""Calibration of the laser lines (issue 12): the sensor file, the fit, its standard errors, the degeneracy
+checks and the servo loop with an estimated sensor model."""
+
+import dataclasses as dc
+import json
+import re
+
+import numpy as np
+import pytest
+
+from ptp_drake.calibration.fit import (
+    LINE_NAMES,
+    calibrate,
+    cross_theta_in_gauge,
+    line_theta,
+    rays_from_theta,
+)
+from ptp_drake.calibration.model import (
+    LaserModel,
+    cross_sensor_file,
+    line_errors,
+    load_sensor_file,
+    save_sensor_file,
+)
+from ptp_drake.calibration.observations import (
+    Observations,
+    ViewPlan,
+    check_observations,
+    observations_from_geometry,
+    read_observations,
+    write_observations,
+)
+from ptp_drake.cli.main import main
+from ptp_drake.diagrams import make_sensor_model
+from ptp_drake.errors import ConfigError
+from ptp_drake.features import FEATURE_SETS
+from ptp_drake.geometry import intersect_plane, laser_rays_C, normalized_points, plane_from_tilt
+from ptp_drake.scalar import jacobian
+from ptp_drake.scenarios import Intrinsics, LaserCross, load_scenario
+from ptp_drake.stability import StabilityConfig, linearized_sigma
+
+SCENARIO = load_scenario("misaligned-in-image")
+CROSS = SCENARIO.cross
+INTR = SCENARIO.intrinsics
+GAUGE = CROSS.translation[2]
+TRUTH = LaserModel.from_cross(CROSS, INTR)
+#: A sensor the cross model cannot describe: the Section 9 laser direction errors (up to 0.5 deg) on the cross.
+SKEWED = dc.replace(CROSS, direction_errors_deg=[[0.5, -0.3], [-0.4, 0.2], [0.3, 0.5], [-0.2, -0.4]])
+
+
+def _obs(truth: LaserModel, seed: int, noise: float = 0.3, plan: ViewPlan = ViewPlan()) -> Observations:
+    rng = np.random.default_rng(seed)
+    n, d = plan.planes(rng)
+    return observations_from_geometry(truth.p_CO, truth.u_C, INTR, n, d, noise, rng)
+
+
+def test_sensor_file_round_trip(tmp_path):
+    """The YAML file reproduces the rays of laser_rays_C (eqs. 202-203); lines cross Z = 0 with unit +Z directions."""
+    for cross, model in ((CROSS, "cross"), (SKEWED, "lines")):
+        sf = cross_sensor_file(cross, INTR)
+        assert sf.model == model
+        save_sensor_file(sf, tmp_path / "s.yaml")
+        m = load_sensor_file(tmp_path / "s.yaml").laser_model()
+        X = cross.X_CL()
+        p, u = laser_rays_C(cross.baseline, X.rotation().matrix(), X.translation(), cross.direction_errors())
+        ep, ea = line_errors(m, LaserModel(INTR, p, u), 0.6)
+        assert ep.max() < 1e-15 and ea.max() < 1e-15
+        np.testing.assert_allclose(m.u_C, u, atol=1e-15)
+        assert np.all(m.p_CO[:, 2] == 0.0) and np.all(m.u_C[:, 2] > 0)
+
+
+def test_observations_csv_round_trip(tmp_path):
+    obs = _obs(TRUTH, 0)
+    write_observations(obs, tmp_path / "OBS.csv")
+    back = read_observations(tmp_path / "OBS.csv")
+    for f in dc.fields(Observations):
+        np.testing.assert_array_equal(getattr(back, f.name), getattr(obs, f.name))
+    assert (tmp_path / "OBS.csv").read_text().splitlines()[0] == "view,nx,ny,nz,d,laser,u,v"
+
+
+@pytest.mark.parametrize("model, cross", [("cross", CROSS), ("lines", CROSS), ("lines", SKEWED)])
+def test_noise_free_observations_give_the_exact_lines(model, cross):
+    """Without noise the refined parameters are the true ones (cross: in the gauge t_z = 0.03 m)."""
+    truth = LaserModel.from_cross(cross, INTR)
+    res = calibrate(_obs(truth, 3, noise=0.0), INTR, model, GAUGE)
+    expected = cross_theta_in_gauge(cross, GAUGE) if model == "cross" else line_theta(truth.p_CO, truth.u_C)
+    np.testing.assert_allclose(res.theta, expected, atol=1e-9)
+    ep, ea = line_errors(res.laser_model(), truth, SCENARIO.depth)
+    assert ep.max() < 1e-9 and ea.max() < 1e-9
+    assert res.rms_px < 1e-6 and not res.rejected
+
+
+def test_cross_gauge_moves_the_origin_along_the_lasers():
+    """Moving the cross origin along its lasers (t -> t + s u) leaves every line unchanged: that is the gauge."""
+    th = cross_theta_in_gauge(CROSS, -0.2)
+    p, u = rays_from_theta("cross", th, -0.2)
+    np.testing.assert_allclose(line_theta(p, u), line_theta(TRUTH.p_CO, TRUTH.u_C), atol=1e-15)
+
+
+def test_misaligned_cross_recovered_within_half_a_millimetre():
+    """Must show: 10 views (0.65-1.2 m, tilts <= 15 deg), 0.3 px, spots outside the image dropped; every laser line
+    within 0.5 mm at Z* and 0.05 deg, over 20 seeds (cross model). Measured: <= 0.20 mm, <= 0.035 deg."""
+    worst_p = worst_a = 0.0
+    for seed in range(20):
+        res = calibrate(_obs(TRUTH, seed), INTR, "cross", GAUGE)
+        ep, ea = line_errors(res.laser_model(), TRUTH, SCENARIO.depth)
+        worst_p, worst_a = max(worst_p, ep.max()), max(worst_a, np.degrees(ea.max()))
+    assert worst_p < 0.5e-3 and worst_a < 0.05
+
+
+def test_independent_lines_recovered_within_half_a_millimetre():
+    """The 16-parameter `lines` model on non-parallel lasers: 0.5 mm at Z*; the direction, with 4 free slopes per
+    laser from 10 points, within 0.1 deg (measured <= 0.43 mm and <= 0.08 deg over 20 seeds)."""
+    truth = LaserModel.from_cross(SKEWED, INTR)
+    worst_p = worst_a = 0.0
+    for seed in range(20):
+        res = calibrate(_obs(truth, seed), INTR, "lines", GAUGE)
+        ep, ea = line_errors(res.laser_model(), truth, SCENARIO.depth)
+        worst_p, worst_a = max(worst_p, ep.max()), max(worst_a, np.degrees(ea.max()))
+    assert worst_p < 0.5e-3 and worst_a < 0.1
+
+
+@pytest.mark.parametrize("model, cross", [("cross", CROSS), ("lines", SKEWED)])
+def test_two_sigma_intervals_cover_the_truth(model, cross):
+    """Must show: the 2-sigma intervals of every parameter (and of the 16 line parameters, propagated for
+    `cross`) cover the true value in >= 85 % of 20 seeds (nominal 95.4 %)."""
+    truth = LaserModel.from_cross(cross, INTR)
+    th_true = cross_theta_in_gauge(cross, GAUGE) if model == "cross" else line_theta(truth.p_CO, truth.u_C)
+    lt_true = line_theta(truth.p_CO, truth.u_C)
+    hits, line_hits = [], []
+    for seed in range(20):
+        res = calibrate(_obs(truth, seed), INTR, model, GAUGE)
+        hits.append(np.abs(res.theta - th_true) <= 2 * res.standard_errors)
+        line_hits.append(np.abs(res.line_theta - lt_true) <= 2 * res.line_standard_errors)
+    cover, line_cover = np.mean(hits, axis=0), np.mean(line_hits, axis=0)
+    assert cover.min() >= 0.85, dict(zip(res.names, cover))
+    assert line_cover.min() >= 0.85, dict(zip(LINE_NAMES, line_cover))
+
+
+def test_outlier_is_rejected_and_the_fit_equals_the_fit_without_it():
+    obs = _obs(TRUTH, 5)
+    bad = obs.subset(np.ones(len(obs), bool))
+    bad.uv = bad.uv.copy()
+    bad.uv[7] += [25.0, -15.0]
+    res = calibrate(bad, INTR, "cross", GAUGE)
+    assert [(r.view, r.laser) for r in res.rejected] == [(int(obs.view[7]), int(obs.laser[7]))]
+    keep = np.ones(len(obs), bool)
+    keep[7] = False
+    ref = calibrate(obs.subset(keep), INTR, "cross", GAUGE)
+    np.testing.assert_allclose(res.theta, ref.theta, atol=1e-10)
+    np.testing.assert_allclose(res.standard_errors, ref.standard_errors, rtol=1e-6)
+
+
+def _degenerate(kind: str) -> Observations:
+    obs = _obs(TRUTH, 1)
+    if kind == "one plane":
+        n, d = plane_from_tilt(np.radians(5.0), np.radians(-3.0), 0.9)
+        rows = observations_from_geometry(
+            TRUTH.p_CO, TRUTH.u_C, INTR, np.tile(n, (6, 1)), np.full(6, d), 0.3, np.random.default_rng(0)
+        )
+        return rows
+    if kind == "one view":
+        keep = (obs.laser != 2) | (obs.view == obs.view[obs.laser == 2][0])
+        return obs.subset(keep)
+    obs.n, obs.uv = obs.n.copy(), obs.uv.copy()
+    if kind == "normal":
+        obs.n[obs.view == 3] *= 1.01
+    if kind == "outside":
+        obs.uv[4] = [391.0, 600.0]
+    return obs
+
+
+@pytest.mark.parametrize(
+    "kind, reason",
+    [
+        ("one plane", "every view has the same plane"),
+        ("one view", "laser 2 is seen in 1 view(s)"),
+        ("normal", "must be a unit vector"),
+        ("outside", "is outside the 782x582 image"),
+    ],
+)
+def test_degenerate_observations_are_refused_with_the_reason(kind, reason, tmp_path, capsys):
+    obs = _degenerate(kind)
+    with pytest.raises(ConfigError, match=re.escape(reason)):
+        calibrate(obs, INTR, "cross", GAUGE)
+    write_observations(obs, tmp_path / "OBS.csv")
+    code = main(
+        ["calibrate", "--observations", str(tmp_path / "OBS.csv"), "--scenario", "misaligned-in-image"]
+        + ["--out", str(tmp_path / "s.yaml")]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and reason in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "s.yaml").exists()
+
+
+def test_bad_csv_is_refused(tmp_path):
+    (tmp_path / "a.csv").write_text("view,nx,ny,nz,d,laser,u\n0,0,0,1,-1,1,3\n")
+    with pytest.raises(ConfigError, match="header"):
+        read_observations(tmp_path / "a.csv")
+    (tmp_path / "b.csv").write_text("view,nx,ny,nz,d,laser,u,v\n0,0,0,1,-1,1.5,3,4\n")
+    with pytest.raises(ConfigError, match="line 2, column laser"):
+        read_observations(tmp_path / "b.csv")
+    obs = _obs(TRUTH, 2)
+    obs.laser = obs.laser.copy()
+    obs.laser[0] = 5
+    with pytest.raises(ConfigError, match="laser must be 1, 2, 3 or 4"):
+        check_observations(obs, INTR)
+
+
+def test_cli_json_fields(tmp_path, capsys):
+    obs = _obs(TRUTH, 4)
+    write_observations(obs, tmp_path / "OBS.csv")
+    args = ["calibrate", "--observations", str(tmp_path / "OBS.csv"), "--scenario", "misaligned-in-image"]
+    assert main(args + ["--out", str(tmp_path / "s.yaml"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    res = calibrate(obs, INTR, "cross", GAUGE)
+    assert out["rms_px"] == pytest.approx(res.rms_px, rel=1e-12)
+    np.testing.assert_allclose(out["translation"], [res.theta[3], res.theta[4], GAUGE], atol=1e-15)
+    np.testing.assert_allclose(out["rpy_deg"], np.degrees(res.theta[:3]), atol=1e-12)
+    m = load_sensor_file(tmp_path / "s.yaml").laser_model()
+    for k, line in enumerate(out["lines"]):
+        assert line["laser"] == k + 1 and line["point"][2] == 0.0 and line["direction"][2] > 0
+        np.testing.assert_allclose(line["point"], m.p_CO[k], atol=1e-15)
+        assert np.linalg.norm(line["direction"]) == pytest.approx(1.0, abs=1e-15)
+    assert main(args + ["--out", str(tmp_path / "l.yaml"), "--json", "--model", "lines"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert "translation" not in out and len(out["lines"]) == 4 and len(out["standard_errors"]) == 16
+
+
+def test_simulate_writes_the_observations_and_the_estimate(tmp_path, capsys):
+    args = ["calibrate", "--simulate", "--scenario", "misaligned-in-image", "--views", "10", "--seed", "7"]
+    assert main(args + ["--out", str(tmp_path), "--json", "--sensing", "analytic"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert max(out["truth_errors"]["position_mm_at_depth"]) < 0.5
+    res = calibrate(read_observations(tmp_path / "OBS.csv"), INTR, "cross", GAUGE)
+    assert out["rms_px"] == pytest.approx(res.rms_px, rel=1e-9)
+    assert load_sensor_file(tmp_path / "true_sensor.yaml").cross == CROSS
+
+
+def test_model_plane_estimate_is_exact_and_differentiable():
+    """The model's triangulated plane (eq. 41 parameters) equals the true plane; its AutoDiffXd derivative matches
+    central finite differences."""
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        n, D = plane_from_tilt(*np.radians(rng.uniform(-20, 20, 2)), rng.uniform(0.6, 1.2))
+        x = normalized_points(intersect_plane(n, D, TRUTH.p_CO, TRUTH.u_C))
+        xi = TRUTH.fit_plane(x)
+        np.testing.assert_allclose(xi[:3], [-n[0] / n[2], -n[1] / n[2], -D / n[2]], atol=1e-12)
+        J = jacobian(lambda z: TRUTH.fit_plane(z.reshape(4, 2))[:3], x.reshape(8))
+        h, Jfd = 1e-6, np.zeros((3, 8))
+        for j in range(8):
+            e = np.zeros(8)
+            e[j] = h
+            Jfd[:, j] = (
+                TRUTH.fit_plane((x.reshape(8) + e).reshape(4, 2))[:3]
+                - TRUTH.fit_plane((x.reshape(8) - e).reshape(4, 2))[:3]
+            ) / (2 * h)
+        np.testing.assert_allclose(J, Jfd, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("features", list(FEATURE_SETS))
+def test_desired_from_the_true_model_equals_the_desired_image(features):
+    sc = load_scenario("misaligned")
+    img = make_sensor_model(sc, features)
+    mod = make_sensor_model(sc, features, LaserModel.from_scenario(sc, "true"), desired="model")
+    np.testing.assert_allclose(mod.ctx.x_star, img.ctx.x_star, atol=1e-14)
+    np.testing.assert_allclose(mod.s_star, img.s_star, atol=1e-11)
+
+
+def test_plane_features_with_the_true_model_have_unit_sigma():
+    """With the true lines the triangulated plane is exact, so L_s = L* of eq. 42 and M(e*) = I under the Section
+    5.1.2 misalignment (eq. 52's plane fit gives 1 too, README item 9)."""
+    cfg = StabilityConfig(features="plane", law="current", translation=(0.04, 0.10, 0.09), rotation_deg=(-15, 9, 12))
+    for sensor in (None, "true"):
+        sigma = np.array(linearized_sigma(dc.replace(cfg, sensor=sensor))["sigma"])
+        np.testing.assert_allclose(sigma, [[1, 0]] * 3, atol=1e-6)
+
+
+def test_sensor_and_intrinsics_error_are_exclusive():
+    cfg = StabilityConfig(features="points", sensor="true", intrinsics_error=(1.1, 1, 0, 0))
+    with pytest.raises(ConfigError, match="intrinsics_error"):
+        linearized_sigma(cfg)
+
+
+def test_desired_model_final_pose_errors():
+    """Noise-free, `points`, constant law: s* from the true model ends at the goal (depth and parallelism errors
+    ~0), from the nominal model it ends far from it; summary.json reports both."""
+    from ptp_drake.simulate import simulate
+
+    sc = load_scenario("misaligned-in-image")
+    sc.pixel_noise_std, sc.duration, sc.gain = 0.0, 40.0, 0.5
+    true = simulate(sc, "points", model=LaserModel.from_scenario(sc, "true"), desired="model").summary()
+    nominal = simulate(sc, "points", desired="model").summary()
+    assert abs(true["final_depth_error_mm"]) < 1e-3 and true["final_parallelism_error_deg"] < 1e-4
+    assert abs(nominal["final_depth_error_mm"]) > 5.0 or nominal["final_parallelism_error_deg"] > 0.5
+    assert true["desired"] == "model" and true["sensor_model"] == "true" and nominal["sensor_model"] == "nominal"
+
+
+def test_intrinsics_model_is_used_by_the_extractor():
+    """A model with other intrinsics normalizes with them: s* of the image route moves with the model's intrinsics."""
+    sc = load_scenario("misaligned-in-image")
+    other = Intrinsics(fku=1000.0, fkv=1010.0, u0=380.0, v0=300.0)
+    m = LaserModel(other, TRUTH.p_CO, TRUTH.u_C)
+    sm = make_sensor_model(sc, "points", m)
+    pix = np.column_stack([INTR.fku * 0 + sm.x_star_pixels[0::2], sm.x_star_pixels[1::2]])
+    np.testing.assert_allclose(sm.ctx.x_star[:, 0], (pix[:, 0] - 380.0) / 1000.0, atol=1e-15)
+    np.testing.assert_allclose(sm.ctx.x_star[:, 1], (pix[:, 1] - 300.0) / 1010.0, atol=1e-15)
+
+
+def test_cross_model_initial_guess_is_the_cross():
+    from ptp_drake.calibration.fit import cross_from_lines
+
+    th = cross_from_lines(line_theta(TRUTH.p_CO, TRUTH.u_C), GAUGE)
+    np.testing.assert_allclose(th, cross_theta_in_gauge(CROSS, GAUGE), atol=1e-12)
+    LaserCross(baseline=th[5]).validate()
