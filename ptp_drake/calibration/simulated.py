@@ -1,8 +1,10 @@
 """Calibration observations made in simulation: the scenario's true sensor seen on planes at N poses.
 
 ``analytic`` sensing computes each spot's pixel from the geometry (ray-plane intersection, projection, Gaussian
-pixel noise; spots outside the image dropped when the scenario enforces image bounds); the plane of each view comes
-from the camera pose (the robot's kinematics). The observations are then calibrated like any OBS.csv.
+pixel noise; spots outside the image dropped when the scenario enforces image bounds); ``rendered`` sensing detects
+the spots in images rendered by Drake (calibration/rendered.py; ``noise_px`` is then added to the detected
+centroids, on top of the image noise). The plane of each view comes from the camera pose (the robot's
+kinematics). The observations are then calibrated like any OBS.csv.
 """
 
 import dataclasses as dc
@@ -55,10 +57,10 @@ def simulated_observations(
         return observations_from_geometry(
             truth.p_CO, truth.u_C, scenario.intrinsics, n, d, noise_px, rng, scenario.image_bounds
         )
-    raise ConfigError(
-        "sensing: rendered calibration images need ptp_drake.sensing (the Drake renderer and spot detector), "
-        "which this build does not have yet; use --sensing analytic"
-    )
+    from .rendered import rendered_observations
+
+    sc = dc.replace(scenario, seed=int(seed))
+    return rendered_observations(sc, n, d, noise_px, rng)[0]
 
 
 def simulate_calibration(

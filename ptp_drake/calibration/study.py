@@ -1,0 +1,122 @@
+"""What the calibration is worth: final depth and parallelism errors with s* from the model (``--desired model``).
+
+For each feature set (constant law) and scenario, the servo loop runs with s* predicted by the nominal model (the
+ideal cross), by models calibrated from simulated views (``calibrate --simulate``, several calibration seeds) and by
+the true model. ``python -m ptp_drake.calibration.study [--sensing analytic|rendered] [--json FILE]`` prints the
+Markdown table of the README.
+"""
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from ..choices import SENSING, check_choice
+from ..features import FEATURE_SETS
+from ..scenarios import load_scenario
+from ..simulate import simulate
+from .model import LaserModel
+from .observations import ViewPlan
+from .simulated import simulate_calibration
+
+#: Gain and duration: the slowest mode of the table (`points` under `misaligned`, sigma = 0.35) decays by
+#: exp(-0.5 * 0.35 * 150) = 4e-12, so the final pose is the equilibrium plus the pixel noise's jitter.
+GAIN = 0.5
+DURATION_S = 150.0
+
+
+def study(
+    scenario_name: str,
+    sensing: str = "analytic",
+    calibration_seeds: tuple[int, ...] = (0, 1, 2),
+    features: tuple[str, ...] = tuple(FEATURE_SETS),
+    duration: float = DURATION_S,
+    gain: float = GAIN,
+    views: int = 10,
+    calibration_noise_px: float = 0.3,
+) -> dict:
+    """{features: {"nominal" | "calibrated" | "true": [run summaries]}} plus the calibrations' line errors."""
+    check_choice(sensing, SENSING, "sensing")
+    sc = load_scenario(scenario_name)
+    sc.duration, sc.gain = duration, gain
+    cals = [
+        simulate_calibration(sc, ViewPlan(views), calibration_noise_px, seed, "cross", sensing)
+        for seed in calibration_seeds
+    ]
+    models = {
+        "nominal": [LaserModel.from_scenario(sc, "nominal")],
+        "calibrated": [c.result.laser_model() for c in cals],
+        "true": [LaserModel.from_scenario(sc, "true")],
+    }
+    out = {
+        "scenario": scenario_name,
+        "sensing": sensing,
+        "duration_s": duration,
+        "gain": gain,
+        "calibration": {
+            "seeds": list(calibration_seeds),
+            "max_position_error_mm": float(max(c.position_error_m.max() for c in cals) * 1e3),
+            "max_direction_error_deg": float(max(np.degrees(c.direction_error_rad.max()) for c in cals)),
+        },
+        "runs": {},
+    }
+    kw = {"sensing": sensing} if sensing != "analytic" else {}
+    for f in features:
+        out["runs"][f] = {}
+        for name, ms in models.items():
+            rows = []
+            for m in ms:
+                s = simulate(sc, f, "constant", model=m, desired="model", **kw).summary()
+                rows.append({k: s[k] for k in ("reason", "final_depth_error_mm", "final_parallelism_error_deg")})
+            out["runs"][f][name] = rows
+    return out
+
+
+def _cell(rows: list[dict]) -> str:
+    if any(r["reason"] != "converged" for r in rows):
+        bad = sorted({r["reason"] for r in rows if r["reason"] != "converged"})
+        return f"{'/'.join(bad)} ({sum(r['reason'] != 'converged' for r in rows)}/{len(rows)})"
+    d = max(abs(r["final_depth_error_mm"]) for r in rows)
+    a = max(r["final_parallelism_error_deg"] for r in rows)
+    return f"{d:.2f} / {a:.3f}"
+
+
+def markdown(results: list[dict]) -> str:
+    """Rows: feature sets; columns: scenario x model; cells |depth error| (mm) / parallelism error (deg)."""
+    head = ["features"] + [
+        f"{r['scenario']} ({r['sensing']}) {m}" for r in results for m in ("nominal", "calibrated", "true")
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for f in results[0]["runs"]:
+        cells = [_cell(r["runs"][f][m]) for r in results for m in ("nominal", "calibrated", "true")]
+        lines.append(f"| {f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--scenarios", nargs="+", default=["misaligned", "misaligned-in-image"])
+    p.add_argument("--sensing", nargs="+", choices=list(SENSING), default=["analytic", "analytic"])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--duration", type=float, default=DURATION_S)
+    p.add_argument("--json", help="also write the runs as JSON")
+    a = p.parse_args(argv)
+    if len(a.sensing) != len(a.scenarios):
+        p.error("--sensing takes one value per scenario")
+    results = [study(s, m, tuple(a.seeds), duration=a.duration) for s, m in zip(a.scenarios, a.sensing)]
+    print(markdown(results))
+    for r in results:
+        c = r["calibration"]
+        print(
+            f"\n{r['scenario']} ({r['sensing']}): calibrations (seeds {c['seeds']}) within "
+            f"{c['max_position_error_mm']:.3f} mm at Z* and {c['max_direction_error_deg']:.4f} deg"
+        )
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(results, fh, indent=1, allow_nan=False)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
