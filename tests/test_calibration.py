@@ -313,3 +313,37 @@ def test_cross_model_initial_guess_is_the_cross():
     th = cross_from_lines(line_theta(TRUTH.p_CO, TRUTH.u_C), GAUGE)
     np.testing.assert_allclose(th, cross_theta_in_gauge(CROSS, GAUGE), atol=1e-12)
     LaserCross(baseline=th[5]).validate()
+
+
+def test_stability_with_a_calibrated_sensor_file(tmp_path):
+    """`stability --sensor FILE`: the plane features' triangulation with a calibrated cross (0.3 px, 10 views) keeps
+    sigma within 5e-3 of the true model's (1, 1, 1) under the Section 5.1.2 misalignment (the relative error of the
+    plane is about the line error over L, 0.2 mm / 0.15 m ~ 1e-3), while the nominal cross makes it unstable."""
+    sc = load_scenario("misaligned")
+    from ptp_drake.calibration.observations import ViewPlan
+    from ptp_drake.calibration.simulated import simulate_calibration
+
+    sim = simulate_calibration(sc, ViewPlan(10), 0.3, 0, "cross", "analytic", tmp_path)
+    cfg = StabilityConfig(
+        features="plane",
+        law="current",
+        translation=tuple(sc.cross.translation),
+        rotation_deg=tuple(sc.cross.rpy_deg),
+        sensor=str(tmp_path / "sensor.yaml"),
+    )
+    sigma = np.array(linearized_sigma(cfg)["sigma"])
+    assert max(sim.position_error_m) < 0.5e-3
+    np.testing.assert_allclose(sigma, [[1, 0]] * 3, atol=5e-3)
+    assert not linearized_sigma(dc.replace(cfg, sensor="nominal"))["stable"]
+
+
+def test_rendered_calibration_end_to_end(tmp_path):
+    """The image route: Drake renders the true cross on 10 planes, OpenCV detects the spots, the plane comes from
+    the camera pose; the estimated lines are within 0.5 mm at Z* and 0.05 deg (measured ~0.013 mm, 0.002 deg)."""
+    pytest.importorskip("ptp_drake.sensing.render")
+    args = ["calibrate", "--simulate", "--scenario", "misaligned-in-image", "--views", "10", "--seed", "1"]
+    assert main(args + ["--sensing", "rendered", "--out", str(tmp_path), "--json"]) == 0
+    out = json.loads((tmp_path / "calibration.json").read_text())
+    assert len(out["lines"]) == 4 and out["n_views"] >= 9
+    assert max(out["truth_errors"]["position_mm_at_depth"]) < 0.5
+    assert max(out["truth_errors"]["direction_deg"]) < 0.05

@@ -35,13 +35,21 @@ def study(
     gain: float = GAIN,
     views: int = 10,
     calibration_noise_px: float = 0.3,
+    servo_noise: bool = False,
 ) -> dict:
-    """{features: {"nominal" | "calibrated" | "true": [run summaries]}} plus the calibrations' line errors."""
+    """{features: {"nominal" | "calibrated" | "true": [run summaries]}} plus the calibrations' line errors.
+
+    ``servo_noise`` False runs the servo loop without the scenario's pixel noise, so the final errors are the
+    model's alone (the true model then ends at the goal); the calibrations always see ``calibration_noise_px``.
+    """
     check_choice(sensing, SENSING, "sensing")
     sc = load_scenario(scenario_name)
     sc.duration, sc.gain = duration, gain
+    cal_sc = load_scenario(scenario_name)
+    if not servo_noise:
+        sc.pixel_noise_std = 0.0
     cals = [
-        simulate_calibration(sc, ViewPlan(views), calibration_noise_px, seed, "cross", sensing)
+        simulate_calibration(cal_sc, ViewPlan(views), calibration_noise_px, seed, "cross", sensing)
         for seed in calibration_seeds
     ]
     models = {
@@ -54,6 +62,7 @@ def study(
         "sensing": sensing,
         "duration_s": duration,
         "gain": gain,
+        "servo_noise": servo_noise,
         "calibration": {
             "seeds": list(calibration_seeds),
             "max_position_error_mm": float(max(c.position_error_m.max() for c in cals) * 1e3),
@@ -100,11 +109,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sensing", nargs="+", choices=list(SENSING), default=["analytic", "analytic"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--duration", type=float, default=DURATION_S)
+    p.add_argument("--servo-noise", action="store_true", help="keep the scenario's pixel noise in the servo runs")
     p.add_argument("--json", help="also write the runs as JSON")
     a = p.parse_args(argv)
     if len(a.sensing) != len(a.scenarios):
         p.error("--sensing takes one value per scenario")
-    results = [study(s, m, tuple(a.seeds), duration=a.duration) for s, m in zip(a.scenarios, a.sensing)]
+    results = [
+        study(s, m, tuple(a.seeds), duration=a.duration, servo_noise=a.servo_noise)
+        for s, m in zip(a.scenarios, a.sensing)
+    ]
     print(markdown(results))
     for r in results:
         c = r["calibration"]

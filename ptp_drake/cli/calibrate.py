@@ -41,7 +41,12 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         help="reject observations whose reprojection error exceeds this many robust standard deviations (>= 2)",
     )
     p.add_argument("--views", type=int, help="--simulate: number of views (>= 2)")
-    p.add_argument("--noise", type=float, default=0.3, help="--simulate: pixel noise standard deviation (px)")
+    p.add_argument(
+        "--noise",
+        type=float,
+        help="--simulate: Gaussian pixel noise (px) on each spot (analytic, default 0.3) or added to the detected "
+        "centroids (rendered, default 0: the image formation's noise only)",
+    )
     p.add_argument("--seed", type=int, help="--simulate: seed of the view poses and the noise")
     p.add_argument(
         "--depths",
@@ -113,12 +118,11 @@ def calibrate_main(args) -> int:
         plan = ViewPlan(args.views, tuple(args.depths), args.max_tilt).validate()
         if args.out.exists() and not args.out.is_dir():
             raise ConfigError(f"out: with --simulate, --out is a directory; {args.out} is a file")
-        sim = simulate_calibration(
-            sc, plan, args.noise, args.seed, args.model, args.sensing, args.out, args.outlier_sigma
-        )
+        noise = args.noise if args.noise is not None else (0.3 if args.sensing == "analytic" else 0.0)
+        sim = simulate_calibration(sc, plan, noise, args.seed, args.model, args.sensing, args.out, args.outlier_sigma)
         out, where = sim.to_json(), args.out
     else:
-        for name in ("views", "seed"):
+        for name in ("views", "seed", "noise"):
             if getattr(args, name) is not None:
                 raise ConfigError(f"--{name}: only with --simulate")
         if args.out.suffix not in (".yaml", ".yml"):
