@@ -112,7 +112,7 @@ def final_pose_errors(X_WC: np.ndarray, plane_W: np.ndarray, depth: float) -> di
     n_C, D = plane_in_camera(R_WC, p_WC, np.asarray(plane_W[:3]), float(plane_W[3]))
     return {
         "final_depth_error_mm": float(1e3 * (-D / n_C[2] - depth)) + 0.0,
-        "final_parallelism_error_deg": float(np.degrees(np.arccos(np.clip(n_C[2], -1.0, 1.0)))) + 0.0,
+        "final_parallelism_error_deg": float(np.degrees(np.arctan2(np.hypot(n_C[0], n_C[1]), n_C[2]))) + 0.0,
     }
 
 

@@ -85,10 +85,11 @@ def study(
 def _cell(rows: list[dict]) -> str:
     if any(r["reason"] != "converged" for r in rows):
         bad = sorted({r["reason"] for r in rows if r["reason"] != "converged"})
-        return f"{'/'.join(bad)} ({sum(r['reason'] != 'converged' for r in rows)}/{len(rows)})"
+        n_bad = sum(r["reason"] != "converged" for r in rows)
+        return f"{'/'.join(bad)}" + (f" ({n_bad} of {len(rows)})" if len(rows) > 1 else "")
     d = max(abs(r["final_depth_error_mm"]) for r in rows)
     a = max(r["final_parallelism_error_deg"] for r in rows)
-    return f"{d:.2f} / {a:.3f}"
+    return f"{d:.2g} / {a:.2g}"
 
 
 def markdown(results: list[dict]) -> str:
@@ -104,7 +105,9 @@ def markdown(results: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the study and print the Markdown table (``--from-json FILE`` only reprints a saved one)."""
     p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--from-json", nargs="+", help="print the table of saved results instead of running")
     p.add_argument("--scenarios", nargs="+", default=["misaligned", "misaligned-in-image"])
     p.add_argument("--sensing", nargs="+", choices=list(SENSING), default=["analytic", "analytic"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -112,6 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--servo-noise", action="store_true", help="keep the scenario's pixel noise in the servo runs")
     p.add_argument("--json", help="also write the runs as JSON")
     a = p.parse_args(argv)
+    if a.from_json:
+        results = [r for f in a.from_json for r in json.load(open(f))]
+        print(markdown(results))
+        return 0
     if len(a.sensing) != len(a.scenarios):
         p.error("--sensing takes one value per scenario")
     results = [
