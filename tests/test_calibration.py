@@ -347,3 +347,36 @@ def test_rendered_calibration_end_to_end(tmp_path):
     assert len(out["lines"]) == 4 and out["n_views"] >= 9
     assert max(out["truth_errors"]["position_mm_at_depth"]) < 0.5
     assert max(out["truth_errors"]["direction_deg"]) < 0.05
+
+
+def test_spots_outside_the_image_are_dropped():
+    """Planes from 0.5 m with tilts up to 30 deg push some spots out of the 782x582 image: exactly those whose pixel (projected
+    independently with camera.project) is outside are dropped, and the calibration still meets the tolerance."""
+    from ptp_drake.camera import project
+
+    plan = ViewPlan(12, (0.5, 1.2), 30.0)
+    rng = np.random.default_rng(11)
+    n, d = plan.planes(rng)
+    obs = observations_from_geometry(TRUTH.p_CO, TRUTH.u_C, INTR, n, d, 0.0, rng)
+    inside = 0
+    for k in range(len(d)):
+        px = project(INTR, intersect_plane(n[k], d[k], TRUTH.p_CO, TRUTH.u_C))
+        ok = (px[:, 0] >= 0) & (px[:, 0] <= INTR.width) & (px[:, 1] >= 0) & (px[:, 1] <= INTR.height)
+        assert sorted(obs.laser[obs.view == k]) == [i + 1 for i in np.flatnonzero(ok)]
+        inside += ok.sum()
+    assert 0 < len(obs) == inside < 4 * len(d)
+    res = calibrate(obs, INTR, "cross", GAUGE)
+    ep, ea = line_errors(res.laser_model(), TRUTH, SCENARIO.depth)
+    assert ep.max() < 1e-9 and ea.max() < 1e-9
+
+
+def test_section_512_misalignment_with_image_bounds_is_refused():
+    """With image bounds the Section 5.1.2 cross puts laser 1 outside the image at every depth: refused by name."""
+    sc = load_scenario("misaligned")
+    truth = LaserModel.from_scenario(sc, "true")
+    rng = np.random.default_rng(0)
+    n, d = ViewPlan().planes(rng)
+    obs = observations_from_geometry(truth.p_CO, truth.u_C, INTR, n, d, 0.3, rng, image_bounds=True)
+    assert 1 not in obs.laser
+    with pytest.raises(ConfigError, match=re.escape("laser 1 is seen in 0 view(s)")):
+        calibrate(obs, INTR, "cross", 0.09)
