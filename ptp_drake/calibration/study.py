@@ -89,13 +89,13 @@ def _cell(rows: list[dict]) -> str:
         return f"{'/'.join(bad)}" + (f" ({n_bad} of {len(rows)})" if len(rows) > 1 else "")
     d = max(abs(r["final_depth_error_mm"]) for r in rows)
     a = max(r["final_parallelism_error_deg"] for r in rows)
-    return f"{d:.2g} / {a:.2g}"
+    return " / ".join(f"{v:.2g}" if v >= 1e-6 else "<1e-6" for v in (d, a))
 
 
 def markdown(results: list[dict]) -> str:
     """Rows: feature sets; columns: scenario x model; cells |depth error| (mm) / parallelism error (deg)."""
     head = ["features"] + [
-        f"{r['scenario']} ({r['sensing']}) {m}" for r in results for m in ("nominal", "calibrated", "true")
+        f"`{r['scenario']}` ({r['sensing']}): {m}" for r in results for m in ("nominal", "calibrated", "true")
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for f in results[0]["runs"]:
