@@ -150,13 +150,16 @@ class CalibrationResult:
 
     @property
     def standard_errors(self) -> np.ndarray:
+        """Standard errors of ``theta`` (rad, m; the square roots of the covariance's diagonal)."""
         return np.sqrt(np.diag(self.cov))
 
     @property
     def line_standard_errors(self) -> np.ndarray:
+        """Standard errors of the 16 line parameters (X0, Y0 in m; slopes a, b)."""
         return np.sqrt(np.diag(self.line_cov))
 
     def laser_model(self) -> LaserModel:
+        """The estimated model for the servo loop (rays in the camera frame, the intrinsics used)."""
         p, u = rays_from_theta(self.model, self.theta, self.gauge_z)
         return LaserModel(self.intrinsics, p, u, self.theta[5] if self.model == "cross" else None, "calibrated")
 
@@ -177,9 +180,7 @@ class CalibrationResult:
             if self.model == "cross" and name in ("roll", "pitch", "yaw"):
                 out.append(ParameterEstimate(name, math.degrees(v), math.degrees(se), "deg"))
             else:
-                out.append(
-                    ParameterEstimate(name, float(v), float(se), "m" if name[-1] != "a" and name[-1] != "b" else "")
-                )
+                out.append(ParameterEstimate(name, float(v), float(se), "" if name.endswith((".a", ".b")) else "m"))
         return out
 
     def _line_parameters(self) -> list[ParameterEstimate]:
