@@ -18,6 +18,8 @@ Sensing = Literal["analytic", "rendered"]
 StabilityRoute = Literal["linearize", "direct"]
 #: Sensor-model parametrisations of ``ptp-drake calibrate`` (calibration/model.py).
 SensorParametrisation = Literal["cross", "lines"]
+#: Where the plane of a calibration view comes from: the camera pose (the robot's kinematics) or a PnP of a target.
+PlaneSource = Literal["kinematics", "target"]
 #: Where s* comes from: the image at the desired pose (the paper) or the sensor model alone.
 Desired = Literal["image", "model"]
 
@@ -29,6 +31,7 @@ SENSING: tuple[str, ...] = get_args(Sensing)
 STABILITY_ROUTES: tuple[str, ...] = get_args(StabilityRoute)
 SENSOR_PARAMETRISATIONS: tuple[str, ...] = get_args(SensorParametrisation)
 DESIRED: tuple[str, ...] = get_args(Desired)
+PLANE_SOURCES: tuple[str, ...] = get_args(PlaneSource)
 
 
 def check_choice(value: object, choices: tuple[str, ...], what: str) -> str:

@@ -380,3 +380,34 @@ def test_section_512_misalignment_with_image_bounds_is_refused():
     assert 1 not in obs.laser
     with pytest.raises(ConfigError, match=re.escape("laser 1 is seen in 0 view(s)")):
         calibrate(obs, INTR, "cross", 0.09)
+
+
+def test_blob_assignment_removes_the_common_offset_and_refuses_ambiguity():
+    from ptp_drake.calibration.rendered import assign_blobs
+
+    predicted = np.array([[391.0, 547.0], [135.0, 291.0], [391.0, 35.0], [647.0, 291.0]])
+    order = [2, 0, 3, 1]  # blob b is laser order[b]
+    blobs = predicted[order] + [90.0, -60.0] + np.random.default_rng(0).normal(0, 2.0, (4, 2))
+    assert assign_blobs(blobs, predicted) == {laser: b for b, laser in enumerate(order)}
+    assert assign_blobs(blobs[:3], predicted) == {laser: b for b, laser in enumerate(order[:3])}
+    # Four blobs on a square rotated by 45 deg from the prediction: two assignments are equally good.
+    square = np.array([[391.0, 291.0]]) + 180.0 * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) / np.sqrt(2)
+    assert assign_blobs(square, predicted) == {}
+
+
+@pytest.mark.slow
+def test_rendered_calibration_with_the_plane_from_a_target(tmp_path):
+    """The plane of each view from a PnP (OpenCV) of a rendered dot grid instead of the camera pose: the lines stay
+    within 0.5 mm at Z* and 0.05 deg (measured <= 0.019 mm and 0.003 deg over seeds 0-4)."""
+    pytest.importorskip("ptp_drake.sensing.render")
+    args = ["calibrate", "--simulate", "--scenario", "misaligned-in-image", "--views", "10", "--seed", "3"]
+    assert main(args + ["--sensing", "rendered", "--plane", "target", "--out", str(tmp_path)]) == 0
+    out = json.loads((tmp_path / "calibration.json").read_text())
+    obs = read_observations(tmp_path / "OBS.csv")
+    truth = LaserModel.from_scenario(SCENARIO, "true")
+    assert max(out["truth_errors"]["position_mm_at_depth"]) < 0.5 and max(out["truth_errors"]["direction_deg"]) < 0.05
+    # The planes in OBS.csv are PnP estimates: close to, but not exactly, the true planes of the views.
+    n, d = ViewPlan().planes(np.random.default_rng(3))
+    dn = np.degrees(np.arccos(np.clip(np.sum(obs.n * n[obs.view], axis=1), -1, 1)))
+    assert 0 < dn.max() < 0.5 and np.abs(obs.d - d[obs.view]).max() < 2e-3
+    assert len(truth.lines()) == 4

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..choices import SENSING, SENSOR_PARAMETRISATIONS, check_choice
+from ..choices import PLANE_SOURCES, SENSING, SENSOR_PARAMETRISATIONS, check_choice
 from ..errors import ConfigError
 from ..scenarios import Scenario
 from .fit import OUTLIER_SIGMA, CalibrationResult, calibrate
@@ -31,6 +31,8 @@ class SimulatedCalibration:
     #: Per laser: distance (m) of the estimated and true lines on the plane Z_C = Z*, angle (rad) between them.
     position_error_m: np.ndarray
     direction_error_rad: np.ndarray
+    #: Views or spots the rendered route dropped, and why.
+    notes: list[str] = dc.field(default_factory=list)
 
     def to_json(self) -> dict:
         """The calibration's JSON plus the errors against the truth (mm at Z*, deg)."""
@@ -39,14 +41,20 @@ class SimulatedCalibration:
             "position_mm_at_depth": [float(v) * 1e3 for v in self.position_error_m],
             "direction_deg": [float(np.degrees(v)) for v in self.direction_error_rad],
         }
+        out["notes"] = list(self.notes)
         return out
 
 
 def simulated_observations(
-    scenario: Scenario, plan: ViewPlan, noise_px: float, seed: int, sensing: str = "analytic"
-) -> Observations:
-    """Observations of the scenario's true sensor on the planes of ``plan`` (seeded)."""
+    scenario: Scenario, plan: ViewPlan, noise_px: float, seed: int, sensing: str = "analytic", plane: str = "kinematics"
+) -> tuple[Observations, list[str]]:
+    """Observations of the scenario's true sensor on the planes of ``plan`` (seeded) and notes on dropped views;
+    ``plane`` (rendered only): the view planes from the camera pose or from a rendered target
+    (rendered.rendered_observations)."""
     check_choice(sensing, SENSING, "sensing")
+    check_choice(plane, PLANE_SOURCES, "plane")
+    if plane == "target" and sensing != "rendered":
+        raise ConfigError("plane: a calibration target is found in rendered images; use --sensing rendered")
     plan.validate()
     if not (np.isfinite(noise_px) and noise_px >= 0):
         raise ConfigError(f"noise: pixel noise must be >= 0 px, got {noise_px}")
@@ -54,13 +62,14 @@ def simulated_observations(
     n, d = plan.planes(rng)
     truth = LaserModel.from_scenario(scenario, "true")
     if sensing == "analytic":
-        return observations_from_geometry(
+        obs = observations_from_geometry(
             truth.p_CO, truth.u_C, scenario.intrinsics, n, d, noise_px, rng, scenario.image_bounds
         )
+        return obs, []
     from .rendered import rendered_observations
 
     sc = dc.replace(scenario, seed=int(seed))
-    return rendered_observations(sc, n, d, noise_px, rng)[0]
+    return rendered_observations(sc, n, d, noise_px, rng, plane)
 
 
 def simulate_calibration(
@@ -72,12 +81,13 @@ def simulate_calibration(
     sensing: str = "analytic",
     out_dir: Path | None = None,
     outlier_sigma: float = OUTLIER_SIGMA,
+    plane: str = "kinematics",
 ) -> SimulatedCalibration:
     """Observe, calibrate and compare with the truth; with ``out_dir`` write OBS.csv, sensor.yaml (the estimate),
     true_sensor.yaml and calibration.json."""
     check_choice(model, SENSOR_PARAMETRISATIONS, "model")
     scenario.validate()
-    obs = simulated_observations(scenario, plan, noise_px, seed, sensing)
+    obs, notes = simulated_observations(scenario, plan, noise_px, seed, sensing, plane)
     result = calibrate(
         obs,
         scenario.estimated_intrinsics(),
@@ -88,7 +98,7 @@ def simulate_calibration(
     )
     truth = LaserModel.from_scenario(scenario, "true")
     ep, ea = line_errors(result.laser_model(), truth, scenario.depth)
-    sim = SimulatedCalibration(obs, result, truth, ep, ea)
+    sim = SimulatedCalibration(obs, result, truth, ep, ea, notes)
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)

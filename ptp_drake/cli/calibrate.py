@@ -5,7 +5,7 @@ import json
 import math
 from pathlib import Path
 
-from ..choices import SENSING, SENSOR_PARAMETRISATIONS
+from ..choices import PLANE_SOURCES, SENSING, SENSOR_PARAMETRISATIONS
 from ..errors import ConfigError
 
 
@@ -63,6 +63,13 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         default="analytic",
         help="--simulate: spots from the geometry (analytic) or detected in rendered images (rendered)",
     )
+    p.add_argument(
+        "--plane",
+        choices=list(PLANE_SOURCES),
+        default="kinematics",
+        help="--simulate --sensing rendered: each view's plane from the camera pose (the robot's kinematics) or "
+        "from a PnP of a rendered dot-grid target (OpenCV)",
+    )
     p.set_defaults(func=calibrate_main)
     return p
 
@@ -88,6 +95,8 @@ def _print_text(out: dict, where: Path) -> None:
         )
     for rej in out["rejected"]:
         print(f"  rejected: view {rej['view']} laser {rej['laser']} ({rej['residual_px']:.3g} px)")
+    for note in out.get("notes", []):
+        print(f"  {note}")
     if "truth_errors" in out:
         te = out["truth_errors"]
         print(
@@ -119,9 +128,13 @@ def calibrate_main(args) -> int:
         if args.out.exists() and not args.out.is_dir():
             raise ConfigError(f"out: with --simulate, --out is a directory; {args.out} is a file")
         noise = args.noise if args.noise is not None else (0.3 if args.sensing == "analytic" else 0.0)
-        sim = simulate_calibration(sc, plan, noise, args.seed, args.model, args.sensing, args.out, args.outlier_sigma)
+        sim = simulate_calibration(
+            sc, plan, noise, args.seed, args.model, args.sensing, args.out, args.outlier_sigma, args.plane
+        )
         out, where = sim.to_json(), args.out
     else:
+        if args.plane != "kinematics":
+            raise ConfigError("--plane: only with --simulate (OBS.csv carries its planes)")
         for name in ("views", "seed", "noise"):
             if getattr(args, name) is not None:
                 raise ConfigError(f"--{name}: only with --simulate")
