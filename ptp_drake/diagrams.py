@@ -14,7 +14,7 @@ from .calibration.model import LaserModel
 from .choices import DESIRED, check_choice
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
-from .features import FeatureContext, FeatureSet, make_feature_set
+from .features import FeatureContext, FeatureSet, as_feature_set
 from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
 from .scenarios import Intrinsics, Scenario
 from .systems import (
@@ -73,7 +73,7 @@ def make_sensor_model(
     matrices takes its baseline, and the plane is triangulated from its lines (FeatureContext.sensor).
     """
     check_choice(desired, DESIRED, "desired")
-    fs = make_feature_set(features) if isinstance(features, str) else features
+    fs = as_feature_set(features)
     if desired == "model" and model is None:
         model = LaserModel.from_scenario(scenario, "nominal")
     est_intrinsics = model.intrinsics if model is not None else scenario.estimated_intrinsics()
@@ -83,13 +83,16 @@ def make_sensor_model(
     n_star, D_star = np.array([0.0, 0.0, 1.0]), -scenario.depth
     try:
         if desired == "image":
-            pixels = project(scenario.intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
+            image_intrinsics = scenario.intrinsics
+            pixels = project(image_intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
             x_star = normalize(est_intrinsics, pixels.reshape(8))
         else:
-            pixels = project(model.intrinsics, model.spots(n_star, D_star))
+            assert model is not None  # desired == "model" always has one (the nominal by default)
+            image_intrinsics = model.intrinsics
+            pixels = project(image_intrinsics, model.spots(n_star, D_star))
             x_star = model.desired_points(scenario.depth)
         if scenario.image_bounds:
-            check_in_image(scenario.intrinsics if desired == "image" else model.intrinsics, pixels)
+            check_in_image(image_intrinsics, pixels)
     except ServoTermination as exc:
         raise ConfigError(f"depth/cross: no valid desired image at Z* = {scenario.depth} m: {exc.detail}") from None
     # The ideal model uses the nominal baseline L (or the model's); x* carries the actual sensor (or the model).
@@ -101,6 +104,7 @@ def make_sensor_model(
     pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
     x0 = normalize(est_intrinsics, pixels0.reshape(8))
     ctx.first_image = x0
+    fs.prepare(ctx)
     s_star = np.asarray(fs.value(x_star, ctx), float)
     return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8), est_intrinsics, model, desired)
 

@@ -272,8 +272,8 @@ def test_plane_features_with_the_true_model_have_unit_sigma():
     5.1.2 misalignment (eq. 52's plane fit gives 1 too, README item 9)."""
     cfg = StabilityConfig(features="plane", law="current", translation=(0.04, 0.10, 0.09), rotation_deg=(-15, 9, 12))
     for sensor in (None, "true"):
-        sigma = np.array(linearized_sigma(dc.replace(cfg, sensor=sensor))["sigma"])
-        np.testing.assert_allclose(sigma, [[1, 0]] * 3, atol=1e-6)
+        sigma = linearized_sigma(dc.replace(cfg, sensor=sensor)).sigma
+        np.testing.assert_allclose(sigma, np.ones(3), atol=1e-6)
 
 
 def test_sensor_and_intrinsics_error_are_exclusive():
@@ -331,10 +331,10 @@ def test_stability_with_a_calibrated_sensor_file(tmp_path):
         rotation_deg=tuple(sc.cross.rpy_deg),
         sensor=str(tmp_path / "sensor.yaml"),
     )
-    sigma = np.array(linearized_sigma(cfg)["sigma"])
+    sigma = linearized_sigma(cfg).sigma
     assert max(sim.position_error_m) < 0.5e-3
-    np.testing.assert_allclose(sigma, [[1, 0]] * 3, atol=5e-3)
-    assert not linearized_sigma(dc.replace(cfg, sensor="nominal"))["stable"]
+    np.testing.assert_allclose(sigma, np.ones(3), atol=5e-3)
+    assert not linearized_sigma(dc.replace(cfg, sensor="nominal")).stable
 
 
 def test_rendered_calibration_end_to_end(tmp_path):

@@ -213,19 +213,21 @@ class CalibrationResult:
         """``rms_px``, ``lines`` ({laser, point, direction}), for ``cross`` ``translation`` (m) and ``rpy_deg``
         (Drake RollPitchYaw), standard errors, the noise estimate and the rejected observations."""
         sf = self.sensor_file()
-        out = {"model": self.model, "rms_px": float(self.rms_px)}
-        if self.model == "cross":
+        out: dict = {"model": self.model, "rms_px": float(self.rms_px)}
+        cross, fit = sf.cross, sf.fit
+        assert fit is not None
+        if cross is not None:
             out.update(
                 {
-                    "translation": [float(v) for v in sf.cross.translation],
-                    "rpy_deg": [float(v) for v in sf.cross.rpy_deg],
-                    "baseline": float(sf.cross.baseline),
-                    "gauge": sf.fit.note,
+                    "translation": [float(v) for v in cross.translation],
+                    "rpy_deg": [float(v) for v in cross.rpy_deg],
+                    "baseline": float(cross.baseline),
+                    "gauge": fit.note,
                 }
             )
         out["lines"] = [dc.asdict(line) for line in sf.lines]
-        out["standard_errors"] = {p.name: p.standard_error for p in sf.fit.parameters}
-        out["line_standard_errors"] = {p.name: p.standard_error for p in sf.fit.line_parameters}
+        out["standard_errors"] = {p.name: p.standard_error for p in fit.parameters}
+        out["line_standard_errors"] = {p.name: p.standard_error for p in fit.line_parameters}
         out["noise_px"] = float(self.noise_px)
         out["n_views"], out["n_observations"] = int(self.n_views), int(self.n_observations)
         out["rejected"] = [dc.asdict(r) for r in self.rejected]

@@ -120,7 +120,7 @@ class SensorFile:
         """The model the servo loop consumes."""
         self.validate()
         p_CO, u_C = self.rays()
-        L = self.cross.baseline if self.model == "cross" else None
+        L = self.cross.baseline if self.model == "cross" and self.cross is not None else None
         return LaserModel(self.intrinsics, p_CO, u_C, baseline=L, name=f"file ({self.model})")
 
 

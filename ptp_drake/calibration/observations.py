@@ -156,7 +156,7 @@ def check_observations(obs: Observations, intr: Intrinsics, min_views: int = 2, 
             f"observations: row {i + 1} (view {obs.view[i]}): the normal (nx, ny, nz) = {tuple(obs.n[i])} has norm "
             f"{norms[i]:.9g}; it must be a unit vector (| |n| - 1 | <= {UNIT_TOL:g})"
         )
-    planes = {}
+    planes: dict[int, np.ndarray] = {}
     for i, v in enumerate(obs.view.tolist()):
         plane = np.concatenate([obs.n[i], [obs.d[i]]])
         if v in planes and np.max(np.abs(planes[v] - plane)) > SAME_PLANE_TOL:
@@ -221,6 +221,7 @@ class ViewPlan:
     max_tilt_deg: float = 15.0
 
     def validate(self) -> "ViewPlan":
+        """Check the fields; ConfigError naming the field and its range."""
         if not (isinstance(self.n_views, int) and self.n_views >= 2):
             raise ConfigError(f"views: need at least 2 views, got {self.n_views}")
         lo, hi = self.depth_range

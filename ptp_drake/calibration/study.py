@@ -9,6 +9,7 @@ Markdown table of the README.
 import argparse
 import json
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -57,7 +58,7 @@ def study(
         "calibrated": [c.result.laser_model() for c in cals],
         "true": [LaserModel.from_scenario(sc, "true")],
     }
-    out = {
+    out: dict[str, Any] = {
         "scenario": scenario_name,
         "sensing": sensing,
         "duration_s": duration,
@@ -70,7 +71,7 @@ def study(
         },
         "runs": {},
     }
-    kw = {"sensing": sensing} if sensing != "analytic" else {}
+    kw: dict[str, Any] = {"sensing": sensing} if sensing != "analytic" else {}
     for f in features:
         out["runs"][f] = {}
         for name, ms in models.items():

@@ -31,7 +31,12 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         help="built-in scenario or a Scenario YAML: its (estimated) intrinsics, and the Z offset of its cross "
         "(the unobservable translation along the lasers); with --simulate also the true sensor",
     )
-    p.add_argument("--model", choices=list(SENSOR_PARAMETRISATIONS), default="cross")
+    p.add_argument(
+        "--model",
+        choices=list(SENSOR_PARAMETRISATIONS),
+        default="cross",
+        help="cross: the paper's cross of four parallel lasers (pose and baseline); lines: four independent lines",
+    )
     p.add_argument("--out", required=True, type=Path, help="SENSOR.yaml (with --observations) or a directory")
     p.add_argument("--json", action="store_true", help="print the estimate as one JSON object")
     p.add_argument(

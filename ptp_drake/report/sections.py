@@ -14,12 +14,12 @@ import numpy as np
 
 from .. import maps as mp
 from ..analytic import decoupled_fixed_point
-from ..features import FEATURE_SETS
+from ..features import FEATURE_SETS, feature_label
 from ..global_analysis import plot_fig26, plot_fig42_43
 from ..progress import Progress
 from ..scenarios import load_scenario
 from ..simulate import SimulationResult
-from ..table2 import COLUMNS, table2
+from ..table2 import COLUMNS, NOT_DECIDED, ROTATION_RANGE_DEG, table2
 from .config import Figure, ReproduceConfig, Section
 from .diagram import render_diagram
 from .figures import (
@@ -28,7 +28,6 @@ from .figures import (
     ARM_FIGURES,
     DIFFERENCES,
     EXTRA_FIGURES,
-    FEATURE_LABELS,
     LAWS_ORDER,
     PAPER_CLAIMS,
     SCENARIOS_ORDER,
@@ -50,10 +49,12 @@ from .runs import (
     verdict_text,
 )
 
-#: Runs of the ``runs`` section: every feature set x law x {ideal, misaligned} on the free camera.
-CAMERA_RUNS: tuple[RunKey, ...] = tuple(
-    (sc, f, law) for sc in SCENARIOS_ORDER for f in FEATURE_SETS for law in LAWS_ORDER
-)
+
+def camera_runs() -> tuple[RunKey, ...]:
+    """Runs of the ``runs`` section: every registered feature set x law x {ideal, misaligned}, free camera."""
+    return tuple((sc, f, law) for sc in SCENARIOS_ORDER for f in FEATURE_SETS for law in LAWS_ORDER)
+
+
 #: Runs of the ``arm`` section (figure runs and the Section 9 claim runs), in a fixed order.
 ARM_RUNS: tuple[RunKey, ...] = tuple(
     sorted(
@@ -73,7 +74,7 @@ def _runs_table(recs: list[dict]) -> str:
     rows = [
         [
             esc(r["scenario"]),
-            esc(FEATURE_LABELS[r["features"]]),
+            esc(feature_label(r["features"])),
             r["law"],
             esc(outcome_text(r)),
             fmt(r["e0_norm"]),
@@ -113,7 +114,7 @@ def runs_section(results: dict[RunKey, SimulationResult], walls: dict[str, float
     """Summary table of the free-camera runs (Sections 5-8), each beside the paper's claim.
 
     Args:
-        results: from :func:`~.runs.run_matrix` over :data:`CAMERA_RUNS`.
+        results: from :func:`~.runs.run_matrix` over :func:`camera_runs`.
         walls: their wall times.
     Returns:
         The section (data: run records).
@@ -140,7 +141,7 @@ def figures_section(
     """Figs. 6-11, 13, 15-16, 24-25, 27-28 (and :data:`EXTRA_FIGURES`) from the free-camera runs.
 
     Args:
-        results: from :func:`~.runs.run_matrix` over :data:`CAMERA_RUNS`.
+        results: from :func:`~.runs.run_matrix` over :func:`camera_runs`.
         cfg: report settings.
         bar: progress bar advanced once per figure.
     Returns:
@@ -253,13 +254,16 @@ def table2_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section
         cells = []
         for k, _ in COLUMNS:
             ours, paper = r["ours"][k], r["paper"].get(k, "—")
-            mark = ' class="differs"' if (paper not in ("—", "?") and ours != paper) else ""
+            mark = ' class="differs"' if (paper not in ("—", "?") and ours not in (paper, NOT_DECIDED)) else ""
             cells.append(f"<td{mark}>{esc(ours)}</td><td>{esc(paper)}</td>")
         body.append(f"<tr><td>{esc(r['label'])}</td>{''.join(cells)}</tr>")
     note = (
         f"σ = eig M(e*) (eq. 61), direct route (eq. 18 interaction matrices of the actual sensor), "
-        f"{n} samples per rotation sweep; ranges: |t_x,y| ≤ 1.5 L (t_z = ±5 cm), angles in [-60°, 60°], "
-        f"K_u, K_v ∈ [0.5, 2], |U0|, |V0| ≤ 0.1. 'combined errors' is ours (no paper column). Differences: "
+        f"{n} samples per rotation sweep; ranges: |t_x,y| ≤ 1.5 L (t_z = ±5 cm), angles in "
+        f"[{-ROTATION_RANGE_DEG:g}°, {ROTATION_RANGE_DEG:g}°], K_u, K_v ∈ [0.5, 2], |U0|, |V0| ≤ 0.1. "
+        f"'ideal global' is the paper's 'Global' column: global asymptotic stability of the ideal system, "
+        f"which this local test cannot decide ({NOT_DECIDED}; the global analysis of s is in Figs. 26, 42-43). "
+        f"'combined errors' is ours (no paper column). Differences: "
         + " ".join(DIFFERENCES[k] for k in ("decoupled_roty", "area_intrinsics", "corrected_signs"))
         + " Full comparison: docs/stability_vs_paper.md."
     )
@@ -316,7 +320,7 @@ def maps_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section:
                 f"Fig. {num}",
                 (
                     f"Fig. {num} analogue. Local asymptotic stability at the goal over the laser-cross centre offset "
-                    f"(t_x, t_y), t_z = 0, features {feat} ({FEATURE_LABELS[feat]}), constant law, Z* = 60 cm, L = 15 cm, "
+                    f"(t_x, t_y), t_z = 0, features {feat} ({feature_label(feat)}), constant law, Z* = 60 cm, L = 15 cm, "
                     f"{n}×{n} grid. Paper: stable for {region}. Ours: σ = eig M(e*) on the grid agrees with the paper's "
                     f"region on {100 * agree:.1f}% of the cells; first unstable offset along {n_rays} rays at "
                     f"{r_over_L[0]:.3f}-{r_over_L[1]:.3f} L. Differences: {diff}"
