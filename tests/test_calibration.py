@@ -411,3 +411,19 @@ def test_rendered_calibration_with_the_plane_from_a_target(tmp_path):
     dn = np.degrees(np.arccos(np.clip(np.sum(obs.n * n[obs.view], axis=1), -1, 1)))
     assert 0 < dn.max() < 0.5 and np.abs(obs.d - d[obs.view]).max() < 2e-3
     assert len(truth.lines()) == 4
+
+
+def test_simulate_cli_with_a_sensor_file(tmp_path):
+    """`simulate --sensor FILE --desired model` runs and reports the final pose errors and the model in summary.json;
+    a missing file or a bad --desired value is bad input (exit 2)."""
+    save_sensor_file(cross_sensor_file(CROSS, INTR), tmp_path / "s.yaml")
+    args = ["simulate", "--scenario", "misaligned-in-image", "--features", "corrected", "--duration", "2"]
+    assert main(
+        args + ["--sensor", str(tmp_path / "s.yaml"), "--desired", "model", "--no-plots", "--out", str(tmp_path / "r")]
+    ) in (0, 1)
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["sensor_model"] == str(tmp_path / "s.yaml") and summary["desired"] == "model"
+    assert np.isfinite(summary["final_depth_error_mm"]) and np.isfinite(summary["final_parallelism_error_deg"])
+    assert main(args + ["--sensor", str(tmp_path / "none.yaml"), "--out", str(tmp_path / "r2")]) == 2
+    with pytest.raises(SystemExit):
+        main(args + ["--desired", "both", "--out", str(tmp_path / "r3")])
