@@ -108,8 +108,9 @@ def AddSensorAndController(
         controller_period: period of the ServoController (None: ``scenario.period``, a zero-order hold when
             > 0; 0: direct feedthrough, used when the plant itself is sampled). The noise keeps ``scenario.period``.
     Returns:
-        The added systems by name: laser_cross, projection, features, controller (output ``V_C``) and,
-        with noise, pixel_noise.
+        The added systems by name: laser_cross, projection, features, controller and, with noise,
+        pixel_noise; with ``scenario.faults`` the fault systems (faults/systems.py AddFaults); ``V_C``:
+        the output port of the command the plant receives (the controller's, or the fault chain's).
     """
     b = builder
     cross = scenario.cross
@@ -136,6 +137,11 @@ def AddSensorAndController(
         rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
         b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
         parts["pixel_noise"] = rnd
+    parts["V_C"] = controller.GetOutputPort("V_C")
+    if scenario.faults.active:
+        from .faults.systems import AddFaults
+
+        parts.update(AddFaults(b, scenario, parts["V_C"]))
     return parts
 
 
@@ -261,7 +267,7 @@ def MakeFreeCameraServoDiagram(
         controller_period=0.0 if discrete_camera else None,
     )
     extractor, controller, camera = parts["features"], parts["controller"], parts["projection"]
-    b.Connect(controller.GetOutputPort("V_C"), plant.GetInputPort("V_C"))
+    b.Connect(parts["V_C"], plant.GetInputPort("V_C"))
 
     loggers, held = AddServoLoggers(
         b,
@@ -269,7 +275,7 @@ def MakeFreeCameraServoDiagram(
         log_period,
         {
             "e": extractor.GetOutputPort("e"),
-            "v": controller.GetOutputPort("V_C"),
+            "v": parts["V_C"],
             "X_WC": plant.GetOutputPort("X_WC"),
             "pixels": camera.GetOutputPort("pixels"),
         },

@@ -11,6 +11,8 @@ REASONS = (
     "singular_features",
     "time_limit",
     "joint_limit",
+    "integrator_failed",
+    "interrupted",
 )
 
 

@@ -7,6 +7,7 @@ Meshcat serves on a free localhost port, which also works headless.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +22,17 @@ RAY_RGBA = Rgba(1.0, 0.1, 0.1, 0.8)
 SPOT_RGBA = Rgba(1.0, 0.9, 0.0, 1.0)
 
 
-def StartMeshcat() -> Meshcat:
-    """A Meshcat server on a free localhost port (no browser needed)."""
-    return Meshcat()
+def StartMeshcat(quiet: bool = False) -> Meshcat:
+    """A Meshcat server on a free localhost port (no browser needed); ``quiet``: no "listening" log line."""
+    if not quiet:
+        return Meshcat()
+    log = logging.getLogger("drake")
+    level = log.level
+    log.setLevel(logging.WARNING)
+    try:
+        return Meshcat()
+    finally:
+        log.setLevel(level)
 
 
 class LaserRayVisualizer(LeafSystem):

@@ -14,6 +14,12 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from .errors import ConfigError
+from .faults.config import FaultConfig
+from .validation import check_fields, check_seed
+
+#: Largest number of control periods (or 40 ms log samples of a continuous run) in one run: the
+#: histories are kept in memory (about 240 bytes a sample), so ``duration / period`` is bounded.
+MAX_SAMPLES = 250_000
 
 #: Experimental camera of Section 9: 8.5 mm lens, 8.3 um pixels, 782 x 582 image.
 FOCAL_PX = 8.5e-3 / 8.3e-6
@@ -114,6 +120,8 @@ class Scenario:
     image_bounds: bool = True
     seed: int = 0
     convergence_ratio: float = 0.10
+    #: Image latency and lost frames (faults/config.py); none by default.
+    faults: FaultConfig = dc.field(default_factory=FaultConfig)
 
     def estimated_intrinsics(self) -> Intrinsics:
         """Intrinsics used by the feature extractor (eq. 68 ratios applied)."""
@@ -126,6 +134,7 @@ class Scenario:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name}: must be a positive number, got {v}")
 
+        check_fields(self)
         if not (math.isfinite(self.period) and self.period >= 0):
             raise ConfigError(f"period: must be >= 0 s (0 = continuous), got {self.period}")
         positive("duration", self.duration)
@@ -148,7 +157,23 @@ class Scenario:
             raise ConfigError("pixel_noise_std: image noise needs a sampled loop (period > 0)")
         if not (0 < self.convergence_ratio < 1):
             raise ConfigError(f"convergence_ratio: must be in (0, 1), got {self.convergence_ratio}")
+        check_seed(self.seed, "seed")
+        self._check_length()
+        self.faults.validate(self.period)
         return self
+
+    def _check_length(self) -> None:
+        """``period`` <= ``duration`` (a sampled run needs one period), at most MAX_SAMPLES periods."""
+        if self.period > self.duration:
+            raise ConfigError(
+                f"period: the control period ({self.period:g} s) must not exceed the duration ({self.duration:g} s)"
+            )
+        step = self.period if self.period > 0 else 0.04
+        if self.duration / step > MAX_SAMPLES:
+            raise ConfigError(
+                f"duration: at most {MAX_SAMPLES} control periods ({MAX_SAMPLES * step:g} s at {step:g} s), "
+                f"got {self.duration:g} s"
+            )
 
 
 _BUILTIN = {
@@ -203,9 +228,13 @@ _BUILTIN["large-misalignment"] = _section9("large-misalignment", [-0.06, -0.004,
 SCENARIO_NAMES = tuple(_BUILTIN)
 
 
-def load_scenario(name_or_path: str) -> Scenario:
+def load_scenario(name_or_path: str | Path) -> Scenario:
     """A built-in scenario by name, or one read from a YAML file (yaml_load_typed)."""
-    if name_or_path in _BUILTIN:
+    if not isinstance(name_or_path, (str, Path)):
+        raise ConfigError(
+            f"scenario: expected a name ({', '.join(SCENARIO_NAMES)}) or a .yaml path, got {name_or_path!r}"
+        )
+    if isinstance(name_or_path, str) and name_or_path in _BUILTIN:
         return copy.deepcopy(_BUILTIN[name_or_path])
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml"):

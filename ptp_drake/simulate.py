@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import csv
-import json
+import io
 import math
 import time
 from dataclasses import dataclass, field
@@ -11,17 +11,24 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.common import RandomGenerator
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
-from .choices import PLANTS, check_choice
+from .choices import ARM_MODES, LAWS, PLANTS, ArmMode, Law, Plant, check_choice
 from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
-from .scenarios import Scenario
+from .faults.systems import fault_summary
+from .outputs import atomic_write_json, atomic_write_text, check_output_dir, check_output_file
+from .scenarios import MAX_SAMPLES, Scenario
 from .systems import vector_to_pose
+from .validation import check_fields, check_number
 
 #: ||e|| above this multiple of ||e(0)|| counts as divergence.
 DIVERGENCE_RATIO = 20.0
+#: Integrator target accuracy of a continuous (period 0) run.
+CONTINUOUS_ACCURACY = 1e-10
+#: Files ``simulate`` writes into its output directory (a rerun removes the ones it does not rewrite).
+SIMULATE_FILES = ("trajectory.csv", "summary.json", "servo.png", "image.png")
 
 
 @dataclass
@@ -74,6 +81,7 @@ class SimulationResult:
             "scenario": self.scenario.name,
             "plant": self.plant,
             "converged": self.converged,
+            "complete": self.reason != "interrupted",
             "reason": self.reason,
             "message": self.message,
             "initial_error_norm": e0,
@@ -99,12 +107,152 @@ def classify(e: np.ndarray, ratio: float) -> str:
     return "time_limit"
 
 
+@dataclass
+class RunConfig:
+    """How one scenario is run (validated once; the command line takes its choices from choices.py).
+
+    ``features``: a feature-set name (features.FEATURE_SETS) or a FeatureSet instance. ``log_period``:
+    period of the loggers (None: the control period, 40 ms if continuous; 0: every step). ``accuracy``:
+    integrator target accuracy (continuous states only). ``discrete_camera``: see :func:`simulate`.
+    """
+
+    features: object = "corrected"
+    law: Law = "constant"
+    plant: Plant = "camera"
+    arm_mode: ArmMode = "kinematic"
+    log_period: float | None = None
+    accuracy: float | None = None
+    discrete_camera: bool | None = None
+
+    def validate(self, scenario: Scenario) -> RunConfig:
+        """ConfigError naming the field and its range (types, choices, log size, plant-specific options)."""
+        from .features import FEATURE_SETS, FeatureSet
+
+        check_fields(self)
+        if not isinstance(self.features, FeatureSet):
+            check_choice(self.features, tuple(FEATURE_SETS), "features")
+        check_choice(self.law, LAWS, "law")
+        check_choice(self.plant, PLANTS, "plant")
+        check_choice(self.arm_mode, ARM_MODES, "arm_mode")
+        if self.log_period is not None:
+            lp = check_number(self.log_period, "log_period", 0.0, scenario.duration)
+            if lp > 0 and scenario.duration / lp > MAX_SAMPLES:
+                raise ConfigError(
+                    f"log_period: at most {MAX_SAMPLES} samples per run (duration / log_period), got "
+                    f"{scenario.duration:g} s / {lp:g} s"
+                )
+        if self.accuracy is not None:
+            check_number(self.accuracy, "accuracy", 0.0, 1.0, lo_open=True, hi_open=True)
+        if self.plant == "arm" and self.discrete_camera:
+            raise ConfigError("discrete_camera: the discrete camera model is for --plant camera only")
+        return self
+
+    def resolved_log_period(self, scenario: Scenario) -> float:
+        """The logger period: ``log_period``, else the control period (40 ms for a continuous loop)."""
+        if self.log_period is not None:
+            return float(self.log_period)
+        return scenario.period if scenario.period > 0 else 0.04
+
+
+def _diagram_names(sd) -> tuple[str, str, str]:
+    """(features, law, plant) of a built servo diagram, read from the objects it holds."""
+    plant = "arm" if getattr(sd, "arm", None) is not None else "camera"
+    return sd.sensor.features.name, sd.law.law, plant
+
+
+def configure_integrator(sim: Simulator, scenario: Scenario, accuracy=None, fixed_step=None) -> SimulatorConfig:
+    """Drake's ApplySimulatorConfig for a servo run; returns the config applied.
+
+    Continuous loop (period 0): error-controlled RK3 at ``accuracy`` (default 1e-10), steps <= 50 ms.
+    Sampled loop: RK3 with steps <= the control period at ``accuracy`` (default Drake's 1e-4).
+    ``fixed_step``: fixed-step RK2 at that step (the dynamic arm: a time-stepping plant bounds every
+    step anyway, and RK2 at its period gives the same e(T) to 1e-11 with fewer evaluations).
+    """
+    if fixed_step is not None:
+        cfg = SimulatorConfig(integration_scheme="runge_kutta2", max_step_size=fixed_step, use_error_control=False)
+    elif scenario.period == 0:
+        cfg = SimulatorConfig(max_step_size=0.05, accuracy=accuracy or CONTINUOUS_ACCURACY)
+    else:
+        cfg = SimulatorConfig(max_step_size=scenario.period, accuracy=accuracy or SimulatorConfig().accuracy)
+    ApplySimulatorConfig(cfg, sim)
+    return cfg
+
+
+class DivergenceMonitor:
+    """Simulator monitor: ends the run when ||e|| is not finite or exceeds DIVERGENCE_RATIO ||e(0)||."""
+
+    def __init__(self, sd):
+        self.diagram = sd.diagram
+        self.log = sd.loggers["e"]
+        self.first = 1 if "e" in sd.held_logs else 0  # a held log starts with the hold's initial 0
+        self.e0: float | None = None
+
+    def __call__(self, root_context) -> EventStatus:
+        data = self.log.GetLog(self.log.GetMyContextFromRoot(root_context)).data()
+        if data.shape[1] <= self.first:
+            return EventStatus.Succeeded()
+        if self.e0 is None:
+            self.e0 = max(float(np.linalg.norm(data[:, self.first])), 1e-12)
+        en = float(np.linalg.norm(data[:, -1]))
+        if not math.isfinite(en) or en > DIVERGENCE_RATIO * self.e0:
+            return EventStatus.ReachedTermination(self.diagram, "diverged")
+        return EventStatus.Succeeded()
+
+
+#: Messages of Drake integrator failures (RuntimeError) that end a run with ``integrator_failed``.
+INTEGRATOR_ERRORS = ("step size", "Error control", "integrator", "Integrator")
+
+
+def advance(sim: Simulator, duration: float) -> tuple[str | None, str]:
+    """Initialize and advance to ``duration``; (reason, message) if the run ended early, else (None, "").
+
+    A ServoTermination gives its reason; a Drake integrator failure ``integrator_failed``; Ctrl-C
+    (KeyboardInterrupt) ``interrupted``; the divergence monitor ``diverged``.
+    """
+    try:
+        sim.Initialize()
+        status = sim.AdvanceTo(duration)
+    except ServoTermination as exc:
+        return exc.reason, exc.detail
+    except RuntimeError as exc:
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if not any(k in text for k in INTEGRATOR_ERRORS):
+            raise
+        return "integrator_failed", f"at t = {sim.get_context().get_time():.6g} s: {text}"
+    except KeyboardInterrupt:
+        return "interrupted", f"interrupted (Ctrl-C) at t = {sim.get_context().get_time():.6g} s"
+    if status.reason() == status.ReturnReason.kReachedTerminationCondition:
+        return "diverged", f"||e|| exceeded {DIVERGENCE_RATIO} x ||e(0)||"
+    return None, ""
+
+
+def classify_outcome(reason: str | None, message: str, e: np.ndarray, scenario: Scenario) -> tuple[str, str]:
+    """The end reason and message of a run: the early end if any, else converged / diverged / time_limit."""
+    if reason is not None:
+        return reason, message
+    if len(e) == 0:
+        return "time_limit", "no sample was logged"
+    reason = classify(e, scenario.convergence_ratio)
+    return reason, {
+        "converged": f"||e(T)|| <= {scenario.convergence_ratio} ||e(0)||",
+        "diverged": "||e(T)|| > ||e(0)||",
+        "time_limit": "still converging at the end of the run",
+    }[reason]
+
+
+def _finite_histories(sd, ctx) -> tuple[np.ndarray, dict]:
+    """The aligned histories without the samples where e or v is not finite (never NaN in an output)."""
+    t, hist = aligned_histories(sd.loggers, sd.held_logs, ctx)
+    good = np.all(np.isfinite(hist["e"]), axis=1) & np.all(np.isfinite(hist["v"]), axis=1)
+    return t[good], {k: v[good] for k, v in hist.items()}
+
+
 def run_servo(
     sd: ServoDiagram,
     scenario: Scenario,
-    features: str,
-    law: str,
-    plant: str = "camera",
+    features: str | None = None,
+    law: str | None = None,
+    plant: str | None = None,
     t_start: float | None = None,
     accuracy: float | None = None,
     on_start=None,
@@ -113,83 +261,38 @@ def run_servo(
 ) -> SimulationResult:
     """Simulate a built servo diagram to ``scenario.duration`` and classify the run.
 
-    A ServoTermination raised by a block (laser off the plane, spot off the
-    image, singular features, joint limit) ends the run with that reason; the
-    histories keep the samples logged before it. ``on_start(root_context)`` runs
-    before the simulation, ``on_finish(root_context) -> dict`` after it (its dict
-    goes into ``extra``). ``accuracy`` is the integrator's target accuracy (continuous states only;
-    the DiscreteFreeCameraPlant loop has none and ignores it).
+    The feature set, law and plant are read from ``sd`` (``features``, ``law``, ``plant``, if given,
+    must match them). A ServoTermination raised by a block (laser off the plane, spot off the image,
+    singular features, joint limit), an integrator failure or Ctrl-C ends the run with that reason;
+    the histories keep the samples logged before it. ``on_start(root_context)`` runs before the
+    simulation, ``on_finish(root_context) -> dict`` after it (its dict goes into ``extra``).
+    ``accuracy``, ``fixed_step``: :func:`configure_integrator`.
     """
     t_start = time.perf_counter() if t_start is None else t_start
+    names = _diagram_names(sd)
+    for given, held, what in zip((features, law, plant), names, ("features", "law", "plant")):
+        if given is not None and given != held:
+            raise ConfigError(f"{what}: {given!r} given, but the diagram was built with {held!r}")
     sim = Simulator(sd.diagram)
     ctx = sim.get_mutable_context()
     sd.diagram.SetRandomContext(ctx, RandomGenerator(scenario.seed))
-    if fixed_step is not None:
-        # A time-stepping plant bounds every step anyway: fixed-step RK2 at its period is as accurate
-        # (the dynamic arm's e(T) agrees to 1e-11) and needs fewer evaluations than error-controlled RK3.
-        ResetIntegratorFromFlags(sim, "runge_kutta2", fixed_step)
-    elif scenario.period == 0:
-        integ = sim.get_mutable_integrator()
-        integ.set_target_accuracy(accuracy or 1e-10)
-        integ.set_maximum_step_size(0.05)
-    else:
-        integ = sim.get_mutable_integrator()
-        integ.set_maximum_step_size(scenario.period)
-        if accuracy:
-            integ.set_target_accuracy(accuracy)
-    e_log = sd.loggers["e"]
-    e_scale = {}
-
-    first = 1 if "e" in sd.held_logs else 0  # a held log starts with the hold's initial 0
-
-    def monitor(root_context):
-        log_ctx = e_log.GetMyContextFromRoot(root_context)
-        data = e_log.GetLog(log_ctx).data()
-        if data.shape[1] <= first:
-            return EventStatus.Succeeded()
-        if "e0" not in e_scale:
-            e_scale["e0"] = max(float(np.linalg.norm(data[:, first])), 1e-12)
-        en = float(np.linalg.norm(data[:, -1]))
-        if not math.isfinite(en) or en > DIVERGENCE_RATIO * e_scale["e0"]:
-            return EventStatus.ReachedTermination(sd.diagram, "diverged")
-        return EventStatus.Succeeded()
-
-    sim.set_monitor(monitor)
+    configure_integrator(sim, scenario, accuracy, fixed_step)
+    sim.set_monitor(DivergenceMonitor(sd))
     if on_start is not None:
         on_start(ctx)
-    reason, message = None, ""
-    try:
-        sim.Initialize()
-        status = sim.AdvanceTo(scenario.duration)
-        if status.reason() == status.ReturnReason.kReachedTerminationCondition:
-            reason, message = "diverged", f"||e|| exceeded {DIVERGENCE_RATIO} x ||e(0)||"
-    except ServoTermination as exc:
-        reason, message = exc.reason, exc.detail
+    reason, message = advance(sim, scenario.duration)
     wall = time.perf_counter() - t_start
-
-    t, hist = aligned_histories(sd.loggers, sd.held_logs, ctx)
-    e = hist["e"]
-    good = np.all(np.isfinite(e), axis=1) & np.all(np.isfinite(hist["v"]), axis=1)
-    t, e = t[good], e[good]
-    hist = {k: v[good] for k, v in hist.items()}
-    if reason is None and len(e) == 0:
-        reason, message = "time_limit", "no sample was logged"
-    if reason is None:
-        reason = classify(e, scenario.convergence_ratio)
-        message = {
-            "converged": f"||e(T)|| <= {scenario.convergence_ratio} ||e(0)||",
-            "diverged": "||e(T)|| > ||e(0)||",
-            "time_limit": "still converging at the end of the run",
-        }[reason]
+    t, hist = _finite_histories(sd, ctx)
+    reason, message = classify_outcome(reason, message, hist["e"], scenario)
     extra = on_finish(ctx) if on_finish is not None else {}
+    extra.update(fault_summary(sd.diagram, ctx, scenario))
     q = hist["q"][:, :6] if "q" in hist else None
     return SimulationResult(
-        features,
-        law,
+        *names[:2],
         scenario,
-        plant,
+        names[2],
         t,
-        e,
+        hist["e"],
         hist["v"],
         hist["X_WC"],
         hist["pixels"],
@@ -200,6 +303,30 @@ def run_servo(
         sd.sensor.x_star_pixels,
         extra,
         q,
+    )
+
+
+def ended_while_building(
+    exc: ServoTermination, scenario: Scenario, features: str, law: str, plant: str, t0: float
+) -> SimulationResult:
+    """The result of a run that ended while its diagram was built (the first image already fails)."""
+    empty = np.zeros((0, 0))
+    return SimulationResult(
+        str(getattr(features, "name", features)),
+        law,
+        scenario,
+        plant,
+        np.zeros(0),
+        empty,
+        np.zeros((0, 6)),
+        np.zeros((0, 12)),
+        np.zeros((0, 8)),
+        exc.reason,
+        f"at the initial pose, before the first control update: {exc.detail}",
+        time.perf_counter() - t0,
+        np.zeros(0),
+        np.zeros(0),
+        fault_summary(None, None, scenario),
     )
 
 
@@ -223,19 +350,27 @@ def simulate(
     ``discrete_camera`` (free camera only): True runs the purely discrete DiscreteFreeCameraPlant
     loop (needs period > 0), False the continuous camera (with a zero-order-hold controller when
     sampled), None (default) diagrams.DISCRETE_CAMERA_DEFAULT when sampled (docs/sampled.md).
+    Every argument is checked (ConfigError) before any work; a run that ends while its diagram is
+    built (the first image already has a laser off the plane) returns that reason with no samples.
     """
     t0 = time.perf_counter()
+    if not isinstance(scenario, Scenario):
+        raise ConfigError(f"scenario: expected a Scenario (scenarios.load_scenario), got {scenario!r}")
     scenario.validate()
-    check_choice(plant, PLANTS, "plant")
-    lp = log_period if log_period is not None else (scenario.period if scenario.period > 0 else 0.04)
-    if plant == "camera":
-        if meshcat_html is not None:
-            raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
-        sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp, discrete_camera=discrete_camera)
-        return run_servo(sd, scenario, features, law, plant, t_start=t0, accuracy=accuracy)
-    if discrete_camera:
-        raise ConfigError("discrete_camera: the discrete camera model is for --plant camera only")
-    return _simulate_arm(scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0)
+    run = RunConfig(features, law, plant, arm_mode, log_period, accuracy, discrete_camera).validate(scenario)
+    if run.plant == "camera" and meshcat_html is not None:
+        raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
+    if meshcat_html is not None:
+        meshcat_html = check_output_file(meshcat_html, "meshcat_html")
+    lp = run.resolved_log_period(scenario)
+    try:
+        if run.plant == "camera":
+            sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp, discrete_camera=discrete_camera)
+            return run_servo(sd, scenario, t_start=t0, accuracy=accuracy)
+        return _simulate_arm(scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0)
+    except ServoTermination as exc:
+        # Raised by the builders only (run_servo catches the simulation's own): the first image fails.
+        return ended_while_building(exc, scenario, features, law, run.plant, t0)
 
 
 def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0):
@@ -250,7 +385,7 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
     if meshcat_html is not None:
         from .meshcat_viz import StartMeshcat
 
-        meshcat = StartMeshcat()
+        meshcat = StartMeshcat(quiet=True)  # only recording: no "Meshcat listening" line
     sd = MakeArmServoDiagram(scenario, features, law, arm_config, arm_mode, log_period=log_period, meshcat=meshcat)
     arm = sd.arm
 
@@ -301,9 +436,6 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
     return run_servo(
         sd,
         scenario,
-        features,
-        law,
-        "arm",
         t_start=t0,
         accuracy=accuracy,
         on_start=on_start,
@@ -312,27 +444,40 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
     )
 
 
-def write_outputs(result: SimulationResult, out_dir: Path) -> None:
-    """trajectory.csv and summary.json (no NaN: truncated runs keep their valid samples)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    k = result.e.shape[1]
-    fp = result.fixed_point_C()
-    with open(out_dir / "trajectory.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        q = result.q
+def trajectory_csv(result: SimulationResult) -> str:
+    """trajectory.csv as text: t, e1..ek, the twist, the fixed point in C (and q1..q6 on the arm); no NaN."""
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    k = result.e.shape[1] if result.e.ndim == 2 else 0
+    fp, q = result.fixed_point_C(), result.q
+    w.writerow(
+        ["t"]
+        + [f"e{i + 1}" for i in range(k)]
+        + ["vx", "vy", "vz", "wx", "wy", "wz", "X", "Y", "Z"]
+        + ([f"q{j + 1}" for j in range(6)] if q is not None else [])
+    )
+    for i in range(len(result.t)):
         w.writerow(
-            ["t"]
-            + [f"e{i + 1}" for i in range(k)]
-            + ["vx", "vy", "vz", "wx", "wy", "wz", "X", "Y", "Z"]
-            + ([f"q{j + 1}" for j in range(6)] if q is not None else [])
+            [f"{result.t[i]:.6g}"]
+            + [f"{v + 0.0:.10g}" for v in result.e[i]]
+            + [f"{v + 0.0:.10g}" for v in result.v[i]]
+            + [f"{v + 0.0:.10g}" for v in fp[i]]
+            + ([f"{v:.10g}" for v in q[i]] if q is not None else [])
         )
-        for i in range(len(result.t)):
-            w.writerow(
-                [f"{result.t[i]:.6g}"]
-                + [f"{v + 0.0:.10g}" for v in result.e[i]]
-                + [f"{v + 0.0:.10g}" for v in result.v[i]]
-                + [f"{v + 0.0:.10g}" for v in fp[i]]
-                + ([f"{v:.10g}" for v in q[i]] if q is not None else [])
-            )
-    with open(out_dir / "summary.json", "w") as f:
-        json.dump(result.summary(), f, indent=2, allow_nan=False)
+    return buf.getvalue()
+
+
+def write_outputs(result: SimulationResult, out_dir: Path, plots: bool = False) -> Path:
+    """trajectory.csv, the figures (``plots``) and summary.json, last, each written atomically.
+
+    No NaN: truncated runs keep their valid samples. An interrupted run writes no figures, and its
+    summary says ``"complete": false``. Returns the output directory.
+    """
+    out = check_output_dir(out_dir)
+    atomic_write_text(out / "trajectory.csv", trajectory_csv(result))
+    if plots and result.reason != "interrupted" and len(result.t) > 1:
+        from .plotting import plot_result
+
+        plot_result(result, out)
+    atomic_write_json(out / "summary.json", result.summary())
+    return out

@@ -181,7 +181,7 @@ def MakeArmServoDiagram(
         b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise
     )
     lasers, camera, extractor, controller = (parts[k] for k in ("laser_cross", "projection", "features", "controller"))
-    b.Connect(controller.GetOutputPort("V_C"), diff_ik.GetInputPort("V_C"))
+    b.Connect(parts["V_C"], diff_ik.GetInputPort("V_C"))
 
     visualizer = None
     if meshcat is not None:
@@ -205,7 +205,7 @@ def MakeArmServoDiagram(
         log_period,
         {
             "e": extractor.GetOutputPort("e"),
-            "v": controller.GetOutputPort("V_C"),
+            "v": parts["V_C"],
             "X_WC": camera_fk.GetOutputPort("X_WC"),
             "pixels": camera.GetOutputPort("pixels"),
             "q": q_port,

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
-from pathlib import Path
 
 from ..choices import ARM_MODES, LAWS, ON_LIMIT, PLANTS
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
+from ..outputs import check_output_dir, check_output_file, output_path_arg, remove_stale
 from ..scenarios import SCENARIO_NAMES
+
+#: Exit code of a run stopped by Ctrl-C (128 + SIGINT), as shells report it.
+EXIT_INTERRUPTED = 130
 
 #: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
 COMMAND_MODULES = ("stability", "maps", "reproduce")
@@ -53,9 +55,10 @@ def _add_simulate(sub) -> None:
     )
     p.add_argument(
         "--meshcat-html",
-        type=Path,
+        type=output_path_arg,
         metavar="FILE",
-        help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML",
+        help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML; "
+        "a relative FILE is inside --out",
     )
     p.add_argument("--duration", type=float, help="simulated time (s)")
     p.add_argument("--period", type=float, help="control period (s); 0 = continuous")
@@ -65,9 +68,21 @@ def _add_simulate(sub) -> None:
     p.add_argument(
         "--initial-tilt", type=float, nargs=2, metavar=("AX", "AY"), help="initial alpha_x, alpha_y (deg, Appendix A)"
     )
-    p.add_argument("--seed", type=int, help="seed of the pixel noise")
+    p.add_argument("--seed", type=int, help="seed of the pixel noise and the lost frames (0 .. 2^32 - 1)")
+    p.add_argument(
+        "--latency",
+        type=int,
+        metavar="N",
+        help="image latency in control periods: the command comes from the image of N periods ago (0 .. 50)",
+    )
+    p.add_argument(
+        "--drop-rate",
+        type=float,
+        metavar="P",
+        help="probability that a frame is lost (0 <= P < 1, seeded); the controller keeps its last command",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--out", required=True, type=output_path_arg, help="output directory")
 
 
 def _scenario_from_args(args):
@@ -87,52 +102,38 @@ def _scenario_from_args(args):
             setattr(sc, key, v)
     if args.initial_tilt is not None:
         sc.initial_tilt_deg = list(args.initial_tilt)
+    if args.latency is not None:
+        sc.faults.latency_frames = args.latency
+    if args.drop_rate is not None:
+        sc.faults.drop_rate = args.drop_rate
     if sc.period == 0:
         sc.pixel_noise_std = 0.0  # noise is sampled at the control period
     return sc.validate()
 
 
-def _check_writable_file(path: Path, what: str) -> None:
-    """ConfigError unless ``path`` can be written: its parent directory exists (or can be created) and is writable."""
-    parent = path.expanduser().resolve().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"{what}: cannot create the directory {parent} of {path}: {exc.strerror}") from None
-    if path.is_dir():
-        raise ConfigError(f"{what}: {path} is a directory, not a file")
-    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise ConfigError(f"{what}: {path} is not writable")
-
-
 def simulate_main(args) -> int:
-    """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise."""
-    from ..simulate import simulate, write_outputs
+    """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise, 130 if interrupted (outputs then incomplete)."""
+    from ..simulate import SIMULATE_FILES, simulate, write_outputs
 
     sc = _scenario_from_args(args)
+    if args.meshcat_html is not None and args.plant != "arm":
+        raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
+    out = check_output_dir(args.out, "--out")
+    meshcat = None
     if args.meshcat_html is not None:
-        _check_writable_file(args.meshcat_html, "meshcat-html")
+        meshcat = check_output_file(out / args.meshcat_html, "--meshcat-html")  # relative to --out
+    remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
+    kwargs = {}
     if args.plant == "arm":
         from ..arm.model import ArmConfig
 
-        result = simulate(
-            sc,
-            args.features,
-            args.law,
-            "arm",
+        kwargs = dict(
             arm_mode=args.arm_mode,
             arm_config=ArmConfig(limits=args.limits, on_limit=args.on_limit),
-            meshcat_html=args.meshcat_html,
+            meshcat_html=meshcat,
         )
-    else:
-        if args.meshcat_html is not None:
-            raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
-        result = simulate(sc, args.features, args.law, args.plant)
-    write_outputs(result, args.out)
-    if not args.no_plots and len(result.t) > 1:
-        from ..plotting import plot_result
-
-        plot_result(result, args.out)
+    result = simulate(sc, args.features, args.law, args.plant, **kwargs)
+    write_outputs(result, out, plots=not args.no_plots)
     s = result.summary()
     norms = (
         f"||e|| {s['initial_error_norm']:.4g} -> {s['final_error_norm']:.4g} "
@@ -143,8 +144,11 @@ def simulate_main(args) -> int:
         f"{s['features']} / {s['law']} / {s['scenario']}: {s['reason']} ({norms}in {s['sim_time_s']:.2f} s, "
         f"wall {s['wall_time_s']:.2f} s) -> {args.out}"
     )
+    if result.reason == "interrupted":
+        print(f"ptp-drake simulate: {s['message']}; {out} holds the incomplete run", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if not result.converged:
-        print(f"run ended: {s['reason']}: {s['message']}", file=sys.stderr)
+        print(f"ptp-drake simulate: run ended: {s['reason']}: {s['message']}", file=sys.stderr)
     return 0 if result.converged else 1
 
 
@@ -161,6 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Parse and run one command: exit 0 (success), 1 (a run that did not converge), 2 (bad input, one
+    ``ptp-drake <command>: error: ...`` line on stderr), 130 (Ctrl-C: one line, outputs marked incomplete)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -168,8 +174,11 @@ def main(argv: list[str] | None = None) -> int:
             return simulate_main(args)
         return args.func(args)
     except ConfigError as exc:
-        print(f"ptp-drake: error: {exc}", file=sys.stderr)
+        print(f"ptp-drake {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"ptp-drake {args.command}: interrupted; outputs of this run are incomplete", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":
