@@ -75,7 +75,12 @@ def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorM
     pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
     x0 = normalize(scenario.estimated_intrinsics(), pixels0.reshape(8))
     ctx.first_image = x0
-    s_star = np.asarray(fs.value(x_star, ctx), float)
+    try:
+        s_star = np.asarray(fs.value(x_star, ctx), float)
+    except ServoTermination as exc:
+        raise ConfigError(
+            f"depth/cross: the features are singular at the desired image (Z* = {scenario.depth} m): {exc.detail}"
+        ) from None
     return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8))
 
 

@@ -36,10 +36,15 @@ from .geometry import LASER_AXES_L, intersect_plane, plane_in_camera, reference_
 from .interaction import spots_interaction
 from .plane_fit import fit_plane_global_batch, residual_jacobian
 from .scenarios import LaserCross, load_scenario
+from .validation import check_fields, check_number
 
 #: Task eigenvalues are those of A with the 3 smallest moduli removed.
 N_STRUCTURAL_ZEROS = 3
 
+
+#: Largest lateral cross offset |t_x|, |t_y| analysed, in units of the baseline L (the maps reach 10 L too);
+#: far beyond it the spots leave any image and the routes' sigmas lose digits (1e9 m: opposite verdicts).
+MAX_CROSS_OFFSET_L = 10.0
 
 #: Smallest lambda T of the sampled-loop linearization (z = 1 - lambda T sigma keeps ~8 digits of sigma).
 MIN_GAIN_PERIOD = 1e-8
@@ -77,6 +82,23 @@ class StabilityConfig:
     #: Control period T (s): 0 analyses the continuous loop; T > 0 the sampled (zero-order-hold) loop.
     period: float = 0.0
 
+    def validate(self) -> StabilityConfig:
+        """ConfigError naming the field and its range: types, choices, Z* and L > 0, the cross offset
+        |t_x|, |t_y| <= MAX_CROSS_OFFSET_L L and t_z < Z* (beyond, the two routes lose their agreement)."""
+        check_fields(self)
+        if self.features not in FEATURE_SETS:
+            make_feature_set(self.features)  # raises ConfigError listing the names
+        check_choice(self.law, LAWS, "law")
+        for name in ("depth", "baseline", "gain", "initial_distance"):
+            check_number(getattr(self, name), name, 0.0, lo_open=True)
+        if len(self.translation) != 3:
+            raise ConfigError(f"translation: takes 3 numbers TX TY TZ (m), got {list(self.translation)}")
+        lim = MAX_CROSS_OFFSET_L * self.baseline
+        for i, axis in enumerate("xy"):
+            check_number(self.translation[i], f"translation t_{axis}", -lim, lim)
+        check_number(self.translation[2], "translation t_z", -lim, self.depth, hi_open=True)
+        return self
+
     def checked_period(self) -> float:
         """``period`` as a float; ConfigError unless it is finite and >= 0."""
         try:
@@ -100,9 +122,7 @@ class StabilityConfig:
         Image bounds are not enforced: local stability is a property of the
         equilibrium, whatever the image size.
         """
-        if self.features not in FEATURE_SETS:
-            make_feature_set(self.features)  # raises ConfigError listing the names
-        check_choice(self.law, LAWS, "law")
+        self.validate()
         sc = load_scenario("ideal")
         sc.period, sc.pixel_noise_std, sc.image_bounds = 0.0, 0.0, False
         sc.depth, sc.gain = float(self.depth), float(self.gain)

@@ -4,6 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import ConfigError
+from .validation import check_number, is_integer
+
+#: Accepted ranges of ``table2``: Z* and L (m) and the samples per rotation sweep.
+DEPTH_RANGE, BASELINE_RANGE, POINTS_RANGE = (0.2, 5.0), (0.01, 1.0), (3, 1001)
+
+
+def check_table2_args(depth, baseline, n) -> None:
+    """ConfigError unless Z* in [0.2, 5] m, L in [0.01, 1] m and 3 <= n <= 1001 samples."""
+    check_number(depth, "depth", *DEPTH_RANGE)
+    check_number(baseline, "baseline", *BASELINE_RANGE)
+    if not is_integer(n) or not POINTS_RANGE[0] <= n <= POINTS_RANGE[1]:
+        raise ConfigError(f"points: samples per rotation sweep must be an integer in [3, 1001], got {n!r}")
+
+
 #: Table 2 of the paper: (features, label, {column: verdict}).
 PAPER_TABLE2 = (
     ("plane", "(gamma, beta, alpha)", {"local": "✓", "t": "?", "rx": "?", "ry": "?", "rz": "?", "K": "?"}),
@@ -46,6 +61,7 @@ def table2(depth=0.60, baseline=0.15, n=179, seed=0) -> list:
     K_u, K_v in [0.5, 2], U0, V0 in [-0.1, 0.1]; combined: |t| < 0.5 L, +-20 deg, K in (0.7, 1.4)."""
     from .stability import direct_sigma_batch
 
+    check_table2_args(depth, baseline, n)
     L = baseline
     g = np.linspace(-1.5 * L, 1.5 * L, 21)
     tx, ty, tz = (a.ravel() for a in np.meshgrid(g, g, [-0.05, 0.05], indexing="ij"))

@@ -134,7 +134,7 @@ def test_yaml_scenario_round_trip(tmp_path):
     "args, field",
     [
         (["--rotation", "0", "nan", "0"], "cross.rpy_deg"),
-        (["--translation", "nan", "0", "0"], "cross.translation"),
+        (["--translation", "nan", "0", "0"], "translation t_x: must be a finite number"),
         (["--plant", "arm", "--rotation", "0", "nan", "0"], "cross.rpy_deg"),
     ],
 )

@@ -1,7 +1,6 @@
 """The exact sampled-data loop (docs/sampled.md): SE(3) exponential, DiscreteFreeCameraPlant,
 agreement with the mixed diagram, and the stability of the sampled loop from Drake's discrete Linearize."""
 
-import argparse
 import json
 
 import numpy as np
@@ -13,7 +12,6 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from ptp_drake.cli.stability import add_stability_parser
 from ptp_drake.diagrams import DISCRETE_CAMERA_DEFAULT, MakeFreeCameraServoDiagram
 from ptp_drake.errors import ConfigError
 from ptp_drake.features import FEATURE_SETS
@@ -273,10 +271,9 @@ def test_direct_route_with_period_matches_linearize():
 
 
 def _cli(argv, capsys):
-    parser = argparse.ArgumentParser()
-    add_stability_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args), capsys.readouterr()
+    from ptp_drake.cli import main
+
+    return main(argv), capsys.readouterr()  # errors go through main: one "ptp-drake <command>: error:" line
 
 
 def test_cli_period(capsys):

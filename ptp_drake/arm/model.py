@@ -36,6 +36,7 @@ from ..choices import ON_LIMIT, check_choice
 from ..errors import ConfigError, ServoTermination
 from ..scalar import solve
 from ..systems import SCALARS, pose_to_vector
+from ..validation import check_fields
 
 #: The models directory: ``models/`` of the source tree (editable install), else the copy a regular
 #: install puts in ``<prefix>/share/ptp_drake/models`` (pyproject data-files).
@@ -93,6 +94,8 @@ class ArmConfig:
         return RigidTransform(RollPitchYaw(np.radians(self.panel_rpy_deg)), np.asarray(self.panel_xyz, float))
 
     def validate(self) -> ArmConfig:
+        """ConfigError naming the field: types (validation.check_fields), sizes, limits, the on-limit policy."""
+        check_fields(self, "arm.")
         for name in ("panel_xyz", "panel_rpy_deg", "panel_size"):
             v = getattr(self, name)
             if len(v) != 3 or not np.all(np.isfinite(v)):
@@ -200,12 +203,18 @@ class ArmModel:
         result = Solve(prog)
         q = self._polish(result.GetSolution(ik.q()), X_WC_target)
         err_p, err_R = self.pose_error(q, X_WC_target)
-        if not result.is_success() or err_p > IK_TOLERANCE or err_R > IK_TOLERANCE:
+        if err_p > IK_TOLERANCE or err_R > IK_TOLERANCE:
             raise ConfigError(
                 f"{what}: the camera pose p_WC = {np.round(p, 4).tolist()} m is not reachable by the arm within "
                 f"its joint limits (IK {'failed' if not result.is_success() else 'succeeded'}, position error "
                 f"{err_p:.3g} m, rotation error {err_R:.3g} rad); change arm.panel_xyz, initial_distance, "
                 f"depth or initial_tilt_deg"
+            )
+        outside = self.outside_limits(q)  # the pose is reached: a failed solve means a joint limit
+        if outside:
+            raise ConfigError(
+                f"{what}: the camera pose p_WC = {np.round(p, 4).tolist()} m is reachable only outside the "
+                f"joint limits ({outside}); change arm.panel_xyz, initial_distance, depth or initial_tilt_deg"
             )
         smin = self.min_singular_value(q)
         if smin < MIN_SINGULAR_VALUE:
@@ -245,11 +254,22 @@ class ArmModel:
             if abs(qdot[i]) > self.v_max[i]:
                 return f"{name}: |qdot| = {abs(qdot[i]):.4g} rad/s exceeds the velocity limit {self.v_max[i]:.4g} rad/s"
             if q_next[i] > self.q_upper[i] or q_next[i] < self.q_lower[i]:
+                side, lim = ("upper", self.q_upper[i]) if q_next[i] > self.q_upper[i] else ("lower", self.q_lower[i])
                 return (
-                    f"{name}: q = {q[i]:.4f} rad reaches its position limit "
-                    f"[{self.q_lower[i]:.4f}, {self.q_upper[i]:.4f}] rad"
+                    f"{name}: q = {q[i]:.4f} rad, {abs(lim - q[i]):.3g} rad from its {side} position limit "
+                    f"{lim:.4f} rad, would pass it within {dt:g} s at qdot = {qdot[i]:.4g} rad/s"
                 )
         return None
+
+    def outside_limits(self, q) -> str:
+        """The joints of ``q`` outside their position limits, as ``name q = .. rad not in [lo, hi]``; '' if none."""
+        q = np.asarray(q, float)
+        bad = [
+            f"{name} q = {q[i]:.4f} rad not in [{self.q_lower[i]:.4f}, {self.q_upper[i]:.4f}]"
+            for i, name in enumerate(JOINT_NAMES)
+            if not self.q_lower[i] - 1e-9 <= q[i] <= self.q_upper[i] + 1e-9
+        ]
+        return "; ".join(bad)
 
 
 @TemplateSystem.define("CameraForwardKinematics_", T_list=SCALARS)

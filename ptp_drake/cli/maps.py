@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import time
 from pathlib import Path
 
@@ -13,7 +12,11 @@ import numpy as np
 from ..choices import LAWS
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
+from ..outputs import atomic_write_json, check_output_dir, output_path_arg, remove_stale
 from ..progress import Progress
+
+#: Files ``maps`` writes (a rerun removes those of an earlier run first; maps_summary.json comes last).
+MAPS_FILES = ("translation_*.csv", "translation_*.png", "rotation_*.csv", "rotation_*.png", "fig26_*", "fig4*_*")
 
 #: Default desired depths Z* of the rotation sweeps (panel a of Figs. 18-21), plus the two curves.
 DEFAULT_DEPTHS = tuple(np.round(np.union1d(np.linspace(0.30, 1.50, 17), [0.60, 1.10]), 6))
@@ -27,7 +30,7 @@ def add_maps_parser(subparsers) -> argparse.ArgumentParser:
         help="stability maps over cross offsets and rotations (Figs. 12, 17-21) "
         "and the decoupled global-analysis figures (Figs. 26, 42, 43)",
     )
-    p.add_argument("--out", required=True, type=Path, help="output directory")
+    p.add_argument("--out", required=True, type=output_path_arg, help="output directory")
     p.add_argument("--features", nargs="+", choices=list(FEATURE_SETS), default=list(FEATURE_SETS))
     p.add_argument("--law", choices=list(LAWS), default="constant")
     p.add_argument("--n", type=int, default=101, help="translation grid size n (n x n cells, 5..801)")
@@ -85,8 +88,8 @@ def maps_main(args) -> int:
     from .. import maps as mp
 
     _validate(args)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out: Path = check_output_dir(args.out, "--out")
+    remove_stale(out, MAPS_FILES + ("maps_summary.json",))
     L, Z_star = 0.15, 0.60
     angles = np.linspace(-89.0, 89.0, args.angles)
     depths = np.unique(np.asarray(args.depths, float))
@@ -165,7 +168,6 @@ def maps_main(args) -> int:
             summary["global"] = {"fig26": plot_fig26(out), "fig42_43": plot_fig42_43(out)}
             bar.update(N_RAYS)
     summary["wall_time_s"] = time.perf_counter() - t0
-    with open(out / "maps_summary.json", "w") as f:
-        json.dump(summary, f, indent=2, allow_nan=False)
+    atomic_write_json(out / "maps_summary.json", summary)
     print(f"maps: {len(args.features)} feature set(s), {args.law} law, wrote {out} in {summary['wall_time_s']:.1f} s")
     return 0

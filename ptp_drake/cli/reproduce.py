@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+
+from ..outputs import output_path_arg
 
 
 def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
@@ -17,7 +18,12 @@ def add_reproduce_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "reproduce", help="regenerate the paper's simulation study (Figs. 6-36, Table 2, maps) into DIR/index.html"
     )
-    p.add_argument("--out", required=True, type=Path, help="report directory (index.html, fig/, results.json)")
+    p.add_argument(
+        "--out",
+        required=True,
+        type=output_path_arg,
+        help="report directory (index.html, fig/, results.json), built aside and moved into place when complete",
+    )
     p.add_argument("--quick", action="store_true", help="short runs and a coarse Table 2 (for tests)")
     p.add_argument("--seed", type=int, default=0, help="seed of the pixel noise (default 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 from ..choices import LAWS, PLANTS, STABILITY_ROUTES
 from ..errors import ConfigError
@@ -58,6 +57,14 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
         help="control period T (s): 0 = continuous loop (default); T > 0 linearizes the sampled "
         "loop (discrete camera): z = 1 - lambda T sigma, stable iff |z| < 1, max stable gain",
     )
+    p.add_argument(
+        "--latency",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --period T > 0: N frames of image latency (the command from the image of N periods ago); "
+        "z are the roots of z^N (z - 1) + lambda T sigma, max_stable_gain accounts for the delay (0 .. 50)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=stability_main)
     return p
@@ -79,24 +86,29 @@ def stability_main(args) -> int:
         gain=args.gain,
         period=args.period,
     )
-    try:
-        period = cfg.checked_period()
-        if args.plant == "arm" and period > 0:
-            raise ConfigError("period: the sampled-loop analysis (--period > 0) is available for --plant camera only")
-        if args.plant == "arm" and args.route == "direct":
-            raise ConfigError(
-                "route: the direct M(e*) route does not depend on the plant; use --route "
-                "linearize with --plant arm, or --plant camera with --route direct"
-            )
-        if args.plant == "arm":
-            from ..arm.stability import arm_linearized_sigma
+    period = cfg.validate().checked_period()
+    if args.plant == "arm" and period > 0:
+        raise ConfigError("period: the sampled-loop analysis (--period > 0) is available for --plant camera only")
+    if args.plant == "arm" and args.route == "direct":
+        raise ConfigError(
+            "route: the direct M(e*) route does not depend on the plant; use --route "
+            "linearize with --plant arm, or --plant camera with --route direct"
+        )
+    if args.latency != 0 and not period > 0:
+        raise ConfigError("latency: the latency analysis needs a sampled loop (--period T > 0)")
+    if args.plant == "arm":
+        from ..arm.stability import arm_linearized_sigma
 
-            out = arm_linearized_sigma(cfg)
-        else:
-            out = (linearized_sigma if args.route == "linearize" else direct_sigma)(cfg)
-    except ConfigError as exc:
-        print(f"ptp-drake stability: error: {exc}", file=sys.stderr)
-        return 2
+        out = arm_linearized_sigma(cfg)
+    else:
+        out = (linearized_sigma if args.route == "linearize" else direct_sigma)(cfg)
+    if args.latency != 0:
+        from ..faults.stability import direct_sampled_latency, linearized_sampled_latency
+
+        delayed = (linearized_sampled_latency if args.route == "linearize" else direct_sampled_latency)(
+            cfg, args.latency
+        )
+        out.update({k: delayed[k] for k in ("z", "stable", "spectral_radius", "max_stable_gain", "latency_frames")})
     if args.json:
         print(json.dumps(out))
         return 0
@@ -104,8 +116,9 @@ def stability_main(args) -> int:
     verdict = "locally asymptotically stable" if out["stable"] else "NOT locally stable"
     if "z" in out:
         z = ", ".join(f"{re:.9g}{im:+.3g}i" if abs(im) > 1e-12 else f"{re:.9g}" for re, im in out["z"])
+        lat = f", latency {args.latency} frames" if args.latency else ""
         print(
-            f"{args.features} / {args.law}: sigma = {sig}; T = {out['period']:g} s, lambda = {cfg.gain:g}: "
+            f"{args.features} / {args.law}: sigma = {sig}; T = {out['period']:g} s{lat}, lambda = {cfg.gain:g}: "
             f"z = {z} -> {verdict} (max stable gain {out['max_stable_gain']:.6g} 1/s) ({out['route']})"
         )
         return 0
@@ -125,14 +138,7 @@ def add_table2_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def table2_main(args) -> int:
-    """Print Table 2 as Markdown (ours beside the paper's verdict)."""
-    if args.points < 3:
-        print("ptp-drake table2: error: --points must be >= 3", file=sys.stderr)
-        return 2
-    try:
-        cells = table2(depth=args.depth, baseline=args.baseline, n=args.points)
-    except ConfigError as exc:
-        print(f"ptp-drake table2: error: {exc}", file=sys.stderr)
-        return 2
+    """Print Table 2 as Markdown (ours beside the paper's verdict); ConfigError (exit 2) out of range."""
+    cells = table2(depth=args.depth, baseline=args.baseline, n=args.points)
     print(json.dumps(cells, indent=1) if args.json else table2_markdown(cells))
     return 0

@@ -8,11 +8,13 @@ seed reproduces bit for bit; wall times go to ``timings.json``.
 
 from __future__ import annotations
 
+import dataclasses as dc
 import json
 import time
 
-from ..errors import ConfigError
+from ..outputs import staged_dir
 from ..progress import Progress
+from ..validation import check_seed
 from . import sections as S
 from .config import Figure, ReproduceConfig, Section, check_out_dir
 from .diagram import diagram_blocks, render_diagram
@@ -33,9 +35,21 @@ def reproduce(cfg: ReproduceConfig) -> dict:
         The content of results.json.
     Raises:
         ConfigError: on a bad output directory or seed.
+
+    The report is built in a directory beside ``cfg.out`` and swapped into place when complete
+    (outputs.staged_dir): an interrupted or failed run leaves the previous complete report, or nothing.
     """
-    if not isinstance(cfg.seed, int) or cfg.seed < 0:
-        raise ConfigError(f"--seed: must be a non-negative integer, got {cfg.seed}")
+    check_seed(cfg.seed, "--seed")
+    with staged_dir(cfg.out, markers=REPORT_MARKERS) as stage:
+        return _build_report(dc.replace(cfg, out=stage))
+
+
+#: Files that mark a directory as a previous report (staged_dir replaces only such a directory).
+REPORT_MARKERS = ("index.html", "results.json")
+
+
+def _build_report(cfg: ReproduceConfig) -> dict:
+    """Write the whole report into ``cfg.out`` (a fresh staging directory) and return results.json's content."""
     check_out_dir(cfg.out)
     t_start = time.perf_counter()
     total = (
