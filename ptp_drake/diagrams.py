@@ -15,6 +15,7 @@ from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, make_feature_set
 from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
 from .scenarios import Scenario
+from .validation import check_number
 from .systems import (
     CameraProjection,
     DiscreteFreeCameraPlant,
@@ -202,6 +203,7 @@ def AddServoLoggers(
     """
     if log_period is None:
         return {}, ()
+    check_number(log_period, "log_period", 0.0)  # a negative period aborts the process inside Drake
     held = []
     if scenario.period > 0:
         for key in ("e", "pixels") + (("v",) if feedthrough_twist else ()):
@@ -245,6 +247,7 @@ def MakeFreeCameraServoDiagram(
     Returns:
         The ServoDiagram with its parts.
     """
+    scenario.validate()
     if discrete_camera is None:
         discrete_camera = DISCRETE_CAMERA_DEFAULT and scenario.period > 0
     if discrete_camera and not scenario.period > 0:
