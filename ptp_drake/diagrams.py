@@ -15,7 +15,6 @@ from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, make_feature_set
 from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
 from .scenarios import Scenario
-from .validation import check_number
 from .systems import (
     CameraProjection,
     DiscreteFreeCameraPlant,
@@ -29,6 +28,7 @@ from .systems import (
     pose_to_vector,
     project,
 )
+from .validation import check_number
 
 #: Camera model of a sampled free-camera loop when ``discrete_camera`` is None (MakeFreeCameraServoDiagram,
 #: simulate): True = DiscreteFreeCameraPlant, the exact zero-order-hold motion (and 1.3-1.6x faster);
@@ -115,8 +115,9 @@ def AddSensorAndController(
             > 0; 0: direct feedthrough, used when the plant itself is sampled). The noise keeps ``scenario.period``.
     Returns:
         The added systems by name: laser_cross, projection, features, controller and, with noise,
-        pixel_noise; with ``scenario.faults`` the fault systems (faults/systems.py AddFaults); ``V_C``:
-        the output port of the command the plant receives (the controller's, or the fault chain's).
+        pixel_noise; with ``scenario.faults`` the fault systems (faults/systems.py: frame_drop between
+        the projection and the features, command_delay after the controller); ``V_C``: the output port
+        of the command the plant receives (the controller's, or the delay line's).
     """
     b = builder
     cross = scenario.cross
@@ -135,7 +136,14 @@ def AddSensorAndController(
     b.Connect(X_WC_port, lasers.GetInputPort("X_WC"))
     b.Connect(plane_port, lasers.GetInputPort("plane_W"))
     b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
-    b.Connect(camera.GetOutputPort("pixels"), extractor.GetInputPort("pixels"))
+    pixels = camera.GetOutputPort("pixels")
+    faults = {}
+    if scenario.faults.drop_rate > 0:
+        from .faults.systems import AddFrameDrop
+
+        faults = AddFrameDrop(b, scenario, pixels)
+        pixels = faults.pop("pixels")
+    b.Connect(pixels, extractor.GetInputPort("pixels"))
     for name in ("x", "s", "e"):
         b.Connect(extractor.GetOutputPort(name), controller.GetInputPort(name))
     parts = {"laser_cross": lasers, "projection": camera, "features": extractor, "controller": controller}
@@ -143,11 +151,11 @@ def AddSensorAndController(
         rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
         b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
         parts["pixel_noise"] = rnd
-    parts["V_C"] = controller.GetOutputPort("V_C")
-    if scenario.faults.active:
-        from .faults.systems import AddFaults
+    parts.update(faults, V_C=controller.GetOutputPort("V_C"))
+    if scenario.faults.latency_frames > 0:
+        from .faults.systems import AddCommandDelay
 
-        parts.update(AddFaults(b, scenario, parts["V_C"]))
+        parts.update(AddCommandDelay(b, scenario, parts["V_C"]))
     return parts
 
 

@@ -1,12 +1,17 @@
-"""Discrete fault systems between the controller and the plant: lost frames (FrameDrop) and latency (CommandDelay).
+"""Discrete fault systems of the sensor chain: lost frames (FrameDrop) and latency (CommandDelay).
 
 Both are discrete at the control period T, so the sampled free-camera loop (DiscreteFreeCameraPlant
-and a feedthrough controller) stays purely discrete and Drake's discrete ``Linearize`` applies
-(faults/stability.py). :func:`AddFaults` is the hook of ``diagrams.AddSensorAndController``::
+and a feedthrough controller) stays purely discrete and linearizable (faults/stability.py).
+:func:`AddFrameDrop` and :func:`AddCommandDelay` are the hooks of ``diagrams.AddSensorAndController``::
 
-    controller ─V_C─▶ frame_drop ─▶ command_delay ─V_C─▶ plant
-                         ▲
+    projection ─pixels─▶ frame_drop ─▶ features ─▶ controller ─V_C─▶ command_delay ─V_C─▶ plant
+                            ▲
     drop_draw (RandomSource, uniform, period T)
+
+A lost frame never reaches the feature extractor: it sees the last received image again, so the
+controller (a function of the image) gives its last command again, exactly. Dropping the image
+rather than the command keeps that true with a zero-order-hold controller too (the command it holds
+at an update instant is one period old, the image is not).
 """
 
 from __future__ import annotations
@@ -71,32 +76,33 @@ def CommandDelay_(T):
 @TemplateSystem.define("FrameDrop_", T_list=SCALARS)
 def FrameDrop_(T):
     class Impl(LeafSystem_[T]):
-        """Lost frames: for a lost frame the previous command is kept, else the new one passes.
+        """Lost frames: a lost image is replaced by the last received one.
 
-        Inputs ``V_C`` (size, the command computed from this frame) and ``draw`` (1, uniform in
-        [0, 1) at the control period, a Drake RandomSource); the frame is lost when draw < rate.
-        Discrete state: the last command applied (zero before the first frame), updated every
-        period. Outputs ``V_C`` (size: held command or input, direct feedthrough) and ``dropped``
-        (1: 1.0 for a lost frame).
+        Inputs ``pixels`` (size, the image of this instant) and ``draw`` (1, uniform in [0, 1) at the
+        control period, a Drake RandomSource); the frame is lost when draw < rate. Discrete state: the
+        last received image (the first image is never lost: the state starts at NaN and is replaced).
+        Outputs ``pixels`` (size: the held image or the input, direct feedthrough) and ``dropped`` (1:
+        1.0 for a lost frame).
         """
 
-        def _construct(self, rate: float = 0.0, period: float = 0.04, size: int = 6, converter=None):
+        def _construct(self, rate: float = 0.0, period: float = 0.04, size: int = 8, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self.rate, self.period, self.size = float(rate), float(period), int(size)
             if not (0.0 <= self.rate < 1.0 and self.period > 0):
                 raise ConfigError(f"drop_rate: must be in [0, 1) with a period > 0, got {rate}, {period}")
-            self.DeclareDiscreteState(BasicVector_[T](np.zeros(self.size)))
+            self.DeclareDiscreteState(BasicVector_[T](np.full(self.size, np.nan)))
             self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
-            self._u = self.DeclareVectorInputPort("V_C", self.size)
+            self._u = self.DeclareVectorInputPort("pixels", self.size)
             self._draw = self.DeclareVectorInputPort("draw", 1)
-            self._out = self.DeclareVectorOutputPort("V_C", self.size, self._calc)
+            self._out = self.DeclareVectorOutputPort("pixels", self.size, self._calc)
             self.DeclareVectorOutputPort("dropped", 1, self._calc_dropped)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.rate, other.period, other.size, converter=converter)
 
         def _lost(self, context) -> bool:
-            return _value(self._draw.Eval(context)[0]) < self.rate
+            held = context.get_discrete_state_vector().CopyToVector()
+            return _value(self._draw.Eval(context)[0]) < self.rate and not np.isnan(_value(held[0]))
 
         def _calc(self, context, output):
             if self._lost(context):
@@ -117,28 +123,31 @@ CommandDelay = CommandDelay_[None]
 FrameDrop = FrameDrop_[None]
 
 
-def AddFaults(builder, scenario, V_C_port, log: bool = True) -> dict:
-    """Insert the faults of ``scenario.faults`` after the controller output ``V_C_port``.
+def AddFrameDrop(builder, scenario, pixels_port, log: bool = True) -> dict:
+    """Lost frames (``scenario.faults.drop_rate``) between the image ``pixels_port`` and the features.
 
-    Returns the added systems by name (``frame_drop``, ``drop_draw``, ``command_delay``) and ``V_C``,
-    the output port of the command the plant receives. The lost-frame flag is logged (``DROP_LOG``)
-    at the control period when ``log``.
+    Returns ``frame_drop``, ``drop_draw`` and ``pixels`` (the port the feature extractor reads). The
+    lost-frame flag is logged (``DROP_LOG``) at the control period when ``log``.
     """
-    faults, T = scenario.faults, scenario.period
-    parts = {"V_C": V_C_port}
-    if faults.drop_rate > 0:
-        drop = builder.AddNamedSystem("frame_drop", FrameDrop(faults.drop_rate, T, V_C_port.size()))
-        draw = builder.AddNamedSystem("drop_draw", RandomSource(RandomDistribution.kUniform, 1, T))
-        builder.Connect(parts["V_C"], drop.GetInputPort("V_C"))
-        builder.Connect(draw.get_output_port(0), drop.GetInputPort("draw"))
-        if log:
-            LogVectorOutput(drop.GetOutputPort("dropped"), builder, T).set_name(DROP_LOG)
-        parts.update(frame_drop=drop, drop_draw=draw, V_C=drop.GetOutputPort("V_C"))
-    if faults.latency_frames > 0:
-        delay = builder.AddNamedSystem("command_delay", CommandDelay(faults.latency_frames, T, V_C_port.size()))
-        builder.Connect(parts["V_C"], delay.GetInputPort("V_C"))
-        parts.update(command_delay=delay, V_C=delay.GetOutputPort("V_C"))
-    return parts
+    T = scenario.period
+    drop = builder.AddNamedSystem("frame_drop", FrameDrop(scenario.faults.drop_rate, T, pixels_port.size()))
+    draw = builder.AddNamedSystem("drop_draw", RandomSource(RandomDistribution.kUniform, 1, T))
+    builder.Connect(pixels_port, drop.GetInputPort("pixels"))
+    builder.Connect(draw.get_output_port(0), drop.GetInputPort("draw"))
+    if log:
+        LogVectorOutput(drop.GetOutputPort("dropped"), builder, T).set_name(DROP_LOG)
+    return {"frame_drop": drop, "drop_draw": draw, "pixels": drop.GetOutputPort("pixels")}
+
+
+def AddCommandDelay(builder, scenario, V_C_port) -> dict:
+    """``scenario.faults.latency_frames`` periods of latency after the controller output ``V_C_port``.
+
+    Returns ``command_delay`` and ``V_C`` (the port of the command the plant receives).
+    """
+    delay = CommandDelay(scenario.faults.latency_frames, scenario.period, V_C_port.size())
+    delay = builder.AddNamedSystem("command_delay", delay)
+    builder.Connect(V_C_port, delay.GetInputPort("V_C"))
+    return {"command_delay": delay, "V_C": delay.GetOutputPort("V_C")}
 
 
 def fault_summary(diagram, root_context, scenario) -> dict:
