@@ -17,23 +17,13 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .errors import ConfigError
-from .features import FEATURE_SETS
-from .stability import direct_sigma_batch
-
-#: Status codes of a map cell.
-STABLE, UNSTABLE, NO_EQUILIBRIUM = 0, 1, 2
-STATUS_NAMES = ("stable", "unstable", "no_equilibrium")
-
-
-def _status(out: dict) -> np.ndarray:
-    st = np.where(out["stable"], STABLE, UNSTABLE)
-    st[list(out["errors"])] = NO_EQUILIBRIUM
-    return st
+from .features import make_feature_set
+from .stability import NO_EQUILIBRIUM, STABLE, STATUS_NAMES, UNSTABLE, direct_sigma_batch  # noqa: F401 (re-exported)
 
 
 def _check_features(features: str) -> None:
-    if features not in FEATURE_SETS:
-        raise ConfigError(f"features: unknown feature set {features!r}; choose one of {', '.join(FEATURE_SETS)}")
+    """ConfigError unless ``features`` names a registered feature set."""
+    make_feature_set(features)
 
 
 @dc.dataclass
@@ -60,28 +50,16 @@ class TranslationMap:
 def predicted_translation_region(features: str, tx: np.ndarray, ty: np.ndarray, L: float) -> np.ndarray | None:
     """The paper's local-stability region over (t_x, t_y) (bool array of the broadcast shape), or None.
 
-    points, points-combination: disc t_x^2 + t_y^2 < 2 L^2 (eq. 63; eq. 86 claims the same dynamics);
-    decoupled: square |t_x|, |t_y| < L (eqs. 161, 167, Fig. 17); area-angles (eq. 111) and corrected
-    (eq. 179): everywhere; plane: none (Table 2 '?').
+    Asked of the feature set (``FeatureSet.translation_region``): points and points-combination the
+    disc of eq. 63 (eq. 86 claims the same dynamics), decoupled the square of eqs. 161/167,
+    area-angles (eq. 111) and corrected (eq. 179) everywhere, plane none (Table 2 '?').
     """
-    tx, ty = np.broadcast_arrays(np.asarray(tx, float), np.asarray(ty, float))
-    if features in ("points", "points-combination"):
-        return tx * tx + ty * ty < 2.0 * L * L
-    if features == "decoupled":
-        return (np.abs(tx) < L) & (np.abs(ty) < L)
-    if features in ("area-angles", "corrected"):
-        return np.ones(tx.shape, bool)
-    return None
+    return make_feature_set(features).translation_region(tx, ty, L)
 
 
 def predicted_radius(features: str, angle: np.ndarray, L: float) -> np.ndarray:
     """Distance from the origin to the paper's region boundary along direction ``angle`` (rad); inf if unbounded."""
-    angle = np.asarray(angle, float)
-    if features in ("points", "points-combination"):
-        return np.full(angle.shape, np.sqrt(2.0) * L)
-    if features == "decoupled":
-        return L / np.maximum(np.abs(np.cos(angle)), np.abs(np.sin(angle)))
-    return np.full(angle.shape, np.inf)
+    return make_feature_set(features).region_radius(np.asarray(angle, float), L)
 
 
 def translation_map(
@@ -110,7 +88,7 @@ def translation_map(
         out = direct_sigma_batch(
             features, t[sl], np.zeros((sl.stop - sl.start, 3)), depth=depth, baseline=baseline, law=law
         )
-        sig[sl], st[sl] = out["sigma"], _status(out)
+        sig[sl], st[sl] = out.sigma, out.status
         if progress is not None:
             progress(sl.stop - sl.start)
     return TranslationMap(
@@ -146,7 +124,7 @@ def stable_radius(
     r = np.linspace(0.0, r_max, n_coarse)
     R, A = np.meshgrid(r, angles)
     t = np.column_stack([(R * np.cos(A)).ravel(), (R * np.sin(A)).ravel(), np.zeros(R.size)])
-    ok = direct_sigma_batch(features, t, np.zeros_like(t), depth=depth, baseline=baseline, law=law)["stable"]
+    ok = direct_sigma_batch(features, t, np.zeros_like(t), depth=depth, baseline=baseline, law=law).stable
     ok = ok.reshape(R.shape)
     first_bad = np.where(np.all(ok, axis=1), -1, np.argmax(~ok, axis=1))
     out = np.full(len(angles), np.inf)
@@ -158,7 +136,7 @@ def stable_radius(
             mid = 0.5 * (lo + hi)
             s = direct_sigma_batch(
                 features, dirs * mid[:, None], np.zeros_like(dirs), depth=depth, baseline=baseline, law=law
-            )["stable"]
+            ).stable
             lo, hi = np.where(s, mid, lo), np.where(s, hi, mid)
         out[rows] = 0.5 * (lo + hi)
     out[first_bad == 0] = 0.0
@@ -218,7 +196,7 @@ def rotation_sweep(
     st = np.empty((len(depths), len(angles)), int)
     for k, Z in enumerate(depths):
         out = direct_sigma_batch(features, np.zeros_like(r), r, depth=float(Z), baseline=baseline, law=law)
-        sig[k], st[k] = out["sigma"], _status(out)
+        sig[k], st[k] = out.sigma, out.status
         if progress is not None:
             progress(len(angles))
     return RotationSweep(features, law, axis, baseline, angles, depths, sig, st)
@@ -309,9 +287,12 @@ def plot_rotation_sweep(sw: RotationSweep, path, curve_depths: Sequence[float] =
         if len(sw.depths) > 1 and np.any(np.isfinite(re)) and np.nanmin(re) < 0 < np.nanmax(re):
             A, Zg = np.meshgrid(sw.angles_deg, sw.depths)
             ax.contour(A, Zg, np.nan_to_num(re, nan=1.0), levels=[0.0], colors="k", linewidths=0.8)
-        fig.colorbar(im, ax=ax)
+        cb = fig.colorbar(im, ax=ax)
+        ticks = np.array([-3.0, -1.0, -0.1, 0.0, 0.1, 1.0, 3.0])  # Re sigma, on the compressed scale
+        cb.set_ticks(np.sign(ticks) * np.abs(ticks) ** 0.3, labels=[f"{v:g}" for v in ticks])
+        cb.set_label(f"Re σ{j + 1} (> 0: stable)", fontsize=10)
         ax.set_facecolor("#bdbdbd")
-        ax.set_title(f"sign(Re σ{j + 1}) |Re σ{j + 1}|^0.3 (σ sorted by Re) vs {name}; grey: no eq.", fontsize=8)
+        ax.set_title(f"σ{j + 1} (ordered by real part)", fontsize=11)
         ax.set_xlabel(f"{name} (deg)")
         ax.set_ylabel("Z* (m)")
     for k, Z in enumerate(curve_depths[:2]):
@@ -322,20 +303,21 @@ def plot_rotation_sweep(sw: RotationSweep, path, curve_depths: Sequence[float] =
             ax.plot(sw.angles_deg, s[:, j].imag, color=f"C{j}", ls=":", label=f"Im σ{j + 1}")
         ax.axhline(0, color="k", lw=0.6)
         ax.set_ylim(-3, 3)
-        ax.set_title(f"Zg = Z* = {sw.depths[int(np.argmin(np.abs(sw.depths - Z)))]:.2f} m", fontsize=9)
+        ax.set_title(f"σ at Z* = {sw.depths[int(np.argmin(np.abs(sw.depths - Z)))]:.2f} m", fontsize=11)
         ax.set_xlabel(f"{name} (deg)")
         ax.legend(fontsize=7, ncol=2)
     ax = axes[1, 2]
     for k, Z in enumerate(curve_depths[:2]):
         st = sw.status[int(np.argmin(np.abs(sw.depths - Z)))]
         ax.plot(sw.angles_deg, st + 0.04 * k, ".", ms=3, label=f"Z* = {Z} m")
-    ax.set_yticks([0, 1, 2], ["stable", "unstable", "no eq."])
+    ax.set_yticks([0, 1, 2], ["stable", "unstable", "no equilibrium"])
+    ax.set_title("goal stability at these depths", fontsize=11)
     ax.set_xlabel(f"{name} (deg)")
     ax.legend(fontsize=7)
     fig.suptitle(
-        f"{sw.features}, {sw.law} law: cross rotated about camera {sw.axis.upper()} (Figs. {figs}), "
-        f"L = {sw.baseline} m",
-        fontsize=10,
+        f"Figs. {figs}: {sw.features} features, {sw.law} law, laser cross rotated about the camera "
+        f"{sw.axis.upper()} axis (L = {sw.baseline} m; grey: no equilibrium)",
+        fontsize=12,
     )
     fig.tight_layout()
     fig.savefig(path, dpi=90)

@@ -88,15 +88,14 @@ def test_discrete_linearization_is_drakes_linearize_without_latency():
 def test_latency_routes_agree_for_every_feature_set(features):
     for law in ("constant", "current"):
         cfg = StabilityConfig(features=features, law=law, period=T, **MISALIGNED)
-        sigma = np.array([complex(*p) for p in linearized_sampled(cfg)["sigma"]])
+        sigma = linearized_sampled(cfg).sigma
         for latency in (0, 1, 2, 3):
             a = linearized_sampled_latency(cfg, latency)
             b = direct_sampled_latency(cfg, latency)
-            za, zb = (np.array([complex(*p) for p in d["z"]]) for d in (a, b))
-            assert len(za) == 3 * (latency + 1) and np.abs(za - zb).max() < 1e-8
-            assert np.abs(za - delayed_roots(sigma, cfg.gain, T, latency)).max() < 1e-8
-            assert a["max_stable_gain"] == pytest.approx(b["max_stable_gain"], rel=1e-7)
-            assert a["stable"] == b["stable"] is True
+            assert len(a.z) == 3 * (latency + 1) and np.abs(a.z - b.z).max() < 1e-8
+            assert np.abs(a.z - delayed_roots(sigma, cfg.gain, T, latency)).max() < 1e-8
+            assert a.max_stable_gain == pytest.approx(b.max_stable_gain, rel=1e-7)
+            assert a.stable == b.stable is True and a.extra["latency_frames"] == latency
 
 
 @pytest.mark.parametrize("latency", [0, 1, 2, 3])
@@ -106,14 +105,14 @@ def test_max_stable_gain_with_latency_has_the_closed_form_for_real_sigma(latency
     assert closed_form_gain_bound(2) == pytest.approx((np.sqrt(5) - 1) / 2, rel=1e-12)
     assert max_stable_gain_delayed([1.0, 1.0, 1.0], T, latency) == pytest.approx(expected, rel=1e-8)
     got = linearized_sampled_latency(StabilityConfig(features="corrected", period=T), latency)
-    assert got["max_stable_gain"] == pytest.approx(expected, rel=1e-8)
+    assert got.max_stable_gain == pytest.approx(expected, rel=1e-8)
 
 
 @pytest.mark.parametrize("latency", [1, 2])
 def test_max_stable_gain_with_latency_against_simulation(latency):
     """0.99 x the predicted gain decays, 1.01 x grows (started near the goal, noise-free)."""
     cfg = StabilityConfig(features="corrected", period=T)
-    lam = linearized_sampled_latency(cfg, latency)["max_stable_gain"]
+    lam = linearized_sampled_latency(cfg, latency).max_stable_gain
     ratios = {}
     for k in (0.99, 1.01):
         sc = _quiet(duration=30.0, latency_frames=latency)

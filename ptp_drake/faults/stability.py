@@ -26,7 +26,6 @@ import numpy as np
 
 from ..diagrams import MakeFreeCameraServoDiagram
 from ..errors import ConfigError, ServoTermination
-from ..validation import check_number
 from .config import MAX_LATENCY_FRAMES
 
 #: Relative accuracy of the bisected largest stable gain.
@@ -96,9 +95,9 @@ def max_stable_gain_delayed(sigma, period: float, latency: int) -> float:
 def _discrete_loop(cfg, latency: int, gain: float):
     """The purely discrete free-camera loop of ``cfg`` with ``latency`` frames at ``gain``: (diagram, context
     at the goal, indices of the camera pose in the stacked discrete state, scenario)."""
-    from ..stability import _sensor_and_law, goal_pose_vector
+    from ..stability import goal_pose_vector, sensor_and_law
 
-    sc, _, _ = _sensor_and_law(cfg)
+    sc, _, _ = sensor_and_law(cfg)
     sc.period, sc.gain = cfg.checked_period(), float(gain)
     sc.faults.latency_frames = latency
     sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True)
@@ -189,59 +188,60 @@ def reduced_loop_matrices(cfg, latency: int) -> tuple[np.ndarray, np.ndarray, np
     return Rs[0], Rs[1], mats[0]
 
 
-def linearized_sampled_latency(cfg, latency: int) -> dict:
-    """The sampled loop with ``latency`` frames linearized by Drake at the goal (module docstring).
+def _result(sigma, z, A_eig, route: str, max_gain: float, T: float, latency: int):
+    """StabilityResult of the loop with latency: z the 3 (N + 1) task roots, stable iff all |z| < 1."""
+    from ..stability import StabilityResult, sort_eigenvalues
+
+    return StabilityResult(
+        sort_eigenvalues(sigma),
+        bool(np.all(np.abs(z) < 1.0)),
+        sort_eigenvalues(A_eig),
+        route,
+        z,
+        float(max_gain),
+        float(T),
+        {"latency_frames": latency, "spectral_radius": float(np.max(np.abs(z)))},
+    )
+
+
+def _checked(cfg, latency) -> tuple[int, float]:
+    latency = check_latency(latency)
+    T = cfg.validate().checked_period()
+    if not T > 0:
+        raise ConfigError("latency: the latency analysis needs a sampled loop (--period T > 0)")
+    return latency, T
+
+
+def linearized_sampled_latency(cfg, latency: int):
+    """The sampled loop with ``latency`` frames linearized at the goal through Drake (module docstring).
 
     Returns:
-        {"z": the 3 (N + 1) task roots [[re, im]], "stable": all |z| < 1, "spectral_radius",
-         "max_stable_gain" (1/s, bisected on A_d(lambda)), "period", "latency_frames",
-         "A_eigenvalues": eigenvalues of A_d, "route": "linearize-discrete"}.
+        StabilityResult: ``sigma`` (from the loop without latency, stability.linearized_sampled), ``z``
+        the 3 (N + 1) task roots of A_d, ``stable`` (all |z| < 1), ``max_stable_gain`` (1/s, bisected on
+        A_d(lambda)), the eigenvalues of A_d, ``extra``: ``latency_frames``, ``spectral_radius``.
     """
-    from ..stability import _pairs
+    from ..stability import linearized_sampled
 
-    latency = check_latency(latency)
-    T = cfg.checked_period()
-    if not T > 0:
-        raise ConfigError("latency: the latency analysis needs a sampled loop (--period > 0)")
+    latency, T = _checked(cfg, latency)
     R0, R1, A_d = reduced_loop_matrices(cfg, latency)
     ev = np.linalg.eigvals(R0 + cfg.gain * R1)
-    z = ev[np.argsort(np.abs(ev))][3 * latency :]  # drop the 3N zeros of the delayed structural components
-    z = _sorted(z)
-    sigma = z**latency * (1.0 - z) / (cfg.gain * T)  # each root gives back its sigma (module docstring)
-    lam_hi = 2.02 / (T * max(float(np.min(np.abs(sigma))), 1e-12))
+    z = _sorted(ev[np.argsort(np.abs(ev))][3 * latency :])  # drop the 3N zeros of the delayed structural twists
+    sigma_z = z**latency * (1.0 - z) / (cfg.gain * T)  # each root gives back its sigma (module docstring)
+    lam_hi = 2.02 / (T * max(float(np.min(np.abs(sigma_z))), 1e-12))
 
     def radius(lam: float) -> float:
         return float(np.max(np.abs(np.linalg.eigvals(R0 + lam * R1))))
 
-    return {
-        "z": _pairs(z),
-        "stable": bool(np.all(np.abs(z) < 1.0)),
-        "spectral_radius": float(np.max(np.abs(z))),
-        "max_stable_gain": _first_unstable(radius, lam_hi),
-        "period": float(T),
-        "latency_frames": latency,
-        "A_eigenvalues": _pairs(np.linalg.eigvals(A_d)),
-        "route": "linearize-discrete",
-    }
+    sigma = linearized_sampled(cfg).sigma
+    return _result(sigma, z, np.linalg.eigvals(A_d), "linearize-discrete", _first_unstable(radius, lam_hi), T, latency)
 
 
-def direct_sampled_latency(cfg, latency: int) -> dict:
-    """The same fields from the direct sigma = eig M(e*) and the polynomial z^N (z - 1) + lambda T sigma."""
-    from ..stability import _pairs, direct_M
+def direct_sampled_latency(cfg, latency: int):
+    """The same result from the direct sigma = eig M(e*) and the polynomial z^N (z - 1) + lambda T sigma."""
+    from ..stability import direct_M
 
-    latency = check_latency(latency)
-    T = cfg.checked_period()
-    if not T > 0:
-        raise ConfigError("latency: the latency analysis needs a sampled loop (--period > 0)")
-    check_number(cfg.gain, "gain", 0.0, lo_open=True)
+    latency, T = _checked(cfg, latency)
     sigma = np.linalg.eigvals(direct_M(cfg))
     z = delayed_roots(sigma, cfg.gain, T, latency)
-    return {
-        "z": _pairs(z),
-        "stable": bool(np.all(np.abs(z) < 1.0)),
-        "spectral_radius": float(np.max(np.abs(z))),
-        "max_stable_gain": max_stable_gain_delayed(sigma, T, latency),
-        "period": float(T),
-        "latency_frames": latency,
-        "route": "direct",
-    }
+    A_eig = np.concatenate([z, np.zeros(3 * latency), np.ones(3 + 6)])  # the implied spectrum (module docstring)
+    return _result(sigma, z, A_eig, "direct", max_stable_gain_delayed(sigma, T, latency), T, latency)
