@@ -73,16 +73,17 @@ def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorM
     # The laser direction is identified once from the first (noise-free) image.
     X_WC0 = initial_camera_pose(scenario)
     n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
-    pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
+    try:
+        pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
+    except ServoTermination as exc:
+        raise ServoTermination(exc.reason, f"at the initial pose: {exc.detail}") from None
     x0 = normalize(scenario.estimated_intrinsics(), pixels0.reshape(8))
     ctx.first_image = x0
     fs.prepare(ctx)
     try:
         s_star = np.asarray(fs.value(x_star, ctx), float)
     except ServoTermination as exc:
-        raise ConfigError(
-            f"depth/cross: the features are singular at the desired image (Z* = {scenario.depth} m): {exc.detail}"
-        ) from None
+        raise ServoTermination(exc.reason, f"at the desired image (Z* = {scenario.depth} m): {exc.detail}") from None
     return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8))
 
 

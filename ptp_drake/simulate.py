@@ -325,7 +325,7 @@ def ended_while_building(
         np.zeros((0, 12)),
         np.zeros((0, 8)),
         exc.reason,
-        f"at the initial pose, before the first control update: {exc.detail}",
+        f"while the loop was built, before the first control update: {exc.detail}",
         time.perf_counter() - t0,
         np.zeros(0),
         np.zeros(0),

@@ -155,12 +155,18 @@ def test_largest_seed_runs_and_differs_from_seed_0():
 
 def test_extremes_at_build_time_end_cleanly(tmp_path, capsys):
     rc, _, err = cli(["simulate", "--depth", "1e9", "--out", str(tmp_path / "a")], capsys)
-    assert rc == 2 and one_error_line(err, "simulate", "singular at the desired image (Z* = 1000000000.0 m)")
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert rc == 1 and s["reason"] == "singular_features" and "Traceback" not in err
+    assert "at the desired image (Z* = 1000000000.0 m)" in s["message"]
     for plant in ("camera", "arm"):
         out = tmp_path / plant
         rc, _, err = cli(["simulate", "--plant", plant, "--initial-distance", "1e-6", "--out", str(out)], capsys)
         s = json.loads((out / "summary.json").read_text())
-        assert rc == 1 and s["reason"] == "laser_missed_plane" and "before the first control update" in s["message"]
+        assert (
+            rc == 1
+            and s["reason"] == "laser_missed_plane"
+            and "before the first control update: at the initial pose" in s["message"]
+        )
         assert s["initial_error_norm"] is None and (out / "trajectory.csv").read_text().count("\n") == 1
         assert "Traceback" not in err and "ptp-drake simulate: run ended: laser_missed_plane" in err
 
