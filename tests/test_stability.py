@@ -10,7 +10,6 @@ import json
 import numpy as np
 import pytest
 
-from ptp_drake.cli.stability import add_stability_parser, add_table2_parser
 from ptp_drake.diagrams import make_sensor_model
 from ptp_drake.features import FEATURE_SETS, plane_features_jacobian
 from ptp_drake.geometry import intersect_plane, reference_points_X0
@@ -267,15 +266,9 @@ def test_current_law_equals_constant_at_goal():
 
 # ---------------------------------------------------------------- CLI
 def _run(argv, capsys):
-    import argparse
+    from ptp_drake.cli import main
 
-    parser = argparse.ArgumentParser()
-    sub = parser.add_subparsers(dest="command")
-    add_stability_parser(sub)
-    add_table2_parser(sub)
-    args = parser.parse_args(argv)
-    rc = args.func(args)
-    return rc, capsys.readouterr()
+    return main(argv), capsys.readouterr()  # errors go through main: one "ptp-drake <command>: error:" line
 
 
 def test_cli_stability_json(capsys):

@@ -6,6 +6,7 @@ import argparse
 import functools
 import importlib
 import sys
+from pathlib import Path
 
 from ..choices import ARM_MODES, LAWS, ON_LIMIT, PLANTS
 from ..errors import ConfigError
@@ -119,10 +120,10 @@ def simulate_main(args) -> int:
     sc = _scenario_from_args(args)
     if args.meshcat_html is not None and args.plant != "arm":
         raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
-    out = check_output_dir(args.out, "--out")
     meshcat = None
-    if args.meshcat_html is not None:
-        meshcat = check_output_file(out / args.meshcat_html, "--meshcat-html")  # relative to --out
+    if args.meshcat_html is not None:  # a relative FILE is inside --out; checked first, nothing created if bad
+        meshcat = check_output_file(Path(args.out) / args.meshcat_html, "--meshcat-html")
+    out = check_output_dir(args.out, "--out")
     remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
     kwargs = {}
     if args.plant == "arm":
