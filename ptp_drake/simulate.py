@@ -376,7 +376,48 @@ def simulate(
         return ended_while_building(exc, scenario, features, law, run.plant, t0)
 
 
+def _arm_limits_summary(sd, ctx) -> dict:
+    """The arm's start and, with the limit-aware IK, how often and from when a limit bound."""
+    arm = sd.arm
+    extra = {
+        "arm_mode": sd.mode,
+        "joint_limits": bool(arm.config.limits),
+        "q0": [float(v) for v in sd.q0],
+        "min_singular_value_q0": arm.min_singular_value(sd.q0),
+    }
+    if "limit_active" in sd.tracking_loggers:
+        log = sd.tracking_loggers["limit_active"].FindLog(ctx)
+        active = log.data()[0] > 0.5
+        extra.update(
+            on_limit=arm.config.on_limit,
+            limit_active_fraction=float(active.mean()) if active.size else 0.0,
+            first_limit_time_s=float(log.sample_times()[active][0]) if active.any() else None,
+        )
+    return extra
+
+
+def _arm_tracking_summary(sd, ctx, time_step: float) -> dict:
+    """Dynamic mode: joint and camera-pose tracking errors of the MultibodyPlant against the references."""
+    arm = sd.arm
+    q_ref = sd.tracking_loggers["q_ref"].FindLog(ctx).data().T
+    x = sd.tracking_loggers["x"].FindLog(ctx).data().T
+    n = min(len(q_ref), len(x))
+    q_ref, q = q_ref[:n], x[:n, :6]
+    err_p, err_R = 0.0, 0.0
+    for i in range(0, n, 10):
+        dp, dR = arm.pose_error(q[i], arm.X_WC(q_ref[i]))
+        err_p, err_R = max(err_p, dp), max(err_R, dR)
+    return {
+        "time_step_s": time_step,
+        "max_joint_tracking_error_rad": float(np.max(np.abs(q - q_ref))) if n else None,
+        "final_joint_tracking_error_rad": float(np.max(np.abs(q[-1] - q_ref[-1]))) if n else None,
+        "max_camera_position_error_m": err_p,
+        "max_camera_rotation_error_rad": float(err_R),
+    }
+
+
 def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0):
+    """Build the arm loop (with a quiet Meshcat when recording) and run it (simulate's arm half)."""
     from .arm.diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
 
     if arm_mode == "dynamic" and accuracy is not None:
@@ -390,48 +431,15 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
 
         meshcat = StartMeshcat(quiet=True)  # only recording: no "Meshcat listening" line
     sd = MakeArmServoDiagram(scenario, features, law, arm_config, arm_mode, log_period=log_period, meshcat=meshcat)
-    arm = sd.arm
 
     def on_start(ctx):
         if sd.visualizer is not None:
             sd.visualizer.start_recording()
 
     def on_finish(ctx):
-        extra = {
-            "arm_mode": arm_mode,
-            "joint_limits": bool(arm.config.limits),
-            "q0": [float(v) for v in sd.q0],
-            "min_singular_value_q0": arm.min_singular_value(sd.q0),
-        }
-        if "limit_active" in sd.tracking_loggers:
-            log = sd.tracking_loggers["limit_active"].FindLog(ctx)
-            active = log.data()[0] > 0.5
-            extra.update(
-                {
-                    "on_limit": arm.config.on_limit,
-                    "limit_active_fraction": float(active.mean()) if active.size else 0.0,
-                    "first_limit_time_s": float(log.sample_times()[active][0]) if active.any() else None,
-                }
-            )
+        extra = _arm_limits_summary(sd, ctx)
         if "q_ref" in sd.tracking_loggers:
-            q_ref = sd.tracking_loggers["q_ref"].FindLog(ctx).data().T
-            x = sd.tracking_loggers["x"].FindLog(ctx).data().T
-            n = min(len(q_ref), len(x))
-            q_ref, q = q_ref[:n], x[:n, :6]
-            err_p, err_R = 0.0, 0.0
-            for i in range(0, n, 10):
-                X_ref = arm.X_WC(q_ref[i])
-                dp, dR = arm.pose_error(q[i], X_ref)
-                err_p, err_R = max(err_p, dp), max(err_R, dR)
-            extra.update(
-                {
-                    "time_step_s": DYNAMIC_TIME_STEP,
-                    "max_joint_tracking_error_rad": float(np.max(np.abs(q - q_ref))) if n else None,
-                    "final_joint_tracking_error_rad": float(np.max(np.abs(q[-1] - q_ref[-1]))) if n else None,
-                    "max_camera_position_error_m": err_p,
-                    "max_camera_rotation_error_rad": float(err_R),
-                }
-            )
+            extra.update(_arm_tracking_summary(sd, ctx, DYNAMIC_TIME_STEP))
         if sd.visualizer is not None:
             extra["meshcat_html"] = str(sd.visualizer.save_recording(Path(meshcat_html)))
         return extra

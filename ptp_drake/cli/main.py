@@ -21,6 +21,22 @@ EXIT_INTERRUPTED = 130
 COMMAND_MODULES = ("stability", "maps", "reproduce")
 
 
+def _add_fault_args(p) -> None:
+    """``--latency N`` and ``--drop-rate P`` (Scenario.faults, faults/config.py)."""
+    p.add_argument(
+        "--latency",
+        type=int,
+        metavar="N",
+        help="image latency in control periods: the command comes from the image of N periods ago (0 .. 50)",
+    )
+    p.add_argument(
+        "--drop-rate",
+        type=float,
+        metavar="P",
+        help="probability that a frame is lost (0 <= P < 1, seeded); the controller keeps its last command",
+    )
+
+
 def _add_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="simulate one servo run and write its CSV, JSON and figures")
     p.add_argument("--features", choices=list(FEATURE_SETS), default="corrected", help="feature set")
@@ -71,18 +87,7 @@ def _add_simulate(sub) -> None:
         "--initial-tilt", type=float, nargs=2, metavar=("AX", "AY"), help="initial alpha_x, alpha_y (deg, Appendix A)"
     )
     p.add_argument("--seed", type=int, help="seed of the pixel noise and the lost frames (0 .. 2^32 - 1)")
-    p.add_argument(
-        "--latency",
-        type=int,
-        metavar="N",
-        help="image latency in control periods: the command comes from the image of N periods ago (0 .. 50)",
-    )
-    p.add_argument(
-        "--drop-rate",
-        type=float,
-        metavar="P",
-        help="probability that a frame is lost (0 <= P < 1, seeded); the controller keeps its last command",
-    )
+    _add_fault_args(p)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, type=output_path_arg, help="output directory")
 
