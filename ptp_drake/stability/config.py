@@ -72,7 +72,8 @@ class StabilityConfig:
         return self
 
     def checked_period(self) -> float:
-        """``period`` as a float; ConfigError unless it is finite and >= 0."""
+        """``period`` as a float; ConfigError unless it is finite and >= 0 (and the whole config valid)."""
+        self.validate()
         try:
             T = float(self.period)
         except (TypeError, ValueError):
