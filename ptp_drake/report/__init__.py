@@ -14,7 +14,8 @@ import time
 
 from ..outputs import staged_dir
 from ..progress import Progress
-from ..validation import check_seed
+from ..table2 import check_table2_args
+from ..validation import check_fields, check_number, check_seed
 from . import sections as S
 from .config import Figure, ReproduceConfig, Section, check_out_dir
 from .diagram import diagram_blocks, render_diagram
@@ -39,7 +40,11 @@ def reproduce(cfg: ReproduceConfig) -> dict:
     The report is built in a directory beside ``cfg.out`` and swapped into place when complete
     (outputs.staged_dir): an interrupted or failed run leaves the previous complete report, or nothing.
     """
+    check_fields(cfg)
     check_seed(cfg.seed, "--seed")
+    for name in ("duration", "quick_duration"):
+        check_number(getattr(cfg, name), name, 0.0, 3600.0, lo_open=True)
+    check_table2_args(0.6, 0.15, cfg.quick_table2_points if cfg.quick else cfg.table2_points)
     with staged_dir(cfg.out, markers=REPORT_MARKERS) as stage:
         return _build_report(dc.replace(cfg, out=stage))
 
