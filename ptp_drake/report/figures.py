@@ -36,7 +36,9 @@ DIFFERENCES = {
     "the loop gain under misalignment drops to σ = (0.18, 0.47, 0.54).",
     "image_bounds": "With the Section 9 camera and the Section 5.1.2 misalignment the desired spot 1 is at "
     "pixel (490, 981), outside the 782×582 image: the paper's simulation cannot have enforced "
-    "the image bounds, so the misaligned scenario does not (image_bounds: false).",
+    "the image bounds, so the misaligned scenario does not (image_bounds: false). Only 3 of the 48 readings "
+    "of the rotation (order × signs) keep the four spots in the image (by 0.1-6.2 px): +15° about X, -9° "
+    "about Y, -12° about Z; in each of them s = (y1, x2, y3, x4) diverges as Section 6.4.2 reports.",
     "rotation": "The misalignment rotation '12° about Z, 9° about Y, -15° about X' is read as "
     "R_CL = Rz(12°) Ry(9°) Rx(-15°) (Drake RollPitchYaw).",
     "points_diverge": "Section 6.4.2 reports that s = (y1, x2, y3, x4) rapidly diverges under the Section 5.1.2 "
