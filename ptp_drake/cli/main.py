@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import functools
 import importlib
 import os
 import sys
@@ -149,6 +148,14 @@ def simulate_main(args) -> int:
     return 0 if result.converged else 1
 
 
+class _SubcommandParser(argparse.ArgumentParser):
+    """A sub-command's parser: its ``--help`` shows the defaults (:class:`DefaultsHelpFormatter`)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """``--help`` shows each option's default; options whose default is None (taken from the scenario) say nothing."""
 
@@ -166,11 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``ptp-drake`` parser with every sub-command of ``COMMAND_MODULES``."""
     parser = argparse.ArgumentParser(prog="ptp-drake", description=__doc__, formatter_class=DefaultsHelpFormatter)
     # every sub-command's --help shows the defaults
-    sub = parser.add_subparsers(
-        dest="command",
-        required=True,
-        parser_class=functools.partial(argparse.ArgumentParser, formatter_class=DefaultsHelpFormatter),
-    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_SubcommandParser)
     _add_simulate(sub)
     for mod_name in COMMAND_MODULES:
         mod = importlib.import_module(f"{__package__}.{mod_name}")

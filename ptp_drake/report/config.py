@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 from pathlib import Path
+from typing import Any
 
 from ..errors import ConfigError
 
@@ -71,7 +72,7 @@ class Section:
     note: str = ""
     html: str = ""
     figures: list[Figure] = dc.field(default_factory=list)
-    data: object = None
+    data: Any = None
     timings: dict = dc.field(default_factory=dict)
 
 

@@ -30,7 +30,8 @@ def diagram_blocks(diagram) -> tuple[list, list]:
         merged.setdefault((src, dst), []).append(lab)
     edges = [(src, dst, ", ".join(labs)) for (src, dst), labs in merged.items()]
     inputs = {s.get_name(): {e[0] for e in edges if e[1] == s.get_name()} for s in systems}
-    order, placed = [], set()
+    order: list = []
+    placed: set[str] = set()
     pending = [s for s in systems]
     while pending:
         ready = [s for s in pending if inputs[s.get_name()] <= placed]

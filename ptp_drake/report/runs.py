@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -84,7 +85,7 @@ def run_record(result: SimulationResult, paper: tuple | None = None) -> dict:
     n0 = float(np.linalg.norm(e0)) if e0 is not None else None
     nT = float(np.linalg.norm(eT)) if eT is not None else None
     prefix = "" if result.plant == "camera" else f"{result.plant}-"
-    rec = {
+    rec: dict[str, Any] = {
         "id": f"{prefix}{result.scenario.name}-{result.features}-{result.law}",
         "features": result.features,
         "law": result.law,

@@ -321,7 +321,7 @@ def maps_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section:
                     f"Fig. {num} analogue. Local asymptotic stability at the goal over the laser-cross centre offset "
                     f"(t_x, t_y), t_z = 0, features {feat} ({FEATURE_LABELS[feat]}), constant law, Z* = 60 cm, L = 15 cm, "
                     f"{n}×{n} grid. Paper: stable for {region}. Ours: σ = eig M(e*) on the grid agrees with the paper's "
-                    f"region on {100 * agree:.1f}% of the cells; first unstable offset along {n_rays} rays at "
+                    f"region on {100 * (agree or 0.0):.1f}% of the cells; first unstable offset along {n_rays} rays at "
                     f"{r_over_L[0]:.3f}-{r_over_L[1]:.3f} L. Differences: {diff}"
                 ),
                 "maps",
