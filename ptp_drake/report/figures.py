@@ -61,7 +61,8 @@ DIFFERENCES = {
     "eq156": "Eq. 156 prints lim Z(t) = (e1(0) L - 2Z* + h(0) Z*)/h(0) (0.638 m here); with D(0) = "
     "-(e1(0) L + 2Z*)/h(0) (eq. 124) it contradicts eq. 158, D(0) + Z* (-0.45 m), which the simulation "
     "confirms; the consistent form is -(e1(0) L + 2Z* - h(0) Z*)/h(0). Eqs. 154-155, 157 (X, Y) hold.",
-    "corrected_signs": "Eq. 179 has a t_x where t_y belongs; eqs. 182, 185, 188 have the opposite sign of the "
+    "corrected_signs": "Eqs. 178-179 have a t_x where t_y belongs (L_s'(e*) entry (1, 4), M entry (1, 2)); "
+    "eqs. 182, 185, 188 have the opposite sign of the "
     "off-diagonal terms (σ is even in the angle, so the verdicts agree); eqs. 190-191 give "
     "diag(Kv, Kv, Ku) where we find diag(1/Kv, 1/Kv, 1/Ku).",
     "decoupled_roty": "Table 2 gives ✓ for s under Rot(Y, θ); we find it unstable for 14.48° < |θ| < ~21° "
