@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from pydrake.common import RandomDistribution
@@ -82,7 +83,8 @@ def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorM
 
 def initial_camera_pose(scenario: Scenario) -> RigidTransform:
     """X_WC(0): camera at `initial_distance` from the plane, tilted per Appendix A (eq. 196)."""
-    n_C, D = plane_from_tilt(*np.radians(scenario.initial_tilt_deg), scenario.initial_distance)
+    alpha_x, alpha_y = np.radians(scenario.initial_tilt_deg)
+    n_C, D = plane_from_tilt(alpha_x, alpha_y, scenario.initial_distance)
     # R_WC must map n_C to N_W: looking down (Rot_X(pi)) composed with the
     # minimal rotation taking n_C to +z (the transpose of cR_o, eq. 222).
     R_down = RotationMatrix.MakeXRotation(np.pi)
@@ -147,9 +149,9 @@ class ServoDiagram:
     diagram: Diagram
     sensor: SensorModel
     law: ServoLaw
-    plant: object
-    extractor: object
-    controller: object
+    plant: Any
+    extractor: Any
+    controller: Any
     loggers: dict
     #: True when the camera is the DiscreteFreeCameraPlant with a feedthrough controller.
     discrete_camera: bool = False

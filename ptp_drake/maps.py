@@ -178,8 +178,8 @@ class RotationSweep:
 def rotation_sweep(
     features: str,
     axis: str,
-    angles_deg: Sequence[float],
-    depths: Sequence[float],
+    angles_deg: Sequence[float] | np.ndarray,
+    depths: Sequence[float] | np.ndarray,
     law: str = "constant",
     baseline: float = 0.15,
     progress: Callable[[int], None] | None = None,
@@ -189,17 +189,17 @@ def rotation_sweep(
     if axis not in ("x", "y"):
         raise ConfigError(f"axis: must be 'x' or 'y', got {axis!r}")
     angles = np.asarray(angles_deg, float)
-    depths = np.asarray(depths, float)
+    depths_m = np.asarray(depths, float)
     r = np.zeros((len(angles), 3))
     r[:, 0 if axis == "x" else 1] = angles
-    sig = np.full((len(depths), len(angles), 3), np.nan, complex)
-    st = np.empty((len(depths), len(angles)), int)
-    for k, Z in enumerate(depths):
+    sig = np.full((len(depths_m), len(angles), 3), np.nan, complex)
+    st = np.empty((len(depths_m), len(angles)), int)
+    for k, Z in enumerate(depths_m):
         out = direct_sigma_batch(features, np.zeros_like(r), r, depth=float(Z), baseline=baseline, law=law)
         sig[k], st[k] = out.sigma, out.status
         if progress is not None:
             progress(len(angles))
-    return RotationSweep(features, law, axis, baseline, angles, depths, sig, st)
+    return RotationSweep(features, law, axis, baseline, angles, depths_m, sig, st)
 
 
 # ------------------------------------------------------------------ plotting (separate from computation)
@@ -218,7 +218,7 @@ def plot_translation_map(
     ax.imshow(
         m.status,
         origin="lower",
-        extent=[m.tx[0] / L, m.tx[-1] / L, m.ty[0] / L, m.ty[-1] / L],
+        extent=(m.tx[0] / L, m.tx[-1] / L, m.ty[0] / L, m.ty[-1] / L),
         cmap=ListedColormap(["#c8e6c9", "#f4c7c3", "#bdbdbd"]),
         vmin=-0.5,
         vmax=2.5,
@@ -227,7 +227,7 @@ def plot_translation_map(
     if m.predicted is not None and not np.all(m.predicted):
         TX, TY = np.meshgrid(m.tx, m.ty)
         ax.contour(TX / L, TY / L, m.predicted.astype(float), levels=[0.5], colors="k", linestyles="--")
-    if radius is not None:
+    if radius is not None and radius_angles is not None:
         fin = np.isfinite(radius)
         ax.plot(
             radius[fin] * np.cos(radius_angles[fin]) / L,
@@ -236,7 +236,7 @@ def plot_translation_map(
             color="C0",
             ms=3,
         )
-    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in ("#c8e6c9", "#f4c7c3", "#bdbdbd")]
+    handles: list = [plt.Rectangle((0, 0), 1, 1, color=c) for c in ("#c8e6c9", "#f4c7c3", "#bdbdbd")]
     labels = ["stable", "unstable", "no equilibrium"]
     if m.predicted is not None and not np.all(m.predicted):
         handles.append(plt.Line2D([], [], color="k", ls="--"))

@@ -213,6 +213,7 @@ def FeatureExtractor_(T):
             LeafSystem_[T].__init__(self, converter)
             self.features, self.ctx, self.intrinsics = features, ctx, intrinsics
             self.s_star = np.asarray(s_star, float)
+            assert features is not None, "features: a FeatureSet is required"
             k = features.k
             self.DeclareVectorInputPort("pixels", 8)
             self._x = self.DeclareVectorOutputPort("x", 8, self._calc_x)
@@ -248,6 +249,7 @@ def ServoController_(T):
         def _construct(self, law: ServoLaw = None, period=0.04, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self.law, self.period = law, float(period)
+            assert law is not None, "law: a ServoLaw is required"
             k = law.features.k
             self.DeclareVectorInputPort("x", 8)
             self.DeclareVectorInputPort("s", k)

@@ -32,7 +32,7 @@ from ptp_drake.global_analysis import (
 from ptp_drake.scenarios import load_scenario
 from ptp_drake.se3 import so3_exp
 from ptp_drake.simulate import simulate
-from ptp_drake.stability import StabilityConfig, _sensor_and_law, direct_M
+from ptp_drake.stability import StabilityConfig, direct_M, sensor_and_law
 
 ORDERS = ("xyz", "xzy", "yxz", "yzx", "zxy", "zyx")
 #: Section 5.1.2: "rotated 12 deg about its Z axis, 9 deg about Y and -15 deg about X".
@@ -146,7 +146,7 @@ def test_eq178_entry_by_entry(tx, ty, tz):
     (-0.8 and -1.0667 at t = (0.04, 0.03)); M = L_s'(e*) L*^+ is then eq. 179 with its 2 t_y / L."""
     L, Z = 0.15, 0.60
     cfg = StabilityConfig("corrected", translation=(tx, ty, tz))
-    sc, sensor, law = _sensor_and_law(cfg)
+    sc, sensor, law = sensor_and_law(cfg)
 
     def features_after(v: np.ndarray) -> np.ndarray:
         """s' once the camera moved by the small body displacement v (plane static)."""

@@ -15,6 +15,7 @@ The sensor blocks are the same LeafSystems as the free camera (systems.py).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from pydrake.geometry import Box, SceneGraph
@@ -58,17 +59,17 @@ class ArmServoDiagram:
     arm: ArmModel
     mode: str
     q0: np.ndarray
-    joints: object
-    camera_fk: object
-    diff_ik: object
-    extractor: object
-    controller: object
+    joints: Any
+    camera_fk: Any
+    diff_ik: Any
+    extractor: Any
+    controller: Any
     loggers: dict
-    plant: object = None
-    scene_graph: object = None
+    plant: Any = None
+    scene_graph: Any = None
     tracking_loggers: dict = field(default_factory=dict)
-    visualizer: object = None
-    meshcat: object = None
+    visualizer: Any = None
+    meshcat: Any = None
     #: Logs sampled at the control updates (diagrams.AddServoLoggers), shifted by run_servo.
     held_logs: tuple = ()
 
@@ -235,5 +236,5 @@ def MakeArmServoDiagram(
         tracking["limit_active"] = LogVectorOutput(diff_ik.GetOutputPort("limit_active"), b, log_period)
     diagram = b.Build()
     diagram.set_name(f"ptp_servo_arm_{mode}")
-    parts = (joints, camera_fk, diff_ik, extractor, controller, loggers, plant, scene_graph, tracking)
-    return ArmServoDiagram(diagram, sensor, servo_law, arm, mode, q0, *parts, visualizer, meshcat, held)
+    named = (joints, camera_fk, diff_ik, extractor, controller, loggers, plant, scene_graph, tracking)
+    return ArmServoDiagram(diagram, sensor, servo_law, arm, mode, q0, *named, visualizer, meshcat, held)

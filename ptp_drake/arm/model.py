@@ -142,7 +142,7 @@ class ArmModel:
         if np.any(self.q_lower >= self.q_upper):
             raise ConfigError(f"arm.position_lower/upper: lower must be < upper, got {self.q_lower} / {self.q_upper}")
         self.X_WP = c.X_WP()
-        self._per_T = {}
+        self._per_T: dict = {}
 
     # --- per-scalar plant, context, frames (template lookups and contexts are cached) ---
     def for_scalar(self, T):
@@ -269,6 +269,7 @@ def CameraForwardKinematics_(T):
             LeafSystem_[T].__init__(self, converter)
             self.arm, self.state_input = arm, state_input
             self._T = T
+            assert arm is not None, "arm: an ArmModel is required"
             arm.for_scalar(T)
             self._q = self.DeclareVectorInputPort("q", 12 if state_input else 6)
             self.DeclareVectorOutputPort("X_WC", 12, self._calc)
@@ -308,6 +309,7 @@ def DifferentialIK_(T):
             LeafSystem_[T].__init__(self, converter)
             self.arm, self.limits, self.dt, self.on_limit = arm, bool(limits), float(dt), on_limit
             self._T = T
+            assert arm is not None, "arm: an ArmModel is required"
             arm.for_scalar(T)
             self._V = self.DeclareVectorInputPort("V_C", 6)
             self._q = self.DeclareVectorInputPort("q", 6)

@@ -15,7 +15,15 @@ class PointsFeatures(FeatureSet):
     label = "s = (y1, x2, y3, x4) (eq. 55)"
     symbol = "(y1, x2, y3, x4)"
     k = 4
-    paper_table2 = {"local": "✓", "t": "tx²+ty²<2L²", "rx": "✓", "ry": "✓", "rz": "✓", "K": "✓", "global": "?"}
+    paper_table2: dict | None = {
+        "local": "✓",
+        "t": "tx²+ty²<2L²",
+        "rx": "✓",
+        "ry": "✓",
+        "rz": "✓",
+        "K": "✓",
+        "global": "?",
+    }
     _idx = (1, 2, 5, 6)
 
     def value(self, x, ctx):

@@ -79,6 +79,7 @@ class StabilityResult:
             "route": self.route,
         }
         if self.z is not None:
+            assert self.max_stable_gain is not None and self.period is not None  # set with z
             out.update(z=pairs(self.z), max_stable_gain=float(self.max_stable_gain), period=float(self.period))
         out.update(self.extra)
         return out
