@@ -17,7 +17,7 @@ from . import sections as S
 from .config import Figure, ReproduceConfig, Section, check_out_dir
 from .diagram import diagram_blocks, render_diagram
 from .figures import ARM_CLAIM_RUNS, ARM_FIGURES, EXTRA_FIGURES, SIM_FIGURES
-from .html import build_html
+from .html import PAPER_CITATION, build_html
 from .runs import run_matrix, write_runs_csv
 
 __all__ = ["ReproduceConfig", "Figure", "Section", "reproduce", "check_out_dir", "render_diagram", "diagram_blocks"]
@@ -65,7 +65,7 @@ def reproduce(cfg: ReproduceConfig) -> dict:
     by_key = {s.key: s for s in sections}
     all_runs = list(runs.data) + list(by_key["arm"].data)
     results_json = {
-        "paper": "Pages, Collewet, Chaumette, Salvi: plane-to-plane positioning by structured light",
+        "paper": PAPER_CITATION,
         "quick": cfg.quick,
         "seed": cfg.seed,
         "duration_s": cfg.run_duration,
