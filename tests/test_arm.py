@@ -177,6 +177,7 @@ def test_run_ends_with_joint_limit_when_a_limit_binds(tmp_path):
     assert free.reason == "time_limit" and free.q[:, 3].min() < -2.1  # without limits it goes through
 
 
+@pytest.mark.slow
 def test_kinematic_arm_reproduces_the_free_camera_trajectory():
     sc = load_scenario("ideal")
     sc.period, sc.duration = 0.0, 10.0
@@ -195,6 +196,7 @@ def test_kinematic_arm_reproduces_the_free_camera_trajectory():
         np.testing.assert_allclose(X_PC.translation(), pc, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_dynamic_arm_converges_and_reports_tracking_errors():
     sc = load_scenario("ideal")
     sc.duration = 20.0
@@ -320,6 +322,7 @@ def test_cli_unwritable_meshcat_html_exits_2_before_the_run(tmp_path, where):
     assert not (tmp_path / "o").exists()  # rejected up front, before the simulation
 
 
+@pytest.mark.slow
 def test_saturate_keeps_the_joint_velocities_within_the_limit_and_converges():
     """on_limit='saturate': Drake's QP velocities are applied, so |qdot| <= v_max holds on the logged joint
     path (finite differences), the limit binds for part of the run, and the servo still converges."""

@@ -143,6 +143,7 @@ def test_stability_rejects_non_finite_cross(args, field):
     assert r.returncode == 2 and field in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_maps_one_depth_and_no_nan_in_csv(tmp_path):
     """One depth used to crash the contour; cells without an equilibrium are empty, never NaN."""
     rc = main(

@@ -107,6 +107,7 @@ def test_maps_of_the_toy_equal_decoupled(toy, tmp_path):
     assert rc == 0 and toy in json.loads((tmp_path / "maps_summary.json").read_text())["features"]
 
 
+@pytest.mark.slow
 def test_report_picks_up_the_toy(toy, tmp_path):
     assert main(["reproduce", "--quick", "--quiet", "--out", str(tmp_path)]) == 0
     results = json.loads((tmp_path / "results.json").read_text())

@@ -178,6 +178,7 @@ def _monotonic(x):
     return bool(np.all(d <= tol) or np.all(d >= -tol))
 
 
+@pytest.mark.slow
 def test_eq270_274_monotonicity_vs_simulation():
     """Poses with tilt in (-40, 40)^2 deg, distance 0.7-1.5 m, Z* in {0.6, 1.2, 1.6} m (forward and backward)."""
     rng = np.random.default_rng(2024)

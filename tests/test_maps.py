@@ -156,6 +156,7 @@ def test_decoupled_rotation_sweep_singularity():
             assert sw.status[0, 1] != NO_EQUILIBRIUM and sw.status[0, 3] != NO_EQUILIBRIUM
 
 
+@pytest.mark.slow
 def test_cli_maps(tmp_path, capsys):
     rc = cli.main(
         [

@@ -12,6 +12,9 @@ from ptp_drake.geometry import plane_in_camera
 from ptp_drake.scenarios import load_scenario
 from ptp_drake.simulate import simulate
 
+#: Every test here shares two quick reports (about a minute on the 2-core machine).
+pytestmark = pytest.mark.slow
+
 #: Paper figures of Sections 5-8 the report must regenerate.
 EXPECTED_FIGURES = (6, 7, 8, 9, 10, 11, 13, 15, 16, 24, 25, 26, 27, 28)
 FIGURE_RE = re.compile(

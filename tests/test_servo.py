@@ -25,6 +25,7 @@ def test_decoupled_constant_matches_closed_form_eqs_136_141(ideal):
     assert rel.max() < 1e-4
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("features", ["plane", "points-combination", "area-angles", "decoupled", "corrected"])
 def test_current_law_gives_pure_exponential_decay(features, ideal):
     """Eqs. 54, 109, 129: with L^ = L_s, de/dt = -lambda e."""
