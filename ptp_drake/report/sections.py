@@ -211,7 +211,7 @@ def fig26_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section:
     v3 = lambda x: f"({x[0]:.4f}, {x[1]:.4f}, {x[2]:.4f})"  # noqa: E731
     cap = (
         f"Fig. 26 analogue. Ideal system: analytic behaviour with s' and the constant law — a) e(t) of "
-        f"eqs. 136-141, b) V_z, Ω_x, Ω_y of eq. 147, c) the initial camera origin in the camera frame "
+        f"eqs. 136-141, b) V_z, Ω_x, Ω_y of eq. 147, c) the camera trajectory, drawn as the start point in the camera frame "
         f"(eq. 150), d) its 3-D path; closed form (lines) over a continuous simulation (crosses). Scenario: "
         f"ideal, continuous loop (period 0) over [0, {cfg.run_duration:g}] s. Paper: e(0) = {v3(paper_e0)}, "
         f"'coincides with the simulation of Fig. 25'. Ours: e(0) = {v3(e0)}; simulation vs closed form: max "
