@@ -1,6 +1,7 @@
 """The progress bar: tqdm on a terminal, one line into a file or a pipe."""
 
 import io
+import re
 
 from ptp_drake.progress import LABEL_WIDTH, Progress
 
@@ -41,3 +42,24 @@ def test_quiet_writes_nothing():
     with Progress(3, "maps", stream=log, enabled=False) as bar:
         bar.update(3)
     assert log.getvalue() == ""
+
+
+def test_maps_into_a_log_file_writes_one_progress_line(tmp_path):
+    """The command line end to end: stderr redirected to a file gets one line, no carriage return."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
+    args = ["maps", "--out", str(tmp_path / "m"), "--n", "5", "--angles", "5", "--depths", "0.6"]
+    args += ["--features", "points", "--no-global"]
+    with open(tmp_path / "err.log", "w") as err:
+        rc = subprocess.run(
+            [sys.executable, "-m", "ptp_drake.cli", *args], stderr=err, stdout=subprocess.DEVNULL, env=env
+        )
+    log = (tmp_path / "err.log").read_text()
+    assert rc.returncode == 0
+    assert "\r" not in log and log.count("\n") == 1
+    assert re.fullmatch(r"maps: (\d+)/\1 in \d+\.\d s\n", log)  # every unit done, one line
