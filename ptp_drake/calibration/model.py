@@ -143,8 +143,10 @@ def cross_sensor_file(cross: LaserCross, intrinsics: Intrinsics, fit: Calibratio
 
 def save_sensor_file(sensor: SensorFile, path: Path | str) -> None:
     """Write ``sensor`` as YAML (yaml_dump_typed)."""
+    from ..outputs import atomic_write_text
+
     sensor.validate()
-    Path(path).write_text(yaml_dump_typed(sensor))
+    atomic_write_text(Path(path), yaml_dump_typed(sensor))
 
 
 def load_sensor_file(path: Path | str) -> SensorFile:

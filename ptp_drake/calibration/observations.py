@@ -8,6 +8,7 @@ cannot be estimated, before any fitting.
 
 import csv
 import dataclasses as dc
+import io
 import math
 from pathlib import Path
 
@@ -82,17 +83,20 @@ def read_observations(path: Path | str) -> Observations:
 
 
 def write_observations(obs: Observations, path: Path | str) -> None:
-    """Write OBS.csv (17 significant digits, so a round trip is exact)."""
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(HEADER)
-        for i in range(len(obs)):
-            w.writerow(
-                [int(obs.view[i])]
-                + [f"{v + 0.0:.17g}" for v in obs.n[i]]
-                + [f"{obs.d[i] + 0.0:.17g}", int(obs.laser[i])]
-                + [f"{v + 0.0:.17g}" for v in obs.uv[i]]
-            )
+    """Write OBS.csv (17 significant digits, so a round trip is exact), atomically."""
+    from ..outputs import atomic_write_text
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(HEADER)
+    for i in range(len(obs)):
+        w.writerow(
+            [int(obs.view[i])]
+            + [f"{v + 0.0:.17g}" for v in obs.n[i]]
+            + [f"{obs.d[i] + 0.0:.17g}", int(obs.laser[i])]
+            + [f"{v + 0.0:.17g}" for v in obs.uv[i]]
+        )
+    atomic_write_text(Path(path), buf.getvalue())
 
 
 def back_project(obs: Observations, intr: Intrinsics) -> np.ndarray:

@@ -8,13 +8,13 @@ kinematics). The observations are then calibrated like any OBS.csv.
 """
 
 import dataclasses as dc
-import json
 from pathlib import Path
 
 import numpy as np
 
 from ..choices import PLANE_SOURCES, SENSING, SENSOR_PARAMETRISATIONS, check_choice
 from ..errors import ConfigError
+from ..outputs import atomic_write_json
 from ..scenarios import Scenario
 from .fit import OUTLIER_SIGMA, CalibrationResult, calibrate
 from .model import LaserModel, cross_sensor_file, line_errors, save_sensor_file
@@ -105,5 +105,5 @@ def simulate_calibration(
         write_observations(obs, out_dir / "OBS.csv")
         save_sensor_file(result.sensor_file(), out_dir / "sensor.yaml")
         save_sensor_file(cross_sensor_file(scenario.cross, scenario.intrinsics), out_dir / "true_sensor.yaml")
-        (out_dir / "calibration.json").write_text(json.dumps(sim.to_json(), indent=2, allow_nan=False))
+        atomic_write_json(out_dir / "calibration.json", sim.to_json())
     return sim

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..choices import PLANE_SOURCES, SENSING, SENSOR_PARAMETRISATIONS
 from ..errors import ConfigError
+from ..outputs import output_path_arg
 
 
 def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
@@ -37,7 +38,9 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         default="cross",
         help="cross: the paper's cross of four parallel lasers (pose and baseline); lines: four independent lines",
     )
-    p.add_argument("--out", required=True, type=Path, help="SENSOR.yaml (with --observations) or a directory")
+    p.add_argument(
+        "--out", required=True, type=output_path_arg, help="SENSOR.yaml (with --observations) or a directory"
+    )
     p.add_argument("--json", action="store_true", help="print the estimate as one JSON object")
     p.add_argument(
         "--outlier-sigma",
@@ -112,8 +115,8 @@ def _print_text(out: dict, where: Path) -> None:
 
 def calibrate_main(args) -> int:
     """Run ``ptp-drake calibrate``; 0 on success, 2 on bad or degenerate input."""
+    from ..outputs import check_output_dir, check_output_file
     from ..scenarios import load_scenario
-    from .main import _check_writable_file
 
     try:
         from ..calibration.fit import calibrate
@@ -130,8 +133,7 @@ def calibrate_main(args) -> int:
         if args.views is None or args.seed is None:
             raise ConfigError("--simulate needs --views N (>= 2) and --seed K")
         plan = ViewPlan(args.views, tuple(args.depths), args.max_tilt).validate()
-        if args.out.exists() and not args.out.is_dir():
-            raise ConfigError(f"out: with --simulate, --out is a directory; {args.out} is a file")
+        check_output_dir(args.out, "--out")
         noise = args.noise if args.noise is not None else (0.3 if args.sensing == "analytic" else 0.0)
         sim = simulate_calibration(
             sc, plan, noise, args.seed, args.model, args.sensing, args.out, args.outlier_sigma, args.plane
@@ -145,7 +147,7 @@ def calibrate_main(args) -> int:
                 raise ConfigError(f"--{name}: only with --simulate")
         if args.out.suffix not in (".yaml", ".yml"):
             raise ConfigError(f"out: the sensor file must end in .yaml, got {args.out}")
-        _check_writable_file(args.out, "out")
+        check_output_file(args.out, "--out")
         obs = read_observations(args.observations)
         result = calibrate(
             obs,

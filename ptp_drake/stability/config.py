@@ -13,6 +13,11 @@ from ..diagrams import make_sensor_model
 from ..errors import ConfigError, ServoTermination
 from ..features import make_feature_set
 from ..scenarios import LaserCross, load_scenario
+from ..validation import check_fields, check_number
+
+#: Largest lateral cross offset |t_x|, |t_y| analysed, in units of the baseline L (the maps reach 10 L too);
+#: far beyond it the spots leave any image and the routes' sigmas lose digits (1e9 m: opposite verdicts).
+MAX_CROSS_OFFSET_L = 10.0
 
 #: Smallest lambda T of the sampled-loop linearization (z = 1 - lambda T sigma keeps ~8 digits of sigma).
 MIN_GAIN_PERIOD = 1e-8
@@ -53,8 +58,25 @@ class StabilityConfig:
     #: a sensor YAML file); the world keeps the cross above. Its intrinsics replace ``intrinsics_error``.
     sensor: str | None = None
 
+    def validate(self) -> StabilityConfig:
+        """ConfigError naming the field and its range: types, choices, Z* and L > 0, the cross offset
+        |t_x|, |t_y| <= MAX_CROSS_OFFSET_L L and t_z < Z* (beyond, the two routes lose their agreement)."""
+        check_fields(self)
+        make_feature_set(self.features)  # raises ConfigError listing the names
+        check_choice(self.law, LAWS, "law")
+        for name in ("depth", "baseline", "gain", "initial_distance"):
+            check_number(getattr(self, name), name, 0.0, lo_open=True)
+        if len(self.translation) != 3:
+            raise ConfigError(f"translation: takes 3 numbers TX TY TZ (m), got {list(self.translation)}")
+        lim = MAX_CROSS_OFFSET_L * self.baseline
+        for i, axis in enumerate("xy"):
+            check_number(self.translation[i], f"translation t_{axis}", -lim, lim)
+        check_number(self.translation[2], "translation t_z", -lim, self.depth, hi_open=True)
+        return self
+
     def checked_period(self) -> float:
-        """``period`` as a float; ConfigError unless it is finite and >= 0."""
+        """``period`` as a float; ConfigError unless it is finite and >= 0 (and the whole config valid)."""
+        self.validate()
         try:
             T = float(self.period)
         except (TypeError, ValueError):
@@ -76,8 +98,8 @@ class StabilityConfig:
         Image bounds are not enforced: local stability is a property of the
         equilibrium, whatever the image size.
         """
-        fs = make_feature_set(self.features)  # raises ConfigError listing the names
-        check_choice(self.law, LAWS, "law")
+        self.validate()
+        fs = make_feature_set(self.features)
         sc = load_scenario("ideal")
         sc.period, sc.pixel_noise_std, sc.image_bounds = 0.0, 0.0, False
         sc.depth, sc.gain = float(self.depth), float(self.gain)
