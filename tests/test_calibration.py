@@ -427,3 +427,15 @@ def test_simulate_cli_with_a_sensor_file(tmp_path):
     assert main(args + ["--sensor", str(tmp_path / "none.yaml"), "--out", str(tmp_path / "r2")]) == 2
     with pytest.raises(SystemExit):
         main(args + ["--desired", "both", "--out", str(tmp_path / "r3")])
+
+
+def test_stability_cli_sensor(capsys):
+    """`stability --sensor true --json` under the Section 5.1.2 cross: sigma = 1 for the plane features (current
+    law); with --intrinsics-error as well it is bad input (exit 2)."""
+    args = ["stability", "--features", "plane", "--law", "current", "--translation", "0.04", "0.1", "0.09"]
+    args += ["--rotation", "-15", "9", "12", "--sensor", "true"]
+    assert main(args + ["--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(np.array(out["sigma"]), [[1, 0]] * 3, atol=1e-6)
+    assert main(args + ["--intrinsics-error", "1.1", "1", "0", "0"]) == 2
+    assert "intrinsics_error" in capsys.readouterr().err
