@@ -24,15 +24,31 @@ def vector_to_pose(X: np.ndarray):
     return X[:9].reshape(3, 3, order="F"), X[9:12]
 
 
+def _points(a: np.ndarray) -> np.ndarray:
+    """(..., 4, 2) view of pixels or points given as (..., 8) or (..., 4, 2)."""
+    a = np.asarray(a)
+    return a.reshape(a.shape[:-1] + (4, 2)) if a.shape[-1] == 8 else a
+
+
 def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:
-    """Pixels (4x2) of the spots with the pinhole model of eqs. 64-65."""
-    x = p_CS[:, :2] / p_CS[:, 2:3]
-    return np.column_stack([intr.fku * x[:, 0] + intr.u0, intr.fkv * x[:, 1] + intr.v0])
+    """Pixels (4x2) of the spots with the pinhole model of eqs. 64-65; a batch (N, 4, 3) gives (N, 4, 2)."""
+    x = p_CS[..., :2] / p_CS[..., 2:3]
+    return np.stack([intr.fku * x[..., 0] + intr.u0, intr.fkv * x[..., 1] + intr.v0], axis=-1)
+
+
+def in_image(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
+    """(4,) or (N, 4) bool, float pixels (..., 8) or (..., 4, 2): spot inside the image (borders included)."""
+    px = _points(pixels)
+    u, v = px[..., 0], px[..., 1]
+    return (u >= 0.0) & (u <= intr.width) & (v >= 0.0) & (v <= intr.height)
 
 
 def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
     """ServoTermination('spot_left_image') if a spot is outside the image."""
-    for i, (u, v) in enumerate(np.asarray(pixels, dtype=object).reshape(4, 2)):
+    px = _points(pixels)
+    if px.dtype != object and bool(np.all(in_image(intr, px))):  # float fast path (the servo loop's)
+        return
+    for i, (u, v) in enumerate(np.asarray(px, dtype=object).reshape(4, 2)):
         uf, vf = value(u), value(v)
         if not (0.0 <= uf <= intr.width and 0.0 <= vf <= intr.height):
             raise ServoTermination(
@@ -42,6 +58,10 @@ def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
 
 
 def normalize(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
-    """Estimated normalized points (4x2) from pixels with estimated intrinsics (eq. 66)."""
-    px = pixels.reshape(4, 2)
-    return np.column_stack([(px[:, 0] - intr.u0) / intr.fku, (px[:, 1] - intr.v0) / intr.fkv])
+    """Estimated normalized points (4x2) from pixels with estimated intrinsics (eq. 66).
+
+    A batch of pixels (N, 8) or (N, 4, 2) gives (N, 4, 2); the fields of ``intr`` may then be (N, 1) arrays
+    (one estimated camera per image).
+    """
+    px = _points(pixels)
+    return np.stack([(px[..., 0] - intr.u0) / intr.fku, (px[..., 1] - intr.v0) / intr.fkv], axis=-1)

@@ -16,6 +16,7 @@ ArmMode = Literal["kinematic", "dynamic"]
 OnLimit = Literal["stop", "saturate"]
 Sensing = Literal["analytic", "rendered"]
 StabilityRoute = Literal["linearize", "direct"]
+CampaignRoute = Literal["batched", "drake"]
 
 LAWS: tuple[str, ...] = get_args(Law)
 PLANTS: tuple[str, ...] = get_args(Plant)
@@ -23,6 +24,7 @@ ARM_MODES: tuple[str, ...] = get_args(ArmMode)
 ON_LIMIT: tuple[str, ...] = get_args(OnLimit)
 SENSING: tuple[str, ...] = get_args(Sensing)
 STABILITY_ROUTES: tuple[str, ...] = get_args(StabilityRoute)
+CAMPAIGN_ROUTES: tuple[str, ...] = get_args(CampaignRoute)
 
 
 def check_choice(value: object, choices: tuple[str, ...], what: str) -> str:

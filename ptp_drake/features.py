@@ -77,9 +77,20 @@ class FeatureSet:
     k: int = 3
     m: int = 3
 
+    #: True when :meth:`value_batch` is implemented (the batched campaign route runs this set).
+    batched: bool = False
+
     def value(self, x: np.ndarray, ctx: FeatureContext) -> np.ndarray:
         """Feature vector s from normalized points x (4x2)."""
         raise NotImplementedError
+
+    def value_batch(self, x: np.ndarray, ctx: FeatureContext) -> tuple[np.ndarray, np.ndarray]:
+        """(s (N, k), singular (N,) bool) for N images x (N, 4, 2), float; ``ctx.x_star`` may be (N, 4, 2).
+
+        The formulas of :meth:`value`; where :meth:`value` would raise ServoTermination('singular_features'),
+        ``singular`` is True (and that row of s is meaningless).
+        """
+        raise NotImplementedError(f"{self.name}: no batched form")
 
     def jacobian(self, x: np.ndarray, ctx: FeatureContext) -> np.ndarray:
         """ds/dx (k x 8), columns (x1, y1, ..., x4, y4)."""
@@ -143,11 +154,16 @@ class PointsFeatures(FeatureSet):
 
     name = "points"
     k = 4
+    batched = True
     _idx = (1, 2, 5, 6)
 
     def value(self, x, ctx):
         xf = x.reshape(8)
         return np.array([xf[i] for i in self._idx])
+
+    def value_batch(self, x, ctx):
+        x = np.asarray(x, float)
+        return x.reshape(-1, 8)[:, list(self._idx)], np.zeros(len(x), bool)
 
     def jacobian(self, x, ctx):
         J = np.zeros((4, 8))
@@ -170,17 +186,38 @@ class PointsCombinationFeatures(FeatureSet):
         Q = self.Q_EQ74 if Q is None else np.asarray(Q, float)
         self.Q_x = Q @ PointsFeatures().jacobian(None, None)
 
+    batched = True
+
     def value(self, x, ctx):
         return self.Q_x @ x.reshape(8)
+
+    def value_batch(self, x, ctx):
+        x = np.asarray(x, float)
+        return x.reshape(-1, 8) @ self.Q_x.T, np.zeros(len(x), bool)
 
     def jacobian(self, x, ctx):
         return self.Q_x.copy()
 
 
+def _area(x1, y1, x2, y2, x3, y3, x4, y4):
+    """Area of the quadrilateral (eq. 87) from the coordinates (scalars or arrays of a batch)."""
+    return 0.5 * ((x3 - x1) * (y4 - y2) + (x2 - x4) * (y3 - y1))
+
+
+def _angle_terms(u, v):
+    """(N, M) = (u x v, u . v) of two segments (last axis: x, y), so that the angle is arctan2(N, M) (eq. 93)."""
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0], u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
+
+
+def _angle_neighbours(j):
+    """(k, i) of vertex j: k = j - 1, i = j + 1 (cyclic), see :func:`_vertex_angle`."""
+    return (j - 1) % 4, (j + 1) % 4
+
+
 def _polygon_area(p):
     """Area a of the quadrilateral of the four points (eq. 87) and da/dx (8)."""
     (x1, y1), (x2, y2), (x3, y3), (x4, y4) = p
-    a = 0.5 * ((x3 - x1) * (y4 - y2) + (x2 - x4) * (y3 - y1))
+    a = _area(x1, y1, x2, y2, x3, y3, x4, y4)
     da = 0.5 * np.array([-(y4 - y2), -(x2 - x4), (y3 - y1), -(x3 - x1), (y4 - y2), (x2 - x4), -(y3 - y1), (x3 - x1)])
     return a, da
 
@@ -193,11 +230,10 @@ def _vertex_angle(p, j):
     does not fix the orientation; this one reproduces the signs of eqs. 100/106
     (the opposite one flips both rows).
     """
-    k, i = (j - 1) % 4, (j + 1) % 4
+    k, i = _angle_neighbours(j)
     u = p[k] - p[j]
     v = p[i] - p[j]
-    N = u[0] * v[1] - u[1] * v[0]
-    M = u[0] * v[0] + u[1] * v[1]
+    N, M = _angle_terms(u, v)
     den = N * N + M * M
     d_u = (M * np.array([v[1], -v[0]]) - N * v) / den
     d_v = (M * np.array([-u[1], u[0]]) - N * u) / den
@@ -222,10 +258,28 @@ class AreaAnglesFeatures(FeatureSet):
         al = [_vertex_angle(p, j) for j in range(4)]
         return a, da, al
 
+    batched = True
+
+    @staticmethod
+    def _features(a, alpha):
+        """(a_n, alpha13n, alpha24n) from the area and the four vertex angles (eqs. 97-99)."""
+        r = 1.0 / np.sqrt(a)
+        return [r, (alpha[0] - alpha[2]) * r, (alpha[1] - alpha[3]) * r]
+
     def value(self, x, ctx):
         a, _, al = self._parts(x)
-        r = 1.0 / np.sqrt(a)
-        return np.array([r, (al[0][0] - al[2][0]) * r, (al[1][0] - al[3][0]) * r])
+        return np.array(self._features(a, [angle for angle, _ in al]))
+
+    def value_batch(self, x, ctx):
+        p = np.asarray(x, float).reshape(-1, 4, 2)
+        a = _area(*p.reshape(-1, 8).T)
+        singular = ~(a > 0.0)
+        alpha = []
+        for j in range(4):
+            k, i = _angle_neighbours(j)
+            alpha.append(np.arctan2(*_angle_terms(p[:, k] - p[:, j], p[:, i] - p[:, j])))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.stack(self._features(np.where(singular, 1.0, a), alpha), axis=-1), singular
 
     def jacobian(self, x, ctx):
         a, da, al = self._parts(x)
@@ -240,6 +294,7 @@ class DecoupledFeatures(FeatureSet):
     """s = (1/y1 - 1/y3, 1/y1 + 1/y3, 1/x2 + 1/x4), eq. 115."""
 
     name = "decoupled"
+    batched = True
 
     @staticmethod
     def _from_points(p):
@@ -247,13 +302,24 @@ class DecoupledFeatures(FeatureSet):
         _check_nonzero([y1, x2, y3, x4], "(y1, x2, y3, x4)")
         return y1, x2, y3, x4
 
+    @staticmethod
+    def _inverses(y1, x2, y3, x4):
+        """The three features of eq. 115 from the four coordinates (scalars or arrays of a batch)."""
+        return [1.0 / y1 - 1.0 / y3, 1.0 / y1 + 1.0 / y3, 1.0 / x2 + 1.0 / x4]
+
     def value(self, x, ctx):
-        y1, x2, y3, x4 = self._from_points(self.corrected_points(x, ctx))
-        return np.array([1.0 / y1 - 1.0 / y3, 1.0 / y1 + 1.0 / y3, 1.0 / x2 + 1.0 / x4])
+        return np.array(self._inverses(*self._from_points(self.corrected_points(x, ctx))))
+
+    def value_batch(self, x, ctx):
+        p = self.corrected_points(np.asarray(x, float).reshape(-1, 4, 2), ctx)
+        c = [p[:, 0, 1], p[:, 1, 0], p[:, 2, 1], p[:, 3, 0]]
+        singular = np.any(np.abs(np.stack(c)) < SINGULAR_EPS, axis=0)
+        c = [np.where(singular, 1.0, ci) for ci in c]
+        return np.stack(self._inverses(*c), axis=-1), singular
 
     def corrected_points(self, x, ctx):
-        """The points the inverses are taken of (identity here)."""
-        return x.reshape(4, 2)
+        """The points the inverses are taken of (identity here); x (4, 2) or a batch (N, 4, 2)."""
+        return x if x.ndim == 3 else x.reshape(4, 2)
 
     def corrected_points_jacobian(self, ctx):
         """d x' / d x (8x8); identity here."""
@@ -306,12 +372,12 @@ class DecoupledFeatures(FeatureSet):
 
 
 def correction_transform(x_star: np.ndarray) -> np.ndarray:
-    """T of eq. 170 from the desired points (unit vectors of eq. 169)."""
-    d42 = x_star[3] - x_star[1]
-    d13 = x_star[0] - x_star[2]
-    x42 = d42 / np.linalg.norm(d42)
-    x13 = d13 / np.linalg.norm(d13)
-    return np.linalg.inv(np.column_stack([x42, x13]))
+    """T of eq. 170 from the desired points (unit vectors of eq. 169); x_star (4, 2) -> (2, 2), (N, 4, 2) -> (N, 2, 2)."""
+    d42 = x_star[..., 3, :] - x_star[..., 1, :]
+    d13 = x_star[..., 0, :] - x_star[..., 2, :]
+    x42 = d42 / np.linalg.norm(d42, axis=-1, keepdims=True)
+    x13 = d13 / np.linalg.norm(d13, axis=-1, keepdims=True)
+    return np.linalg.inv(np.stack([x42, x13], axis=-1))
 
 
 class CorrectedFeatures(DecoupledFeatures):
@@ -330,6 +396,9 @@ class CorrectedFeatures(DecoupledFeatures):
 
     def corrected_points(self, x, ctx):
         T = self._T(ctx)
+        if x.ndim == 3:  # a batch (N, 4, 2); T (2, 2) or one per image (N, 2, 2)
+            pp = x @ np.swapaxes(T, -1, -2)
+            return pp - 0.5 * (pp[:, [0, 1], [0, 1]] + pp[:, [2, 3], [0, 1]])[:, None, :]
         pp = x.reshape(4, 2) @ T.T
         x_g = 0.5 * np.array([pp[0, 0] + pp[2, 0], pp[1, 1] + pp[3, 1]])
         return pp - x_g

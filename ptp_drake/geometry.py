@@ -22,7 +22,12 @@ LASER_AXES_L = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [1
 
 
 def skew(w: np.ndarray) -> np.ndarray:
-    """[w]x, the antisymmetric matrix with [w]x v = w x v."""
+    """[w]x, the antisymmetric matrix with [w]x v = w x v; a float batch (N, 3) gives (N, 3, 3)."""
+    if np.ndim(w) > 1:
+        w = np.asarray(w, float)
+        out = np.zeros(w.shape[:-1] + (3, 3))
+        out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+        return out - np.swapaxes(out, -1, -2)
     return np.array([[0.0 * w[0], -w[2], w[1]], [w[2], 0.0 * w[0], -w[0]], [-w[1], w[0], 0.0 * w[0]]])
 
 
@@ -38,6 +43,13 @@ def rot_y(a):
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
+def laser_directions_L(direction_errors: np.ndarray) -> np.ndarray:
+    """Unit laser directions in L, Rot(X, e_x) Rot(Y, e_y) (0, 0, 1) (eqs. 208-209): (..., 4, 2) rad -> (..., 4, 3)."""
+    e = np.asarray(direction_errors, float)
+    cx, sx, cy, sy = np.cos(e[..., 0]), np.sin(e[..., 0]), np.cos(e[..., 1]), np.sin(e[..., 1])
+    return np.stack([sy, -sx * cy, cx * cy], axis=-1)
+
+
 def laser_rays_C(L: float, R_CL: np.ndarray, p_CL: np.ndarray, direction_errors: np.ndarray | None = None):
     """Origins p_CO (4x3) and unit directions u_C (4x3) of the lasers (eqs. 202-203).
 
@@ -51,9 +63,7 @@ def laser_rays_C(L: float, R_CL: np.ndarray, p_CL: np.ndarray, direction_errors:
     """
     u_L = np.tile(np.array([0.0, 0.0, 1.0]), (4, 1))
     if direction_errors is not None:
-        u_L = np.array(
-            [rot_x(ex) @ rot_y(ey) @ np.array([0.0, 0.0, 1.0]) for ex, ey in np.asarray(direction_errors, float)]
-        )
+        u_L = laser_directions_L(direction_errors)
     p_LO = L * LASER_AXES_L
     p_CO = p_LO @ R_CL.T + p_CL
     u_C = u_L @ R_CL.T
@@ -66,6 +76,15 @@ def reference_points_X0(p_CO: np.ndarray, u_C: np.ndarray) -> np.ndarray:
     return p_CO - mu[:, None] * u_C
 
 
+#: A laser reaches the plane iff n.u > RAY_EPS, its origin is on the camera side, and the spot has Z > RAY_EPS.
+RAY_EPS = 1e-9
+
+
+def _spots(p_CO, u_C, n_u, dist):
+    """p_CS = p_CO + mu u_C with mu = -dist / (n.u) (eq. 20); broadcasts over leading axes."""
+    return p_CO + (-dist / n_u)[..., None] * u_C
+
+
 def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np.ndarray:
     """3-D spots p_CS (4x3) where the lasers hit the plane n.X + D = 0 (eqs. 8, 20).
 
@@ -75,24 +94,41 @@ def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np
     """
     n_u = u_C @ n_C
     dist = p_CO @ n_C + D
-    for i in range(4):
-        nu, di = scalar_value(n_u[i]), scalar_value(dist[i])
-        # A laser reaches the plane iff it points towards it (n.u > 0 with the
-        # convention n away from the camera) and its origin is on the camera side.
-        if nu <= 1e-9 or di >= 0.0:
-            raise ServoTermination(
-                "laser_missed_plane",
-                f"laser {i + 1} does not reach the plane (n.u = {nu:.3g}, signed distance of its origin = {di:.3g} m)",
-            )
-    mu = -dist / n_u
-    p_CS = p_CO + mu[:, None] * u_C
-    for i in range(4):
-        if scalar_value(p_CS[i, 2]) <= 1e-9:
-            raise ServoTermination(
-                "laser_missed_plane",
-                f"spot of laser {i + 1} is behind the camera (Z = {scalar_value(p_CS[i, 2]):.3g} m)",
-            )
+    fast = n_u.dtype != object and dist.dtype != object  # float: one vectorized test (the servo loop's path)
+    if not (fast and np.all(n_u > RAY_EPS) and np.all(dist < 0.0)):
+        for i in range(4):
+            nu, di = scalar_value(n_u[i]), scalar_value(dist[i])
+            # A laser reaches the plane iff it points towards it (n.u > 0 with the
+            # convention n away from the camera) and its origin is on the camera side.
+            if nu <= RAY_EPS or di >= 0.0:
+                raise ServoTermination(
+                    "laser_missed_plane",
+                    f"laser {i + 1} does not reach the plane (n.u = {nu:.3g}, signed distance of its origin = {di:.3g} m)",
+                )
+    p_CS = _spots(p_CO, u_C, n_u, dist)
+    if not (fast and np.all(p_CS[:, 2] > RAY_EPS)):
+        for i in range(4):
+            if scalar_value(p_CS[i, 2]) <= RAY_EPS:
+                raise ServoTermination(
+                    "laser_missed_plane",
+                    f"spot of laser {i + 1} is behind the camera (Z = {scalar_value(p_CS[i, 2]):.3g} m)",
+                )
     return p_CS
+
+
+def intersect_plane_batch(n_C: np.ndarray, D: np.ndarray, p_CO: np.ndarray, u_C: np.ndarray):
+    """:func:`intersect_plane` for N planes and sensors: n_C (N, 3), D (N,), p_CO and u_C (N, 4, 3) or (4, 3).
+
+    Returns:
+        (p_CS (N, 4, 3), reach (N,) bool): ``reach`` is False where intersect_plane would raise
+        laser_missed_plane (those rows of p_CS are meaningless).
+    """
+    n_u = np.einsum("...kj,...j->...k", u_C, n_C)
+    dist = np.einsum("...kj,...j->...k", p_CO, n_C) + np.asarray(D)[:, None]
+    hit = (n_u > RAY_EPS) & (dist < 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p_CS = _spots(p_CO, u_C, np.where(hit, n_u, 1.0), dist)
+    return p_CS, np.all(hit & (p_CS[..., 2] > RAY_EPS), axis=-1)
 
 
 def normalized_points(p_CS: np.ndarray) -> np.ndarray:
@@ -101,9 +137,12 @@ def normalized_points(p_CS: np.ndarray) -> np.ndarray:
 
 
 def plane_in_camera(R_WC: np.ndarray, p_WC: np.ndarray, n_W: np.ndarray, d_W):
-    """Express the world plane n_W . p + d_W = 0 in the camera frame: (n_C, D)."""
-    n_C = R_WC.T @ n_W
-    D = n_W @ p_WC + d_W
+    """Express the world plane n_W . p + d_W = 0 in the camera frame: (n_C, D).
+
+    Also for a batch of poses: R_WC (N, 3, 3), p_WC (N, 3) -> n_C (N, 3), D (N,).
+    """
+    n_C = np.swapaxes(R_WC, -1, -2) @ n_W
+    D = p_WC @ n_W + d_W
     return n_C, D
 
 

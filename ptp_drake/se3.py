@@ -30,18 +30,31 @@ from .scalar import scalar_value
 SERIES_THETA = 1e-2
 
 
-def rodrigues_coefficients(theta2):
-    """(a, b, c) of the module docstring as functions of theta^2 (float or AutoDiffXd)."""
-    if scalar_value(theta2) < SERIES_THETA**2:
-        t = theta2
-        return (
-            1.0 - t / 6.0 * (1.0 - t / 20.0 * (1.0 - t / 42.0)),
-            0.5 - t / 24.0 * (1.0 - t / 30.0 * (1.0 - t / 56.0)),
-            1.0 / 6.0 - t / 120.0 * (1.0 - t / 42.0 * (1.0 - t / 72.0)),
-        )
-    theta = dmath.sqrt(theta2)
-    s, c = dmath.sin(theta), dmath.cos(theta)
+def _series_coefficients(t):
+    """(a, b, c) from their Taylor series in t = theta^2 (to theta^6)."""
+    return (
+        1.0 - t / 6.0 * (1.0 - t / 20.0 * (1.0 - t / 42.0)),
+        0.5 - t / 24.0 * (1.0 - t / 30.0 * (1.0 - t / 56.0)),
+        1.0 / 6.0 - t / 120.0 * (1.0 - t / 42.0 * (1.0 - t / 72.0)),
+    )
+
+
+def _closed_coefficients(theta2, sqrt, sin, cos):
+    """(a, b, c) in closed form, with the given sqrt/sin/cos (pydrake.math for AutoDiffXd, numpy for arrays)."""
+    theta = sqrt(theta2)
+    s, c = sin(theta), cos(theta)
     return s / theta, (1.0 - c) / theta2, (theta - s) / (theta2 * theta)
+
+
+def rodrigues_coefficients(theta2):
+    """(a, b, c) of the module docstring as functions of theta^2 (float or AutoDiffXd, or a float array)."""
+    if isinstance(theta2, np.ndarray) and theta2.ndim > 0 and theta2.dtype != object:
+        small = theta2 < SERIES_THETA**2
+        closed = _closed_coefficients(np.where(small, 1.0, theta2), np.sqrt, np.sin, np.cos)
+        return tuple(np.where(small, s, c) for s, c in zip(_series_coefficients(theta2), closed))
+    if scalar_value(theta2) < SERIES_THETA**2:
+        return _series_coefficients(theta2)
+    return _closed_coefficients(theta2, dmath.sqrt, dmath.sin, dmath.cos)
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
@@ -75,3 +88,14 @@ def se3_exp_body(R: np.ndarray, p: np.ndarray, V: np.ndarray, Omega: np.ndarray,
     exp_w = np.eye(3) + a * W + b * W2
     J_l = np.eye(3) + b * W + c * W2
     return R @ exp_w, p + R @ (J_l @ (T * np.asarray(V)))
+
+
+def se3_exp_body_batch(R: np.ndarray, p: np.ndarray, V: np.ndarray, Omega: np.ndarray, T: float):
+    """:func:`se3_exp_body` for N poses and twists: R (N, 3, 3), p, V, Omega (N, 3), float."""
+    w = T * np.asarray(Omega, float)
+    a, b, c = (k[:, None, None] for k in rodrigues_coefficients(np.einsum("ni,ni->n", w, w)))
+    W = skew(w)
+    W2 = W @ W
+    exp_w = np.eye(3) + a * W + b * W2
+    J_l = np.eye(3) + b * W + c * W2
+    return R @ exp_w, p + np.einsum("nij,nj->ni", R, np.einsum("nij,nj->ni", J_l, T * np.asarray(V, float)))

@@ -32,7 +32,7 @@ from .control import ServoLaw, combination_matrix
 from .diagrams import D_W, N_W, MakeFreeCameraServoDiagram, initial_camera_pose, make_sensor_model
 from .errors import ConfigError, ServoTermination
 from .features import FEATURE_SETS, CorrectedFeatures, FeatureContext, PlaneFeatures, make_feature_set
-from .geometry import LASER_AXES_L, intersect_plane, plane_in_camera, reference_points_X0
+from .geometry import LASER_AXES_L, intersect_plane, laser_directions_L, plane_in_camera, reference_points_X0
 from .interaction import spots_interaction
 from .plane_fit import fit_plane_global_batch, residual_jacobian
 from .scenarios import LaserCross, load_scenario
@@ -403,11 +403,17 @@ def rpy_matrices(rotations_deg: np.ndarray) -> np.ndarray:
     )
 
 
-def _rays_batch(baseline, rotations_deg, translations):
-    """Laser origins and directions (N, 4, 3) of eqs. 202-203 for N ideal-direction crosses."""
+def _rays_batch(baseline, rotations_deg, translations, direction_errors=None):
+    """Laser origins and directions (N, 4, 3) of eqs. 202-203 for N crosses (laser_rays_C, vectorized).
+
+    ``direction_errors``: None (parallel lasers) or (N, 4, 2) rotations (rad) of each laser about X and Y of L.
+    """
     R = rpy_matrices(rotations_deg)
     p_CO = np.einsum("nij,kj->nki", R, baseline * LASER_AXES_L) + np.asarray(translations, float)[:, None, :]
-    u_C = np.repeat(R[:, None, :, 2], 4, axis=1)
+    if direction_errors is None:
+        u_C = np.repeat(R[:, None, :, 2], 4, axis=1)
+    else:
+        u_C = np.einsum("nij,nkj->nki", R, laser_directions_L(direction_errors))
     return p_CO, u_C
 
 

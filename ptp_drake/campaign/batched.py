@@ -1,0 +1,189 @@
+"""The batched route: many runs of the sampled free-camera loop advanced together as numpy arrays.
+
+It has the semantics of the purely discrete Drake diagram (MakeFreeCameraServoDiagram with the
+DiscreteFreeCameraPlant, run by simulate.run_servo): at every control instant t_k = k T the image of
+X_WC(t_k) (with the run's pixel noise), the laser, image-bound and singular-feature checks of
+LaserCrossSystem / CameraProjection / FeatureExtractor (in that order), e_k = s - s*, the twist
+v_k = -lambda K* e_k held over [t_k, t_k+1) and the exact SE(3) step X_k+1 = X_k exp(T v_k^)
+(se3.se3_exp_body_batch), the divergence monitor of run_servo (||e_k|| > 20 ||e_0||) and its
+classification (simulate.classify) of the rows e_0..e_K-1. The geometry is that of the LeafSystems,
+vectorized: stability._rays_batch, geometry.intersect_plane_batch / plane_in_camera, camera.project /
+in_image / normalize and FeatureSet.value_batch.
+
+Supported: the ``constant`` law of every feature set with a batched value (FeatureSet.batched: points,
+points-combination, area-angles, decoupled, corrected) on a sampled loop (period > 0). The pixel noise
+is Gaussian with the scenario's deviation from numpy's generator seeded with the run's seed (the Drake
+route uses Drake's RandomSource with the same seed: same distribution, another stream).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+from ..camera import in_image, normalize, project
+from ..control import ServoLaw
+from ..diagrams import D_W, N_W, initial_camera_pose
+from ..features import FeatureContext, make_feature_set
+from ..geometry import intersect_plane_batch, plane_in_camera
+from ..scenarios import Scenario
+from ..se3 import se3_exp_body_batch
+from ..simulate import DIVERGENCE_RATIO, classify
+from ..stability import _rays_batch
+from .spec import Draws
+
+#: Campaign-only end reason: the drawn sensor has no valid desired image (a laser misses the desired
+#: plane, or with image bounds a desired spot is outside the image), so the run cannot start.
+INVALID_GOAL = "invalid_goal"
+
+
+def batched_supports(features: str, law: str, scenario: Scenario) -> tuple[bool, str]:
+    """(supported, why not) of the batched route for this feature set, law and scenario."""
+    fs = make_feature_set(features)
+    if not fs.batched:
+        return False, f"{features}: no batched feature value (the plane fit runs per frame)"
+    if law != "constant":
+        return False, f"law {law}: the batched route runs the constant law only"
+    if not scenario.period > 0:
+        return False, "period 0: the batched route is the sampled loop"
+    return True, ""
+
+
+def control_steps(scenario: Scenario) -> int:
+    """Number of control instants t_k = k T in [0, duration) whose e(t_k) run_servo logs."""
+    return int(np.floor(scenario.duration / scenario.period + 1e-9))
+
+
+@dc.dataclass
+class BatchOutcome:
+    """Outcome of N runs: reason, t_end (s), ||e(T)|| / ||e(0)|| (NaN without a sample), steps logged."""
+
+    reason: np.ndarray  # (N,) str
+    t_end: np.ndarray  # (N,) float
+    final_error_ratio: np.ndarray  # (N,) float
+    steps: np.ndarray  # (N,) int, rows e_0..e_steps-1
+
+
+def _estimated_intrinsics(scenario: Scenario, K: np.ndarray):
+    """The estimated intrinsics of N runs (fields (N, 1)) from their (K_u, K_v, U_0, V_0) (eq. 68)."""
+    cols = [K[:, i : i + 1] for i in range(4)]
+    return scenario.intrinsics.with_errors(*cols)
+
+
+def _subset_intrinsics(intr, idx):
+    return dc.replace(intr, fku=intr.fku[idx], fkv=intr.fkv[idx], u0=intr.u0[idx], v0=intr.v0[idx])
+
+
+def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) -> BatchOutcome:
+    """Run the rows of ``draws`` on the base ``scenario`` with the batched route (see the module docstring)."""
+    ok, why = batched_supports(features, law, scenario)
+    if not ok:
+        raise ValueError(why)
+    fs = make_feature_set(features)
+    N = len(draws)
+    T, K_steps = scenario.period, control_steps(scenario)
+    intr = scenario.intrinsics
+    reason = np.array([""] * N, dtype=object)
+    t_end = np.zeros(N)
+    ratio = np.full(N, np.nan)
+    steps = np.zeros(N, int)
+
+    # Sensor of every run (make_sensor_model, vectorized): rays, desired image, first image, s*.
+    direction = None if draws.direction_deg is None else np.radians(draws.direction_deg)
+    p_CO, u_C = _rays_batch(scenario.cross.baseline, draws.rpy_deg, draws.translation, direction)
+    n_star = np.tile([0.0, 0.0, 1.0], (N, 1))
+    p_star, reach = intersect_plane_batch(n_star, np.full(N, -scenario.depth), p_CO, u_C)
+    px_star = project(intr, p_star)
+    good = reach & (np.all(in_image(intr, px_star), axis=-1) if scenario.image_bounds else True)
+    good &= np.all(draws.intrinsics_error[:, :2] > 0, axis=1) & np.all(np.abs(draws.rpy_deg[:, :2]) < 90, axis=1)
+    reason[~good] = INVALID_GOAL
+    K = np.where(good[:, None], draws.intrinsics_error, [1.0, 1.0, 0.0, 0.0])
+    est = _estimated_intrinsics(scenario, K)
+    x_star = normalize(est, px_star)
+    R0 = np.empty((N, 3, 3))
+    p0 = np.empty((N, 3))
+    for i in range(N):
+        sc = dc.replace(scenario, initial_tilt_deg=list(draws.tilt_deg[i]), initial_distance=draws.distance[i])
+        X = initial_camera_pose(sc)
+        R0[i], p0[i] = X.rotation().matrix(), X.translation()
+    n0, D0 = plane_in_camera(R0, p0, N_W, D_W)
+    _, reach0 = intersect_plane_batch(n0, D0, p_CO, u_C)
+    reason[good & ~reach0] = "laser_missed_plane"  # make_sensor_model's first image
+    good &= reach0
+    s_star = np.zeros((N, fs.k))
+    idx = np.flatnonzero(good)
+    if idx.size:
+        ctx_good = FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=x_star[idx])
+        s_star[idx], singular = fs.value_batch(x_star[idx], ctx_good)
+        reason[idx[singular]] = "singular_features"
+        good[idx[singular]] = False
+    gains = np.zeros((N, 6, fs.k))
+    for i in np.flatnonzero(good):
+        gains[i] = ServoLaw(fs, FeatureContext(scenario.cross.baseline, scenario.depth, x_star[i]), law, 1.0).K_star
+
+    # The loop over the control instants, on the runs still going (arrays compacted when a run ends).
+    act = np.flatnonzero(good)
+    noise_std = scenario.pixel_noise_std
+    noise = None
+    if noise_std > 0 and act.size:
+        noise = np.stack([np.random.default_rng(int(draws.seed[i])).standard_normal((K_steps, 8)) for i in act])
+
+    def take(idx):
+        est_a = _subset_intrinsics(est, idx)
+        ctx = FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=x_star[idx])
+        return est_a, ctx
+
+    R, p = R0[act], p0[act]
+    pco, uc, ss, G = p_CO[act], u_C[act], s_star[act], gains[act]
+    est_a, ctx = take(act)
+    e0 = np.zeros(act.size)
+    e_last = np.zeros(act.size)
+    for k in range(K_steps):
+        if act.size == 0:
+            break
+        n_C, D = plane_in_camera(R, p, N_W, D_W)
+        p_CS, reach = intersect_plane_batch(n_C, D, pco, uc)
+        pixels = project(intr, p_CS)
+        if noise is not None:
+            pixels = pixels + noise_std * noise[:, k].reshape(-1, 4, 2)
+        end = np.where(~reach, "laser_missed_plane", "")
+        if scenario.image_bounds:
+            end = np.where((end == "") & ~np.all(in_image(intr, pixels), axis=-1), "spot_left_image", end)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s, sing = fs.value_batch(normalize(est_a, pixels), ctx)
+        end = np.where((end == "") & sing, "singular_features", end)
+        e = s - ss
+        en = np.linalg.norm(e, axis=1)
+        if k == 0:
+            e0 = np.where(end == "", en, 0.0)
+        stopped = end != ""
+        # A run stopped by a block keeps the rows e_0..e_k-1; the divergence monitor keeps e_k.
+        with np.errstate(invalid="ignore"):
+            div = ~stopped & (~np.isfinite(en) | (en > DIVERGENCE_RATIO * np.maximum(e0, 1e-12)))
+        fin = stopped | div
+        if np.any(fin):
+            ids = act[fin]
+            reason[ids] = np.where(div[fin], "diverged", end[fin])
+            last = np.where(div[fin], k, k - 1)
+            steps[ids] = last + 1
+            t_end[ids] = np.maximum(last, 0) * T
+            en_last = np.where(div[fin], en[fin], e_last[fin])
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ratio[ids] = np.where(last >= 0, en_last / e0[fin], np.nan)
+            keep = ~fin
+            act, R, p, pco, uc, ss, G = act[keep], R[keep], p[keep], pco[keep], uc[keep], ss[keep], G[keep]
+            e, en, e0 = e[keep], en[keep], e0[keep]
+            if noise is not None:
+                noise = noise[keep]
+            est_a, ctx = take(act)
+        e_last = en
+        v = -scenario.gain * np.einsum("nij,nj->ni", G, e)
+        R, p = se3_exp_body_batch(R, p, v[:, :3], v[:, 3:], T)
+    # Runs that reached the end: classified like run_servo (simulate.classify on e_0 and e_K-1).
+    for j, i in enumerate(act):
+        reason[i] = classify(np.array([[e0[j]], [e_last[j]]]), scenario.convergence_ratio)
+        ratio[i] = e_last[j] / e0[j] if e0[j] > 0 else 0.0
+    steps[act] = K_steps
+    t_end[act] = (K_steps - 1) * T
+    return BatchOutcome(reason.astype(str), t_end, ratio, steps)

@@ -1,0 +1,50 @@
+"""The Drake route: each run as a Drake Simulator of the servo diagram (simulate.run_servo), any feature set."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..diagrams import MakeFreeCameraServoDiagram
+from ..errors import ConfigError, ServoTermination
+from ..scenarios import Scenario
+from ..simulate import SimulationResult, run_servo
+from .batched import INVALID_GOAL, BatchOutcome
+from .spec import Draws
+
+
+def simulate_row(base: Scenario, features: str, law: str, draws: Draws, i: int) -> SimulationResult | tuple[str, str]:
+    """Row ``i`` of ``draws`` through MakeFreeCameraServoDiagram + run_servo (logs at the control period).
+
+    Returns the SimulationResult, or (reason, message) when the run cannot start: ``invalid_goal`` (no valid
+    desired image for the drawn sensor) or the ServoTermination of the first image / of s*.
+    """
+    sc = draws.scenario(base, i)
+    try:
+        sc.validate()
+        sd = MakeFreeCameraServoDiagram(sc, features, law, log_period=sc.period if sc.period > 0 else 0.04)
+    except ServoTermination as exc:
+        return exc.reason, exc.detail
+    except ConfigError as exc:
+        return INVALID_GOAL, str(exc)
+    return run_servo(sd, sc, features, law)
+
+
+def outcome_of(res: SimulationResult | tuple[str, str]) -> tuple[str, float, float, int]:
+    """(reason, t_end, ||e(T)|| / ||e(0)|| (NaN without a sample), rows) of a simulate_row result."""
+    if isinstance(res, tuple):
+        return res[0], 0.0, float("nan"), 0
+    if len(res.e) == 0:
+        return res.reason, 0.0, float("nan"), 0
+    e0, ef = float(np.linalg.norm(res.e[0])), float(np.linalg.norm(res.e[-1]))
+    return res.reason, float(res.t[-1]), ef / e0 if e0 > 0 else 0.0, len(res.e)
+
+
+def simulate_drake(base: Scenario, features: str, law: str, draws: Draws) -> BatchOutcome:
+    """Every row of ``draws`` with the Drake route."""
+    out = [outcome_of(simulate_row(base, features, law, draws, i)) for i in range(len(draws))]
+    return BatchOutcome(
+        np.array([o[0] for o in out], dtype=str),
+        np.array([o[1] for o in out], float),
+        np.array([o[2] for o in out], float),
+        np.array([o[3] for o in out], int),
+    )

@@ -1,0 +1,218 @@
+"""What a robustness campaign draws: the campaign file (YAML through ``yaml_load_typed``) and the per-run draws.
+
+Each run's draws come from ``numpy.random.SeedSequence([seed, run])`` alone, always in the same order and
+always at unit scale (then multiplied by the deviations), so a run can be replayed from its index and the
+results do not depend on the chunking or on the number of workers.
+
+Conventions (those of ``ptp-drake stability``): the cross translation in metres and its roll-pitch-yaw in
+degrees (Drake's RollPitchYaw, R_CL = Rz(yaw) Ry(pitch) Rx(roll)), both *added* to the scenario's;
+each laser's direction error about X and Y of L in degrees (added to the scenario's, if any); the
+intrinsic errors (K_u, K_v, U_0, V_0) of eq. 68, added to the scenario's; the initial tilt as the two
+Appendix A angles (alpha_x, alpha_y) in degrees and the initial distance in metres.
+"""
+
+import copy
+import dataclasses as dc
+import math
+import typing
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.yaml import yaml_load_typed
+
+from ..choices import CAMPAIGN_ROUTES, LAWS, check_choice
+from ..errors import ConfigError
+from ..features import FEATURE_SETS
+from ..scenarios import Scenario, load_scenario
+
+#: Draw stream of one run, in order: translation (3), rpy (3), directions (4 x 2), intrinsics (4): standard
+#: normals; tilt (2), distance (1): uniform in [0, 1); the noise seed: an integer in [0, 2^31 - 1).
+NOISE_SEED_BOUND = 2**31 - 1
+
+
+@dc.dataclass
+class CampaignSpec:
+    """A campaign: feature sets x laws, a base scenario, N runs and the distributions of the draws.
+
+    Deviations are standard deviations of zero-mean Gaussians added to the scenario's values
+    (``translation_std`` in m per axis, ``rotation_std`` in deg per angle, ``direction_std`` in deg per laser
+    and axis, ``intrinsics_std`` on each of K_u, K_v, U_0, V_0); ``tilt_max`` (deg) draws each Appendix A angle
+    uniformly in [-tilt_max, tilt_max] and ``distance`` = [A, B] the initial distance uniformly in [A, B]
+    (None / empty: the scenario's). ``noise`` (px) and ``duration`` (s) override the scenario's.
+    ``route``: ``batched``, ``drake`` or None (batched where supported, else drake).
+    The execution fields (``workers``, ``scheduler``, ``chunk_size``) do not change any result.
+    """
+
+    features: list[str] = dc.field(default_factory=lambda: ["corrected"])
+    laws: list[str] = dc.field(default_factory=lambda: ["constant"])
+    scenario: str = "ideal"
+    runs: int = 100
+    seed: int = 0
+    translation_std: float = 0.0
+    rotation_std: float = 0.0
+    direction_std: float = 0.0
+    intrinsics_std: float = 0.0
+    noise: float | None = None
+    tilt_max: float | None = None
+    distance: list[float] = dc.field(default_factory=list)
+    duration: float | None = None
+    route: str | None = None
+    workers: int | None = None
+    scheduler: str | None = None
+    chunk_size: int = 0
+
+    #: Fields that change no result (a resumed campaign may change them).
+    EXECUTION_FIELDS: typing.ClassVar[tuple] = ("workers", "scheduler", "chunk_size")
+
+    def validate(self) -> "CampaignSpec":
+        """Check every field (ConfigError naming it and its range) and the base scenario; returns self."""
+        if not self.features:
+            raise ConfigError("features: give at least one feature set")
+        for f in self.features:
+            if f not in FEATURE_SETS:
+                raise ConfigError(f"features: unknown feature set {f!r}; choose among {', '.join(FEATURE_SETS)}")
+        if not self.laws:
+            raise ConfigError("law: give at least one law")
+        for law in self.laws:
+            check_choice(law, LAWS, "law")
+        if len(set(self.features)) != len(self.features) or len(set(self.laws)) != len(self.laws):
+            raise ConfigError("features/law: each feature set and law may be given once")
+        if not (isinstance(self.runs, int) and self.runs > 0):
+            raise ConfigError(f"runs: N must be a positive integer, got {self.runs}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ConfigError(f"seed: must be a non-negative integer, got {self.seed}")
+        for name, unit in (
+            ("translation_std", "m"),
+            ("rotation_std", "deg"),
+            ("direction_std", "deg"),
+            ("intrinsics_std", "(relative)"),
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"{name.replace('_', '-')}: a standard deviation must be >= 0 {unit}, got {v}")
+        if self.noise is not None and not (math.isfinite(self.noise) and self.noise >= 0):
+            raise ConfigError(f"noise: the pixel noise deviation must be >= 0 px, got {self.noise}")
+        if self.tilt_max is not None and not (math.isfinite(self.tilt_max) and 0 <= self.tilt_max < 90):
+            raise ConfigError(f"tilt-max: must be in [0, 90) deg, got {self.tilt_max}")
+        if self.distance:
+            if len(self.distance) != 2:
+                raise ConfigError(f"distance: takes two numbers A B (m), got {self.distance}")
+            a, b = self.distance
+            if not (math.isfinite(a) and math.isfinite(b) and 0 < a <= b):
+                raise ConfigError(f"distance: needs 0 < A <= B (m), got A = {a}, B = {b}")
+        if self.duration is not None and not (math.isfinite(self.duration) and self.duration > 0):
+            raise ConfigError(f"duration: must be > 0 s, got {self.duration}")
+        if self.route is not None:
+            check_choice(self.route, CAMPAIGN_ROUTES, "route")
+        if self.workers is not None and not (isinstance(self.workers, int) and self.workers >= 0):
+            raise ConfigError(f"workers: must be >= 0 (0 = in this process), got {self.workers}")
+        if self.workers is not None and self.scheduler is not None:
+            raise ConfigError("workers/scheduler: give either --workers N (a local cluster) or --scheduler ADDRESS")
+        if self.scheduler is not None and not (
+            isinstance(self.scheduler, str) and "://" in self.scheduler and self.scheduler.rsplit(":", 1)[-1].isdigit()
+        ):
+            raise ConfigError(f"scheduler: expected an address like tcp://HOST:PORT, got {self.scheduler!r}")
+        if not (isinstance(self.chunk_size, int) and self.chunk_size >= 0):
+            raise ConfigError(f"chunk-size: must be >= 0 (0 = the route's default), got {self.chunk_size}")
+        self.base_scenario()
+        return self
+
+    def base_scenario(self) -> Scenario:
+        """The scenario every run starts from, with ``noise`` and ``duration`` applied (validated)."""
+        sc = load_scenario(self.scenario)
+        if self.noise is not None:
+            sc.pixel_noise_std = float(self.noise)
+        if self.duration is not None:
+            sc.duration = float(self.duration)
+        try:
+            return sc.validate()
+        except ConfigError as exc:
+            raise ConfigError(f"scenario {self.scenario}: {exc}") from None
+
+    def identity(self) -> dict:
+        """The fields that determine the results (everything but the execution fields)."""
+        d = dc.asdict(self)
+        for k in self.EXECUTION_FIELDS:
+            d.pop(k)
+        return d
+
+
+def load_campaign(path: str | Path) -> CampaignSpec:
+    """A CampaignSpec from a YAML file (Drake's ``yaml_load_typed``: an unknown field is bad input)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config: file {path} does not exist")
+    try:
+        return yaml_load_typed(schema=CampaignSpec, filename=str(path))
+    except Exception as exc:  # Drake raises RuntimeError naming the YAML location and the field
+        raise ConfigError(f"config: cannot read {path}: {exc}") from None
+
+
+@dc.dataclass
+class Draws:
+    """The draws of a set of runs (one row per run), in the units of runs.csv."""
+
+    run: np.ndarray  # (N,) int
+    translation: np.ndarray  # (N, 3) m, the cross translation (scenario's + drawn)
+    rpy_deg: np.ndarray  # (N, 3) deg
+    direction_deg: np.ndarray | None  # (N, 4, 2) deg, or None (parallel lasers in every run)
+    intrinsics_error: np.ndarray  # (N, 4) K_u, K_v, U_0, V_0
+    tilt_deg: np.ndarray  # (N, 2) alpha_x, alpha_y
+    distance: np.ndarray  # (N,) m
+    seed: np.ndarray  # (N,) int, seed of the run's pixel noise
+
+    def __len__(self) -> int:
+        return len(self.run)
+
+    def scenario(self, base: Scenario, i: int) -> Scenario:
+        """The Scenario of row ``i`` (for the Drake route; not validated)."""
+        sc = copy.deepcopy(base)
+        sc.cross.translation = [float(v) for v in self.translation[i]]
+        sc.cross.rpy_deg = [float(v) for v in self.rpy_deg[i]]
+        if self.direction_deg is not None:
+            sc.cross.direction_errors_deg = [[float(a), float(b)] for a, b in self.direction_deg[i]]
+        sc.intrinsics_error = [float(v) for v in self.intrinsics_error[i]]
+        sc.initial_tilt_deg = [float(v) for v in self.tilt_deg[i]]
+        sc.initial_distance = float(self.distance[i])
+        sc.seed = int(self.seed[i])
+        return sc
+
+
+def draw_runs(spec: CampaignSpec, runs, base: Scenario | None = None) -> Draws:
+    """The draws of the runs ``runs`` (indices), each from SeedSequence([seed, run]) alone."""
+    base = spec.base_scenario() if base is None else base
+    runs = np.asarray(runs, int).reshape(-1)
+    n = len(runs)
+    z = np.empty((n, 18))
+    u = np.empty((n, 3))
+    seeds = np.empty(n, np.int64)
+    for i, r in enumerate(runs):
+        rng = np.random.default_rng(np.random.SeedSequence([spec.seed, int(r)]))
+        z[i] = rng.standard_normal(18)
+        u[i] = rng.random(3)
+        seeds[i] = rng.integers(0, NOISE_SEED_BOUND)
+    cross = base.cross
+    base_dir = cross.direction_errors_deg
+    direction = None
+    if spec.direction_std > 0 or base_dir:
+        d0 = np.asarray(base_dir, float) if base_dir else np.zeros((4, 2))
+        direction = d0 + spec.direction_std * z[:, 6:14].reshape(n, 4, 2)
+    if spec.tilt_max is not None:
+        tilt = spec.tilt_max * (2.0 * u[:, :2] - 1.0)
+    else:
+        tilt = np.tile(np.asarray(base.initial_tilt_deg, float), (n, 1))
+    if spec.distance:
+        a, b = spec.distance
+        distance = a + (b - a) * u[:, 2]
+    else:
+        distance = np.full(n, float(base.initial_distance))
+    return Draws(
+        run=runs,
+        translation=np.asarray(cross.translation, float) + spec.translation_std * z[:, 0:3],
+        rpy_deg=np.asarray(cross.rpy_deg, float) + spec.rotation_std * z[:, 3:6],
+        direction_deg=direction,
+        intrinsics_error=np.asarray(base.intrinsics_error, float) + spec.intrinsics_std * z[:, 14:18],
+        tilt_deg=tilt,
+        distance=distance,
+        seed=seeds,
+    )
