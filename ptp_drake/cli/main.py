@@ -1,4 +1,4 @@
-"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce``."""
+"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce | campaign``."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from ..features import FEATURE_SETS
 from ..scenarios import SCENARIO_NAMES
 
 #: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
-COMMAND_MODULES = ("stability", "maps", "reproduce")
+COMMAND_MODULES = ("stability", "maps", "reproduce", "campaign")
 
 
 def _add_simulate(sub) -> None:

@@ -1,0 +1,124 @@
+"""``ptp-drake campaign``: thousands of closed-loop runs over calibration, noise and start-pose distributions."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..choices import CAMPAIGN_ROUTES, LAWS
+from ..errors import ConfigError
+from ..features import FEATURE_SETS
+
+#: Command-line options that map one-to-one onto CampaignSpec fields (dest -> field).
+_FIELDS = {
+    "features": "features",
+    "law": "laws",
+    "scenario": "scenario",
+    "runs": "runs",
+    "seed": "seed",
+    "translation_std": "translation_std",
+    "rotation_std": "rotation_std",
+    "direction_std": "direction_std",
+    "intrinsics_std": "intrinsics_std",
+    "noise": "noise",
+    "tilt_max": "tilt_max",
+    "distance": "distance",
+    "duration": "duration",
+    "route": "route",
+    "workers": "workers",
+    "scheduler": "scheduler",
+    "chunk_size": "chunk_size",
+}
+
+
+def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``campaign`` (run, resume or replay a robustness campaign).
+
+    Args:
+        subparsers: the ``add_subparsers`` object of ``ptp-drake``.
+    Returns:
+        The sub-parser.
+    """
+    p = subparsers.add_parser(
+        "campaign",
+        help="robustness campaign: N runs per feature set x law over drawn calibration errors, noise and start poses",
+    )
+    p.add_argument("--config", type=Path, help="YAML campaign file (CampaignSpec fields); options below override it")
+    p.add_argument("--features", nargs="+", choices=list(FEATURE_SETS), metavar="F", help="feature sets")
+    p.add_argument("--law", nargs="+", choices=list(LAWS), metavar="L", help="control laws (constant, current)")
+    p.add_argument("--scenario", help="base scenario: a built-in name or a Scenario YAML file (default ideal)")
+    p.add_argument("--runs", type=int, metavar="N", help="runs per feature set x law")
+    p.add_argument("--seed", type=int, metavar="K", help="campaign seed; run i draws from SeedSequence([K, i])")
+    p.add_argument("--translation-std", type=float, metavar="M", help="cross translation deviation per axis (m)")
+    p.add_argument("--rotation-std", type=float, metavar="DEG", help="cross roll/pitch/yaw deviation (deg)")
+    p.add_argument("--direction-std", type=float, metavar="DEG", help="per-laser direction error deviation (deg)")
+    p.add_argument(
+        "--intrinsics-std", type=float, metavar="REL", help="deviation of K_u, K_v, U_0, V_0 (eq. 68, relative)"
+    )
+    p.add_argument("--noise", type=float, metavar="PX", help="pixel noise deviation (px; default the scenario's)")
+    p.add_argument("--tilt-max", type=float, metavar="DEG", help="initial alpha_x, alpha_y uniform in +-DEG")
+    p.add_argument("--distance", type=float, nargs=2, metavar=("A", "B"), help="initial distance uniform in [A, B] m")
+    p.add_argument("--duration", type=float, metavar="S", help="simulated time per run (s)")
+    p.add_argument("--route", choices=list(CAMPAIGN_ROUTES), help="default: batched where supported, else drake")
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument("--workers", type=int, metavar="N", help="local Dask workers (default: the cores; 0: in-process)")
+    ex.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, tcp://HOST:PORT")
+    p.add_argument("--chunk-size", type=int, metavar="N", help="runs per task (default 500 batched, 10 drake)")
+    p.add_argument("--resume", action="store_true", help="continue the campaign in --out (finished chunks are kept)")
+    p.add_argument("--out", type=Path, help="output directory (runs.csv, summary.json, figures)")
+    p.add_argument("--replay", type=Path, metavar="DIR", help="replay one run of the campaign in DIR through Drake")
+    p.add_argument("--run", type=int, metavar="K", help="with --replay: the run index")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=campaign_main)
+    return p
+
+
+def spec_from_args(args):
+    """The CampaignSpec of ``--config`` (if any) with the given options applied (validated)."""
+    from ..campaign.spec import CampaignSpec, load_campaign
+
+    spec = load_campaign(args.config) if args.config is not None else CampaignSpec()
+    for dest, field in _FIELDS.items():
+        v = getattr(args, dest)
+        if v is not None:
+            setattr(spec, field, list(v) if isinstance(v, list) else v)
+    if args.scheduler is not None:
+        spec.workers = None
+    if args.workers is not None:
+        spec.scheduler = None
+    return spec.validate()
+
+
+def replay_main(args) -> int:
+    """``--replay DIR --run K``: the stored rows of run K and the same draws through the Drake diagram."""
+    from ..campaign.replay import replay
+
+    if args.run is None:
+        raise ConfigError("run: --replay DIR needs --run K")
+    for line in replay(args.replay, args.run):
+        print(line)
+    return 0
+
+
+def campaign_main(args) -> int:
+    """Run, resume or replay a campaign; 0 on success (ConfigError: exit 2 in cli.main)."""
+    if args.replay is not None:
+        return replay_main(args)
+    from ..campaign.run import run_campaign
+
+    spec = spec_from_args(args)
+    if args.out is None:
+        raise ConfigError("out: give --out DIR")
+    summary = run_campaign(spec, args.out, resume=args.resume, progress=not args.quiet, figures=not args.no_figures)
+    for g in summary["groups"]:
+        lo, hi = g["success_rate_wilson95"]
+        print(
+            f"{g['features']} / {g['law']} ({g['route']}): {g['converged']}/{g['runs']} converged "
+            f"({100 * g['success_rate']:.1f} %, 95 % [{100 * lo:.1f}, {100 * hi:.1f}]); "
+            f"reasons {json.dumps(g['reasons'])}"
+        )
+    print(f"campaign: {summary['wall_time_s']:.1f} s wall -> {args.out}", file=sys.stderr)
+    return 0
