@@ -142,11 +142,15 @@ def run_servo(
 
     first = 1 if "e" in sd.held_logs else 0  # a held log starts with the hold's initial 0
 
+    seen = {"n": 0}
+
     def monitor(root_context):
-        log_ctx = e_log.GetMyContextFromRoot(root_context)
-        data = e_log.GetLog(log_ctx).data()
-        if data.shape[1] <= first:
+        log = e_log.GetLog(e_log.GetMyContextFromRoot(root_context))
+        n = log.num_samples()
+        if n <= first or n == seen["n"]:  # nothing new logged since the last check: same verdict
             return EventStatus.Succeeded()
+        seen["n"] = n
+        data = log.data()
         if "e0" not in e_scale:
             e_scale["e0"] = max(float(np.linalg.norm(data[:, first])), 1e-12)
         en = float(np.linalg.norm(data[:, -1]))

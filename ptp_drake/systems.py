@@ -144,16 +144,16 @@ def LaserCrossSystem_(T):
             LeafSystem_[T].__init__(self, converter)
             self.args = (L, np.asarray(R_CL, float), np.asarray(p_CL, float), direction_errors)
             self.p_CO, self.u_C = laser_rays_C(*self.args)
-            self.DeclareVectorInputPort("X_WC", 12)
-            self.DeclareVectorInputPort("plane_W", 4)
+            self._X_WC = self.DeclareVectorInputPort("X_WC", 12)  # port handles: get_input_port(i) costs ~1 us
+            self._plane_W = self.DeclareVectorInputPort("plane_W", 4)
             self.DeclareVectorOutputPort("p_CS", 12, self._calc)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, *other.args, converter=converter)
 
         def _calc(self, context, output):
-            R_WC, p_WC = vector_to_pose(self.get_input_port(0).Eval(context))
-            plane = self.get_input_port(1).Eval(context)
+            R_WC, p_WC = vector_to_pose(self._X_WC.Eval(context))
+            plane = self._plane_W.Eval(context)
             n_C, D = plane_in_camera(R_WC, p_WC, plane[:3], plane[3])
             output.SetFromVector(intersect_plane(n_C, D, self.p_CO, self.u_C).reshape(12))
 
@@ -173,17 +173,17 @@ def CameraProjection_(T):
         def _construct(self, intrinsics=Intrinsics(), noise_std=0.0, image_bounds=True, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self.intrinsics, self.noise_std, self.image_bounds = intrinsics, float(noise_std), image_bounds
-            self.DeclareVectorInputPort("p_CS", 12)
-            self.DeclareVectorInputPort("pixel_noise", 8)
+            self._p_CS = self.DeclareVectorInputPort("p_CS", 12)
+            self._noise = self.DeclareVectorInputPort("pixel_noise", 8)
             self.DeclareVectorOutputPort("pixels", 8, self._calc)
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.intrinsics, other.noise_std, other.image_bounds, converter=converter)
 
         def _calc(self, context, output):
-            p_CS = self.get_input_port(0).Eval(context).reshape(4, 3)
+            p_CS = self._p_CS.Eval(context).reshape(4, 3)
             pixels = project(self.intrinsics, p_CS).reshape(8)
-            noise_port = self.get_input_port(1)
+            noise_port = self._noise
             if self.noise_std > 0 and noise_port.HasValue(context):
                 pixels = pixels + self.noise_std * noise_port.Eval(context)
             if self.image_bounds:
@@ -213,7 +213,7 @@ def FeatureExtractor_(T):
             self.features, self.ctx, self.intrinsics = features, ctx, intrinsics
             self.s_star = np.asarray(s_star, float)
             k = features.k
-            self.DeclareVectorInputPort("pixels", 8)
+            self._pixels = self.DeclareVectorInputPort("pixels", 8)
             self._x = self.DeclareVectorOutputPort("x", 8, self._calc_x)
             self._s = self.DeclareVectorOutputPort("s", k, self._calc_s)
             self.DeclareVectorOutputPort("e", k, self._calc_e)
@@ -222,7 +222,7 @@ def FeatureExtractor_(T):
             Impl._construct(self, other.features, other.ctx, other.intrinsics, other.s_star, converter=converter)
 
         def _calc_x(self, context, output):
-            output.SetFromVector(normalize(self.intrinsics, self.get_input_port(0).Eval(context)).reshape(8))
+            output.SetFromVector(normalize(self.intrinsics, self._pixels.Eval(context)).reshape(8))
 
         def _calc_s(self, context, output):
             x = self._x.Eval(context).reshape(4, 2)
@@ -248,9 +248,9 @@ def ServoController_(T):
             LeafSystem_[T].__init__(self, converter)
             self.law, self.period = law, float(period)
             k = law.features.k
-            self.DeclareVectorInputPort("x", 8)
-            self.DeclareVectorInputPort("s", k)
-            self.DeclareVectorInputPort("e", k)
+            self._x = self.DeclareVectorInputPort("x", 8)
+            self._s = self.DeclareVectorInputPort("s", k)
+            self._e = self.DeclareVectorInputPort("e", k)
             if self.period > 0:
                 state = self.DeclareDiscreteState(6)
                 self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
@@ -262,10 +262,10 @@ def ServoController_(T):
             Impl._construct(self, other.law, other.period, converter=converter)
 
         def _twist(self, context):
-            x = self.get_input_port(0).Eval(context).reshape(4, 2)
-            s = self.get_input_port(1).Eval(context)
-            e = self.get_input_port(2).Eval(context)
-            return self.law.twist(x, s, e)
+            e = self._e.Eval(context)
+            if self.law.law == "constant":  # v = -lambda K* e: x and s are not needed
+                return self.law.twist(None, None, e)
+            return self.law.twist(self._x.Eval(context).reshape(4, 2), self._s.Eval(context), e)
 
         def _update(self, context, discrete_state):
             discrete_state.set_value(0, self._twist(context))

@@ -139,47 +139,46 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
     est_a, ctx = take(act)
     e0 = np.zeros(act.size)
     e_last = np.zeros(act.size)
-    for k in range(K_steps):
-        if act.size == 0:
-            break
-        n_C, D = plane_in_camera(R, p, N_W, D_W)
-        p_CS, reach = intersect_plane_batch(n_C, D, pco, uc)
-        pixels = project(intr, p_CS)
-        if noise is not None:
-            pixels = pixels + noise_std * noise[:, k].reshape(-1, 4, 2)
-        end = np.where(~reach, "laser_missed_plane", "")
-        if scenario.image_bounds:
-            end = np.where((end == "") & ~np.all(in_image(intr, pixels), axis=-1), "spot_left_image", end)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            s, sing = fs.value_batch(normalize(est_a, pixels), ctx)
-        end = np.where((end == "") & sing, "singular_features", end)
-        e = s - ss
-        en = np.linalg.norm(e, axis=1)
-        if k == 0:
-            e0 = np.where(end == "", en, 0.0)
-        stopped = end != ""
-        # A run stopped by a block keeps the rows e_0..e_k-1; the divergence monitor keeps e_k.
-        with np.errstate(invalid="ignore"):
-            div = ~stopped & (~np.isfinite(en) | (en > DIVERGENCE_RATIO * np.maximum(e0, 1e-12)))
-        fin = stopped | div
-        if np.any(fin):
-            ids = act[fin]
-            reason[ids] = np.where(div[fin], "diverged", end[fin])
-            last = np.where(div[fin], k, k - 1)
-            steps[ids] = last + 1
-            t_end[ids] = np.maximum(last, 0) * T
-            en_last = np.where(div[fin], en[fin], e_last[fin])
-            with np.errstate(invalid="ignore", divide="ignore"):
-                ratio[ids] = np.where(last >= 0, en_last / e0[fin], np.nan)
-            keep = ~fin
-            act, R, p, pco, uc, ss, G = act[keep], R[keep], p[keep], pco[keep], uc[keep], ss[keep], G[keep]
-            e, en, e0 = e[keep], en[keep], e0[keep]
+    codes = np.array(["", "laser_missed_plane", "spot_left_image", "singular_features", "diverged"])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for k in range(K_steps):
+            if act.size == 0:
+                break
+            n_C, D = plane_in_camera(R, p, N_W, D_W)
+            p_CS, reach = intersect_plane_batch(n_C, D, pco, uc)
+            pixels = project(intr, p_CS)
             if noise is not None:
-                noise = noise[keep]
-            est_a, ctx = take(act)
-        e_last = en
-        v = -scenario.gain * np.einsum("nij,nj->ni", G, e)
-        R, p = se3_exp_body_batch(R, p, v[:, :3], v[:, 3:], T)
+                pixels = pixels + noise_std * noise[:, k].reshape(-1, 4, 2)
+            # The checks of LaserCrossSystem, CameraProjection and FeatureExtractor, in that order.
+            end = np.where(reach, 0, 1)
+            if scenario.image_bounds:
+                end[(end == 0) & ~np.all(in_image(intr, pixels), axis=-1)] = 2
+            s, sing = fs.value_batch(normalize(est_a, pixels), ctx)
+            end[(end == 0) & sing] = 3
+            e = s - ss
+            en = np.sqrt(np.einsum("ni,ni->n", e, e))
+            if k == 0:
+                e0 = np.where(end == 0, en, 0.0)
+            # run_servo's monitor: ||e_k|| > 20 ||e_0|| (or not finite) ends the run with e_k as its last row.
+            end[(end == 0) & ~(en <= DIVERGENCE_RATIO * np.maximum(e0, 1e-12))] = 4
+            fin = end > 0
+            if fin.any():
+                ids, div = act[fin], end[fin] == 4
+                reason[ids] = codes[end[fin]]
+                # A run stopped by a block keeps the rows e_0..e_k-1, a diverged one e_0..e_k.
+                last = np.where(div, k, k - 1)
+                steps[ids] = last + 1
+                t_end[ids] = np.maximum(last, 0) * T
+                ratio[ids] = np.where(last >= 0, np.where(div, en[fin], e_last[fin]) / e0[fin], np.nan)
+                keep = ~fin
+                act, R, p, pco, uc, ss, G = act[keep], R[keep], p[keep], pco[keep], uc[keep], ss[keep], G[keep]
+                e, en, e0 = e[keep], en[keep], e0[keep]
+                if noise is not None:
+                    noise = noise[keep]
+                est_a, ctx = take(act)
+            e_last = en
+            v = -scenario.gain * np.einsum("nij,nj->ni", G, e)
+            R, p = se3_exp_body_batch(R, p, v[:, :3], v[:, 3:], T)
     # Runs that reached the end: classified like run_servo (simulate.classify on e_0 and e_K-1).
     for j, i in enumerate(act):
         reason[i] = classify(np.array([[e0[j]], [e_last[j]]]), scenario.convergence_ratio)

@@ -1,0 +1,95 @@
+"""Campaign throughput: the batched route (10,000 runs of 30 s at 40 ms, corrected, constant) on one and two
+workers, the Drake route's runs per second beside it, and one run on each route.
+
+The campaign draws the paper's calibration-error magnitudes around the ``misaligned`` sensor (Section 5.1.2):
+translation 3 cm, rotation 8 deg, laser directions 0.3 deg, intrinsics 3 %, tilt +-35 deg, distance
+0.8-1.3 m, 0.5 px noise. Times include drawing, the Dask tasks and writing the chunk files, runs.csv and
+summary.json (no figures); the LocalCluster start-up is included in the wall time of the worker runs.
+
+Run: python benchmarks/bench_campaign.py [--runs 10000] [--drake-runs 40] [--skip-workers]
+"""
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from ptp_drake.campaign.batched import simulate_batch
+from ptp_drake.campaign.drake_route import simulate_row
+from ptp_drake.campaign.run import run_campaign
+from ptp_drake.campaign.spec import CampaignSpec, draw_runs
+
+PAPER = dict(
+    scenario="misaligned",
+    translation_std=0.03,
+    rotation_std=8.0,
+    direction_std=0.3,
+    intrinsics_std=0.03,
+    tilt_max=35.0,
+    distance=[0.8, 1.3],
+    noise=0.5,
+    seed=1,
+)
+
+
+def timed_campaign(route: str, runs: int, workers: int) -> tuple[float, dict]:
+    """(wall s, summary group) of one campaign in a temporary directory."""
+    spec = CampaignSpec(features=["corrected"], laws=["constant"], runs=runs, route=route, workers=workers, **PAPER)
+    out = Path(tempfile.mkdtemp(prefix="bench_campaign_"))
+    try:
+        t0 = time.perf_counter()
+        summary = run_campaign(spec, out, progress=False, figures=False)
+        return time.perf_counter() - t0, summary["groups"][0]
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def one_run(repeat: int) -> None:
+    """The default run (ideal, corrected, constant, 30 s at 40 ms) on both routes, best of ``repeat``."""
+    spec = CampaignSpec(features=["corrected"], scenario="ideal", runs=1).validate()
+    base = spec.base_scenario()
+    draws = draw_runs(spec, [0], base)
+    tb, td = float("inf"), float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        b = simulate_batch(base, "corrected", "constant", draws)
+        tb = min(tb, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        d = simulate_row(base, "corrected", "constant", draws, 0)
+        td = min(td, time.perf_counter() - t0)
+    print(
+        f"one run (ideal, corrected, constant, 30 s): batched route {1e3 * tb:.1f} ms, Drake route "
+        f"{1e3 * td:.1f} ms (building included): Drake / batched = {td / tb:.2f}x "
+        f"(reasons {b.reason[0]} / {d.reason}, ratios {b.final_error_ratio[0]:.9f} / "
+        f"{(d.e[-1] @ d.e[-1]) ** 0.5 / (d.e[0] @ d.e[0]) ** 0.5:.9f})"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=10000)
+    ap.add_argument("--drake-runs", type=int, default=40)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--skip-workers", action="store_true", help="in-process only (no LocalCluster)")
+    args = ap.parse_args()
+    one_run(args.repeat)
+    worker_counts = (0,) if args.skip_workers else (0, 1, 2)
+    for w in worker_counts:
+        where = "in-process" if w == 0 else f"LocalCluster, {w} worker{'s' if w > 1 else ''}"
+        wall, g = timed_campaign("batched", args.runs, w)
+        print(
+            f"batched route, {args.runs} runs, {where}: {wall:.1f} s wall, {args.runs / wall:.0f} runs/s "
+            f"({100 * g['success_rate']:.1f} % converged; task compute {g['compute_time_s']:.1f} s)"
+        )
+        wall, g = timed_campaign("drake", args.drake_runs, w)
+        print(
+            f"drake route,   {args.drake_runs} runs, {where}: {wall:.1f} s wall, {args.drake_runs / wall:.1f} runs/s "
+            f"({100 * g['success_rate']:.1f} % converged; task compute {g['compute_time_s']:.1f} s)"
+        )
+
+
+if __name__ == "__main__":
+    t0 = time.perf_counter()
+    main()
+    print(f"total {time.perf_counter() - t0:.1f} s")
