@@ -15,10 +15,17 @@ import tempfile
 import time
 from pathlib import Path
 
-from ptp_drake.campaign.batched import simulate_batch
+import numpy as np
+
+from ptp_drake.camera import check_in_image, normalize, project
+from ptp_drake.campaign.batched import control_steps, simulate_batch
 from ptp_drake.campaign.drake_route import simulate_row
 from ptp_drake.campaign.run import run_campaign
 from ptp_drake.campaign.spec import CampaignSpec, draw_runs
+from ptp_drake.control import ServoLaw
+from ptp_drake.diagrams import D_W, N_W, initial_camera_pose, make_sensor_model
+from ptp_drake.geometry import intersect_plane, plane_in_camera
+from ptp_drake.se3 import se3_exp_body
 
 PAPER = dict(
     scenario="misaligned",
@@ -45,13 +52,37 @@ def timed_campaign(route: str, runs: int, workers: int) -> tuple[float, dict]:
         shutil.rmtree(out, ignore_errors=True)
 
 
+def plain_loop(sc, features: str) -> np.ndarray:
+    """The same run as a plain Python loop over the scalar functions the LeafSystems call (no framework)."""
+    sensor = make_sensor_model(sc, features)
+    law = ServoLaw(sensor.features, sensor.ctx, "constant", sc.gain)
+    X = initial_camera_pose(sc)
+    R, p = X.rotation().matrix(), X.translation()
+    est = sc.estimated_intrinsics()
+    es = []
+    for _ in range(control_steps(sc)):
+        n, D = plane_in_camera(R, p, N_W, D_W)
+        px = project(sc.intrinsics, intersect_plane(n, D, sensor.p_CO, sensor.u_C)).reshape(8)
+        check_in_image(sc.intrinsics, px)
+        x = normalize(est, px)
+        s = sensor.features.value(x, sensor.ctx)
+        e = s - sensor.s_star
+        es.append(e)
+        v = law.twist(x, s, e)
+        R, p = se3_exp_body(R, p, v[:3], v[3:], sc.period)
+    return np.array(es)
+
+
 def one_run(repeat: int) -> None:
     """The default run (ideal, corrected, constant, 30 s at 40 ms) on both routes, best of ``repeat``."""
     spec = CampaignSpec(features=["corrected"], scenario="ideal", runs=1).validate()
     base = spec.base_scenario()
     draws = draw_runs(spec, [0], base)
-    tb, td = float("inf"), float("inf")
+    tb, td, tp = float("inf"), float("inf"), float("inf")
     for _ in range(repeat):
+        t0 = time.perf_counter()
+        e = plain_loop(draws.scenario(base, 0), "corrected")
+        tp = min(tp, time.perf_counter() - t0)
         t0 = time.perf_counter()
         b = simulate_batch(base, "corrected", "constant", draws)
         tb = min(tb, time.perf_counter() - t0)
@@ -60,9 +91,10 @@ def one_run(repeat: int) -> None:
         td = min(td, time.perf_counter() - t0)
     print(
         f"one run (ideal, corrected, constant, 30 s): batched route {1e3 * tb:.1f} ms, Drake route "
-        f"{1e3 * td:.1f} ms (building included): Drake / batched = {td / tb:.2f}x "
-        f"(reasons {b.reason[0]} / {d.reason}, ratios {b.final_error_ratio[0]:.9f} / "
-        f"{(d.e[-1] @ d.e[-1]) ** 0.5 / (d.e[0] @ d.e[0]) ** 0.5:.9f})"
+        f"{1e3 * td:.1f} ms (building included), plain numpy loop {1e3 * tp:.1f} ms: Drake / batched = "
+        f"{td / tb:.2f}x, Drake / plain loop = {td / tp:.2f}x (reasons {b.reason[0]} / {d.reason}, ratios {b.final_error_ratio[0]:.9f} / "
+        f"{(d.e[-1] @ d.e[-1]) ** 0.5 / (d.e[0] @ d.e[0]) ** 0.5:.9f}; max |e_plain - e_drake| "
+        f"{np.abs(e - d.e).max():.1e})"
     )
 
 

@@ -37,13 +37,15 @@ def PlaneSystem_(T):
             LeafSystem_[T].__init__(self, converter)
             n = np.asarray(n_W, float)
             self.n_W, self.d_W = n / np.linalg.norm(n), float(d_W)
-            self.DeclareVectorOutputPort("plane_W", 4, self._calc)
+            self._value = np.concatenate([self.n_W, [self.d_W]])
+            # Depends on nothing: computed once, not at every step (the default prerequisite includes time).
+            self.DeclareVectorOutputPort("plane_W", 4, self._calc, prerequisites_of_calc={SystemBase.nothing_ticket()})
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.n_W, other.d_W, converter=converter)
 
         def _calc(self, context, output):
-            output.SetFromVector(np.concatenate([self.n_W, [self.d_W]]))
+            output.SetFromVector(self._value)
 
     return Impl
 
