@@ -349,10 +349,12 @@ def run_campaign(
     progress: bool = True,
     on_chunk=None,
     figures: bool = True,
+    dpi: int = 80,
 ) -> dict:
     """Run (or resume) ``spec`` into ``out``; returns summary.json's content.
 
-    ``on_chunk(result)`` runs after each chunk is written (tests use it to interrupt a campaign).
+    ``on_chunk(result)`` runs after each chunk is written (tests use it to interrupt a campaign);
+    ``figures``: draw the PNGs (at ``dpi``).
     Raises ConfigError on bad input, before any run.
     """
     t0 = time.perf_counter()
@@ -393,5 +395,5 @@ def run_campaign(
     if figures:
         from .figures import plot_campaign
 
-        plot_campaign(rows, spec, out)
+        plot_campaign(rows, spec, out, dpi=dpi)
     return summary

@@ -14,6 +14,7 @@ import time
 from ..errors import ConfigError
 from ..progress import Progress
 from . import sections as S
+from .campaign import campaign_section
 from .config import Figure, ReproduceConfig, Section, check_out_dir
 from .diagram import diagram_blocks, render_diagram
 from .figures import ARM_CLAIM_RUNS, ARM_FIGURES, EXTRA_FIGURES, SIM_FIGURES
@@ -47,6 +48,7 @@ def reproduce(cfg: ReproduceConfig) -> dict:
         + len(S.ARM_RUNS)
         + len(ARM_FIGURES)
         + len(ARM_CLAIM_RUNS)
+        + 1  # campaign
     )
     with Progress(total, "reproduce".ljust(48), enabled=not cfg.quiet) as bar:
         diagram = S.diagram_section(cfg, bar)
@@ -61,6 +63,7 @@ def reproduce(cfg: ReproduceConfig) -> dict:
             S.table2_section(cfg, bar),
             S.maps_section(cfg, bar),
             S.arm_section(cfg, bar),
+            campaign_section(cfg, bar),
         ]
     by_key = {s.key: s for s in sections}
     all_runs = list(runs.data) + list(by_key["arm"].data)
@@ -74,6 +77,7 @@ def reproduce(cfg: ReproduceConfig) -> dict:
         "fig26": by_key["fig26"].data,
         "table2": by_key["table2"].data,
         "maps": by_key["maps"].data,
+        "campaign": by_key["campaign"].data,
         "figures": [f.to_json() for s in sections for f in s.figures],
         "sections": {s.key: s.title for s in sections},
     }
