@@ -208,9 +208,47 @@ def _prepare_out(out: Path, spec: CampaignSpec, base: Scenario, routes: dict, re
     return chunk
 
 
+class _NoBar:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+
+def _progress_bar(total: int, initial: int, enabled: bool):
+    """tqdm on stderr (the ``campaign`` extra), else the project's text bar; nothing when disabled."""
+    if not enabled:
+        return _NoBar()
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        from ..progress import Progress
+
+        bar = Progress(total, "campaign")
+        bar.done = initial
+        return bar
+    return tqdm(total=total, initial=initial, desc="campaign", unit="run", file=sys.stderr)
+
+
+def _distributed():
+    """The ``distributed`` module; ConfigError naming the extra when it is not installed."""
+    try:
+        import distributed
+    except ImportError:
+        raise ConfigError(
+            "workers/scheduler: Dask is not installed: pip install 'ptp_drake[campaign]', or run in this "
+            "process with --workers 0"
+        ) from None
+    return distributed
+
+
 def connect(scheduler: str):
     """A distributed.Client on an existing scheduler; ConfigError within SCHEDULER_TIMEOUT_S if unreachable."""
-    from distributed import Client
+    Client = _distributed().Client
 
     try:
         return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
@@ -223,7 +261,8 @@ def connect(scheduler: str):
 def _local_client(workers: int):
     import logging
 
-    from distributed import Client, LocalCluster
+    dist = _distributed()
+    Client, LocalCluster = dist.Client, dist.LocalCluster
 
     cluster = LocalCluster(
         n_workers=workers,
@@ -246,8 +285,7 @@ def _execute(tasks: list[ChunkTask], spec: CampaignSpec, on_result, client=None)
         for t in tasks:
             on_result(run_chunk(t))
         return {"executor": "in-process", "workers": 0}
-    from distributed import as_completed
-
+    as_completed = _distributed().as_completed
     cluster = None
     if client is not None:
         info = {"executor": "scheduler", "scheduler": spec.scheduler}
@@ -372,16 +410,8 @@ def run_campaign(
     done = _finished(out)
     tasks = [t for t in plan_tasks(spec, base, routes, chunk) if t.key not in done]
     total = spec.runs * len(routes)
-    from tqdm import tqdm
-
-    with tqdm(
-        total=total,
-        initial=total - sum(t.stop - t.start for t in tasks),
-        desc="campaign",
-        unit="run",
-        disable=not progress,
-        file=sys.stderr,
-    ) as bar:
+    done_runs = total - sum(t.stop - t.start for t in tasks)
+    with _progress_bar(total, done_runs, progress) as bar:
 
         def on_result(res: ChunkResult) -> None:
             _write_chunk(out, res)
