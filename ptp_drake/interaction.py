@@ -22,11 +22,13 @@ def kernel_projector(n_C: np.ndarray) -> np.ndarray:
     """N N^T whose range is the 3 motions the plane-to-plane link leaves free (Section 4).
 
     Translations orthogonal to n and rotations about n: blockdiag(I - n n^T, n n^T).
+    A batch of normals (N, 3) gives (N, 6, 6).
     """
-    nnT = np.outer(n_C, n_C)
-    out = np.zeros((6, 6), dtype=nnT.dtype)
-    out[:3, :3] = np.eye(3) - nnT
-    out[3:, 3:] = nnT
+    n_C = np.asarray(n_C)
+    nnT = n_C[..., :, None] * n_C[..., None, :]
+    out = np.zeros(n_C.shape[:-1] + (6, 6), dtype=nnT.dtype)
+    out[..., :3, :3] = np.eye(3) - nnT
+    out[..., 3:, 3:] = nnT
     return out
 
 

@@ -78,6 +78,7 @@ def _rates_agree(spec, features, runs):
     kb, kd = int(np.sum(b.reason == "converged")), int(np.sum(d.reason == "converged"))
     lo_b, hi_b = wilson_interval(kb, runs)
     lo_d, hi_d = wilson_interval(kd, runs)
+    print(f"{runs} noisy runs: batched {kb} converged [{lo_b:.3f}, {hi_b:.3f}], drake {kd} [{lo_d:.3f}, {hi_d:.3f}]")
     assert lo_b <= kd / runs <= hi_b and lo_d <= kb / runs <= hi_d, (kb, kd)
     return kb, kd
 
@@ -300,3 +301,17 @@ def test_runs_csv_columns(tmp_path):
     required = "run,features,law,tx,ty,tz,roll,pitch,yaw,ku,kv,u0,v0,tilt_x,tilt_y,distance,seed,reason,converged"
     assert set(required.split(",") + ["final_error_ratio", "t_end"]) <= set(header)
     assert {r["reason"] for r in rows} <= {"converged", "time_limit", "diverged", "laser_missed_plane"}
+
+
+def test_batched_current_law_of_the_decoupled_sets_matches_drake():
+    """The current law (eqs. 122-125 in e) on the batched route: 12 noise-free rows replayed through Drake."""
+    rng = np.random.default_rng(11)
+    for f in ("decoupled", "corrected"):
+        spec = _spec(features=[f], laws=["current"])
+        base = spec.base_scenario()
+        draws = draw_runs(spec, rng.choice(1000, 6, replace=False), base)
+        b = simulate_batch(base, f, "current", draws)
+        d = simulate_drake(base, f, "current", draws)
+        assert list(b.reason) == list(d.reason)
+        np.testing.assert_allclose(b.final_error_ratio, d.final_error_ratio, rtol=1e-6)
+        np.testing.assert_allclose(b.t_end, d.t_end, atol=1e-12)

@@ -10,8 +10,10 @@ classification (simulate.classify) of the rows e_0..e_K-1. The geometry is that 
 vectorized: stability._rays_batch, geometry.intersect_plane_batch / plane_in_camera, camera.project /
 in_image / normalize and FeatureSet.value_batch.
 
-Supported: the ``constant`` law of every feature set with a batched value (FeatureSet.batched: points,
-points-combination, area-angles, decoupled, corrected) on a sampled loop (period > 0). The pixel noise
+Supported, on a sampled loop (period > 0): the ``constant`` law of every feature set with a batched value
+(FeatureSet.batched: points, points-combination, area-angles, decoupled, corrected) and the ``current`` law
+of decoupled and corrected (its L^ and plane are written in e, eqs. 122-125: :func:`current_twist_batch`).
+The other current laws reconstruct the plane by eq. 52 every frame: Drake route. The pixel noise
 is Gaussian with the scenario's deviation from numpy's generator seeded with the run's seed (the Drake
 route uses Drake's RandomSource with the same seed: same distribution, another stream).
 """
@@ -25,8 +27,9 @@ import numpy as np
 from ..camera import in_image, normalize, project
 from ..control import ServoLaw
 from ..diagrams import D_W, N_W, initial_camera_pose
-from ..features import FeatureContext, make_feature_set
+from ..features import DecoupledFeatures, FeatureContext, make_feature_set
 from ..geometry import intersect_plane_batch, plane_in_camera
+from ..interaction import kernel_projector
 from ..scenarios import Scenario
 from ..se3 import se3_exp_body_batch
 from ..simulate import DIVERGENCE_RATIO, classify
@@ -43,8 +46,8 @@ def batched_supports(features: str, law: str, scenario: Scenario) -> tuple[bool,
     fs = make_feature_set(features)
     if not fs.batched:
         return False, f"{features}: no batched feature value (the plane fit runs per frame)"
-    if law != "constant":
-        return False, f"law {law}: the batched route runs the constant law only"
+    if law != "constant" and not isinstance(fs, DecoupledFeatures):
+        return False, f"{features} / {law}: the current law of this set needs the plane fit of every frame"
     if not scenario.period > 0:
         return False, "period 0: the batched route is the sampled loop"
     return True, ""
@@ -73,6 +76,19 @@ def _estimated_intrinsics(scenario: Scenario, K: np.ndarray):
 
 def _subset_intrinsics(intr, idx):
     return dc.replace(intr, fku=intr.fku[idx], fkv=intr.fkv[idx], u0=intr.u0[idx], v0=intr.v0[idx])
+
+
+def current_twist_batch(fs: DecoupledFeatures, ctx: FeatureContext, gain: float, e: np.ndarray) -> np.ndarray:
+    """ServoLaw.twist of the ``current`` law for the decoupled features, N errors e (N, 3) at once.
+
+    L^ = L_s(e) of eq. 125 and the plane of eqs. 122-124 (both written in e, :class:`DecoupledFeatures`),
+    v = -lambda L^+ e with L^+ = (L^T L + N N^T)^-1 L^T (scalar.pinv_with_kernel).
+    """
+    L_hat = np.moveaxis(np.asarray(fs.interaction_from_error(e.T, ctx), float), -1, 0)
+    n_hat, _ = fs.estimate_plane(None, None, e.T, ctx)
+    Lt = np.swapaxes(L_hat, -1, -2)
+    K = np.linalg.solve(Lt @ L_hat + kernel_projector(np.asarray(n_hat, float).T), Lt)
+    return -gain * np.einsum("nij,nj->ni", K, e)
 
 
 def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) -> BatchOutcome:
@@ -119,7 +135,7 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
         reason[idx[singular]] = "singular_features"
         good[idx[singular]] = False
     gains = np.zeros((N, 6, fs.k))
-    for i in np.flatnonzero(good):
+    for i in np.flatnonzero(good) if law == "constant" else ():
         gains[i] = ServoLaw(fs, FeatureContext(scenario.cross.baseline, scenario.depth, x_star[i]), law, 1.0).K_star
 
     # The loop over the control instants, on the runs still going (arrays compacted when a run ends).
@@ -177,7 +193,10 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
                     noise = noise[keep]
                 est_a, ctx = take(act)
             e_last = en
-            v = -scenario.gain * np.einsum("nij,nj->ni", G, e)
+            if law == "constant":
+                v = -scenario.gain * np.einsum("nij,nj->ni", G, e)
+            else:
+                v = current_twist_batch(fs, ctx, scenario.gain, e)
             R, p = se3_exp_body_batch(R, p, v[:, :3], v[:, 3:], T)
     # Runs that reached the end: classified like run_servo (simulate.classify on e_0 and e_K-1).
     for j, i in enumerate(act):
