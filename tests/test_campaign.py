@@ -315,3 +315,18 @@ def test_batched_current_law_of_the_decoupled_sets_matches_drake():
         assert list(b.reason) == list(d.reason)
         np.testing.assert_allclose(b.final_error_ratio, d.final_error_ratio, rtol=1e-6)
         np.testing.assert_allclose(b.t_end, d.t_end, atol=1e-12)
+
+
+def test_cli_resume_with_out_alone_redoes_only_missing_chunks(tmp_path):
+    d = tmp_path / "a"
+    _cli(d, "--workers", "0")
+    full = (d / "runs.csv").read_text()
+    chunks = sorted((d / "chunks").glob("*.json"))
+    assert len(chunks) == 8  # 2 groups x ceil(30 / 8)
+    lost = chunks[3]
+    lost.unlink()  # as if the run had stopped before this chunk came back
+    (d / "runs.csv").unlink()
+    kept = {p: p.stat().st_mtime_ns for p in (d / "chunks").glob("*.csv") if p.stem != lost.stem}
+    assert main(["campaign", "--resume", "--out", str(d), "--workers", "0", "--quiet", "--no-figures"]) == 0
+    assert (d / "runs.csv").read_text() == full
+    assert all(p.stat().st_mtime_ns == t for p, t in kept.items())

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from .drake_route import outcome_of, simulate_row
-from .run import read_rows, scenario_from_dict
-from .spec import CampaignSpec, draw_runs
+from .run import read_rows, scenario_from_dict, stored_spec
+from .spec import draw_runs
 
 
 def replay_run(out_dir: Path | str, run: int) -> list[dict]:
@@ -23,7 +23,7 @@ def replay_run(out_dir: Path | str, run: int) -> list[dict]:
     if not state_path.is_file():
         raise ConfigError(f"replay: {out_dir} holds no campaign.json")
     state = json.loads(state_path.read_text())
-    spec = CampaignSpec(**state["spec"])
+    spec = stored_spec(out_dir)
     if not (isinstance(run, int) and 0 <= run < spec.runs):
         raise ConfigError(f"run: must be in [0, {spec.runs - 1}] for this campaign, got {run}")
     base = scenario_from_dict(state["base_scenario"])

@@ -172,6 +172,14 @@ def _finished(out: Path) -> set:
     return {p.stem for p in d.glob("*.json")} if d.is_dir() else set()
 
 
+def stored_spec(out: Path | str) -> CampaignSpec:
+    """The CampaignSpec stored in ``out/campaign.json`` (ConfigError if there is none)."""
+    path = Path(out) / "campaign.json"
+    if not path.is_file():
+        raise ConfigError(f"resume: {out} holds no campaign.json to resume")
+    return CampaignSpec(**json.loads(path.read_text())["spec"])
+
+
 def _prepare_out(out: Path, spec: CampaignSpec, base: Scenario, routes: dict, resume: bool) -> dict:
     """Create/check ``out`` and campaign.json; returns the chunk sizes to use."""
     out = Path(out)

@@ -107,11 +107,21 @@ def campaign_main(args) -> int:
     """Run, resume or replay a campaign; 0 on success (ConfigError: exit 2 in cli.main)."""
     if args.replay is not None:
         return replay_main(args)
-    from ..campaign.run import run_campaign
+    from ..campaign.run import run_campaign, stored_spec
 
-    spec = spec_from_args(args)
     if args.out is None:
         raise ConfigError("out: give --out DIR")
+    execution = ("workers", "scheduler", "chunk_size")
+    if args.resume and args.config is None and all(getattr(args, d) is None for d in _FIELDS if d not in execution):
+        spec = stored_spec(args.out)  # --resume --out DIR alone: the stored campaign
+        for d in execution:
+            if getattr(args, d) is not None:
+                setattr(spec, d, getattr(args, d))
+        if args.scheduler is not None:
+            spec.workers = None
+        spec.validate()
+    else:
+        spec = spec_from_args(args)
     summary = run_campaign(spec, args.out, resume=args.resume, progress=not args.quiet, figures=not args.no_figures)
     for g in summary["groups"]:
         lo, hi = g["success_rate_wilson95"]
