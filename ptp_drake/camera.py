@@ -26,29 +26,29 @@ def vector_to_pose(X: np.ndarray):
 
 def _points(a: np.ndarray) -> np.ndarray:
     """(..., 4, 2) view of pixels or points given as (..., 8) or (..., 4, 2)."""
-    a = np.asarray(a)
     return a.reshape(a.shape[:-1] + (4, 2)) if a.shape[-1] == 8 else a
 
 
 def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:
     """Pixels (4x2) of the spots with the pinhole model of eqs. 64-65; a batch (N, 4, 3) gives (N, 4, 2)."""
     x = p_CS[..., :2] / p_CS[..., 2:3]
-    return np.stack([intr.fku * x[..., 0] + intr.u0, intr.fkv * x[..., 1] + intr.v0], axis=-1)
+    out = np.empty_like(x)
+    out[..., 0] = intr.fku * x[..., 0] + intr.u0
+    out[..., 1] = intr.fkv * x[..., 1] + intr.v0
+    return out
 
 
 def in_image(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
-    """(4,) or (N, 4) bool, float pixels (..., 8) or (..., 4, 2): spot inside the image (borders included)."""
-    px = _points(pixels)
+    """(N, 4) bool for float pixels (N, 8) or (N, 4, 2): spot inside the image, borders included
+    (the test of :func:`check_in_image`, for a batch)."""
+    px = _points(np.asarray(pixels, float))
     u, v = px[..., 0], px[..., 1]
     return (u >= 0.0) & (u <= intr.width) & (v >= 0.0) & (v <= intr.height)
 
 
 def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
     """ServoTermination('spot_left_image') if a spot is outside the image."""
-    px = _points(pixels)
-    if px.dtype != object and bool(np.all(in_image(intr, px))):  # float fast path (the servo loop's)
-        return
-    for i, (u, v) in enumerate(np.asarray(px, dtype=object).reshape(4, 2)):
+    for i, (u, v) in enumerate(np.asarray(pixels, dtype=object).reshape(4, 2)):
         uf, vf = value(u), value(v)
         if not (0.0 <= uf <= intr.width and 0.0 <= vf <= intr.height):
             raise ServoTermination(
@@ -64,4 +64,7 @@ def normalize(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
     (one estimated camera per image).
     """
     px = _points(pixels)
-    return np.stack([(px[..., 0] - intr.u0) / intr.fku, (px[..., 1] - intr.v0) / intr.fkv], axis=-1)
+    out = np.empty_like(px)
+    out[..., 0] = (px[..., 0] - intr.u0) / intr.fku
+    out[..., 1] = (px[..., 1] - intr.v0) / intr.fkv
+    return out

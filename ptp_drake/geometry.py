@@ -94,25 +94,22 @@ def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np
     """
     n_u = u_C @ n_C
     dist = p_CO @ n_C + D
-    fast = n_u.dtype != object and dist.dtype != object  # float: one vectorized test (the servo loop's path)
-    if not (fast and np.all(n_u > RAY_EPS) and np.all(dist < 0.0)):
-        for i in range(4):
-            nu, di = scalar_value(n_u[i]), scalar_value(dist[i])
-            # A laser reaches the plane iff it points towards it (n.u > 0 with the
-            # convention n away from the camera) and its origin is on the camera side.
-            if nu <= RAY_EPS or di >= 0.0:
-                raise ServoTermination(
-                    "laser_missed_plane",
-                    f"laser {i + 1} does not reach the plane (n.u = {nu:.3g}, signed distance of its origin = {di:.3g} m)",
-                )
+    for i in range(4):
+        nu, di = scalar_value(n_u[i]), scalar_value(dist[i])
+        # A laser reaches the plane iff it points towards it (n.u > 0 with the
+        # convention n away from the camera) and its origin is on the camera side.
+        if nu <= RAY_EPS or di >= 0.0:
+            raise ServoTermination(
+                "laser_missed_plane",
+                f"laser {i + 1} does not reach the plane (n.u = {nu:.3g}, signed distance of its origin = {di:.3g} m)",
+            )
     p_CS = _spots(p_CO, u_C, n_u, dist)
-    if not (fast and np.all(p_CS[:, 2] > RAY_EPS)):
-        for i in range(4):
-            if scalar_value(p_CS[i, 2]) <= RAY_EPS:
-                raise ServoTermination(
-                    "laser_missed_plane",
-                    f"spot of laser {i + 1} is behind the camera (Z = {scalar_value(p_CS[i, 2]):.3g} m)",
-                )
+    for i in range(4):
+        if scalar_value(p_CS[i, 2]) <= RAY_EPS:
+            raise ServoTermination(
+                "laser_missed_plane",
+                f"spot of laser {i + 1} is behind the camera (Z = {scalar_value(p_CS[i, 2]):.3g} m)",
+            )
     return p_CS
 
 
@@ -141,7 +138,7 @@ def plane_in_camera(R_WC: np.ndarray, p_WC: np.ndarray, n_W: np.ndarray, d_W):
 
     Also for a batch of poses: R_WC (N, 3, 3), p_WC (N, 3) -> n_C (N, 3), D (N,).
     """
-    n_C = np.swapaxes(R_WC, -1, -2) @ n_W
+    n_C = (R_WC.T if R_WC.ndim == 2 else np.swapaxes(R_WC, -1, -2)) @ n_W
     D = p_WC @ n_W + d_W
     return n_C, D
 

@@ -142,21 +142,24 @@ def run_servo(
 
     first = 1 if "e" in sd.held_logs else 0  # a held log starts with the hold's initial 0
 
-    seen = {"n": 0}
+    seen = {"n": 0, "root": None}
+    succeeded = EventStatus.Succeeded()  # one status object for every step (each construction costs ~5 us)
 
     def monitor(root_context):
-        log = e_log.GetLog(e_log.GetMyContextFromRoot(root_context))
+        if seen["root"] is not root_context:  # the simulator's context: look the logger's up once
+            seen["root"], seen["log"] = root_context, e_log.GetMyContextFromRoot(root_context)
+        log = e_log.GetLog(seen["log"])
         n = log.num_samples()
         if n <= first or n == seen["n"]:  # nothing new logged since the last check: same verdict
-            return EventStatus.Succeeded()
+            return succeeded
         seen["n"] = n
         data = log.data()
         if "e0" not in e_scale:
-            e_scale["e0"] = max(float(np.linalg.norm(data[:, first])), 1e-12)
-        en = float(np.linalg.norm(data[:, -1]))
+            e_scale["e0"] = max(math.sqrt(float(data[:, first] @ data[:, first])), 1e-12)
+        en = math.sqrt(float(data[:, -1] @ data[:, -1]))
         if not math.isfinite(en) or en > DIVERGENCE_RATIO * e_scale["e0"]:
             return EventStatus.ReachedTermination(sd.diagram, "diverged")
-        return EventStatus.Succeeded()
+        return succeeded
 
     sim.set_monitor(monitor)
     if on_start is not None:
