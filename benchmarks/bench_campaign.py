@@ -79,18 +79,19 @@ def one_run(repeat: int) -> None:
     base = spec.base_scenario()
     draws = draw_runs(spec, [0], base)
     tb, td, tp = float("inf"), float("inf"), float("inf")
+    clock = time.process_time  # CPU time of this process: the machine is shared, wall times swing with its load
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         e = plain_loop(draws.scenario(base, 0), "corrected")
-        tp = min(tp, time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        tp = min(tp, clock() - t0)
+        t0 = clock()
         b = simulate_batch(base, "corrected", "constant", draws)
-        tb = min(tb, time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        tb = min(tb, clock() - t0)
+        t0 = clock()
         d = simulate_row(base, "corrected", "constant", draws, 0)
-        td = min(td, time.perf_counter() - t0)
+        td = min(td, clock() - t0)
     print(
-        f"one run (ideal, corrected, constant, 30 s): batched route {1e3 * tb:.1f} ms, Drake route "
+        f"one run (ideal, corrected, constant, 30 s; best CPU time of {repeat}): batched route {1e3 * tb:.1f} ms, Drake route "
         f"{1e3 * td:.1f} ms (building included), plain numpy loop {1e3 * tp:.1f} ms: Drake / batched = "
         f"{td / tb:.2f}x, Drake / plain loop = {td / tp:.2f}x (reasons {b.reason[0]} / {d.reason}, ratios {b.final_error_ratio[0]:.9f} / "
         f"{(d.e[-1] @ d.e[-1]) ** 0.5 / (d.e[0] @ d.e[0]) ** 0.5:.9f}; max |e_plain - e_drake| "
@@ -102,7 +103,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=10000)
     ap.add_argument("--drake-runs", type=int, default=40)
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=10)
     ap.add_argument("--skip-workers", action="store_true", help="in-process only (no LocalCluster)")
     args = ap.parse_args()
     one_run(args.repeat)

@@ -330,3 +330,23 @@ def test_cli_resume_with_out_alone_redoes_only_missing_chunks(tmp_path):
     assert main(["campaign", "--resume", "--out", str(d), "--workers", "0", "--quiet", "--no-figures"]) == 0
     assert (d / "runs.csv").read_text() == full
     assert all(p.stat().st_mtime_ns == t for p, t in kept.items())
+
+
+def test_report_section_counts_its_runs_csv(tmp_path, monkeypatch):
+    """The report's campaign section: its table numbers recounted from campaign/runs.csv, same seed same data."""
+    from ptp_drake.report import campaign as rc
+    from ptp_drake.report.config import ReproduceConfig
+
+    monkeypatch.setattr(rc, "QUICK_RUNS", 12)
+    cfg = ReproduceConfig(out=tmp_path / "r", quick=True, seed=3)
+    sec = rc.campaign_section(cfg)
+    rows = read_rows(tmp_path / "r" / "campaign" / "runs.csv")
+    assert [g["features"] for g in sec.data["groups"]] == BATCHED_SETS
+    for g in sec.data["groups"]:
+        mine = [r for r in rows if r["features"] == g["features"]]
+        assert g["runs"] == len(mine) == 12
+        assert g["converged"] == sum(r["reason"] == "converged" for r in mine)
+        assert g["success_rate_wilson95"] == list(wilson_interval(g["converged"], 12))
+    for f in sec.figures:
+        assert (tmp_path / "r" / f.file).read_bytes()[:4] == b"\x89PNG"
+    assert rc.campaign_section(cfg).data == sec.data
