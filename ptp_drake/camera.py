@@ -39,7 +39,7 @@ def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:
 
 
 def in_image(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
-    """(N, 4) bool for float pixels (N, 8) or (N, 4, 2): spot inside the image, borders included
+    """(N, 4) bool for float pixels (eq. 64) (N, 8) or (N, 4, 2): spot inside the image, borders included
     (the test of :func:`check_in_image`, for a batch)."""
     px = _points(np.asarray(pixels, float))
     u, v = px[..., 0], px[..., 1]

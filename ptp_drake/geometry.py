@@ -22,7 +22,7 @@ LASER_AXES_L = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [1
 
 
 def skew(w: np.ndarray) -> np.ndarray:
-    """[w]x, the antisymmetric matrix with [w]x v = w x v; a float batch (N, 3) gives (N, 3, 3)."""
+    """[w]x, the antisymmetric matrix with [w]x v = w x v (the [n]x of eq. 12); a float batch (N, 3) gives (N, 3, 3)."""
     if np.ndim(w) > 1:
         w = np.asarray(w, float)
         out = np.zeros(w.shape[:-1] + (3, 3))
@@ -114,7 +114,7 @@ def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np
 
 
 def intersect_plane_batch(n_C: np.ndarray, D: np.ndarray, p_CO: np.ndarray, u_C: np.ndarray):
-    """:func:`intersect_plane` for N planes and sensors: n_C (N, 3), D (N,), p_CO and u_C (N, 4, 3) or (4, 3).
+    """:func:`intersect_plane` (eqs. 8, 20) for N planes and sensors: n_C (N, 3), D (N,), p_CO and u_C (N, 4, 3).
 
     Returns:
         (p_CS (N, 4, 3), reach (N,) bool): ``reach`` is False where intersect_plane would raise
@@ -129,12 +129,12 @@ def intersect_plane_batch(n_C: np.ndarray, D: np.ndarray, p_CO: np.ndarray, u_C:
 
 
 def normalized_points(p_CS: np.ndarray) -> np.ndarray:
-    """Normalized image coordinates x = X / Z of the four spots, shape (4, 2)."""
+    """Normalized image coordinates x = X / Z of the four spots (those of eq. 6), shape (4, 2)."""
     return p_CS[:, :2] / p_CS[:, 2:3]
 
 
 def plane_in_camera(R_WC: np.ndarray, p_WC: np.ndarray, n_W: np.ndarray, d_W):
-    """Express the world plane n_W . p + d_W = 0 in the camera frame: (n_C, D).
+    """Express the world plane n_W . p + d_W = 0 in the camera frame: (n_C, D) of eq. 3.
 
     Also for a batch of poses: R_WC (N, 3, 3), p_WC (N, 3) -> n_C (N, 3), D (N,).
     """

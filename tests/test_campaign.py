@@ -106,10 +106,10 @@ def test_value_batch_matches_scalar_values():
     stars = x_star + 0.02 * rng.standard_normal((40, 4, 2))
     for name in BATCHED_SETS:
         fs = make_feature_set(name)
-        s, sing = fs.value_batch(xs, FeatureContext(0.15, 0.6, x_star=stars))
+        s, sing = fs.value_batch(xs, fs.prepare(FeatureContext(0.15, 0.6, x_star=stars)))
         for i in range(len(xs)):
             try:
-                ref = fs.value(xs[i], FeatureContext(0.15, 0.6, x_star=stars[i]))
+                ref = fs.value(xs[i], fs.prepare(FeatureContext(0.15, 0.6, x_star=stars[i])))
             except ServoTermination as exc:
                 assert exc.reason == "singular_features" and sing[i], (name, i)
                 continue

@@ -7,7 +7,7 @@ LaserCrossSystem / CameraProjection / FeatureExtractor (in that order), e_k = s 
 v_k = -lambda K* e_k held over [t_k, t_k+1) and the exact SE(3) step X_k+1 = X_k exp(T v_k^)
 (se3.se3_exp_body_batch), the divergence monitor of run_servo (||e_k|| > 20 ||e_0||) and its
 classification (simulate.classify) of the rows e_0..e_K-1. The geometry is that of the LeafSystems,
-vectorized: stability._rays_batch, geometry.intersect_plane_batch / plane_in_camera, camera.project /
+vectorized: stability.rays_batch, geometry.intersect_plane_batch / plane_in_camera, camera.project /
 in_image / normalize and FeatureSet.value_batch.
 
 Supported, on a sampled loop (period > 0): the ``constant`` law of every feature set with a batched value
@@ -27,13 +27,13 @@ import numpy as np
 from ..camera import in_image, normalize, project
 from ..control import ServoLaw
 from ..diagrams import D_W, N_W, initial_camera_pose
-from ..features import DecoupledFeatures, FeatureContext, make_feature_set
+from ..features import FeatureContext, FeatureSet, make_feature_set
 from ..geometry import intersect_plane_batch, plane_in_camera
 from ..interaction import kernel_projector
 from ..scenarios import Scenario
 from ..se3 import se3_exp_body_batch
 from ..simulate import DIVERGENCE_RATIO, classify
-from ..stability import _rays_batch
+from ..stability import rays_batch
 from .spec import Draws
 
 #: Campaign-only end reason: the drawn sensor has no valid desired image (a laser misses the desired
@@ -45,9 +45,9 @@ def batched_supports(features: str, law: str, scenario: Scenario) -> tuple[bool,
     """(supported, why not) of the batched route for this feature set, law and scenario."""
     fs = make_feature_set(features)
     if not fs.batched:
-        return False, f"{features}: no batched feature value (the plane fit runs per frame)"
-    if law != "constant" and not isinstance(fs, DecoupledFeatures):
-        return False, f"{features} / {law}: the current law of this set needs the plane fit of every frame"
+        return False, f"{features}: no batched feature value (FeatureSet.value_batch)"
+    if law != "constant" and not fs.batched_current:
+        return False, f"{features} / {law}: the current law of this set is not written in e alone (plane fit per frame)"
     if not scenario.period > 0:
         return False, "period 0: the batched route is the sampled loop"
     return True, ""
@@ -71,21 +71,23 @@ class BatchOutcome:
 def _estimated_intrinsics(scenario: Scenario, K: np.ndarray):
     """The estimated intrinsics of N runs (fields (N, 1)) from their (K_u, K_v, U_0, V_0) (eq. 68)."""
     cols = [K[:, i : i + 1] for i in range(4)]
-    return scenario.intrinsics.with_errors(*cols)
+    return scenario.intrinsics.with_errors(*cols)  # type: ignore[arg-type]  # (N, 1) arrays: one camera per run
 
 
 def _subset_intrinsics(intr, idx):
     return dc.replace(intr, fku=intr.fku[idx], fkv=intr.fkv[idx], u0=intr.u0[idx], v0=intr.v0[idx])
 
 
-def current_twist_batch(fs: DecoupledFeatures, ctx: FeatureContext, gain: float, e: np.ndarray) -> np.ndarray:
-    """ServoLaw.twist of the ``current`` law for the decoupled features, N errors e (N, 3) at once.
+def current_twist_batch(
+    fs: FeatureSet, ctx: FeatureContext, gain: float, x: np.ndarray, s: np.ndarray, e: np.ndarray
+) -> np.ndarray:
+    """ServoLaw.twist of the ``current`` law for N images at once (``fs.batched_current``): x (N, 4, 2), s, e (N, k).
 
-    L^ = L_s(e) of eq. 125 and the plane of eqs. 122-124 (both written in e, :class:`DecoupledFeatures`),
-    v = -lambda L^+ e with L^+ = (L^T L + N N^T)^-1 L^T (scalar.pinv_with_kernel).
+    (L^, n^) = fs.interaction_current(x, s, e) evaluated on the batch (components first) (for the decoupled sets L_s(e) of eq. 125 and
+    the plane of eqs. 122-124), v = -lambda L^+ e with L^+ = (L^T L + N N^T)^-1 L^T (scalar.pinv_with_kernel).
     """
-    L_hat = np.moveaxis(np.asarray(fs.interaction_from_error(e.T, ctx), float), -1, 0)
-    n_hat, _ = fs.estimate_plane(None, None, e.T, ctx)
+    L_hat, n_hat = fs.interaction_current(np.moveaxis(x, 0, -1), s.T, e.T, ctx)
+    L_hat = np.moveaxis(np.asarray(L_hat, float), -1, 0)
     Lt = np.swapaxes(L_hat, -1, -2)
     K = np.linalg.solve(Lt @ L_hat + kernel_projector(np.asarray(n_hat, float).T), Lt)
     return -gain * np.einsum("nij,nj->ni", K, e)
@@ -107,7 +109,7 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
 
     # Sensor of every run (make_sensor_model, vectorized): rays, desired image, first image, s*.
     direction = None if draws.direction_deg is None else np.radians(draws.direction_deg)
-    p_CO, u_C = _rays_batch(scenario.cross.baseline, draws.rpy_deg, draws.translation, direction)
+    p_CO, u_C = rays_batch(scenario.cross.baseline, draws.rpy_deg, draws.translation, direction)
     n_star = np.tile([0.0, 0.0, 1.0], (N, 1))
     p_star, reach = intersect_plane_batch(n_star, np.full(N, -scenario.depth), p_CO, u_C)
     px_star = project(intr, p_star)
@@ -130,13 +132,14 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
     s_star = np.zeros((N, fs.k))
     idx = np.flatnonzero(good)
     if idx.size:
-        ctx_good = FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=x_star[idx])
+        ctx_good = fs.prepare(FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=x_star[idx]))
         s_star[idx], singular = fs.value_batch(x_star[idx], ctx_good)
         reason[idx[singular]] = "singular_features"
         good[idx[singular]] = False
     gains = np.zeros((N, 6, fs.k))
-    for i in np.flatnonzero(good) if law == "constant" else ():
-        gains[i] = ServoLaw(fs, FeatureContext(scenario.cross.baseline, scenario.depth, x_star[i]), law, 1.0).K_star
+    for g in np.flatnonzero(good) if law == "constant" else ():
+        ctx_g = fs.prepare(FeatureContext(scenario.cross.baseline, scenario.depth, x_star[g]))
+        gains[g] = ServoLaw(fs, ctx_g, law, 1.0).K_star
 
     # The loop over the control instants, on the runs still going (arrays compacted when a run ends).
     act = np.flatnonzero(good)
@@ -147,7 +150,7 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
 
     def take(idx):
         est_a = _subset_intrinsics(est, idx)
-        ctx = FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=x_star[idx])
+        ctx = fs.prepare(FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=x_star[idx]))
         return est_a, ctx
 
     R, p = R0[act], p0[act]
@@ -169,7 +172,8 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
             end = np.where(reach, 0, 1)
             if scenario.image_bounds:
                 end[(end == 0) & ~np.all(in_image(intr, pixels), axis=-1)] = 2
-            s, sing = fs.value_batch(normalize(est_a, pixels), ctx)
+            x = normalize(est_a, pixels)
+            s, sing = fs.value_batch(x, ctx)
             end[(end == 0) & sing] = 3
             e = s - ss
             en = np.sqrt(np.einsum("ni,ni->n", e, e))
@@ -188,7 +192,7 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
                 ratio[ids] = np.where(last >= 0, np.where(div, en[fin], e_last[fin]) / e0[fin], np.nan)
                 keep = ~fin
                 act, R, p, pco, uc, ss, G = act[keep], R[keep], p[keep], pco[keep], uc[keep], ss[keep], G[keep]
-                e, en, e0 = e[keep], en[keep], e0[keep]
+                x, s, e, en, e0 = x[keep], s[keep], e[keep], en[keep], e0[keep]
                 if noise is not None:
                     noise = noise[keep]
                 est_a, ctx = take(act)
@@ -196,12 +200,12 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
             if law == "constant":
                 v = -scenario.gain * np.einsum("nij,nj->ni", G, e)
             else:
-                v = current_twist_batch(fs, ctx, scenario.gain, e)
+                v = current_twist_batch(fs, ctx, scenario.gain, x, s, e)
             R, p = se3_exp_body_batch(R, p, v[:, :3], v[:, 3:], T)
     # Runs that reached the end: classified like run_servo (simulate.classify on e_0 and e_K-1).
-    for j, i in enumerate(act):
-        reason[i] = classify(np.array([[e0[j]], [e_last[j]]]), scenario.convergence_ratio)
-        ratio[i] = e_last[j] / e0[j] if e0[j] > 0 else 0.0
+    for j, r in enumerate(act):
+        reason[r] = classify(np.array([[e0[j]], [e_last[j]]]), scenario.convergence_ratio)
+        ratio[r] = e_last[j] / e0[j] if e0[j] > 0 else 0.0
     steps[act] = K_steps
     t_end[act] = (K_steps - 1) * T
     return BatchOutcome(reason.astype(str), t_end, ratio, steps)

@@ -60,7 +60,7 @@ def plot_campaign(rows: list[dict], spec: CampaignSpec, out: Path, dpi: int = 80
     from .run import wilson_interval
 
     out = Path(out)
-    files = []
+    files: list[Path] = []
     if not rows:
         return files
     varied = [p for p in LABELS if np.ptp([float(r[p]) for r in rows]) > 0]

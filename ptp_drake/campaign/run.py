@@ -295,6 +295,7 @@ def _execute(tasks: list[ChunkTask], spec: CampaignSpec, on_result, client=None)
         return {"executor": "in-process", "workers": 0}
     as_completed = _distributed().as_completed
     cluster = None
+    info: dict[str, object]
     if client is not None:
         info = {"executor": "scheduler", "scheduler": spec.scheduler}
     else:

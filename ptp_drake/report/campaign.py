@@ -16,22 +16,15 @@ from pydrake.common.yaml import yaml_dump_typed
 
 from ..campaign.run import run_campaign
 from ..campaign.spec import CampaignSpec
-from ..features import FEATURE_SETS
+from ..features import FEATURE_SETS, feature_label
 from ..progress import Progress
 from ..scenarios import load_scenario
 from .config import Figure, ReproduceConfig, Section
-from .figures import FEATURE_LABELS
 from .html import esc, html_table
 
 #: Draw deviations of the report's campaign (CampaignSpec fields).
-DEVIATIONS = dict(
-    translation_std=0.08,
-    rotation_std=12.0,
-    direction_std=0.3,
-    intrinsics_std=0.05,
-    tilt_max=30.0,
-    distance=[0.8, 1.3],
-)
+TRANSLATION_STD, ROTATION_STD, DIRECTION_STD, INTRINSICS_STD = 0.08, 12.0, 0.3, 0.05
+TILT_MAX, DISTANCE = 30.0, (0.8, 1.3)
 #: Runs per feature set (full report, --quick).
 RUNS, QUICK_RUNS = 2000, 100
 
@@ -46,7 +39,12 @@ def report_spec(cfg: ReproduceConfig, scenario_file: str) -> CampaignSpec:
         seed=cfg.seed,
         route="batched",
         workers=0,
-        **DEVIATIONS,
+        translation_std=TRANSLATION_STD,
+        rotation_std=ROTATION_STD,
+        direction_std=DIRECTION_STD,
+        intrinsics_std=INTRINSICS_STD,
+        tilt_max=TILT_MAX,
+        distance=list(DISTANCE),
     )
 
 
@@ -61,35 +59,34 @@ def campaign_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Secti
     (out / "scenario.yaml").write_text(yaml_dump_typed(sc))
     spec = report_spec(cfg, str(out / "scenario.yaml"))
     summary = run_campaign(spec, out, progress=False, dpi=cfg.dpi)
+    keys = ("features", "law", "route", "runs", "converged", "success_rate_wilson95", "reasons")
+    groups = [{k: g[k] for k in keys + ("median_final_error_ratio",)} for g in summary["groups"]]
     data = {
         "runs_per_feature_set": spec.runs,
-        "deviations": DEVIATIONS,
+        "deviations": {k: getattr(spec, k) for k in ("translation_std", "rotation_std", "direction_std")}
+        | {k: getattr(spec, k) for k in ("intrinsics_std", "tilt_max", "distance")},
         "noise_px": 0.5,
-        "groups": [
-            {k: g[k] for k in ("features", "law", "route", "runs", "converged", "success_rate_wilson95", "reasons")}
-            | {"median_final_error_ratio": g["median_final_error_ratio"]}
-            for g in summary["groups"]
-        ],
+        "groups": groups,
     }
     rows = [
         [
-            esc(FEATURE_LABELS[g["features"]]),
+            esc(feature_label(g["features"])),
             str(g["runs"]),
             f"{100 * g['converged'] / g['runs']:.1f} % [{100 * g['success_rate_wilson95'][0]:.1f}, "
             f"{100 * g['success_rate_wilson95'][1]:.1f}]",
             esc(", ".join(f"{k} {v}" for k, v in g["reasons"].items())),
             "-" if g["median_final_error_ratio"] is None else f"{g['median_final_error_ratio']:.3f}",
         ]
-        for g in data["groups"]
+        for g in groups
     ]
     note = (
         f"{spec.runs} runs per feature set, constant law, 30 s at 40 ms, batched route (same outcomes as the "
         f"Drake diagram, tests/test_campaign.py). Each run draws the cross translation (σ = "
-        f"{100 * DEVIATIONS['translation_std']:.0f} cm per axis) and rotation (σ = {DEVIATIONS['rotation_std']:.0f}° "
+        f"{100 * TRANSLATION_STD:.0f} cm per axis) and rotation (σ = {ROTATION_STD:.0f}° "
         f"per angle: the size of the paper's Section 5.1.2 misalignment), laser directions (σ = "
-        f"{DEVIATIONS['direction_std']}°), K_u, K_v, U_0, V_0 (σ = {DEVIATIONS['intrinsics_std']}), the initial "
-        f"tilt (±{DEVIATIONS['tilt_max']:.0f}° on each Appendix A angle) and distance "
-        f"({DEVIATIONS['distance'][0]}-{DEVIATIONS['distance'][1]} m); 0.5 px noise, no image bounds. Success = "
+        f"{DIRECTION_STD}°), K_u, K_v, U_0, V_0 (σ = {INTRINSICS_STD}), the initial "
+        f"tilt (±{TILT_MAX:.0f}° on each Appendix A angle) and distance "
+        f"({DISTANCE[0]}-{DISTANCE[1]} m); 0.5 px noise, no image bounds. Success = "
         "‖e(T)‖ ≤ 0.1 ‖e(0)‖, with its Wilson 95 % interval. Not a paper figure: the paper judges robustness from "
         "one run per scenario. The plane features and the current laws (Drake route only) are not included."
     )
