@@ -228,17 +228,11 @@ class _NoBar:
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):
-    """tqdm on stderr (the ``campaign`` extra), else the project's text bar; nothing when disabled."""
+    """tqdm on stderr; nothing when disabled."""
     if not enabled:
         return _NoBar()
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        from ..progress import Progress
+    from tqdm import tqdm
 
-        bar = Progress(total, "campaign")
-        bar.done = initial
-        return bar
     return tqdm(total=total, initial=initial, desc="campaign", unit="run", file=sys.stderr)
 
 
