@@ -40,14 +40,14 @@ PAPER = dict(
 )
 
 
-def timed_campaign(route: str, runs: int, workers: int) -> tuple[float, dict]:
-    """(wall s, summary group) of one campaign in a temporary directory."""
+def timed_campaign(route: str, runs: int, workers: int) -> tuple[float, float, dict]:
+    """(wall s, CPU s of this process, summary group) of one campaign in a temporary directory."""
     spec = CampaignSpec(features=["corrected"], laws=["constant"], runs=runs, route=route, workers=workers, **PAPER)
     out = Path(tempfile.mkdtemp(prefix="bench_campaign_"))
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         summary = run_campaign(spec, out, progress=False, figures=False)
-        return time.perf_counter() - t0, summary["groups"][0]
+        return time.perf_counter() - t0, time.process_time() - c0, summary["groups"][0]
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
@@ -110,16 +110,13 @@ def main() -> None:
     worker_counts = (0,) if args.skip_workers else (0, 1, 2)
     for w in worker_counts:
         where = "in-process" if w == 0 else f"LocalCluster, {w} worker{'s' if w > 1 else ''}"
-        wall, g = timed_campaign("batched", args.runs, w)
-        print(
-            f"batched route, {args.runs} runs, {where}: {wall:.1f} s wall, {args.runs / wall:.0f} runs/s "
-            f"({100 * g['success_rate']:.1f} % converged; task compute {g['compute_time_s']:.1f} s)"
-        )
-        wall, g = timed_campaign("drake", args.drake_runs, w)
-        print(
-            f"drake route,   {args.drake_runs} runs, {where}: {wall:.1f} s wall, {args.drake_runs / wall:.1f} runs/s "
-            f"({100 * g['success_rate']:.1f} % converged; task compute {g['compute_time_s']:.1f} s)"
-        )
+        for route, n in (("batched", args.runs), ("drake", args.drake_runs)):
+            wall, cpu, g = timed_campaign(route, n, w)
+            cpu_text = f", {cpu:.1f} s CPU" if w == 0 else ""
+            print(
+                f"{route} route, {n} runs, {where}: {wall:.1f} s wall{cpu_text}, {n / wall:.1f} runs/s "
+                f"({100 * g['success_rate']:.1f} % converged; task compute {g['compute_time_s']:.1f} s)"
+            )
 
 
 if __name__ == "__main__":
