@@ -122,7 +122,12 @@ def campaign_main(args) -> int:
         spec.validate()
     else:
         spec = spec_from_args(args)
-    summary = run_campaign(spec, args.out, resume=args.resume, progress=not args.quiet, figures=not args.no_figures)
+    try:
+        summary = run_campaign(spec, args.out, resume=args.resume, progress=not args.quiet, figures=not args.no_figures)
+    except KeyboardInterrupt:
+        done = len(list((args.out / "chunks").glob("*.json")))
+        print(f"campaign: interrupted; {done} chunks are kept in {args.out}, continue with --resume", file=sys.stderr)
+        return 130
     for g in summary["groups"]:
         lo, hi = g["success_rate_wilson95"]
         print(
