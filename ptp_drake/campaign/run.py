@@ -197,7 +197,8 @@ def _prepare_out(out: Path, spec: CampaignSpec, base: Scenario, routes: dict, re
         diff = sorted(k for k, v in spec.identity().items() if stored.get(k) != json.loads(json.dumps(v)))
         if diff:
             raise ConfigError(
-                f"resume: the campaign in {out} differs in {', '.join(diff)}; resume it with the same fields"
+                f"resume: the campaign in {out} differs in {', '.join(diff)}; resume it with the same fields "
+                "(or with --resume --out DIR alone)"
             )
         return {r: int(s) for r, s in state["chunk_size"].items()}
     if resume and out.exists() and any(out.iterdir()):
