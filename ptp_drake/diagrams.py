@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from pydrake.common import RandomDistribution
@@ -28,6 +29,7 @@ from .systems import (
     pose_to_vector,
     project,
 )
+from .validation import check_number
 
 #: Camera model of a sampled free-camera loop when ``discrete_camera`` is None (MakeFreeCameraServoDiagram,
 #: simulate): True = DiscreteFreeCameraPlant, the exact zero-order-hold motion (and 1.3-1.6x faster);
@@ -72,17 +74,24 @@ def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorM
     # The laser direction is identified once from the first (noise-free) image.
     X_WC0 = initial_camera_pose(scenario)
     n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
-    pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
+    try:
+        pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
+    except ServoTermination as exc:
+        raise ServoTermination(exc.reason, f"at the initial pose: {exc.detail}") from None
     x0 = normalize(scenario.estimated_intrinsics(), pixels0.reshape(8))
     ctx.first_image = x0
     fs.prepare(ctx)
-    s_star = np.asarray(fs.value(x_star, ctx), float)
+    try:
+        s_star = np.asarray(fs.value(x_star, ctx), float)
+    except ServoTermination as exc:
+        raise ServoTermination(exc.reason, f"at the desired image (Z* = {scenario.depth} m): {exc.detail}") from None
     return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8))
 
 
 def initial_camera_pose(scenario: Scenario) -> RigidTransform:
     """X_WC(0): camera at `initial_distance` from the plane, tilted per Appendix A (eq. 196)."""
-    n_C, D = plane_from_tilt(*np.radians(scenario.initial_tilt_deg), scenario.initial_distance)
+    alpha_x, alpha_y = np.radians(scenario.initial_tilt_deg)
+    n_C, D = plane_from_tilt(alpha_x, alpha_y, scenario.initial_distance)
     # R_WC must map n_C to N_W: looking down (Rot_X(pi)) composed with the
     # minimal rotation taking n_C to +z (the transpose of cR_o, eq. 222).
     R_down = RotationMatrix.MakeXRotation(np.pi)
@@ -109,8 +118,10 @@ def AddSensorAndController(
         controller_period: period of the ServoController (None: ``scenario.period``, a zero-order hold when
             > 0; 0: direct feedthrough, used when the plant itself is sampled). The noise keeps ``scenario.period``.
     Returns:
-        The added systems by name: laser_cross, projection, features, controller (output ``V_C``) and,
-        with noise, pixel_noise.
+        The added systems by name: laser_cross, projection, features, controller and, with noise,
+        pixel_noise; with ``scenario.faults`` the fault systems (faults/systems.py: frame_drop between
+        the projection and the features, command_delay after the controller); ``V_C``: the output port
+        of the command the plant receives (the controller's, or the delay line's).
     """
     b = builder
     cross = scenario.cross
@@ -129,7 +140,14 @@ def AddSensorAndController(
     b.Connect(X_WC_port, lasers.GetInputPort("X_WC"))
     b.Connect(plane_port, lasers.GetInputPort("plane_W"))
     b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
-    b.Connect(camera.GetOutputPort("pixels"), extractor.GetInputPort("pixels"))
+    pixels = camera.GetOutputPort("pixels")
+    faults = {}
+    if scenario.faults.drop_rate > 0:
+        from .faults.systems import AddFrameDrop
+
+        faults = AddFrameDrop(b, scenario, pixels)
+        pixels = faults.pop("pixels")
+    b.Connect(pixels, extractor.GetInputPort("pixels"))
     for name in ("x", "s", "e"):
         b.Connect(extractor.GetOutputPort(name), controller.GetInputPort(name))
     parts = {"laser_cross": lasers, "projection": camera, "features": extractor, "controller": controller}
@@ -137,6 +155,11 @@ def AddSensorAndController(
         rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
         b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
         parts["pixel_noise"] = rnd
+    parts.update(faults, V_C=controller.GetOutputPort("V_C"))
+    if scenario.faults.latency_frames > 0:
+        from .faults.systems import AddCommandDelay
+
+        parts.update(AddCommandDelay(b, scenario, parts["V_C"]))
     return parts
 
 
@@ -147,9 +170,9 @@ class ServoDiagram:
     diagram: Diagram
     sensor: SensorModel
     law: ServoLaw
-    plant: object
-    extractor: object
-    controller: object
+    plant: Any
+    extractor: Any
+    controller: Any
     loggers: dict
     #: True when the camera is the DiscreteFreeCameraPlant with a feedthrough controller.
     discrete_camera: bool = False
@@ -192,6 +215,7 @@ def AddServoLoggers(
     """
     if log_period is None:
         return {}, ()
+    check_number(log_period, "log_period", 0.0)  # a negative period aborts the process inside Drake
     held = []
     if scenario.period > 0:
         for key in ("e", "pixels") + (("v",) if feedthrough_twist else ()):
@@ -235,6 +259,7 @@ def MakeFreeCameraServoDiagram(
     Returns:
         The ServoDiagram with its parts.
     """
+    scenario.validate()
     if discrete_camera is None:
         discrete_camera = DISCRETE_CAMERA_DEFAULT and scenario.period > 0
     if discrete_camera and not scenario.period > 0:
@@ -262,7 +287,7 @@ def MakeFreeCameraServoDiagram(
         controller_period=0.0 if discrete_camera else None,
     )
     extractor, controller, camera = parts["features"], parts["controller"], parts["projection"]
-    b.Connect(controller.GetOutputPort("V_C"), plant.GetInputPort("V_C"))
+    b.Connect(parts["V_C"], plant.GetInputPort("V_C"))
 
     loggers, held = AddServoLoggers(
         b,
@@ -270,7 +295,7 @@ def MakeFreeCameraServoDiagram(
         log_period,
         {
             "e": extractor.GetOutputPort("e"),
-            "v": controller.GetOutputPort("V_C"),
+            "v": parts["V_C"],
             "X_WC": plant.GetOutputPort("X_WC"),
             "pixels": camera.GetOutputPort("pixels"),
         },

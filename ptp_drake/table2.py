@@ -10,8 +10,22 @@ import dataclasses as dc
 
 import numpy as np
 
+from .errors import ConfigError
 from .features import FEATURE_SETS, FeatureSet
 from .stability import direct_sigma_batch
+from .validation import check_number, is_integer
+
+#: Accepted ranges of ``table2``: Z* and L (m) and the samples per rotation sweep.
+DEPTH_RANGE, BASELINE_RANGE, POINTS_RANGE = (0.2, 5.0), (0.01, 1.0), (3, 1001)
+
+
+def check_table2_args(depth, baseline, n) -> None:
+    """ConfigError unless Z* in [0.2, 5] m, L in [0.01, 1] m and 3 <= n <= 1001 samples."""
+    check_number(depth, "depth", *DEPTH_RANGE)
+    check_number(baseline, "baseline", *BASELINE_RANGE)
+    if not is_integer(n) or not POINTS_RANGE[0] <= n <= POINTS_RANGE[1]:
+        raise ConfigError(f"points: samples per rotation sweep must be an integer in [3, 1001], got {n!r}")
+
 
 #: Our cell of the paper's "Global" column: global asymptotic stability is a statement over every initial
 #: pose, which the local eigenvalue test of this table cannot decide (the report's Figs. 26 and 42-43 and
@@ -113,6 +127,7 @@ def table2_row(fs: FeatureSet, samples: Table2Samples, depth: float, baseline: f
 
 def table2(depth=0.60, baseline=0.15, n=179, seed=0) -> list:
     """Table 2 decided over ranges (:func:`table2_samples`) for every registered feature set."""
+    check_table2_args(depth, baseline, n)
     samples = table2_samples(baseline, n, seed)
     return [table2_row(cls(), samples, depth, baseline) for cls in FEATURE_SETS.values()]
 

@@ -15,6 +15,7 @@ The sensor blocks are the same LeafSystems as the free camera (systems.py).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from pydrake.geometry import Box, SceneGraph
@@ -58,17 +59,17 @@ class ArmServoDiagram:
     arm: ArmModel
     mode: str
     q0: np.ndarray
-    joints: object
-    camera_fk: object
-    diff_ik: object
-    extractor: object
-    controller: object
+    joints: Any
+    camera_fk: Any
+    diff_ik: Any
+    extractor: Any
+    controller: Any
     loggers: dict
-    plant: object = None
-    scene_graph: object = None
+    plant: Any = None
+    scene_graph: Any = None
     tracking_loggers: dict = field(default_factory=dict)
-    visualizer: object = None
-    meshcat: object = None
+    visualizer: Any = None
+    meshcat: Any = None
     #: Logs sampled at the control updates (diagrams.AddServoLoggers), shifted by run_servo.
     held_logs: tuple = ()
 
@@ -215,7 +216,7 @@ def MakeArmServoDiagram(
         b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise
     )
     lasers, camera, extractor, controller = (parts[k] for k in ("laser_cross", "projection", "features", "controller"))
-    b.Connect(controller.GetOutputPort("V_C"), diff_ik.GetInputPort("V_C"))
+    b.Connect(parts["V_C"], diff_ik.GetInputPort("V_C"))
 
     visualizer = _AddArmMeshcat(b, scenario, scene_graph, meshcat, camera_fk, lasers)
     loggers, held = AddServoLoggers(
@@ -224,7 +225,7 @@ def MakeArmServoDiagram(
         log_period,
         {
             "e": extractor.GetOutputPort("e"),
-            "v": controller.GetOutputPort("V_C"),
+            "v": parts["V_C"],
             "X_WC": camera_fk.GetOutputPort("X_WC"),
             "pixels": camera.GetOutputPort("pixels"),
             "q": q_port,

@@ -26,7 +26,10 @@ def simulate_row(base: Scenario, features: str, law: str, draws: Draws, i: int) 
         return exc.reason, exc.detail
     except ConfigError as exc:
         return INVALID_GOAL, str(exc)
-    return run_servo(sd, sc, features, law)
+    res = run_servo(sd, sc, features, law)
+    if res.reason == "interrupted":  # run_servo turns Ctrl-C into an end reason; a campaign stops instead
+        raise KeyboardInterrupt
+    return res
 
 
 def outcome_of(res: SimulationResult | tuple[str, str]) -> tuple[str, float, float, int]:

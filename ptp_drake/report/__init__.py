@@ -8,17 +8,20 @@ seed reproduces bit for bit; wall times go to ``timings.json``.
 
 from __future__ import annotations
 
+import dataclasses as dc
 import json
 import time
 
-from ..errors import ConfigError
+from ..outputs import staged_dir
 from ..progress import Progress
+from ..table2 import check_table2_args
+from ..validation import check_fields, check_number, check_seed
 from . import sections as S
 from .campaign import campaign_section
 from .config import Figure, ReproduceConfig, Section, check_out_dir
 from .diagram import diagram_blocks, render_diagram
 from .figures import ARM_CLAIM_RUNS, ARM_FIGURES, EXTRA_FIGURES, SIM_FIGURES
-from .html import build_html
+from .html import PAPER_CITATION, build_html
 from .runs import run_matrix, write_runs_csv
 
 __all__ = ["ReproduceConfig", "Figure", "Section", "reproduce", "check_out_dir", "render_diagram", "diagram_blocks"]
@@ -34,9 +37,25 @@ def reproduce(cfg: ReproduceConfig) -> dict:
         The content of results.json.
     Raises:
         ConfigError: on a bad output directory or seed.
+
+    The report is built in a directory beside ``cfg.out`` and swapped into place when complete
+    (outputs.staged_dir): an interrupted or failed run leaves the previous complete report, or nothing.
     """
-    if not isinstance(cfg.seed, int) or cfg.seed < 0:
-        raise ConfigError(f"--seed: must be a non-negative integer, got {cfg.seed}")
+    check_fields(cfg)
+    check_seed(cfg.seed, "--seed")
+    for name in ("duration", "quick_duration"):
+        check_number(getattr(cfg, name), name, 0.0, 3600.0, lo_open=True)
+    check_table2_args(0.6, 0.15, cfg.quick_table2_points if cfg.quick else cfg.table2_points)
+    with staged_dir(cfg.out, markers=REPORT_MARKERS) as stage:
+        return _build_report(dc.replace(cfg, out=stage))
+
+
+#: Files that mark a directory as a previous report (staged_dir replaces only such a directory).
+REPORT_MARKERS = ("index.html", "results.json")
+
+
+def _build_report(cfg: ReproduceConfig) -> dict:
+    """Write the whole report into ``cfg.out`` (a fresh staging directory) and return results.json's content."""
     check_out_dir(cfg.out)
     t_start = time.perf_counter()
     total = (
@@ -68,7 +87,7 @@ def reproduce(cfg: ReproduceConfig) -> dict:
     by_key = {s.key: s for s in sections}
     all_runs = list(runs.data) + list(by_key["arm"].data)
     results_json = {
-        "paper": "Pages, Collewet, Chaumette, Salvi: plane-to-plane positioning by structured light",
+        "paper": PAPER_CITATION,
         "quick": cfg.quick,
         "seed": cfg.seed,
         "duration_s": cfg.run_duration,
