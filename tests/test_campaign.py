@@ -266,6 +266,8 @@ def _free_port() -> int:
         (["--runs", "-3"], "runs"),
         (["--distance", "1.2", "0.8"], "distance"),
         (["--tilt-max", "95"], "tilt-max"),
+        (["--drop-rate", "1.5"], "drop_rate"),
+        (["--latency-frames", "-1"], "latency_frames"),
         (["--features", "plane", "--route", "batched"], "batched route does not support plane"),
     ],
 )
@@ -350,3 +352,14 @@ def test_report_section_counts_its_runs_csv(tmp_path, monkeypatch):
     for f in sec.figures:
         assert (tmp_path / "r" / f.file).read_bytes()[:4] == b"\x89PNG"
     assert rc.campaign_section(cfg).data == sec.data
+
+
+def test_faults_are_campaign_fields_on_the_drake_route(tmp_path):
+    """Image latency and lost frames (Scenario.faults) apply to every run; the batched route has none."""
+    spec = _spec(features=["corrected"], runs=4, duration=3.0, latency_frames=2, drop_rate=0.2)
+    summary = run_campaign(spec, tmp_path / "f", progress=False, figures=False)
+    assert summary["groups"][0]["route"] == "drake"
+    rows = read_rows(tmp_path / "f" / "runs.csv")
+    assert {(r["latency_frames"], r["drop_rate"]) for r in rows} == {("2", "0.2")}
+    with pytest.raises(ConfigError, match="faults"):
+        run_campaign(_spec(runs=2, latency_frames=2, route="batched"), tmp_path / "g", progress=False)

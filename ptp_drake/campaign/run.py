@@ -41,7 +41,7 @@ SCHEDULER_TIMEOUT_S = 3.0
 COLUMNS = (
     ["run", "features", "law", "route", "tx", "ty", "tz", "roll", "pitch", "yaw"]
     + [f"d{i}{a}" for i in range(1, 5) for a in "xy"]
-    + ["ku", "kv", "u0", "v0", "tilt_x", "tilt_y", "tilt", "distance", "seed"]
+    + ["ku", "kv", "u0", "v0", "tilt_x", "tilt_y", "tilt", "distance", "latency_frames", "drop_rate", "seed"]
     + ["reason", "converged", "final_error_ratio", "t_end", "steps"]
 )
 #: Drawn parameters of runs.csv that the figures plot success against.
@@ -100,6 +100,7 @@ def rows_of(task: ChunkTask, draws: Draws, out) -> list:
             + list(dirs[i].reshape(8))
             + list(draws.intrinsics_error[i])
             + [draws.tilt_deg[i, 0], draws.tilt_deg[i, 1], tilt[i], draws.distance[i]]
+            + [task.base.faults.latency_frames, task.base.faults.drop_rate]
         )
         reason = str(out.reason[i])
         rows.append(

@@ -38,7 +38,9 @@ class CampaignSpec:
     (``translation_std`` in m per axis, ``rotation_std`` in deg per angle, ``direction_std`` in deg per laser
     and axis, ``intrinsics_std`` on each of K_u, K_v, U_0, V_0); ``tilt_max`` (deg) draws each Appendix A angle
     uniformly in [-tilt_max, tilt_max] and ``distance`` = [A, B] the initial distance uniformly in [A, B]
-    (None / empty: the scenario's). ``noise`` (px) and ``duration`` (s) override the scenario's.
+    (None / empty: the scenario's). ``noise`` (px), ``duration`` (s) and the faults ``latency_frames``,
+    ``drop_rate`` (Scenario.faults: image latency in frames, probability of a lost frame) override the
+    scenario's for every run.
     ``route``: ``batched``, ``drake`` or None (batched where supported, else drake).
     The execution fields (``workers``, ``scheduler``, ``chunk_size``) do not change any result.
     """
@@ -56,6 +58,8 @@ class CampaignSpec:
     tilt_max: float | None = None
     distance: list[float] = dc.field(default_factory=list)
     duration: float | None = None
+    latency_frames: int | None = None
+    drop_rate: float | None = None
     route: str | None = None
     workers: int | None = None
     scheduler: str | None = None
@@ -124,6 +128,10 @@ class CampaignSpec:
             sc.pixel_noise_std = float(self.noise)
         if self.duration is not None:
             sc.duration = float(self.duration)
+        if self.latency_frames is not None:
+            sc.faults.latency_frames = self.latency_frames
+        if self.drop_rate is not None:
+            sc.faults.drop_rate = float(self.drop_rate)
         try:
             return sc.validate()
         except ConfigError as exc:

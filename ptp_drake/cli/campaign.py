@@ -26,6 +26,8 @@ _FIELDS = {
     "tilt_max": "tilt_max",
     "distance": "distance",
     "duration": "duration",
+    "latency_frames": "latency_frames",
+    "drop_rate": "drop_rate",
     "route": "route",
     "workers": "workers",
     "scheduler": "scheduler",
@@ -61,6 +63,8 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--tilt-max", type=float, metavar="DEG", help="initial alpha_x, alpha_y uniform in +-DEG")
     p.add_argument("--distance", type=float, nargs=2, metavar=("A", "B"), help="initial distance uniform in [A, B] m")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time per run (s)")
+    p.add_argument("--latency-frames", type=int, metavar="N", help="fault: image latency in frames (every run)")
+    p.add_argument("--drop-rate", type=float, metavar="P", help="fault: probability of a lost frame (every run)")
     p.add_argument("--route", choices=list(CAMPAIGN_ROUTES), help="default: batched where supported, else drake")
     ex = p.add_mutually_exclusive_group()
     ex.add_argument("--workers", type=int, metavar="N", help="local Dask workers (default: the cores; 0: in-process)")
