@@ -190,22 +190,24 @@ class DivergenceMonitor:
         self.first = 1 if "e" in sd.held_logs else 0  # a held log starts with the hold's initial 0
         self.e0: float | None = None
         # Per-step costs (the campaign's Drake route): the logger's context is looked up once, a step
-        # that logged nothing new keeps the last verdict, one status object serves every step.
+        # that logged nothing new keeps the last verdict, one status object serves every step, and the
+        # new sample is read from the logger's input: the monitor runs right after the step whose
+        # publish logged it, with nothing changed since (data() would copy the whole log every step).
         self._root, self._log_ctx, self._seen = None, None, 0
+        self._input = self.log.get_input_port()
         self._succeeded = EventStatus.Succeeded()
 
     def __call__(self, root_context) -> EventStatus:
         if self._root is not root_context:
             self._root, self._log_ctx = root_context, self.log.GetMyContextFromRoot(root_context)
-        log = self.log.GetLog(self._log_ctx)
-        n = log.num_samples()
+        n = self.log.GetLog(self._log_ctx).num_samples()
         if n <= self.first or n == self._seen:
             return self._succeeded
         self._seen = n
-        data = log.data()
-        if self.e0 is None:
-            self.e0 = max(math.sqrt(float(data[:, self.first] @ data[:, self.first])), 1e-12)
-        en = math.sqrt(float(data[:, -1] @ data[:, -1]))
+        e = self._input.Eval(self._log_ctx)
+        en = math.sqrt(float(e @ e))
+        if self.e0 is None:  # n = first + 1: the sample just logged is e(0)
+            self.e0 = max(en, 1e-12)
         if not math.isfinite(en) or en > DIVERGENCE_RATIO * self.e0:
             return EventStatus.ReachedTermination(self.diagram, "diverged")
         return self._succeeded
