@@ -50,6 +50,8 @@ def batched_supports(features: str, law: str, scenario: Scenario) -> tuple[bool,
         return False, f"{features} / {law}: the current law of this set is not written in e alone (plane fit per frame)"
     if not scenario.period > 0:
         return False, "period 0: the batched route is the sampled loop"
+    if control_steps(scenario) < 1:
+        return False, "duration shorter than one control period"
     if scenario.faults.active:
         return False, "faults (latency, lost frames): the batched route has none"
     return True, ""
