@@ -11,6 +11,7 @@ import pytest
 
 from ptp_drake.campaign.batched import simulate_batch
 from ptp_drake.campaign.drake_route import simulate_drake
+from ptp_drake.campaign.replay import replay_run
 from ptp_drake.campaign.run import read_rows, run_campaign, wilson_interval
 from ptp_drake.campaign.spec import CampaignSpec, draw_runs
 from ptp_drake.cli.main import main
@@ -246,6 +247,9 @@ def test_replay_prints_both_results(tmp_path, capsys):
     assert "campaign (batched)" in text and "campaign (drake)" in text and text.count("drake replay") == 2
     rows = {r["features"]: r for r in read_rows(out / "runs.csv") if r["run"] == "2"}
     assert f"{rows['corrected']['reason']}, ||e(T)||/||e(0)|| = " in text
+    for r in replay_run(out, 2):  # noise-free: the Drake replay gives the stored outcome
+        assert r["drake"]["reason"] == r["stored"]["reason"]
+        assert r["drake"]["final_error_ratio"] == pytest.approx(r["stored"]["final_error_ratio"], rel=1e-6)
     with open(out / "runs.csv") as f:
         assert "nan" not in f.read().lower()
 

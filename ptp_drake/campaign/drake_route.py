@@ -11,6 +11,10 @@ from ..simulate import SimulationResult, run_servo
 from .batched import INVALID_GOAL, BatchOutcome
 from .spec import Draws
 
+#: ConfigErrors of a drawn sensor that has no valid goal (make_sensor_model's desired image, the drawn
+#: cross rotation or intrinsic errors out of range): the row ends with ``invalid_goal``; any other is raised.
+INVALID_GOAL_ERRORS = ("depth/cross: no valid desired image", "cross.rpy_deg:", "intrinsics_error:")
+
 
 def simulate_row(base: Scenario, features: str, law: str, draws: Draws, i: int) -> SimulationResult | tuple[str, str]:
     """Row ``i`` of ``draws`` through MakeFreeCameraServoDiagram + run_servo (logs at the control period).
@@ -25,7 +29,9 @@ def simulate_row(base: Scenario, features: str, law: str, draws: Draws, i: int) 
     except ServoTermination as exc:
         return exc.reason, exc.detail
     except ConfigError as exc:
-        return INVALID_GOAL, str(exc)
+        if str(exc).startswith(INVALID_GOAL_ERRORS):  # a drawn sensor without a valid goal
+            return INVALID_GOAL, str(exc)
+        raise
     res = run_servo(sd, sc, features, law)
     if res.reason == "interrupted":  # run_servo turns Ctrl-C into an end reason; a campaign stops instead
         raise KeyboardInterrupt

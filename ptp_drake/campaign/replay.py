@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from .drake_route import outcome_of, simulate_row
-from .run import read_rows, scenario_from_dict, stored_spec
+from .run import read_rows, scenario_from_state, stored_spec
 from .spec import draw_runs
 
 
@@ -26,7 +26,7 @@ def replay_run(out_dir: Path | str, run: int) -> list[dict]:
     spec = stored_spec(out_dir)
     if not (isinstance(run, int) and 0 <= run < spec.runs):
         raise ConfigError(f"run: must be in [0, {spec.runs - 1}] for this campaign, got {run}")
-    base = scenario_from_dict(state["base_scenario"])
+    base = scenario_from_state(state)
     stored = {}
     if (out_dir / "runs.csv").is_file():
         stored = {(r["features"], r["law"]): r for r in read_rows(out_dir / "runs.csv") if int(r["run"]) == run}

@@ -26,9 +26,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from ..errors import ConfigError
-from ..scenarios import Intrinsics, LaserCross, Scenario
+from ..scenarios import Scenario
 from .batched import batched_supports, simulate_batch
 from .drake_route import simulate_drake
 from .spec import CampaignSpec, Draws, draw_runs
@@ -146,12 +147,9 @@ def plan_tasks(spec: CampaignSpec, base: Scenario, routes: dict, chunk_size: dic
     return tasks
 
 
-def scenario_from_dict(d: dict) -> Scenario:
-    """Scenario from its dataclasses.asdict form (campaign.json)."""
-    d = dict(d)
-    d["intrinsics"] = Intrinsics(**d["intrinsics"])
-    d["cross"] = LaserCross(**d["cross"])
-    return Scenario(**d)
+def scenario_from_state(state: dict) -> Scenario:
+    """The base Scenario stored in campaign.json (Drake YAML, so every nested dataclass comes back)."""
+    return yaml_load_typed(schema=Scenario, data=state["base_scenario_yaml"])
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -210,7 +208,7 @@ def _prepare_out(out: Path, spec: CampaignSpec, base: Scenario, routes: dict, re
         raise ConfigError(f"out: cannot create {out}: {exc.strerror}") from None
     state = {
         "spec": spec.identity(),
-        "base_scenario": dc.asdict(base),
+        "base_scenario_yaml": yaml_dump_typed(base),
         "routes": {f"{f}/{law}": r for (f, law), r in routes.items()},
         "chunk_size": chunk,
     }
