@@ -199,6 +199,8 @@ def _prepare_out(out: Path, spec: CampaignSpec, base: Scenario, routes: dict, re
                 f"resume: the campaign in {out} differs in {', '.join(diff)}; resume it with the same fields "
                 "(or with --resume --out DIR alone)"
             )
+        if state.get("base_scenario_yaml") != yaml_dump_typed(base):
+            raise ConfigError(f"resume: the scenario {spec.scenario} has changed since the campaign in {out} started")
         return {r: int(s) for r, s in state["chunk_size"].items()}
     if resume and out.exists() and any(out.iterdir()):
         raise ConfigError(f"resume: {out} holds no campaign.json to resume")
