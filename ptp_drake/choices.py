@@ -22,6 +22,7 @@ SensorParametrisation = Literal["cross", "lines"]
 PlaneSource = Literal["kinematics", "target"]
 #: Where s* comes from: the image at the desired pose (the paper) or the sensor model alone.
 Desired = Literal["image", "model"]
+CampaignRoute = Literal["batched", "drake"]
 
 LAWS: tuple[str, ...] = get_args(Law)
 PLANTS: tuple[str, ...] = get_args(Plant)
@@ -32,6 +33,7 @@ STABILITY_ROUTES: tuple[str, ...] = get_args(StabilityRoute)
 SENSOR_PARAMETRISATIONS: tuple[str, ...] = get_args(SensorParametrisation)
 DESIRED: tuple[str, ...] = get_args(Desired)
 PLANE_SOURCES: tuple[str, ...] = get_args(PlaneSource)
+CAMPAIGN_ROUTES: tuple[str, ...] = get_args(CampaignRoute)
 
 
 def check_choice(value: object, choices: tuple[str, ...], what: str) -> str:

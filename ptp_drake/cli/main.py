@@ -1,4 +1,4 @@
-"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce``."""
+"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce | campaign``."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from ..scenarios import SCENARIO_NAMES
 EXIT_INTERRUPTED = 130
 
 #: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
-COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate")
+COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign")
 
 
 def _add_fault_args(p) -> None:

@@ -115,6 +115,10 @@ class FeatureSet:
     needs_first_image: bool = False
     model_depends_on_desired: bool = False
     paper_table2: dict | None = None
+    #: :meth:`value_batch` is implemented (the batched campaign route runs the `constant` law of this set).
+    batched: bool = False
+    #: :meth:`interaction_current` depends on e alone and broadcasts over a batch (the batched `current` law).
+    batched_current: bool = False
 
     def prepare(self, ctx: FeatureContext) -> FeatureContext:
         """Derive the per-run constants from x* into ``ctx.constants`` (once x* is known); returns ctx."""
@@ -123,6 +127,14 @@ class FeatureSet:
     def value(self, x: np.ndarray, ctx: FeatureContext) -> np.ndarray:
         """Feature vector s from normalized points x (4x2)."""
         raise NotImplementedError
+
+    def value_batch(self, x: np.ndarray, ctx: FeatureContext) -> tuple[np.ndarray, np.ndarray]:
+        """(s (N, k), singular (N,) bool) for N images x (N, 4, 2), float; ``ctx`` prepared for x* (N, 4, 2).
+
+        The formulas of :meth:`value` over a batch axis; where :meth:`value` would raise
+        ServoTermination('singular_features'), ``singular`` is True (and that row of s is meaningless).
+        """
+        raise NotImplementedError(f"{self.name}: no batched form")
 
     def jacobian(self, x: np.ndarray, ctx: FeatureContext) -> np.ndarray:
         """ds/dx (k x 8), columns (x1, y1, ..., x4, y4)."""

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..scalar import value
-from .base import FeatureSet, check_nonzero, register_feature_set
+from .base import SINGULAR_EPS, FeatureSet, check_nonzero, register_feature_set
 
 
 @register_feature_set
@@ -25,14 +25,29 @@ class DecoupledFeatures(FeatureSet):
         check_nonzero([y1, x2, y3, x4], "(y1, x2, y3, x4)")
         return y1, x2, y3, x4
 
+    batched = True
+    batched_current = True
+
+    @staticmethod
+    def _inverses(y1, x2, y3, x4):
+        """The three features of eq. 115 from the four coordinates (scalars or arrays of a batch)."""
+        return [1.0 / y1 - 1.0 / y3, 1.0 / y1 + 1.0 / y3, 1.0 / x2 + 1.0 / x4]
+
     def value(self, x, ctx):
         """Eq. 115 of the (corrected) points."""
-        y1, x2, y3, x4 = self._from_points(self.corrected_points(x, ctx))
-        return np.array([1.0 / y1 - 1.0 / y3, 1.0 / y1 + 1.0 / y3, 1.0 / x2 + 1.0 / x4])
+        return np.array(self._inverses(*self._from_points(self.corrected_points(x, ctx))))
+
+    def value_batch(self, x, ctx):
+        """Eq. 115 for N images; singular where a coordinate is within SINGULAR_EPS of 0."""
+        p = self.corrected_points(np.asarray(x, float).reshape(-1, 4, 2), ctx)
+        c = [p[:, 0, 1], p[:, 1, 0], p[:, 2, 1], p[:, 3, 0]]
+        singular = np.any(np.abs(np.stack(c)) < SINGULAR_EPS, axis=0)
+        c = [np.where(singular, 1.0, ci) for ci in c]
+        return np.stack(self._inverses(*c), axis=-1), singular
 
     def corrected_points(self, x, ctx):
-        """The points the inverses are taken of (identity here)."""
-        return x.reshape(4, 2)
+        """The points the inverses are taken of (identity here); x (4, 2) or a batch (N, 4, 2)."""
+        return x if x.ndim == 3 else x.reshape(4, 2)
 
     def corrected_points_jacobian(self, ctx):
         """d x' / d x (8x8); identity here."""
@@ -100,12 +115,12 @@ class DecoupledFeatures(FeatureSet):
 
 
 def correction_transform(x_star: np.ndarray) -> np.ndarray:
-    """T of eq. 170 from the desired points (unit vectors of eq. 169)."""
-    d42 = x_star[3] - x_star[1]
-    d13 = x_star[0] - x_star[2]
-    x42 = d42 / np.linalg.norm(d42)
-    x13 = d13 / np.linalg.norm(d13)
-    return np.linalg.inv(np.column_stack([x42, x13]))
+    """T of eq. 170 from the desired points (unit vectors of eq. 169); (4, 2) -> (2, 2), (N, 4, 2) -> (N, 2, 2)."""
+    d42 = x_star[..., 3, :] - x_star[..., 1, :]
+    d13 = x_star[..., 0, :] - x_star[..., 2, :]
+    x42 = d42 / np.linalg.norm(d42, axis=-1, keepdims=True)
+    x13 = d13 / np.linalg.norm(d13, axis=-1, keepdims=True)
+    return np.linalg.inv(np.stack([x42, x13], axis=-1))
 
 
 @register_feature_set
@@ -143,6 +158,9 @@ class CorrectedFeatures(DecoupledFeatures):
     def corrected_points(self, x, ctx):
         """x'_i = T x_i - x_g (eqs. 170-171)."""
         T = self._T(ctx)
+        if x.ndim == 3:  # a batch (N, 4, 2); T (2, 2) or one per image (N, 2, 2), prepared on x* (N, 4, 2)
+            pp = x @ np.swapaxes(T, -1, -2)
+            return pp - 0.5 * (pp[:, [0, 1], [0, 1]] + pp[:, [2, 3], [0, 1]])[:, None, :]
         pp = x.reshape(4, 2) @ T.T
         x_g = 0.5 * np.array([pp[0, 0] + pp[2, 0], pp[1, 1] + pp[3, 1]])
         return pp - x_g
