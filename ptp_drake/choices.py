@@ -18,6 +18,13 @@ Sensing = Literal["analytic", "rendered"]
 #: Image channel the spots are detected in (sensing/detect.py).
 Channel = Literal["red", "green", "gray"]
 StabilityRoute = Literal["linearize", "direct"]
+#: Sensor-model parametrisations of ``ptp-drake calibrate`` (calibration/model.py).
+SensorParametrisation = Literal["cross", "lines"]
+#: Where the plane of a calibration view comes from: the camera pose (the robot's kinematics) or a PnP of a target.
+PlaneSource = Literal["kinematics", "target"]
+#: Where s* comes from: the image at the desired pose (the paper) or the sensor model alone.
+Desired = Literal["image", "model"]
+CampaignRoute = Literal["batched", "drake"]
 
 LAWS: tuple[str, ...] = get_args(Law)
 PLANTS: tuple[str, ...] = get_args(Plant)
@@ -26,6 +33,10 @@ ON_LIMIT: tuple[str, ...] = get_args(OnLimit)
 SENSING: tuple[str, ...] = get_args(Sensing)
 CHANNELS: tuple[str, ...] = get_args(Channel)
 STABILITY_ROUTES: tuple[str, ...] = get_args(StabilityRoute)
+SENSOR_PARAMETRISATIONS: tuple[str, ...] = get_args(SensorParametrisation)
+DESIRED: tuple[str, ...] = get_args(Desired)
+PLANE_SOURCES: tuple[str, ...] = get_args(PlaneSource)
+CAMPAIGN_ROUTES: tuple[str, ...] = get_args(CampaignRoute)
 
 
 def check_choice(value: object, choices: tuple[str, ...], what: str) -> str:

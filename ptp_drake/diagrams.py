@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from pydrake.common import RandomDistribution
@@ -10,12 +11,13 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderHold
 
-from .choices import SENSING, check_choice
+from .calibration.model import LaserModel
+from .choices import DESIRED, SENSING, check_choice
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, as_feature_set
 from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
-from .scenarios import Scenario
+from .scenarios import Intrinsics, Scenario
 from .systems import (
     CameraProjection,
     DiscreteFreeCameraPlant,
@@ -29,6 +31,7 @@ from .systems import (
     pose_to_vector,
     project,
 )
+from .validation import check_number
 
 #: Camera model of a sampled free-camera loop when ``discrete_camera`` is None (MakeFreeCameraServoDiagram,
 #: simulate): True = DiscreteFreeCameraPlant, the exact zero-order-hold motion (and 1.3-1.6x faster);
@@ -43,7 +46,12 @@ D_W = 0.0
 
 @dataclass
 class SensorModel:
-    """Everything the sensor side needs: cross geometry, intrinsics, features, s*."""
+    """Everything the sensor side needs: cross geometry, intrinsics, features, s*.
+
+    ``p_CO``, ``u_C`` are the actual (world) lasers; ``model`` is the estimated sensor the extractor side uses
+    (calibration.model.LaserModel: rays and intrinsics; None: the ideal model of the paper) and ``intrinsics``
+    the estimated intrinsics the feature extractor normalizes with.
+    """
 
     scenario: Scenario
     features: FeatureSet
@@ -52,38 +60,67 @@ class SensorModel:
     p_CO: np.ndarray
     u_C: np.ndarray
     x_star_pixels: np.ndarray
+    intrinsics: Intrinsics | None = None
+    model: LaserModel | None = None
+    desired: str = "image"
 
 
-def make_sensor_model(scenario: Scenario, features: str | FeatureSet) -> SensorModel:
-    """Desired image and s* measured with the actual sensor at the desired pose (Section 4.1)."""
+def make_sensor_model(
+    scenario: Scenario, features: str | FeatureSet, model: LaserModel | None = None, desired: str = "image"
+) -> SensorModel:
+    """Desired image and s*: measured with the actual sensor at the desired pose (Section 4.1, ``desired="image"``)
+    or predicted by the sensor model alone (``desired="model"``; ``model`` None: the scenario's nominal cross).
+
+    With a ``model`` the feature extractor normalizes with its intrinsics, the ideal model of the interaction
+    matrices takes its baseline, and the plane is triangulated from its lines (FeatureContext.sensor).
+    """
+    check_choice(desired, DESIRED, "desired")
     fs = as_feature_set(features)
+    if desired == "model" and model is None:
+        model = LaserModel.from_scenario(scenario, "nominal")
+    est_intrinsics = model.intrinsics if model is not None else scenario.estimated_intrinsics()
     cross = scenario.cross
     X_CL = cross.X_CL()
     p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors())
     n_star, D_star = np.array([0.0, 0.0, 1.0]), -scenario.depth
     try:
-        pixels = project(scenario.intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
+        if desired == "image":
+            image_intrinsics = scenario.intrinsics
+            pixels = project(image_intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
+            x_star = normalize(est_intrinsics, pixels.reshape(8))
+        else:
+            assert model is not None  # desired == "model" always has one (the nominal by default)
+            image_intrinsics = model.intrinsics
+            pixels = project(image_intrinsics, model.spots(n_star, D_star))
+            x_star = model.desired_points(scenario.depth)
         if scenario.image_bounds:
-            check_in_image(scenario.intrinsics, pixels)
+            check_in_image(image_intrinsics, pixels)
     except ServoTermination as exc:
         raise ConfigError(f"depth/cross: no valid desired image at Z* = {scenario.depth} m: {exc.detail}") from None
-    x_star = normalize(scenario.estimated_intrinsics(), pixels.reshape(8))
-    # The ideal model uses the nominal baseline L; x* carries the actual sensor.
-    ctx = FeatureContext(L=cross.baseline, Z_star=scenario.depth, x_star=x_star)
+    # The ideal model uses the nominal baseline L (or the model's); x* carries the actual sensor (or the model).
+    L = model.ideal_baseline() if model is not None else cross.baseline
+    ctx = FeatureContext(L=L, Z_star=scenario.depth, x_star=x_star, sensor=model)
     # The laser direction is identified once from the first (noise-free) image.
     X_WC0 = initial_camera_pose(scenario)
     n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
-    pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
-    x0 = normalize(scenario.estimated_intrinsics(), pixels0.reshape(8))
+    try:
+        pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
+    except ServoTermination as exc:
+        raise ServoTermination(exc.reason, f"at the initial pose: {exc.detail}") from None
+    x0 = normalize(est_intrinsics, pixels0.reshape(8))
     ctx.first_image = x0
     fs.prepare(ctx)
-    s_star = np.asarray(fs.value(x_star, ctx), float)
-    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8))
+    try:
+        s_star = np.asarray(fs.value(x_star, ctx), float)
+    except ServoTermination as exc:
+        raise ServoTermination(exc.reason, f"at the desired image (Z* = {scenario.depth} m): {exc.detail}") from None
+    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8), est_intrinsics, model, desired)
 
 
 def initial_camera_pose(scenario: Scenario) -> RigidTransform:
     """X_WC(0): camera at `initial_distance` from the plane, tilted per Appendix A (eq. 196)."""
-    n_C, D = plane_from_tilt(*np.radians(scenario.initial_tilt_deg), scenario.initial_distance)
+    alpha_x, alpha_y = np.radians(scenario.initial_tilt_deg)
+    n_C, D = plane_from_tilt(alpha_x, alpha_y, scenario.initial_distance)
     # R_WC must map n_C to N_W: looking down (Rot_X(pi)) composed with the
     # minimal rotation taking n_C to +z (the transpose of cR_o, eq. 222).
     R_down = RotationMatrix.MakeXRotation(np.pi)
@@ -112,12 +149,15 @@ def AddSensorAndController(
         controller_period: period of the ServoController (None: ``scenario.period``, a zero-order hold when
             > 0; 0: direct feedthrough, used when the plant itself is sampled). The noise keeps ``scenario.period``.
         sensing: ``analytic`` (pixels from the projection) or ``rendered`` (sensing.diagrams.AddRenderedSensing:
-            rendered, formed and detected frames; the projection stays, noise-free, as the true pixels).
+            rendered, formed and detected frames, identified with the sensor model's rays and intrinsics; the
+            projection stays, noise-free, as the true pixels).
         rendered: keyword arguments of AddRenderedSensing (scene_graph, camera_frame_id, X_WP, save_frames, ...).
     Returns:
-        The added systems by name: laser_cross, projection, features, controller (output ``V_C``), with
-        noise pixel_noise, rendered the systems of AddRenderedSensing; ``pixels_port``: the pixels fed to the
-        features.
+        The added systems by name: laser_cross, projection, features, controller and, with noise,
+        pixel_noise; with ``scenario.faults`` the fault systems (faults/systems.py: frame_drop between
+        the projection and the features, command_delay after the controller); ``V_C``: the output port
+        of the command the plant receives (the controller's, or the delay line's); rendered: the systems of
+        AddRenderedSensing; ``pixels_port``: the sensor's pixels (the projection's, or the detector's).
     """
     check_choice(sensing, SENSING, "sensing")
     b = builder
@@ -130,32 +170,51 @@ def AddSensorAndController(
     noise_std = scenario.pixel_noise_std if with_noise and sensing == "analytic" else 0.0
     camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
     extractor = b.AddNamedSystem(
-        "features", FeatureExtractor(sensor.features, sensor.ctx, scenario.estimated_intrinsics(), sensor.s_star)
+        "features",
+        FeatureExtractor(
+            sensor.features, sensor.ctx, sensor.intrinsics or scenario.estimated_intrinsics(), sensor.s_star
+        ),
     )
     period = scenario.period if controller_period is None else controller_period
     controller = b.AddNamedSystem("controller", ServoController(servo_law, period))
     b.Connect(X_WC_port, lasers.GetInputPort("X_WC"))
     b.Connect(plane_port, lasers.GetInputPort("plane_W"))
     b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
-    parts = {"laser_cross": lasers, "projection": camera, "features": extractor, "controller": controller}
     pixels = camera.GetOutputPort("pixels")
+    chain = {}
     if sensing == "rendered":
         from .sensing.diagrams import AddRenderedSensing
+        from .sensing.identify import EpipolarModel
 
+        m = sensor.model  # the calibrated model's rays and intrinsics identify the spots, when there is one
+        z = scenario.sensing.depth_range
+        epipolar = None if m is None else EpipolarModel(m.p_CO, m.u_C, m.intrinsics, (float(z[0]), float(z[1])))
         chain = AddRenderedSensing(
             b, scenario, sensor.x_star_pixels, X_WC_port, lasers.GetOutputPort("p_CS"), **(rendered or {}),
-            with_noise=with_noise,
+            with_noise=with_noise, model=epipolar,
         )  # fmt: skip
         pixels = chain.pop("pixels")
-        parts.update(chain)
+    sensed = pixels
+    faults = {}
+    if scenario.faults.drop_rate > 0:
+        from .faults.systems import AddFrameDrop
+
+        faults = AddFrameDrop(b, scenario, pixels)
+        pixels = faults.pop("pixels")
     b.Connect(pixels, extractor.GetInputPort("pixels"))
-    parts["pixels_port"] = pixels
     for name in ("x", "s", "e"):
         b.Connect(extractor.GetOutputPort(name), controller.GetInputPort(name))
+    parts = {"laser_cross": lasers, "projection": camera, "features": extractor, "controller": controller}
+    parts.update(chain, pixels_port=sensed)
     if noise_std > 0:
         rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
         b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
         parts["pixel_noise"] = rnd
+    parts.update(faults, V_C=controller.GetOutputPort("V_C"))
+    if scenario.faults.latency_frames > 0:
+        from .faults.systems import AddCommandDelay
+
+        parts.update(AddCommandDelay(b, scenario, parts["V_C"]))
     return parts
 
 
@@ -166,9 +225,9 @@ class ServoDiagram:
     diagram: Diagram
     sensor: SensorModel
     law: ServoLaw
-    plant: object
-    extractor: object
-    controller: object
+    plant: Any
+    extractor: Any
+    controller: Any
     loggers: dict
     #: True when the camera is the DiscreteFreeCameraPlant with a feedthrough controller.
     discrete_camera: bool = False
@@ -213,6 +272,7 @@ def AddServoLoggers(
     """
     if log_period is None:
         return {}, ()
+    check_number(log_period, "log_period", 0.0)  # a negative period aborts the process inside Drake
     held = []
     if scenario.period > 0:
         for key in ("e", "pixels") + (("v",) if feedthrough_twist else ()):
@@ -231,6 +291,8 @@ def MakeFreeCameraServoDiagram(
     log_period: float | None = None,
     with_noise: bool = True,
     discrete_camera: bool | None = None,
+    model: LaserModel | None = None,
+    desired: str = "image",
     sensing: str = "analytic",
     save_frames: int = 0,
 ) -> ServoDiagram:
@@ -255,16 +317,18 @@ def MakeFreeCameraServoDiagram(
         discrete_camera: True: the DiscreteFreeCameraPlant (needs ``scenario.period`` > 0); False: the
             continuous camera (the mixed diagram when sampled); None (default): DISCRETE_CAMERA_DEFAULT
             when ``scenario.period`` > 0, the continuous camera at period 0.
+        model, desired: the estimated sensor model and where s* comes from (make_sensor_model).
         sensing: ``analytic`` or ``rendered`` (AddSensorAndController; rendered: simulation only).
         save_frames: rendered: keep that many frames (ServoDiagram.parts["frame_recorder"]).
     Returns:
         The ServoDiagram with its parts.
     """
+    scenario.validate()
     if discrete_camera is None:
         discrete_camera = DISCRETE_CAMERA_DEFAULT and scenario.period > 0
     if discrete_camera and not scenario.period > 0:
         raise ConfigError(f"discrete_camera: the sampled camera needs period > 0 s, got {scenario.period}")
-    sensor = make_sensor_model(scenario, features)
+    sensor = make_sensor_model(scenario, features, model, desired)
     servo_law = ServoLaw(sensor.features, sensor.ctx, law, scenario.gain)
     X_WC0 = initial_camera_pose(scenario)
     q0 = np.concatenate([X_WC0.translation(), RollPitchYaw(X_WC0.rotation()).vector()])
@@ -288,8 +352,8 @@ def MakeFreeCameraServoDiagram(
         sensing=sensing,
         rendered={"save_frames": save_frames} if sensing == "rendered" else None,
     )
-    extractor, controller = parts["features"], parts["controller"]
-    b.Connect(controller.GetOutputPort("V_C"), plant.GetInputPort("V_C"))
+    extractor, controller, camera = parts["features"], parts["controller"], parts["projection"]
+    b.Connect(parts["V_C"], plant.GetInputPort("V_C"))
 
     loggers, held = AddServoLoggers(
         b,
@@ -297,9 +361,9 @@ def MakeFreeCameraServoDiagram(
         log_period,
         {
             "e": extractor.GetOutputPort("e"),
-            "v": controller.GetOutputPort("V_C"),
+            "v": parts["V_C"],
             "X_WC": plant.GetOutputPort("X_WC"),
-            "pixels": parts["pixels_port"],
+            "pixels": parts["pixels_port"] if sensing == "rendered" else camera.GetOutputPort("pixels"),
             **rendered_log_ports(parts),
         },
         feedthrough_twist=discrete_camera,

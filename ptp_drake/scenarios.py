@@ -14,7 +14,13 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from .errors import ConfigError
+from .faults.config import FaultConfig
 from .sensing.config import SensingConfig
+from .validation import check_fields, check_seed
+
+#: Largest number of control periods (or 40 ms log samples of a continuous run) in one run: the
+#: histories are kept in memory (about 240 bytes a sample), so ``duration / period`` is bounded.
+MAX_SAMPLES = 250_000
 
 #: Experimental camera of Section 9: 8.5 mm lens, 8.3 um pixels, 782 x 582 image.
 FOCAL_PX = 8.5e-3 / 8.3e-6
@@ -117,6 +123,8 @@ class Scenario:
     image_bounds: bool = True
     seed: int = 0
     convergence_ratio: float = 0.10
+    #: Image latency and lost frames (faults/config.py); none by default.
+    faults: FaultConfig = dc.field(default_factory=FaultConfig)
     #: Rendered scene, image formation and detector (``--sensing rendered``, ``ptp-drake detect``).
     sensing: SensingConfig = dc.field(default_factory=SensingConfig)
 
@@ -131,6 +139,7 @@ class Scenario:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"{name}: must be a positive number, got {v}")
 
+        check_fields(self)
         if not (math.isfinite(self.period) and self.period >= 0):
             raise ConfigError(f"period: must be >= 0 s (0 = continuous), got {self.period}")
         positive("duration", self.duration)
@@ -153,8 +162,24 @@ class Scenario:
             raise ConfigError("pixel_noise_std: image noise needs a sampled loop (period > 0)")
         if not (0 < self.convergence_ratio < 1):
             raise ConfigError(f"convergence_ratio: must be in (0, 1), got {self.convergence_ratio}")
+        check_seed(self.seed, "seed")
+        self._check_length()
+        self.faults.validate(self.period)
         self.sensing.validate()
         return self
+
+    def _check_length(self) -> None:
+        """``period`` <= ``duration`` (a sampled run needs one period), at most MAX_SAMPLES periods."""
+        if self.period > self.duration:
+            raise ConfigError(
+                f"period: the control period ({self.period:g} s) must not exceed the duration ({self.duration:g} s)"
+            )
+        step = self.period if self.period > 0 else 0.04
+        if self.duration / step > MAX_SAMPLES:
+            raise ConfigError(
+                f"duration: at most {MAX_SAMPLES} control periods ({MAX_SAMPLES * step:g} s at {step:g} s), "
+                f"got {self.duration:g} s"
+            )
 
 
 _BUILTIN = {
@@ -178,6 +203,16 @@ _BUILTIN = {
         cross=LaserCross(translation=[0.04, 0.10, 0.09], rpy_deg=[15.0, 9.0, 12.0]),
     ),
 }
+
+#: A cross misaligned by centimetres and degrees whose four spots stay inside the 782x582 image at every depth from
+#: 0.6 to 1.2 m and every tilt up to 15 deg (the Section 5.1.2 misalignment puts spot 1 outside it at every depth):
+#: the image-compatible misalignment of the calibration study (issue 12, docs/calibration.md).
+_BUILTIN["misaligned-in-image"] = Scenario(
+    name="misaligned-in-image",
+    initial_tilt_deg=[-25.0, 15.0],
+    pixel_noise_std=0.5,
+    cross=LaserCross(translation=[-0.03, 0.01, 0.03], rpy_deg=[2.0, 4.0, 10.0]),
+)
 
 #: Section 9 "unknown" sensor errors (the paper gives no values; ours, documented in docs/arm.md):
 #: the cross off by (5, -4, 10) mm and (1, -1, 2) deg, each laser tilted by <= 0.5 deg, focal
@@ -209,9 +244,13 @@ _BUILTIN["large-misalignment"] = _section9("large-misalignment", [-0.06, -0.004,
 SCENARIO_NAMES = tuple(_BUILTIN)
 
 
-def load_scenario(name_or_path: str) -> Scenario:
+def load_scenario(name_or_path: str | Path) -> Scenario:
     """A built-in scenario by name, or one read from a YAML file (yaml_load_typed)."""
-    if name_or_path in _BUILTIN:
+    if not isinstance(name_or_path, (str, Path)):
+        raise ConfigError(
+            f"scenario: expected a name ({', '.join(SCENARIO_NAMES)}) or a .yaml path, got {name_or_path!r}"
+        )
+    if isinstance(name_or_path, str) and name_or_path in _BUILTIN:
         return copy.deepcopy(_BUILTIN[name_or_path])
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml"):

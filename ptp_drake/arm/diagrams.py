@@ -15,6 +15,7 @@ The sensor blocks are the same LeafSystems as the free camera (systems.py).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from pydrake.geometry import Box, SceneGraph
@@ -59,17 +60,17 @@ class ArmServoDiagram:
     arm: ArmModel
     mode: str
     q0: np.ndarray
-    joints: object
-    camera_fk: object
-    diff_ik: object
-    extractor: object
-    controller: object
+    joints: Any
+    camera_fk: Any
+    diff_ik: Any
+    extractor: Any
+    controller: Any
     loggers: dict
-    plant: object = None
-    scene_graph: object = None
+    plant: Any = None
+    scene_graph: Any = None
     tracking_loggers: dict = field(default_factory=dict)
-    visualizer: object = None
-    meshcat: object = None
+    visualizer: Any = None
+    meshcat: Any = None
     #: Logs sampled at the control updates (diagrams.AddServoLoggers), shifted by run_servo.
     held_logs: tuple = ()
     #: The sensor chain's systems (diagrams.AddSensorAndController), e.g. spot_sensor when rendered.
@@ -178,6 +179,8 @@ def MakeArmServoDiagram(
     with_scene_graph: bool = True,
     meshcat=None,
     q0=None,
+    model=None,
+    desired: str = "image",
     sensing: str = "analytic",
     save_frames: int = 0,
 ) -> ArmServoDiagram:
@@ -193,12 +196,14 @@ def MakeArmServoDiagram(
             leave it out to Linearize: MultibodyPositionToGeometryPose is float-only).
         meshcat: a pydrake Meshcat: adds MeshcatVisualizer and the laser rays/spots.
         q0: initial joint angles (default: IK of the scenario's initial camera pose).
+        model, desired: the estimated sensor model (calibration.model.LaserModel) and where s* comes from
+            (diagrams.make_sensor_model).
         sensing: ``analytic`` or ``rendered`` (the arm's scene graph renders the panel, the spots and the
             robot's links, which can hide a spot; needs the scene graph); save_frames: as the free camera.
     """
     check_choice(mode, ARM_MODES, "arm_mode")
     arm = ArmModel(arm_config)
-    sensor = make_sensor_model(scenario, features)
+    sensor = make_sensor_model(scenario, features, model, desired)
     servo_law = ServoLaw(sensor.features, sensor.ctx, law, scenario.gain)
     q0 = arm_initial_configuration(arm, scenario) if q0 is None else np.asarray(q0, float)
     lookahead = arm.config.lookahead or (scenario.period if scenario.period > 0 else 1e-3)
@@ -228,7 +233,7 @@ def MakeArmServoDiagram(
         sensing=sensing, rendered=rendered,
     )  # fmt: skip
     lasers, camera, extractor, controller = (parts[k] for k in ("laser_cross", "projection", "features", "controller"))
-    b.Connect(controller.GetOutputPort("V_C"), diff_ik.GetInputPort("V_C"))
+    b.Connect(parts["V_C"], diff_ik.GetInputPort("V_C"))
 
     visualizer = _AddArmMeshcat(b, scenario, scene_graph, meshcat, camera_fk, lasers)
     loggers, held = AddServoLoggers(
@@ -237,9 +242,9 @@ def MakeArmServoDiagram(
         log_period,
         {
             "e": extractor.GetOutputPort("e"),
-            "v": controller.GetOutputPort("V_C"),
+            "v": parts["V_C"],
             "X_WC": camera_fk.GetOutputPort("X_WC"),
-            "pixels": parts["pixels_port"],
+            "pixels": parts["pixels_port"] if sensing == "rendered" else camera.GetOutputPort("pixels"),
             "q": q_port,
             **rendered_log_ports(parts),
         },

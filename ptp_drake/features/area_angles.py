@@ -9,10 +9,25 @@ from ..scalar import value
 from .base import FeatureSet, register_feature_set
 
 
+def _area(x1, y1, x2, y2, x3, y3, x4, y4):
+    """Area of the quadrilateral (eq. 87) from the coordinates (scalars or arrays of a batch)."""
+    return 0.5 * ((x3 - x1) * (y4 - y2) + (x2 - x4) * (y3 - y1))
+
+
+def _angle_terms(u, v):
+    """(N, M) = (u x v, u . v) of two segments (last axis: x, y); the angle is arctan2(N, M) (eq. 93)."""
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0], u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
+
+
+def _angle_neighbours(j):
+    """(k, i) of vertex j: k = j - 1, i = j + 1 (cyclic), see :func:`_vertex_angle`."""
+    return (j - 1) % 4, (j + 1) % 4
+
+
 def _polygon_area(p):
     """Area a of the quadrilateral of the four points (eq. 87) and da/dx (8)."""
     (x1, y1), (x2, y2), (x3, y3), (x4, y4) = p
-    a = 0.5 * ((x3 - x1) * (y4 - y2) + (x2 - x4) * (y3 - y1))
+    a = _area(x1, y1, x2, y2, x3, y3, x4, y4)
     da = 0.5 * np.array([-(y4 - y2), -(x2 - x4), (y3 - y1), -(x3 - x1), (y4 - y2), (x2 - x4), -(y3 - y1), (x3 - x1)])
     return a, da
 
@@ -25,11 +40,10 @@ def _vertex_angle(p, j):
     does not fix the orientation; this one reproduces the signs of eqs. 100/106
     (the opposite one flips both rows).
     """
-    k, i = (j - 1) % 4, (j + 1) % 4
+    k, i = _angle_neighbours(j)
     u = p[k] - p[j]
     v = p[i] - p[j]
-    N = u[0] * v[1] - u[1] * v[0]
-    M = u[0] * v[0] + u[1] * v[1]
+    N, M = _angle_terms(u, v)
     den = N * N + M * M
     d_u = (M * np.array([v[1], -v[0]]) - N * v) / den
     d_v = (M * np.array([-u[1], u[0]]) - N * u) / den
@@ -59,11 +73,30 @@ class AreaAnglesFeatures(FeatureSet):
         al = [_vertex_angle(p, j) for j in range(4)]
         return a, da, al
 
+    batched = True
+
+    @staticmethod
+    def _features(a, alpha):
+        """(a_n, alpha13n, alpha24n) from the area and the four vertex angles (eqs. 97-99)."""
+        r = 1.0 / np.sqrt(a)
+        return [r, (alpha[0] - alpha[2]) * r, (alpha[1] - alpha[3]) * r]
+
     def value(self, x, ctx):
         """(1, alpha13, alpha24) / sqrt(a) (eq. 101)."""
         a, _, al = self._parts(x)
-        r = 1.0 / np.sqrt(a)
-        return np.array([r, (al[0][0] - al[2][0]) * r, (al[1][0] - al[3][0]) * r])
+        return np.array(self._features(a, [angle for angle, _ in al]))
+
+    def value_batch(self, x, ctx):
+        """Eq. 101 for N images; singular where the area is not positive."""
+        p = np.asarray(x, float).reshape(-1, 4, 2)
+        a = _area(*p.reshape(-1, 8).T)
+        singular = ~(a > 0.0)
+        alpha = []
+        for j in range(4):
+            k, i = _angle_neighbours(j)
+            alpha.append(np.arctan2(*_angle_terms(p[:, k] - p[:, j], p[:, i] - p[:, j])))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.stack(self._features(np.where(singular, 1.0, a), alpha), axis=-1), singular
 
     def jacobian(self, x, ctx):
         """Analytic ds/dx from the area and angle gradients."""

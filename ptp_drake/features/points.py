@@ -25,11 +25,17 @@ class PointsFeatures(FeatureSet):
         "global": "?",
     }
     _idx = (1, 2, 5, 6)
+    batched = True
 
     def value(self, x, ctx):
         """The four selected coordinates."""
         xf = x.reshape(8)
         return np.array([xf[i] for i in self._idx])
+
+    def value_batch(self, x, ctx):
+        """The selected coordinates of N images (never singular)."""
+        x = np.asarray(x, float)
+        return x.reshape(-1, 8)[:, list(self._idx)], np.zeros(len(x), bool)
 
     def jacobian(self, x, ctx):
         """Constant selection matrix."""
@@ -71,6 +77,11 @@ class PointsCombinationFeatures(PointsFeatures):
     def value(self, x, ctx):
         """f = Q_x x."""
         return self.Q_x @ x.reshape(8)
+
+    def value_batch(self, x, ctx):
+        """f = Q_x x of N images (never singular)."""
+        x = np.asarray(x, float)
+        return x.reshape(-1, 8) @ self.Q_x.T, np.zeros(len(x), bool)
 
     def jacobian(self, x, ctx):
         """Constant Q_x."""
