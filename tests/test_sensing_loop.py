@@ -1,6 +1,7 @@
 """The loop on pixels (--sensing rendered), the lost-spot policy and ``ptp-drake detect`` (issue 11)."""
 
 import json
+import re
 
 import cv2
 import numpy as np
@@ -120,7 +121,7 @@ def test_simulate_cli_rendered_writes_frames(tmp_path):
 def test_simulate_cli_rendered_bad_input(tmp_path, args, capsys):
     assert main(["simulate", *args, "--duration", "0.1", "--no-plots", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("ptp-drake: error:") and "Traceback" not in err
+    assert re.match(r"ptp-drake( \w+)?: error:", err) and "Traceback" not in err
 
 
 def _spots_png(path, centres, shape=(582, 782), sigma=1.6, seed=0, rgb=True):
@@ -192,7 +193,7 @@ def test_detect_cli_bad_input(tmp_path, capsys):
     for args in ([str(tmp_path / "nope.png")], [str(small)], [str(junk)]):
         assert main(["detect", *args, "--scenario", "ideal"]) == 2
         err = capsys.readouterr().err
-        assert err.startswith("ptp-drake: error: image:") and "Traceback" not in err
+        assert re.match(r"ptp-drake( \w+)?: error: image:", err) and "Traceback" not in err
     assert main(["detect", str(small), "--scenario", "nope"]) == 2
 
 
