@@ -8,6 +8,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -360,7 +361,9 @@ def simulate(
     if not isinstance(scenario, Scenario):
         raise ConfigError(f"scenario: expected a Scenario (scenarios.load_scenario), got {scenario!r}")
     scenario.validate()
-    run = RunConfig(features, law, plant, arm_mode, log_period, accuracy, discrete_camera).validate(scenario)
+    # str arguments, checked against the Literal choices by validate()
+    choices = (cast(Law, law), cast(Plant, plant), cast(ArmMode, arm_mode))
+    run = RunConfig(features, *choices, log_period, accuracy, discrete_camera).validate(scenario)
     if run.plant == "camera" and meshcat_html is not None:
         raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
     if meshcat_html is not None:

@@ -24,12 +24,12 @@ from .errors import ConfigError
 MAX_SEED = 2**32 - 1
 
 
-def is_number(v: object) -> bool:
+def is_number(v: object) -> typing.TypeGuard[int | float | np.integer | np.floating]:
     """True for an int or float (numpy scalars included), False for bool and everything else."""
     return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
-def is_integer(v: object) -> bool:
+def is_integer(v: object) -> typing.TypeGuard[int | np.integer]:
     """True for an int (numpy integers included), False for bool, float and everything else."""
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
@@ -43,14 +43,12 @@ def check_seed(seed: object, what: str = "seed") -> int:
 
 def check_number(v: object, what: str, lo: float = -math.inf, hi: float = math.inf, lo_open=False, hi_open=False):
     """``v`` as a float if it is a finite number in the interval, else ConfigError naming ``what`` and the range."""
-    ok = is_number(v) and math.isfinite(float(v))
-    if ok:
-        x = float(v)
-        ok = (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
+    x = float(v) if is_number(v) else math.nan
+    ok = math.isfinite(x) and (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
     if not ok:
         left, right = "(" if lo_open else "[", ")" if hi_open else "]"
         raise ConfigError(f"{what}: must be a finite number in {left}{lo:g}, {hi:g}{right}, got {v!r}")
-    return float(v)
+    return x
 
 
 @cache
@@ -106,7 +104,7 @@ def _check_value(value, tp, what: str) -> None:
         if not isinstance(value, str):
             raise ConfigError(f"{what}: expected a string, got {value!r}")
         return
-    if dc.is_dataclass(tp):
+    if dc.is_dataclass(tp) and isinstance(tp, type):
         if not isinstance(value, tp):
             raise ConfigError(f"{what}: expected a {tp.__name__}, got {value!r}")
         check_fields(value, f"{what}.")
