@@ -1,4 +1,4 @@
-"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce``."""
+"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce | campaign``."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import importlib
 import sys
 from pathlib import Path
 
-from ..choices import ARM_MODES, LAWS, ON_LIMIT, PLANTS
+from ..choices import ARM_MODES, DESIRED, LAWS, ON_LIMIT, PLANTS
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import check_output_dir, check_output_file, output_path_arg, remove_stale
@@ -17,7 +17,7 @@ from ..scenarios import SCENARIO_NAMES
 EXIT_INTERRUPTED = 130
 
 #: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
-COMMAND_MODULES = ("stability", "maps", "reproduce")
+COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign")
 
 
 def _add_fault_args(p) -> None:
@@ -87,6 +87,19 @@ def _add_simulate(sub) -> None:
     )
     p.add_argument("--seed", type=int, help="seed of the pixel noise and the lost frames (0 .. 2^32 - 1)")
     _add_fault_args(p)
+    p.add_argument(
+        "--sensor",
+        metavar="SENSOR.yaml|nominal|true",
+        help="estimated sensor model used by the features, the plane estimate and s* (ptp-drake calibrate "
+        "writes one; nominal: the ideal cross, true: the scenario's); the world keeps the scenario's sensor",
+    )
+    p.add_argument(
+        "--desired",
+        choices=list(DESIRED),
+        default="image",
+        help="s* from the image at the desired pose (the paper) or from the sensor model alone "
+        "(without --sensor: the nominal model)",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, type=output_path_arg, help="output directory")
 
@@ -119,9 +132,11 @@ def _scenario_from_args(args):
 
 def simulate_main(args) -> int:
     """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise, 130 if interrupted (outputs then incomplete)."""
+    from ..calibration.model import resolve_sensor
     from ..simulate import SIMULATE_FILES, simulate, write_outputs
 
     sc = _scenario_from_args(args)
+    model = resolve_sensor(args.sensor, sc)
     if args.meshcat_html is not None and args.plant != "arm":
         raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
     meshcat = None
@@ -138,7 +153,7 @@ def simulate_main(args) -> int:
             arm_config=ArmConfig(limits=args.limits, on_limit=args.on_limit),
             meshcat_html=meshcat,
         )
-    result = simulate(sc, args.features, args.law, args.plant, **kwargs)
+    result = simulate(sc, args.features, args.law, args.plant, model=model, desired=args.desired, **kwargs)
     write_outputs(result, out, plots=not args.no_plots)
     s = result.summary()
     norms = (

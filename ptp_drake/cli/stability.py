@@ -65,6 +65,12 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
         help="with --period T > 0: N frames of image latency (the command from the image of N periods ago); "
         "z are the roots of z^N (z - 1) + lambda T sigma, max_stable_gain accounts for the delay (0 .. 50)",
     )
+    p.add_argument(
+        "--sensor",
+        metavar="SENSOR.yaml|nominal|true",
+        help="estimated sensor model of the feature side (ptp-drake calibrate writes one); the world keeps the "
+        "cross given by --translation/--rotation; its intrinsics replace --intrinsics-error",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=stability_main)
     return p
@@ -95,6 +101,7 @@ def stability_main(args) -> int:
         intrinsics_error=args.intrinsics_error,
         gain=args.gain,
         period=args.period,
+        sensor=args.sensor,
     )
     period = cfg.validate().checked_period()
     if args.plant == "arm" and period > 0:

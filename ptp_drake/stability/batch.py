@@ -7,7 +7,7 @@ import numpy as np
 from ..control import ServoLaw, combination_matrix
 from ..diagrams import D_W, N_W, initial_camera_pose
 from ..features import FeatureContext, FeatureSet, GoalBatch, as_feature_set
-from ..geometry import LASER_AXES_L, plane_in_camera
+from ..geometry import LASER_AXES_L, laser_directions_L, plane_in_camera
 from .config import StabilityConfig
 from .direct import closed_loop_matrix
 from .results import BatchStabilityResult, sort_eigenvalues
@@ -43,11 +43,17 @@ def rpy_matrices(rotations_deg: np.ndarray) -> np.ndarray:
     )
 
 
-def rays_batch(baseline, rotations_deg, translations):
-    """Laser origins and directions (N, 4, 3) of eqs. 202-203 for N ideal-direction crosses."""
+def rays_batch(baseline, rotations_deg, translations, direction_errors=None):
+    """Laser origins and directions (N, 4, 3) of eqs. 202-203 for N crosses (laser_rays_C, vectorized).
+
+    ``direction_errors``: None (parallel lasers) or (N, 4, 2) rotations (rad) of each laser about X and Y of L.
+    """
     R = rpy_matrices(rotations_deg)
     p_CO = np.einsum("nij,kj->nki", R, baseline * LASER_AXES_L) + np.asarray(translations, float)[:, None, :]
-    u_C = np.repeat(R[:, None, :, 2], 4, axis=1)
+    if direction_errors is None:
+        u_C = np.repeat(R[:, None, :, 2], 4, axis=1)
+    else:
+        u_C = np.einsum("nij,nkj->nki", R, laser_directions_L(direction_errors))
     return p_CO, u_C
 
 

@@ -54,6 +54,9 @@ class StabilityConfig:
     initial_distance: float = 1.05
     #: Control period T (s): 0 analyses the continuous loop; T > 0 the sampled (zero-order-hold) loop.
     period: float = 0.0
+    #: Estimated sensor model of the feature side (calibration.model.resolve_sensor: None, ``nominal``, ``true`` or
+    #: a sensor YAML file); the world keeps the cross above. Its intrinsics replace ``intrinsics_error``.
+    sensor: str | None = None
 
     def validate(self) -> StabilityConfig:
         """ConfigError naming the field and its range: types, choices, Z* and L > 0, the cross offset
@@ -113,9 +116,14 @@ class StabilityConfig:
 
 def sensor_and_law(cfg: StabilityConfig):
     """Sensor model and law of ``cfg``; NoEquilibriumError if the goal is not a valid equilibrium."""
+    from ..calibration.model import resolve_sensor
+
     sc = cfg.scenario()
+    if cfg.sensor is not None and [float(v) for v in cfg.intrinsics_error] != [1.0, 1.0, 0.0, 0.0]:
+        raise ConfigError("intrinsics_error: with a sensor model the estimated intrinsics are the model's; drop one")
+    model = resolve_sensor(cfg.sensor, sc)
     try:
-        sensor = make_sensor_model(sc, cfg.features)
+        sensor = make_sensor_model(sc, cfg.features, model)
     except ServoTermination as exc:
         raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
     return sc, sensor, ServoLaw(sensor.features, sensor.ctx, cfg.law, sc.gain)

@@ -34,8 +34,8 @@ def linearized_sigma(cfg: StabilityConfig) -> StabilityResult:
     """
     if cfg.checked_period() > 0:
         return linearized_sampled(cfg)
-    sc, _, _ = sensor_and_law(cfg)
-    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False)
+    sc, sensor, _ = sensor_and_law(cfg)
+    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, model=sensor.model)
     ctx = sd.diagram.CreateDefaultContext()
     sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(goal_state(sc.depth))
     return linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize")
@@ -127,9 +127,11 @@ def linearized_sampled(cfg: StabilityConfig) -> StabilityResult:
         NoEquilibriumError (a ConfigError) when the goal is not an equilibrium.
     """
     T = cfg.checked_period()
-    sc, _, _ = sensor_and_law(cfg)
+    sc, sensor, _ = sensor_and_law(cfg)
     sc.period = T
-    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True)
+    sd = MakeFreeCameraServoDiagram(
+        sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True, model=sensor.model
+    )
     ctx = sd.diagram.CreateDefaultContext()
     # Linearize on a mixed continuous/discrete diagram aborts the process: refuse it here.
     if ctx.num_continuous_states() or ctx.num_abstract_states() or ctx.num_discrete_state_groups() != 1:
