@@ -178,8 +178,8 @@ def test_report_images_load_without_errors(browser, report_dir):
         "Promise.all([...document.images].map(i => i.decode().catch(() => null)))"
         ".then(() => [...document.images].map(i => [i.getAttribute('src'), i.complete, i.naturalWidth]))"
     )
-    pngs = sorted(p.name for p in (report_dir / "fig").glob("*.png"))
-    assert len(images) >= 30 and sorted(Path(src).name for src, _, _ in images) == pngs
+    pngs = sorted(p.relative_to(report_dir).as_posix() for p in report_dir.rglob("*.png"))
+    assert len(images) >= 30 and sorted(src for src, _, _ in images) == pngs  # every PNG written is shown
     assert [src for src, complete, w in images if not (complete and w > 0)] == []
     assert browser.errors() == []
     # the DOM the browser built: unique ids and a table of contents with every section
