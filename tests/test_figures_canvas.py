@@ -154,3 +154,22 @@ def test_global_analysis_figures(figures, tmp_path):
     ga.plot_fig42_43(tmp_path, n=31)
     ga.plot_fig26(tmp_path, duration=2.0)
     _check(figures, 2)
+
+
+def test_campaign_figures(figures, tmp_path):
+    """The campaign figures (success rate per drawn parameter, domain of attraction) on synthetic rows."""
+    from ptp_drake.campaign.figures import LABELS, plot_campaign
+    from ptp_drake.campaign.spec import CampaignSpec
+
+    rng = np.random.default_rng(3)
+    spec = CampaignSpec(features=["corrected", "points"], laws=["constant"])
+    rows = []
+    for f in spec.features:
+        for _ in range(60):
+            r = {p: float(rng.normal()) for p in LABELS}
+            r.update(features=f, law="constant", tilt=float(rng.uniform(0, 40)), distance=float(rng.uniform(0.7, 1.5)))
+            r["reason"] = "converged" if r["tilt"] < 30 else "diverged"
+            rows.append(r)
+    files = plot_campaign(rows, spec, tmp_path)
+    assert [p.name for p in files] == ["success_vs_parameters.png", "domain_of_attraction.png"]
+    _check(figures, 2)

@@ -67,7 +67,7 @@ def plot_campaign(rows: list[dict], spec: CampaignSpec, out: Path, dpi: int = 80
     if varied:
         ncol = min(4, len(varied))
         nrow = int(np.ceil(len(varied) / ncol))
-        fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False)
+        fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False, layout="constrained")
         for ax, p in zip(axes.flat, varied):
             for label, g in _groups(rows, spec):
                 v = np.array([float(r[p]) for r in g])
@@ -91,14 +91,14 @@ def plot_campaign(rows: list[dict], spec: CampaignSpec, out: Path, dpi: int = 80
         axes[0, 0].set_ylabel("success rate")
         axes[0, 0].legend(fontsize=7)
         fig.suptitle("Success rate against each drawn parameter (quantile bins, Wilson 95 %)")
-        fig.subplots_adjust(left=0.07, right=0.98, bottom=0.08, top=0.92, wspace=0.3, hspace=0.55)
         files.append(out / "success_vs_parameters.png")
         fig.savefig(files[-1], dpi=dpi)
         plt.close(fig)
     groups = list(_groups(rows, spec))
     ncol = min(3, len(groups))
     nrow = int(np.ceil(len(groups) / ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(3.8 * ncol, 3.2 * nrow), squeeze=False)
+    # constrained layout keeps the axis labels inside the canvas (tests/test_figures_canvas.py)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.8 * ncol, 3.2 * nrow), squeeze=False, layout="constrained")
     for ax, (label, g) in zip(axes.flat, groups):
         tilt = np.array([float(r["tilt"]) for r in g])
         dist = np.array([float(r["distance"]) for r in g])
@@ -112,7 +112,6 @@ def plot_campaign(rows: list[dict], spec: CampaignSpec, out: Path, dpi: int = 80
         ax.axis("off")
     axes[0, 0].legend(fontsize=7, loc="best")
     fig.suptitle("Domain of attraction over (tilt, distance)")
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.12, top=0.86, wspace=0.3, hspace=0.5)
     files.append(out / "domain_of_attraction.png")
     fig.savefig(files[-1], dpi=dpi)
     plt.close(fig)
