@@ -358,12 +358,19 @@ def test_report_section_counts_its_runs_csv(tmp_path, monkeypatch):
     assert rc.campaign_section(cfg).data == sec.data
 
 
-def test_faults_are_campaign_fields_on_the_drake_route(tmp_path):
-    """Image latency and lost frames (Scenario.faults) apply to every run; the batched route has none."""
+def test_faults_are_campaign_fields_on_both_routes(tmp_path):
+    """Image latency and lost frames (Scenario.faults) apply to every run: latency rows replayed through Drake
+    exactly; with lost frames (numpy's stream vs Drake's RandomSource) the success rates agree."""
+    for f in ("corrected", "points"):
+        spec = _spec(features=[f], latency_frames=3, duration=12.0)
+        base = spec.base_scenario()
+        draws = draw_runs(spec, range(6), base)
+        b, d = simulate_batch(base, f, "constant", draws), simulate_drake(base, f, "constant", draws)
+        assert list(b.reason) == list(d.reason)
+        np.testing.assert_allclose(b.final_error_ratio, d.final_error_ratio, rtol=1e-6)
+    _rates_agree(_spec(features=["points"], drop_rate=0.3, latency_frames=2, duration=20.0), "points", 40)
     spec = _spec(features=["corrected"], runs=4, duration=3.0, latency_frames=2, drop_rate=0.2)
     summary = run_campaign(spec, tmp_path / "f", progress=False, figures=False)
-    assert summary["groups"][0]["route"] == "drake"
+    assert summary["groups"][0]["route"] == "batched"
     rows = read_rows(tmp_path / "f" / "runs.csv")
     assert {(r["latency_frames"], r["drop_rate"]) for r in rows} == {("2", "0.2")}
-    with pytest.raises(ConfigError, match="faults"):
-        run_campaign(_spec(runs=2, latency_frames=2, route="batched"), tmp_path / "g", progress=False)

@@ -10,6 +10,10 @@ classification (simulate.classify) of the rows e_0..e_K-1. The geometry is that 
 vectorized: stability.rays_batch, geometry.intersect_plane_batch / plane_in_camera, camera.project /
 in_image / normalize and FeatureSet.value_batch.
 
+Faults (Scenario.faults) as in faults/systems.py: image latency (the CommandDelay line) and lost frames
+(FrameDrop: the features see the last received image; the loss is drawn from numpy's generator seeded with
+(run seed, 1), the Drake route from its RandomSource: same distribution, another stream).
+
 Supported, on a sampled loop (period > 0): the ``constant`` law of every feature set with a batched value
 (FeatureSet.batched: points, points-combination, area-angles, decoupled, corrected) and the ``current`` law
 of decoupled and corrected (its L^ and plane are written in e, eqs. 122-125: :func:`current_twist_batch`).
@@ -52,8 +56,6 @@ def batched_supports(features: str, law: str, scenario: Scenario) -> tuple[bool,
         return False, "period 0: the batched route is the sampled loop"
     if control_steps(scenario) < 1:
         return False, "duration shorter than one control period"
-    if scenario.faults.active:
-        return False, "faults (latency, lost frames): the batched route has none"
     return True, ""
 
 
@@ -151,6 +153,14 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
     noise = None
     if noise_std > 0 and act.size:
         noise = np.stack([np.random.default_rng(int(draws.seed[i])).standard_normal((K_steps, 8)) for i in act])
+    # Faults (faults/systems.py): a lost frame shows the features the last received image (never the first);
+    # with a latency of N frames the twist applied at t_k is the one computed at t_k-N (zero before).
+    latency, drop_rate = scenario.faults.latency_frames, scenario.faults.drop_rate
+    lost_draw = None
+    if drop_rate > 0 and act.size:
+        lost_draw = np.stack([np.random.default_rng([int(draws.seed[i]), 1]).random(K_steps) for i in act])
+    delay = np.zeros((latency, act.size, 6))
+    held = None
 
     def take(idx):
         est_a = _subset_intrinsics(est, idx)
@@ -176,6 +186,10 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
             end = np.where(reach, 0, 1)
             if scenario.image_bounds:
                 end[(end == 0) & ~np.all(in_image(intr, pixels), axis=-1)] = 2
+            if lost_draw is not None:  # FrameDrop, after the projection's checks
+                if held is not None:
+                    pixels = np.where((lost_draw[:, k] < drop_rate)[:, None, None], held, pixels)
+                held = pixels
             x = normalize(est_a, pixels)
             s, sing = fs.value_batch(x, ctx)
             end[(end == 0) & sing] = 3
@@ -199,12 +213,17 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
                 x, s, e, en, e0 = x[keep], s[keep], e[keep], en[keep], e0[keep]
                 if noise is not None:
                     noise = noise[keep]
+                if lost_draw is not None:
+                    lost_draw, held = lost_draw[keep], held[keep]
+                delay = delay[:, keep]
                 est_a, ctx = take(act)
             e_last = en
             if law == "constant":
                 v = -scenario.gain * np.einsum("nij,nj->ni", G, e)
             else:
                 v = current_twist_batch(fs, ctx, scenario.gain, x, s, e)
+            if latency:  # CommandDelay: slot k mod N holds the twist of t_k-N
+                v, delay[k % latency] = delay[k % latency].copy(), v
             R, p = se3_exp_body_batch(R, p, v[:, :3], v[:, 3:], T)
     # Runs that reached the end: classified like run_servo (simulate.classify on e_0 and e_K-1).
     for j, r in enumerate(act):
