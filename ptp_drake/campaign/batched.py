@@ -160,7 +160,7 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
     if drop_rate > 0 and act.size:
         lost_draw = np.stack([np.random.default_rng([int(draws.seed[i]), 1]).random(K_steps) for i in act])
     delay = np.zeros((latency, act.size, 6))
-    held = None
+    held: np.ndarray | None = None
 
     def take(idx):
         est_a = _subset_intrinsics(est, idx)
@@ -213,7 +213,7 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
                 x, s, e, en, e0 = x[keep], s[keep], e[keep], en[keep], e0[keep]
                 if noise is not None:
                     noise = noise[keep]
-                if lost_draw is not None:
+                if lost_draw is not None and held is not None:
                     lost_draw, held = lost_draw[keep], held[keep]
                 delay = delay[:, keep]
                 est_a, ctx = take(act)
