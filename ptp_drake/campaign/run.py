@@ -376,7 +376,8 @@ def summarize(rows: list[dict], spec: CampaignSpec, out: Path, routes: dict, wal
         "campaign": spec.identity(),
         "groups": groups,
         "batched_route_supports": "constant law of points, points-combination, area-angles, decoupled, corrected; "
-        "current law of decoupled, corrected (sampled loop, period > 0); everything else runs on the drake route",
+        "current law of decoupled, corrected (sampled loop, period > 0, faults included); everything else runs on "
+        "the drake route",
         "wall_time_s": wall_s,
         "runs_per_s": len(rows) / wall_s if wall_s > 0 else None,
         "execution": info,
