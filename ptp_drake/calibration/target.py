@@ -88,7 +88,7 @@ def _perception(gray: float, texture: str = "") -> PerceptionProperties:
 
 def render_target(scenario: Scenario, target: DotGridTarget, X_WC: RigidTransform, seed: int) -> np.ndarray:
     """The (H, W, 4) uint8 target image seen from X_WC (lasers off), with the scenario's image formation."""
-    from ..sensing.formation import form_image
+    from ..sensing.formation import NoiseBank, form_image
     from ..sensing.render import CLIPPING, camera_info
 
     b = DiagramBuilder()
@@ -116,7 +116,10 @@ def render_target(scenario: Scenario, target: DotGridTarget, X_WC: RigidTransfor
     diagram = b.Build()
     ctx = diagram.CreateDefaultContext()
     img = cam.color_image_output_port().Eval(cam.GetMyContextFromRoot(ctx))
-    return form_image(np.array(img.data, copy=True), scenario.sensing, seed)
+    rgba = np.array(img.data, copy=True)
+    # form_image takes the noise samples (one per pixel), not a seed: the sensing module's seeded bank
+    noise = NoiseBank(seed, rgba.shape[0] * rgba.shape[1]).frame(0)
+    return form_image(rgba, scenario.sensing, noise)
 
 
 def refine_dots(gray: np.ndarray, centers: np.ndarray, radius_px: float) -> np.ndarray:
