@@ -116,7 +116,9 @@ def render_target(scenario: Scenario, target: DotGridTarget, X_WC: RigidTransfor
     diagram = b.Build()
     ctx = diagram.CreateDefaultContext()
     img = cam.color_image_output_port().Eval(cam.GetMyContextFromRoot(ctx))
-    return form_image(np.array(img.data, copy=True), scenario.sensing, seed)
+    rendered = np.array(img.data, copy=True)
+    noise = np.random.default_rng(seed).standard_normal(rendered.shape[0] * rendered.shape[1]).astype(np.float32)
+    return form_image(rendered, scenario.sensing, noise)
 
 
 def refine_dots(gray: np.ndarray, centers: np.ndarray, radius_px: float) -> np.ndarray:
