@@ -173,3 +173,19 @@ def test_campaign_figures(figures, tmp_path):
     files = plot_campaign(rows, spec, tmp_path)
     assert [p.name for p in files] == ["success_vs_parameters.png", "domain_of_attraction.png"]
     _check(figures, 2)
+
+
+def test_sensing_report_figure(figures, tmp_path):
+    """The report's rendered-vs-analytic figure (report.sensing), on two synthetic run pairs."""
+    from types import SimpleNamespace
+
+    from ptp_drake.report.sensing import _plot_pairs
+
+    t = np.linspace(0.0, 4.0, 101)
+    e = np.exp(-0.3 * t)[:, None] * np.array([[8.6, 0.54, 1.15]])
+    pairs = []
+    for f in ("corrected", "area-angles"):
+        rec = {"features": f, "law": "constant", "scenario": "coarse", "max_abs_de": 0.0123}
+        pairs.append((rec, SimpleNamespace(t=t, e=e * 1.01), SimpleNamespace(t=t, e=e)))
+    _plot_pairs(pairs, tmp_path / "sensing.png", 80)
+    _check(figures, 1)
