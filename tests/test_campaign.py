@@ -338,6 +338,7 @@ def test_cli_resume_with_out_alone_redoes_only_missing_chunks(tmp_path):
     assert all(p.stat().st_mtime_ns == t for p, t in kept.items())
 
 
+@pytest.mark.slow
 def test_report_section_counts_its_runs_csv(tmp_path, monkeypatch):
     """The report's campaign section: its table numbers recounted from campaign/runs.csv, same seed same data."""
     from ptp_drake.report import campaign as rc

@@ -186,6 +186,7 @@ class BlowUp(LeafSystem):
         derivatives.get_mutable_vector().SetAtIndex(0, x * x)
 
 
+@pytest.mark.slow
 def test_integrator_failure_is_an_end_reason():
     sim = Simulator(BlowUp())
     sim.get_mutable_integrator().set_target_accuracy(1e-12)
