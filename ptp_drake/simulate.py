@@ -8,6 +8,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -184,7 +185,7 @@ def configure_integrator(sim: Simulator, scenario: Scenario, accuracy=None, fixe
 class DivergenceMonitor:
     """Simulator monitor: ends the run when ||e|| is not finite or exceeds DIVERGENCE_RATIO ||e(0)||."""
 
-    def __init__(self, sd):
+    def __init__(self, sd) -> None:
         self.diagram = sd.diagram
         self.log = sd.loggers["e"]
         self.first = 1 if "e" in sd.held_logs else 0  # a held log starts with the hold's initial 0
@@ -360,7 +361,9 @@ def simulate(
     if not isinstance(scenario, Scenario):
         raise ConfigError(f"scenario: expected a Scenario (scenarios.load_scenario), got {scenario!r}")
     scenario.validate()
-    run = RunConfig(features, law, plant, arm_mode, log_period, accuracy, discrete_camera).validate(scenario)
+    run = RunConfig(features, cast(Law, law), cast(Plant, plant), cast(ArmMode, arm_mode), log_period, accuracy)
+    run.discrete_camera = discrete_camera
+    run.validate(scenario)  # the casts are checked here: check_choice on every choice
     if run.plant == "camera" and meshcat_html is not None:
         raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
     if meshcat_html is not None:

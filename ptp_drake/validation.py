@@ -34,14 +34,14 @@ def is_integer(v: object) -> bool:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
-def check_seed(seed: object, what: str = "seed") -> int:
+def check_seed(seed: typing.Any, what: str = "seed") -> int:
     """``seed`` as an int if it is an integer in [0, MAX_SEED], else ConfigError."""
     if not is_integer(seed) or not 0 <= int(seed) <= MAX_SEED:
         raise ConfigError(f"{what}: must be an integer in [0, {MAX_SEED}] (2^32 - 1), got {seed!r}")
     return int(seed)
 
 
-def check_number(v: object, what: str, lo: float = -math.inf, hi: float = math.inf, lo_open=False, hi_open=False):
+def check_number(v: typing.Any, what: str, lo: float = -math.inf, hi: float = math.inf, lo_open=False, hi_open=False):
     """``v`` as a float if it is a finite number in the interval, else ConfigError naming ``what`` and the range."""
     ok = is_number(v) and math.isfinite(float(v))
     if ok:
@@ -106,7 +106,7 @@ def _check_value(value, tp, what: str) -> None:
         if not isinstance(value, str):
             raise ConfigError(f"{what}: expected a string, got {value!r}")
         return
-    if dc.is_dataclass(tp):
+    if isinstance(tp, type) and dc.is_dataclass(tp):
         if not isinstance(value, tp):
             raise ConfigError(f"{what}: expected a {tp.__name__}, got {value!r}")
         check_fields(value, f"{what}.")

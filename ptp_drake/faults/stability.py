@@ -22,6 +22,8 @@ Two routes, as for the loop without latency (stability.py):
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..diagrams import MakeFreeCameraServoDiagram
@@ -32,7 +34,7 @@ from .config import MAX_LATENCY_FRAMES
 GAIN_RTOL = 1e-9
 
 
-def check_latency(latency: object) -> int:
+def check_latency(latency: Any) -> int:
     """``latency`` as an int in [0, MAX_LATENCY_FRAMES] (frames), else ConfigError."""
     from ..validation import is_integer
 
@@ -102,7 +104,8 @@ def _discrete_loop(cfg, latency: int, gain: float):
     sc.faults.latency_frames = latency
     sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True)
     ctx = sd.diagram.CreateDefaultContext()
-    cam = sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_discrete_state_vector()
+    plant: Any = sd.plant
+    cam = plant.GetMyMutableContextFromRoot(ctx).get_mutable_discrete_state_vector()
     cam.SetFromVector(np.arange(1.0, 13.0) * 1e3)  # marks the camera's slots in the stacked state
     full = stacked_discrete_state(ctx)
     idx = np.array([int(np.flatnonzero(full == 1e3 * (i + 1))[0]) for i in range(12)])
