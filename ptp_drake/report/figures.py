@@ -26,7 +26,9 @@ DIFFERENCES = {
     "the loop gain under misalignment drops to σ = (0.18, 0.47, 0.54).",
     "image_bounds": "With the Section 9 camera and the Section 5.1.2 misalignment the desired spot 1 is at "
     "pixel (490, 981), outside the 782×582 image: the paper's simulation cannot have enforced "
-    "the image bounds, so the misaligned scenario does not (image_bounds: false).",
+    "the image bounds, so the misaligned scenario does not (image_bounds: false). Only 3 of the 48 readings "
+    "of the rotation (order × signs) keep the four spots in the image (by 0.1-6.2 px): +15° about X, -9° "
+    "about Y, -12° about Z; in each of them s = (y1, x2, y3, x4) diverges as Section 6.4.2 reports.",
     "rotation": "The misalignment rotation '12° about Z, 9° about Y, -15° about X' is read as "
     "R_CL = Rz(12°) Ry(9°) Rx(-15°) (Drake RollPitchYaw).",
     "points_diverge": "Section 6.4.2 reports that s = (y1, x2, y3, x4) rapidly diverges under the Section 5.1.2 "
@@ -49,7 +51,8 @@ DIFFERENCES = {
     "eq156": "Eq. 156 prints lim Z(t) = (e1(0) L - 2Z* + h(0) Z*)/h(0) (0.638 m here); with D(0) = "
     "-(e1(0) L + 2Z*)/h(0) (eq. 124) it contradicts eq. 158, D(0) + Z* (-0.45 m), which the simulation "
     "confirms; the consistent form is -(e1(0) L + 2Z* - h(0) Z*)/h(0). Eqs. 154-155, 157 (X, Y) hold.",
-    "corrected_signs": "Eq. 179 has a t_x where t_y belongs; eqs. 182, 185, 188 have the opposite sign of the "
+    "corrected_signs": "Eqs. 178-179 have a t_x where t_y belongs (L_s'(e*) entry (1, 4), M entry (1, 2)); "
+    "eqs. 182, 185, 188 have the opposite sign of the "
     "off-diagonal terms (σ is even in the angle, so the verdicts agree); eqs. 190-191 give "
     "diag(Kv, Kv, Ku) where we find diag(1/Kv, 1/Kv, 1/Ku).",
     "decoupled_roty": "Table 2 gives ✓ for s under Rot(Y, θ); we find it unstable for 14.48° < |θ| < ~21° "
