@@ -404,6 +404,22 @@ def test_rerun_leaves_only_its_own_files_and_writes_the_summary_last(tmp_path, c
     assert cli(["simulate", "--duration", "1", "--no-plots", "--out", str(out)], capsys)[0] == 1
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "summary.json", "trajectory.csv"]
     assert (out / "summary.json").stat().st_mtime_ns >= (out / "trajectory.csv").stat().st_mtime_ns
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    rc, _, err = cli(["simulate", "--depth", "0.3", "--out", str(out)], capsys)  # bad input found while building
+    assert rc == 2 and one_error_line(err, "simulate", "no valid desired image at Z* = 0.3 m")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # the previous run is left as it was
+
+
+def test_maps_rerun_removes_the_files_of_an_earlier_run(tmp_path, capsys):
+    out = tmp_path / "m"
+    base = ["maps", "--n", "5", "--angles", "5", "--depths", "0.6", "--no-global", "--quiet", "--out", str(out)]
+    assert cli([*base, "--features", "points", "decoupled"], capsys)[0] == 0
+    assert (out / "translation_decoupled.png").exists()
+    assert cli([*base, "--features", "points"], capsys)[0] == 0
+    names = {p.name for p in out.iterdir()}
+    assert not any("decoupled" in n for n in names) and "translation_points.csv" in names
+    summary = (out / "maps_summary.json").stat().st_mtime_ns
+    assert all(summary >= p.stat().st_mtime_ns for p in out.iterdir())  # the summary comes last
 
 
 def test_staged_dir_swaps_only_when_complete(tmp_path):

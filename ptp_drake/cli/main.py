@@ -128,7 +128,6 @@ def simulate_main(args) -> int:
     if args.meshcat_html is not None:  # a relative FILE is inside --out; checked first, nothing created if bad
         meshcat = check_output_file(Path(args.out) / args.meshcat_html, "--meshcat-html")
     out = check_output_dir(args.out, "--out")
-    remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
     kwargs = {}
     if args.plant == "arm":
         from ..arm.model import ArmConfig
@@ -139,6 +138,7 @@ def simulate_main(args) -> int:
             meshcat_html=meshcat,
         )
     result = simulate(sc, args.features, args.law, args.plant, **kwargs)
+    remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
     write_outputs(result, out, plots=not args.no_plots)
     s = result.summary()
     norms = (
