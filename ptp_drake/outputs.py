@@ -30,6 +30,8 @@ from .errors import ConfigError
 
 #: Pseudo file systems: writing there is never an output.
 PSEUDO_FILESYSTEMS = (Path("/proc"), Path("/sys"), Path("/dev"))
+#: ... except the shared-memory tmpfs, a real (if volatile) place for files.
+SHM = Path("/dev/shm")
 
 
 def output_path_arg(text: str) -> Path:
@@ -50,7 +52,7 @@ def _resolve(path, what: str) -> Path:
         raise ConfigError(f"{what}: an empty path is not an output location")
     p = p.absolute()
     for pseudo in PSEUDO_FILESYSTEMS:
-        if p == pseudo or pseudo in p.parents:
+        if (p == pseudo or pseudo in p.parents) and not (p == SHM or SHM in p.parents):
             raise ConfigError(f"{what}: {path} is on the pseudo file system {pseudo}, not a place for output files")
     # The first existing ancestor must be a directory (a path under a file cannot be created).
     for parent in [p, *p.parents]:

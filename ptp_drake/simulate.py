@@ -422,6 +422,10 @@ def _arm_tracking_summary(sd, ctx, time_step: float) -> dict:
 def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0):
     """Build the arm loop (with a quiet Meshcat when recording) and run it (simulate's arm half)."""
     from .arm.diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
+    from .arm.model import ArmConfig
+
+    if arm_config is not None and not isinstance(arm_config, ArmConfig):
+        raise ConfigError(f"arm_config: expected an arm.model.ArmConfig, got {arm_config!r}")
 
     if arm_mode == "dynamic" and accuracy is not None:
         raise ConfigError(

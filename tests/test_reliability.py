@@ -358,6 +358,8 @@ def _with(**kw):
         (lambda: simulate(_with(), "corrected", law=None), "law: None is not one of constant, current"),
         (lambda: simulate(_with(), "corrected", plant="robot"), "plant: 'robot' is not one of camera, arm"),
         (lambda: simulate("ideal", "corrected"), "scenario: expected a Scenario"),
+        (lambda: simulate(_with(), "corrected", plant="arm", arm_config="x"), "arm_config: expected"),
+        (lambda: simulate(_with(), "corrected", plant="camera", meshcat_html="a.html"), "needs --plant arm"),
     ],
 )
 def test_python_api_raises_config_error(call, message):
