@@ -96,21 +96,9 @@ def test_read_only_location_is_refused(tmp_path, monkeypatch, capsys):
 
 def test_meshcat_html_is_inside_out_and_recording_is_quiet(tmp_path, capsys):
     out = tmp_path / "run"
-    rc, stdout, err = cli(
-        [
-            "simulate",
-            "--plant",
-            "arm",
-            "--duration",
-            "0.2",
-            "--no-plots",
-            "--meshcat-html",
-            "rec.html",
-            "--out",
-            str(out),
-        ],
-        capsys,
-    )
+    argv = ["simulate", "--plant", "arm", "--duration", "0.2", "--no-plots", "--meshcat-html", "rec.html"]
+    r = run_cli(*argv, "--out", str(out))  # a subprocess: Drake's log handler writes to the real stderr
+    rc, stdout, err = r.returncode, r.stdout, r.stderr
     assert rc == 1 and (out / "rec.html").stat().st_size > 1000  # 0.2 s does not converge, the file is there
     assert json.loads((out / "summary.json").read_text())["meshcat_html"] == str(out / "rec.html")
     assert "listening" not in stdout + err
