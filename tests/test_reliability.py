@@ -285,6 +285,35 @@ def test_sigint_prints_one_line_exits_130_and_marks_the_run_incomplete(tmp_path)
         assert s["complete"] is False and s["reason"] == "interrupted" and (out / "trajectory.csv").exists()
 
 
+@pytest.mark.parametrize("delay", [0.2, 0.7, 1.2])
+def test_sigint_while_drake_loads_is_one_line_too(tmp_path, delay):
+    """Ctrl-C at any moment of the start-up (importing Drake, building the loop): exit 130, one line."""
+    args = ["--features", "points", "--law", "current", "--scenario", "misaligned", "--period", "0"]
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "ptp_drake.cli",
+            "simulate",
+            *args,
+            "--initial-tilt",
+            "-60",
+            "50",
+            "--out",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    lines = err.strip().splitlines()
+    assert p.returncode == 130 and len(lines) == 1 and lines[0].startswith("ptp-drake") and "Traceback" not in err
+
+
 def test_interrupted_report_leaves_the_previous_one(tmp_path, monkeypatch):
     import ptp_drake.report as report
 

@@ -196,8 +196,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Parse and run one command: exit 0 (success), 1 (a run that did not converge), 2 (bad input, one
     ``ptp-drake <command>: error: ...`` line on stderr), 130 (Ctrl-C: one line, outputs marked incomplete)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)  # imports every command (and Drake)
+    except KeyboardInterrupt:
+        print("ptp-drake: interrupted before any work", file=sys.stderr)
+        return EXIT_INTERRUPTED
     try:
         if args.command == "simulate":
             return simulate_main(args)
@@ -208,6 +211,23 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"ptp-drake {args.command}: interrupted; outputs of this run are incomplete", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except ImportError as exc:  # Ctrl-C while a Drake extension module initialises surfaces as ImportError
+        if not _caused_by_interrupt(exc):
+            raise
+        print(f"ptp-drake {args.command}: interrupted before any work", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """True if a KeyboardInterrupt is in the cause/context chain of ``exc``."""
+    seen = set()
+    link: BaseException | None = exc
+    while link is not None and id(link) not in seen:
+        if isinstance(link, KeyboardInterrupt):
+            return True
+        seen.add(id(link))
+        link = link.__cause__ or link.__context__
+    return False
 
 
 if __name__ == "__main__":
