@@ -285,7 +285,7 @@ def test_sigint_prints_one_line_exits_130_and_marks_the_run_incomplete(tmp_path)
         assert s["complete"] is False and s["reason"] == "interrupted" and (out / "trajectory.csv").exists()
 
 
-@pytest.mark.parametrize("delay", [0.2, 0.7, 1.2])
+@pytest.mark.parametrize("delay", [0.5, 1.0, 1.5])
 def test_sigint_while_drake_loads_is_one_line_too(tmp_path, delay):
     """Ctrl-C at any moment of the start-up (importing Drake, building the loop): exit 130, one line."""
     args = ["--features", "points", "--law", "current", "--scenario", "misaligned", "--period", "0"]

@@ -12,6 +12,7 @@ from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import check_output_dir, check_output_file, output_path_arg, remove_stale
 from ..scenarios import SCENARIO_NAMES
+from . import caused_by_interrupt
 
 #: Exit code of a run stopped by Ctrl-C (128 + SIGINT), as shells report it.
 EXIT_INTERRUPTED = 130
@@ -212,22 +213,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ptp-drake {args.command}: interrupted; outputs of this run are incomplete", file=sys.stderr)
         return EXIT_INTERRUPTED
     except ImportError as exc:  # Ctrl-C while a Drake extension module initialises surfaces as ImportError
-        if not _caused_by_interrupt(exc):
+        if not caused_by_interrupt(exc):
             raise
         print(f"ptp-drake {args.command}: interrupted before any work", file=sys.stderr)
         return EXIT_INTERRUPTED
-
-
-def _caused_by_interrupt(exc: BaseException) -> bool:
-    """True if a KeyboardInterrupt is in the cause/context chain of ``exc``."""
-    seen = set()
-    link: BaseException | None = exc
-    while link is not None and id(link) not in seen:
-        if isinstance(link, KeyboardInterrupt):
-            return True
-        seen.add(id(link))
-        link = link.__cause__ or link.__context__
-    return False
 
 
 if __name__ == "__main__":
