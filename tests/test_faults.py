@@ -149,3 +149,12 @@ def test_cli_stability_latency(capsys):
     assert d["max_stable_gain"] == pytest.approx(2 * np.sin(np.pi / 10) / 0.04, rel=1e-8)
     assert main(["stability", "--features", "corrected", "--period", "0.04", "--latency", "2", "--gain", "16"]) == 0
     assert "NOT locally stable" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("period", [1e-6, 100.0])
+def test_latency_analysis_at_any_period(period):
+    """The analysis is not a simulation: no run-length bound on T (max gain scales as 1 / T)."""
+    cfg = StabilityConfig(features="corrected", period=period)
+    got = linearized_sampled_latency(cfg, 1)
+    assert got.max_stable_gain == pytest.approx(closed_form_gain_bound(1) / period, rel=1e-8)
+    assert linearized_sampled(cfg).max_stable_gain == pytest.approx(2 / period, rel=1e-8)

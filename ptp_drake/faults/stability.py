@@ -101,6 +101,7 @@ def _discrete_loop(cfg, latency: int, gain: float):
 
     sc, _, _ = sensor_and_law(cfg)
     sc.period, sc.gain = cfg.checked_period(), float(gain)
+    sc.duration = sc.period  # one period: the run-length bounds of a simulation do not apply
     sc.faults.latency_frames = latency
     sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True)
     ctx = sd.diagram.CreateDefaultContext()

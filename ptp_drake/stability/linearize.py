@@ -128,7 +128,7 @@ def linearized_sampled(cfg: StabilityConfig) -> StabilityResult:
     """
     T = cfg.checked_period()
     sc, _, _ = sensor_and_law(cfg)
-    sc.period = T
+    sc.period = sc.duration = T  # one period: the run-length bounds of a simulation do not apply
     sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True)
     ctx = sd.diagram.CreateDefaultContext()
     # Linearize on a mixed continuous/discrete diagram aborts the process: refuse it here.
