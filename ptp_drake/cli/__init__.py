@@ -1,7 +1,8 @@
 """Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce``; one module per command.
 
-``main`` imports the commands (and Drake) when called, so a Ctrl-C while Drake loads also ends with
-one line and exit 130 instead of a traceback.
+Importing this package loads every command and Drake (about a second). A Ctrl-C in that window is
+deferred to the end of the imports (inside a Drake extension's initialisation it would print a
+traceback) and :func:`main` then ends with one line and exit 130 before any work.
 """
 
 from __future__ import annotations
@@ -9,39 +10,6 @@ from __future__ import annotations
 import contextlib
 import signal
 import sys
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run ``ptp-drake`` (``cli.main.main``): exit 0, 1 (a run that did not converge), 2 (bad input), 130 (Ctrl-C)."""
-    with _deferred_interrupt() as pending:  # Ctrl-C inside a Drake extension's init would print its traceback
-        from .. import simulate  # noqa: F401 (the heavy imports, all of them under the deferral)
-        from .main import build_parser as build
-        from .main import main as run
-
-        build()  # imports every command module
-    if pending:
-        print("ptp-drake: interrupted while loading", file=sys.stderr)
-        return 130
-    return run(argv)
-
-
-@contextlib.contextmanager
-def _deferred_interrupt():
-    """Record a SIGINT instead of raising it inside the block (main thread, SIGINT not ignored); yields the
-    list that receives it."""
-    pending: list[int] = []
-    try:
-        old = signal.getsignal(signal.SIGINT)
-        if old is signal.SIG_IGN:
-            raise ValueError("SIGINT is ignored")
-        signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
-    except ValueError:  # not the main thread, or ignored: leave the handler alone
-        yield pending
-        return
-    try:
-        yield pending
-    finally:
-        signal.signal(signal.SIGINT, old)
 
 
 def caused_by_interrupt(exc: BaseException) -> bool:
@@ -56,11 +24,42 @@ def caused_by_interrupt(exc: BaseException) -> bool:
     return False
 
 
-def build_parser():
-    """The ``ptp-drake`` argument parser (``cli.main.build_parser``)."""
-    from .main import build_parser as build
+@contextlib.contextmanager
+def deferred_interrupt():
+    """Record a SIGINT instead of raising it inside the block (main thread, SIGINT not ignored); yields the
+    list that receives it."""
+    pending: list[int] = []
+    try:
+        old = signal.getsignal(signal.SIGINT)
+        if old is signal.SIG_IGN or old is None:
+            raise ValueError("SIGINT is ignored or not handled by Python")
+        signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+    except ValueError:  # not the main thread, or ignored: leave the handler alone
+        yield pending
+        return
+    try:
+        yield pending
+    finally:
+        signal.signal(signal.SIGINT, old)
 
-    return build()
+
+with deferred_interrupt() as _pending:
+    from .. import simulate as _simulate  # noqa: F401 (the heavy imports, all under the deferral)
+    from .main import build_parser
+    from .main import main as _run
+
+    build_parser()  # imports every command module
+
+#: A Ctrl-C arrived while this package was imported: :func:`main` exits 130 at once.
+INTERRUPTED_WHILE_LOADING = bool(_pending)
 
 
-__all__ = ["build_parser", "main"]
+def main(argv: list[str] | None = None) -> int:
+    """Run ``ptp-drake`` (``cli.main.main``): exit 0, 1 (a run that did not converge), 2 (bad input), 130 (Ctrl-C)."""
+    if INTERRUPTED_WHILE_LOADING:
+        print("ptp-drake: interrupted while loading", file=sys.stderr)
+        return 130
+    return _run(argv)
+
+
+__all__ = ["build_parser", "caused_by_interrupt", "deferred_interrupt", "main"]
