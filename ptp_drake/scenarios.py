@@ -152,6 +152,11 @@ class Scenario:
             raise ConfigError("intrinsics_error: takes 4 finite numbers KU KV U0 V0 (eq. 68)")
         if self.intrinsics_error[0] <= 0 or self.intrinsics_error[1] <= 0:
             raise ConfigError(f"intrinsics_error: KU and KV must be > 0 (eq. 68), got {self.intrinsics_error}")
+        KU, KV, U0, V0 = self.intrinsics_error
+        if not (0.1 <= KU <= 10 and 0.1 <= KV <= 10 and abs(U0) <= 1 and abs(V0) <= 1):
+            raise ConfigError(
+                f"intrinsics_error: KU, KV must be in [0.1, 10] and |U0|, |V0| <= 1 (eq. 68), got {self.intrinsics_error}"
+            )
         self.cross.validate()
         if not (math.isfinite(self.pixel_noise_std) and self.pixel_noise_std >= 0):
             raise ConfigError(f"pixel_noise_std: must be >= 0 px, got {self.pixel_noise_std}")

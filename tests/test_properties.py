@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from test_interaction import L, ideal_ctx, true_interaction
 
-from ptp_drake.errors import ConfigError
+from ptp_drake.errors import REASONS, ConfigError
 from ptp_drake.faults.stability import direct_sampled_latency, linearized_sampled_latency
 from ptp_drake.features import FEATURE_SETS, make_feature_set
 from ptp_drake.geometry import intersect_plane, laser_rays_C, plane_from_tilt, reference_points_X0
@@ -123,7 +123,7 @@ def test_random_valid_runs_give_finite_outputs(name, law, kw, fk):
     sc = dc.replace(load_scenario("misaligned"), duration=0.5, **kw)
     sc.faults = dc.replace(sc.faults, **fk)
     r = simulate(sc, name, law)
-    assert r.reason in ("converged", "diverged", "time_limit", "spot_left_image", "laser_missed_plane")
+    assert r.reason in REASONS and r.reason not in ("integrator_failed", "interrupted")
     for a in (r.t, r.e, r.v, r.X_WC, r.pixels):
         assert np.all(np.isfinite(a))
     json.dumps(r.summary(), allow_nan=False)

@@ -28,18 +28,20 @@ import numpy as np
 
 from ..diagrams import MakeFreeCameraServoDiagram
 from ..errors import ConfigError, ServoTermination
-from .config import MAX_LATENCY_FRAMES
 
+#: Largest latency the linearization analyses (frames): AutoDiffXd carries 12 + 6N derivatives through every
+#: block (N = 10: about 1 s; N = 50: about 2 min). Simulation accepts up to MAX_LATENCY_FRAMES.
+MAX_ANALYSED_LATENCY = 10
 #: Relative accuracy of the bisected largest stable gain.
 GAIN_RTOL = 1e-9
 
 
 def check_latency(latency: Any) -> int:
-    """``latency`` as an int in [0, MAX_LATENCY_FRAMES] (frames), else ConfigError."""
+    """``latency`` as an int in [0, MAX_ANALYSED_LATENCY] (frames), else ConfigError."""
     from ..validation import is_integer
 
-    if not is_integer(latency) or not 0 <= int(latency) <= MAX_LATENCY_FRAMES:
-        raise ConfigError(f"latency: must be an integer in [0, {MAX_LATENCY_FRAMES}] frames, got {latency!r}")
+    if not is_integer(latency) or not 0 <= int(latency) <= MAX_ANALYSED_LATENCY:
+        raise ConfigError(f"latency: must be an integer in [0, {MAX_ANALYSED_LATENCY}] frames, got {latency!r}")
     return int(latency)
 
 

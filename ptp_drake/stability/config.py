@@ -18,6 +18,9 @@ from ..validation import check_fields, check_number
 #: Largest lateral cross offset |t_x|, |t_y| analysed, in units of the baseline L (the maps reach 10 L too);
 #: far beyond it the spots leave any image and the routes' sigmas lose digits (1e9 m: opposite verdicts).
 MAX_CROSS_OFFSET_L = 10.0
+#: Desired depths Z* and baselines L analysed (m): far outside, Drake's equilibrium check of the goal
+#: fails numerically (Z* = 1e300 m, L = 1e-300 m).
+MAX_DEPTH, MIN_BASELINE, MAX_BASELINE = 100.0, 1e-4, 10.0
 
 #: Smallest lambda T of the sampled-loop linearization (z = 1 - lambda T sigma keeps ~8 digits of sigma).
 MIN_GAIN_PERIOD = 1e-8
@@ -61,8 +64,15 @@ class StabilityConfig:
         check_fields(self)
         make_feature_set(self.features)  # raises ConfigError listing the names
         check_choice(self.law, LAWS, "law")
-        for name in ("depth", "baseline", "gain", "initial_distance"):
-            check_number(getattr(self, name), name, 0.0, lo_open=True)
+        for name, hi in (
+            ("depth", MAX_DEPTH),
+            ("baseline", MAX_BASELINE),
+            ("gain", np.inf),
+            ("initial_distance", np.inf),
+        ):
+            check_number(getattr(self, name), name, 0.0, hi, lo_open=True)
+        if self.baseline < MIN_BASELINE:
+            raise ConfigError(f"baseline: must be in [{MIN_BASELINE:g}, {MAX_BASELINE:g}] m, got {self.baseline}")
         if len(self.translation) != 3:
             raise ConfigError(f"translation: takes 3 numbers TX TY TZ (m), got {list(self.translation)}")
         lim = MAX_CROSS_OFFSET_L * self.baseline
