@@ -24,10 +24,26 @@ def vector_to_pose(X: np.ndarray):
     return X[:9].reshape(3, 3, order="F"), X[9:12]
 
 
+def _points(a: np.ndarray) -> np.ndarray:
+    """(..., 4, 2) view of pixels or points given as (..., 8) or (..., 4, 2)."""
+    return a.reshape(a.shape[:-1] + (4, 2)) if a.shape[-1] == 8 else a
+
+
 def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:
-    """Pixels (4x2) of the spots with the pinhole model of eqs. 64-65."""
-    x = p_CS[:, :2] / p_CS[:, 2:3]
-    return np.column_stack([intr.fku * x[:, 0] + intr.u0, intr.fkv * x[:, 1] + intr.v0])
+    """Pixels (4x2) of the spots with the pinhole model of eqs. 64-65; a batch (N, 4, 3) gives (N, 4, 2)."""
+    x = p_CS[..., :2] / p_CS[..., 2:3]
+    out = np.empty_like(x)
+    out[..., 0] = intr.fku * x[..., 0] + intr.u0
+    out[..., 1] = intr.fkv * x[..., 1] + intr.v0
+    return out
+
+
+def in_image(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
+    """(N, 4) bool for float pixels (eq. 64) (N, 8) or (N, 4, 2): spot inside the image, borders included
+    (the test of :func:`check_in_image`, for a batch)."""
+    px = _points(np.asarray(pixels, float))
+    u, v = px[..., 0], px[..., 1]
+    return (u >= 0.0) & (u <= intr.width) & (v >= 0.0) & (v <= intr.height)
 
 
 def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
@@ -42,6 +58,13 @@ def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
 
 
 def normalize(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
-    """Estimated normalized points (4x2) from pixels with estimated intrinsics (eq. 66)."""
-    px = pixels.reshape(4, 2)
-    return np.column_stack([(px[:, 0] - intr.u0) / intr.fku, (px[:, 1] - intr.v0) / intr.fkv])
+    """Estimated normalized points (4x2) from pixels with estimated intrinsics (eq. 66).
+
+    A batch of pixels (N, 8) or (N, 4, 2) gives (N, 4, 2); the fields of ``intr`` may then be (N, 1) arrays
+    (one estimated camera per image).
+    """
+    px = _points(pixels)
+    out = np.empty_like(px)
+    out[..., 0] = (px[..., 0] - intr.u0) / intr.fku
+    out[..., 1] = (px[..., 1] - intr.v0) / intr.fkv
+    return out

@@ -15,10 +15,11 @@ from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
-from .choices import ARM_MODES, LAWS, PLANTS, ArmMode, Law, Plant, check_choice
+from .choices import ARM_MODES, DESIRED, LAWS, PLANTS, ArmMode, Law, Plant, check_choice
 from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
 from .faults.systems import fault_summary
+from .geometry import plane_in_camera
 from .outputs import atomic_write_json, atomic_write_text, check_output_dir, check_output_file
 from .scenarios import MAX_SAMPLES, Scenario
 from .systems import vector_to_pose
@@ -190,17 +191,28 @@ class DivergenceMonitor:
         self.log = sd.loggers["e"]
         self.first = 1 if "e" in sd.held_logs else 0  # a held log starts with the hold's initial 0
         self.e0: float | None = None
+        # Per-step costs (the campaign's Drake route): the logger's context is looked up once, a step
+        # that logged nothing new keeps the last verdict, one status object serves every step, and the
+        # new sample is read from the logger's input: the monitor runs right after the step whose
+        # publish logged it, with nothing changed since (data() would copy the whole log every step).
+        self._root, self._log_ctx, self._seen = None, None, 0
+        self._input = self.log.get_input_port()
+        self._succeeded = EventStatus.Succeeded()
 
     def __call__(self, root_context) -> EventStatus:
-        data = self.log.GetLog(self.log.GetMyContextFromRoot(root_context)).data()
-        if data.shape[1] <= self.first:
-            return EventStatus.Succeeded()
-        if self.e0 is None:
-            self.e0 = max(float(np.linalg.norm(data[:, self.first])), 1e-12)
-        en = float(np.linalg.norm(data[:, -1]))
+        if self._root is not root_context:
+            self._root, self._log_ctx = root_context, self.log.GetMyContextFromRoot(root_context)
+        n = self.log.GetLog(self._log_ctx).num_samples()
+        if n <= self.first or n == self._seen:
+            return self._succeeded
+        self._seen = n
+        e = self._input.Eval(self._log_ctx)
+        en = math.sqrt(float(e @ e))
+        if self.e0 is None:  # n = first + 1: the sample just logged is e(0)
+            self.e0 = max(en, 1e-12)
         if not math.isfinite(en) or en > DIVERGENCE_RATIO * self.e0:
             return EventStatus.ReachedTermination(self.diagram, "diverged")
-        return EventStatus.Succeeded()
+        return self._succeeded
 
 
 #: Messages of Drake integrator failures (RuntimeError) that end a run with ``integrator_failed``.
@@ -251,6 +263,22 @@ def _finite_histories(sd, ctx) -> tuple[np.ndarray, dict]:
     return t[good], {k: v[good] for k, v in hist.items()}
 
 
+def final_pose_errors(X_WC: np.ndarray, plane_W: np.ndarray, depth: float) -> dict:
+    """Depth and parallelism errors of the last logged camera pose w.r.t. the goal (parallel to the plane at Z*).
+
+    ``final_depth_error_mm``: (Z - Z*) in mm, Z where the optical axis meets the plane (-D/C); ``final_parallelism
+    _error_deg``: angle between the optical axis and the plane normal. None when nothing was logged.
+    """
+    if len(X_WC) == 0:
+        return {"final_depth_error_mm": None, "final_parallelism_error_deg": None}
+    R_WC, p_WC = vector_to_pose(X_WC[-1])
+    n_C, D = plane_in_camera(R_WC, p_WC, np.asarray(plane_W[:3]), float(plane_W[3]))
+    return {
+        "final_depth_error_mm": float(1e3 * (-D / n_C[2] - depth)) + 0.0,
+        "final_parallelism_error_deg": float(np.degrees(np.arctan2(np.hypot(n_C[0], n_C[1]), n_C[2]))) + 0.0,
+    }
+
+
 def run_servo(
     sd: ServoDiagram,
     scenario: Scenario,
@@ -290,6 +318,9 @@ def run_servo(
     reason, message = classify_outcome(reason, message, hist["e"], scenario)
     extra = on_finish(ctx) if on_finish is not None else {}
     extra.update(fault_summary(sd.diagram, ctx, scenario))
+    plane_sys = sd.diagram.GetSubsystemByName("plane")
+    plane_W = plane_sys.GetOutputPort("plane_W").Eval(plane_sys.GetMyContextFromRoot(ctx))
+    extra = {**final_pose_errors(hist["X_WC"], plane_W, scenario.depth), **extra}
     q = hist["q"][:, :6] if "q" in hist else None
     return SimulationResult(
         *names[:2],
@@ -345,6 +376,8 @@ def simulate(
     meshcat_html: Path | str | None = None,
     accuracy: float | None = None,
     discrete_camera: bool | None = None,
+    model=None,
+    desired: str = "image",
 ) -> SimulationResult:
     """Build and simulate the loop of one scenario (wall time covers building and simulating).
 
@@ -354,6 +387,9 @@ def simulate(
     ``discrete_camera`` (free camera only): True runs the purely discrete DiscreteFreeCameraPlant
     loop (needs period > 0), False the continuous camera (with a zero-order-hold controller when
     sampled), None (default) diagrams.DISCRETE_CAMERA_DEFAULT when sampled (docs/sampled.md).
+    ``model`` (a calibration.model.LaserModel) is the estimated sensor the feature side uses while the world keeps
+    the scenario's; ``desired``: s* from the image at the desired pose (``image``) or from the model (``model``;
+    without a model, the scenario's nominal cross). summary.json records both.
     Every argument is checked (ConfigError) before any work; a run that ends while its diagram is
     built (the first image already has a laser off the plane) returns that reason with no samples.
     """
@@ -369,14 +405,26 @@ def simulate(
     if meshcat_html is not None:
         meshcat_html = check_output_file(meshcat_html, "meshcat_html")
     lp = run.resolved_log_period(scenario)
+    check_choice(desired, DESIRED, "desired")
+    if desired == "model" and model is None:
+        from .calibration.model import LaserModel
+
+        model = LaserModel.from_scenario(scenario, "nominal")
     try:
         if run.plant == "camera":
-            sd = MakeFreeCameraServoDiagram(scenario, features, law, log_period=lp, discrete_camera=discrete_camera)
-            return run_servo(sd, scenario, t_start=t0, accuracy=accuracy)
-        return _simulate_arm(scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0)
+            sd = MakeFreeCameraServoDiagram(
+                scenario, features, law, log_period=lp, discrete_camera=discrete_camera, model=model, desired=desired
+            )
+            result = run_servo(sd, scenario, t_start=t0, accuracy=accuracy)
+        else:
+            result = _simulate_arm(
+                scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0, model, desired
+            )
     except ServoTermination as exc:
         # Raised by the builders only (run_servo catches the simulation's own): the first image fails.
-        return ended_while_building(exc, scenario, features, law, run.plant, t0)
+        result = ended_while_building(exc, scenario, features, law, run.plant, t0)
+    result.extra.update({"sensor_model": model.name if model is not None else "ideal", "desired": desired})
+    return result
 
 
 def _arm_limits_summary(sd, ctx) -> dict:
@@ -419,7 +467,9 @@ def _arm_tracking_summary(sd, ctx, time_step: float) -> dict:
     }
 
 
-def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0):
+def _simulate_arm(
+    scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0, model=None, desired="image"
+):
     """Build the arm loop (with a quiet Meshcat when recording) and run it (simulate's arm half)."""
     from .arm.diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
     from .arm.model import ArmConfig
@@ -437,7 +487,17 @@ def _simulate_arm(scenario, features, law, log_period, arm_mode, arm_config, mes
         from .meshcat_viz import StartMeshcat
 
         meshcat = StartMeshcat(quiet=True)  # only recording: no "Meshcat listening" line
-    sd = MakeArmServoDiagram(scenario, features, law, arm_config, arm_mode, log_period=log_period, meshcat=meshcat)
+    sd = MakeArmServoDiagram(
+        scenario,
+        features,
+        law,
+        arm_config,
+        arm_mode,
+        log_period=log_period,
+        meshcat=meshcat,
+        model=model,
+        desired=desired,
+    )
 
     def on_start(ctx):
         if sd.visualizer is not None:

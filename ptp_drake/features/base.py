@@ -36,6 +36,8 @@ class FeatureContext:
             weight of its prior in the plane reconstruction (plane_fit).
         first_image: first image (4x2); the direction prior is identified on it when first needed.
         constants: per-run constants a feature set derives from x* in :meth:`FeatureSet.prepare`.
+        sensor: estimated sensor model (calibration.model.LaserModel, duck-typed: ``fit_plane(x)``); when given,
+            the plane is triangulated from the model's laser lines instead of eq. 52.
     """
 
     L: float
@@ -45,6 +47,7 @@ class FeatureContext:
     prior_weight: float = 1e-3
     first_image: np.ndarray | None = None
     constants: dict = field(default_factory=dict)
+    sensor: object | None = None
 
     def direction_prior(self) -> np.ndarray:
         """u_prior, identified once from ``first_image`` (global scan, no prior) if not given."""
@@ -57,7 +60,9 @@ class FeatureContext:
         return self.u_prior
 
     def fit_plane(self, x):
-        """xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52 for image points x."""
+        """xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52 for image points x (or from ``sensor``)."""
+        if self.sensor is not None:
+            return self.sensor.fit_plane(x)
         return fit_plane(x, self.x_star, self.Z_star, self.direction_prior(), self.prior_weight)
 
 
@@ -110,6 +115,10 @@ class FeatureSet:
     needs_first_image: bool = False
     model_depends_on_desired: bool = False
     paper_table2: dict | None = None
+    #: :meth:`value_batch` is implemented (the batched campaign route runs the `constant` law of this set).
+    batched: bool = False
+    #: :meth:`interaction_current` depends on e alone and broadcasts over a batch (the batched `current` law).
+    batched_current: bool = False
 
     def prepare(self, ctx: FeatureContext) -> FeatureContext:
         """Derive the per-run constants from x* into ``ctx.constants`` (once x* is known); returns ctx."""
@@ -118,6 +127,14 @@ class FeatureSet:
     def value(self, x: np.ndarray, ctx: FeatureContext) -> np.ndarray:
         """Feature vector s from normalized points x (4x2)."""
         raise NotImplementedError
+
+    def value_batch(self, x: np.ndarray, ctx: FeatureContext) -> tuple[np.ndarray, np.ndarray]:
+        """(s (N, k), singular (N,) bool) for N images x (N, 4, 2), float; ``ctx`` prepared for x* (N, 4, 2).
+
+        The formulas of :meth:`value` over a batch axis; where :meth:`value` would raise
+        ServoTermination('singular_features'), ``singular`` is True (and that row of s is meaningless).
+        """
+        raise NotImplementedError(f"{self.name}: no batched form")
 
     def jacobian(self, x: np.ndarray, ctx: FeatureContext) -> np.ndarray:
         """ds/dx (k x 8), columns (x1, y1, ..., x4, y4)."""

@@ -30,7 +30,8 @@ def direct_M(cfg: StabilityConfig) -> np.ndarray:
     n_star = np.array([0.0, 0.0, 1.0])
     p_CS = intersect_plane(n_star, -sc.depth, sensor.p_CO, sensor.u_C)
     L_x = spots_interaction(reference_points_X0(sensor.p_CO, sensor.u_C), p_CS, n_star)
-    KU, KV = sc.intrinsics_error[:2]
+    # K_u = fk_u / fk~_u (eq. 68): the intrinsics_error ratios, or those of a sensor model's intrinsics.
+    KU, KV = sc.intrinsics.fku / sensor.intrinsics.fku, sc.intrinsics.fkv / sensor.intrinsics.fkv
     try:
         J = np.asarray(sensor.features.jacobian(sensor.ctx.x_star, sensor.ctx), float)
     except ServoTermination as exc:
