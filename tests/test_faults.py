@@ -25,6 +25,16 @@ T = 0.04
 MISALIGNED = dict(translation=(0.04, 0.10, 0.09), rotation_deg=(-15.0, 9.0, 12.0))
 
 
+def match_distance(a, b) -> float:
+    """Largest distance between the roots of ``a`` and ``b`` paired greedily (repeated roots sort unstably)."""
+    left = list(np.asarray(b, complex))
+    worst = 0.0
+    for z in np.asarray(a, complex):
+        i = int(np.argmin([abs(z - w) for w in left]))
+        worst = max(worst, abs(z - left.pop(i)))
+    return worst
+
+
 def _quiet(name="ideal", duration=3.0, **faults):
     sc = load_scenario(name)
     sc.duration, sc.pixel_noise_std = duration, 0.0
@@ -92,8 +102,8 @@ def test_latency_routes_agree_for_every_feature_set(features):
         for latency in (0, 1, 2, 3):
             a = linearized_sampled_latency(cfg, latency)
             b = direct_sampled_latency(cfg, latency)
-            assert len(a.z) == 3 * (latency + 1) and np.abs(a.z - b.z).max() < 1e-8
-            assert np.abs(a.z - delayed_roots(sigma, cfg.gain, T, latency)).max() < 1e-8
+            assert len(a.z) == 3 * (latency + 1) and match_distance(a.z, b.z) < 1e-8
+            assert match_distance(a.z, delayed_roots(sigma, cfg.gain, T, latency)) < 1e-8
             assert a.max_stable_gain == pytest.approx(b.max_stable_gain, rel=1e-7)
             assert a.stable == b.stable is True and a.extra["latency_frames"] == latency
 

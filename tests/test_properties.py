@@ -69,7 +69,8 @@ def test_the_two_latency_routes_agree(name, err, latency):
     a = _sigma_or_none(lambda c: linearized_sampled_latency(c, latency), cfg)
     assume(a is not None)
     b = direct_sampled_latency(cfg, latency)
-    assert np.abs(a.z - b.z).max() < 1e-7 and a.stable == b.stable
+    # the characteristic polynomials (well conditioned even where sigma is repeated and the roots are not)
+    assert np.abs(np.poly(a.z) - np.poly(b.z)).max() < 1e-9 and a.stable == b.stable
     assert a.max_stable_gain == pytest.approx(b.max_stable_gain, rel=1e-6)
 
 
