@@ -101,11 +101,13 @@ def _discrete_loop(cfg, latency: int, gain: float):
     at the goal, indices of the camera pose in the stacked discrete state, scenario)."""
     from ..stability import goal_pose_vector, sensor_and_law
 
-    sc, _, _ = sensor_and_law(cfg)
+    sc, sensor, _ = sensor_and_law(cfg)
     sc.period, sc.gain = cfg.checked_period(), float(gain)
     sc.duration = sc.period  # one period: the run-length bounds of a simulation do not apply
     sc.faults.latency_frames = latency
-    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True)
+    sd = MakeFreeCameraServoDiagram(
+        sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True, model=sensor.model
+    )
     ctx = sd.diagram.CreateDefaultContext()
     plant: Any = sd.plant
     cam = plant.GetMyMutableContextFromRoot(ctx).get_mutable_discrete_state_vector()
