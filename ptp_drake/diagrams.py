@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -12,7 +12,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderHold
 
 from .calibration.model import LaserModel
-from .choices import DESIRED, check_choice
+from .choices import DESIRED, SENSING, check_choice
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, as_feature_set
@@ -138,6 +138,8 @@ def AddSensorAndController(
     plane_port,
     with_noise: bool = True,
     controller_period: float | None = None,
+    sensing: str = "analytic",
+    rendered: dict | None = None,
 ) -> dict:
     """The sensor chain laser_cross -> projection -> features -> controller (+ seeded pixel noise).
 
@@ -146,12 +148,18 @@ def AddSensorAndController(
         with_noise: add the Gaussian pixel noise (RandomSource at the control period) when the scenario has noise.
         controller_period: period of the ServoController (None: ``scenario.period``, a zero-order hold when
             > 0; 0: direct feedthrough, used when the plant itself is sampled). The noise keeps ``scenario.period``.
+        sensing: ``analytic`` (pixels from the projection) or ``rendered`` (sensing.diagrams.AddRenderedSensing:
+            rendered, formed and detected frames, identified with the sensor model's rays and intrinsics; the
+            projection stays, noise-free, as the true pixels).
+        rendered: keyword arguments of AddRenderedSensing (scene_graph, camera_frame_id, X_WP, save_frames, ...).
     Returns:
         The added systems by name: laser_cross, projection, features, controller and, with noise,
         pixel_noise; with ``scenario.faults`` the fault systems (faults/systems.py: frame_drop between
         the projection and the features, command_delay after the controller); ``V_C``: the output port
-        of the command the plant receives (the controller's, or the delay line's).
+        of the command the plant receives (the controller's, or the delay line's); rendered: the systems of
+        AddRenderedSensing; ``pixels_port``: the sensor's pixels (the projection's, or the detector's).
     """
+    check_choice(sensing, SENSING, "sensing")
     b = builder
     cross = scenario.cross
     X_CL = cross.X_CL()
@@ -159,7 +167,7 @@ def AddSensorAndController(
         "laser_cross",
         LaserCrossSystem(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()),
     )
-    noise_std = scenario.pixel_noise_std if with_noise else 0.0
+    noise_std = scenario.pixel_noise_std if with_noise and sensing == "analytic" else 0.0
     camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
     extractor = b.AddNamedSystem(
         "features",
@@ -173,6 +181,20 @@ def AddSensorAndController(
     b.Connect(plane_port, lasers.GetInputPort("plane_W"))
     b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
     pixels = camera.GetOutputPort("pixels")
+    chain = {}
+    if sensing == "rendered":
+        from .sensing.diagrams import AddRenderedSensing
+        from .sensing.identify import EpipolarModel
+
+        m = sensor.model  # the calibrated model's rays and intrinsics identify the spots, when there is one
+        z = scenario.sensing.depth_range
+        epipolar = None if m is None else EpipolarModel(m.p_CO, m.u_C, m.intrinsics, (float(z[0]), float(z[1])))
+        chain = AddRenderedSensing(
+            b, scenario, sensor.x_star_pixels, X_WC_port, lasers.GetOutputPort("p_CS"), **(rendered or {}),
+            with_noise=with_noise, model=epipolar,
+        )  # fmt: skip
+        pixels = chain.pop("pixels")
+    sensed = pixels
     faults = {}
     if scenario.faults.drop_rate > 0:
         from .faults.systems import AddFrameDrop
@@ -183,6 +205,7 @@ def AddSensorAndController(
     for name in ("x", "s", "e"):
         b.Connect(extractor.GetOutputPort(name), controller.GetInputPort(name))
     parts = {"laser_cross": lasers, "projection": camera, "features": extractor, "controller": controller}
+    parts.update(chain, pixels_port=sensed)
     if noise_std > 0:
         rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
         b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
@@ -210,6 +233,8 @@ class ServoDiagram:
     discrete_camera: bool = False
     #: Logs sampled at the control updates (see AddServoLoggers): run_servo shifts them by one sample.
     held_logs: tuple = ()
+    #: The sensor chain's systems (AddSensorAndController), e.g. spot_sensor and frame_recorder when rendered.
+    parts: dict = field(default_factory=dict)
 
     def histories(self, root_context) -> tuple[np.ndarray, dict]:
         """(t, {"e", "v", "X_WC", "pixels": arrays}) aligned on the control instants (aligned_histories)."""
@@ -268,6 +293,8 @@ def MakeFreeCameraServoDiagram(
     discrete_camera: bool | None = None,
     model: LaserModel | None = None,
     desired: str = "image",
+    sensing: str = "analytic",
+    save_frames: int = 0,
 ) -> ServoDiagram:
     """The closed loop plane -> laser cross -> projection -> features -> controller -> free camera.
 
@@ -291,6 +318,8 @@ def MakeFreeCameraServoDiagram(
             continuous camera (the mixed diagram when sampled); None (default): DISCRETE_CAMERA_DEFAULT
             when ``scenario.period`` > 0, the continuous camera at period 0.
         model, desired: the estimated sensor model and where s* comes from (make_sensor_model).
+        sensing: ``analytic`` or ``rendered`` (AddSensorAndController; rendered: simulation only).
+        save_frames: rendered: keep that many frames (ServoDiagram.parts["frame_recorder"]).
     Returns:
         The ServoDiagram with its parts.
     """
@@ -320,6 +349,8 @@ def MakeFreeCameraServoDiagram(
         plane.GetOutputPort("plane_W"),
         with_noise,
         controller_period=0.0 if discrete_camera else None,
+        sensing=sensing,
+        rendered={"save_frames": save_frames} if sensing == "rendered" else None,
     )
     extractor, controller, camera = parts["features"], parts["controller"], parts["projection"]
     b.Connect(parts["V_C"], plant.GetInputPort("V_C"))
@@ -332,10 +363,18 @@ def MakeFreeCameraServoDiagram(
             "e": extractor.GetOutputPort("e"),
             "v": parts["V_C"],
             "X_WC": plant.GetOutputPort("X_WC"),
-            "pixels": camera.GetOutputPort("pixels"),
+            "pixels": parts["pixels_port"] if sensing == "rendered" else camera.GetOutputPort("pixels"),
+            **rendered_log_ports(parts),
         },
         feedthrough_twist=discrete_camera,
     )
     diagram = b.Build()
     diagram.set_name("ptp_servo_free_camera")
-    return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers, discrete_camera, held)
+    return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers, discrete_camera, held, parts)
+
+
+def rendered_log_ports(parts: dict) -> dict:
+    """Extra logged ports of a rendered sensor chain: the true (projected) pixels and the detector's valid flags."""
+    if "spot_sensor" not in parts:
+        return {}
+    return {"true_pixels": parts["projection"].GetOutputPort("pixels"), "valid": parts["valid"]}

@@ -13,6 +13,8 @@ REASONS = (
     "joint_limit",
     "integrator_failed",
     "interrupted",
+    #: --sensing rendered: a spot stayed undetected longer than --spot-timeout (sensing/loop.py).
+    "spot_lost",
 )
 
 

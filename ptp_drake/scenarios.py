@@ -15,6 +15,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from .errors import ConfigError
 from .faults.config import FaultConfig
+from .sensing.config import SensingConfig
 from .validation import check_fields, check_seed
 
 #: Largest number of control periods (or 40 ms log samples of a continuous run) in one run: the
@@ -124,6 +125,8 @@ class Scenario:
     convergence_ratio: float = 0.10
     #: Image latency and lost frames (faults/config.py); none by default.
     faults: FaultConfig = dc.field(default_factory=FaultConfig)
+    #: Rendered scene, image formation and detector (``--sensing rendered``, ``ptp-drake detect``).
+    sensing: SensingConfig = dc.field(default_factory=SensingConfig)
 
     def estimated_intrinsics(self) -> Intrinsics:
         """Intrinsics used by the feature extractor (eq. 68 ratios applied)."""
@@ -167,6 +170,7 @@ class Scenario:
         check_seed(self.seed, "seed")
         self._check_length()
         self.faults.validate(self.period)
+        self.sensing.validate()
         return self
 
     def _check_length(self) -> None:

@@ -15,7 +15,7 @@ from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
-from .choices import ARM_MODES, DESIRED, LAWS, PLANTS, ArmMode, Law, Plant, check_choice
+from .choices import ARM_MODES, DESIRED, LAWS, PLANTS, SENSING, ArmMode, Law, Plant, check_choice
 from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
 from .faults.systems import fault_summary
@@ -30,7 +30,7 @@ DIVERGENCE_RATIO = 20.0
 #: Integrator target accuracy of a continuous (period 0) run.
 CONTINUOUS_ACCURACY = 1e-10
 #: Files ``simulate`` writes into its output directory (a rerun removes the ones it does not rewrite).
-SIMULATE_FILES = ("trajectory.csv", "summary.json", "servo.png", "image.png")
+SIMULATE_FILES = ("trajectory.csv", "summary.json", "servo.png", "image.png", "frames/frame_*.png")
 
 
 @dataclass
@@ -54,6 +54,8 @@ class SimulationResult:
     extra: dict = field(default_factory=dict)
     #: Joint angles (arm runs only), one row per sample.
     q: np.ndarray | None = None
+    #: ``--sensing rendered --save-frames N``: (t, image, SpotDetection) of the kept frames.
+    frames: list = field(default_factory=list)
 
     @property
     def converged(self) -> bool:
@@ -103,8 +105,13 @@ class SimulationResult:
 
 
 def classify(e: np.ndarray, ratio: float) -> str:
-    """`converged`, `diverged` or `time_limit` from an error history that ran to the end."""
-    e0, ef = np.linalg.norm(e[0]), np.linalg.norm(e[-1])
+    """`converged`, `diverged` or `time_limit` from an error history that ran to the end.
+
+    e(0) is the first non-zero sample (a rendered run holds the desired image, e = 0, until its first frame
+    with the four spots).
+    """
+    norms = np.linalg.norm(e, axis=1)
+    e0, ef = norms[np.argmax(norms > 0)], norms[-1]
     if ef <= ratio * e0 or ef < 1e-9:
         return "converged"
     if ef > e0:
@@ -208,8 +215,10 @@ class DivergenceMonitor:
         self._seen = n
         e = self._input.Eval(self._log_ctx)
         en = math.sqrt(float(e @ e))
-        if self.e0 is None:  # n = first + 1: the sample just logged is e(0)
-            self.e0 = max(en, 1e-12)
+        if self.e0 is None:  # the first non-zero sample is e(0): a rendered run holds e = 0 until it sees
+            if en == 0.0:  # the four spots (sensing/loop.py)
+                return self._succeeded
+            self.e0 = en
         if not math.isfinite(en) or en > DIVERGENCE_RATIO * self.e0:
             return EventStatus.ReachedTermination(self.diagram, "diverged")
         return self._succeeded
@@ -378,6 +387,8 @@ def simulate(
     discrete_camera: bool | None = None,
     model=None,
     desired: str = "image",
+    sensing: str = "analytic",
+    save_frames: int = 0,
 ) -> SimulationResult:
     """Build and simulate the loop of one scenario (wall time covers building and simulating).
 
@@ -390,6 +401,9 @@ def simulate(
     ``model`` (a calibration.model.LaserModel) is the estimated sensor the feature side uses while the world keeps
     the scenario's; ``desired``: s* from the image at the desired pose (``image``) or from the model (``model``;
     without a model, the scenario's nominal cross). summary.json records both.
+    ``sensing``: ``analytic`` (pixels from the geometry) or ``rendered`` (rendered, formed and detected
+    frames, sensing/; ends with ``spot_lost`` per the lost-spot policy); ``save_frames`` (rendered): keep
+    that many frames in ``result.frames`` (write_outputs draws them).
     Every argument is checked (ConfigError) before any work; a run that ends while its diagram is
     built (the first image already has a laser off the plane) returns that reason with no samples.
     """
@@ -397,15 +411,22 @@ def simulate(
     if not isinstance(scenario, Scenario):
         raise ConfigError(f"scenario: expected a Scenario (scenarios.load_scenario), got {scenario!r}")
     scenario.validate()
-    run = RunConfig(features, cast(Law, law), cast(Plant, plant), cast(ArmMode, arm_mode), log_period, accuracy)
-    run.discrete_camera = discrete_camera
-    run.validate(scenario)  # the casts are checked here: check_choice on every choice
+    # str arguments, checked against the Literal choices by validate()
+    choices = (cast(Law, law), cast(Plant, plant), cast(ArmMode, arm_mode))
+    run = RunConfig(features, *choices, log_period, accuracy, discrete_camera).validate(scenario)
     if run.plant == "camera" and meshcat_html is not None:
         raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
     if meshcat_html is not None:
         meshcat_html = check_output_file(meshcat_html, "meshcat_html")
     lp = run.resolved_log_period(scenario)
     check_choice(desired, DESIRED, "desired")
+    check_choice(sensing, SENSING, "sensing")
+    if sensing == "rendered" and not scenario.period > 0:
+        raise ConfigError(
+            f"period: the rendered camera takes frames at the control period, needs > 0 s, got {scenario.period}"
+        )
+    if not (isinstance(save_frames, int) and save_frames >= 0) or (save_frames and sensing != "rendered"):
+        raise ConfigError(f"save_frames: a count >= 0 of rendered frames (needs --sensing rendered), got {save_frames}")
     if desired == "model" and model is None:
         from .calibration.model import LaserModel
 
@@ -413,17 +434,38 @@ def simulate(
     try:
         if run.plant == "camera":
             sd = MakeFreeCameraServoDiagram(
-                scenario, features, law, log_period=lp, discrete_camera=discrete_camera, model=model, desired=desired
-            )
-            result = run_servo(sd, scenario, t_start=t0, accuracy=accuracy)
+                scenario, features, law, log_period=lp, discrete_camera=discrete_camera, model=model, desired=desired,
+                sensing=sensing, save_frames=save_frames,
+            )  # fmt: skip
+            on_finish = (lambda ctx: _rendered_extra(sd, ctx)) if sensing == "rendered" else None
+            result = _with_frames(run_servo(sd, scenario, t_start=t0, accuracy=accuracy, on_finish=on_finish), sd)
         else:
             result = _simulate_arm(
-                scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0, model, desired
-            )
+                scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0, model, desired,
+                sensing, save_frames,
+            )  # fmt: skip
     except ServoTermination as exc:
         # Raised by the builders only (run_servo catches the simulation's own): the first image fails.
         result = ended_while_building(exc, scenario, features, law, run.plant, t0)
     result.extra.update({"sensor_model": model.name if model is not None else "ideal", "desired": desired})
+    return result
+
+
+def _rendered_extra(sd, ctx) -> dict:
+    """summary.json figures of a rendered run (sensing.frames.rendered_summary)."""
+    from .sensing.frames import rendered_summary
+
+    return rendered_summary(sd.histories(ctx)[1], sd.sensor.scenario.sensing.spot_timeout)
+
+
+def _with_frames(result: SimulationResult, sd) -> SimulationResult:
+    """Attach the frames kept by a rendered run's frame_recorder (and the frame it ended on)."""
+    rec = sd.parts.get("frame_recorder")
+    if rec is not None:
+        frames = list(rec.frames)
+        if rec.last is not None and all(abs(f[0] - rec.last[0]) > 1e-9 for f in frames):
+            frames.append(rec.last)
+        result.frames = frames
     return result
 
 
@@ -468,8 +510,9 @@ def _arm_tracking_summary(sd, ctx, time_step: float) -> dict:
 
 
 def _simulate_arm(
-    scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0, model=None, desired="image"
-):
+    scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0, model=None, desired="image",
+    sensing="analytic", save_frames=0,
+):  # fmt: skip
     """Build the arm loop (with a quiet Meshcat when recording) and run it (simulate's arm half)."""
     from .arm.diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
     from .arm.model import ArmConfig
@@ -497,6 +540,8 @@ def _simulate_arm(
         meshcat=meshcat,
         model=model,
         desired=desired,
+        sensing=sensing,
+        save_frames=save_frames,
     )
 
     def on_start(ctx):
@@ -509,9 +554,11 @@ def _simulate_arm(
             extra.update(_arm_tracking_summary(sd, ctx, DYNAMIC_TIME_STEP))
         if sd.visualizer is not None:
             extra["meshcat_html"] = str(sd.visualizer.save_recording(Path(meshcat_html)))
+        if sensing == "rendered":
+            extra.update(_rendered_extra(sd, ctx))
         return extra
 
-    return run_servo(
+    result = run_servo(
         sd,
         scenario,
         t_start=t0,
@@ -520,6 +567,7 @@ def _simulate_arm(
         on_finish=on_finish,
         fixed_step=DYNAMIC_TIME_STEP if arm_mode == "dynamic" else None,
     )
+    return _with_frames(result, sd)
 
 
 def trajectory_csv(result: SimulationResult) -> str:
@@ -557,5 +605,10 @@ def write_outputs(result: SimulationResult, out_dir: Path, plots: bool = False) 
         from .plotting import plot_result
 
         plot_result(result, out)
+    if result.frames:
+        from .sensing.frames import write_frames
+        from .sensing.identify import EpipolarModel
+
+        write_frames(result.frames, EpipolarModel.from_scenario(result.scenario), out / "frames")
     atomic_write_json(out / "summary.json", result.summary())
     return out

@@ -37,6 +37,7 @@ from ..diagrams import (
     aligned_histories,
     initial_camera_pose,
     make_sensor_model,
+    rendered_log_ports,
 )
 from ..features import FeatureSet
 from ..scenarios import Scenario
@@ -72,6 +73,8 @@ class ArmServoDiagram:
     meshcat: Any = None
     #: Logs sampled at the control updates (diagrams.AddServoLoggers), shifted by run_servo.
     held_logs: tuple = ()
+    #: The sensor chain's systems (diagrams.AddSensorAndController), e.g. spot_sensor when rendered.
+    parts: dict = field(default_factory=dict)
 
     def histories(self, root_context) -> tuple[np.ndarray, dict]:
         """(t, {"e", "v", "X_WC", "pixels", "q": arrays}) aligned on the control instants."""
@@ -178,6 +181,8 @@ def MakeArmServoDiagram(
     q0=None,
     model=None,
     desired: str = "image",
+    sensing: str = "analytic",
+    save_frames: int = 0,
 ) -> ArmServoDiagram:
     """The closed loop on the arm.
 
@@ -193,6 +198,8 @@ def MakeArmServoDiagram(
         q0: initial joint angles (default: IK of the scenario's initial camera pose).
         model, desired: the estimated sensor model (calibration.model.LaserModel) and where s* comes from
             (diagrams.make_sensor_model).
+        sensing: ``analytic`` or ``rendered`` (the arm's scene graph renders the panel, the spots and the
+            robot's links, which can hide a spot; needs the scene graph); save_frames: as the free camera.
     """
     check_choice(mode, ARM_MODES, "arm_mode")
     arm = ArmModel(arm_config)
@@ -216,9 +223,15 @@ def MakeArmServoDiagram(
         q_port = plant.get_state_output_port()  # the measured (q, v)
     b.Connect(joints.get_output_port(), diff_ik.GetInputPort("q"))
     b.Connect(diff_ik.GetOutputPort("qdot"), joints.get_input_port())
+    rendered = None
+    if sensing == "rendered":
+        from ..sensing.diagrams import arm_rendering
+
+        rendered = arm_rendering(plant, scene_graph, arm.X_WP, save_frames)
     parts = AddSensorAndController(
-        b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise
-    )
+        b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise,
+        sensing=sensing, rendered=rendered,
+    )  # fmt: skip
     lasers, camera, extractor, controller = (parts[k] for k in ("laser_cross", "projection", "features", "controller"))
     b.Connect(parts["V_C"], diff_ik.GetInputPort("V_C"))
 
@@ -231,8 +244,9 @@ def MakeArmServoDiagram(
             "e": extractor.GetOutputPort("e"),
             "v": parts["V_C"],
             "X_WC": camera_fk.GetOutputPort("X_WC"),
-            "pixels": camera.GetOutputPort("pixels"),
+            "pixels": parts["pixels_port"] if sensing == "rendered" else camera.GetOutputPort("pixels"),
             "q": q_port,
+            **rendered_log_ports(parts),
         },
         feedthrough_twist=False,
     )
@@ -259,4 +273,5 @@ def MakeArmServoDiagram(
         visualizer,
         meshcat,
         held,
+        parts,
     )

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import sys
+from collections.abc import Iterator
 
 
 def caused_by_interrupt(exc: BaseException) -> bool:
@@ -25,7 +26,7 @@ def caused_by_interrupt(exc: BaseException) -> bool:
 
 
 @contextlib.contextmanager
-def deferred_interrupt():
+def deferred_interrupt() -> Iterator[list[int]]:
     """Record a SIGINT instead of raising it inside the block (main thread, SIGINT not ignored); yields the
     list that receives it."""
     pending: list[int] = []

@@ -1,4 +1,4 @@
-"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce | campaign``."""
+"""Command line: ``ptp-drake simulate | stability | table2 | maps | reproduce | campaign | detect``."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import importlib
 import sys
 from pathlib import Path
 
-from ..choices import ARM_MODES, DESIRED, LAWS, ON_LIMIT, PLANTS
+from ..choices import ARM_MODES, DESIRED, LAWS, ON_LIMIT, PLANTS, SENSING
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import check_output_dir, check_output_file, output_path_arg, remove_stale
@@ -18,7 +18,7 @@ from . import caused_by_interrupt
 EXIT_INTERRUPTED = 130
 
 #: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
-COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign")
+COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign", "detect")
 
 
 def _add_fault_args(p) -> None:
@@ -78,6 +78,25 @@ def _add_simulate(sub) -> None:
         help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML; "
         "a relative FILE is inside --out",
     )
+    p.add_argument(
+        "--sensing",
+        choices=list(SENSING),
+        default="analytic",
+        help="pixels from the geometry (analytic) or from frames rendered by Drake, formed and detected (rendered)",
+    )
+    p.add_argument(
+        "--spot-timeout",
+        type=float,
+        metavar="S",
+        help="rendered: end with spot_lost when a spot stays lost longer than S seconds (default: the scenario's, 0.2)",
+    )
+    p.add_argument(
+        "--save-frames",
+        type=int,
+        default=0,
+        metavar="N",
+        help="rendered: write N frames (evenly spread, plus the last) with the detections to OUT/frames/",
+    )
     p.add_argument("--duration", type=float, help="simulated time (s)")
     p.add_argument("--period", type=float, help="control period (s); 0 = continuous")
     p.add_argument("--gain", type=float, help="lambda (1/s)")
@@ -126,6 +145,8 @@ def _scenario_from_args(args):
         sc.faults.latency_frames = args.latency
     if args.drop_rate is not None:
         sc.faults.drop_rate = args.drop_rate
+    if getattr(args, "spot_timeout", None) is not None:
+        sc.sensing.spot_timeout = args.spot_timeout
     if sc.period == 0:
         sc.pixel_noise_std = 0.0  # noise is sampled at the control period
     return sc.validate()
@@ -137,6 +158,12 @@ def simulate_main(args) -> int:
     from ..simulate import SIMULATE_FILES, simulate, write_outputs
 
     sc = _scenario_from_args(args)
+    if args.spot_timeout is not None and args.sensing != "rendered":
+        raise ConfigError("--spot-timeout: applies to --sensing rendered only")
+    if args.save_frames < 0 or (args.save_frames and args.sensing != "rendered"):
+        raise ConfigError(
+            f"--save-frames: a count >= 0 of rendered frames (needs --sensing rendered), got {args.save_frames}"
+        )
     model = resolve_sensor(args.sensor, sc)
     if args.meshcat_html is not None and args.plant != "arm":
         raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
@@ -153,7 +180,10 @@ def simulate_main(args) -> int:
             arm_config=ArmConfig(limits=args.limits, on_limit=args.on_limit),
             meshcat_html=meshcat,
         )
-    result = simulate(sc, args.features, args.law, args.plant, model=model, desired=args.desired, **kwargs)
+    result = simulate(
+        sc, args.features, args.law, args.plant, model=model, desired=args.desired, sensing=args.sensing,
+        save_frames=args.save_frames, **kwargs,
+    )  # fmt: skip
     remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
     write_outputs(result, out, plots=not args.no_plots)
     s = result.summary()

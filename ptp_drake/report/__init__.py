@@ -23,6 +23,7 @@ from .diagram import diagram_blocks, render_diagram
 from .figures import ARM_CLAIM_RUNS, ARM_FIGURES, EXTRA_FIGURES, SIM_FIGURES
 from .html import PAPER_CITATION, build_html
 from .runs import run_matrix, write_runs_csv
+from .sensing import sensing_section, sensing_units
 
 __all__ = ["ReproduceConfig", "Figure", "Section", "reproduce", "check_out_dir", "render_diagram", "diagram_blocks"]
 
@@ -68,6 +69,7 @@ def _build_report(cfg: ReproduceConfig) -> dict:
         + len(ARM_FIGURES)
         + len(ARM_CLAIM_RUNS)
         + 1  # campaign
+        + sensing_units(cfg)
     )
     with Progress(total, "reproduce".ljust(48), enabled=not cfg.quiet) as bar:
         diagram = S.diagram_section(cfg, bar)
@@ -83,6 +85,7 @@ def _build_report(cfg: ReproduceConfig) -> dict:
             S.maps_section(cfg, bar),
             S.arm_section(cfg, bar),
             campaign_section(cfg, bar),
+            sensing_section(cfg, bar),
         ]
     by_key = {s.key: s for s in sections}
     all_runs = list(runs.data) + list(by_key["arm"].data)
@@ -97,6 +100,7 @@ def _build_report(cfg: ReproduceConfig) -> dict:
         "table2": by_key["table2"].data,
         "maps": by_key["maps"].data,
         "campaign": by_key["campaign"].data,
+        "sensing": by_key["sensing"].data,
         "figures": [f.to_json() for s in sections for f in s.figures],
         "sections": {s.key: s.title for s in sections},
     }

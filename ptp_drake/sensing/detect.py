@@ -1,0 +1,311 @@
+"""Spot detector: adaptive threshold, connected components (OpenCV), intensity-weighted sub-pixel centroids.
+
+Pixel convention: OpenCV's, the centre of the top-left pixel is (0, 0); a centroid (u, v) is (column, row)
+(the convention of ``ptp_drake.camera.project`` and of the rendered frames, render.camera_info).
+
+Steps (:func:`detect_blobs`): the local background is the grey opening of the image by a
+``BACKGROUND_KERNEL``-pixel square (it follows the ambient level, the panel's shading and its edges;
+the white top-hat is the image minus it); the noise std is the MAD of neighbouring-pixel differences;
+a pixel is a candidate when its top-hat exceeds ``threshold_sigmas`` noise stds and ``min_contrast``
+(so the threshold adapts to the ambient level and the noise); 8-connected components (OpenCV) of
+``min_area_px`` to ``max_area_px`` pixels are blobs; each blob's centre is the centroid of (top-hat -
+the mean of a ring around the blob) over the blob grown by ``MARGIN_PX`` pixels, so the blurred
+tails count. A blob cut by the image border is measured in a window mirrored at the border (iterated: the
+window is symmetric about the centre found), and dropped if its centre is within BORDER_MIN_PX of it.
+A blob whose peak above its ring is below the threshold (a lit band beside a shadow, which the top-hat
+lifts), more elongated than ``max_elongation`` (ratio of the principal standard deviations of its
+intensity) or flat-topped below saturation (more than MAX_PLATEAU of its pixels above half its peak) is
+not a beam and is dropped. :func:`detect` adds the identification (identify.py): image in, per-laser pixels and validity out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..choices import CHANNELS, check_choice
+from ..errors import ConfigError
+from .config import SensingConfig
+from .identify import EpipolarModel, Identification, identify
+
+#: Side (px) of the square of the grey opening giving the local background (wider than any spot).
+BACKGROUND_KERNEL = 31
+#: Pixels added around a thresholded blob for its centroid (the blurred tails below the threshold).
+MARGIN_PX = 2
+#: Width (px) of the ring around a blob whose median is the blob's own background.
+RING_PX = 3
+#: A blob cut by the image border is measured (mirrored window) only if its centre is this far inside (px).
+BORDER_MIN_PX = 1.5
+#: Largest fraction of a blob's pixels at or above half its peak, unless it reaches saturation: a Gaussian
+#: beam thresholded at 1/7 of its peak has 0.36, a flat patch close to 1 (a saturated beam is flat too).
+MAX_PLATEAU = 0.8
+#: The noise std is estimated on every NOISE_STRIDE-th row.
+NOISE_STRIDE = 4
+_KERNEL_BACKGROUND = cv2.getStructuringElement(cv2.MORPH_RECT, (BACKGROUND_KERNEL, BACKGROUND_KERNEL))
+_KERNEL_MARGIN = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * MARGIN_PX + 1,) * 2)
+_KERNEL_RING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * (MARGIN_PX + RING_PX) + 1,) * 2)
+
+
+@dataclass
+class DetectorParams:
+    """Thresholds of the detector (from a SensingConfig with :meth:`from_sensing`)."""
+
+    min_area_px: int = 3
+    max_area_px: int = 2000
+    threshold_sigmas: float = 6.0
+    min_contrast: float = 0.08
+    #: Largest ratio of a blob's principal standard deviations (its intensity moments): a round beam on a
+    #: plane tilted by theta gives 1 / cos(theta), 2.9 at 70 deg.
+    max_elongation: float = 3.0
+
+    @classmethod
+    def from_sensing(cls, sensing: SensingConfig) -> DetectorParams:
+        """The detector settings of a scenario's sensing block."""
+        return cls(
+            sensing.min_area_px, sensing.max_area_px, sensing.threshold_sigmas, sensing.min_contrast,
+            sensing.max_elongation,
+        )  # fmt: skip
+
+
+@dataclass
+class Blobs:
+    """Detected blobs: centroids (n, 2) as (u, v) px, areas (px), peak and summed intensity above background."""
+
+    centroids: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    areas: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    peaks: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sums: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: Estimated noise std and the threshold above background used (fractions of full scale).
+    noise_std: float = 0.0
+    threshold: float = 0.0
+    #: Blobs dropped because their centre is within BORDER_MIN_PX of the image border, or because they are
+    #: not beams (peak above their ring below the threshold, longer than max_elongation times their width, or
+    #: flat-topped below saturation).
+    truncated: int = 0
+    not_beam: int = 0
+    #: Principal standard deviations (n, 2: minor, major) of each blob's intensity (px).
+    sigmas: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    def __len__(self) -> int:
+        return len(self.centroids)
+
+
+def to_channel(image: np.ndarray, channel: str = "red") -> np.ndarray:
+    """A (H, W) image of one channel: uint8 stays uint8 (full scale 255), anything else float32 in [0, 1].
+
+    ``image``: grey (H, W), RGB or RGBA (H, W, 3|4), uint8, uint16 or float in [0, 1], colour in RGB
+    order (convert OpenCV's BGR first). ``channel``: ``red``, ``green`` or ``gray`` (ITU-R 601 luma); a
+    grey image is used as it is.
+    """
+    check_choice(channel, CHANNELS, "channel")
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[..., 0]
+    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (3, 4)):
+        raise ConfigError(f"image: expected a grey, RGB or RGBA image, got an array of shape {img.shape}")
+    if img.dtype == np.uint16:
+        img = img.astype(np.float32) * np.float32(1.0 / 65535.0)
+    elif np.issubdtype(img.dtype, np.floating):
+        img = img.astype(np.float32)
+    elif img.dtype != np.uint8:
+        raise ConfigError(f"image: unsupported pixel type {img.dtype} (uint8, uint16 or float)")
+    if img.ndim == 3:
+        if channel == "red":
+            img = img[..., 0]
+        elif channel == "green":
+            img = img[..., 1]
+        else:
+            img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2GRAY)
+    return np.ascontiguousarray(img)
+
+
+def estimate_noise(gray: np.ndarray) -> float:
+    """Noise std of an image (its units): MAD of the differences of horizontal neighbours on every
+    NOISE_STRIDE-th row, / sqrt 2 (smooth shading and edges barely move the median)."""
+    rows = gray[::NOISE_STRIDE]
+    if rows.dtype == np.uint8:
+        d = cv2.absdiff(rows[:, 1:], rows[:, :-1])  # exact in uint8
+        counts = cv2.calcHist([d], [0], None, [256], [0, 256]).ravel()
+        cdf = np.cumsum(counts)
+        half = cdf[-1] / 2.0
+        k = int(np.searchsorted(cdf, half))  # the median's integer level, interpolated in its bin
+        below = cdf[k - 1] if k > 0 else 0.0
+        med = max(k - 0.5, 0.0) + (half - below) / counts[k] * (1.0 if k > 0 else 0.5)
+    else:
+        d = np.abs(np.diff(rows.astype(np.float32), axis=1)).ravel()
+        med = float(np.median(d))
+    return 1.4826 * med / np.sqrt(2.0)
+
+
+def _mirrored_centroid(wts, cols, rows, centre, cut, W: int, H: int):
+    """Centroid of a blob cut by the image border: the weights are windowed to the interval symmetric about
+    the estimate whose edge is the border (pixel coverage), iterated to the fixed point, where the window is
+    symmetric about the true centre of a symmetric spot. Returns (u, v, windowed weights), or None when the
+    centre is within BORDER_MIN_PX."""
+    u, v = centre
+    left, right, top, bottom = cut
+    for _ in range(30):
+        wu = np.ones_like(cols)
+        wv = np.ones_like(rows)
+        if left or right:
+            hu = (u + 0.5) if left else (W - 0.5 - u)  # distance from the centre to the border (pixel edges)
+            if hu < BORDER_MIN_PX + 0.5:
+                return None
+            wu = np.clip(hu + 0.5 - np.abs(cols - u), 0.0, 1.0)
+        if top or bottom:
+            hv = (v + 0.5) if top else (H - 0.5 - v)
+            if hv < BORDER_MIN_PX + 0.5:
+                return None
+            wv = np.clip(hv + 0.5 - np.abs(rows - v), 0.0, 1.0)
+        ww = wts * wv[:, None] * wu[None, :]
+        total = float(ww.sum())
+        if total <= 0:
+            return None
+        u_new, v_new = float(ww.sum(axis=0) @ cols) / total, float(ww.sum(axis=1) @ rows) / total
+        if abs(u_new - u) < 1e-4 and abs(v_new - v) < 1e-4:
+            return u_new, v_new, ww
+        u, v = u_new, v_new
+    return u, v, ww
+
+
+def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blobs:
+    """Bright blobs of a (H, W) image (uint8, or float in [0, 1]): sub-pixel centroids (OpenCV convention).
+
+    Intensities in the result (noise_std, threshold, peaks, sums) are fractions of full scale.
+    """
+    p = params or DetectorParams()
+    g = np.ascontiguousarray(gray)
+    if g.dtype != np.uint8:
+        g = g.astype(np.float32)
+    full = 255.0 if g.dtype == np.uint8 else 1.0
+    top = cv2.morphologyEx(
+        g, cv2.MORPH_TOPHAT, _KERNEL_BACKGROUND
+    )  # g - its grey opening: features narrower than the kernel
+    noise = estimate_noise(g)
+    thr = max(p.threshold_sigmas * noise, p.min_contrast * full)
+    mask = cv2.threshold(top, thr, 1, cv2.THRESH_BINARY)[1].astype(np.uint8, copy=False)  # top > thr
+    H, W = g.shape
+    pts = cv2.findNonZero(mask)
+    cents, areas, peaks, sums, sigmas = [], [], [], [], []
+    truncated = not_beam = 0
+    if pts is None:
+        return Blobs(noise_std=noise / full, threshold=thr / full)
+    pts = pts.reshape(-1, 2)
+    xs, ys = pts[:, 0], pts[:, 1]  # row-major order: ys sorted
+    rows = np.unique(ys)
+    # Connected components of each band of consecutive rows holding candidate pixels (blobs cannot cross a
+    # band's edge), cropped to the band's columns: the same components as on the whole mask, far fewer pixels.
+    breaks = np.flatnonzero(np.diff(rows) > 1)
+    starts, ends = np.r_[rows[0], rows[breaks + 1]], np.r_[rows[breaks], rows[-1]] + 1
+    first: np.ndarray = np.asarray(np.searchsorted(ys, starts))
+    last: np.ndarray = np.asarray(np.searchsorted(ys, ends))
+    kernel_margin, kernel_ring = _KERNEL_MARGIN, _KERNEL_RING
+    pad = MARGIN_PX + RING_PX
+    for r0, r1, i0, i1 in zip(starts.tolist(), ends.tolist(), first.tolist(), last.tolist()):
+        c0, c1 = int(xs[i0:i1].min()), int(xs[i0:i1].max()) + 1
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(np.ascontiguousarray(mask[r0:r1, c0:c1]), connectivity=8)
+        for lab in range(1, n):
+            x, y, w, h, area = stats[lab]
+            if not (p.min_area_px <= area <= p.max_area_px):
+                continue
+            x, y = x + c0, y + r0  # image coordinates of the blob's box
+            # a blob reaching the border is cut: its centroid uses a window mirrored at the border (below)
+            cut = (x < MARGIN_PX, x + w > W - MARGIN_PX, y < MARGIN_PX, y + h > H - MARGIN_PX)
+            x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H)
+            win = top[y0:y1, x0:x1].astype(np.float64)
+            own = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            ly0, lx0 = y0 - r0, x0 - c0  # window origin in the band's label image
+            sub = labels[max(ly0, 0) : ly0 + (y1 - y0), max(lx0, 0) : lx0 + (x1 - x0)]
+            oy, ox = max(-ly0, 0), max(-lx0, 0)
+            own[oy : oy + sub.shape[0], ox : ox + sub.shape[1]] = sub == lab
+            other = mask[y0:y1, x0:x1].astype(bool) & (own == 0)
+            core = cv2.dilate(own, kernel_margin) > 0
+            ring = (cv2.dilate(own, kernel_ring) > 0) & ~core & ~other
+            b = float(win[ring].mean()) if ring.any() else 0.0
+            wts = np.where(core & ~other, np.maximum(win - b, 0.0), 0.0)
+            total = float(wts.sum())
+            if total <= 0:
+                continue
+            cols, rows = np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64)
+            u = float(wts.sum(axis=0) @ cols) / total
+            v = float(wts.sum(axis=1) @ rows) / total
+            if any(cut):
+                centre = _mirrored_centroid(wts, cols, rows, (u, v), cut, W, H)
+                if centre is None:
+                    truncated += 1  # its centre is within BORDER_MIN_PX of the border: not measurable
+                    continue
+                u, v, wts = centre
+                total = float(wts.sum())
+            du, dv = cols - u, rows - v
+            cuu = float(wts.sum(axis=0) @ (du * du)) / total
+            cvv = float(wts.sum(axis=1) @ (dv * dv)) / total
+            cuv = float(dv @ wts @ du) / total
+            tr, det = cuu + cvv, cuu * cvv - cuv * cuv
+            lam = np.sqrt(max(tr * tr / 4.0 - det, 0.0))
+            elong = float(np.sqrt((tr / 2.0 + lam) / max(tr / 2.0 - lam, 1e-12)))
+            vals = win[own > 0] - b
+            peak = float(vals.max())
+            plateau = float(np.mean(vals >= 0.5 * peak))
+            saturated = float(g[y0:y1, x0:x1][own > 0].max()) >= 0.999 * full  # a clipped beam is flat-topped
+            if peak < thr or elong > p.max_elongation or (plateau > MAX_PLATEAU and not saturated):
+                # not a beam: no contrast above its own surroundings (a lit band next to a shadow, which the
+                # top-hat lifts), a ridge or a strip, or a flat bright patch (e.g. panel between a dark object and
+                # the image border, which the top-hat cannot tell from a spot by its level)
+                not_beam += 1
+                continue
+            cents.append((u, v))
+            sigmas.append((float(np.sqrt(max(tr / 2.0 - lam, 0.0))), float(np.sqrt(tr / 2.0 + lam))))
+            areas.append(int(area))
+            peaks.append(peak / full)
+            sums.append(total / full)
+    return Blobs(
+        np.array(cents, float).reshape(-1, 2),
+        np.array(areas, int),
+        np.array(peaks, float),
+        np.array(sums, float),
+        noise / full,
+        thr / full,
+        truncated,
+        not_beam,
+        np.array(sigmas, float).reshape(-1, 2),
+    )
+
+
+@dataclass
+class SpotDetection:
+    """Detection and identification of one image: per-laser pixels (4, 2) and validity (4,), with the details."""
+
+    pixels: np.ndarray
+    valid: np.ndarray
+    identification: Identification
+    blobs: Blobs
+
+    @property
+    def all_valid(self) -> bool:
+        """True when all four lasers were identified."""
+        return bool(np.all(self.valid))
+
+
+def detect(
+    image: np.ndarray,
+    model: EpipolarModel,
+    sensing: SensingConfig | None = None,
+    channel: str | None = None,
+) -> SpotDetection:
+    """Find the four laser spots in an image: pixels (4, 2, OpenCV convention; NaN where invalid) and valid flags.
+
+    Args:
+        image: grey (H, W) or RGB/RGBA (H, W, 3|4) array (RGB order), uint8, uint16 or float in [0, 1].
+        model: the sensor model giving each laser's epipolar segment (EpipolarModel.from_scenario).
+        sensing: detector and identification settings (default SensingConfig()).
+        channel: ``red``, ``green`` or ``gray`` (default ``sensing.channel``).
+    """
+    s = sensing or SensingConfig()
+    gray = to_channel(image, channel or s.channel)
+    blobs = detect_blobs(gray, DetectorParams.from_sensing(s))
+    ident = identify(
+        blobs.centroids, model, s.epipolar_tolerance_px, blobs.sigmas[:, 0], s.beam_diameter / 4.0, s.blur_sigma_px
+    )
+    return SpotDetection(ident.pixels, ident.valid, ident, blobs)
