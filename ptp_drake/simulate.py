@@ -193,7 +193,7 @@ def configure_integrator(sim: Simulator, scenario: Scenario, accuracy=None, fixe
 class DivergenceMonitor:
     """Simulator monitor: ends the run when ||e|| is not finite or exceeds DIVERGENCE_RATIO ||e(0)||."""
 
-    def __init__(self, sd):
+    def __init__(self, sd) -> None:
         self.diagram = sd.diagram
         self.log = sd.loggers["e"]
         self.first = 1 if "e" in sd.held_logs else 0  # a held log starts with the hold's initial 0
@@ -515,6 +515,10 @@ def _simulate_arm(
 ):  # fmt: skip
     """Build the arm loop (with a quiet Meshcat when recording) and run it (simulate's arm half)."""
     from .arm.diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
+    from .arm.model import ArmConfig
+
+    if arm_config is not None and not isinstance(arm_config, ArmConfig):
+        raise ConfigError(f"arm_config: expected an arm.model.ArmConfig, got {arm_config!r}")
 
     if arm_mode == "dynamic" and accuracy is not None:
         raise ConfigError(

@@ -12,6 +12,7 @@ from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import check_output_dir, check_output_file, output_path_arg, remove_stale
 from ..scenarios import SCENARIO_NAMES
+from . import caused_by_interrupt
 
 #: Exit code of a run stopped by Ctrl-C (128 + SIGINT), as shells report it.
 EXIT_INTERRUPTED = 130
@@ -170,7 +171,6 @@ def simulate_main(args) -> int:
     if args.meshcat_html is not None:  # a relative FILE is inside --out; checked first, nothing created if bad
         meshcat = check_output_file(Path(args.out) / args.meshcat_html, "--meshcat-html")
     out = check_output_dir(args.out, "--out")
-    remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
     kwargs = {}
     if args.plant == "arm":
         from ..arm.model import ArmConfig
@@ -184,6 +184,7 @@ def simulate_main(args) -> int:
         sc, args.features, args.law, args.plant, model=model, desired=args.desired, sensing=args.sensing,
         save_frames=args.save_frames, **kwargs,
     )  # fmt: skip
+    remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
     write_outputs(result, out, plots=not args.no_plots)
     s = result.summary()
     norms = (
@@ -241,8 +242,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Parse and run one command: exit 0 (success), 1 (a run that did not converge), 2 (bad input, one
     ``ptp-drake <command>: error: ...`` line on stderr), 130 (Ctrl-C: one line, outputs marked incomplete)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)  # imports every command (and Drake)
+    except KeyboardInterrupt:
+        print("ptp-drake: interrupted before any work", file=sys.stderr)
+        return EXIT_INTERRUPTED
     try:
         if args.command == "simulate":
             return simulate_main(args)
@@ -252,6 +256,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print(f"ptp-drake {args.command}: interrupted; outputs of this run are incomplete", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except ImportError as exc:  # Ctrl-C while a Drake extension module initialises surfaces as ImportError
+        if not caused_by_interrupt(exc):
+            raise
+        print(f"ptp-drake {args.command}: interrupted before any work", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 
