@@ -199,3 +199,19 @@ def test_spot_cut_by_the_border_is_measured_with_a_mirrored_window(centre):
     np.testing.assert_allclose(b.centroids[0], centre, atol=0.1)
     edge = gaussian_image((582, 782), [(300.0, 0.8)], sigma=2.0, noise=0.005)
     assert len(detect_blobs(to_channel(edge, "gray"))) == 0
+
+
+def test_textured_panel(tmp_path):
+    """A panel with a texture (numpy-made, smooth grey variations of +-8 levels around panel_gray): the sweep
+    still meets the issue's bounds (the spot squares carry the mean grey)."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    smooth = cv2.GaussianBlur(rng.standard_normal((512, 512)), (0, 0), 6)
+    tex = np.clip(0.25 + 0.3 * smooth, 0, 1)
+    path = tmp_path / "texture.png"
+    cv2.imwrite(str(path), np.round(np.dstack([tex] * 3) * 255).astype(np.uint8))
+    sc = load_scenario("ideal")
+    sc.sensing.panel_texture = str(path)
+    st = accuracy_sweep(sc, 20, "plain", seed=3).stats()
+    assert st["rms_px"] <= 0.1 and st["max_px"] <= 0.3 and st["identification_correct"] == 1.0

@@ -244,3 +244,12 @@ def test_a_start_without_the_four_spots_waits_then_converges_normally():
     np.testing.assert_array_equal(r.e[:3], 0.0)
     np.testing.assert_array_equal(r.v[:3], 0.0)
     assert np.linalg.norm(r.e[3]) > 8.0 and np.linalg.norm(r.e[-1]) < np.linalg.norm(r.e[3])
+
+
+def test_rendered_loop_rejects_a_distractor():
+    """A reflection of spot 1 (6 cm, 6 cm away on the panel, 60 % as bright) is rejected in every frame of the loop."""
+    sc = load_scenario("ideal")
+    sc.duration, sc.sensing.distractor = 0.4, [1.0, 0.06, 0.06, 0.6]
+    r = simulate(sc, "corrected", "constant", sensing="rendered", save_frames=2)
+    assert r.extra["lost_frames"] == 0 and r.extra["detection_max_px"] <= 0.3
+    assert all(len(f[2].blobs) == 5 and len(f[2].identification.rejected) == 1 for f in r.frames)
