@@ -339,7 +339,7 @@ def test_stability_with_a_calibrated_sensor_file(tmp_path):
 
 def test_rendered_calibration_end_to_end(tmp_path):
     """The image route: Drake renders the true cross on 10 planes, OpenCV detects the spots, the plane comes from
-    the camera pose; the estimated lines are within 0.5 mm at Z* and 0.05 deg (measured ~0.013 mm, 0.002 deg)."""
+    the camera pose; the estimated lines are within 0.5 mm at Z* and 0.05 deg (measured 0.025 mm, 0.0009 deg at seed 1)."""
     pytest.importorskip("ptp_drake.sensing.render")
     args = ["calibrate", "--simulate", "--scenario", "misaligned-in-image", "--views", "10", "--seed", "1"]
     assert main(args + ["--sensing", "rendered", "--out", str(tmp_path), "--json"]) == 0
@@ -398,7 +398,7 @@ def test_blob_assignment_removes_the_common_offset_and_refuses_ambiguity():
 @pytest.mark.slow
 def test_rendered_calibration_with_the_plane_from_a_target(tmp_path):
     """The plane of each view from a PnP (OpenCV) of a rendered dot grid instead of the camera pose: the lines stay
-    within 0.5 mm at Z* and 0.05 deg (measured <= 0.019 mm and 0.003 deg over seeds 0-4)."""
+    within 0.5 mm at Z* and 0.05 deg (measured <= 0.053 mm and 0.006 deg over seeds 0-4)."""
     pytest.importorskip("ptp_drake.sensing.render")
     args = ["calibrate", "--simulate", "--scenario", "misaligned-in-image", "--views", "10", "--seed", "3"]
     assert main(args + ["--sensing", "rendered", "--plane", "target", "--out", str(tmp_path)]) == 0
