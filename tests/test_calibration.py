@@ -439,3 +439,24 @@ def test_stability_cli_sensor(capsys):
     np.testing.assert_allclose(np.array(out["sigma"]), [[1, 0]] * 3, atol=1e-6)
     assert main(args + ["--intrinsics-error", "1.1", "1", "0", "0"]) == 2
     assert "intrinsics_error" in capsys.readouterr().err
+
+
+def test_rendered_loop_identifies_the_spots_with_the_model():
+    """`--sensing rendered` with a sensor model: the spot identification uses the model's rays and intrinsics. With
+    the true model the first second of the loop keeps all four spots; with the nominal cross (whose epipolar lines
+    miss the misaligned spots) the run ends with spot_lost."""
+    pytest.importorskip("ptp_drake.sensing.loop")
+    from ptp_drake.diagrams import MakeFreeCameraServoDiagram
+    from ptp_drake.simulate import simulate
+
+    sc = load_scenario("misaligned-in-image")
+    sc.duration = 1.0
+    other = LaserModel(Intrinsics(fku=1000.0), TRUTH.p_CO, TRUTH.u_C)
+    sd = MakeFreeCameraServoDiagram(sc, "corrected", model=other, sensing="rendered")
+    epi = sd.parts["spot_sensor"].model
+    np.testing.assert_array_equal(epi.p_CO, TRUTH.p_CO)
+    np.testing.assert_array_equal(epi.u_C, TRUTH.u_C)
+    assert epi.intrinsics.fku == 1000.0
+    true = simulate(sc, "corrected", model=LaserModel.from_scenario(sc, "true"), desired="model", sensing="rendered")
+    nominal = simulate(sc, "corrected", desired="model", sensing="rendered")
+    assert true.reason != "spot_lost" and nominal.reason == "spot_lost"
