@@ -374,3 +374,14 @@ def test_faults_are_campaign_fields_on_both_routes(tmp_path):
     assert summary["groups"][0]["route"] == "batched"
     rows = read_rows(tmp_path / "f" / "runs.csv")
     assert {(r["latency_frames"], r["drop_rate"]) for r in rows} == {("2", "0.2")}
+
+
+def test_rendered_sensing_is_a_campaign_field_on_the_drake_route(tmp_path, capsys):
+    spec = CampaignSpec(features=["corrected"], runs=2, duration=1.0, sensing="rendered", workers=0).validate()
+    summary = run_campaign(spec, tmp_path / "r", progress=False, figures=False)
+    assert summary["groups"][0]["route"] == "drake"
+    rows = read_rows(tmp_path / "r" / "runs.csv")
+    assert [r["sensing"] for r in rows] == ["rendered", "rendered"] and all(r["steps"] == "25" for r in rows)
+    args = ["campaign", "--runs", "2", "--sensing", "rendered", "--route", "batched", "--workers", "0"]
+    assert main([*args, "--out", str(tmp_path / "b")]) == 2
+    assert "sensing rendered" in capsys.readouterr().err

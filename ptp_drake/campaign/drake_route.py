@@ -16,7 +16,9 @@ from .spec import Draws
 INVALID_GOAL_ERRORS = ("depth/cross: no valid desired image", "cross.rpy_deg:", "intrinsics_error:")
 
 
-def simulate_row(base: Scenario, features: str, law: str, draws: Draws, i: int) -> SimulationResult | tuple[str, str]:
+def simulate_row(
+    base: Scenario, features: str, law: str, draws: Draws, i: int, sensing: str = "analytic"
+) -> SimulationResult | tuple[str, str]:
     """Row ``i`` of ``draws`` through MakeFreeCameraServoDiagram + run_servo (logs at the control period).
 
     Returns the SimulationResult, or (reason, message) when the run cannot start: ``invalid_goal`` (no valid
@@ -25,7 +27,9 @@ def simulate_row(base: Scenario, features: str, law: str, draws: Draws, i: int) 
     sc = draws.scenario(base, i)
     try:
         sc.validate()
-        sd = MakeFreeCameraServoDiagram(sc, features, law, log_period=sc.period if sc.period > 0 else 0.04)
+        sd = MakeFreeCameraServoDiagram(
+            sc, features, law, log_period=sc.period if sc.period > 0 else 0.04, sensing=sensing
+        )
     except ServoTermination as exc:
         return exc.reason, exc.detail
     except ConfigError as exc:
@@ -48,9 +52,9 @@ def outcome_of(res: SimulationResult | tuple[str, str]) -> tuple[str, float, flo
     return res.reason, float(res.t[-1]), ef / e0 if e0 > 0 else 0.0, len(res.e)
 
 
-def simulate_drake(base: Scenario, features: str, law: str, draws: Draws) -> BatchOutcome:
-    """Every row of ``draws`` with the Drake route."""
-    out = [outcome_of(simulate_row(base, features, law, draws, i)) for i in range(len(draws))]
+def simulate_drake(base: Scenario, features: str, law: str, draws: Draws, sensing: str = "analytic") -> BatchOutcome:
+    """Every row of ``draws`` with the Drake route (``sensing``: analytic or rendered frames)."""
+    out = [outcome_of(simulate_row(base, features, law, draws, i, sensing)) for i in range(len(draws))]
     return BatchOutcome(
         np.array([o[0] for o in out], dtype=str),
         np.array([o[1] for o in out], float),

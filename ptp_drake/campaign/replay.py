@@ -34,7 +34,7 @@ def replay_run(out_dir: Path | str, run: int) -> list[dict]:
     out = []
     for f in spec.features:
         for law in spec.laws:
-            reason, t_end, ratio, _ = outcome_of(simulate_row(base, f, law, draws, 0))
+            reason, t_end, ratio, _ = outcome_of(simulate_row(base, f, law, draws, 0, spec.sensing))
             row = stored.get((f, law))
             out.append(
                 {

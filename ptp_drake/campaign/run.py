@@ -42,7 +42,8 @@ SCHEDULER_TIMEOUT_S = 3.0
 COLUMNS = (
     ["run", "features", "law", "route", "tx", "ty", "tz", "roll", "pitch", "yaw"]
     + [f"d{i}{a}" for i in range(1, 5) for a in "xy"]
-    + ["ku", "kv", "u0", "v0", "tilt_x", "tilt_y", "tilt", "distance", "latency_frames", "drop_rate", "seed"]
+    + ["ku", "kv", "u0", "v0", "tilt_x", "tilt_y", "tilt", "distance", "latency_frames", "drop_rate", "sensing"]
+    + ["seed"]
     + ["reason", "converged", "final_error_ratio", "t_end", "steps"]
 )
 #: Drawn parameters of runs.csv that the figures plot success against.
@@ -107,7 +108,7 @@ def rows_of(task: ChunkTask, draws: Draws, out) -> list:
         rows.append(
             [str(int(draws.run[i])), task.features, task.law, task.route]
             + [_fmt(v) for v in vals]
-            + [str(int(draws.seed[i])), reason, str(int(reason == "converged"))]
+            + [task.spec.sensing, str(int(draws.seed[i])), reason, str(int(reason == "converged"))]
             + [_fmt(out.final_error_ratio[i]), _fmt(out.t_end[i]), str(int(out.steps[i]))]
         )
     return rows
@@ -120,7 +121,7 @@ def run_chunk(task: ChunkTask) -> ChunkResult:
     if task.route == "batched":
         out = simulate_batch(task.base, task.features, task.law, draws)
     else:
-        out = simulate_drake(task.base, task.features, task.law, draws)
+        out = simulate_drake(task.base, task.features, task.law, draws, task.spec.sensing)
     rows = rows_of(task, draws, out)
     return ChunkResult(task.key, task.features, task.law, task.route, rows, time.perf_counter() - t0)
 
@@ -131,6 +132,8 @@ def choose_routes(spec: CampaignSpec, base: Scenario) -> dict:
     for f in spec.features:
         for law in spec.laws:
             ok, why = batched_supports(f, law, base)
+            if spec.sensing != "analytic":
+                ok, why = False, f"sensing {spec.sensing}: the batched route computes the spots analytically"
             if spec.route == "batched" and not ok:
                 raise ConfigError(f"route: the batched route does not support {f} / {law}: {why}; use --route drake")
             routes[(f, law)] = spec.route or ("batched" if ok else "drake")

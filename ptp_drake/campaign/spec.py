@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 
-from ..choices import CAMPAIGN_ROUTES, LAWS, check_choice
+from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING, check_choice
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..scenarios import Scenario, load_scenario
@@ -40,7 +40,8 @@ class CampaignSpec:
     uniformly in [-tilt_max, tilt_max] and ``distance`` = [A, B] the initial distance uniformly in [A, B]
     (None / empty: the scenario's). ``noise`` (px), ``duration`` (s) and the faults ``latency_frames``,
     ``drop_rate`` (Scenario.faults: image latency in frames, probability of a lost frame) override the
-    scenario's for every run.
+    scenario's for every run. ``sensing``: ``analytic`` or ``rendered`` (rendered, formed and detected
+    frames of the sensing issue; Drake route only).
     ``route``: ``batched``, ``drake`` or None (batched where supported, else drake).
     The execution fields (``workers``, ``scheduler``, ``chunk_size``) do not change any result.
     """
@@ -60,6 +61,7 @@ class CampaignSpec:
     duration: float | None = None
     latency_frames: int | None = None
     drop_rate: float | None = None
+    sensing: str = "analytic"
     route: str | None = None
     workers: int | None = None
     scheduler: str | None = None
@@ -108,6 +110,7 @@ class CampaignSpec:
             raise ConfigError(f"duration: must be > 0 s, got {self.duration}")
         if self.route is not None:
             check_choice(self.route, CAMPAIGN_ROUTES, "route")
+        check_choice(self.sensing, SENSING, "sensing")
         if self.workers is not None and not (isinstance(self.workers, int) and self.workers >= 0):
             raise ConfigError(f"workers: must be >= 0 (0 = in this process), got {self.workers}")
         if self.workers is not None and self.scheduler is not None:

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..choices import CAMPAIGN_ROUTES, LAWS
+from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 
@@ -28,6 +28,7 @@ _FIELDS = {
     "duration": "duration",
     "latency_frames": "latency_frames",
     "drop_rate": "drop_rate",
+    "sensing": "sensing",
     "route": "route",
     "workers": "workers",
     "scheduler": "scheduler",
@@ -65,6 +66,9 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="S", help="simulated time per run (s)")
     p.add_argument("--latency-frames", type=int, metavar="N", help="fault: image latency in frames (every run)")
     p.add_argument("--drop-rate", type=float, metavar="P", help="fault: probability of a lost frame (every run)")
+    p.add_argument(
+        "--sensing", choices=list(SENSING), help="analytic spots (default) or rendered, formed and detected frames"
+    )
     p.add_argument("--route", choices=list(CAMPAIGN_ROUTES), help="default: batched where supported, else drake")
     ex = p.add_mutually_exclusive_group()
     ex.add_argument("--workers", type=int, metavar="N", help="local Dask workers (default: the cores; 0: in-process)")
