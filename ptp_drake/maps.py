@@ -256,6 +256,33 @@ def plot_translation_map(
     plt.close(fig)
 
 
+def _plot_sigma_map(fig, ax, sw: RotationSweep, j: int, ext: list, name: str) -> None:
+    """Re sigma_j over (angle, Z*) on a compressed colour scale, with its zero level (Figs. 18-21, top)."""
+    re = sw.sigma[..., j].real
+    shown = np.sign(re) * np.minimum(np.abs(re), 3.0) ** 0.3  # compressed so that small negatives show
+    im = ax.imshow(
+        shown,
+        origin="lower",
+        aspect="auto",
+        extent=ext,
+        cmap="RdYlGn",
+        vmin=-(3**0.3),
+        vmax=3**0.3,
+        interpolation="nearest",
+    )
+    if len(sw.depths) > 1 and np.any(np.isfinite(re)) and np.nanmin(re) < 0 < np.nanmax(re):
+        A, Zg = np.meshgrid(sw.angles_deg, sw.depths)
+        ax.contour(A, Zg, np.nan_to_num(re, nan=1.0), levels=[0.0], colors="k", linewidths=0.8)
+    cb = fig.colorbar(im, ax=ax)
+    ticks = np.array([-3.0, -1.0, -0.1, 0.0, 0.1, 1.0, 3.0])  # Re sigma, on the compressed scale
+    cb.set_ticks(np.sign(ticks) * np.abs(ticks) ** 0.3, labels=[f"{v:g}" for v in ticks])
+    cb.set_label(f"Re σ{j + 1} (> 0: stable)", fontsize=10)
+    ax.set_facecolor("#bdbdbd")
+    ax.set_title(f"σ{j + 1} (ordered by real part)", fontsize=11)
+    ax.set_xlabel(f"{name} (deg)")
+    ax.set_ylabel("Z* (m)")
+
+
 def plot_rotation_sweep(sw: RotationSweep, path, curve_depths: Sequence[float] = (0.60, 1.10)) -> None:
     """Figs. 18-21: top, Re sigma_1..3 over (angle, Z*); bottom, sigma vs angle at the ``curve_depths``."""
     import matplotlib
@@ -271,30 +298,7 @@ def plot_rotation_sweep(sw: RotationSweep, path, curve_depths: Sequence[float] =
         z_lo, z_hi = z_lo - 0.05, z_hi + 0.05
     ext = [sw.angles_deg[0], sw.angles_deg[-1], z_lo, z_hi]
     for j in range(3):
-        ax = axes[0, j]
-        re = sw.sigma[..., j].real
-        shown = np.sign(re) * np.minimum(np.abs(re), 3.0) ** 0.3  # compressed so that small negatives show
-        im = ax.imshow(
-            shown,
-            origin="lower",
-            aspect="auto",
-            extent=ext,
-            cmap="RdYlGn",
-            vmin=-(3**0.3),
-            vmax=3**0.3,
-            interpolation="nearest",
-        )
-        if len(sw.depths) > 1 and np.any(np.isfinite(re)) and np.nanmin(re) < 0 < np.nanmax(re):
-            A, Zg = np.meshgrid(sw.angles_deg, sw.depths)
-            ax.contour(A, Zg, np.nan_to_num(re, nan=1.0), levels=[0.0], colors="k", linewidths=0.8)
-        cb = fig.colorbar(im, ax=ax)
-        ticks = np.array([-3.0, -1.0, -0.1, 0.0, 0.1, 1.0, 3.0])  # Re sigma, on the compressed scale
-        cb.set_ticks(np.sign(ticks) * np.abs(ticks) ** 0.3, labels=[f"{v:g}" for v in ticks])
-        cb.set_label(f"Re σ{j + 1} (> 0: stable)", fontsize=10)
-        ax.set_facecolor("#bdbdbd")
-        ax.set_title(f"σ{j + 1} (ordered by real part)", fontsize=11)
-        ax.set_xlabel(f"{name} (deg)")
-        ax.set_ylabel("Z* (m)")
+        _plot_sigma_map(fig, axes[0, j], sw, j, ext, name)
     for k, Z in enumerate(curve_depths[:2]):
         ax = axes[1, k]
         s = sw.at_depth(Z)

@@ -255,23 +255,6 @@ def MakeArmServoDiagram(
     diagram = b.Build()
     diagram.set_name(f"ptp_servo_arm_{mode}")
     return ArmServoDiagram(
-        diagram,
-        sensor,
-        servo_law,
-        arm,
-        mode,
-        q0,
-        joints,
-        camera_fk,
-        diff_ik,
-        extractor,
-        controller,
-        loggers,
-        plant,
-        scene_graph,
-        tracking,
-        visualizer,
-        meshcat,
-        held,
-        parts,
-    )
+        diagram, sensor, servo_law, arm, mode, q0, joints, camera_fk, diff_ik,
+        extractor, controller, loggers, plant, scene_graph, tracking, visualizer, meshcat, held, parts,
+    )  # fmt: skip

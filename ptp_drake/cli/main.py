@@ -52,6 +52,17 @@ def _add_simulate(sub) -> None:
         default="camera",
         help="free-flying camera or the 6-DOF arm (models/ptp_arm.urdf)",
     )
+    _add_arm_args(p)
+    _add_sensing_args(p)
+    _add_overrides(p)
+    _add_fault_args(p)
+    _add_model_args(p)
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--out", required=True, type=output_path_arg, help="output directory")
+
+
+def _add_arm_args(p) -> None:
+    """The arm's options of ``simulate``: mode, limits, limit policy, Meshcat recording."""
     p.add_argument(
         "--arm-mode",
         choices=list(ARM_MODES),
@@ -78,6 +89,10 @@ def _add_simulate(sub) -> None:
         help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML; "
         "a relative FILE is inside --out",
     )
+
+
+def _add_sensing_args(p) -> None:
+    """``--sensing`` and the rendered loop's options."""
     p.add_argument(
         "--sensing",
         choices=list(SENSING),
@@ -97,6 +112,10 @@ def _add_simulate(sub) -> None:
         metavar="N",
         help="rendered: write N frames (evenly spread, plus the last) with the detections to OUT/frames/",
     )
+
+
+def _add_overrides(p) -> None:
+    """Scenario fields that ``simulate`` can override."""
     p.add_argument("--duration", type=float, help="simulated time (s)")
     p.add_argument("--period", type=float, help="control period (s); 0 = continuous")
     p.add_argument("--gain", type=float, help="lambda (1/s)")
@@ -106,7 +125,10 @@ def _add_simulate(sub) -> None:
         "--initial-tilt", type=float, nargs=2, metavar=("AX", "AY"), help="initial alpha_x, alpha_y (deg, Appendix A)"
     )
     p.add_argument("--seed", type=int, help="seed of the pixel noise and the lost frames (0 .. 2^32 - 1)")
-    _add_fault_args(p)
+
+
+def _add_model_args(p) -> None:
+    """The estimated sensor model and the origin of s*."""
     p.add_argument(
         "--sensor",
         metavar="SENSOR.yaml|nominal|true",
@@ -120,8 +142,6 @@ def _add_simulate(sub) -> None:
         help="s* from the image at the desired pose (the paper) or from the sensor model alone "
         "(without --sensor: the nominal model)",
     )
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    p.add_argument("--out", required=True, type=output_path_arg, help="output directory")
 
 
 def _scenario_from_args(args):

@@ -44,6 +44,14 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
         metavar=("KU", "KV", "U0", "V0"),
         help="ratios of eq. 68",
     )
+    _add_route_args(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=stability_main)
+    return p
+
+
+def _add_route_args(p) -> None:
+    """The analysis route, the sampled loop (period, latency) and the estimated sensor model."""
     p.add_argument(
         "--route",
         choices=list(STABILITY_ROUTES),
@@ -71,9 +79,6 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
         help="estimated sensor model of the feature side (ptp-drake calibrate writes one); the world keeps the "
         "cross given by --translation/--rotation; its intrinsics replace --intrinsics-error",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=stability_main)
-    return p
 
 
 def _format_complex(values, digits: int) -> str:
