@@ -34,14 +34,14 @@ def is_integer(v: object) -> typing.TypeGuard[int | np.integer]:
     return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
 
 
-def check_seed(seed: object, what: str = "seed") -> int:
+def check_seed(seed: typing.Any, what: str = "seed") -> int:
     """``seed`` as an int if it is an integer in [0, MAX_SEED], else ConfigError."""
     if not is_integer(seed) or not 0 <= int(seed) <= MAX_SEED:
         raise ConfigError(f"{what}: must be an integer in [0, {MAX_SEED}] (2^32 - 1), got {seed!r}")
     return int(seed)
 
 
-def check_number(v: object, what: str, lo: float = -math.inf, hi: float = math.inf, lo_open=False, hi_open=False):
+def check_number(v: typing.Any, what: str, lo: float = -math.inf, hi: float = math.inf, lo_open=False, hi_open=False):
     """``v`` as a float if it is a finite number in the interval, else ConfigError naming ``what`` and the range."""
     x = float(v) if is_number(v) else math.nan
     ok = math.isfinite(x) and (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)

@@ -96,21 +96,9 @@ def test_read_only_location_is_refused(tmp_path, monkeypatch, capsys):
 
 def test_meshcat_html_is_inside_out_and_recording_is_quiet(tmp_path, capsys):
     out = tmp_path / "run"
-    rc, stdout, err = cli(
-        [
-            "simulate",
-            "--plant",
-            "arm",
-            "--duration",
-            "0.2",
-            "--no-plots",
-            "--meshcat-html",
-            "rec.html",
-            "--out",
-            str(out),
-        ],
-        capsys,
-    )
+    argv = ["simulate", "--plant", "arm", "--duration", "0.2", "--no-plots", "--meshcat-html", "rec.html"]
+    r = run_cli(*argv, "--out", str(out))  # a subprocess: Drake's log handler writes to the real stderr
+    rc, stdout, err = r.returncode, r.stdout, r.stderr
     assert rc == 1 and (out / "rec.html").stat().st_size > 1000  # 0.2 s does not converge, the file is there
     assert json.loads((out / "summary.json").read_text())["meshcat_html"] == str(out / "rec.html")
     assert "listening" not in stdout + err
@@ -237,6 +225,10 @@ def test_integrator_failure_writes_what_was_simulated(tmp_path):
         (["stability", "--features", "corrected", "--translation", "1e9", "0", "0"], "translation t_x"),
         (["stability", "--features", "corrected", "--translation", "1e9", "0", "0", "--route", "direct"], "t_x"),
         (["stability", "--features", "corrected", "--latency", "2"], "latency: the latency analysis needs"),
+        (["stability", "--features", "corrected", "--depth", "1e300"], "depth: must be a finite number in (0, 100]"),
+        (["stability", "--features", "corrected", "--baseline", "1e-300"], "baseline: must be in [0.0001, 10] m"),
+        (["stability", "--features", "corrected", "--intrinsics-error", "1e300", "1", "0", "0"], "KU, KV must be"),
+        (["stability", "--features", "corrected", "--period", "0.04", "--latency", "11"], "in [0, 10] frames"),
         (["stability", "--features", "corrected", "--period", "0.04", "--latency", "-1"], "latency: must be"),
         (["simulate", "--latency", "2", "--period", "0", "--out", "{tmp}/s"], "faults: latency and lost frames"),
         (["simulate", "--drop-rate", "1", "--out", "{tmp}/s"], "faults.drop_rate: must be a finite number in [0, 1)"),
@@ -296,6 +288,35 @@ def test_sigint_prints_one_line_exits_130_and_marks_the_run_incomplete(tmp_path)
     if (out / "summary.json").exists():  # interrupted during the simulation: what was simulated, marked
         s = json.loads((out / "summary.json").read_text())
         assert s["complete"] is False and s["reason"] == "interrupted" and (out / "trajectory.csv").exists()
+
+
+@pytest.mark.parametrize("delay", [0.5, 1.0, 1.5])
+def test_sigint_while_drake_loads_is_one_line_too(tmp_path, delay):
+    """Ctrl-C at any moment of the start-up (importing Drake, building the loop): exit 130, one line."""
+    args = ["--features", "points", "--law", "current", "--scenario", "misaligned", "--period", "0"]
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "ptp_drake.cli",
+            "simulate",
+            *args,
+            "--initial-tilt",
+            "-60",
+            "50",
+            "--out",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    lines = err.strip().splitlines()
+    assert p.returncode == 130 and len(lines) == 1 and lines[0].startswith("ptp-drake") and "Traceback" not in err
 
 
 def test_interrupted_report_leaves_the_previous_one(tmp_path, monkeypatch):
@@ -359,6 +380,8 @@ def _with(**kw):
         (lambda: simulate(_with(), "corrected", law=None), "law: None is not one of constant, current"),
         (lambda: simulate(_with(), "corrected", plant="robot"), "plant: 'robot' is not one of camera, arm"),
         (lambda: simulate("ideal", "corrected"), "scenario: expected a Scenario"),
+        (lambda: simulate(_with(), "corrected", plant="arm", arm_config="x"), "arm_config: expected"),
+        (lambda: simulate(_with(), "corrected", plant="camera", meshcat_html="a.html"), "needs --plant arm"),
     ],
 )
 def test_python_api_raises_config_error(call, message):
@@ -405,6 +428,22 @@ def test_rerun_leaves_only_its_own_files_and_writes_the_summary_last(tmp_path, c
     assert cli(["simulate", "--duration", "1", "--no-plots", "--out", str(out)], capsys)[0] == 1
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "summary.json", "trajectory.csv"]
     assert (out / "summary.json").stat().st_mtime_ns >= (out / "trajectory.csv").stat().st_mtime_ns
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    rc, _, err = cli(["simulate", "--depth", "0.3", "--out", str(out)], capsys)  # bad input found while building
+    assert rc == 2 and one_error_line(err, "simulate", "no valid desired image at Z* = 0.3 m")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # the previous run is left as it was
+
+
+def test_maps_rerun_removes_the_files_of_an_earlier_run(tmp_path, capsys):
+    out = tmp_path / "m"
+    base = ["maps", "--n", "5", "--angles", "5", "--depths", "0.6", "--no-global", "--quiet", "--out", str(out)]
+    assert cli([*base, "--features", "points", "decoupled"], capsys)[0] == 0
+    assert (out / "translation_decoupled.png").exists()
+    assert cli([*base, "--features", "points"], capsys)[0] == 0
+    names = {p.name for p in out.iterdir()}
+    assert not any("decoupled" in n for n in names) and "translation_points.csv" in names
+    summary = (out / "maps_summary.json").stat().st_mtime_ns
+    assert all(summary >= p.stat().st_mtime_ns for p in out.iterdir())  # the summary comes last
 
 
 def test_staged_dir_swaps_only_when_complete(tmp_path):

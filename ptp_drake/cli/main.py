@@ -12,6 +12,7 @@ from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import check_output_dir, check_output_file, output_path_arg, remove_stale
 from ..scenarios import SCENARIO_NAMES
+from . import caused_by_interrupt
 
 #: Exit code of a run stopped by Ctrl-C (128 + SIGINT), as shells report it.
 EXIT_INTERRUPTED = 130
@@ -51,6 +52,17 @@ def _add_simulate(sub) -> None:
         default="camera",
         help="free-flying camera or the 6-DOF arm (models/ptp_arm.urdf)",
     )
+    _add_arm_args(p)
+    _add_sensing_args(p)
+    _add_overrides(p)
+    _add_fault_args(p)
+    _add_model_args(p)
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--out", required=True, type=output_path_arg, help="output directory")
+
+
+def _add_arm_args(p) -> None:
+    """The arm's options of ``simulate``: mode, limits, limit policy, Meshcat recording."""
     p.add_argument(
         "--arm-mode",
         choices=list(ARM_MODES),
@@ -77,6 +89,10 @@ def _add_simulate(sub) -> None:
         help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML; "
         "a relative FILE is inside --out",
     )
+
+
+def _add_sensing_args(p) -> None:
+    """``--sensing`` and the rendered loop's options."""
     p.add_argument(
         "--sensing",
         choices=list(SENSING),
@@ -96,6 +112,10 @@ def _add_simulate(sub) -> None:
         metavar="N",
         help="rendered: write N frames (evenly spread, plus the last) with the detections to OUT/frames/",
     )
+
+
+def _add_overrides(p) -> None:
+    """Scenario fields that ``simulate`` can override."""
     p.add_argument("--duration", type=float, help="simulated time (s)")
     p.add_argument("--period", type=float, help="control period (s); 0 = continuous")
     p.add_argument("--gain", type=float, help="lambda (1/s)")
@@ -105,7 +125,10 @@ def _add_simulate(sub) -> None:
         "--initial-tilt", type=float, nargs=2, metavar=("AX", "AY"), help="initial alpha_x, alpha_y (deg, Appendix A)"
     )
     p.add_argument("--seed", type=int, help="seed of the pixel noise and the lost frames (0 .. 2^32 - 1)")
-    _add_fault_args(p)
+
+
+def _add_model_args(p) -> None:
+    """The estimated sensor model and the origin of s*."""
     p.add_argument(
         "--sensor",
         metavar="SENSOR.yaml|nominal|true",
@@ -119,8 +142,6 @@ def _add_simulate(sub) -> None:
         help="s* from the image at the desired pose (the paper) or from the sensor model alone "
         "(without --sensor: the nominal model)",
     )
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
-    p.add_argument("--out", required=True, type=output_path_arg, help="output directory")
 
 
 def _scenario_from_args(args):
@@ -170,7 +191,6 @@ def simulate_main(args) -> int:
     if args.meshcat_html is not None:  # a relative FILE is inside --out; checked first, nothing created if bad
         meshcat = check_output_file(Path(args.out) / args.meshcat_html, "--meshcat-html")
     out = check_output_dir(args.out, "--out")
-    remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
     kwargs = {}
     if args.plant == "arm":
         from ..arm.model import ArmConfig
@@ -184,6 +204,7 @@ def simulate_main(args) -> int:
         sc, args.features, args.law, args.plant, model=model, desired=args.desired, sensing=args.sensing,
         save_frames=args.save_frames, **kwargs,
     )  # fmt: skip
+    remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
     write_outputs(result, out, plots=not args.no_plots)
     s = result.summary()
     norms = (
@@ -241,8 +262,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Parse and run one command: exit 0 (success), 1 (a run that did not converge), 2 (bad input, one
     ``ptp-drake <command>: error: ...`` line on stderr), 130 (Ctrl-C: one line, outputs marked incomplete)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)  # imports every command (and Drake)
+    except KeyboardInterrupt:
+        print("ptp-drake: interrupted before any work", file=sys.stderr)
+        return EXIT_INTERRUPTED
     try:
         if args.command == "simulate":
             return simulate_main(args)
@@ -252,6 +276,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print(f"ptp-drake {args.command}: interrupted; outputs of this run are incomplete", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except ImportError as exc:  # Ctrl-C while a Drake extension module initialises surfaces as ImportError
+        if not caused_by_interrupt(exc):
+            raise
+        print(f"ptp-drake {args.command}: interrupted before any work", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 

@@ -22,22 +22,26 @@ Two routes, as for the loop without latency (stability.py):
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..diagrams import MakeFreeCameraServoDiagram
 from ..errors import ConfigError, ServoTermination
-from .config import MAX_LATENCY_FRAMES
 
+#: Largest latency the linearization analyses (frames): AutoDiffXd carries 12 + 6N derivatives through every
+#: block (N = 10: about 1 s; N = 50: about 2 min). Simulation accepts up to MAX_LATENCY_FRAMES.
+MAX_ANALYSED_LATENCY = 10
 #: Relative accuracy of the bisected largest stable gain.
 GAIN_RTOL = 1e-9
 
 
-def check_latency(latency: object) -> int:
-    """``latency`` as an int in [0, MAX_LATENCY_FRAMES] (frames), else ConfigError."""
+def check_latency(latency: Any) -> int:
+    """``latency`` as an int in [0, MAX_ANALYSED_LATENCY] (frames), else ConfigError."""
     from ..validation import is_integer
 
-    if not is_integer(latency) or not 0 <= int(latency) <= MAX_LATENCY_FRAMES:
-        raise ConfigError(f"latency: must be an integer in [0, {MAX_LATENCY_FRAMES}] frames, got {latency!r}")
+    if not is_integer(latency) or not 0 <= int(latency) <= MAX_ANALYSED_LATENCY:
+        raise ConfigError(f"latency: must be an integer in [0, {MAX_ANALYSED_LATENCY}] frames, got {latency!r}")
     return int(latency)
 
 
@@ -97,12 +101,16 @@ def _discrete_loop(cfg, latency: int, gain: float):
     at the goal, indices of the camera pose in the stacked discrete state, scenario)."""
     from ..stability import goal_pose_vector, sensor_and_law
 
-    sc, _, _ = sensor_and_law(cfg)
+    sc, sensor, _ = sensor_and_law(cfg)
     sc.period, sc.gain = cfg.checked_period(), float(gain)
+    sc.duration = sc.period  # one period: the run-length bounds of a simulation do not apply
     sc.faults.latency_frames = latency
-    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True)
+    sd = MakeFreeCameraServoDiagram(
+        sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True, model=sensor.model
+    )
     ctx = sd.diagram.CreateDefaultContext()
-    cam = sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_discrete_state_vector()
+    plant: Any = sd.plant
+    cam = plant.GetMyMutableContextFromRoot(ctx).get_mutable_discrete_state_vector()
     cam.SetFromVector(np.arange(1.0, 13.0) * 1e3)  # marks the camera's slots in the stacked state
     full = stacked_discrete_state(ctx)
     idx = np.array([int(np.flatnonzero(full == 1e3 * (i + 1))[0]) for i in range(12)])
