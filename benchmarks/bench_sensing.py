@@ -39,7 +39,7 @@ def stage_times(n: int) -> dict:
     renderer.render(sample_pose(sc, rng))  # warm-up (VTK pipeline, textures)
     clocks = (time.perf_counter, time.process_time)
     for k in range(n):
-        renderer._set(sample_pose(sc, rng), 0.04 * (k + 1))
+        renderer.set_pose(sample_pose(sc, rng), 0.04 * (k + 1))
         t = [[c() for c in clocks]]
         cam.color_image_output_port().Eval(cam.GetMyContextFromRoot(renderer.context))
         t.append([c() for c in clocks])

@@ -302,7 +302,8 @@ class FrameRenderer:
         self.diagram = b.Build()
         self.context = self.diagram.CreateDefaultContext()
 
-    def _set(self, X_WC: RigidTransform, t: float):
+    def set_pose(self, X_WC: RigidTransform, t: float) -> None:
+        """Put the camera at X_WC and the clock at t (the next Eval of any port renders that frame)."""
         from ..camera import pose_to_vector
 
         ctx = self._pose_source.GetMyContextFromRoot(self.context)
@@ -313,7 +314,7 @@ class FrameRenderer:
 
     def spots_C(self, X_WC: RigidTransform) -> np.ndarray:
         """The true spots p_CS (4x3) at camera pose X_WC (ServoTermination if a laser misses the plane)."""
-        self._set(X_WC, self.context.get_time())
+        self.set_pose(X_WC, self.context.get_time())
         return self.lasers.GetOutputPort("p_CS").Eval(self.lasers.GetMyContextFromRoot(self.context)).reshape(4, 3)
 
     def render(
@@ -323,7 +324,7 @@ class FrameRenderer:
 
         ``occluder_C``: put the scenario's occluder (it must have one) at this point of the camera frame.
         """
-        self._set(X_WC, t)
+        self.set_pose(X_WC, t)
         if occluder_C is not None and not self.scenario.sensing.occluder:
             raise ValueError("occluder_C: the scenario's sensing has no occluder")
         if self.scenario.sensing.occluder:
