@@ -136,6 +136,14 @@ def check_observations(obs: Observations, intr: Intrinsics, min_views: int = 2, 
     """
     if len(obs) == 0:
         raise ConfigError("observations: no observation")
+    planes = _check_entries(obs)
+    _check_pixels(obs, intr, image_bounds)
+    _check_geometry(obs, intr, planes, min_views)
+
+
+def _check_entries(obs: Observations) -> dict[int, np.ndarray]:
+    """Finite entries, lasers 1-4, no repeated (view, laser), unit normals, one plane per view not through the
+    camera centre; returns {view: (n, d)}."""
     for name, arr in (("nx,ny,nz", obs.n), ("d", obs.d), ("u,v", obs.uv)):
         bad = ~np.all(np.isfinite(np.reshape(arr, (len(obs), -1))), axis=1)
         if bad.any():
@@ -172,6 +180,11 @@ def check_observations(obs: Observations, intr: Intrinsics, min_views: int = 2, 
         raise ConfigError(
             f"observations: row {i + 1} (view {obs.view[i]}): d = {obs.d[i]} m: the plane passes through the camera centre"
         )
+    return planes
+
+
+def _check_pixels(obs: Observations, intr: Intrinsics, image_bounds: bool) -> None:
+    """Pixels inside the image (``image_bounds``) whose rays meet their planes in front of the camera."""
     u, v = obs.uv[:, 0], obs.uv[:, 1]
     bad = ((u < 0) | (u > intr.width) | (v < 0) | (v > intr.height)) & image_bounds
     if bad.any():
@@ -191,6 +204,10 @@ def check_observations(obs: Observations, intr: Intrinsics, min_views: int = 2, 
             f"observations: row {i + 1} (view {obs.view[i]}, laser {obs.laser[i]}): the pixel's ray meets the plane "
             "behind the camera or not at all; check the sign of d and n (n.p + d = 0, camera frame)"
         )
+
+
+def _check_geometry(obs: Observations, intr: Intrinsics, planes: dict[int, np.ndarray], min_views: int) -> None:
+    """More than one plane; every laser seen in ``min_views`` views with spots spread along its line."""
     all_planes = np.array(list(planes.values()))
     if len(all_planes) < 2 or np.max(np.ptp(all_planes, axis=0)) <= SAME_PLANE_TOL:
         n0, d0 = all_planes[0, :3], all_planes[0, 3]

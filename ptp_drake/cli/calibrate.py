@@ -48,6 +48,13 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         default=5.0,
         help="reject observations whose reprojection error exceeds this many robust standard deviations (>= 2)",
     )
+    _add_simulate_args(p)
+    p.set_defaults(func=calibrate_main)
+    return p
+
+
+def _add_simulate_args(p) -> None:
+    """The ``--simulate`` options: views, noise, seed, depths, tilt, sensing and the plane source."""
     p.add_argument("--views", type=int, help="--simulate: number of views (>= 2)")
     p.add_argument(
         "--noise",
@@ -78,8 +85,6 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         help="--simulate --sensing rendered: each view's plane from the camera pose (the robot's kinematics) or "
         "from a PnP of a rendered dot-grid target (OpenCV)",
     )
-    p.set_defaults(func=calibrate_main)
-    return p
 
 
 def _print_text(out: dict, where: Path) -> None:
