@@ -99,38 +99,30 @@ def current_twist_batch(
     return -gain * np.einsum("nij,nj->ni", K, e)
 
 
-def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) -> BatchOutcome:
-    """Run the rows of ``draws`` on the base ``scenario`` with the batched route (see the module docstring)."""
-    ok, why = batched_supports(features, law, scenario)
-    if not ok:
-        raise ValueError(why)
-    fs = make_feature_set(features)
-    N = len(draws)
-    T, K_steps = scenario.period, control_steps(scenario)
-    intr = scenario.intrinsics
-    reason = np.array([""] * N, dtype=object)
-    t_end = np.zeros(N)
-    ratio = np.full(N, np.nan)
-    steps = np.zeros(N, int)
+def _initial_poses(scenario: Scenario, draws: Draws) -> tuple[np.ndarray, np.ndarray]:
+    """(R_WC (N, 3, 3), p_WC (N, 3)) at t = 0 of every run (diagrams.initial_camera_pose)."""
+    R0, p0 = np.empty((len(draws), 3, 3)), np.empty((len(draws), 3))
+    for i in range(len(draws)):
+        sc = dc.replace(scenario, initial_tilt_deg=list(draws.tilt_deg[i]), initial_distance=draws.distance[i])
+        X = initial_camera_pose(sc)
+        R0[i], p0[i] = X.rotation().matrix(), X.translation()
+    return R0, p0
 
-    # Sensor of every run (make_sensor_model, vectorized): rays, desired image, first image, s*.
+
+def _prepare_runs(scenario: Scenario, fs: FeatureSet, law: str, draws: Draws, reason: np.ndarray) -> dict:
+    """make_sensor_model vectorized: rays, desired image, first image, s*, K*; ``reason`` set for the runs that
+    cannot start. Returns the per-run arrays of the others (key ``idx``: their rows in ``draws``)."""
+    intr, N = scenario.intrinsics, len(draws)
     direction = None if draws.direction_deg is None else np.radians(draws.direction_deg)
     p_CO, u_C = rays_batch(scenario.cross.baseline, draws.rpy_deg, draws.translation, direction)
-    n_star = np.tile([0.0, 0.0, 1.0], (N, 1))
-    p_star, reach = intersect_plane_batch(n_star, np.full(N, -scenario.depth), p_CO, u_C)
+    p_star, reach = intersect_plane_batch(np.tile([0.0, 0.0, 1.0], (N, 1)), np.full(N, -scenario.depth), p_CO, u_C)
     px_star = project(intr, p_star)
     good = reach & (np.all(in_image(intr, px_star), axis=-1) if scenario.image_bounds else True)
     good &= np.all(draws.intrinsics_error[:, :2] > 0, axis=1) & np.all(np.abs(draws.rpy_deg[:, :2]) < 90, axis=1)
     reason[~good] = INVALID_GOAL
-    K = np.where(good[:, None], draws.intrinsics_error, [1.0, 1.0, 0.0, 0.0])
-    est = _estimated_intrinsics(scenario, K)
+    est = _estimated_intrinsics(scenario, np.where(good[:, None], draws.intrinsics_error, [1.0, 1.0, 0.0, 0.0]))
     x_star = normalize(est, px_star)
-    R0 = np.empty((N, 3, 3))
-    p0 = np.empty((N, 3))
-    for i in range(N):
-        sc = dc.replace(scenario, initial_tilt_deg=list(draws.tilt_deg[i]), initial_distance=draws.distance[i])
-        X = initial_camera_pose(sc)
-        R0[i], p0[i] = X.rotation().matrix(), X.translation()
+    R0, p0 = _initial_poses(scenario, draws)
     n0, D0 = plane_in_camera(R0, p0, N_W, D_W)
     _, reach0 = intersect_plane_batch(n0, D0, p_CO, u_C)
     reason[good & ~reach0] = "laser_missed_plane"  # make_sensor_model's first image
@@ -138,97 +130,128 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
     s_star = np.zeros((N, fs.k))
     idx = np.flatnonzero(good)
     if idx.size:
-        ctx_good = fs.prepare(FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=x_star[idx]))
-        s_star[idx], singular = fs.value_batch(x_star[idx], ctx_good)
+        ctx = fs.prepare(FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=x_star[idx]))
+        s_star[idx], singular = fs.value_batch(x_star[idx], ctx)
         reason[idx[singular]] = "singular_features"
         good[idx[singular]] = False
-    gains = np.zeros((N, 6, fs.k))
-    for g in np.flatnonzero(good) if law == "constant" else ():
+    idx = np.flatnonzero(good)
+    gains = np.zeros((len(idx), 6, fs.k))
+    for j, g in enumerate(idx if law == "constant" else ()):
         ctx_g = fs.prepare(FeatureContext(scenario.cross.baseline, scenario.depth, x_star[g]))
-        gains[g] = ServoLaw(fs, ctx_g, law, 1.0).K_star
+        gains[j] = ServoLaw(fs, ctx_g, law, 1.0).K_star
+    runs = {"idx": idx, "R": R0[idx], "p": p0[idx], "p_CO": p_CO[idx], "u_C": u_C[idx], "s_star": s_star[idx]}
+    runs.update({"G": gains, "x_star": x_star[idx], "est": _subset_intrinsics(est, idx)})
+    runs.update({"e0": np.zeros(idx.size), "e_last": np.zeros(idx.size)})
+    runs.update(_random_streams(scenario, draws.seed[idx], control_steps(scenario)))
+    return runs
 
-    # The loop over the control instants, on the runs still going (arrays compacted when a run ends).
-    act = np.flatnonzero(good)
-    noise_std = scenario.pixel_noise_std
-    noise = None
-    if noise_std > 0 and act.size:
-        noise = np.stack([np.random.default_rng(int(draws.seed[i])).standard_normal((K_steps, 8)) for i in act])
-    # Faults (faults/systems.py): a lost frame shows the features the last received image (never the first);
-    # with a latency of N frames the twist applied at t_k is the one computed at t_k-N (zero before).
-    latency, drop_rate = scenario.faults.latency_frames, scenario.faults.drop_rate
-    lost_draw = None
-    if drop_rate > 0 and act.size:
-        lost_draw = np.stack([np.random.default_rng([int(draws.seed[i]), 1]).random(K_steps) for i in act])
-    delay = np.zeros((latency, act.size, 6))
-    held: np.ndarray | None = None
 
-    def take(idx):
-        est_a = _subset_intrinsics(est, idx)
-        ctx = fs.prepare(FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=x_star[idx]))
-        return est_a, ctx
+def _random_streams(scenario: Scenario, seeds: np.ndarray, steps: int) -> dict:
+    """Per-run pixel noise (numpy, seeded with the run's seed) and lost-frame draws (seeded with (seed, 1)),
+    the command delay line of the latency (zero twists) and the held image of FrameDrop."""
+    out: dict = {"noise": None, "lost": None, "held": None}
+    if scenario.pixel_noise_std > 0 and len(seeds):
+        out["noise"] = np.stack([np.random.default_rng(int(s)).standard_normal((steps, 8)) for s in seeds])
+    if scenario.faults.drop_rate > 0 and len(seeds):
+        out["lost"] = np.stack([np.random.default_rng([int(s), 1]).random(steps) for s in seeds])
+    out["delay"] = np.zeros((scenario.faults.latency_frames, len(seeds), 6))
+    return out
 
-    R, p = R0[act], p0[act]
-    pco, uc, ss, G = p_CO[act], u_C[act], s_star[act], gains[act]
-    est_a, ctx = take(act)
-    e0 = np.zeros(act.size)
-    e_last = np.zeros(act.size)
-    codes = np.array(["", "laser_missed_plane", "spot_left_image", "singular_features", "diverged"])
+
+def _keep(runs: dict, keep: np.ndarray) -> dict:
+    """The runs of ``keep`` (bool over the active runs): every per-run array compacted."""
+    out = {}
+    for key, v in runs.items():
+        if v is None or key == "est":
+            out[key] = v
+        elif key == "delay":
+            out[key] = v[:, keep]
+        else:
+            out[key] = v[keep]
+    out["est"] = _subset_intrinsics(runs["est"], keep)
+    return out
+
+
+def _measure(scenario: Scenario, fs: FeatureSet, runs: dict, ctx: FeatureContext, k: int):
+    """The image of every active run at t_k and its checks, in the order of the diagram's blocks
+    (LaserCrossSystem, CameraProjection, FrameDrop, FeatureExtractor): (x, s, e, end code 0..3)."""
+    n_C, D = plane_in_camera(runs["R"], runs["p"], N_W, D_W)
+    p_CS, reach = intersect_plane_batch(n_C, D, runs["p_CO"], runs["u_C"])
+    pixels = project(scenario.intrinsics, p_CS)
+    if runs["noise"] is not None:
+        pixels = pixels + scenario.pixel_noise_std * runs["noise"][:, k].reshape(-1, 4, 2)
+    end = np.where(reach, 0, 1)
+    if scenario.image_bounds:
+        end[(end == 0) & ~np.all(in_image(scenario.intrinsics, pixels), axis=-1)] = 2
+    if runs["lost"] is not None:  # a lost frame shows the features the last received image (never the first)
+        if runs["held"] is not None:
+            pixels = np.where((runs["lost"][:, k] < scenario.faults.drop_rate)[:, None, None], runs["held"], pixels)
+        runs["held"] = pixels
+    x = normalize(runs["est"], pixels)
+    s, singular = fs.value_batch(x, ctx)
+    end[(end == 0) & singular] = 3
+    return x, s, s - runs["s_star"], end
+
+
+#: End codes of the batched loop (0: the run goes on).
+_CODES = np.array(["", "laser_missed_plane", "spot_left_image", "singular_features", "diverged"])
+
+
+def _record(out: BatchOutcome, runs: dict, end: np.ndarray, en: np.ndarray, k: int, T: float) -> None:
+    """Outcome of the runs that end at step k: a block stopped it (rows e_0..e_k-1) or it diverged (e_0..e_k)."""
+    fin = end > 0
+    ids, div = runs["idx"][fin], end[fin] == 4
+    out.reason[ids] = _CODES[end[fin]]
+    last = np.where(div, k, k - 1)
+    out.steps[ids] = last + 1
+    out.t_end[ids] = np.maximum(last, 0) * T
+    e_end = np.where(div, en[fin], runs["e_last"][fin])
+    out.final_error_ratio[ids] = np.where(last >= 0, e_end / runs["e0"][fin], np.nan)
+
+
+def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) -> BatchOutcome:
+    """Run the rows of ``draws`` on the base ``scenario`` with the batched route (see the module docstring)."""
+    ok, why = batched_supports(features, law, scenario)
+    if not ok:
+        raise ValueError(why)
+    fs, N, T = make_feature_set(features), len(draws), scenario.period
+    out = BatchOutcome(np.array([""] * N, dtype=object), np.zeros(N), np.full(N, np.nan), np.zeros(N, int))
+    runs = _prepare_runs(scenario, fs, law, draws, out.reason)
+    latency, K_steps = scenario.faults.latency_frames, control_steps(scenario)
+
+    def context(runs):
+        return fs.prepare(FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=runs["x_star"]))
+
+    ctx = context(runs)
     with np.errstate(invalid="ignore", divide="ignore"):
         for k in range(K_steps):
-            if act.size == 0:
+            if runs["idx"].size == 0:
                 break
-            n_C, D = plane_in_camera(R, p, N_W, D_W)
-            p_CS, reach = intersect_plane_batch(n_C, D, pco, uc)
-            pixels = project(intr, p_CS)
-            if noise is not None:
-                pixels = pixels + noise_std * noise[:, k].reshape(-1, 4, 2)
-            # The checks of LaserCrossSystem, CameraProjection and FeatureExtractor, in that order.
-            end = np.where(reach, 0, 1)
-            if scenario.image_bounds:
-                end[(end == 0) & ~np.all(in_image(intr, pixels), axis=-1)] = 2
-            if lost_draw is not None:  # FrameDrop, after the projection's checks
-                if held is not None:
-                    pixels = np.where((lost_draw[:, k] < drop_rate)[:, None, None], held, pixels)
-                held = pixels
-            x = normalize(est_a, pixels)
-            s, sing = fs.value_batch(x, ctx)
-            end[(end == 0) & sing] = 3
-            e = s - ss
+            x, s, e, end = _measure(scenario, fs, runs, ctx, k)
             en = np.sqrt(np.einsum("ni,ni->n", e, e))
             if k == 0:
-                e0 = np.where(end == 0, en, 0.0)
+                runs["e0"] = np.where(end == 0, en, 0.0)
             # run_servo's monitor: ||e_k|| > 20 ||e_0|| (or not finite) ends the run with e_k as its last row.
-            end[(end == 0) & ~(en <= DIVERGENCE_RATIO * np.maximum(e0, 1e-12))] = 4
-            fin = end > 0
-            if fin.any():
-                ids, div = act[fin], end[fin] == 4
-                reason[ids] = codes[end[fin]]
-                # A run stopped by a block keeps the rows e_0..e_k-1, a diverged one e_0..e_k.
-                last = np.where(div, k, k - 1)
-                steps[ids] = last + 1
-                t_end[ids] = np.maximum(last, 0) * T
-                ratio[ids] = np.where(last >= 0, np.where(div, en[fin], e_last[fin]) / e0[fin], np.nan)
-                keep = ~fin
-                act, R, p, pco, uc, ss, G = act[keep], R[keep], p[keep], pco[keep], uc[keep], ss[keep], G[keep]
-                x, s, e, en, e0 = x[keep], s[keep], e[keep], en[keep], e0[keep]
-                if noise is not None:
-                    noise = noise[keep]
-                if lost_draw is not None and held is not None:
-                    lost_draw, held = lost_draw[keep], held[keep]
-                delay = delay[:, keep]
-                est_a, ctx = take(act)
-            e_last = en
+            end[(end == 0) & ~(en <= DIVERGENCE_RATIO * np.maximum(runs["e0"], 1e-12))] = 4
+            if np.any(end > 0):
+                _record(out, runs, end, en, k, T)
+                keep = end == 0
+                runs, x, s, e, en = _keep(runs, keep), x[keep], s[keep], e[keep], en[keep]
+                ctx = context(runs)
+            runs["e_last"] = en
             if law == "constant":
-                v = -scenario.gain * np.einsum("nij,nj->ni", G, e)
+                v = -scenario.gain * np.einsum("nij,nj->ni", runs["G"], e)
             else:
                 v = current_twist_batch(fs, ctx, scenario.gain, x, s, e)
             if latency:  # CommandDelay: slot k mod N holds the twist of t_k-N
-                v, delay[k % latency] = delay[k % latency].copy(), v
-            R, p = se3_exp_body_batch(R, p, v[:, :3], v[:, 3:], T)
+                v, runs["delay"][k % latency] = runs["delay"][k % latency].copy(), v
+            runs["R"], runs["p"] = se3_exp_body_batch(runs["R"], runs["p"], v[:, :3], v[:, 3:], T)
     # Runs that reached the end: classified like run_servo (simulate.classify on e_0 and e_K-1).
-    for j, r in enumerate(act):
-        reason[r] = classify(np.array([[e0[j]], [e_last[j]]]), scenario.convergence_ratio)
-        ratio[r] = e_last[j] / e0[j] if e0[j] > 0 else 0.0
-    steps[act] = K_steps
-    t_end[act] = (K_steps - 1) * T
-    return BatchOutcome(reason.astype(str), t_end, ratio, steps)
+    for j, r in enumerate(runs["idx"]):
+        e0, ef = runs["e0"][j], runs["e_last"][j]
+        out.reason[r] = classify(np.array([[e0], [ef]]), scenario.convergence_ratio)
+        out.final_error_ratio[r] = ef / e0 if e0 > 0 else 0.0
+    out.steps[runs["idx"]] = K_steps
+    out.t_end[runs["idx"]] = (K_steps - 1) * T
+    out.reason = out.reason.astype(str)
+    return out

@@ -50,50 +50,39 @@ def binned_success(values: np.ndarray, ok: np.ndarray, bins: int = 8) -> tuple[n
     return np.array(c), np.array(rate), np.array(n)
 
 
-def plot_campaign(rows: list[dict], spec: CampaignSpec, out: Path, dpi: int = 80) -> list[Path]:
-    """success_vs_parameters.png and domain_of_attraction.png in ``out``; returns the files written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def _plot_parameters(plt, rows: list[dict], spec: CampaignSpec, path: Path, dpi: int) -> bool:
+    """success_vs_parameters.png: one panel per drawn parameter that varies; False if none varies."""
     from .run import wilson_interval
 
-    out = Path(out)
-    files: list[Path] = []
-    if not rows:
-        return files
     varied = [p for p in LABELS if np.ptp([float(r[p]) for r in rows]) > 0]
-    if varied:
-        ncol = min(4, len(varied))
-        nrow = int(np.ceil(len(varied) / ncol))
-        fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False, layout="constrained")
-        for ax, p in zip(axes.flat, varied):
-            for label, g in _groups(rows, spec):
-                v = np.array([float(r[p]) for r in g])
-                ok = np.array([r["reason"] == "converged" for r in g])
-                c, rate, n = binned_success(v, ok)
-                ci = np.array([wilson_interval(int(round(a * m)), int(m)) for a, m in zip(rate, n)])
-                ax.errorbar(
-                    c,
-                    rate,
-                    yerr=np.maximum(0.0, [rate - ci[:, 0], ci[:, 1] - rate]),
-                    marker="o",
-                    ms=3,
-                    capsize=2,
-                    label=label,
-                )
-            ax.set_xlabel(LABELS[p])
-            ax.set_ylim(-0.05, 1.05)
-            ax.grid(alpha=0.3)
-        for ax in axes.flat[len(varied) :]:
-            ax.axis("off")
-        axes[0, 0].set_ylabel("success rate")
-        axes[0, 0].legend(fontsize=7)
-        fig.suptitle("Success rate against each drawn parameter (quantile bins, Wilson 95 %)")
-        files.append(out / "success_vs_parameters.png")
-        fig.savefig(files[-1], dpi=dpi)
-        plt.close(fig)
+    if not varied:
+        return False
+    ncol = min(4, len(varied))
+    nrow = int(np.ceil(len(varied) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.6 * nrow), squeeze=False, layout="constrained")
+    for ax, p in zip(axes.flat, varied):
+        for label, g in _groups(rows, spec):
+            v = np.array([float(r[p]) for r in g])
+            ok = np.array([r["reason"] == "converged" for r in g])
+            c, rate, n = binned_success(v, ok)
+            ci = np.array([wilson_interval(int(round(a * m)), int(m)) for a, m in zip(rate, n)])
+            yerr = np.maximum(0.0, [rate - ci[:, 0], ci[:, 1] - rate])
+            ax.errorbar(c, rate, yerr=yerr, marker="o", ms=3, capsize=2, label=label)
+        ax.set_xlabel(LABELS[p])
+        ax.set_ylim(-0.05, 1.05)
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[len(varied) :]:
+        ax.axis("off")
+    axes[0, 0].set_ylabel("success rate")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("Success rate against each drawn parameter (quantile bins, Wilson 95 %)")
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return True
+
+
+def _plot_domain(plt, rows: list[dict], spec: CampaignSpec, path: Path, dpi: int) -> None:
+    """domain_of_attraction.png: converged and failed runs over (tilt, distance), one panel per group."""
     groups = list(_groups(rows, spec))
     ncol = min(3, len(groups))
     nrow = int(np.ceil(len(groups) / ncol))
@@ -112,7 +101,23 @@ def plot_campaign(rows: list[dict], spec: CampaignSpec, out: Path, dpi: int = 80
         ax.axis("off")
     axes[0, 0].legend(fontsize=7, loc="best")
     fig.suptitle("Domain of attraction over (tilt, distance)")
-    files.append(out / "domain_of_attraction.png")
-    fig.savefig(files[-1], dpi=dpi)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
+
+
+def plot_campaign(rows: list[dict], spec: CampaignSpec, out: Path, dpi: int = 80) -> list[Path]:
+    """success_vs_parameters.png and domain_of_attraction.png in ``out``; returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    files: list[Path] = []
+    if not rows:
+        return files
+    if _plot_parameters(plt, rows, spec, out / "success_vs_parameters.png", dpi):
+        files.append(out / "success_vs_parameters.png")
+    _plot_domain(plt, rows, spec, out / "domain_of_attraction.png", dpi)
+    files.append(out / "domain_of_attraction.png")
     return files

@@ -48,6 +48,36 @@ def report_spec(cfg: ReproduceConfig, scenario_file: str) -> CampaignSpec:
     )
 
 
+def _table_rows(groups: list[dict]) -> list[list[str]]:
+    """HTML cells of the section's table, one row per feature set."""
+    return [
+        [
+            esc(feature_label(g["features"])),
+            str(g["runs"]),
+            f"{100 * g['converged'] / g['runs']:.1f} % [{100 * g['success_rate_wilson95'][0]:.1f}, "
+            f"{100 * g['success_rate_wilson95'][1]:.1f}]",
+            esc(", ".join(f"{k} {v}" for k, v in g["reasons"].items())),
+            "-" if g["median_final_error_ratio"] is None else f"{g['median_final_error_ratio']:.3f}",
+        ]
+        for g in groups
+    ]
+
+
+def _note(spec: CampaignSpec) -> str:
+    """The section's note: what each run draws and what success means."""
+    return (
+        f"{spec.runs} runs per feature set, constant law, 30 s at 40 ms, batched route (same outcomes as the "
+        f"Drake diagram, tests/test_campaign.py). Each run draws the cross translation (σ = "
+        f"{100 * TRANSLATION_STD:.0f} cm per axis) and rotation (σ = {ROTATION_STD:.0f}° "
+        f"per angle: the size of the paper's Section 5.1.2 misalignment), laser directions (σ = "
+        f"{DIRECTION_STD}°), K_u, K_v, U_0, V_0 (σ = {INTRINSICS_STD}), the initial "
+        f"tilt (±{TILT_MAX:.0f}° on each Appendix A angle) and distance "
+        f"({DISTANCE[0]}-{DISTANCE[1]} m); 0.5 px noise, no image bounds. Success = "
+        "‖e(T)‖ ≤ 0.1 ‖e(0)‖, with its Wilson 95 % interval. Not a paper figure: the paper judges robustness from "
+        "one run per scenario. The plane features and the current laws (Drake route only) are not included."
+    )
+
+
 def campaign_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section:
     """Success rates of the image feature sets over random sensors and start poses (runs.csv in ``campaign/``)."""
     t0 = time.perf_counter()
@@ -68,28 +98,8 @@ def campaign_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Secti
         "noise_px": 0.5,
         "groups": groups,
     }
-    rows = [
-        [
-            esc(feature_label(g["features"])),
-            str(g["runs"]),
-            f"{100 * g['converged'] / g['runs']:.1f} % [{100 * g['success_rate_wilson95'][0]:.1f}, "
-            f"{100 * g['success_rate_wilson95'][1]:.1f}]",
-            esc(", ".join(f"{k} {v}" for k, v in g["reasons"].items())),
-            "-" if g["median_final_error_ratio"] is None else f"{g['median_final_error_ratio']:.3f}",
-        ]
-        for g in groups
-    ]
-    note = (
-        f"{spec.runs} runs per feature set, constant law, 30 s at 40 ms, batched route (same outcomes as the "
-        f"Drake diagram, tests/test_campaign.py). Each run draws the cross translation (σ = "
-        f"{100 * TRANSLATION_STD:.0f} cm per axis) and rotation (σ = {ROTATION_STD:.0f}° "
-        f"per angle: the size of the paper's Section 5.1.2 misalignment), laser directions (σ = "
-        f"{DIRECTION_STD}°), K_u, K_v, U_0, V_0 (σ = {INTRINSICS_STD}), the initial "
-        f"tilt (±{TILT_MAX:.0f}° on each Appendix A angle) and distance "
-        f"({DISTANCE[0]}-{DISTANCE[1]} m); 0.5 px noise, no image bounds. Success = "
-        "‖e(T)‖ ≤ 0.1 ‖e(0)‖, with its Wilson 95 % interval. Not a paper figure: the paper judges robustness from "
-        "one run per scenario. The plane features and the current laws (Drake route only) are not included."
-    )
+    rows = _table_rows(groups)
+    note = _note(spec)
     caps = {
         "success_vs_parameters.png": (
             "campaign success rates",
