@@ -6,6 +6,7 @@ the printed one is indeed different, so the disagreement stays documented.
 """
 
 import json
+import zlib
 
 import numpy as np
 import pytest
@@ -71,7 +72,7 @@ def random_configs(rng, features, n=10):
 # ---------------------------------------------------------------- (a) two routes agree
 @pytest.mark.parametrize("features", list(FEATURE_SETS))
 def test_linearize_matches_direct(features):
-    rng = np.random.default_rng(abs(hash(features)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(features.encode()))  # the same draws in every process
     for cfg in random_configs(rng, features):
         a, b = linearized_sigma(cfg), direct_sigma(cfg)
         assert np.allclose(a.sigma, b.sigma, atol=1e-8, rtol=0), (cfg, a, b)
