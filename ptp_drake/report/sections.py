@@ -278,6 +278,72 @@ def table2_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section
     )
 
 
+def _translation_figure(cfg: ReproduceConfig, num: int, feat: str, region: str, grid: dict) -> tuple[Figure, dict]:
+    """Fig. 12 or 17: the translation map of ``feat`` against the paper's region; (figure, data)."""
+    L, Zs, n, rays = 0.15, 0.60, grid["n"], grid["rays"]
+    n_rays = len(rays)
+    m = mp.translation_map(feat, n, 3.0 * L, "constant", Zs, L)
+    radius = mp.stable_radius(feat, rays, r_max=3.0 * L, law="constant", depth=Zs, baseline=L)
+    path = cfg.fig_dir / f"fig{num}.png"
+    mp.plot_translation_map(m, path, radius, rays)
+    agree = m.agreement()
+    r_over_L = [float(np.nanmin(radius) / L), float(np.nanmax(radius) / L)]
+    data = {
+        "features": feat,
+        "grid_n": n,
+        "stable_fraction": float(np.mean(m.status == mp.STABLE)),
+        "agreement_with_paper_region": agree,
+        "first_unstable_radius_over_L": r_over_L,
+    }
+    diff = "none beyond grid resolution." if agree is not None and agree > 0.98 else "see docs/stability_vs_paper.md."
+    fig = Figure(
+        f"fig/{path.name}",
+        f"Fig. {num}",
+        (
+            f"Fig. {num} analogue. Local asymptotic stability at the goal over the laser-cross centre offset "
+            f"(t_x, t_y), t_z = 0, features {feat} ({feature_label(feat)}), constant law, Z* = 60 cm, L = 15 cm, "
+            f"{n}×{n} grid. Paper: stable for {region}. Ours: σ = eig M(e*) on the grid agrees with the paper's "
+            f"region on {100 * (agree or 0.0):.1f}% of the cells; first unstable offset along {n_rays} rays at "
+            f"{r_over_L[0]:.3f}-{r_over_L[1]:.3f} L. Differences: {diff}"
+        ),
+        "maps",
+    )
+    return fig, data
+
+
+def _rotation_figure(cfg: ReproduceConfig, nums: str, axis: str, name: str, grid: dict) -> tuple[Figure, dict]:
+    """Figs. 18-19 or 20-21: sigma of the decoupled features against the cross rotation and Z*; (figure, data)."""
+    L, angles, depths = 0.15, grid["angles"], grid["depths"]
+    sw = mp.rotation_sweep("decoupled", axis, angles, depths, "constant", L)
+    path = cfg.fig_dir / f"fig{nums.replace('-', '_')}.png"
+    mp.plot_rotation_sweep(sw, path)
+    iv = {f"{z:.2f}": [float(v) for v in sw.stable_interval(z)] for z in (0.60, 1.10)}
+    data = {"axis": axis, "stable_interval_deg": iv}
+    paper = (
+        "'restricted' (Table 2): σ2, σ3 vs ψ at Z* and at Zg = 1.1 m"
+        if axis == "x"
+        else "'better tolerated', Table 2 ✓: σ2, σ3 vs θ at Z* and at Zg = 1.1 m"
+    )
+    diff = (
+        DIFFERENCES["decoupled_roty"]
+        if axis == "y"
+        else "none in the verdict ('restricted'); y1* = 0 (singular features) at sin ψ = L/Z* (14.48°)."
+    )
+    fig = Figure(
+        f"fig/{path.name}",
+        f"Figs. {nums}",
+        (
+            f"Figs. {nums} analogue. σ1..3 of the decoupled features s (eq. 115), constant law, laser cross "
+            f"rotated about camera {axis.upper()} by {name} ∈ [-89°, 89°], over Z* ∈ [0.3, 1.5] m (top) and at "
+            f"Z* = 0.6, 1.1 m (bottom). Paper: {paper}. Ours: widest stable interval around 0 at Z* = 0.60 m: "
+            f"[{iv['0.60'][0]:.1f}°, {iv['0.60'][1]:.1f}°], at 1.10 m: [{iv['1.10'][0]:.1f}°, {iv['1.10'][1]:.1f}°]. "
+            f"Differences: {diff}"
+        ),
+        "maps",
+    )
+    return fig, data
+
+
 def maps_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section:
     """Stability maps (Figs. 12, 17-21, :mod:`ptp_drake.maps`) and the Lyapunov function (Figs. 42-43).
 
@@ -288,76 +354,21 @@ def maps_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section:
         The section (data: agreement with the paper's regions, stable intervals).
     """
     t0 = time.perf_counter()
-    L, Zs = 0.15, 0.60
     n, n_ang, n_rays = (21, 37, 24) if cfg.quick else (81, 179, 72)
     depths = np.round(np.union1d(np.linspace(0.30, 1.50, 5 if cfg.quick else 17), [0.60, 1.10]), 6)
     angles = np.linspace(-89.0, 89.0, n_ang)
     rays = np.linspace(0.0, 2 * np.pi, n_rays, endpoint=False)
+    grid = {"n": n, "angles": angles, "depths": depths, "rays": rays}
     figs, data = [], {}
     for num, feat, region in (
         (12, "points", "t_x² + t_y² < 2L² (eq. 63)"),
         (17, "decoupled", "|t_x|, |t_y| < L (eq. 160)"),
     ):
-        m = mp.translation_map(feat, n, 3.0 * L, "constant", Zs, L)
-        radius = mp.stable_radius(feat, rays, r_max=3.0 * L, law="constant", depth=Zs, baseline=L)
-        path = cfg.fig_dir / f"fig{num}.png"
-        mp.plot_translation_map(m, path, radius, rays)
-        agree = m.agreement()
-        r_over_L = [float(np.nanmin(radius) / L), float(np.nanmax(radius) / L)]
-        data[f"fig{num}"] = {
-            "features": feat,
-            "grid_n": n,
-            "stable_fraction": float(np.mean(m.status == mp.STABLE)),
-            "agreement_with_paper_region": agree,
-            "first_unstable_radius_over_L": r_over_L,
-        }
-        diff = (
-            "none beyond grid resolution." if agree is not None and agree > 0.98 else "see docs/stability_vs_paper.md."
-        )
-        figs.append(
-            Figure(
-                f"fig/{path.name}",
-                f"Fig. {num}",
-                (
-                    f"Fig. {num} analogue. Local asymptotic stability at the goal over the laser-cross centre offset "
-                    f"(t_x, t_y), t_z = 0, features {feat} ({feature_label(feat)}), constant law, Z* = 60 cm, L = 15 cm, "
-                    f"{n}×{n} grid. Paper: stable for {region}. Ours: σ = eig M(e*) on the grid agrees with the paper's "
-                    f"region on {100 * (agree or 0.0):.1f}% of the cells; first unstable offset along {n_rays} rays at "
-                    f"{r_over_L[0]:.3f}-{r_over_L[1]:.3f} L. Differences: {diff}"
-                ),
-                "maps",
-            )
-        )
+        fig, data[f"fig{num}"] = _translation_figure(cfg, num, feat, region, grid)
+        figs.append(fig)
     for nums, axis, name in (("18-19", "x", "ψ"), ("20-21", "y", "θ")):
-        sw = mp.rotation_sweep("decoupled", axis, angles, depths, "constant", L)
-        path = cfg.fig_dir / f"fig{nums.replace('-', '_')}.png"
-        mp.plot_rotation_sweep(sw, path)
-        iv = {f"{z:.2f}": [float(v) for v in sw.stable_interval(z)] for z in (0.60, 1.10)}
-        data[f"fig{nums}"] = {"axis": axis, "stable_interval_deg": iv}
-        paper = (
-            "'restricted' (Table 2): σ2, σ3 vs ψ at Z* and at Zg = 1.1 m"
-            if axis == "x"
-            else "'better tolerated', Table 2 ✓: σ2, σ3 vs θ at Z* and at Zg = 1.1 m"
-        )
-        diff = (
-            DIFFERENCES["decoupled_roty"]
-            if axis == "y"
-            else "none in the verdict ('restricted'); y1* = 0 (singular features) at sin ψ = L/Z* (14.48°)."
-        )
-        figs.append(
-            Figure(
-                f"fig/{path.name}",
-                f"Figs. {nums}",
-                (
-                    f"Figs. {nums} analogue. σ1..3 of the decoupled features s (eq. 115), constant law, laser cross "
-                    f"rotated about camera {axis.upper()} by {name} ∈ [-89°, 89°], over Z* ∈ [0.3, 1.5] m (top) and at "
-                    f"Z* = 0.6, 1.1 m (bottom). Paper: {paper}. Ours: widest stable interval around 0 at Z* = 0.60 m: "
-                    f"[{iv['0.60'][0]:.1f}°, {iv['0.60'][1]:.1f}°], at 1.10 m: [{iv['1.10'][0]:.1f}°, {iv['1.10'][1]:.1f}°]. "
-                    f"Differences: {diff}"
-                ),
-                "maps",
-            )
-        )
+        fig, data[f"fig{nums}"] = _rotation_figure(cfg, nums, axis, name, grid)
+        figs.append(fig)
     png = Path(plot_fig42_43(cfg.fig_dir)["png"])
     figs.append(
         Figure(
