@@ -170,6 +170,86 @@ def _mirrored_centroid(wts, cols, rows, centre, cut, W: int, H: int):
     return u, v, ww
 
 
+def _bands(mask: np.ndarray) -> list[tuple[int, int, int, int]]:
+    """(r0, r1, c0, c1) of each band of consecutive rows holding candidate pixels, cropped to its columns.
+
+    Blobs cannot cross a band's edge, so the connected components of the bands are those of the whole mask,
+    on far fewer pixels.
+    """
+    pts = cv2.findNonZero(mask)
+    if pts is None:
+        return []
+    pts = pts.reshape(-1, 2)
+    xs, ys = pts[:, 0], pts[:, 1]  # row-major order: ys sorted
+    rows = np.unique(ys)
+    breaks = np.flatnonzero(np.diff(rows) > 1)
+    starts, ends = np.r_[rows[0], rows[breaks + 1]], np.r_[rows[breaks], rows[-1]] + 1
+    first: np.ndarray = np.asarray(np.searchsorted(ys, starts))
+    last: np.ndarray = np.asarray(np.searchsorted(ys, ends))
+    return [
+        (r0, r1, int(xs[i0:i1].min()), int(xs[i0:i1].max()) + 1)
+        for r0, r1, i0, i1 in zip(starts.tolist(), ends.tolist(), first.tolist(), last.tolist())
+    ]
+
+
+def _moments(wts: np.ndarray, cols: np.ndarray, rows: np.ndarray, u: float, v: float) -> tuple[float, float]:
+    """Principal standard deviations (minor, major) of the weights about (u, v)."""
+    total = float(wts.sum())
+    du, dv = cols - u, rows - v
+    cuu = float(wts.sum(axis=0) @ (du * du)) / total
+    cvv = float(wts.sum(axis=1) @ (dv * dv)) / total
+    cuv = float(dv @ wts @ du) / total
+    tr, det = cuu + cvv, cuu * cvv - cuv * cuv
+    lam = np.sqrt(max(tr * tr / 4.0 - det, 0.0))
+    return float(np.sqrt(max(tr / 2.0 - lam, 0.0))), float(np.sqrt(tr / 2.0 + lam))
+
+
+def _own_mask(labels: np.ndarray, lab: int, box: tuple[int, int, int, int], origin: tuple[int, int]) -> np.ndarray:
+    """The pixels of label ``lab`` in the window box = (x0, y0, x1, y1) of the image; labels start at origin."""
+    x0, y0, x1, y1 = box
+    own = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    ly0, lx0 = y0 - origin[0], x0 - origin[1]  # window origin in the band's label image
+    sub = labels[max(ly0, 0) : ly0 + (y1 - y0), max(lx0, 0) : lx0 + (x1 - x0)]
+    oy, ox = max(-ly0, 0), max(-lx0, 0)
+    own[oy : oy + sub.shape[0], ox : ox + sub.shape[1]] = sub == lab
+    return own
+
+
+def _measure(g, top, mask, own, box, cut, thr: float, full: float, p: DetectorParams):
+    """(status, (u, v, sigma_minor, sigma_major, peak, total)) of one blob; status ``ok``, ``truncated`` or
+    ``not_beam`` (module docstring)."""
+    x0, y0, x1, y1 = box
+    H, W = g.shape
+    win = top[y0:y1, x0:x1].astype(np.float64)
+    other = mask[y0:y1, x0:x1].astype(bool) & (own == 0)
+    core = cv2.dilate(own, _KERNEL_MARGIN) > 0
+    ring = (cv2.dilate(own, _KERNEL_RING) > 0) & ~core & ~other
+    b = float(win[ring].mean()) if ring.any() else 0.0
+    wts = np.where(core & ~other, np.maximum(win - b, 0.0), 0.0)
+    total = float(wts.sum())
+    if total <= 0:
+        return "not_beam", None
+    cols, rows = np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64)
+    u, v = float(wts.sum(axis=0) @ cols) / total, float(wts.sum(axis=1) @ rows) / total
+    if any(cut):
+        centre = _mirrored_centroid(wts, cols, rows, (u, v), cut, W, H)
+        if centre is None:
+            return "truncated", None  # its centre is within BORDER_MIN_PX of the border: not measurable
+        u, v, wts = centre
+        total = float(wts.sum())
+    s_minor, s_major = _moments(wts, cols, rows, u, v)
+    vals = win[own > 0] - b
+    peak = float(vals.max())
+    plateau = float(np.mean(vals >= 0.5 * peak))
+    saturated = float(g[y0:y1, x0:x1][own > 0].max()) >= 0.999 * full  # a clipped beam is flat-topped
+    if peak < thr or s_major / max(s_minor, 1e-6) > p.max_elongation or (plateau > MAX_PLATEAU and not saturated):
+        # not a beam: no contrast above its own surroundings (a lit band next to a shadow, which the top-hat
+        # lifts), a ridge or a strip, or a flat bright patch (e.g. panel between a dark object and the image
+        # border, which the top-hat cannot tell from a spot by its level)
+        return "not_beam", None
+    return "ok", (u, v, s_minor, s_major, peak, total)
+
+
 def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blobs:
     """Bright blobs of a (H, W) image (uint8, or float in [0, 1]): sub-pixel centroids (OpenCV convention).
 
@@ -180,96 +260,40 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blob
     if g.dtype != np.uint8:
         g = g.astype(np.float32)
     full = 255.0 if g.dtype == np.uint8 else 1.0
-    top = cv2.morphologyEx(
-        g, cv2.MORPH_TOPHAT, _KERNEL_BACKGROUND
-    )  # g - its grey opening: features narrower than the kernel
+    top = cv2.morphologyEx(g, cv2.MORPH_TOPHAT, _KERNEL_BACKGROUND)  # g - its grey opening
     noise = estimate_noise(g)
     thr = max(p.threshold_sigmas * noise, p.min_contrast * full)
     mask = cv2.threshold(top, thr, 1, cv2.THRESH_BINARY)[1].astype(np.uint8, copy=False)  # top > thr
     H, W = g.shape
-    pts = cv2.findNonZero(mask)
-    cents, areas, peaks, sums, sigmas = [], [], [], [], []
-    truncated = not_beam = 0
-    if pts is None:
-        return Blobs(noise_std=noise / full, threshold=thr / full)
-    pts = pts.reshape(-1, 2)
-    xs, ys = pts[:, 0], pts[:, 1]  # row-major order: ys sorted
-    rows = np.unique(ys)
-    # Connected components of each band of consecutive rows holding candidate pixels (blobs cannot cross a
-    # band's edge), cropped to the band's columns: the same components as on the whole mask, far fewer pixels.
-    breaks = np.flatnonzero(np.diff(rows) > 1)
-    starts, ends = np.r_[rows[0], rows[breaks + 1]], np.r_[rows[breaks], rows[-1]] + 1
-    first: np.ndarray = np.asarray(np.searchsorted(ys, starts))
-    last: np.ndarray = np.asarray(np.searchsorted(ys, ends))
-    kernel_margin, kernel_ring = _KERNEL_MARGIN, _KERNEL_RING
+    found, counts = [], {"truncated": 0, "not_beam": 0}
     pad = MARGIN_PX + RING_PX
-    for r0, r1, i0, i1 in zip(starts.tolist(), ends.tolist(), first.tolist(), last.tolist()):
-        c0, c1 = int(xs[i0:i1].min()), int(xs[i0:i1].max()) + 1
+    for r0, r1, c0, c1 in _bands(mask):
         n, labels, stats, _ = cv2.connectedComponentsWithStats(np.ascontiguousarray(mask[r0:r1, c0:c1]), connectivity=8)
         for lab in range(1, n):
             x, y, w, h, area = stats[lab]
             if not (p.min_area_px <= area <= p.max_area_px):
                 continue
             x, y = x + c0, y + r0  # image coordinates of the blob's box
-            # a blob reaching the border is cut: its centroid uses a window mirrored at the border (below)
+            # a blob reaching the border is cut: its centroid uses a window mirrored at the border
             cut = (x < MARGIN_PX, x + w > W - MARGIN_PX, y < MARGIN_PX, y + h > H - MARGIN_PX)
-            x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H)
-            win = top[y0:y1, x0:x1].astype(np.float64)
-            own = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            ly0, lx0 = y0 - r0, x0 - c0  # window origin in the band's label image
-            sub = labels[max(ly0, 0) : ly0 + (y1 - y0), max(lx0, 0) : lx0 + (x1 - x0)]
-            oy, ox = max(-ly0, 0), max(-lx0, 0)
-            own[oy : oy + sub.shape[0], ox : ox + sub.shape[1]] = sub == lab
-            other = mask[y0:y1, x0:x1].astype(bool) & (own == 0)
-            core = cv2.dilate(own, kernel_margin) > 0
-            ring = (cv2.dilate(own, kernel_ring) > 0) & ~core & ~other
-            b = float(win[ring].mean()) if ring.any() else 0.0
-            wts = np.where(core & ~other, np.maximum(win - b, 0.0), 0.0)
-            total = float(wts.sum())
-            if total <= 0:
+            box = (max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H))
+            own = _own_mask(labels, lab, box, (r0, c0))
+            status, m = _measure(g, top, mask, own, box, cut, thr, full, p)
+            if m is None:
+                counts[status] += 1
                 continue
-            cols, rows = np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64)
-            u = float(wts.sum(axis=0) @ cols) / total
-            v = float(wts.sum(axis=1) @ rows) / total
-            if any(cut):
-                centre = _mirrored_centroid(wts, cols, rows, (u, v), cut, W, H)
-                if centre is None:
-                    truncated += 1  # its centre is within BORDER_MIN_PX of the border: not measurable
-                    continue
-                u, v, wts = centre
-                total = float(wts.sum())
-            du, dv = cols - u, rows - v
-            cuu = float(wts.sum(axis=0) @ (du * du)) / total
-            cvv = float(wts.sum(axis=1) @ (dv * dv)) / total
-            cuv = float(dv @ wts @ du) / total
-            tr, det = cuu + cvv, cuu * cvv - cuv * cuv
-            lam = np.sqrt(max(tr * tr / 4.0 - det, 0.0))
-            elong = float(np.sqrt((tr / 2.0 + lam) / max(tr / 2.0 - lam, 1e-12)))
-            vals = win[own > 0] - b
-            peak = float(vals.max())
-            plateau = float(np.mean(vals >= 0.5 * peak))
-            saturated = float(g[y0:y1, x0:x1][own > 0].max()) >= 0.999 * full  # a clipped beam is flat-topped
-            if peak < thr or elong > p.max_elongation or (plateau > MAX_PLATEAU and not saturated):
-                # not a beam: no contrast above its own surroundings (a lit band next to a shadow, which the
-                # top-hat lifts), a ridge or a strip, or a flat bright patch (e.g. panel between a dark object and
-                # the image border, which the top-hat cannot tell from a spot by its level)
-                not_beam += 1
-                continue
-            cents.append((u, v))
-            sigmas.append((float(np.sqrt(max(tr / 2.0 - lam, 0.0))), float(np.sqrt(tr / 2.0 + lam))))
-            areas.append(int(area))
-            peaks.append(peak / full)
-            sums.append(total / full)
+            found.append((*m, int(area)))
+    f = np.array(found, float).reshape(-1, 7)
     return Blobs(
-        np.array(cents, float).reshape(-1, 2),
-        np.array(areas, int),
-        np.array(peaks, float),
-        np.array(sums, float),
+        f[:, :2].copy(),
+        f[:, 6].astype(int),
+        f[:, 4] / full,
+        f[:, 5] / full,
         noise / full,
         thr / full,
-        truncated,
-        not_beam,
-        np.array(sigmas, float).reshape(-1, 2),
+        counts["truncated"],
+        counts["not_beam"],
+        f[:, 2:4].copy(),
     )
 
 
