@@ -126,6 +126,37 @@ def _plot_pairs(pairs, path, dpi: int) -> None:
     plt.close(fig)
 
 
+def _runs_table(recs: list[dict]) -> str:
+    """The rendered-vs-analytic runs as an HTML table."""
+    rows = [
+        [
+            esc(r["scenario"]),
+            esc(r["features"]),
+            r["law"],
+            esc(f"{r['reason_rendered']} / {r['reason_analytic']}"),
+            f"{fmt(r['ratio_rendered'])} / {fmt(r['ratio_analytic'])}",
+            fmt(r["max_abs_de"], 3),
+            f"{fmt(r['detection_rms_px'], 3)} / {fmt(r['detection_max_px'], 3)}",
+            str(r["lost_frames"]),
+        ]
+        for r in recs
+    ]
+    table = html_table(
+        [
+            "scenario",
+            "features",
+            "law",
+            "outcome rendered / analytic",
+            "|e(T)|/|e(0)| rendered / analytic",
+            "max |e_rendered - e_analytic|",
+            "detection RMS / max (px)",
+            "lost frames",
+        ],
+        rows,
+    )
+    return table
+
+
 def sensing_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Section:
     """Rendered frames with detections and the rendered-loop runs beside the analytic ones.
 
@@ -161,32 +192,7 @@ def sensing_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Sectio
     )
     _tick(bar, "sensing figure")
     recs = [p[0] for p in pairs]
-    rows = [
-        [
-            esc(r["scenario"]),
-            esc(r["features"]),
-            r["law"],
-            esc(f"{r['reason_rendered']} / {r['reason_analytic']}"),
-            f"{fmt(r['ratio_rendered'])} / {fmt(r['ratio_analytic'])}",
-            fmt(r["max_abs_de"], 3),
-            f"{fmt(r['detection_rms_px'], 3)} / {fmt(r['detection_max_px'], 3)}",
-            str(r["lost_frames"]),
-        ]
-        for r in recs
-    ]
-    table = html_table(
-        [
-            "scenario",
-            "features",
-            "law",
-            "outcome rendered / analytic",
-            "|e(T)|/|e(0)| rendered / analytic",
-            "max |e_rendered - e_analytic|",
-            "detection RMS / max (px)",
-            "lost frames",
-        ],
-        rows,
-    )
+    table = _runs_table(recs)
     note = (
         f"Free camera, {cfg.run_duration:g} s per run, --sensing rendered (renderer, image formation, detector, "
         "epipolar identification in front of the feature extractor; a lost frame holds the last command, a spot "

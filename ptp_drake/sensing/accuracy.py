@@ -76,6 +76,17 @@ def sample_pose(scenario: Scenario, rng: np.random.Generator, distance=(0.45, 1.
     return initial_camera_pose(sc) @ RigidTransform(RotationMatrix.MakeZRotation(spin), np.zeros(3))
 
 
+def score(pixels: np.ndarray, valid: np.ndarray, true: np.ndarray, hidden: int, match_px: float):
+    """(errors (4, 2), NaN for the hidden laser; identification correct; number of swaps) of one frame."""
+    err = pixels - true
+    if hidden >= 0:
+        err[hidden] = np.nan
+    d_all = np.linalg.norm(pixels[:, None, :] - true[None, :, :], axis=2)  # (laser, true spot)
+    ok = all((not valid[i]) if i == hidden else bool(valid[i] and d_all[i, i] <= match_px) for i in range(4))
+    swap = sum(1 for i in range(4) for j in range(4) if i != j and valid[i] and j != hidden and d_all[i, j] <= match_px)
+    return err, bool(ok), swap
+
+
 def accuracy_sweep(
     scenario: Scenario, n: int = 50, kind: str = "plain", seed: int = 0, border_px: float = 12.0, match_px: float = 1.0
 ) -> SweepResult:
@@ -107,8 +118,7 @@ def accuracy_sweep(
         inside = np.all(true >= border_px) and np.all(true <= [intr.width - 1 - border_px, intr.height - 1 - border_px])
         if not inside:
             continue
-        h = -1
-        occ = None
+        h, occ = -1, None
         if kind == "hidden":
             h = k % 4
             p_CS = renderer.spots_C(X_WC)[h]
@@ -120,20 +130,11 @@ def accuracy_sweep(
         t2 = time.perf_counter()
         t_render += t1 - t0
         t_detect += t2 - t1
-        err = det.pixels - true
-        if h >= 0:
-            err[h] = np.nan
-        d_all = np.linalg.norm(det.pixels[:, None, :] - true[None, :, :], axis=2)  # (laser, true spot)
-        ok = np.array(
-            [(not det.valid[i]) if i == h else bool(det.valid[i] and d_all[i, i] <= match_px) for i in range(4)]
-        )
-        swap = sum(
-            1 for i in range(4) for j in range(4) if i != j and det.valid[i] and j != h and d_all[i, j] <= match_px
-        )
+        err, ok, swap = score(det.pixels, det.valid, true, h, match_px)
         errors.append(err)
         hidden.append(h)
         valid.append(det.valid.copy())
-        correct.append(bool(ok.all()))
+        correct.append(ok)
         swapped.append(swap)
         rejected += bool(det.identification.rejected)
         k += 1
