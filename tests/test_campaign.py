@@ -1,5 +1,6 @@
 """Robustness campaigns: the batched route against the Drake diagram, Dask execution, resume, bad input."""
 
+import contextlib
 import csv
 import json
 import math
@@ -281,6 +282,19 @@ def test_bad_input_exit_2(tmp_path, capsys, extra, match):
     err = capsys.readouterr().err
     assert match in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("out", ["", "/proc/ptp-drake-campaign", "FILE"])
+def test_bad_output_location_exit_2(tmp_path, capsys, out):
+    """--out "" (the current directory), under /proc, or an existing file: exit 2, nothing written."""
+    if out == "FILE":
+        out = str(tmp_path / "f")
+        (tmp_path / "f").write_text("x")
+    with pytest.raises(SystemExit) if out == "" else contextlib.nullcontext():
+        assert main(["campaign", "--runs", "2", "--out", out, "--quiet", "--workers", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == (["f"] if out.endswith("/f") else [])
 
 
 def test_unknown_yaml_field_is_bad_input(tmp_path, capsys):

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
 
 from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
+from ..outputs import check_output_dir, output_path_arg
 
 #: Command-line options that map one-to-one onto CampaignSpec fields (dest -> field).
 _FIELDS = {
@@ -75,7 +77,7 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     ex.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, tcp://HOST:PORT")
     p.add_argument("--chunk-size", type=int, metavar="N", help="runs per task (default 500 batched, 10 drake)")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --out (finished chunks are kept)")
-    p.add_argument("--out", type=Path, help="output directory (runs.csv, summary.json, figures)")
+    p.add_argument("--out", type=output_path_arg, help="output directory (runs.csv, summary.json, figures)")
     p.add_argument("--replay", type=Path, metavar="DIR", help="replay one run of the campaign in DIR through Drake")
     p.add_argument("--run", type=int, metavar="K", help="with --replay: the run index")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -130,8 +132,14 @@ def campaign_main(args) -> int:
         spec.validate()
     else:
         spec = spec_from_args(args)
+    created = not Path(args.out).exists()
+    args.out = check_output_dir(args.out, "--out")  # before any run: not a file, /proc or read-only
     try:
         summary = run_campaign(spec, args.out, resume=args.resume, progress=not args.quiet, figures=not args.no_figures)
+    except ConfigError:
+        if created and not (args.out / "campaign.json").exists():
+            shutil.rmtree(args.out, ignore_errors=True)  # refused before any run: leave nothing behind
+        raise
     except KeyboardInterrupt:
         done = len(list((args.out / "chunks").glob("*.json")))
         print(f"campaign: interrupted; {done} chunks are kept in {args.out}, continue with --resume", file=sys.stderr)
