@@ -163,14 +163,17 @@ def test_discrete_plant_step_and_autodiff_conversion():
 @pytest.mark.parametrize("scenario", ["ideal", "misaligned"])
 @pytest.mark.parametrize("features,law", [("corrected", "constant"), ("points", "current")])
 def test_discrete_camera_matches_the_mixed_diagram(scenario, features, law):
-    """Same seed and noise; the mixed diagram integrated at 1e-12. Measured: e within 2e-11 relative."""
+    """Same seed and noise; the mixed diagram integrated at 1e-12. Measured (Drake 1.58): e, X_WC, pixels within
+    4e-11 relative; v within 1.6e-9 (points/current/misaligned: the current law's L(s)^+ amplifies e's difference
+    about 80x; the same at accuracy 1e-12, 1e-13 and 1e-14, so it is rounding, not integration error)."""
     sc = load_scenario(scenario)
     mixed = simulate(sc, features, law, discrete_camera=False, accuracy=1e-12)
     disc = simulate(sc, features, law, discrete_camera=True)
     assert len(mixed.t) == len(disc.t) == round(sc.duration / sc.period)
     np.testing.assert_array_equal(mixed.t, disc.t)
-    for a, b in ((mixed.e, disc.e), (mixed.v, disc.v), (mixed.X_WC, disc.X_WC), (mixed.pixels, disc.pixels)):
-        assert np.abs(a - b).max() <= 1e-9 * np.abs(a).max()
+    for a, b, rtol in ((mixed.e, disc.e, 2e-10), (mixed.v, disc.v, 5e-9), (mixed.X_WC, disc.X_WC, 2e-10),
+                       (mixed.pixels, disc.pixels, 2e-10)):  # fmt: skip
+        assert np.abs(a - b).max() <= rtol * np.abs(a).max()
     assert mixed.reason == disc.reason == "converged"
 
 
