@@ -5,7 +5,7 @@ Run: python benchmarks/bench_arm.py
 
 import time
 
-from ptp_drake.scenarios import load_scenario
+from ptp_drake.config import load_scenario
 from ptp_drake.simulate import simulate
 
 

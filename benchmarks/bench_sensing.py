@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from ptp_drake.scenarios import load_scenario
+from ptp_drake.config import load_scenario
 from ptp_drake.sensing.accuracy import KINDS, accuracy_sweep, sample_pose
 from ptp_drake.sensing.detect import DetectorParams, detect_blobs, to_channel
 from ptp_drake.sensing.identify import EpipolarModel, identify

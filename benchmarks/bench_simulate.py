@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
+from ptp_drake.config import load_scenario
 from ptp_drake.features import FEATURE_SETS
-from ptp_drake.scenarios import load_scenario
 from ptp_drake.simulate import simulate
 
 

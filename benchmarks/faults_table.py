@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 import time
 
+from ptp_drake.config import load_scenario
 from ptp_drake.faults.stability import linearized_sampled_latency
 from ptp_drake.features import FEATURE_SETS
-from ptp_drake.scenarios import load_scenario
 from ptp_drake.simulate import simulate
 from ptp_drake.stability import StabilityConfig
 

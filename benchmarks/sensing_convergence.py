@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from ptp_drake.scenarios import load_scenario
+from ptp_drake.config import load_scenario
 from ptp_drake.sensing.accuracy import study_scenarios
 from ptp_drake.simulate import simulate
 

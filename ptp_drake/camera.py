@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .config import Intrinsics
 from .errors import ServoTermination
 from .scalar import scalar_value as value
-from .scenarios import Intrinsics
 
 
 def pose_to_vector(R_WC: np.ndarray, p_WC: np.ndarray) -> np.ndarray:

@@ -13,11 +13,11 @@ from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderH
 
 from .calibration.model import LaserModel
 from .choices import DESIRED, SENSING, check_choice
+from .config import Intrinsics, Scenario
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, as_feature_set
-from .geometry import intersect_plane, laser_rays_C, plane_from_tilt, plane_in_camera
-from .scenarios import Intrinsics, Scenario
+from .geometry import intersect_plane, plane_from_tilt, plane_in_camera
 from .systems import (
     CameraProjection,
     DiscreteFreeCameraPlant,
@@ -80,8 +80,7 @@ def make_sensor_model(
         model = LaserModel.from_scenario(scenario, "nominal")
     est_intrinsics = model.intrinsics if model is not None else scenario.estimated_intrinsics()
     cross = scenario.cross
-    X_CL = cross.X_CL()
-    p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors())
+    p_CO, u_C = cross.rays_C()
     n_star, D_star = np.array([0.0, 0.0, 1.0]), -scenario.depth
     try:
         if desired == "image":

@@ -232,7 +232,7 @@ def simulate_decoupled_ideal(
     log_period: float | None = None,
 ):
     """The continuous, noise-free run of Section 8.7.1 (decoupled s, constant law, ideal sensor) behind eqs. 136-158."""
-    from .scenarios import load_scenario
+    from .config import load_scenario
     from .simulate import simulate
 
     sc = load_scenario("ideal")

@@ -16,12 +16,12 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from pydrake.systems.framework import EventStatus
 
 from .choices import ARM_MODES, DESIRED, LAWS, PLANTS, SENSING, ArmMode, Law, Plant, check_choice
+from .config import MAX_SAMPLES, Scenario
 from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
 from .faults.systems import fault_summary
 from .geometry import plane_in_camera
 from .outputs import atomic_write_json, atomic_write_text, check_output_dir, check_output_file
-from .scenarios import MAX_SAMPLES, Scenario
 from .systems import vector_to_pose
 from .validation import check_fields, check_number
 

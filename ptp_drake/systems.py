@@ -18,10 +18,10 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_, SystemBase
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from .camera import check_in_image, normalize, pose_to_vector, project, vector_to_pose  # noqa: F401 (re-exported)
+from .config import Intrinsics
 from .control import ServoLaw
 from .features import FeatureContext, FeatureSet
 from .geometry import intersect_plane, laser_rays_C, plane_in_camera
-from .scenarios import Intrinsics
 from .se3 import se3_exp_body
 
 #: Scalar types every system converts to (symbolic Expression is not supported).

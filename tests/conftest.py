@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-from ptp_drake.scenarios import load_scenario
+from ptp_drake.config import load_scenario
 
 # Property tests draw the same examples on every run (CI stays reproducible); set
 # HYPOTHESIS_PROFILE=explore to search new ones.

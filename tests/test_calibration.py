@@ -15,13 +15,7 @@ from ptp_drake.calibration.fit import (
     line_theta,
     rays_from_theta,
 )
-from ptp_drake.calibration.model import (
-    LaserModel,
-    cross_sensor_file,
-    line_errors,
-    load_sensor_file,
-    save_sensor_file,
-)
+from ptp_drake.calibration.model import LaserModel, line_errors
 from ptp_drake.calibration.observations import (
     Observations,
     ViewPlan,
@@ -31,12 +25,13 @@ from ptp_drake.calibration.observations import (
     write_observations,
 )
 from ptp_drake.cli.main import main
+from ptp_drake.config import Intrinsics, LaserCross, load_scenario
+from ptp_drake.config.sensor import cross_sensor_file, load_sensor_file, save_sensor_file
 from ptp_drake.diagrams import make_sensor_model
 from ptp_drake.errors import ConfigError
 from ptp_drake.features import FEATURE_SETS
 from ptp_drake.geometry import intersect_plane, laser_rays_C, normalized_points, plane_from_tilt
 from ptp_drake.scalar import jacobian
-from ptp_drake.scenarios import Intrinsics, LaserCross, load_scenario
 from ptp_drake.stability import StabilityConfig, linearized_sigma
 
 SCENARIO = load_scenario("misaligned-in-image")
@@ -60,7 +55,7 @@ def test_sensor_file_round_trip(tmp_path):
         sf = cross_sensor_file(cross, INTR)
         assert sf.model == model
         save_sensor_file(sf, tmp_path / "s.yaml")
-        m = load_sensor_file(tmp_path / "s.yaml").laser_model()
+        m = LaserModel.from_file(load_sensor_file(tmp_path / "s.yaml"))
         X = cross.X_CL()
         p, u = laser_rays_C(cross.baseline, X.rotation().matrix(), X.translation(), cross.direction_errors())
         ep, ea = line_errors(m, LaserModel(INTR, p, u), 0.6)
@@ -217,7 +212,7 @@ def test_cli_json_fields(tmp_path, capsys):
     assert out["rms_px"] == pytest.approx(res.rms_px, rel=1e-12)
     np.testing.assert_allclose(out["translation"], [res.theta[3], res.theta[4], GAUGE], atol=1e-15)
     np.testing.assert_allclose(out["rpy_deg"], np.degrees(res.theta[:3]), atol=1e-12)
-    m = load_sensor_file(tmp_path / "s.yaml").laser_model()
+    m = LaserModel.from_file(load_sensor_file(tmp_path / "s.yaml"))
     for k, line in enumerate(out["lines"]):
         assert line["laser"] == k + 1 and line["point"][2] == 0.0 and line["direction"][2] > 0
         np.testing.assert_allclose(line["point"], m.p_CO[k], atol=1e-15)

@@ -9,8 +9,8 @@ import sys
 import pytest
 
 from ptp_drake.cli import main
+from ptp_drake.config import load_scenario
 from ptp_drake.errors import ConfigError
-from ptp_drake.scenarios import load_scenario
 from ptp_drake.simulate import simulate
 
 

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from ptp_drake.cli import main
+from ptp_drake.config import load_scenario
 from ptp_drake.features import (
     FEATURE_SETS,
     DecoupledFeatures,
@@ -23,7 +24,6 @@ from ptp_drake.features import (
     unregister_feature_set,
 )
 from ptp_drake.maps import STABLE, translation_map
-from ptp_drake.scenarios import load_scenario
 from ptp_drake.simulate import simulate
 from ptp_drake.stability import StabilityConfig, direct_sigma, direct_sigma_batch, linearized_sigma
 

@@ -7,6 +7,7 @@ import pytest
 from pydrake.systems.primitives import Linearize
 
 from ptp_drake.cli import main
+from ptp_drake.config import load_scenario
 from ptp_drake.faults.stability import (
     _discrete_loop,
     closed_form_gain_bound,
@@ -17,7 +18,6 @@ from ptp_drake.faults.stability import (
     max_stable_gain_delayed,
 )
 from ptp_drake.features import FEATURE_SETS
-from ptp_drake.scenarios import load_scenario
 from ptp_drake.simulate import simulate
 from ptp_drake.stability import StabilityConfig, linearized_sampled
 

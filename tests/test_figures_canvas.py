@@ -18,7 +18,7 @@ import pytest  # noqa: E402
 from ptp_drake import global_analysis as ga  # noqa: E402
 from ptp_drake import maps as mp  # noqa: E402
 from ptp_drake import plotting  # noqa: E402
-from ptp_drake.scenarios import load_scenario  # noqa: E402
+from ptp_drake.config import load_scenario  # noqa: E402
 from ptp_drake.simulate import simulate  # noqa: E402
 
 

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from ptp_drake.analytic import decoupled_error_closed_form
+from ptp_drake.config import load_scenario
 from ptp_drake.diagrams import make_sensor_model
 from ptp_drake.geometry import intersect_plane, plane_from_tilt
 from ptp_drake.global_analysis import (
@@ -29,7 +30,6 @@ from ptp_drake.global_analysis import (
     error_from_plane,
     simulate_decoupled_ideal,
 )
-from ptp_drake.scenarios import load_scenario
 from ptp_drake.se3 import so3_exp
 from ptp_drake.simulate import simulate
 from ptp_drake.stability import StabilityConfig, direct_M, sensor_and_law

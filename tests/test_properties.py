@@ -11,12 +11,12 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from test_interaction import L, ideal_ctx, true_interaction
 
+from ptp_drake.config import load_scenario
 from ptp_drake.errors import REASONS, ConfigError
 from ptp_drake.faults.stability import direct_sampled_latency, linearized_sampled_latency
 from ptp_drake.features import FEATURE_SETS, make_feature_set
 from ptp_drake.geometry import intersect_plane, laser_rays_C, plane_from_tilt, reference_points_X0
 from ptp_drake.interaction import spots_interaction
-from ptp_drake.scenarios import load_scenario
 from ptp_drake.simulate import simulate
 from ptp_drake.stability import NoEquilibriumError, StabilityConfig, direct_sigma, linearized_sigma
 

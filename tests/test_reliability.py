@@ -17,8 +17,8 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ptp_drake import outputs
 from ptp_drake.cli import main
+from ptp_drake.config import SCENARIO_NAMES, load_scenario
 from ptp_drake.errors import ConfigError
-from ptp_drake.scenarios import SCENARIO_NAMES, load_scenario
 from ptp_drake.simulate import advance, simulate
 from ptp_drake.validation import MAX_SEED
 

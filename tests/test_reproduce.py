@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from ptp_drake.cli import main
+from ptp_drake.config import load_scenario
 from ptp_drake.diagrams import D_W, N_W, MakeFreeCameraServoDiagram, initial_camera_pose
 from ptp_drake.geometry import plane_in_camera
-from ptp_drake.scenarios import load_scenario
 from ptp_drake.simulate import simulate
 
 #: Every test here shares two quick reports (about a minute on the 2-core machine).
@@ -211,8 +211,8 @@ def test_shape_checks_against_closed_forms():
     the constant law has non-monotonic rotations (Fig. 13)."""
     import numpy as np
 
+    from ptp_drake.config import load_scenario
     from ptp_drake.report.runs import is_monotonic, shape_agrees, shape_record
-    from ptp_drake.scenarios import load_scenario
     from ptp_drake.simulate import simulate
 
     t = np.linspace(0, 5, 200)

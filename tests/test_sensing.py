@@ -6,11 +6,11 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from pydrake.math import RigidTransform, RotationMatrix
 
 from ptp_drake.camera import project
+from ptp_drake.config import Scenario, load_scenario
+from ptp_drake.config.sensing import SensingConfig
 from ptp_drake.errors import ConfigError
 from ptp_drake.geometry import intersect_plane, plane_from_tilt
-from ptp_drake.scenarios import Scenario, load_scenario
 from ptp_drake.sensing.accuracy import accuracy_sweep
-from ptp_drake.sensing.config import SensingConfig
 from ptp_drake.sensing.detect import detect, detect_blobs, estimate_noise, to_channel
 from ptp_drake.sensing.formation import NoiseBank, form_image
 from ptp_drake.sensing.identify import EpipolarModel, identify

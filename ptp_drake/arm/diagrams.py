@@ -27,6 +27,7 @@ from pydrake.systems.primitives import Integrator, LogVectorOutput, Multiplexer
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
 from ..choices import ARM_MODES, check_choice
+from ..config import Scenario
 from ..control import ServoLaw
 from ..diagrams import (
     D_W,
@@ -40,7 +41,6 @@ from ..diagrams import (
     rendered_log_ports,
 )
 from ..features import FeatureSet
-from ..scenarios import Scenario
 from ..systems import PlaneSystem
 from .model import AddArm, ArmConfig, ArmModel, CameraForwardKinematics, DifferentialIK
 

@@ -23,17 +23,11 @@ from scipy.optimize import least_squares
 
 from ..camera import project
 from ..choices import SENSOR_PARAMETRISATIONS, check_choice
+from ..config import Intrinsics, LaserCross
+from ..config.sensor import CalibrationFit, ParameterEstimate, RejectedObservation, SensorFile, lines_from_rays
 from ..errors import ConfigError
 from ..geometry import laser_rays_C
-from ..scenarios import Intrinsics, LaserCross
-from .model import (
-    CalibrationFit,
-    LaserModel,
-    ParameterEstimate,
-    RejectedObservation,
-    SensorFile,
-    lines_from_rays,
-)
+from .model import LaserModel
 from .observations import Observations, back_project, check_observations, spots_on_planes
 
 #: Default rejection threshold, in robust standard deviations of the 2-D reprojection error.

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..camera import project
+from ..config import Intrinsics
 from ..errors import ConfigError
-from ..scenarios import Intrinsics
 
 #: Exact header of OBS.csv.
 HEADER = ("view", "nx", "ny", "nz", "d", "laser", "u", "v")

@@ -17,8 +17,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from ..camera import project
 from ..choices import PLANE_SOURCES, check_choice
+from ..config import Scenario
 from ..errors import ConfigError, ServoTermination
-from ..scenarios import Scenario
 from .model import LaserModel
 from .observations import Observations
 

@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from ..choices import PLANE_SOURCES, SENSING, SENSOR_PARAMETRISATIONS, check_choice
+from ..config import Scenario
+from ..config.sensor import cross_sensor_file, save_sensor_file
 from ..errors import ConfigError
 from ..outputs import atomic_write_json
-from ..scenarios import Scenario
 from .fit import OUTLIER_SIGMA, CalibrationResult, calibrate
-from .model import LaserModel, cross_sensor_file, line_errors, save_sensor_file
+from .model import LaserModel, line_errors
 from .observations import Observations, ViewPlan, observations_from_geometry, write_observations
 
 

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from ..choices import SENSING, check_choice
+from ..config import load_scenario
 from ..features import FEATURE_SETS
-from ..scenarios import load_scenario
 from ..simulate import simulate
 from .model import LaserModel
 from .observations import ViewPlan

@@ -35,8 +35,8 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import RgbdSensor
 
+from ..config import Intrinsics, Scenario
 from ..errors import ConfigError
-from ..scenarios import Intrinsics, Scenario
 
 #: Largest RMS reprojection error (px) of an accepted PnP solution.
 MAX_PNP_RMS_PX = 1.0

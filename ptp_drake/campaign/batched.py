@@ -29,12 +29,12 @@ import dataclasses as dc
 import numpy as np
 
 from ..camera import in_image, normalize, project
+from ..config import Scenario
 from ..control import ServoLaw
 from ..diagrams import D_W, N_W, initial_camera_pose
 from ..features import FeatureContext, FeatureSet, make_feature_set
 from ..geometry import intersect_plane_batch, plane_in_camera
 from ..interaction import kernel_projector
-from ..scenarios import Scenario
 from ..se3 import se3_exp_body_batch
 from ..simulate import DIVERGENCE_RATIO, classify
 from ..stability import rays_batch

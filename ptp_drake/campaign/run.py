@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
+from ..config import Scenario
 from ..errors import ConfigError
-from ..scenarios import Scenario
 from .batched import batched_supports, simulate_batch
 from .drake_route import simulate_drake
 from .spec import CampaignSpec, Draws, draw_runs

@@ -21,9 +21,9 @@ import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 
 from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING, check_choice
+from ..config import Scenario, load_scenario
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
-from ..scenarios import Scenario, load_scenario
 
 #: Draw stream of one run, in order: translation (3), rpy (3), directions (4 x 2), intrinsics (4): standard
 #: normals; tilt (2), distance (1): uniform in [0, 1); the noise seed: an integer in [0, 2^31 - 1).

@@ -120,16 +120,16 @@ def _print_text(out: dict, where: Path) -> None:
 
 def calibrate_main(args) -> int:
     """Run ``ptp-drake calibrate``; 0 on success, 2 on bad or degenerate input."""
+    from ..config import load_scenario
     from ..outputs import check_output_dir, check_output_file
-    from ..scenarios import load_scenario
 
     try:
         from ..calibration.fit import calibrate
     except ImportError as exc:  # scipy is the `calibration` extra
         raise ConfigError(f"calibrate needs scipy (pip install 'ptp_drake[calibration]'): {exc}") from None
-    from ..calibration.model import save_sensor_file
     from ..calibration.observations import ViewPlan, read_observations
     from ..calibration.simulated import simulate_calibration
+    from ..config.sensor import save_sensor_file
 
     sc = load_scenario(args.scenario).validate()
     if not (math.isfinite(args.outlier_sigma) and args.outlier_sigma >= 2.0):

@@ -92,7 +92,7 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None) -
 
 def detect_main(args) -> int:
     """Run ``ptp-drake detect``; exit 0 if every image has its four spots, else 1."""
-    from ..scenarios import load_scenario
+    from ..config import load_scenario
 
     sc = load_scenario(args.scenario).validate()
     intr = sc.intrinsics

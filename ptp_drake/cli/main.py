@@ -8,10 +8,10 @@ import sys
 from pathlib import Path
 
 from ..choices import ARM_MODES, DESIRED, LAWS, ON_LIMIT, PLANTS, SENSING
+from ..config import SCENARIO_NAMES
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import check_output_dir, check_output_file, output_path_arg, remove_stale
-from ..scenarios import SCENARIO_NAMES
 from . import caused_by_interrupt
 
 #: Exit code of a run stopped by Ctrl-C (128 + SIGINT), as shells report it.
@@ -145,7 +145,7 @@ def _add_model_args(p) -> None:
 
 
 def _scenario_from_args(args):
-    from ..scenarios import load_scenario
+    from ..config import load_scenario
 
     sc = load_scenario(args.scenario)
     for attr, key in (

@@ -5,6 +5,6 @@ LeafSystems (CommandDelay, FrameDrop) and the hook that inserts them between the
 plant, :mod:`.stability` the sampled-loop analysis with latency (Drake's discrete Linearize).
 """
 
-from .config import MAX_LATENCY_FRAMES, FaultConfig
+from ..config.faults import MAX_LATENCY_FRAMES, FaultConfig
 
 __all__ = ["FaultConfig", "MAX_LATENCY_FRAMES"]

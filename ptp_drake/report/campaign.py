@@ -16,9 +16,9 @@ from pydrake.common.yaml import yaml_dump_typed
 
 from ..campaign.run import run_campaign
 from ..campaign.spec import CampaignSpec
+from ..config import load_scenario
 from ..features import FEATURE_SETS, feature_label
 from ..progress import Progress
-from ..scenarios import load_scenario
 from .config import Figure, ReproduceConfig, Section
 from .html import esc, html_table
 

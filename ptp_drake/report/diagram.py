@@ -6,9 +6,9 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from ..config import load_scenario
 from ..diagrams import MakeFreeCameraServoDiagram
 from ..plotting import plot_block_diagram
-from ..scenarios import load_scenario
 
 
 def diagram_blocks(diagram) -> tuple[list, list]:

@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 
 from .. import plotting
+from ..config import Scenario, load_scenario
 from ..features import feature_label
 from ..progress import Progress
-from ..scenarios import Scenario, load_scenario
 from ..simulate import SimulationResult, simulate
 from .config import ReproduceConfig
 from .figures import DIFFERENCES, FigureSpec, agrees

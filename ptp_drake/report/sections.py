@@ -14,10 +14,10 @@ import numpy as np
 
 from .. import maps as mp
 from ..analytic import decoupled_fixed_point
+from ..config import load_scenario
 from ..features import FEATURE_SETS, feature_label
 from ..global_analysis import plot_fig26, plot_fig42_43
 from ..progress import Progress
-from ..scenarios import load_scenario
 from ..simulate import SimulationResult
 from ..table2 import COLUMNS, NOT_DECIDED, ROTATION_RANGE_DEG, table2
 from .config import Figure, ReproduceConfig, Section

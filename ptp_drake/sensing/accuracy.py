@@ -20,9 +20,9 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from ..camera import project
+from ..config import Scenario
 from ..diagrams import initial_camera_pose
 from ..errors import ConfigError, ServoTermination
-from ..scenarios import Scenario
 from .detect import detect
 from .identify import EpipolarModel
 from .render import FrameRenderer
@@ -160,7 +160,7 @@ MISALIGNED_SCALE = 0.05
 
 def study_scenarios() -> list[Scenario]:
     """Scenarios of the rendered-loop study: ideal, coarse, large-misalignment and 5.1.2 x MISALIGNED_SCALE."""
-    from ..scenarios import load_scenario
+    from ..config import load_scenario
 
     out = [load_scenario(n) for n in ("ideal", "coarse", "large-misalignment")]
     sc = load_scenario("misaligned")

@@ -26,8 +26,8 @@ import cv2
 import numpy as np
 
 from ..choices import CHANNELS, check_choice
+from ..config.sensing import SensingConfig
 from ..errors import ConfigError
-from .config import SensingConfig
 from .identify import EpipolarModel, Identification, identify
 
 #: Side (px) of the square of the grey opening giving the local background (wider than any spot).

@@ -19,8 +19,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageGrey8U, ImageRgba8U
 
-from ..scenarios import Scenario
-from .config import SensingConfig
+from ..config import Scenario
+from ..config.sensing import SensingConfig
 
 
 class NoiseBank:

@@ -27,9 +27,8 @@ from functools import cached_property
 import numpy as np
 
 from ..camera import project
+from ..config import Intrinsics, Scenario
 from ..errors import ConfigError
-from ..geometry import laser_rays_C
-from ..scenarios import Intrinsics, Scenario
 
 #: A blob's size may differ from a spot's at its depth by this factor (identify).
 SIZE_RATIO = 2.0
@@ -62,9 +61,7 @@ class EpipolarModel:
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> EpipolarModel:
         """The scenario's cross pose and laser directions with its estimated intrinsics."""
-        cross = scenario.cross
-        X_CL = cross.X_CL()
-        p_CO, u_C = laser_rays_C(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors())
+        p_CO, u_C = scenario.cross.rays_C()
         z = scenario.sensing.depth_range
         return cls(p_CO, u_C, scenario.estimated_intrinsics(), (float(z[0]), float(z[1])))
 

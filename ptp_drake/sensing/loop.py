@@ -16,8 +16,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageGrey8U
 
+from ..config import Scenario
 from ..errors import ServoTermination
-from ..scenarios import Scenario
 from .detect import Blobs, SpotDetection, detect
 from .identify import EpipolarModel, Identification
 

@@ -52,8 +52,8 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from ..camera import vector_to_pose
-from ..scenarios import Intrinsics, Scenario
-from .config import SensingConfig
+from ..config import Intrinsics, Scenario
+from ..config.sensing import SensingConfig
 
 #: Drake's continuous pixel coordinate minus the project's (OpenCV) one: Drake's pixel centres are at
 #: half-integers. Used once, in camera_info.

@@ -8,11 +8,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..choices import LAWS, check_choice
+from ..config import LaserCross, load_scenario
 from ..control import ServoLaw
 from ..diagrams import make_sensor_model
 from ..errors import ConfigError, ServoTermination
 from ..features import make_feature_set
-from ..scenarios import LaserCross, load_scenario
 from ..validation import check_fields, check_number
 
 #: Largest lateral cross offset |t_x|, |t_y| analysed, in units of the baseline L (the maps reach 10 L too);

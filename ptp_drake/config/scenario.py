@@ -9,97 +9,18 @@ import dataclasses as dc
 import math
 from pathlib import Path
 
-import numpy as np
 from pydrake.common.yaml import yaml_load_typed
-from pydrake.math import RigidTransform, RollPitchYaw
 
-from .errors import ConfigError
-from .faults.config import FaultConfig
-from .sensing.config import SensingConfig
-from .validation import check_fields, check_seed
+from ..errors import ConfigError
+from ..validation import check_fields, check_seed
+from .camera import Intrinsics
+from .cross import LaserCross
+from .faults import FaultConfig
+from .sensing import SensingConfig
 
 #: Largest number of control periods (or 40 ms log samples of a continuous run) in one run: the
 #: histories are kept in memory (about 240 bytes a sample), so ``duration / period`` is bounded.
 MAX_SAMPLES = 250_000
-
-#: Experimental camera of Section 9: 8.5 mm lens, 8.3 um pixels, 782 x 582 image.
-FOCAL_PX = 8.5e-3 / 8.3e-6
-
-
-@dc.dataclass
-class Intrinsics:
-    """Pinhole intrinsics (eq. 64), in pixels."""
-
-    fku: float = FOCAL_PX
-    fkv: float = FOCAL_PX
-    u0: float = 391.0
-    v0: float = 291.0
-    width: int = 782
-    height: int = 582
-
-    def matrix(self) -> np.ndarray:
-        """The matrix A of eq. 64."""
-        return np.array([[self.fku, 0.0, self.u0], [0.0, self.fkv, self.v0], [0.0, 0.0, 1.0]])
-
-    def with_errors(self, KU: float, KV: float, U0: float, V0: float) -> "Intrinsics":
-        """Estimated intrinsics whose ratios to these ones are (K_u, K_v, U_0, V_0) of eq. 68."""
-        fku_t, fkv_t = self.fku / KU, self.fkv / KV
-        return dc.replace(self, fku=fku_t, fkv=fkv_t, u0=self.u0 - U0 * fku_t, v0=self.v0 - V0 * fkv_t)
-
-    def validate(self, what: str = "intrinsics") -> None:
-        """Check the focal lengths and principal point; ConfigError names ``what``.field."""
-        for name in ("fku", "fkv"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError(f"{what}.{name}: focal length in pixels must be > 0, got {v}")
-        for name in ("u0", "v0"):
-            if not math.isfinite(getattr(self, name)):
-                raise ConfigError(f"{what}.{name}: principal point must be finite")
-        if self.width <= 0 or self.height <= 0:
-            raise ConfigError(f"{what}: image size must be positive, got {self.width}x{self.height}")
-
-
-@dc.dataclass
-class LaserCross:
-    """The laser cross: baseline L and its pose in the camera frame (C M_L, Appendix B).
-
-    ``rpy_deg`` is (roll about X, pitch about Y, yaw about Z), composed as
-    Drake's RollPitchYaw: R_CL = Rz(yaw) Ry(pitch) Rx(roll).
-    ``direction_errors_deg`` optionally tilts each laser about X and Y of L.
-    """
-
-    baseline: float = 0.15
-    translation: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    rpy_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    direction_errors_deg: list[list[float]] = dc.field(default_factory=list)
-
-    def X_CL(self) -> RigidTransform:
-        """Pose of the cross frame L in the camera frame C."""
-        return RigidTransform(RollPitchYaw(np.radians(self.rpy_deg)), np.asarray(self.translation, float))
-
-    def direction_errors(self) -> np.ndarray | None:
-        """(4, 2) laser direction errors in radians, or None."""
-        if not self.direction_errors_deg:
-            return None
-        return np.radians(np.asarray(self.direction_errors_deg, float))
-
-    def validate(self) -> None:
-        """Check the baseline, pose and direction errors of the cross; raise ConfigError naming the field."""
-        if not (math.isfinite(self.baseline) and self.baseline > 0):
-            raise ConfigError(f"cross.baseline: L must be > 0 m, got {self.baseline}")
-        if len(self.translation) != 3 or len(self.rpy_deg) != 3:
-            raise ConfigError("cross.translation and cross.rpy_deg take 3 numbers each")
-        for name, v in (
-            ("translation", self.translation),
-            ("rpy_deg", self.rpy_deg),
-            ("direction_errors_deg", self.direction_errors_deg),
-        ):
-            if len(v) and not np.all(np.isfinite(np.asarray(v, float))):
-                raise ConfigError(f"cross.{name}: every entry must be a finite number, got {v}")
-        if any(abs(a) >= 90.0 for a in self.rpy_deg[:2]):
-            raise ConfigError(f"cross.rpy_deg: roll and pitch must be in (-90, 90) deg, got {self.rpy_deg}")
-        if self.direction_errors_deg and np.shape(self.direction_errors_deg) != (4, 2):
-            raise ConfigError("cross.direction_errors_deg must be 4 rows of 2 angles (deg)")
 
 
 @dc.dataclass
