@@ -14,6 +14,7 @@ from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderH
 from .calibration.model import LaserModel
 from .choices import DESIRED, SENSING, check_choice
 from .config import Intrinsics, Scenario
+from .config.run import RunConfig
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, as_feature_set
@@ -234,6 +235,8 @@ class ServoDiagram:
     held_logs: tuple = ()
     #: The sensor chain's systems (AddSensorAndController), e.g. spot_sensor and frame_recorder when rendered.
     parts: dict = field(default_factory=dict)
+    #: The run the diagram was built from.
+    run: RunConfig | None = None
 
     def histories(self, root_context) -> tuple[np.ndarray, dict]:
         """(t, {"e", "v", "X_WC", "pixels": arrays}) aligned on the control instants (aligned_histories)."""
@@ -283,52 +286,29 @@ def AddServoLoggers(
     return {key: LogVectorOutput(port, builder, log_period) for key, port in ports.items()}, tuple(held)
 
 
-def MakeFreeCameraServoDiagram(
-    scenario: Scenario,
-    features: str | FeatureSet,
-    law: str = "constant",
-    log_period: float | None = None,
-    with_noise: bool = True,
-    discrete_camera: bool | None = None,
-    model: LaserModel | None = None,
-    desired: str = "image",
-    sensing: str = "analytic",
-    save_frames: int = 0,
+def BuildFreeCameraServo(
+    run: RunConfig, sensor: SensorModel, servo_law: ServoLaw, *, log: bool = True, with_noise: bool = True
 ) -> ServoDiagram:
     """The closed loop plane -> laser cross -> projection -> features -> controller -> free camera.
 
     Two plant models of the sampled loop (period T = ``scenario.period`` > 0), same e(t) to
     integration accuracy (tests/test_sampled.py, docs/sampled.md):
 
-    * ``discrete_camera=False`` (mixed): continuous FreeCameraPlant (RPY state, integrated) driven by
+    * ``run.discrete_camera=False`` (mixed): continuous FreeCameraPlant (RPY state, integrated) driven by
       the zero-order-hold ServoController (discrete state, period T).
-    * ``discrete_camera=True`` (purely discrete): DiscreteFreeCameraPlant at period T, the exact
+    * ``run.discrete_camera=True`` (purely discrete): DiscreteFreeCameraPlant at period T, the exact
       zero-order-hold motion X_WC(k+1) = X_WC(k) exp(T [V, Omega]^), driven by the feedthrough
       (period 0) ServoController: the twist applied on [t_k, t_k+1) is computed from X_WC(t_k),
       as in the mixed loop, with no extra delay. Without noise it can be linearized (stability.py).
+    * None (default): DISCRETE_CAMERA_DEFAULT when sampled, the continuous camera at period 0.
 
-    Args:
-        scenario: validated scenario.
-        features: feature-set name or instance.
-        law: ``constant`` or ``current``.
-        log_period: period of the loggers (None: no loggers; 0: every step).
-        with_noise: add the seeded Gaussian pixel noise (RandomSource) when the scenario has noise.
-        discrete_camera: True: the DiscreteFreeCameraPlant (needs ``scenario.period`` > 0); False: the
-            continuous camera (the mixed diagram when sampled); None (default): DISCRETE_CAMERA_DEFAULT
-            when ``scenario.period`` > 0, the continuous camera at period 0.
-        model, desired: the estimated sensor model and where s* comes from (make_sensor_model).
-        sensing: ``analytic`` or ``rendered`` (AddSensorAndController; rendered: simulation only).
-        save_frames: rendered: keep that many frames (ServoDiagram.parts["frame_recorder"]).
-    Returns:
-        The ServoDiagram with its parts.
+    ``run`` is validated (servo.MakeServoDiagram is the entry point); ``log``: add the loggers at
+    ``run.resolved_log_period()``; ``with_noise``: the seeded Gaussian pixel noise when the scenario has noise.
     """
-    scenario.validate()
+    scenario = run.scenario
+    discrete_camera = run.discrete_camera
     if discrete_camera is None:
         discrete_camera = DISCRETE_CAMERA_DEFAULT and scenario.period > 0
-    if discrete_camera and not scenario.period > 0:
-        raise ConfigError(f"discrete_camera: the sampled camera needs period > 0 s, got {scenario.period}")
-    sensor = make_sensor_model(scenario, features, model, desired)
-    servo_law = ServoLaw(sensor.features, sensor.ctx, law, scenario.gain)
     X_WC0 = initial_camera_pose(scenario)
     q0 = np.concatenate([X_WC0.translation(), RollPitchYaw(X_WC0.rotation()).vector()])
 
@@ -339,37 +319,29 @@ def MakeFreeCameraServoDiagram(
         plant = b.AddNamedSystem("camera", DiscreteFreeCameraPlant(X0, scenario.period))
     else:
         plant = b.AddNamedSystem("camera", FreeCameraPlant(q0))
+    rendered = run.sensing == "rendered"
     parts = AddSensorAndController(
-        b,
-        scenario,
-        sensor,
-        servo_law,
-        plant.GetOutputPort("X_WC"),
-        plane.GetOutputPort("plane_W"),
-        with_noise,
-        controller_period=0.0 if discrete_camera else None,
-        sensing=sensing,
-        rendered={"save_frames": save_frames} if sensing == "rendered" else None,
-    )
+        b, scenario, sensor, servo_law, plant.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise,
+        controller_period=0.0 if discrete_camera else None, sensing=run.sensing,
+        rendered={"save_frames": run.save_frames} if rendered else None,
+    )  # fmt: skip
     extractor, controller, camera = parts["features"], parts["controller"], parts["projection"]
     b.Connect(parts["V_C"], plant.GetInputPort("V_C"))
-
+    ports = {
+        "e": extractor.GetOutputPort("e"),
+        "v": parts["V_C"],
+        "X_WC": plant.GetOutputPort("X_WC"),
+        "pixels": parts["pixels_port"] if rendered else camera.GetOutputPort("pixels"),
+        **rendered_log_ports(parts),
+    }
     loggers, held = AddServoLoggers(
-        b,
-        scenario,
-        log_period,
-        {
-            "e": extractor.GetOutputPort("e"),
-            "v": parts["V_C"],
-            "X_WC": plant.GetOutputPort("X_WC"),
-            "pixels": parts["pixels_port"] if sensing == "rendered" else camera.GetOutputPort("pixels"),
-            **rendered_log_ports(parts),
-        },
-        feedthrough_twist=discrete_camera,
+        b, scenario, run.resolved_log_period() if log else None, ports, feedthrough_twist=discrete_camera
     )
     diagram = b.Build()
     diagram.set_name("ptp_servo_free_camera")
-    return ServoDiagram(diagram, sensor, servo_law, plant, extractor, controller, loggers, discrete_camera, held, parts)
+    return ServoDiagram(
+        diagram, sensor, servo_law, plant, extractor, controller, loggers, discrete_camera, held, parts, run
+    )
 
 
 def rendered_log_ports(parts: dict) -> dict:

@@ -8,29 +8,30 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import cast
 
 import numpy as np
 from pydrake.common import RandomGenerator
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import EventStatus
 
-from .choices import ARM_MODES, DESIRED, LAWS, PLANTS, SENSING, ArmMode, Law, Plant, check_choice
-from .config import MAX_SAMPLES, Scenario
-from .diagrams import MakeFreeCameraServoDiagram, ServoDiagram, aligned_histories
+from .arm.diagrams import DYNAMIC_TIME_STEP
+from .config import ArmConfig, Scenario
+from .config.run import RunConfig, save_run
+from .diagrams import ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
 from .faults.systems import fault_summary
+from .features import FeatureSet
 from .geometry import plane_in_camera
 from .outputs import atomic_write_json, atomic_write_text, check_output_dir, check_output_file
+from .servo import MakeServoDiagram, run_of
 from .systems import vector_to_pose
-from .validation import check_fields, check_number
 
 #: ||e|| above this multiple of ||e(0)|| counts as divergence.
 DIVERGENCE_RATIO = 20.0
 #: Integrator target accuracy of a continuous (period 0) run.
 CONTINUOUS_ACCURACY = 1e-10
 #: Files ``simulate`` writes into its output directory (a rerun removes the ones it does not rewrite).
-SIMULATE_FILES = ("trajectory.csv", "summary.json", "servo.png", "image.png", "frames/frame_*.png")
+SIMULATE_FILES = ("trajectory.csv", "run.yaml", "summary.json", "servo.png", "image.png", "frames/frame_*.png")
 
 
 @dataclass
@@ -56,6 +57,8 @@ class SimulationResult:
     q: np.ndarray | None = None
     #: ``--sensing rendered --save-frames N``: (t, image, SpotDetection) of the kept frames.
     frames: list = field(default_factory=list)
+    #: The run (``run.yaml``): what ``simulate --config`` replays.
+    run: RunConfig | None = None
 
     @property
     def converged(self) -> bool:
@@ -117,53 +120,6 @@ def classify(e: np.ndarray, ratio: float) -> str:
     if ef > e0:
         return "diverged"
     return "time_limit"
-
-
-@dataclass
-class RunConfig:
-    """How one scenario is run (validated once; the command line takes its choices from choices.py).
-
-    ``features``: a feature-set name (features.FEATURE_SETS) or a FeatureSet instance. ``log_period``:
-    period of the loggers (None: the control period, 40 ms if continuous; 0: every step). ``accuracy``:
-    integrator target accuracy (continuous states only). ``discrete_camera``: see :func:`simulate`.
-    """
-
-    features: object = "corrected"
-    law: Law = "constant"
-    plant: Plant = "camera"
-    arm_mode: ArmMode = "kinematic"
-    log_period: float | None = None
-    accuracy: float | None = None
-    discrete_camera: bool | None = None
-
-    def validate(self, scenario: Scenario) -> RunConfig:
-        """ConfigError naming the field and its range (types, choices, log size, plant-specific options)."""
-        from .features import FEATURE_SETS, FeatureSet
-
-        check_fields(self)
-        if not isinstance(self.features, FeatureSet):
-            check_choice(self.features, tuple(FEATURE_SETS), "features")
-        check_choice(self.law, LAWS, "law")
-        check_choice(self.plant, PLANTS, "plant")
-        check_choice(self.arm_mode, ARM_MODES, "arm_mode")
-        if self.log_period is not None:
-            lp = check_number(self.log_period, "log_period", 0.0, scenario.duration)
-            if lp > 0 and scenario.duration / lp > MAX_SAMPLES:
-                raise ConfigError(
-                    f"log_period: at most {MAX_SAMPLES} samples per run (duration / log_period), got "
-                    f"{scenario.duration:g} s / {lp:g} s"
-                )
-        if self.accuracy is not None:
-            check_number(self.accuracy, "accuracy", 0.0, 1.0, lo_open=True, hi_open=True)
-        if self.plant == "arm" and self.discrete_camera:
-            raise ConfigError("discrete_camera: the discrete camera model is for --plant camera only")
-        return self
-
-    def resolved_log_period(self, scenario: Scenario) -> float:
-        """The logger period: ``log_period``, else the control period (40 ms for a continuous loop)."""
-        if self.log_period is not None:
-            return float(self.log_period)
-        return scenario.period if scenario.period > 0 else 0.04
 
 
 def _diagram_names(sd) -> tuple[str, str, str]:
@@ -290,7 +246,7 @@ def final_pose_errors(X_WC: np.ndarray, plane_W: np.ndarray, depth: float) -> di
 
 def run_servo(
     sd: ServoDiagram,
-    scenario: Scenario,
+    scenario: Scenario | None = None,
     features: str | None = None,
     law: str | None = None,
     plant: str | None = None,
@@ -300,20 +256,26 @@ def run_servo(
     on_finish=None,
     fixed_step: float | None = None,
 ) -> SimulationResult:
-    """Simulate a built servo diagram to ``scenario.duration`` and classify the run.
+    """Simulate a built servo diagram to the scenario's duration and classify the run.
 
-    The feature set, law and plant are read from ``sd`` (``features``, ``law``, ``plant``, if given,
-    must match them). A ServoTermination raised by a block (laser off the plane, spot off the image,
-    singular features, joint limit), an integrator failure or Ctrl-C ends the run with that reason;
-    the histories keep the samples logged before it. ``on_start(root_context)`` runs before the
-    simulation, ``on_finish(root_context) -> dict`` after it (its dict goes into ``extra``).
-    ``accuracy``, ``fixed_step``: :func:`configure_integrator`.
+    ``scenario`` (default: the diagram's run's), the feature set, law and plant are read from ``sd``
+    (``features``, ``law``, ``plant``, if given, must match them). A ServoTermination raised by a block
+    (laser off the plane, spot off the image, singular features, joint limit), an integrator failure or
+    Ctrl-C ends the run with that reason; the histories keep the samples logged before it.
+    ``on_start(root_context)`` runs before the simulation, ``on_finish(root_context) -> dict`` after it (its
+    dict goes into ``extra``). ``accuracy`` (default: the run's), ``fixed_step``: :func:`configure_integrator`.
     """
     t_start = time.perf_counter() if t_start is None else t_start
     names = _diagram_names(sd)
     for given, held, what in zip((features, law, plant), names, ("features", "law", "plant")):
         if given is not None and given != held:
             raise ConfigError(f"{what}: {given!r} given, but the diagram was built with {held!r}")
+    if scenario is None:
+        if sd.run is None:
+            raise ConfigError("scenario: the diagram holds no run; give its scenario")
+        scenario = sd.run.scenario
+    if accuracy is None and sd.run is not None:
+        accuracy = sd.run.accuracy
     sim = Simulator(sd.diagram)
     ctx = sim.get_mutable_context()
     sd.diagram.SetRandomContext(ctx, RandomGenerator(scenario.seed))
@@ -332,122 +294,67 @@ def run_servo(
     extra = {**final_pose_errors(hist["X_WC"], plane_W, scenario.depth), **extra}
     q = hist["q"][:, :6] if "q" in hist else None
     return SimulationResult(
-        *names[:2],
-        scenario,
-        names[2],
-        t,
-        hist["e"],
-        hist["v"],
-        hist["X_WC"],
-        hist["pixels"],
-        reason,
-        message,
-        wall,
-        sd.sensor.s_star,
-        sd.sensor.x_star_pixels,
-        extra,
-        q,
-    )
+        *names[:2], scenario, names[2], t, hist["e"], hist["v"], hist["X_WC"], hist["pixels"], reason, message,
+        wall, sd.sensor.s_star, sd.sensor.x_star_pixels, extra, q, run=sd.run,
+    )  # fmt: skip
 
 
-def ended_while_building(
-    exc: ServoTermination, scenario: Scenario, features: str, law: str, plant: str, t0: float
-) -> SimulationResult:
+def ended_while_building(exc: ServoTermination, run: RunConfig, t0: float) -> SimulationResult:
     """The result of a run that ended while its diagram was built (the first image already fails)."""
     empty = np.zeros((0, 0))
     return SimulationResult(
-        str(getattr(features, "name", features)),
-        law,
-        scenario,
-        plant,
-        np.zeros(0),
-        empty,
-        np.zeros((0, 6)),
-        np.zeros((0, 12)),
-        np.zeros((0, 8)),
-        exc.reason,
-        f"while the loop was built, before the first control update: {exc.detail}",
-        time.perf_counter() - t0,
-        np.zeros(0),
-        np.zeros(0),
-        fault_summary(None, None, scenario),
-    )
+        run.features, run.law, run.scenario, run.plant, np.zeros(0), empty, np.zeros((0, 6)), np.zeros((0, 12)),
+        np.zeros((0, 8)), exc.reason, f"while the loop was built, before the first control update: {exc.detail}",
+        time.perf_counter() - t0, np.zeros(0), np.zeros(0), fault_summary(None, None, run.scenario), run=run,
+    )  # fmt: skip
 
 
 def simulate(
-    scenario: Scenario,
-    features: str,
+    run: RunConfig | Scenario,
+    features: str | FeatureSet | None = None,
     law: str = "constant",
-    plant: str = "camera",
-    log_period: float | None = None,
-    arm_mode: str = "kinematic",
-    arm_config=None,
+    *,
     meshcat_html: Path | str | None = None,
-    accuracy: float | None = None,
-    discrete_camera: bool | None = None,
     model=None,
-    desired: str = "image",
-    sensing: str = "analytic",
-    save_frames: int = 0,
+    arm_config: ArmConfig | None = None,
+    **fields,
 ) -> SimulationResult:
-    """Build and simulate the loop of one scenario (wall time covers building and simulating).
+    """Build and simulate one run (wall time covers building and simulating).
 
-    ``plant``: ``camera`` (free-flying camera) or ``arm`` (the 6-DOF arm in
-    ``arm_mode`` ``kinematic`` or ``dynamic``, configured by ``arm_config``,
-    an ``arm.ArmConfig``). ``meshcat_html`` (arm only): save a Meshcat recording there.
-    ``discrete_camera`` (free camera only): True runs the purely discrete DiscreteFreeCameraPlant
-    loop (needs period > 0), False the continuous camera (with a zero-order-hold controller when
-    sampled), None (default) diagrams.DISCRETE_CAMERA_DEFAULT when sampled (docs/sampled.md).
-    ``model`` (a calibration.model.LaserModel) is the estimated sensor the feature side uses while the world keeps
-    the scenario's; ``desired``: s* from the image at the desired pose (``image``) or from the model (``model``;
-    without a model, the scenario's nominal cross). summary.json records both.
-    ``sensing``: ``analytic`` (pixels from the geometry) or ``rendered`` (rendered, formed and detected
-    frames, sensing/; ends with ``spot_lost`` per the lost-spot policy); ``save_frames`` (rendered): keep
-    that many frames in ``result.frames`` (write_outputs draws them).
-    Every argument is checked (ConfigError) before any work; a run that ends while its diagram is
+    ``run``: a :class:`RunConfig`, or a Scenario with ``features``, ``law`` and the RunConfig fields as keywords
+    (``plant``, ``arm_mode``, ``sensing``, ``desired``, ``discrete_camera``, ``log_period``, ``accuracy``,
+    ``save_frames``, ...; ``arm_config``: the run's ``arm``). ``meshcat_html`` (arm only): save a Meshcat
+    recording there. ``model``: an estimated sensor model object (calibration.model.LaserModel) instead of the
+    run's ``sensor``. The run is validated (ConfigError) before any work; a run that ends while its diagram is
     built (the first image already has a laser off the plane) returns that reason with no samples.
     """
     t0 = time.perf_counter()
-    if not isinstance(scenario, Scenario):
-        raise ConfigError(f"scenario: expected a Scenario (scenarios.load_scenario), got {scenario!r}")
-    scenario.validate()
-    # str arguments, checked against the Literal choices by validate()
-    choices = (cast(Law, law), cast(Plant, plant), cast(ArmMode, arm_mode))
-    run = RunConfig(features, *choices, log_period, accuracy, discrete_camera).validate(scenario)
-    if run.plant == "camera" and meshcat_html is not None:
-        raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
+    feature_set = features if isinstance(features, FeatureSet) else None
+    if not isinstance(run, RunConfig):
+        if features is None:
+            raise ConfigError("features: a feature set is needed with a Scenario (or give a RunConfig)")
+        if arm_config is not None:
+            fields["arm"] = arm_config
+        run = run_of(run, features, law, **fields)
+    elif features is not None or fields or arm_config is not None:
+        raise ConfigError("simulate: with a RunConfig, give the run's fields in it, not as arguments")
+    run.validate()
     if meshcat_html is not None:
+        if run.plant != "arm":
+            raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
         meshcat_html = check_output_file(meshcat_html, "meshcat_html")
-    lp = run.resolved_log_period(scenario)
-    check_choice(desired, DESIRED, "desired")
-    check_choice(sensing, SENSING, "sensing")
-    if sensing == "rendered" and not scenario.period > 0:
-        raise ConfigError(
-            f"period: the rendered camera takes frames at the control period, needs > 0 s, got {scenario.period}"
-        )
-    if not (isinstance(save_frames, int) and save_frames >= 0) or (save_frames and sensing != "rendered"):
-        raise ConfigError(f"save_frames: a count >= 0 of rendered frames (needs --sensing rendered), got {save_frames}")
-    if desired == "model" and model is None:
-        from .calibration.model import LaserModel
-
-        model = LaserModel.from_scenario(scenario, "nominal")
     try:
         if run.plant == "camera":
-            sd = MakeFreeCameraServoDiagram(
-                scenario, features, law, log_period=lp, discrete_camera=discrete_camera, model=model, desired=desired,
-                sensing=sensing, save_frames=save_frames,
-            )  # fmt: skip
-            on_finish = (lambda ctx: _rendered_extra(sd, ctx)) if sensing == "rendered" else None
-            result = _with_frames(run_servo(sd, scenario, t_start=t0, accuracy=accuracy, on_finish=on_finish), sd)
+            sd = MakeServoDiagram(run, model=model, feature_set=feature_set)
+            on_finish = (lambda ctx: _rendered_extra(sd, ctx)) if run.sensing == "rendered" else None
+            result = _with_frames(run_servo(sd, t_start=t0, on_finish=on_finish), sd)
         else:
-            result = _simulate_arm(
-                scenario, features, law, lp, arm_mode, arm_config, meshcat_html, accuracy, t0, model, desired,
-                sensing, save_frames,
-            )  # fmt: skip
+            result = _simulate_arm(run, meshcat_html, t0, model, feature_set)
     except ServoTermination as exc:
         # Raised by the builders only (run_servo catches the simulation's own): the first image fails.
-        result = ended_while_building(exc, scenario, features, law, run.plant, t0)
-    result.extra.update({"sensor_model": model.name if model is not None else "ideal", "desired": desired})
+        result = ended_while_building(exc, run, t0)
+    sensor_name = model.name if model is not None else (run.sensor or ("nominal" if run.desired == "model" else ""))
+    result.extra.update({"sensor_model": sensor_name or "ideal", "desired": run.desired})
     return result
 
 
@@ -509,40 +416,14 @@ def _arm_tracking_summary(sd, ctx, time_step: float) -> dict:
     }
 
 
-def _simulate_arm(
-    scenario, features, law, log_period, arm_mode, arm_config, meshcat_html, accuracy, t0, model=None, desired="image",
-    sensing="analytic", save_frames=0,
-):  # fmt: skip
+def _simulate_arm(run: RunConfig, meshcat_html, t0: float, model=None, feature_set=None) -> SimulationResult:
     """Build the arm loop (with a quiet Meshcat when recording) and run it (simulate's arm half)."""
-    from .arm.diagrams import DYNAMIC_TIME_STEP, MakeArmServoDiagram
-    from .arm.model import ArmConfig
-
-    if arm_config is not None and not isinstance(arm_config, ArmConfig):
-        raise ConfigError(f"arm_config: expected an arm.model.ArmConfig, got {arm_config!r}")
-
-    if arm_mode == "dynamic" and accuracy is not None:
-        raise ConfigError(
-            "accuracy: the dynamic arm integrates with fixed-step RK2 at the plant period "
-            f"({DYNAMIC_TIME_STEP} s); an integrator accuracy does not apply"
-        )
     meshcat = None
     if meshcat_html is not None:
         from .meshcat_viz import StartMeshcat
 
         meshcat = StartMeshcat(quiet=True)  # only recording: no "Meshcat listening" line
-    sd = MakeArmServoDiagram(
-        scenario,
-        features,
-        law,
-        arm_config,
-        arm_mode,
-        log_period=log_period,
-        meshcat=meshcat,
-        model=model,
-        desired=desired,
-        sensing=sensing,
-        save_frames=save_frames,
-    )
+    sd = MakeServoDiagram(run, meshcat=meshcat, model=model, feature_set=feature_set)
 
     def on_start(ctx):
         if sd.visualizer is not None:
@@ -554,19 +435,12 @@ def _simulate_arm(
             extra.update(_arm_tracking_summary(sd, ctx, DYNAMIC_TIME_STEP))
         if sd.visualizer is not None:
             extra["meshcat_html"] = str(sd.visualizer.save_recording(Path(meshcat_html)))
-        if sensing == "rendered":
+        if run.sensing == "rendered":
             extra.update(_rendered_extra(sd, ctx))
         return extra
 
-    result = run_servo(
-        sd,
-        scenario,
-        t_start=t0,
-        accuracy=accuracy,
-        on_start=on_start,
-        on_finish=on_finish,
-        fixed_step=DYNAMIC_TIME_STEP if arm_mode == "dynamic" else None,
-    )
+    fixed_step = DYNAMIC_TIME_STEP if run.arm_mode == "dynamic" else None
+    result = run_servo(sd, t_start=t0, on_start=on_start, on_finish=on_finish, fixed_step=fixed_step)
     return _with_frames(result, sd)
 
 
@@ -610,5 +484,7 @@ def write_outputs(result: SimulationResult, out_dir: Path, plots: bool = False) 
         from .sensing.identify import EpipolarModel
 
         write_frames(result.frames, EpipolarModel.from_scenario(result.scenario), out / "frames")
+    if result.run is not None:
+        atomic_write_text(out / "run.yaml", save_run(result.run))
     atomic_write_json(out / "summary.json", result.summary())
     return out

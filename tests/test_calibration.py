@@ -441,7 +441,7 @@ def test_rendered_loop_identifies_the_spots_with_the_model():
     the true model the first second of the loop keeps all four spots; with the nominal cross (whose epipolar lines
     miss the misaligned spots) the run ends with spot_lost."""
     pytest.importorskip("ptp_drake.sensing.loop")
-    from ptp_drake.diagrams import MakeFreeCameraServoDiagram
+    from ptp_drake.servo import MakeFreeCameraServoDiagram
     from ptp_drake.simulate import simulate
 
     sc = load_scenario("misaligned-in-image")

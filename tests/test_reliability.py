@@ -391,7 +391,7 @@ def test_python_api_raises_config_error(call, message):
 
 
 def test_builder_refuses_a_negative_log_period_instead_of_aborting():
-    from ptp_drake.diagrams import MakeFreeCameraServoDiagram
+    from ptp_drake.servo import MakeFreeCameraServoDiagram
 
     with pytest.raises(ConfigError, match="log_period"):
         MakeFreeCameraServoDiagram(load_scenario("ideal"), "corrected", log_period=-1)

@@ -13,10 +13,11 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from ptp_drake.config import load_scenario
-from ptp_drake.diagrams import DISCRETE_CAMERA_DEFAULT, MakeFreeCameraServoDiagram
+from ptp_drake.diagrams import DISCRETE_CAMERA_DEFAULT
 from ptp_drake.errors import ConfigError
 from ptp_drake.features import FEATURE_SETS
 from ptp_drake.se3 import SERIES_THETA, rodrigues_coefficients, se3_exp_body, so3_exp, so3_left_jacobian
+from ptp_drake.servo import MakeFreeCameraServoDiagram
 from ptp_drake.simulate import simulate
 from ptp_drake.stability import StabilityConfig, direct_sigma, linearized_sigma, max_stable_gain
 from ptp_drake.systems import DiscreteFreeCameraPlant, DiscreteFreeCameraPlant_, pose_to_vector

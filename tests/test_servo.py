@@ -5,8 +5,9 @@ import pytest
 
 from ptp_drake.analytic import decoupled_error_closed_form
 from ptp_drake.config import load_scenario
-from ptp_drake.diagrams import MakeFreeCameraServoDiagram, make_sensor_model
+from ptp_drake.diagrams import make_sensor_model
 from ptp_drake.features import PointsCombinationFeatures, make_feature_set
+from ptp_drake.servo import MakeFreeCameraServoDiagram
 from ptp_drake.simulate import run_servo, simulate
 
 

@@ -22,12 +22,12 @@ from pydrake.geometry import Box, SceneGraph
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.controllers import InverseDynamicsController
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Integrator, LogVectorOutput, Multiplexer
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
-from ..choices import ARM_MODES, check_choice
 from ..config import Scenario
+from ..config.run import RunConfig
 from ..control import ServoLaw
 from ..diagrams import (
     D_W,
@@ -35,14 +35,12 @@ from ..diagrams import (
     AddSensorAndController,
     AddServoLoggers,
     SensorModel,
-    aligned_histories,
+    ServoDiagram,
     initial_camera_pose,
-    make_sensor_model,
     rendered_log_ports,
 )
-from ..features import FeatureSet
 from ..systems import PlaneSystem
-from .model import AddArm, ArmConfig, ArmModel, CameraForwardKinematics, DifferentialIK
+from .model import AddArm, ArmModel, CameraForwardKinematics, DifferentialIK
 
 #: Time step of the discrete MultibodyPlant in the dynamic mode (s).
 DYNAMIC_TIME_STEP = 1e-3
@@ -51,34 +49,20 @@ KP, KD = 1600.0, 80.0
 
 
 @dataclass
-class ArmServoDiagram:
-    """A built arm servo loop and its named parts (run_servo needs diagram, sensor and loggers)."""
+class ArmServoDiagram(ServoDiagram):
+    """A built arm servo loop: the servo diagram's parts and the arm's (``plant`` is the dynamic mode's
+    MultibodyPlant, or the kinematic mode's geometry-only plant, or None)."""
 
-    diagram: Diagram
-    sensor: SensorModel
-    law: ServoLaw
-    arm: ArmModel
-    mode: str
-    q0: np.ndarray
-    joints: Any
-    camera_fk: Any
-    diff_ik: Any
-    extractor: Any
-    controller: Any
-    loggers: dict
-    plant: Any = None
+    arm: ArmModel | None = None
+    mode: str = "kinematic"
+    q0: np.ndarray | None = None
+    joints: Any = None
+    camera_fk: Any = None
+    diff_ik: Any = None
     scene_graph: Any = None
     tracking_loggers: dict = field(default_factory=dict)
     visualizer: Any = None
     meshcat: Any = None
-    #: Logs sampled at the control updates (diagrams.AddServoLoggers), shifted by run_servo.
-    held_logs: tuple = ()
-    #: The sensor chain's systems (diagrams.AddSensorAndController), e.g. spot_sensor when rendered.
-    parts: dict = field(default_factory=dict)
-
-    def histories(self, root_context) -> tuple[np.ndarray, dict]:
-        """(t, {"e", "v", "X_WC", "pixels", "q": arrays}) aligned on the control instants."""
-        return aligned_histories(self.loggers, self.held_logs, root_context)
 
 
 def panel_plane_W(X_WP: RigidTransform) -> tuple[np.ndarray, float]:
@@ -168,43 +152,30 @@ def _AddArmMeshcat(b: DiagramBuilder, scenario: Scenario, scene_graph, meshcat, 
     )
 
 
-def MakeArmServoDiagram(
-    scenario: Scenario,
-    features: str | FeatureSet,
-    law: str = "constant",
-    arm_config: ArmConfig | None = None,
-    mode: str = "kinematic",
-    log_period: float | None = None,
+def BuildArmServo(
+    run: RunConfig,
+    sensor: SensorModel,
+    servo_law: ServoLaw,
+    *,
+    log: bool = True,
     with_noise: bool = True,
     with_scene_graph: bool = True,
     meshcat=None,
     q0=None,
-    model=None,
-    desired: str = "image",
-    sensing: str = "analytic",
-    save_frames: int = 0,
 ) -> ArmServoDiagram:
-    """The closed loop on the arm.
+    """The closed loop on the arm of ``run.arm`` (``run`` validated: servo.MakeServoDiagram is the entry point).
 
-    Args:
-        scenario: validated scenario; features, law: as MakeFreeCameraServoDiagram.
-        arm_config: panel pose, limits, IK seed (default ArmConfig()).
-        mode: ``kinematic`` (continuous q, converts to AutoDiffXd without the scene graph)
-            or ``dynamic`` (discrete MultibodyPlant at 1 ms, inverse-dynamics control).
-        log_period: period of the loggers (None: none; 0: every step).
-        with_scene_graph: kinematic mode: add a SceneGraph fed by the FK of q (needed for meshcat;
-            leave it out to Linearize: MultibodyPositionToGeometryPose is float-only).
-        meshcat: a pydrake Meshcat: adds MeshcatVisualizer and the laser rays/spots.
-        q0: initial joint angles (default: IK of the scenario's initial camera pose).
-        model, desired: the estimated sensor model (calibration.model.LaserModel) and where s* comes from
-            (diagrams.make_sensor_model).
-        sensing: ``analytic`` or ``rendered`` (the arm's scene graph renders the panel, the spots and the
-            robot's links, which can hide a spot; needs the scene graph); save_frames: as the free camera.
+    ``run.arm_mode``: ``kinematic`` (continuous q, converts to AutoDiffXd without the scene graph) or ``dynamic``
+    (discrete MultibodyPlant at 1 ms, inverse-dynamics control). ``log``: the loggers at the run's log period.
+    ``with_scene_graph``: kinematic mode: add a SceneGraph fed by the FK of q (needed for Meshcat and rendering;
+    leave it out to Linearize: MultibodyPositionToGeometryPose is float-only). ``meshcat``: a pydrake Meshcat:
+    adds MeshcatVisualizer and the laser rays/spots. ``q0``: initial joint angles (default: IK of the scenario's
+    initial camera pose). ``run.sensing == "rendered"``: the arm's scene graph renders the panel, the spots and
+    the robot's links, which can hide a spot.
     """
-    check_choice(mode, ARM_MODES, "arm_mode")
-    arm = ArmModel(arm_config)
-    sensor = make_sensor_model(scenario, features, model, desired)
-    servo_law = ServoLaw(sensor.features, sensor.ctx, law, scenario.gain)
+    scenario, mode, sensing = run.scenario, run.arm_mode, run.sensing
+    log_period = run.resolved_log_period() if log else None
+    arm = ArmModel(run.arm)
     q0 = arm_initial_configuration(arm, scenario) if q0 is None else np.asarray(q0, float)
     lookahead = arm.config.lookahead or (scenario.period if scenario.period > 0 else 1e-3)
 
@@ -227,7 +198,7 @@ def MakeArmServoDiagram(
     if sensing == "rendered":
         from ..sensing.diagrams import arm_rendering
 
-        rendered = arm_rendering(plant, scene_graph, arm.X_WP, save_frames)
+        rendered = arm_rendering(plant, scene_graph, arm.X_WP, run.save_frames)
     parts = AddSensorAndController(
         b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise,
         sensing=sensing, rendered=rendered,
@@ -255,6 +226,7 @@ def MakeArmServoDiagram(
     diagram = b.Build()
     diagram.set_name(f"ptp_servo_arm_{mode}")
     return ArmServoDiagram(
-        diagram, sensor, servo_law, arm, mode, q0, joints, camera_fk, diff_ik,
-        extractor, controller, loggers, plant, scene_graph, tracking, visualizer, meshcat, held, parts,
+        diagram, sensor, servo_law, plant, extractor, controller, loggers, held_logs=held, parts=parts, run=run,
+        arm=arm, mode=mode, q0=q0, joints=joints, camera_fk=camera_fk, diff_ik=diff_ik, scene_graph=scene_graph,
+        tracking_loggers=tracking, visualizer=visualizer, meshcat=meshcat,
     )  # fmt: skip

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from pydrake.math import RigidTransform, RollPitchYaw
 
+from ..servo import MakeArmServoDiagram
 from ..stability import StabilityConfig, StabilityResult, goal_state, linearize_continuous_goal, sensor_and_law
-from .diagrams import MakeArmServoDiagram
 from .model import ArmConfig, ArmModel
 
 

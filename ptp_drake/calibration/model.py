@@ -14,6 +14,7 @@ import numpy as np
 
 from ..choices import check_choice
 from ..config import Intrinsics, LaserCross, Scenario
+from ..config.run import RunConfig
 from ..config.sensor import LaserLine, SensorFile, lines_from_rays, load_sensor_file
 from ..errors import ConfigError, ServoTermination
 from ..geometry import intersect_plane, normalized_points, reference_points_X0
@@ -21,6 +22,16 @@ from ..scalar import is_symbolic, scalar_value, solve
 
 #: Which model a scenario gives: its ideal cross (what a user assumes before calibrating) or its true sensor.
 SCENARIO_MODELS = ("nominal", "true")
+
+
+def sensor_of_run(run: RunConfig) -> "LaserModel | None":
+    """The estimated sensor model of a validated run: None (the paper's ideal model), the scenario's ``nominal``
+    or ``true`` sensor, or the run's ``sensor_file`` (named after the file it was read from)."""
+    if run.sensor_file is not None:
+        model = LaserModel.from_file(run.sensor_file)
+        model.name = run.sensor
+        return model
+    return resolve_sensor(run.sensor or None, run.scenario)
 
 
 def resolve_sensor(spec: str | None, scenario: Scenario) -> "LaserModel | None":

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import Scenario
-from ..diagrams import MakeFreeCameraServoDiagram
 from ..errors import ConfigError, ServoTermination
+from ..servo import MakeFreeCameraServoDiagram
 from ..simulate import SimulationResult, run_servo
 from .batched import INVALID_GOAL, BatchOutcome
 from .spec import Draws

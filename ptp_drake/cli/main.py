@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..choices import ARM_MODES, DESIRED, LAWS, ON_LIMIT, PLANTS, SENSING
 from ..config import SCENARIO_NAMES
+from ..config.run import RunConfig
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import check_output_dir, check_output_file, output_path_arg, remove_stale
@@ -21,41 +22,68 @@ EXIT_INTERRUPTED = 130
 COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign", "detect")
 
 
-def _add_fault_args(p) -> None:
-    """``--latency N`` and ``--drop-rate P`` (Scenario.faults, faults/config.py)."""
-    p.add_argument(
-        "--latency",
-        type=int,
-        metavar="N",
-        help="image latency in control periods: the command comes from the image of N periods ago (0 .. 50)",
-    )
-    p.add_argument(
-        "--drop-rate",
-        type=float,
-        metavar="P",
-        help="probability that a frame is lost (0 <= P < 1, seeded); the controller keeps its last command",
-    )
+#: The flags of ``simulate`` and the RunConfig field each one sets (a dotted path). A flag left out leaves the
+#: field as the run has it (RunConfig's default, or ``--config``'s file), so defaults live in RunConfig alone.
+RUN_FLAGS = {
+    "features": "features",
+    "law": "law",
+    "plant": "plant",
+    "arm_mode": "arm_mode",
+    "limits": "arm.limits",
+    "on_limit": "arm.on_limit",
+    "sensing": "sensing",
+    "desired": "desired",
+    "save_frames": "save_frames",
+    "duration": "scenario.duration",
+    "period": "scenario.period",
+    "gain": "scenario.gain",
+    "depth": "scenario.depth",
+    "initial_distance": "scenario.initial_distance",
+    "initial_tilt": "scenario.initial_tilt_deg",
+    "seed": "scenario.seed",
+    "latency": "scenario.faults.latency_frames",
+    "drop_rate": "scenario.faults.drop_rate",
+    "spot_timeout": "scenario.sensing.spot_timeout",
+}
+
+_DEFAULT_RUN = RunConfig()
+
+
+def _default(field: str) -> str:
+    """`` (default: X)`` for a help text, X the RunConfig default of the dotted ``field``."""
+    v: object = _DEFAULT_RUN
+    for part in field.split("."):
+        v = getattr(v, part)
+    if isinstance(v, bool):
+        return " (default: on)" if v else " (default: off)"
+    if isinstance(v, list):
+        v = " ".join(f"{x:g}" for x in v)
+    return f" (default: {v})"
+
+
+def _add(p, flag: str, help: str, **kw) -> None:
+    """A flag of RUN_FLAGS: default None (left out: the run's value), the RunConfig default in its help."""
+    p.add_argument(flag, default=None, help=help + _default(RUN_FLAGS[flag[2:].replace("-", "_")]), **kw)
 
 
 def _add_simulate(sub) -> None:
-    p = sub.add_parser("simulate", help="simulate one servo run and write its CSV, JSON and figures")
-    p.add_argument("--features", choices=list(FEATURE_SETS), default="corrected", help="feature set")
-    p.add_argument("--law", choices=list(LAWS), default="constant", help="control law (eqs. 26-33)")
+    p = sub.add_parser("simulate", help="simulate one servo run and write its CSV, JSON, run.yaml and figures")
+    p.add_argument(
+        "--config",
+        metavar="RUN.yaml",
+        help="a run file (the run.yaml a simulate writes beside summary.json); the options below override it",
+    )
     p.add_argument(
         "--scenario",
-        default="ideal",
-        help="built-in scenario (" + ", ".join(SCENARIO_NAMES) + ") or a YAML file of a Scenario",
+        help="built-in scenario (" + ", ".join(SCENARIO_NAMES) + ") or a YAML file of a Scenario "
+        "(default: --config's, else ideal)",
     )
-    p.add_argument(
-        "--plant",
-        choices=list(PLANTS),
-        default="camera",
-        help="free-flying camera or the 6-DOF arm (models/ptp_arm.urdf)",
-    )
+    _add(p, "--features", "feature set", choices=list(FEATURE_SETS))
+    _add(p, "--law", "control law (eqs. 26-33)", choices=list(LAWS))
+    _add(p, "--plant", "free-flying camera or the 6-DOF arm (models/ptp_arm.urdf)", choices=list(PLANTS))
     _add_arm_args(p)
     _add_sensing_args(p)
     _add_overrides(p)
-    _add_fault_args(p)
     _add_model_args(p)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--out", required=True, type=output_path_arg, help="output directory")
@@ -63,25 +91,13 @@ def _add_simulate(sub) -> None:
 
 def _add_arm_args(p) -> None:
     """The arm's options of ``simulate``: mode, limits, limit policy, Meshcat recording."""
-    p.add_argument(
-        "--arm-mode",
-        choices=list(ARM_MODES),
-        default="kinematic",
-        help="arm: exact joint-velocity integration or a 1 ms MultibodyPlant with torque control",
-    )
-    p.add_argument(
-        "--limits",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="arm: limit-aware differential IK (see --on-limit)",
-    )
-    p.add_argument(
-        "--on-limit",
-        choices=list(ON_LIMIT),
-        default="stop",
-        help="arm, with --limits: end the run with joint_limit when a limit binds (stop), or apply "
-        "Drake's limit-respecting joint velocities and go on (saturate)",
-    )
+    _add(p, "--arm-mode", "arm: exact joint-velocity integration or a 1 ms MultibodyPlant with torque control",
+         choices=list(ARM_MODES))  # fmt: skip
+    _add(p, "--limits", "arm: limit-aware differential IK (see --on-limit)", action=argparse.BooleanOptionalAction)
+    _add(
+        p, "--on-limit", "arm, with --limits: end the run with joint_limit when a limit binds (stop), or apply "
+        "Drake's limit-respecting joint velocities and go on (saturate)", choices=list(ON_LIMIT),
+    )  # fmt: skip
     p.add_argument(
         "--meshcat-html",
         type=output_path_arg,
@@ -93,38 +109,27 @@ def _add_arm_args(p) -> None:
 
 def _add_sensing_args(p) -> None:
     """``--sensing`` and the rendered loop's options."""
-    p.add_argument(
-        "--sensing",
-        choices=list(SENSING),
-        default="analytic",
-        help="pixels from the geometry (analytic) or from frames rendered by Drake, formed and detected (rendered)",
-    )
-    p.add_argument(
-        "--spot-timeout",
-        type=float,
-        metavar="S",
-        help="rendered: end with spot_lost when a spot stays lost longer than S seconds (default: the scenario's, 0.2)",
-    )
-    p.add_argument(
-        "--save-frames",
-        type=int,
-        default=0,
-        metavar="N",
-        help="rendered: write N frames (evenly spread, plus the last) with the detections to OUT/frames/",
-    )
+    _add(p, "--sensing", "pixels from the geometry (analytic) or from frames rendered by Drake, formed and "
+         "detected (rendered)", choices=list(SENSING))  # fmt: skip
+    _add(p, "--spot-timeout", "rendered: end with spot_lost when a spot stays lost longer than S seconds",
+         type=float, metavar="S")  # fmt: skip
+    _add(p, "--save-frames", "rendered: write N frames (evenly spread, plus the last) with the detections to "
+         "OUT/frames/", type=int, metavar="N")  # fmt: skip
 
 
 def _add_overrides(p) -> None:
     """Scenario fields that ``simulate`` can override."""
-    p.add_argument("--duration", type=float, help="simulated time (s)")
-    p.add_argument("--period", type=float, help="control period (s); 0 = continuous")
-    p.add_argument("--gain", type=float, help="lambda (1/s)")
-    p.add_argument("--depth", type=float, help="desired depth Z* (m)")
-    p.add_argument("--initial-distance", type=float, help="initial distance to the plane D(0) (m)")
-    p.add_argument(
-        "--initial-tilt", type=float, nargs=2, metavar=("AX", "AY"), help="initial alpha_x, alpha_y (deg, Appendix A)"
-    )
-    p.add_argument("--seed", type=int, help="seed of the pixel noise and the lost frames (0 .. 2^32 - 1)")
+    _add(p, "--duration", "simulated time (s)", type=float)
+    _add(p, "--period", "control period (s); 0 = continuous", type=float)
+    _add(p, "--gain", "lambda (1/s)", type=float)
+    _add(p, "--depth", "desired depth Z* (m)", type=float)
+    _add(p, "--initial-distance", "initial distance to the plane D(0) (m)", type=float)
+    _add(p, "--initial-tilt", "initial alpha_x, alpha_y (deg, Appendix A)", type=float, nargs=2, metavar=("AX", "AY"))
+    _add(p, "--seed", "seed of the pixel noise and the lost frames (0 .. 2^32 - 1)", type=int)
+    _add(p, "--latency", "image latency in control periods: the command comes from the image of N periods ago "
+         "(0 .. 50)", type=int, metavar="N")  # fmt: skip
+    _add(p, "--drop-rate", "probability that a frame is lost (0 <= P < 1, seeded); the controller keeps its last "
+         "command", type=float, metavar="P")  # fmt: skip
 
 
 def _add_model_args(p) -> None:
@@ -133,77 +138,52 @@ def _add_model_args(p) -> None:
         "--sensor",
         metavar="SENSOR.yaml|nominal|true",
         help="estimated sensor model used by the features, the plane estimate and s* (ptp-drake calibrate "
-        "writes one; nominal: the ideal cross, true: the scenario's); the world keeps the scenario's sensor",
+        "writes one; nominal: the ideal cross, true: the scenario's); the world keeps the scenario's sensor "
+        "(default: the paper's ideal model)",
     )
-    p.add_argument(
-        "--desired",
-        choices=list(DESIRED),
-        default="image",
-        help="s* from the image at the desired pose (the paper) or from the sensor model alone "
-        "(without --sensor: the nominal model)",
-    )
+    _add(p, "--desired", "s* from the image at the desired pose (the paper) or from the sensor model alone "
+         "(without --sensor: the nominal model)", choices=list(DESIRED))  # fmt: skip
 
 
-def _scenario_from_args(args):
+def run_from_args(args) -> RunConfig:
+    """The validated RunConfig of ``simulate``'s arguments: ``--config`` (or RunConfig's defaults), ``--scenario``,
+    then every flag given, merged in one place (config.run.apply_overrides)."""
     from ..config import load_scenario
+    from ..config.run import apply_overrides, load_run
 
-    sc = load_scenario(args.scenario)
-    for attr, key in (
-        ("duration", "duration"),
-        ("period", "period"),
-        ("gain", "gain"),
-        ("depth", "depth"),
-        ("initial_distance", "initial_distance"),
-        ("seed", "seed"),
-    ):
-        v = getattr(args, attr)
-        if v is not None:
-            setattr(sc, key, v)
-    if args.initial_tilt is not None:
-        sc.initial_tilt_deg = list(args.initial_tilt)
-    if args.latency is not None:
-        sc.faults.latency_frames = args.latency
-    if args.drop_rate is not None:
-        sc.faults.drop_rate = args.drop_rate
-    if getattr(args, "spot_timeout", None) is not None:
-        sc.sensing.spot_timeout = args.spot_timeout
-    if sc.period == 0:
-        sc.pixel_noise_std = 0.0  # noise is sampled at the control period
-    return sc.validate()
+    run = load_run(args.config) if args.config is not None else RunConfig()
+    if args.scenario is not None or args.config is None:
+        run.scenario = load_scenario(args.scenario or "ideal")
+    overrides: dict = {}
+    for flag, field in RUN_FLAGS.items():
+        value = getattr(args, flag)
+        if value is None:
+            continue
+        *path, last = field.split(".")
+        node = overrides
+        for part in path:
+            node = node.setdefault(part, {})
+        node[last] = list(value) if isinstance(value, (list, tuple)) else value
+    run = apply_overrides(run, overrides)
+    if args.sensor is not None:
+        run = run.with_sensor(args.sensor)
+    if args.spot_timeout is not None and run.sensing != "rendered":
+        raise ConfigError("--spot-timeout: applies to --sensing rendered only")
+    if args.meshcat_html is not None and run.plant != "arm":
+        raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
+    return run.validate()
 
 
 def simulate_main(args) -> int:
     """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise, 130 if interrupted (outputs then incomplete)."""
-    from ..calibration.model import resolve_sensor
     from ..simulate import SIMULATE_FILES, simulate, write_outputs
 
-    sc = _scenario_from_args(args)
-    if args.spot_timeout is not None and args.sensing != "rendered":
-        raise ConfigError("--spot-timeout: applies to --sensing rendered only")
-    if args.save_frames < 0 or (args.save_frames and args.sensing != "rendered"):
-        raise ConfigError(
-            f"--save-frames: a count >= 0 of rendered frames (needs --sensing rendered), got {args.save_frames}"
-        )
-    model = resolve_sensor(args.sensor, sc)
-    if args.meshcat_html is not None and args.plant != "arm":
-        raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
+    run = run_from_args(args)
     meshcat = None
     if args.meshcat_html is not None:  # a relative FILE is inside --out; checked first, nothing created if bad
         meshcat = check_output_file(Path(args.out) / args.meshcat_html, "--meshcat-html")
     out = check_output_dir(args.out, "--out")
-    kwargs = {}
-    if args.plant == "arm":
-        from ..arm.model import ArmConfig
-
-        kwargs = dict(
-            arm_mode=args.arm_mode,
-            arm_config=ArmConfig(limits=args.limits, on_limit=args.on_limit),
-            meshcat_html=meshcat,
-        )
-    result = simulate(
-        sc, args.features, args.law, args.plant, model=model, desired=args.desired, sensing=args.sensing,
-        save_frames=args.save_frames, **kwargs,
-    )  # fmt: skip
+    result = simulate(run, meshcat_html=meshcat)
     remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
     write_outputs(result, out, plots=not args.no_plots)
     s = result.summary()

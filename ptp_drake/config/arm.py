@@ -1,7 +1,5 @@
 """The arm scene as data: where the arm and the panel are, and which joint limits apply."""
 
-from __future__ import annotations
-
 import dataclasses as dc
 
 import numpy as np
@@ -42,7 +40,7 @@ class ArmConfig:
         """Pose of the panel in the world, from ``panel_xyz`` and ``panel_rpy_deg``."""
         return RigidTransform(RollPitchYaw(np.radians(self.panel_rpy_deg)), np.asarray(self.panel_xyz, float))
 
-    def validate(self) -> ArmConfig:
+    def validate(self) -> "ArmConfig":
         """ConfigError naming the field: types (validation.check_fields), sizes, limits, the on-limit policy."""
         check_fields(self, "arm.")
         for name in ("panel_xyz", "panel_rpy_deg", "panel_size"):

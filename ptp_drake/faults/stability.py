@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from ..diagrams import MakeFreeCameraServoDiagram
 from ..errors import ConfigError, ServoTermination
+from ..servo import MakeFreeCameraServoDiagram
 
 #: Largest latency the linearization analyses (frames): AutoDiffXd carries 12 + 6N derivatives through every
 #: block (N = 10: about 1 s; N = 50: about 2 min). Simulation accepts up to MAX_LATENCY_FRAMES.

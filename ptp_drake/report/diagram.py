@@ -7,8 +7,8 @@ import subprocess
 from pathlib import Path
 
 from ..config import load_scenario
-from ..diagrams import MakeFreeCameraServoDiagram
 from ..plotting import plot_block_diagram
+from ..servo import MakeFreeCameraServoDiagram
 
 
 def diagram_blocks(diagram) -> tuple[list, list]:

@@ -7,9 +7,9 @@ from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.systems.primitives import Linearize
 
 from ..camera import pose_to_vector, vector_to_pose
-from ..diagrams import MakeFreeCameraServoDiagram
 from ..errors import ConfigError, ServoTermination
 from ..geometry import skew
+from ..servo import MakeFreeCameraServoDiagram
 from .config import NoEquilibriumError, StabilityConfig, sensor_and_law
 from .results import StabilityResult
 
