@@ -6,8 +6,16 @@ translation 3 cm, rotation 8 deg, laser directions 0.3 deg, intrinsics 3 %, tilt
 0.8-1.3 m, 0.5 px noise. Times include drawing, the Dask tasks and writing the chunk files, runs.csv and
 summary.json (no figures); the LocalCluster start-up is included in the wall time of the worker runs.
 
-Run: python benchmarks/bench_campaign.py [--runs 10000] [--drake-runs 40] [--skip-workers]
+Run: ``PYTHONPATH=. python benchmarks/bench_campaign.py [--runs 10000] [--drake-runs 40] [--repeat 10]
+[--workers 0 1 2] [--skip-workers] [--quick]``. Prints the one-run line (CPU ms per route, the Drake / batched and
+Drake / plain-loop ratios, the two routes' final error ratios and their largest difference), then per worker count
+(0 = in this process) and route: wall time, runs per second, the converged share and the task compute time.
+``--quick``: 40 batched and 2 Drake runs, best of 1, in this process and on a one-worker LocalCluster (the
+smallest size that still takes every route; about 10 s, most of it the cluster's start; ``--quick --workers 0``
+about 3 s).
 """
+
+from __future__ import annotations
 
 import argparse
 import shutil
@@ -99,16 +107,20 @@ def one_run(repeat: int) -> None:
     )
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=int, default=10000)
-    ap.add_argument("--drake-runs", type=int, default=40)
-    ap.add_argument("--repeat", type=int, default=10)
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=10000, help="batched-route runs per campaign (default 10000)")
+    ap.add_argument("--drake-runs", type=int, default=40, help="Drake-route runs per campaign (default 40)")
+    ap.add_argument("--repeat", type=int, default=10, help="best of this many for the one-run line (default 10)")
+    ap.add_argument("--workers", type=int, nargs="+", help="worker counts, 0 = in-process (default 0 1 2; quick 0 1)")
     ap.add_argument("--skip-workers", action="store_true", help="in-process only (no LocalCluster)")
-    args = ap.parse_args()
+    ap.add_argument("--quick", action="store_true", help="40 + 2 runs, best of 1, workers 0 and 1")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.runs, args.drake_runs, args.repeat = 40, 2, 1
+    workers = args.workers or ([0, 1] if args.quick else [0, 1, 2])
     one_run(args.repeat)
-    worker_counts = (0,) if args.skip_workers else (0, 1, 2)
-    for w in worker_counts:
+    for w in [0] if args.skip_workers else workers:
         where = "in-process" if w == 0 else f"LocalCluster, {w} worker{'s' if w > 1 else ''}"
         for route, n in (("batched", args.runs), ("drake", args.drake_runs)):
             wall, cpu, g = timed_campaign(route, n, w)
@@ -117,9 +129,11 @@ def main() -> None:
                 f"{route} route, {n} runs, {where}: {wall:.1f} s wall{cpu_text}, {n / wall:.1f} runs/s "
                 f"({100 * g['success_rate']:.1f} % converged; task compute {g['compute_time_s']:.1f} s)"
             )
+    return 0
 
 
 if __name__ == "__main__":
     t0 = time.perf_counter()
-    main()
+    code = main()
     print(f"total {time.perf_counter() - t0:.1f} s")
+    raise SystemExit(code)

@@ -1,13 +1,17 @@
-"""Rendered loop vs analytic loop: convergence and max |e_rendered(t) - e_analytic(t)| (issue 11 must-show).
+"""Rendered loop vs analytic loop: convergence and max |e_rendered(t) - e_analytic(t)|.
 
 For corrected, area-angles and plane (constant law), free camera, 30 s, under ``ideal``, ``coarse``,
 ``large-misalignment`` (6 cm, 7 deg: the largest misalignment of the built-in scenarios, inside this
 camera's image) and the Section 5.1.2 misalignment scaled to 5 % (the image admits at most 5.4 % of it
 with a 10 px margin: at full size the desired spot 1 is at v = 981 px in a 582 px image). The analytic
 run is noise-free; the rendered run has the default image noise. Prints one row per run, and with
-``--arm`` the same on the kinematic arm for ``coarse``.
+``--arm`` the same on the kinematic arm for ``coarse``: both end reasons, |e(T)|/|e(0)| of both, max |de|
+(absolute and relative to |e(0)|), the detection RMS / max error, lost frames and the rendered run's real-time
+factor in wall time (building included).
 
-    PYTHONPATH=. python benchmarks/sensing_convergence.py [--arm] [--duration 30]
+    PYTHONPATH=. python benchmarks/sensing_convergence.py [--arm] [--duration 30] [--quick]
+
+``--quick``: ``ideal`` and corrected only, 1 s simulated (the arm too with ``--arm``; a few seconds).
 """
 
 from __future__ import annotations
@@ -51,31 +55,34 @@ def compare(sc, features: str, plant: str = "camera") -> dict:
     }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--arm", action="store_true", help="also the kinematic arm under coarse")
     ap.add_argument("--duration", type=float, default=30.0)
-    args = ap.parse_args()
-    rows = []
-    runs = [(sc, f, "camera") for sc in study_scenarios() for f in ("corrected", "area-angles", "plane")]
+    ap.add_argument("--quick", action="store_true", help="ideal and corrected only, 1 s")
+    args = ap.parse_args(argv)
+    scenarios, feature_sets = study_scenarios(), ("corrected", "area-angles", "plane")
+    if args.quick:
+        scenarios, feature_sets, args.duration = scenarios[:1], feature_sets[:1], 1.0
+    runs = [(sc, f, "camera") for sc in scenarios for f in feature_sets]
     if args.arm:
-        runs += [(load_scenario("coarse"), f, "arm") for f in ("corrected", "area-angles", "plane")]
+        runs += [(load_scenario("coarse"), f, "arm") for f in feature_sets]
     print(
         "scenario | features | plant | rendered | analytic | |e(T)|/|e(0)| rendered / analytic | max|de| "
-        "(rel. to |e(0)|) | detection rms / max px | lost frames | x real time"
+        "(rel. to |e(0)|) | detection rms / max px | lost frames | real-time factor (wall)"
     )
     for sc, f, plant in runs:
         sc.duration = args.duration
         row = compare(sc, f, plant)
-        rows.append(row)
         print(
             f"{row['scenario']} | {f} | {plant} | {row['rendered']} | {row['analytic']} | "
             f"{row['ratio_rendered']:.4f} / {row['ratio_analytic']:.4f} | {row['max_abs_de']:.4f} "
             f"({row['max_rel_de']:.2e}) | {row['det_rms_px']:.3f} / {row['det_max_px']:.3f} | {row['lost_frames']} | "
-            f"{row['x_real_time']:.2f}",
+            f"{row['x_real_time']:.2f}x",
             flush=True,
         )
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
