@@ -1,4 +1,4 @@
-"""Speed of the rendered sensing (issue 11): ms per stage and the rendered loop against real time.
+"""Speed of the rendered sensing: ms per stage and the rendered loop against real time.
 
 Stages, per frame, over ``--frames`` random camera poses of the ``ideal`` scene (sensing/accuracy.py
 sample_pose): render (RgbdSensor colour image, RenderEngineVtk), formation (blur, noise, 8 bits),

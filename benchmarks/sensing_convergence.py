@@ -1,4 +1,4 @@
-"""Rendered loop vs analytic loop: convergence and max |e_rendered(t) - e_analytic(t)| (issue 11 must-show).
+"""Rendered loop vs analytic loop: convergence and max |e_rendered(t) - e_analytic(t)|.
 
 For corrected, area-angles and plane (constant law), free camera, 30 s, under ``ideal``, ``coarse``,
 ``large-misalignment`` (6 cm, 7 deg: the largest misalignment of the built-in scenarios, inside this

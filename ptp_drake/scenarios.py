@@ -211,7 +211,7 @@ _BUILTIN = {
 
 #: A cross misaligned by centimetres and degrees whose four spots stay inside the 782x582 image at every depth from
 #: 0.6 to 1.2 m and every tilt up to 15 deg (the Section 5.1.2 misalignment puts spot 1 outside it at every depth):
-#: the image-compatible misalignment of the calibration study (issue 12, docs/calibration.md).
+#: the image-compatible misalignment of the calibration study (docs/calibration.md).
 _BUILTIN["misaligned-in-image"] = Scenario(
     name="misaligned-in-image",
     initial_tilt_deg=[-25.0, 15.0],

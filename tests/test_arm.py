@@ -1,4 +1,4 @@
-"""The servo loop on the 6-DOF arm (issue 4): FK/J/IK, diff IK and limits, kinematic/dynamic runs, stability."""
+"""The servo loop on the 6-DOF arm: FK/J/IK, diff IK and limits, kinematic/dynamic runs, stability."""
 
 import base64
 import json

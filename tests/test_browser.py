@@ -30,7 +30,7 @@ import pytest
 from ptp_drake.cli import main
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-#: The flags of the issue: headless, no sandbox (root in CI), no GPU, nothing phoned home.
+#: The browser's flags: headless, no sandbox (root in CI), no GPU, nothing phoned home.
 CHROMIUM_FLAGS = (
     "--headless",
     "--no-sandbox",

@@ -1,4 +1,4 @@
-"""Calibration of the laser lines (issue 12): the sensor file, the fit, its standard errors, the degeneracy
+"""Calibration of the laser lines: the sensor file, the fit, its standard errors, the degeneracy
 checks and the servo loop with an estimated sensor model."""
 
 import dataclasses as dc

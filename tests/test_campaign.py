@@ -93,7 +93,7 @@ def test_noisy_success_rates_agree_small():
 
 @pytest.mark.slow
 def test_noisy_success_rates_agree_500():
-    """The must-show: 500 noisy runs per route, each success rate inside the other's Wilson 95 % interval."""
+    """Agreement in distribution: 500 noisy runs per route, each success rate inside the other's Wilson 95 % interval."""
     kb, kd = _rates_agree(_spec(features=["points"], noise=0.5), "points", 500)
     assert 0 < kd < 500
 

@@ -1,4 +1,4 @@
-"""Faults in the loop (issue 10): exact latency, lost frames, the sampled-loop stability with latency."""
+"""Faults in the loop: exact latency, lost frames, the sampled-loop stability with latency."""
 
 import json
 

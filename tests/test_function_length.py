@@ -12,7 +12,7 @@ from pathlib import Path
 
 import ptp_drake
 
-#: The issue's "about 60 lines"; docstrings excluded.
+#: The project's "about 60 lines"; docstrings excluded.
 MAX_BODY_LINES = 60
 
 

@@ -1,4 +1,4 @@
-"""Property-based tests (Hypothesis, issue 10): random valid configurations give finite outputs and agreeing
+"""Property-based tests (Hypothesis): random valid configurations give finite outputs and agreeing
 routes; random invalid ones raise ConfigError before any work."""
 
 import dataclasses as dc

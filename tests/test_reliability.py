@@ -1,4 +1,4 @@
-"""Bad input refused before any work (exit 2, one line), clean ends, no stale or half-written output (issue 10)."""
+"""Bad input refused before any work (exit 2, one line), clean ends, no stale or half-written output."""
 
 import errno
 import json

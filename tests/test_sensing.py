@@ -1,4 +1,4 @@
-"""Sensing from images: renderer convention, image formation, detector and identification (issue 11)."""
+"""Sensing from images: renderer convention, image formation, detector and identification."""
 
 import numpy as np
 import pytest
@@ -87,7 +87,7 @@ def test_formation_is_seeded_and_models_noise_blur_and_saturation():
 
 
 def test_detect_numpy_image_subpixel_spots():
-    """Gaussian spots at the analytic sub-pixel positions of a tilted plane, noisy background: found to < 0.1 px (the issue's RMS bound) each."""
+    """Gaussian spots at the analytic sub-pixel positions of a tilted plane, noisy background: found to < 0.1 px (the detector's RMS bound) each."""
     sc = load_scenario("coarse")  # estimated intrinsics off by 3 % and ~10 px: the segments use them
     px = true_pixels(sc)
     img = gaussian_image((582, 782), px, noise=0.01)
@@ -203,7 +203,7 @@ def test_spot_cut_by_the_border_is_measured_with_a_mirrored_window(centre):
 
 def test_textured_panel(tmp_path):
     """A panel with a texture (numpy-made, smooth grey variations of +-8 levels around panel_gray): the sweep
-    still meets the issue's bounds (the spot squares carry the mean grey)."""
+    still meets the detector's bounds (the spot squares carry the mean grey)."""
     import cv2
 
     rng = np.random.default_rng(0)

@@ -1,4 +1,4 @@
-"""The loop on pixels (--sensing rendered), the lost-spot policy and ``ptp-drake detect`` (issue 11)."""
+"""The loop on pixels (--sensing rendered), the lost-spot policy and ``ptp-drake detect``."""
 
 import json
 import re
@@ -175,7 +175,7 @@ def test_detect_cli_on_numpy_images(tmp_path, capsys):
     assert lines[0]["spots"][2] is None and lines[0]["status"][2] == "missing" and lines[0]["features"] == {}
     np.testing.assert_allclose(np.array(lines[0]["spots"][:2] + lines[0]["spots"][3:]), px[[0, 1, 3]], atol=0.1)
     assert lines[1]["spots"] == [None] * 4 and lines[1]["reason"] == "missing"
-    # JPEG (quality 90: its chroma subsampling blurs the red channel; within the issue's 0.3 px max)
+    # JPEG (quality 90: its chroma subsampling blurs the red channel; within the detector's 0.3 px max)
     jpg = tmp_path / "good.jpg"
     cv2.imwrite(str(jpg), cv2.imread(str(good)), [cv2.IMWRITE_JPEG_QUALITY, 90])
     assert main(["detect", str(jpg), "--scenario", "coarse", "--json"]) == 0

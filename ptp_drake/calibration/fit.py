@@ -1,4 +1,4 @@
-"""Estimate the laser lines from observations (issue 12).
+"""Estimate the laser lines from observations.
 
 1. Back-project each pixel with the intrinsics and intersect its ray with its view's plane.
 2. Fit each laser's line to its 3-D spots by total least squares (centroid and principal direction).

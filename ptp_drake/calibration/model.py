@@ -1,4 +1,4 @@
-"""The sensor model: intrinsics and each laser's line in the camera frame (issue 12).
+"""The sensor model: intrinsics and each laser's line in the camera frame.
 
 Two layers:
 

@@ -41,7 +41,7 @@ class CampaignSpec:
     (None / empty: the scenario's). ``noise`` (px), ``duration`` (s) and the faults ``latency_frames``,
     ``drop_rate`` (Scenario.faults: image latency in frames, probability of a lost frame) override the
     scenario's for every run. ``sensing``: ``analytic`` or ``rendered`` (rendered, formed and detected
-    frames of the sensing issue; Drake route only).
+    frames of ``ptp_drake.sensing``; Drake route only).
     ``route``: ``batched``, ``drake`` or None (batched where supported, else drake).
     The execution fields (``workers``, ``scheduler``, ``chunk_size``) do not change any result.
     """
