@@ -1,4 +1,4 @@
-"""Items 7, 8, 14 and 18 of the README's list of differences with the paper, by computation.
+"""Items 7, 8, 14 and 18 of docs/paper_differences.md (where this project and the paper differ), by computation.
 
 * Item 8: of the 48 readings (6 rotation orders x 8 sign patterns) of the Section 5.1.2 rotation
   "12 deg about Z, 9 deg about Y, -15 deg about X", exactly 3 put the four desired spots in the
@@ -10,11 +10,14 @@
   (forward motion, Z* < -D(0)), by simulation and by the closed form of eq. 136.
 * Item 18: eq. 178 entry by entry, L_s'(e*) by central differences of the features of the moved
   spots (geometry only, no interaction matrix), against the printed matrix.
+* The page quotes the values these tests compute.
 """
 
 from __future__ import annotations
 
 import itertools
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -167,3 +170,25 @@ def test_eq178_entry_by_entry(tx, ty, tz):
     assert differs.tolist() == ([[0, 3]] if abs(tx - ty) > 1e-9 else [])
     np.testing.assert_allclose(L_s @ np.linalg.pinv(law.L_star), direct_M(cfg), rtol=0, atol=1e-6)
     assert Z == sc.depth
+
+
+def _item(n: int) -> str:
+    """Item n of the numbered list of docs/paper_differences.md."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "paper_differences.md").read_text(encoding="utf-8")
+    m = re.search(rf"^{n}\. (.*?)(?=^\d+\. |^#|\Z)", text, re.MULTILINE | re.DOTALL)
+    assert m, n
+    return " ".join(m.group(1).split())
+
+
+def test_the_page_quotes_the_computed_values():
+    """Item 8's margins (IN_IMAGE, computed above), item 14's bounds and item 18's entries as the tests find them."""
+    a, b, c = (f"{m:.1f}" for m in IN_IMAGE.values())
+    assert f"3 keep all four inside, by {a}, {b} and {c} px" in _item(8)
+    n, D = plane_from_tilt(*np.radians((45.0, 20.0)), 2.0)  # the counterexample of item 14
+    C, s = n[2], np.sqrt(1 - n[2] ** 2)
+    printed, ours = -2 * D / (C * (2 + s * np.arctan(s / 2))), -D / (C + s * np.arccos(C))
+    item14 = _item(14)
+    assert f"printed bound ({printed:.4f} m)" in item14 and f"ours ({ours:.4f} m)" in item14
+    L, t = 0.15, (0.04, 0.03)
+    item18 = _item(18)
+    assert f"({-4 * t[1] / L:.1f} at t = (0.04, 0.03) m)" in item18 and f"({-4 * t[0] / L:.4f})" in item18
