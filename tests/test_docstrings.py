@@ -84,8 +84,8 @@ def test_the_rule_sees_the_package():
     # a function, a class, a method and a property of known modules, and every formula module
     for expected in (
         "ptp_drake.geometry.intersect_plane",
-        "ptp_drake.scenarios.Scenario",
-        "ptp_drake.scenarios.Scenario.validate",
+        "ptp_drake.config.scenario.Scenario",
+        "ptp_drake.config.scenario.Scenario.validate",
         "ptp_drake.simulate.SimulationResult.converged",
     ):
         assert expected in names

@@ -14,6 +14,7 @@ from .arm import ArmConfig
 from .camera import FOCAL_PX, Intrinsics
 from .cross import LaserCross
 from .faults import MAX_LATENCY_FRAMES, FaultConfig
+from .run import RunConfig, apply_overrides, load_run
 from .scenario import MAX_SAMPLES, SCENARIO_NAMES, Scenario, load_scenario
 from .sensing import SensingConfig
 from .sensor import SensorFile
@@ -27,8 +28,11 @@ __all__ = [
     "FaultConfig",
     "Intrinsics",
     "LaserCross",
+    "RunConfig",
     "Scenario",
     "SensingConfig",
     "SensorFile",
+    "apply_overrides",
+    "load_run",
     "load_scenario",
 ]

@@ -1,6 +1,6 @@
 """SensingConfig: the rendered scene, the image formation and the detector settings of a scenario.
 
-A field of :class:`ptp_drake.scenarios.Scenario` (``sensing:``), so it round-trips through YAML with
+A field of :class:`ptp_drake.config.scenario.Scenario` (``sensing:``), so it round-trips through YAML with
 ``yaml_load_typed`` / ``yaml_dump_typed``. Intensities are fractions of the sensor's full scale
 (1.0 = the saturation level, 255 in the 8-bit image).
 """
