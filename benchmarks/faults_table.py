@@ -1,4 +1,4 @@
-"""The README's fault tables: the largest stable gain against the latency, and the success rate against the
+"""The fault tables of docs/reliability.md: the largest stable gain against the latency, and the success rate against the
 drop rate, for every feature set (misaligned sensor, T = 40 ms). Prints Markdown; not a timed test.
 
     PYTHONPATH=. python benchmarks/faults_table.py [--seeds 10] [--latency 2] [--rates 0 0.2 0.4 0.6 0.8]

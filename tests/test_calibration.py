@@ -264,7 +264,7 @@ def test_desired_from_the_true_model_equals_the_desired_image(features):
 
 def test_plane_features_with_the_true_model_have_unit_sigma():
     """With the true lines the triangulated plane is exact, so L_s = L* of eq. 42 and M(e*) = I under the Section
-    5.1.2 misalignment (eq. 52's plane fit gives 1 too, README item 9)."""
+    5.1.2 misalignment (eq. 52's plane fit gives 1 too, docs/paper_differences.md item 9)."""
     cfg = StabilityConfig(features="plane", law="current", translation=(0.04, 0.10, 0.09), rotation_deg=(-15, 9, 12))
     for sensor in (None, "true"):
         sigma = linearized_sigma(dc.replace(cfg, sensor=sensor)).sigma

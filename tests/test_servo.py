@@ -53,7 +53,7 @@ def test_robust_features_converge_under_misalignment(features, law, misaligned):
 
 
 def test_points_under_misalignment_converge_unlike_section_6_4_2(misaligned):
-    """The paper reports divergence; the simulation converges (README: the misalignment is inside
+    """The paper reports divergence; the simulation converges (docs/paper_differences.md: the misalignment is inside
     the local stability region, sigma = 0.35, 0.98, 2.60)."""
     r = simulate(misaligned, "points", "constant")
     assert r.reason == "converged"

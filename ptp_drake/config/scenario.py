@@ -120,7 +120,7 @@ _BUILTIN = {
     #: The same sensor with the rotation about X of the opposite sign (+15 deg). In every one of the
     #: 6 rotation orders `points` then leaves the plane after 7-8 s (the paper's "rapidly diverged",
     #: Section 6.4.2), while with -15 deg it converges in 23 of the 24 order/sign readings of the
-    #: other two angles (README, "Where this project and the paper differ").
+    #: other two angles (docs/paper_differences.md).
     "misaligned-flipped-x": Scenario(
         name="misaligned-flipped-x",
         initial_tilt_deg=[-25.0, 15.0],

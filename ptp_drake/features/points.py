@@ -60,7 +60,7 @@ class PointsCombinationFeatures(PointsFeatures):
 
     ``Q`` may be any constant 3x4 combination, e.g. Q = D W L_s*^+ of eq. 83,
     which is NOT the f of eq. 74 (their first rows differ, see the README).
-    The paper claims for f the stability region of ``points`` (eq. 86); README item 10 shows otherwise.
+    The paper claims for f the stability region of ``points`` (eq. 86); docs/paper_differences.md item 10 shows otherwise.
     """
 
     name = "points-combination"

@@ -3,7 +3,7 @@
 About 2,000 runs per feature set (100 with ``--quick``), constant law, each run drawing a laser-cross
 misalignment, laser direction errors, intrinsic errors and a start pose with the magnitudes of the paper's
 Section 5.1.2 errors (translation (4, 10, 9) cm: 8 cm rms per axis; rotation (12, 9, -15) deg: 12 deg rms
-per angle), 0.5 px noise, image bounds off (as the paper's simulation, README item 8). The plane features
+per angle), 0.5 px noise, image bounds off (as the paper's simulation, docs/paper_differences.md item 8). The plane features
 and the current laws need the Drake route (a plane fit per frame), too slow for this size: not included.
 """
 

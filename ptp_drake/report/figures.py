@@ -16,7 +16,7 @@ SCENARIOS_ORDER = ("ideal", "misaligned", "misaligned-flipped-x")
 #: End reasons that are failures (the paper's "diverged" / "joint limit" are compared as failures).
 FAILURES = ("diverged", "joint_limit", "laser_missed_plane", "singular_features", "spot_left_image")
 
-#: Where this project and the paper differ (README "Where this project and the paper differ",
+#: Where this project and the paper differ (docs/paper_differences.md,
 #: docs/stability_vs_paper.md), keyed for the captions.
 DIFFERENCES = {
     "eq41": "Eq. 41 prints α = A/C; the consistent convention (eqs. 42, 102, 117, 119) is α = -A/C, "

@@ -112,6 +112,6 @@ def build_html(sections: list[Section], cfg: ReproduceConfig) -> str:
     body = "\n".join(section_html(s) for s in sections)
     tail = (
         f'<section id="{DIFFERENCES_KEY}"><h2>{esc(DIFFERENCES_TITLE)}</h2><ul>{diffs}</ul>'
-        f"<p>See README.md and docs/stability_vs_paper.md.</p></section></body></html>"
+        f"<p>See docs/paper_differences.md and docs/stability_vs_paper.md.</p></section></body></html>"
     )
     return link_docs(head + body + tail, cfg.out)
