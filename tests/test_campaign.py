@@ -24,7 +24,7 @@ BATCHED_SETS = [name for name, cls in FEATURE_SETS.items() if cls.batched]
 
 #: Deviations of the order of the paper's misalignment (Section 5.1.2) around the scenario's cross.
 DEVIATIONS = dict(
-    translation_std=0.03, rotation_std=8.0, direction_std=0.3, intrinsics_std=0.03, tilt_max=35.0, distance=[0.8, 1.3]
+    translation_std=0.03, rotation_std=8.0, direction_std=0.3, intrinsics_std=0.03, max_tilt=35.0, distance=[0.8, 1.3]
 )
 
 
@@ -55,7 +55,7 @@ def test_batched_rows_replayed_through_drake_noise_free():
         translation_std=0.005,
         rotation_std=1.0,
         intrinsics_std=0.005,
-        tilt_max=50.0,
+        max_tilt=50.0,
         distance=[0.5, 1.0],
     )
     cases += _compare(ideal, "corrected", rng.choice(1000, 8, replace=False))
@@ -163,7 +163,7 @@ def test_wilson_interval_closed_form():
 def _cli(out, *extra) -> list:
     args = ["campaign", "--features", "corrected", "points", "--law", "constant", "--scenario", "misaligned"]
     args += ["--runs", "30", "--seed", "11", "--translation-std", "0.03", "--rotation-std", "8", "--noise", "0.5"]
-    args += ["--tilt-max", "35", "--distance", "0.8", "1.3", "--duration", "8", "--chunk-size", "8", "--quiet"]
+    args += ["--max-tilt", "35", "--distance", "0.8", "1.3", "--duration", "8", "--chunk-size", "8", "--quiet"]
     args += ["--no-figures", "--out", str(out), *extra]
     assert main(args) == 0
     return read_rows(out / "runs.csv")
@@ -228,7 +228,7 @@ def test_yaml_config_gives_the_command_line_rows(tmp_path):
     cfg = tmp_path / "c.yaml"
     cfg.write_text(
         "features: [corrected, points]\nlaws: [constant]\nscenario: misaligned\nruns: 30\nseed: 11\n"
-        "translation_std: 0.03\nrotation_std: 8\nnoise: 0.5\ntilt_max: 35\ndistance: [0.8, 1.3]\nduration: 8\n"
+        "translation_std: 0.03\nrotation_std: 8\nnoise: 0.5\nmax_tilt: 35\ndistance: [0.8, 1.3]\nduration: 8\n"
         "workers: 0\n"
     )
     out = tmp_path / "y"
@@ -253,6 +253,19 @@ def test_replay_prints_both_results(tmp_path, capsys):
         assert r["drake"]["final_error_ratio"] == pytest.approx(r["stored"]["final_error_ratio"], rel=1e-6)
     with open(out / "runs.csv") as f:
         assert "nan" not in f.read().lower()
+    # --replay --out: each row as a run.yaml that simulate --config runs again, to the same stored outcome
+    rows_out = tmp_path / "rows"
+    assert main(["campaign", "--replay", str(out), "--run", "2", "--out", str(rows_out)]) == 0
+    assert "run file: " in capsys.readouterr().out
+    for f in ("corrected", "plane"):
+        again = tmp_path / f"again_{f}"
+        main(["simulate", "--config", str(rows_out / f"{f}_constant" / "run.yaml"), "--no-plots", "--out", str(again)])
+        s = json.loads((again / "summary.json").read_text())
+        assert s["reason"] == rows[f]["reason"]
+        ratio = s["final_error_norm"] / s["initial_error_norm"]
+        assert ratio == pytest.approx(float(rows[f]["final_error_ratio"]), rel=1e-6)
+        replayed = json.loads((rows_out / f"{f}_constant" / "summary.json").read_text())
+        assert replayed["final_error_norm"] == s["final_error_norm"]
 
 
 def _free_port() -> int:
@@ -270,9 +283,9 @@ def _free_port() -> int:
         (["--runs", "0"], "runs"),
         (["--runs", "-3"], "runs"),
         (["--distance", "1.2", "0.8"], "distance"),
-        (["--tilt-max", "95"], "tilt-max"),
+        (["--max-tilt", "95"], "max-tilt"),
         (["--drop-rate", "1.5"], "drop_rate"),
-        (["--latency-frames", "-1"], "latency_frames"),
+        (["--latency", "-1"], "latency_frames"),
         (["--features", "plane", "--route", "batched"], "batched route does not support plane"),
     ],
 )

@@ -79,7 +79,9 @@ def test_docs_references_are_links_that_resolve(tmp_path):
     out = tmp_path / "report"
     page = build_html(_sections(), ReproduceConfig(out=out))
     hrefs = [h for h in parse(page).links if h.endswith(".md")]
-    assert any(h.endswith("docs/stability_vs_paper.md") for h in hrefs) and any(h.endswith("docs/paper_differences.md") for h in hrefs)
+    assert any(h.endswith("docs/stability_vs_paper.md") for h in hrefs) and any(
+        h.endswith("docs/paper_differences.md") for h in hrefs
+    )
     for h in hrefs:
         assert (out / h).resolve().is_file(), h
     # no plain-text reference left outside a link

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import Scenario
+from ..config.run import RunConfig
 from ..errors import ConfigError, ServoTermination
-from ..servo import MakeFreeCameraServoDiagram
+from ..servo import MakeServoDiagram
 from ..simulate import SimulationResult, run_servo
 from .batched import INVALID_GOAL, BatchOutcome
 from .spec import Draws
@@ -16,27 +17,30 @@ from .spec import Draws
 INVALID_GOAL_ERRORS = ("depth/cross: no valid desired image", "cross.rpy_deg:", "intrinsics_error:")
 
 
+def row_run(base: Scenario, features: str, law: str, draws: Draws, i: int, sensing: str = "analytic") -> RunConfig:
+    """The RunConfig of row ``i`` of ``draws``: its drawn scenario, the feature set, the law and the sensing (the
+    run ``campaign --replay --out`` writes as run.yaml; not validated)."""
+    return RunConfig(scenario=draws.scenario(base, i), features=features, law=law, sensing=sensing)
+
+
 def simulate_row(
     base: Scenario, features: str, law: str, draws: Draws, i: int, sensing: str = "analytic"
 ) -> SimulationResult | tuple[str, str]:
-    """Row ``i`` of ``draws`` through MakeFreeCameraServoDiagram + run_servo (logs at the control period).
+    """Row ``i`` of ``draws`` (:func:`row_run`) through MakeServoDiagram + run_servo (logs at the control period).
 
     Returns the SimulationResult, or (reason, message) when the run cannot start: ``invalid_goal`` (no valid
     desired image for the drawn sensor) or the ServoTermination of the first image / of s*.
     """
-    sc = draws.scenario(base, i)
+    run = row_run(base, features, law, draws, i, sensing)
     try:
-        sc.validate()
-        sd = MakeFreeCameraServoDiagram(
-            sc, features, law, log_period=sc.period if sc.period > 0 else 0.04, sensing=sensing
-        )
+        sd = MakeServoDiagram(run)
     except ServoTermination as exc:
         return exc.reason, exc.detail
     except ConfigError as exc:
         if str(exc).startswith(INVALID_GOAL_ERRORS):  # a drawn sensor without a valid goal
             return INVALID_GOAL, str(exc)
         raise
-    res = run_servo(sd, sc, features, law)
+    res = run_servo(sd)
     if res.reason == "interrupted":  # run_servo turns Ctrl-C into an end reason; a campaign stops instead
         raise KeyboardInterrupt
     return res

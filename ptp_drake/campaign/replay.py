@@ -7,16 +7,18 @@ import math
 from pathlib import Path
 
 from ..errors import ConfigError
-from .drake_route import outcome_of, simulate_row
+from .drake_route import outcome_of, row_run, simulate_row
 from .run import read_rows, scenario_from_state, stored_spec
 from .spec import draw_runs
 
 
-def replay_run(out_dir: Path | str, run: int) -> list[dict]:
+def replay_run(out_dir: Path | str, run: int, runs_out: Path | str | None = None) -> list[dict]:
     """For each feature set x law: the stored row of ``run`` and the Drake route's outcome of the same draws.
 
+    ``runs_out``: also write each replayed run as ``simulate`` does (``runs_out/<features>_<law>/``: run.yaml,
+    trajectory.csv, summary.json), so ``ptp-drake simulate --config .../run.yaml`` runs that row again.
     Returns:
-        [{"features", "law", "route", "stored": {reason, final_error_ratio, t_end}, "drake": {...}}, ...].
+        [{"features", "law", "route", "stored": {reason, final_error_ratio, t_end}, "drake": {...}, "dir"}, ...].
     """
     out_dir = Path(out_dir)
     state_path = out_dir / "campaign.json"
@@ -34,8 +36,11 @@ def replay_run(out_dir: Path | str, run: int) -> list[dict]:
     out = []
     for f in spec.features:
         for law in spec.laws:
-            reason, t_end, ratio, _ = outcome_of(simulate_row(base, f, law, draws, 0, spec.sensing))
+            res = simulate_row(base, f, law, draws, 0, spec.sensing)
+            reason, t_end, ratio, _ = outcome_of(res)
             row = stored.get((f, law))
+            where = None if runs_out is None else _write_row(Path(runs_out) / f"{f}_{law}", res, row_run(
+                base, f, law, draws, 0, spec.sensing))  # fmt: skip
             out.append(
                 {
                     "features": f,
@@ -53,9 +58,24 @@ def replay_run(out_dir: Path | str, run: int) -> list[dict]:
                         "final_error_ratio": ratio if math.isfinite(ratio) else None,
                         "t_end": t_end,
                     },
+                    "dir": where,
                 }
             )
     return out
+
+
+def _write_row(out: Path, res, run) -> str:
+    """The simulate outputs of a replayed row (run.yaml alone when the run could not start)."""
+    from ..config.run import save_run
+    from ..outputs import atomic_write_text, check_output_dir
+    from ..simulate import SimulationResult, write_outputs
+
+    out = check_output_dir(out, "--out")
+    if isinstance(res, SimulationResult):
+        write_outputs(res, out)
+    else:
+        atomic_write_text(out / "run.yaml", save_run(run))
+    return str(out)
 
 
 def _text(r: dict | None) -> str:
@@ -65,10 +85,10 @@ def _text(r: dict | None) -> str:
     return f"{r['reason']}, ||e(T)||/||e(0)|| = {ratio}, t_end = {r['t_end']:.4g} s"
 
 
-def replay(out_dir: Path | str, run: int) -> list[str]:
+def replay(out_dir: Path | str, run: int, runs_out: Path | str | None = None) -> list[str]:
     """The lines ``campaign --replay`` prints: both results of every feature set x law of run ``run``."""
     lines = []
-    for r in replay_run(out_dir, run):
+    for r in replay_run(out_dir, run, runs_out):
         s, d = r["stored"], r["drake"]
         lines.append(f"run {run} {r['features']} / {r['law']}:")
         lines.append(f"  campaign ({r['route']}): {_text(s)}")
@@ -76,4 +96,6 @@ def replay(out_dir: Path | str, run: int) -> list[str]:
         if s and s["final_error_ratio"] and d["final_error_ratio"]:
             rel = abs(d["final_error_ratio"] / s["final_error_ratio"] - 1.0)
             lines.append(f"  same reason: {s['reason'] == d['reason']}, ratio relative difference {rel:.2g}")
+        if r["dir"] is not None:
+            lines.append(f"  run file: {r['dir']}/run.yaml (ptp-drake simulate --config it)")
     return lines

@@ -36,8 +36,8 @@ class CampaignSpec:
 
     Deviations are standard deviations of zero-mean Gaussians added to the scenario's values
     (``translation_std`` in m per axis, ``rotation_std`` in deg per angle, ``direction_std`` in deg per laser
-    and axis, ``intrinsics_std`` on each of K_u, K_v, U_0, V_0); ``tilt_max`` (deg) draws each Appendix A angle
-    uniformly in [-tilt_max, tilt_max] and ``distance`` = [A, B] the initial distance uniformly in [A, B]
+    and axis, ``intrinsics_std`` on each of K_u, K_v, U_0, V_0); ``max_tilt`` (deg) draws each Appendix A angle
+    uniformly in [-max_tilt, max_tilt] and ``distance`` = [A, B] the initial distance uniformly in [A, B]
     (None / empty: the scenario's). ``noise`` (px), ``duration`` (s) and the faults ``latency_frames``,
     ``drop_rate`` (Scenario.faults: image latency in frames, probability of a lost frame) override the
     scenario's for every run. ``sensing``: ``analytic`` or ``rendered`` (rendered, formed and detected
@@ -56,7 +56,7 @@ class CampaignSpec:
     direction_std: float = 0.0
     intrinsics_std: float = 0.0
     noise: float | None = None
-    tilt_max: float | None = None
+    max_tilt: float | None = None
     distance: list[float] = dc.field(default_factory=list)
     duration: float | None = None
     latency_frames: int | None = None
@@ -98,8 +98,8 @@ class CampaignSpec:
                 raise ConfigError(f"{name.replace('_', '-')}: a standard deviation must be >= 0 {unit}, got {v}")
         if self.noise is not None and not (math.isfinite(self.noise) and self.noise >= 0):
             raise ConfigError(f"noise: the pixel noise deviation must be >= 0 px, got {self.noise}")
-        if self.tilt_max is not None and not (math.isfinite(self.tilt_max) and 0 <= self.tilt_max < 90):
-            raise ConfigError(f"tilt-max: must be in [0, 90) deg, got {self.tilt_max}")
+        if self.max_tilt is not None and not (math.isfinite(self.max_tilt) and 0 <= self.max_tilt < 90):
+            raise ConfigError(f"max-tilt: must be in [0, 90) deg, got {self.max_tilt}")
         if self.distance:
             if len(self.distance) != 2:
                 raise ConfigError(f"distance: takes two numbers A B (m), got {self.distance}")
@@ -208,8 +208,8 @@ def draw_runs(spec: CampaignSpec, runs, base: Scenario | None = None) -> Draws:
     if spec.direction_std > 0 or base_dir:
         d0 = np.asarray(base_dir, float) if base_dir else np.zeros((4, 2))
         direction = d0 + spec.direction_std * z[:, 6:14].reshape(n, 4, 2)
-    if spec.tilt_max is not None:
-        tilt = spec.tilt_max * (2.0 * u[:, :2] - 1.0)
+    if spec.max_tilt is not None:
+        tilt = spec.max_tilt * (2.0 * u[:, :2] - 1.0)
     else:
         tilt = np.tile(np.asarray(base.initial_tilt_deg, float), (n, 1))
     if spec.distance:

@@ -25,7 +25,7 @@ _FIELDS = {
     "direction_std": "direction_std",
     "intrinsics_std": "intrinsics_std",
     "noise": "noise",
-    "tilt_max": "tilt_max",
+    "max_tilt": "max_tilt",
     "distance": "distance",
     "duration": "duration",
     "latency_frames": "latency_frames",
@@ -63,10 +63,12 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
         "--intrinsics-std", type=float, metavar="REL", help="deviation of K_u, K_v, U_0, V_0 (eq. 68, relative)"
     )
     p.add_argument("--noise", type=float, metavar="PX", help="pixel noise deviation (px; default the scenario's)")
-    p.add_argument("--tilt-max", type=float, metavar="DEG", help="initial alpha_x, alpha_y uniform in +-DEG")
+    p.add_argument("--max-tilt", type=float, metavar="DEG", help="initial alpha_x, alpha_y uniform in +-DEG")
     p.add_argument("--distance", type=float, nargs=2, metavar=("A", "B"), help="initial distance uniform in [A, B] m")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time per run (s)")
-    p.add_argument("--latency-frames", type=int, metavar="N", help="fault: image latency in frames (every run)")
+    p.add_argument(
+        "--latency", dest="latency_frames", type=int, metavar="N", help="fault: image latency in frames (every run)"
+    )
     p.add_argument("--drop-rate", type=float, metavar="P", help="fault: probability of a lost frame (every run)")
     p.add_argument(
         "--sensing", choices=list(SENSING), help="analytic spots (default) or rendered, formed and detected frames"
@@ -77,7 +79,12 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     ex.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, tcp://HOST:PORT")
     p.add_argument("--chunk-size", type=int, metavar="N", help="runs per task (default 500 batched, 10 drake)")
     p.add_argument("--resume", action="store_true", help="continue the campaign in --out (finished chunks are kept)")
-    p.add_argument("--out", type=output_path_arg, help="output directory (runs.csv, summary.json, figures)")
+    p.add_argument(
+        "--out",
+        type=output_path_arg,
+        help="output directory (runs.csv, summary.json, figures); with --replay: each replayed run as simulate "
+        "writes it (OUT/<features>_<law>/run.yaml, ...)",
+    )
     p.add_argument("--replay", type=Path, metavar="DIR", help="replay one run of the campaign in DIR through Drake")
     p.add_argument("--run", type=int, metavar="K", help="with --replay: the run index")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -108,7 +115,9 @@ def replay_main(args) -> int:
 
     if args.run is None:
         raise ConfigError("run: --replay DIR needs --run K")
-    for line in replay(args.replay, args.run):
+    if args.out is not None:
+        check_output_dir(args.out, "--out")
+    for line in replay(args.replay, args.run, args.out):
         print(line)
     return 0
 

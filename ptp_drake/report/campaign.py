@@ -43,7 +43,7 @@ def report_spec(cfg: ReproduceConfig, scenario_file: str) -> CampaignSpec:
         rotation_std=ROTATION_STD,
         direction_std=DIRECTION_STD,
         intrinsics_std=INTRINSICS_STD,
-        tilt_max=TILT_MAX,
+        max_tilt=TILT_MAX,
         distance=list(DISTANCE),
     )
 
@@ -94,7 +94,7 @@ def campaign_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Secti
     data = {
         "runs_per_feature_set": spec.runs,
         "deviations": {k: getattr(spec, k) for k in ("translation_std", "rotation_std", "direction_std")}
-        | {k: getattr(spec, k) for k in ("intrinsics_std", "tilt_max", "distance")},
+        | {k: getattr(spec, k) for k in ("intrinsics_std", "max_tilt", "distance")},
         "noise_px": 0.5,
         "groups": groups,
     }
