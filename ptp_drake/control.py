@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .choices import LAWS, check_choice  # noqa: F401 (LAWS re-exported)
-from .errors import ConfigError
+from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet
 from .interaction import kernel_projector
 from .scalar import pinv_with_kernel
@@ -65,4 +65,7 @@ class ServoLaw:
         if self.law == "constant":
             return -self.gain * (self.K_star @ e)
         L_hat, NNt = self.interaction_estimate(x, s, e)
-        return -self.gain * (pinv_with_kernel(L_hat, NNt) @ e)
+        try:
+            return -self.gain * (pinv_with_kernel(L_hat, NNt) @ e)
+        except np.linalg.LinAlgError:  # L^T L + N N^T exactly singular: the current features give no twist
+            raise ServoTermination("singular_features", "the current interaction matrix is singular") from None

@@ -183,7 +183,12 @@ def test_integrator_failure_is_an_end_reason():
 
 
 @pytest.mark.slow
-def test_integrator_failure_writes_what_was_simulated(tmp_path):
+def test_an_early_end_writes_what_was_simulated(tmp_path):
+    """A continuous run whose step size collapses near a singular interaction matrix. With Drake 1.51 the
+    integrator gave up first (``integrator_failed`` after 7 s); with Drake 1.58 the current law's
+    L^T L + N N^T becomes exactly singular at t = 7.12 s first (``singular_features``; it was a numpy
+    LinAlgError traceback before control.ServoLaw.twist turned it into an end reason). Either way: exit 1, no
+    traceback, and the samples simulated before the end are written."""
     out = tmp_path / "o"
     r = run_cli(
         "simulate",
@@ -204,7 +209,7 @@ def test_integrator_failure_writes_what_was_simulated(tmp_path):
         str(out),
     )
     s = json.loads((out / "summary.json").read_text())
-    assert r.returncode == 1 and s["reason"] == "integrator_failed" and "Traceback" not in r.stderr
+    assert r.returncode == 1 and s["reason"] == "singular_features" and "Traceback" not in r.stderr
     rows = (out / "trajectory.csv").read_text().splitlines()
     assert len(rows) > 100 and "nan" not in "".join(rows).lower() and s["sim_time_s"] > 7.0
 

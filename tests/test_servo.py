@@ -133,3 +133,16 @@ def test_noise_is_seeded_and_reproducible(misaligned):
     assert np.abs(a.e - c.e).max() > 1e-6
     # 0.5 px of noise on x ~ 5e-4 in normalized units: e2 jitters around 0 at that order.
     assert 1e-5 < np.std(np.diff(a.e[-100:, 1])) < 1e-1
+
+
+def test_current_law_with_a_singular_interaction_matrix_ends_the_run():
+    """L^T L + N N^T exactly singular (here L = 0, N N^T = 0): an end reason, not a numpy LinAlgError."""
+    from ptp_drake.control import ServoLaw
+    from ptp_drake.errors import ServoTermination
+
+    sensor = make_sensor_model(load_scenario("ideal"), "area-angles")
+    law = ServoLaw(sensor.features, sensor.ctx, "current", 0.12)
+    law.interaction_estimate = lambda x, s, e: (np.zeros((3, 6)), np.zeros((6, 6)))
+    with pytest.raises(ServoTermination) as info:
+        law.twist(sensor.ctx.x_star, sensor.s_star, np.ones(3))
+    assert info.value.reason == "singular_features"
