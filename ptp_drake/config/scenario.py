@@ -17,6 +17,7 @@ from .camera import Intrinsics
 from .cross import LaserCross
 from .faults import FaultConfig
 from .sensing import SensingConfig
+from .surface import SurfaceConfig
 
 #: Largest number of control periods (or 40 ms log samples of a continuous run) in one run: the
 #: histories are kept in memory (about 240 bytes a sample), so ``duration / period`` is bounded.
@@ -48,6 +49,8 @@ class Scenario:
     faults: FaultConfig = dc.field(default_factory=FaultConfig)
     #: Rendered scene, image formation and detector (``--sensing rendered``, ``ptp-drake detect``).
     sensing: SensingConfig = dc.field(default_factory=SensingConfig)
+    #: The surface the lasers hit (config/surface.py); default: the still plane z_W = 0.
+    surface: SurfaceConfig = dc.field(default_factory=SurfaceConfig)
 
     def estimated_intrinsics(self) -> Intrinsics:
         """Intrinsics used by the feature extractor (eq. 68 ratios applied)."""
@@ -92,6 +95,7 @@ class Scenario:
         self._check_length()
         self.faults.validate(self.period)
         self.sensing.validate()
+        self.surface.validate()
         return self
 
     def _check_length(self) -> None:
