@@ -136,11 +136,13 @@ def normalized_points(p_CS: np.ndarray) -> np.ndarray:
 def plane_in_camera(R_WC: np.ndarray, p_WC: np.ndarray, n_W: np.ndarray, d_W):
     """Express the world plane n_W . p + d_W = 0 in the camera frame: (n_C, D) of eq. 3.
 
-    Also for a batch of poses: R_WC (N, 3, 3), p_WC (N, 3) -> n_C (N, 3), D (N,).
+    Also for a batch of poses: R_WC (N, 3, 3), p_WC (N, 3) -> n_C (N, 3), D (N,), of one plane or of a batch of
+    planes n_W (N, 3), d_W (N,).
     """
-    n_C = (R_WC.T if R_WC.ndim == 2 else np.swapaxes(R_WC, -1, -2)) @ n_W
-    D = p_WC @ n_W + d_W
-    return n_C, D
+    R_CW = R_WC.T if R_WC.ndim == 2 else np.swapaxes(R_WC, -1, -2)
+    if np.ndim(n_W) > 1:  # a batch of planes: the same products row by row
+        return (R_CW @ n_W[..., None])[..., 0], (p_WC[..., None, :] @ n_W[..., None])[..., 0, 0] + d_W
+    return R_CW @ n_W, p_WC @ n_W + d_W
 
 
 def plane_from_tilt(alpha_x: float, alpha_y: float, distance: float):

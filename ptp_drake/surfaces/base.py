@@ -1,0 +1,125 @@
+"""The surface interface, its pose type and the registry (the extension point for the object the lasers hit).
+
+A surface knows its pose X_WS(t) (the pose at t = 0 composed with its constant twist), where rays meet it, its
+normal at a point, and whether it is planar; a planar surface also gives its plane (n, d) in any frame, which the
+paper's plane features and the stability analysis use. The systems and builders ask the surface, never which
+kind it is. A new surface is one subclass registered with :func:`register_surface` (and its kind listed in
+config.surface.IMPLEMENTED_KINDS). Every method is generic over float and AutoDiffXd arrays (the plane also over
+symbolic Expression where the plane formulas are) and over a leading batch axis.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from ..camera import pose_to_vector, vector_to_pose
+from ..config.surface import IMPLEMENTED_KINDS, SurfaceConfig
+from ..errors import ConfigError
+from ..se3 import se3_exp_body, se3_exp_body_batch
+
+
+class Pose(NamedTuple):
+    """A pose X_AB as arrays: R_AB (3, 3) or (N, 3, 3) and p_AB (3,) or (N, 3), of any scalar type."""
+
+    R: np.ndarray
+    p: np.ndarray
+
+    @staticmethod
+    def identity() -> Pose:
+        """The identity pose (float)."""
+        return Pose(np.eye(3), np.zeros(3))
+
+    @staticmethod
+    def from_rigid(X: RigidTransform) -> Pose:
+        """The pose of a float RigidTransform."""
+        return Pose(X.rotation().matrix(), X.translation())
+
+    @staticmethod
+    def from_vector(v: np.ndarray) -> Pose:
+        """The pose of a 12-vector port (R column-major, then p)."""
+        return Pose(*vector_to_pose(np.asarray(v)))
+
+    def to_vector(self) -> np.ndarray:
+        """The 12-vector of a pose port (X_WC, X_WS)."""
+        return pose_to_vector(self.R, self.p)
+
+
+class Surface:
+    """Interface of a surface: shape in its frame S, pose X_WS(t), ray intersection, normal, capabilities.
+
+    Class attributes: ``kind`` (config.surface.SurfaceConfig.kind) and the capability ``is_planar`` (:meth:`plane`
+    is implemented: the plane features, the interaction matrices at a plane and the stability analysis apply).
+    Instance attributes: ``config``, ``X_WS0`` (the pose at t = 0), ``twist`` ((w, v) in S, rad/s and m/s) and
+    ``moving`` (the twist is not zero: the pose depends on time).
+    """
+
+    kind: str = ""
+    is_planar: bool = False
+
+    def __init__(self, config: SurfaceConfig, X_WR: RigidTransform | None = None):
+        """The surface of ``config``, whose pose is given in the frame R at X_WR (None: the world)."""
+        if config.kind != self.kind:
+            raise ConfigError(f"surface.kind: {config.kind!r} given to the {self.kind!r} surface")
+        self.config = config.validate()
+        X_WS0 = config.X_RS() if X_WR is None else X_WR @ config.X_RS()
+        self.X_WS0 = Pose.from_rigid(X_WS0)
+        self.twist = np.asarray(config.motion.twist, float)
+        self.moving = not config.motion.is_still()
+
+    def pose(self, t) -> Pose:
+        """X_WS(t) = X_WS(0) exp(t [twist]^) (se3.se3_exp_body); t a float, AutoDiffXd or a float array (N,)."""
+        if not self.moving:
+            return self.X_WS0
+        w, v = self.twist[:3], self.twist[3:]
+        if np.ndim(t) > 0:
+            t = np.asarray(t, float)[:, None]
+            R0, p0 = (
+                np.broadcast_to(self.X_WS0.R, t.shape[:1] + (3, 3)),
+                np.broadcast_to(self.X_WS0.p, t.shape[:1] + (3,)),
+            )
+            return Pose(*se3_exp_body_batch(R0, p0, t * v, t * w, 1.0))
+        return Pose(*se3_exp_body(self.X_WS0.R, self.X_WS0.p, v, w, t))
+
+    def intersect(self, X_WS: Pose, X_WF: Pose, p_FO: np.ndarray, u_F: np.ndarray) -> np.ndarray:
+        """Points p_FS (..., k, 3) where the rays p_FO + mu u_F (mu > 0; (..., k, 3) each, in frame F) meet the surface.
+
+        Raises:
+            ServoTermination('laser_missed_plane') where a ray misses the surface or meets it behind the frame F
+            (z_F <= 0, the camera's image side).
+        """
+        raise NotImplementedError
+
+    def normal(self, X_WS: Pose, X_WF: Pose, p_F: np.ndarray) -> np.ndarray:
+        """Unit normal n_F (..., 3) at the surface points p_F (..., 3), pointing away from the side the camera sees."""
+        raise NotImplementedError
+
+    def plane(self, X_WS: Pose, X_WF: Pose | None = None):
+        """(n_F, d_F) of the plane n_F . p_F + d_F = 0 in frame F (None: the world); planar surfaces only."""
+        raise ConfigError(f"surface.kind: {self.kind!r} is not planar (the plane features need a planar surface)")
+
+
+#: The registered surfaces by kind.
+SURFACES: dict[str, type[Surface]] = {}
+
+
+def register_surface(cls: type[Surface]) -> type[Surface]:
+    """Class decorator: make ``cls`` the surface of ``cls.kind`` (which config.surface must list as implemented)."""
+    if cls.kind not in IMPLEMENTED_KINDS:
+        raise ConfigError(f"surface {cls.__name__}: kind {cls.kind!r} is not in config.surface.IMPLEMENTED_KINDS")
+    SURFACES[cls.kind] = cls
+    return cls
+
+
+def make_surface(config: SurfaceConfig | None = None, X_WR: RigidTransform | None = None) -> Surface:
+    """The surface of ``config`` (validated; None: the default plane), its pose given in the frame at X_WR."""
+    config = SurfaceConfig() if config is None else config.validate()
+    try:
+        cls = SURFACES[config.kind]
+    except KeyError:
+        raise ConfigError(
+            f"surface.kind: no surface class for {config.kind!r}; registered: {', '.join(SURFACES)}"
+        ) from None
+    return cls(config, X_WR)
