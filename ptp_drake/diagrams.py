@@ -13,19 +13,20 @@ from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderH
 
 from .calibration.model import LaserModel
 from .choices import DESIRED, SENSING, check_choice
-from .config import Intrinsics, Scenario
+from .config import Intrinsics, LaserCross, Scenario
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, as_feature_set
-from .geometry import intersect_plane, plane_from_tilt, plane_in_camera
+from .geometry import intersect_plane, plane_from_tilt
+from .surfaces import Pose, Surface, make_surface
 from .systems import (
     CameraProjection,
     DiscreteFreeCameraPlant,
     FeatureExtractor,
     FreeCameraPlant,
     LaserCrossSystem,
-    PlaneSystem,
     ServoController,
+    SurfaceSystem,
     check_in_image,
     normalize,
     pose_to_vector,
@@ -101,9 +102,9 @@ def make_sensor_model(
     ctx = FeatureContext(L=L, Z_star=scenario.depth, x_star=x_star, sensor=model)
     # The laser direction is identified once from the first (noise-free) image.
     X_WC0 = initial_camera_pose(scenario)
-    n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
+    surface = make_surface(scenario.surface)  # posed in the frame of X_WC0 (the world, or the arm's panel)
     try:
-        pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
+        pixels0 = project(scenario.intrinsics, surface.intersect(surface.pose(0.0), Pose.from_rigid(X_WC0), p_CO, u_C))
     except ServoTermination as exc:
         raise ServoTermination(exc.reason, f"at the initial pose: {exc.detail}") from None
     x0 = normalize(est_intrinsics, pixels0.reshape(8))
@@ -128,13 +129,27 @@ def initial_camera_pose(scenario: Scenario) -> RigidTransform:
     return RigidTransform(R_WC, np.array([0.0, 0.0, -D]))
 
 
+def laser_cross_system(cross: LaserCross, surface: Surface) -> LaserCrossSystem:
+    """The LaserCrossSystem of a cross (its rays in C) meeting ``surface``."""
+    X_CL = cross.X_CL()
+    return LaserCrossSystem(
+        cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors(), surface
+    )
+
+
+def check_rendered_surface(surface: Surface) -> None:
+    """ConfigError unless the rendered scene can draw ``surface``: its panel is the still reference plane."""
+    if not (surface.is_planar and surface.config.is_default_pose()):
+        raise ConfigError("surface: the rendered scene draws the still reference plane only (default pose, no motion)")
+
+
 def AddSensorAndController(
     builder: DiagramBuilder,
     scenario: Scenario,
     sensor: SensorModel,
     servo_law: ServoLaw,
     X_WC_port,
-    plane_port,
+    surface,
     with_noise: bool = True,
     controller_period: float | None = None,
     sensing: str = "analytic",
@@ -143,7 +158,8 @@ def AddSensorAndController(
     """The sensor chain laser_cross -> projection -> features -> controller (+ seeded pixel noise).
 
     Args:
-        X_WC_port, plane_port: output ports giving the camera pose X_WC and the plane (n_W, d_W).
+        X_WC_port: output port giving the camera pose X_WC.
+        surface: the SurfaceSystem: its Surface meets the lasers, its ``X_WS`` port poses it.
         with_noise: add the Gaussian pixel noise (RandomSource at the control period) when the scenario has noise.
         controller_period: period of the ServoController (None: ``scenario.period``, a zero-order hold when
             > 0; 0: direct feedthrough, used when the plant itself is sampled). The noise keeps ``scenario.period``.
@@ -160,12 +176,7 @@ def AddSensorAndController(
     """
     check_choice(sensing, SENSING, "sensing")
     b = builder
-    cross = scenario.cross
-    X_CL = cross.X_CL()
-    lasers = b.AddNamedSystem(
-        "laser_cross",
-        LaserCrossSystem(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()),
-    )
+    lasers = b.AddNamedSystem("laser_cross", laser_cross_system(scenario.cross, surface.surface))
     noise_std = scenario.pixel_noise_std if with_noise and sensing == "analytic" else 0.0
     camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
     extractor = b.AddNamedSystem(
@@ -177,7 +188,7 @@ def AddSensorAndController(
     period = scenario.period if controller_period is None else controller_period
     controller = b.AddNamedSystem("controller", ServoController(servo_law, period))
     b.Connect(X_WC_port, lasers.GetInputPort("X_WC"))
-    b.Connect(plane_port, lasers.GetInputPort("plane_W"))
+    b.Connect(surface.GetOutputPort("X_WS"), lasers.GetInputPort("X_WS"))
     b.Connect(lasers.GetOutputPort("p_CS"), camera.GetInputPort("p_CS"))
     pixels = camera.GetOutputPort("pixels")
     chain = {}
@@ -185,6 +196,7 @@ def AddSensorAndController(
         from .sensing.diagrams import AddRenderedSensing
         from .sensing.identify import EpipolarModel
 
+        check_rendered_surface(surface.surface)
         m = sensor.model  # the calibrated model's rays and intrinsics identify the spots, when there is one
         z = scenario.sensing.depth_range
         epipolar = None if m is None else EpipolarModel(m.p_CO, m.u_C, m.intrinsics, (float(z[0]), float(z[1])))
@@ -333,7 +345,7 @@ def MakeFreeCameraServoDiagram(
     q0 = np.concatenate([X_WC0.translation(), RollPitchYaw(X_WC0.rotation()).vector()])
 
     b = DiagramBuilder()
-    plane = b.AddNamedSystem("plane", PlaneSystem(N_W, D_W))
+    plane = b.AddNamedSystem("plane", SurfaceSystem(make_surface(scenario.surface)))
     if discrete_camera:
         X0 = pose_to_vector(X_WC0.rotation().matrix(), X_WC0.translation())
         plant = b.AddNamedSystem("camera", DiscreteFreeCameraPlant(X0, scenario.period))
@@ -345,7 +357,7 @@ def MakeFreeCameraServoDiagram(
         sensor,
         servo_law,
         plant.GetOutputPort("X_WC"),
-        plane.GetOutputPort("plane_W"),
+        plane,
         with_noise,
         controller_period=0.0 if discrete_camera else None,
         sensing=sensing,

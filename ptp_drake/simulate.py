@@ -327,8 +327,8 @@ def run_servo(
     reason, message = classify_outcome(reason, message, hist["e"], scenario)
     extra = on_finish(ctx) if on_finish is not None else {}
     extra.update(fault_summary(sd.diagram, ctx, scenario))
-    plane_sys = sd.diagram.GetSubsystemByName("plane")
-    plane_W = plane_sys.GetOutputPort("plane_W").Eval(plane_sys.GetMyContextFromRoot(ctx))
+    surface = sd.diagram.GetSubsystemByName("plane").surface  # the plane at the last logged instant (it may move)
+    plane_W = np.concatenate([*map(np.atleast_1d, surface.plane(surface.pose(t[-1] if len(t) else 0.0)))])
     extra = {**final_pose_errors(hist["X_WC"], plane_W, scenario.depth), **extra}
     q = hist["q"][:, :6] if "q" in hist else None
     return SimulationResult(

@@ -2,7 +2,8 @@
 
 Port conventions:
     ``X_WC``: camera pose as 12 numbers, R_WC column-major then p_WC.
-    ``plane_W``: (n_W, d_W) of the plane n_W . p + d_W = 0 in the world.
+    ``X_WS``: surface pose, the same 12 numbers (surfaces.Surface).
+    ``plane_W``: (n_W, d_W) of a planar surface n_W . p + d_W = 0 in the world.
     ``p_CS``: the four spots in the camera frame, 4 x 3 row-major.
     ``pixels``: (u1, v1, ..., u4, v4).
     ``x``: estimated normalized points (x1, y1, ..., x4, y4).
@@ -21,31 +22,49 @@ from .camera import check_in_image, normalize, pose_to_vector, project, vector_t
 from .config import Intrinsics
 from .control import ServoLaw
 from .features import FeatureContext, FeatureSet
-from .geometry import intersect_plane, laser_rays_C, plane_in_camera
+from .geometry import laser_rays_C
 from .se3 import se3_exp_body
+from .surfaces import Pose, Surface, make_surface
 
 #: Scalar types every system converts to (symbolic Expression is not supported).
 SCALARS = [float, AutoDiffXd]
 
 
-@TemplateSystem.define("PlaneSystem_", T_list=SCALARS)
-def PlaneSystem_(T):
+@TemplateSystem.define("SurfaceSystem_", T_list=SCALARS)
+def SurfaceSystem_(T):
     class Impl(LeafSystem_[T]):
-        """The static object plane n_W . p + d_W = 0; output ``plane_W``."""
+        """The object surface (surfaces.Surface) at its pose X_WS(t); outputs ``X_WS`` (12) and, planar, ``plane_W`` (4).
 
-        def _construct(self, n_W=(0.0, 0.0, -1.0), d_W=0.0, converter=None):
+        A still surface depends on nothing: its outputs are computed once (the goal of the linearization is an
+        equilibrium); a moving one (a nonzero twist) depends on time.
+        """
+
+        def _construct(self, surface: Surface | None = None, converter=None):
             LeafSystem_[T].__init__(self, converter)
-            n = np.asarray(n_W, float)
-            self.n_W, self.d_W = n / np.linalg.norm(n), float(d_W)
-            self._value = np.concatenate([self.n_W, [self.d_W]])
-            # Depends on nothing: computed once, not at every step (the default prerequisite includes time).
-            self.DeclareVectorOutputPort("plane_W", 4, self._calc, prerequisites_of_calc={SystemBase.nothing_ticket()})
+            self.surface = make_surface() if surface is None else surface
+            ticket = SystemBase.time_ticket() if self.surface.moving else SystemBase.nothing_ticket()
+            X0 = self.surface.pose(0.0)
+            self._X_WS0 = X0.to_vector()
+            self.DeclareVectorOutputPort("X_WS", 12, self._calc_pose, prerequisites_of_calc={ticket})
+            if self.surface.is_planar:
+                self._plane_W0 = np.concatenate([*map(np.atleast_1d, self.surface.plane(X0))])
+                self.DeclareVectorOutputPort("plane_W", 4, self._calc_plane, prerequisites_of_calc={ticket})
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other.n_W, other.d_W, converter=converter)
+            Impl._construct(self, other.surface, converter=converter)
 
-        def _calc(self, context, output):
-            output.SetFromVector(self._value)
+        def _calc_pose(self, context, output):
+            if not self.surface.moving:
+                output.SetFromVector(self._X_WS0)
+                return
+            output.SetFromVector(self.surface.pose(context.get_time()).to_vector())
+
+        def _calc_plane(self, context, output):
+            if not self.surface.moving:
+                output.SetFromVector(self._plane_W0)
+                return
+            n_W, d_W = self.surface.plane(self.surface.pose(context.get_time()))
+            output.SetFromVector(np.concatenate([n_W, [d_W]]))
 
     return Impl
 
@@ -138,27 +157,29 @@ def DiscreteFreeCameraPlant_(T):
 @TemplateSystem.define("LaserCrossSystem_", T_list=SCALARS)
 def LaserCrossSystem_(T):
     class Impl(LeafSystem_[T]):
-        """Four lasers on a cross at pose X_CL; ray-plane intersection gives the spots.
+        """Four lasers on a cross at pose X_CL; the spots are where they meet the surface (Surface.intersect).
 
-        Inputs ``X_WC`` (12), ``plane_W`` (4); output ``p_CS`` (12).
+        Inputs ``X_WC`` (12), ``X_WS`` (12, the surface pose: SurfaceSystem); output ``p_CS`` (12).
         """
 
-        def _construct(self, L=0.15, R_CL=np.eye(3), p_CL=np.zeros(3), direction_errors=None, converter=None):
+        def _construct(
+            self, L=0.15, R_CL=np.eye(3), p_CL=np.zeros(3), direction_errors=None, surface=None, converter=None
+        ):
             LeafSystem_[T].__init__(self, converter)
             self.args = (L, np.asarray(R_CL, float), np.asarray(p_CL, float), direction_errors)
+            self.surface = make_surface() if surface is None else surface
             self.p_CO, self.u_C = laser_rays_C(*self.args)
             self._X_WC = self.DeclareVectorInputPort("X_WC", 12)  # port handles: get_input_port(i) costs ~1 us
-            self._plane_W = self.DeclareVectorInputPort("plane_W", 4)
+            self._X_WS = self.DeclareVectorInputPort("X_WS", 12)
             self.DeclareVectorOutputPort("p_CS", 12, self._calc)
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, *other.args, converter=converter)
+            Impl._construct(self, *other.args, surface=other.surface, converter=converter)
 
         def _calc(self, context, output):
-            R_WC, p_WC = vector_to_pose(self._X_WC.Eval(context))
-            plane = self._plane_W.Eval(context)
-            n_C, D = plane_in_camera(R_WC, p_WC, plane[:3], plane[3])
-            output.SetFromVector(intersect_plane(n_C, D, self.p_CO, self.u_C).reshape(12))
+            X_WC = Pose.from_vector(self._X_WC.Eval(context))
+            X_WS = Pose.from_vector(self._X_WS.Eval(context))
+            output.SetFromVector(self.surface.intersect(X_WS, X_WC, self.p_CO, self.u_C).reshape(12))
 
     return Impl
 
@@ -281,7 +302,7 @@ def ServoController_(T):
     return Impl
 
 
-PlaneSystem = PlaneSystem_[None]
+SurfaceSystem = SurfaceSystem_[None]
 FreeCameraPlant = FreeCameraPlant_[None]
 DiscreteFreeCameraPlant = DiscreteFreeCameraPlant_[None]
 LaserCrossSystem = LaserCrossSystem_[None]

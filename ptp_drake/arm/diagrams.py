@@ -30,8 +30,6 @@ from ..choices import ARM_MODES, check_choice
 from ..config import Scenario
 from ..control import ServoLaw
 from ..diagrams import (
-    D_W,
-    N_W,
     AddSensorAndController,
     AddServoLoggers,
     SensorModel,
@@ -41,7 +39,8 @@ from ..diagrams import (
     rendered_log_ports,
 )
 from ..features import FeatureSet
-from ..systems import PlaneSystem
+from ..surfaces import make_surface
+from ..systems import SurfaceSystem
 from .model import AddArm, ArmConfig, ArmModel, CameraForwardKinematics, DifferentialIK
 
 #: Time step of the discrete MultibodyPlant in the dynamic mode (s).
@@ -79,12 +78,6 @@ class ArmServoDiagram:
     def histories(self, root_context) -> tuple[np.ndarray, dict]:
         """(t, {"e", "v", "X_WC", "pixels", "q": arrays}) aligned on the control instants."""
         return aligned_histories(self.loggers, self.held_logs, root_context)
-
-
-def panel_plane_W(X_WP: RigidTransform) -> tuple[np.ndarray, float]:
-    """(n_W, d_W) of the panel surface z_P = 0 with normal -z_P (the free-camera convention N_W, D_W)."""
-    n_W = X_WP.rotation().matrix() @ N_W
-    return n_W, float(D_W - n_W @ X_WP.translation())
 
 
 def AddSceneVisuals(plant: MultibodyPlant, arm: ArmModel, scenario: Scenario) -> None:
@@ -209,8 +202,7 @@ def MakeArmServoDiagram(
     lookahead = arm.config.lookahead or (scenario.period if scenario.period > 0 else 1e-3)
 
     b = DiagramBuilder()
-    n_W, d_W = panel_plane_W(arm.X_WP)
-    plane = b.AddNamedSystem("plane", PlaneSystem(n_W, d_W))
+    plane = b.AddNamedSystem("plane", SurfaceSystem(make_surface(scenario.surface, arm.X_WP)))  # posed on the panel
     joints = b.AddNamedSystem("joints", Integrator(q0))  # q: continuous state, exact joint-velocity integration
     diff_ik = b.AddNamedSystem("diff_ik", DifferentialIK(arm, arm.config.limits, lookahead, arm.config.on_limit))
     if mode == "kinematic":
@@ -229,7 +221,7 @@ def MakeArmServoDiagram(
 
         rendered = arm_rendering(plant, scene_graph, arm.X_WP, save_frames)
     parts = AddSensorAndController(
-        b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise,
+        b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane, with_noise,
         sensing=sensing, rendered=rendered,
     )  # fmt: skip
     lasers, camera, extractor, controller = (parts[k] for k in ("laser_cross", "projection", "features", "controller"))

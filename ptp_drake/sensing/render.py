@@ -278,7 +278,8 @@ class FrameRenderer:
     def __init__(self, scenario: Scenario, X_WP: RigidTransform | None = None):
         from pydrake.systems.primitives import ConstantVectorSource
 
-        from ..systems import LaserCrossSystem, PlaneSystem
+        from ..surfaces import make_surface
+        from ..systems import LaserCrossSystem, SurfaceSystem
         from .formation import ImageFormation
 
         self.scenario = scenario.validate()
@@ -286,15 +287,16 @@ class FrameRenderer:
         b = DiagramBuilder()
         cross = scenario.cross
         X_CL = cross.X_CL()
-        n_W = self.X_WP.rotation().matrix() @ np.array([0.0, 0.0, -1.0])
-        plane = b.AddNamedSystem("plane", PlaneSystem(n_W, -float(n_W @ self.X_WP.translation())))
+        plane = b.AddNamedSystem("plane", SurfaceSystem(make_surface(None, self.X_WP)))  # the panel z_P = 0
         lasers = b.AddNamedSystem(
             "laser_cross",
-            LaserCrossSystem(cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors()),
+            LaserCrossSystem(
+                cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors(), plane.surface
+            ),
         )
         self._pose_source = b.AddNamedSystem("X_WC", ConstantVectorSource(np.zeros(12)))
         b.Connect(self._pose_source.get_output_port(), lasers.GetInputPort("X_WC"))
-        b.Connect(plane.GetOutputPort("plane_W"), lasers.GetInputPort("plane_W"))
+        b.Connect(plane.GetOutputPort("X_WS"), lasers.GetInputPort("X_WS"))
         parts = AddSpotScene(b, scenario, self._pose_source.get_output_port(), lasers.GetOutputPort("p_CS"), X_WP=X_WP)
         self.formation = b.AddNamedSystem("formation", ImageFormation(scenario))
         b.Connect(parts["camera"].color_image_output_port(), self.formation.GetInputPort("rendered"))
