@@ -139,7 +139,7 @@ def laser_cross_system(cross: LaserCross, surface: Surface) -> LaserCrossSystem:
 
 def check_rendered_surface(surface: Surface) -> None:
     """ConfigError unless the rendered scene can draw ``surface``: its panel is the still reference plane."""
-    if not (surface.is_planar and surface.config.is_default_pose()):
+    if not surface.is_reference_plane():
         raise ConfigError("surface: the rendered scene draws the still reference plane only (default pose, no motion)")
 
 

@@ -317,3 +317,32 @@ def test_still_plane_is_bit_identical_to_the_plane_system_before(name, features,
     r = simulate(load_scenario(name), features, law)
     key = f"{name}_{features}_{law}"
     assert np.array_equal(r.t, saved[key + "_t"]) and np.array_equal(r.e, saved[key + "_e"])
+
+
+def test_a_translated_plane_is_the_same_run_from_farther_away():
+    """The surface pose is in the world: the plane 0.1 m lower is the run started 0.1 m farther (same n_C, D)."""
+    moved = load_scenario("ideal")
+    moved.surface = SurfaceConfig(xyz=[0.0, 0.0, -0.1])
+    farther = load_scenario("ideal")
+    farther.initial_distance += 0.1
+    a, b = simulate(moved, "corrected", "constant"), simulate(farther, "corrected", "constant")
+    assert len(a.t) == len(b.t) == 750
+    # Only the world-frame rounding differs (positions 1 m from another origin); the loop is stable.
+    np.testing.assert_allclose(a.e, b.e, rtol=0, atol=1e-12)
+    assert a.extra["final_depth_error_mm"] == pytest.approx(b.extra["final_depth_error_mm"], abs=1e-9)
+
+
+def test_routes_that_assume_the_reference_plane_refuse_another_surface():
+    from ptp_drake.campaign.batched import batched_supports
+    from ptp_drake.diagrams import MakeFreeCameraServoDiagram
+
+    sc = load_scenario("ideal")
+    assert batched_supports("corrected", "constant", sc) == (True, "")
+    for cfg in (SurfaceConfig(xyz=[0.0, 0.0, -0.1]), SurfaceConfig(motion=SurfaceMotion([0.0] * 5 + [-0.001]))):
+        sc.surface = cfg
+        assert batched_supports("corrected", "constant", sc) == (
+            False,
+            "surface: the batched route has the still plane z_W = 0 only",
+        )
+        with pytest.raises(ConfigError, match="surface: the rendered scene draws the still reference plane only"):
+            MakeFreeCameraServoDiagram(sc, "corrected", sensing="rendered")

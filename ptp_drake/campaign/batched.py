@@ -38,6 +38,7 @@ from ..interaction import kernel_projector
 from ..se3 import se3_exp_body_batch
 from ..simulate import DIVERGENCE_RATIO, classify
 from ..stability import rays_batch
+from ..surfaces import make_surface
 from .spec import Draws
 
 #: Campaign-only end reason: the drawn sensor has no valid desired image (a laser misses the desired
@@ -54,6 +55,8 @@ def batched_supports(features: str, law: str, scenario: Scenario) -> tuple[bool,
         return False, f"{features} / {law}: the current law of this set is not written in e alone (plane fit per frame)"
     if not scenario.period > 0:
         return False, "period 0: the batched route is the sampled loop"
+    if not make_surface(scenario.surface).is_reference_plane():
+        return False, "surface: the batched route has the still plane z_W = 0 only"
     if control_steps(scenario) < 1:
         return False, "duration shorter than one control period"
     return True, ""

@@ -69,6 +69,11 @@ class Surface:
         self.twist = np.asarray(config.motion.twist, float)
         self.moving = not config.motion.is_still()
 
+    def is_reference_plane(self) -> bool:
+        """True for the still plane z = 0 of the scene's reference frame (what the rendered scene draws and the
+        batched routes assume)."""
+        return self.is_planar and self.config.is_default_pose()
+
     def pose(self, t) -> Pose:
         """X_WS(t) = X_WS(0) exp(t [twist]^) (se3.se3_exp_body); t a float, AutoDiffXd or a float array (N,)."""
         if not self.moving:
