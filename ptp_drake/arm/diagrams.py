@@ -30,8 +30,6 @@ from ..config import Scenario
 from ..config.run import RunConfig
 from ..control import ServoLaw
 from ..diagrams import (
-    D_W,
-    N_W,
     AddSensorAndController,
     AddServoLoggers,
     SensorModel,
@@ -39,7 +37,8 @@ from ..diagrams import (
     initial_camera_pose,
     rendered_log_ports,
 )
-from ..systems import PlaneSystem
+from ..surfaces import make_surface
+from ..systems import SurfaceSystem
 from .model import AddArm, ArmModel, CameraForwardKinematics, DifferentialIK
 
 #: Time step of the discrete MultibodyPlant in the dynamic mode (s).
@@ -63,12 +62,6 @@ class ArmServoDiagram(ServoDiagram):
     tracking_loggers: dict = field(default_factory=dict)
     visualizer: Any = None
     meshcat: Any = None
-
-
-def panel_plane_W(X_WP: RigidTransform) -> tuple[np.ndarray, float]:
-    """(n_W, d_W) of the panel surface z_P = 0 with normal -z_P (the free-camera convention N_W, D_W)."""
-    n_W = X_WP.rotation().matrix() @ N_W
-    return n_W, float(D_W - n_W @ X_WP.translation())
 
 
 def AddSceneVisuals(plant: MultibodyPlant, arm: ArmModel, scenario: Scenario) -> None:
@@ -180,8 +173,7 @@ def BuildArmServo(
     lookahead = arm.config.lookahead or (scenario.period if scenario.period > 0 else 1e-3)
 
     b = DiagramBuilder()
-    n_W, d_W = panel_plane_W(arm.X_WP)
-    plane = b.AddNamedSystem("plane", PlaneSystem(n_W, d_W))
+    plane = b.AddNamedSystem("plane", SurfaceSystem(make_surface(scenario.surface, arm.X_WP)))  # posed on the panel
     joints = b.AddNamedSystem("joints", Integrator(q0))  # q: continuous state, exact joint-velocity integration
     diff_ik = b.AddNamedSystem("diff_ik", DifferentialIK(arm, arm.config.limits, lookahead, arm.config.on_limit))
     if mode == "kinematic":
@@ -200,7 +192,7 @@ def BuildArmServo(
 
         rendered = arm_rendering(plant, scene_graph, arm.X_WP, run.save_frames)
     parts = AddSensorAndController(
-        b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane.GetOutputPort("plane_W"), with_noise,
+        b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane, with_noise,
         sensing=sensing, rendered=rendered,
     )  # fmt: skip
     lasers, camera, extractor, controller = (parts[k] for k in ("laser_cross", "projection", "features", "controller"))
