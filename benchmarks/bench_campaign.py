@@ -23,8 +23,9 @@ from ptp_drake.campaign.drake_route import simulate_row
 from ptp_drake.campaign.run import run_campaign
 from ptp_drake.campaign.spec import CampaignSpec, draw_runs
 from ptp_drake.control import ServoLaw
-from ptp_drake.diagrams import D_W, N_W, initial_camera_pose, make_sensor_model
+from ptp_drake.diagrams import make_sensor_model
 from ptp_drake.geometry import intersect_plane, plane_in_camera
+from ptp_drake.poses import D_W, N_W, initial_camera_pose
 from ptp_drake.se3 import se3_exp_body
 
 PAPER = dict(

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 from pydrake.common import RandomDistribution
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderHold
 
@@ -17,7 +17,8 @@ from .config import Intrinsics, Scenario
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, as_feature_set
-from .geometry import intersect_plane, plane_from_tilt, plane_in_camera
+from .geometry import intersect_plane, plane_in_camera
+from .poses import D_W, N_W, initial_camera_pose
 from .systems import (
     CameraProjection,
     DiscreteFreeCameraPlant,
@@ -38,10 +39,6 @@ from .validation import check_number
 #: False = the mixed diagram (continuous camera + discrete controller), which agrees with it to its
 #: integrator error (~1e-8 relative at the default accuracy, docs/sampled.md).
 DISCRETE_CAMERA_DEFAULT = True
-
-#: World plane of the free-camera scenes: z_W = 0, normal pointing away from the camera (-z_W).
-N_W = np.array([0.0, 0.0, -1.0])
-D_W = 0.0
 
 
 @dataclass
@@ -114,18 +111,6 @@ def make_sensor_model(
     except ServoTermination as exc:
         raise ServoTermination(exc.reason, f"at the desired image (Z* = {scenario.depth} m): {exc.detail}") from None
     return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8), est_intrinsics, model, desired)
-
-
-def initial_camera_pose(scenario: Scenario) -> RigidTransform:
-    """X_WC(0): camera at `initial_distance` from the plane, tilted per Appendix A (eq. 196)."""
-    alpha_x, alpha_y = np.radians(scenario.initial_tilt_deg)
-    n_C, D = plane_from_tilt(alpha_x, alpha_y, scenario.initial_distance)
-    # R_WC must map n_C to N_W: looking down (Rot_X(pi)) composed with the
-    # minimal rotation taking n_C to +z (the transpose of cR_o, eq. 222).
-    R_down = RotationMatrix.MakeXRotation(np.pi)
-    R_tilt = RotationMatrix.MakeFromOneVector(n_C, 2).inverse()
-    R_WC = R_down @ R_tilt
-    return RigidTransform(R_WC, np.array([0.0, 0.0, -D]))
 
 
 def AddSensorAndController(

@@ -18,8 +18,8 @@ from pydrake.multibody.inverse_kinematics import (
 from ptp_drake.arm import ARM_URDF, ArmConfig, ArmModel, DifferentialIK
 from ptp_drake.arm.stability import arm_linearized_sigma, goal_camera_pose_W
 from ptp_drake.config import load_scenario
-from ptp_drake.diagrams import initial_camera_pose
 from ptp_drake.errors import ConfigError, ServoTermination
+from ptp_drake.poses import initial_camera_pose
 from ptp_drake.simulate import simulate, write_outputs
 from ptp_drake.stability import StabilityConfig, linearized_sigma
 

@@ -8,8 +8,9 @@ import pytest
 
 from ptp_drake.cli import main
 from ptp_drake.config import load_scenario
-from ptp_drake.diagrams import D_W, N_W, MakeFreeCameraServoDiagram, initial_camera_pose
+from ptp_drake.diagrams import MakeFreeCameraServoDiagram
 from ptp_drake.geometry import plane_in_camera
+from ptp_drake.poses import D_W, N_W, initial_camera_pose
 from ptp_drake.simulate import simulate
 
 #: Every test here shares two quick reports (about a minute on the 2-core machine).

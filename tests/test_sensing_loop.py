@@ -10,8 +10,9 @@ import pytest
 from ptp_drake.camera import normalize
 from ptp_drake.cli.main import main
 from ptp_drake.config import load_scenario
-from ptp_drake.diagrams import initial_camera_pose, make_sensor_model
+from ptp_drake.diagrams import make_sensor_model
 from ptp_drake.geometry import intersect_plane, plane_in_camera
+from ptp_drake.poses import initial_camera_pose
 from ptp_drake.sensing.accuracy import study_scenarios
 from ptp_drake.sensing.identify import EpipolarModel
 from ptp_drake.simulate import simulate

@@ -31,10 +31,10 @@ import numpy as np
 from ..camera import in_image, normalize, project
 from ..config import Scenario
 from ..control import ServoLaw
-from ..diagrams import D_W, N_W, initial_camera_pose
 from ..features import FeatureContext, FeatureSet, make_feature_set
 from ..geometry import intersect_plane_batch, plane_in_camera
 from ..interaction import kernel_projector
+from ..poses import D_W, N_W, initial_camera_pose
 from ..se3 import se3_exp_body_batch
 from ..simulate import DIVERGENCE_RATIO, classify
 from ..stability import rays_batch
@@ -100,7 +100,7 @@ def current_twist_batch(
 
 
 def _initial_poses(scenario: Scenario, draws: Draws) -> tuple[np.ndarray, np.ndarray]:
-    """(R_WC (N, 3, 3), p_WC (N, 3)) at t = 0 of every run (diagrams.initial_camera_pose)."""
+    """(R_WC (N, 3, 3), p_WC (N, 3)) at t = 0 of every run (poses.initial_camera_pose)."""
     R0, p0 = np.empty((len(draws), 3, 3)), np.empty((len(draws), 3))
     for i in range(len(draws)):
         sc = dc.replace(scenario, initial_tilt_deg=list(draws.tilt_deg[i]), initial_distance=draws.distance[i])

@@ -13,7 +13,7 @@ import time
 import cv2
 import numpy as np
 
-from ..diagrams import initial_camera_pose
+from ..poses import initial_camera_pose
 from ..progress import Progress
 from ..sensing.detect import detect
 from ..sensing.frames import draw_detections

@@ -1,6 +1,6 @@
 """Detection accuracy over a sweep of camera poses: rendered, formed and detected spots vs the analytic projection.
 
-Each pose is a camera at a random distance and tilt (Appendix A angles, diagrams.initial_camera_pose)
+Each pose is a camera at a random distance and tilt (Appendix A angles, poses.initial_camera_pose)
 from the free camera's plane z_W = 0, turned about its optical axis, with every spot at least
 ``border_px`` inside the image. ``kind``: ``plain`` frames; ``distractor`` frames (the scenario's
 SensingConfig.distractor, or a default reflection of spot 1); ``hidden`` frames (a sphere in front of
@@ -21,8 +21,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from ..camera import project
 from ..config import Scenario
-from ..diagrams import initial_camera_pose
 from ..errors import ConfigError, ServoTermination
+from ..poses import initial_camera_pose
 from .detect import detect
 from .identify import EpipolarModel
 from .render import FrameRenderer

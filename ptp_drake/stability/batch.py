@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..control import ServoLaw, combination_matrix
-from ..diagrams import D_W, N_W, initial_camera_pose
 from ..features import FeatureContext, FeatureSet, GoalBatch, as_feature_set
 from ..geometry import LASER_AXES_L, laser_directions_L, plane_in_camera
+from ..poses import D_W, N_W, initial_camera_pose
 from .config import StabilityConfig
 from .direct import closed_loop_matrix
 from .results import BatchStabilityResult, sort_eigenvalues
