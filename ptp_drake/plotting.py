@@ -1,12 +1,15 @@
 """Figures in the paper's layout: Figs. 6-28 (free camera), 29-36 (Section 9), the loop diagram fallback.
 
 Stability maps and the Fig. 26/42-43 figures are drawn by :mod:`ptp_drake.maps` and
-:mod:`ptp_drake.global_analysis`.
+:mod:`ptp_drake.global_analysis`. A run is drawn from the fields of :class:`ServoRun` (those of
+``simulate.SimulationResult``); this module imports no module that runs the loop, so ``simulate`` can draw
+its own figures (docs/architecture.md).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Protocol
 
 import matplotlib
 
@@ -15,7 +18,29 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from .simulate import SimulationResult  # noqa: E402
+from .config import Scenario  # noqa: E402
+
+
+class ServoRun(Protocol):
+    """What the run figures read of a finished run (``simulate.SimulationResult`` has these fields)."""
+
+    features: str
+    law: str
+    plant: str
+    reason: str
+    scenario: Scenario
+    #: Times (N,), errors e (N, k), twists v (N, 6), pixels (N, 8) of the samples; s* in pixels (8,).
+    t: np.ndarray
+    e: np.ndarray
+    v: np.ndarray
+    pixels: np.ndarray
+    x_star_pixels: np.ndarray
+    #: Joint angles (arm runs), one row per sample.
+    q: np.ndarray | None
+
+    def fixed_point_C(self) -> np.ndarray:
+        """The initial camera origin in the current camera frame, one row per sample (Figs. 7c/7d)."""
+        ...
 
 
 def _save(fig, path: Path, dpi: int) -> Path:
@@ -29,7 +54,7 @@ def _save(fig, path: Path, dpi: int) -> Path:
     return path
 
 
-def plot_result(result: SimulationResult, out_dir: Path, title: str = "") -> list[Path]:
+def plot_result(result: ServoRun, out_dir: Path, title: str = "") -> list[Path]:
     """(a) e vs t, (b) velocities, (c) fixed-point coordinates, (d) 3-D trajectory; and the image.
 
     Args:
@@ -43,7 +68,7 @@ def plot_result(result: SimulationResult, out_dir: Path, title: str = "") -> lis
     return [plot_servo_figure(result, out_dir / "servo.png", title, dpi=90), plot_image(result, out_dir / "image.png")]
 
 
-def plot_image(result: SimulationResult, path: Path) -> Path:
+def plot_image(result: ServoRun, path: Path) -> Path:
     """Initial spots (dots), desired spots (circles) and epipolar lines (Figs. 6, 9)."""
     intr = result.scenario.intrinsics
     p0 = result.pixels[0].reshape(4, 2)
@@ -72,7 +97,7 @@ def style_3d_axes(ax, names: tuple[str, str, str] = ("X", "Y", "Z"), unit: str =
     ax.tick_params(labelsize=7, pad=0)
 
 
-def _servo_panels(fig, result: SimulationResult, rows: int = 2, cols: int = 2) -> None:
+def _servo_panels(fig, result: ServoRun, rows: int = 2, cols: int = 2) -> None:
     """Panels a-d of Figs. 7-28 on ``fig``: e, camera twist, camera trajectory (c: coordinates, d: 3-D).
 
     The trajectory is drawn as the paper does (Figs. 7c-d): the initial camera origin seen from
@@ -95,7 +120,7 @@ def _servo_panels(fig, result: SimulationResult, rows: int = 2, cols: int = 2) -
     ax.legend(fontsize=8)
 
 
-def _joint_axes(ax, result: SimulationResult) -> None:
+def _joint_axes(ax, result: ServoRun) -> None:
     """Joint angles q1..q6 (rad) vs t of an arm run."""
     q = np.asarray(result.q)
     for i in range(q.shape[1]):
@@ -104,7 +129,7 @@ def _joint_axes(ax, result: SimulationResult) -> None:
     ax.legend(fontsize=8, ncol=2)
 
 
-def _error_axes(ax, result: SimulationResult) -> None:
+def _error_axes(ax, result: ServoRun) -> None:
     """Panel a) of Figs. 7-36: e = s - s* vs t."""
     for i in range(result.e.shape[1]):
         ax.plot(result.t, result.e[:, i], label=f"e{i + 1}")
@@ -112,7 +137,7 @@ def _error_axes(ax, result: SimulationResult) -> None:
     ax.legend(fontsize=8)
 
 
-def _velocity_axes(ax, result: SimulationResult, title: str) -> None:
+def _velocity_axes(ax, result: ServoRun, title: str) -> None:
     """The camera twist (V solid, Ω dashed) vs t (panel b of Figs. 7-28, c of Figs. 30-36)."""
     for i, lab in enumerate(["Vx", "Vy", "Vz", "Wx", "Wy", "Wz"]):
         ax.plot(result.t, result.v[:, i], label=lab, ls="-" if i < 3 else "--")
@@ -129,7 +154,7 @@ def _image_frame(ax, intr, points: np.ndarray, title: str) -> None:
     ax.legend(fontsize=8)
 
 
-def plot_servo_figure(result: SimulationResult, path: Path, title: str = "", dpi: int = 80) -> Path:
+def plot_servo_figure(result: ServoRun, path: Path, title: str = "", dpi: int = 80) -> Path:
     """Panels a-d of Figs. 7-28 (same layout as :func:`plot_result`) into one PNG; arm runs add e) q(t).
 
     Args:
@@ -151,7 +176,7 @@ def plot_servo_figure(result: SimulationResult, path: Path, title: str = "", dpi
     return _save(fig, path, dpi)
 
 
-def plot_experiment_figure(result: SimulationResult, path: Path, title: str = "", dpi: int = 80) -> Path:
+def plot_experiment_figure(result: ServoRun, path: Path, title: str = "", dpi: int = 80) -> Path:
     """Figs. 30-36 layout: a) e = s - s*, b) ||e||, c) camera velocities.
 
     Args:
@@ -173,7 +198,7 @@ def plot_experiment_figure(result: SimulationResult, path: Path, title: str = ""
     return _save(fig, path, dpi)
 
 
-def plot_image_traces(result: SimulationResult, path: Path, title: str = "", dpi: int = 80) -> Path:
+def plot_image_traces(result: ServoRun, path: Path, title: str = "", dpi: int = 80) -> Path:
     """Figs. 29/34: a) initial image with the desired spots, b) final image with each spot's trace.
 
     Args:
