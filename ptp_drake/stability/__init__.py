@@ -30,7 +30,6 @@ from .linearize import (
     linearize_continuous_goal,
     linearized_sampled,
     linearized_sigma,
-    max_stable_gain,
     tangent_basis,
 )
 from .results import (
@@ -40,6 +39,7 @@ from .results import (
     UNSTABLE,
     BatchStabilityResult,
     StabilityResult,
+    max_stable_gain,
     pairs,
     sort_eigenvalues,
 )

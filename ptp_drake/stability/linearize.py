@@ -86,18 +86,6 @@ def tangent_basis(X_WC: np.ndarray) -> np.ndarray:
     return E
 
 
-def max_stable_gain(sigma, period: float) -> float:
-    """Largest lambda keeping |1 - lambda T sigma_i| < 1 for all i: min 2 Re(sigma_i) / (T |sigma_i|^2).
-
-    |1 - lambda T sigma|^2 < 1 <=> lambda T |sigma|^2 < 2 Re(sigma) for lambda > 0; 0.0 if some
-    Re(sigma_i) <= 0 (then the sampled loop is unstable at every gain, like the continuous one).
-    """
-    sigma = np.asarray(sigma, complex)
-    if np.any(sigma.real <= 0):
-        return 0.0
-    return float(np.min(2.0 * sigma.real / (period * np.abs(sigma) ** 2)))
-
-
 def linearized_sampled(cfg: StabilityConfig) -> StabilityResult:
     """The sampled loop (period T > 0) linearized by Drake at the goal.
 

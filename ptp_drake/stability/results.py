@@ -22,6 +22,18 @@ def pairs(ev) -> list:
     return [[float(z.real) + 0.0, float(z.imag) + 0.0] for z in np.asarray(ev, complex)]
 
 
+def max_stable_gain(sigma, period: float) -> float:
+    """Largest lambda keeping |1 - lambda T sigma_i| < 1 for all i: min 2 Re(sigma_i) / (T |sigma_i|^2).
+
+    |1 - lambda T sigma|^2 < 1 <=> lambda T |sigma|^2 < 2 Re(sigma) for lambda > 0; 0.0 if some
+    Re(sigma_i) <= 0 (then the sampled loop is unstable at every gain, like the continuous one).
+    """
+    sigma = np.asarray(sigma, complex)
+    if np.any(sigma.real <= 0):
+        return 0.0
+    return float(np.min(2.0 * sigma.real / (period * np.abs(sigma) ** 2)))
+
+
 @dc.dataclass
 class StabilityResult:
     """Local stability of one configuration at the goal.
@@ -56,8 +68,6 @@ class StabilityResult:
     @classmethod
     def sampled(cls, sigma, A_eig, route: str, gain: float, period: float) -> StabilityResult:
         """Result of the sampled loop: z = 1 - lambda T sigma, stable iff every |z| < 1."""
-        from .linearize import max_stable_gain
-
         sigma = sort_eigenvalues(sigma)
         z = sort_eigenvalues(1.0 - gain * period * sigma)
         return cls(
