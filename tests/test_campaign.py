@@ -13,8 +13,9 @@ import pytest
 from ptp_drake.campaign.batched import simulate_batch
 from ptp_drake.campaign.drake_route import simulate_drake
 from ptp_drake.campaign.replay import replay_run
-from ptp_drake.campaign.run import read_rows, run_campaign, wilson_interval
+from ptp_drake.campaign.run import read_rows, run_campaign
 from ptp_drake.campaign.spec import CampaignSpec, draw_runs
+from ptp_drake.campaign.stats import wilson_interval
 from ptp_drake.cli.main import main
 from ptp_drake.errors import ConfigError, ServoTermination
 from ptp_drake.features import FEATURE_SETS, FeatureContext, make_feature_set

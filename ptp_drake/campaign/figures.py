@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .spec import CampaignSpec
+from .stats import wilson_interval
 
 #: Axis labels of the drawn parameters (runs.csv columns).
 LABELS = {
@@ -52,8 +53,6 @@ def binned_success(values: np.ndarray, ok: np.ndarray, bins: int = 8) -> tuple[n
 
 def _plot_parameters(plt, rows: list[dict], spec: CampaignSpec, path: Path, dpi: int) -> bool:
     """success_vs_parameters.png: one panel per drawn parameter that varies; False if none varies."""
-    from .run import wilson_interval
-
     varied = [p for p in LABELS if np.ptp([float(r[p]) for r in rows]) > 0]
     if not varied:
         return False

@@ -33,6 +33,7 @@ from ..errors import ConfigError
 from .batched import batched_supports, simulate_batch
 from .drake_route import simulate_drake
 from .spec import CampaignSpec, Draws, draw_runs
+from .stats import wilson_interval
 
 #: Runs per chunk when ``chunk_size`` is 0, per route.
 DEFAULT_CHUNK = {"batched": 500, "drake": 10}
@@ -311,17 +312,6 @@ def _execute(tasks: list[ChunkTask], spec: CampaignSpec, on_result, client=None)
         if cluster is not None:
             cluster.close()
     return info
-
-
-def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval (95 % by default) of a success rate k / n."""
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    den = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z / den * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def read_rows(path: Path) -> list[dict]:
