@@ -225,7 +225,7 @@ def MakeArmServoDiagram(
     b.Connect(diff_ik.GetOutputPort("qdot"), joints.get_input_port())
     rendered = None
     if sensing == "rendered":
-        from ..sensing.diagrams import arm_rendering
+        from .rendering import arm_rendering
 
         rendered = arm_rendering(plant, scene_graph, arm.X_WP, save_frames)
     parts = AddSensorAndController(
