@@ -2,9 +2,13 @@
 
 For each feature set (constant law) and scenario, the servo loop runs with s* predicted by the nominal model (the
 ideal cross), by models calibrated from simulated views (``calibrate --simulate``, several calibration seeds) and by
-the true model. ``python -m ptp_drake.calibration.study [--sensing analytic|rendered] [--json FILE]`` prints the
-Markdown table of the README.
+the true model. Prints the Markdown table of the README and docs/calibration.md:
+
+    PYTHONPATH=. python benchmarks/calibration_study.py [--scenarios ...] [--sensing analytic|rendered ...] [--json FILE]
+    PYTHONPATH=. python benchmarks/calibration_study.py --from-json docs/calibration_study_analytic.json
 """
+
+from __future__ import annotations
 
 import argparse
 import json
@@ -13,13 +17,13 @@ from typing import Any
 
 import numpy as np
 
-from ..choices import SENSING, check_choice
-from ..config import load_scenario
-from ..features import FEATURE_SETS
-from ..simulate import simulate
-from .model import LaserModel
-from .observations import ViewPlan
-from .simulated import simulate_calibration
+from ptp_drake.calibration.model import LaserModel
+from ptp_drake.calibration.observations import ViewPlan
+from ptp_drake.calibration.simulated import simulate_calibration
+from ptp_drake.choices import SENSING, check_choice
+from ptp_drake.config import load_scenario
+from ptp_drake.features import FEATURE_SETS
+from ptp_drake.simulate import simulate
 
 #: Gain and duration: the slowest mode of the table (`points` under `misaligned`, sigma = 0.35) decays by
 #: exp(-0.5 * 0.35 * 150) = 4e-12, so the final pose is the equilibrium plus the pixel noise's jitter.
