@@ -8,8 +8,8 @@ import pytest
 
 from ptp_drake.cli import main
 from ptp_drake.config import load_scenario
-from ptp_drake.diagrams import D_W, N_W, initial_camera_pose
 from ptp_drake.geometry import plane_in_camera
+from ptp_drake.poses import D_W, N_W, initial_camera_pose
 from ptp_drake.servo import MakeFreeCameraServoDiagram
 from ptp_drake.simulate import simulate
 
