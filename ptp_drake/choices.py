@@ -18,7 +18,7 @@ Sensing = Literal["analytic", "rendered"]
 #: Image channel the spots are detected in (sensing/detect.py).
 Channel = Literal["red", "green", "gray"]
 StabilityRoute = Literal["linearize", "direct"]
-#: Sensor-model parametrisations of ``ptp-drake calibrate`` (calibration/model.py).
+#: Sensor-model parametrisations of ``ptp-drake calibrate`` (sensor.py, config/sensor.py).
 SensorParametrisation = Literal["cross", "lines"]
 #: Where the plane of a calibration view comes from: the camera pose (the robot's kinematics) or a PnP of a target.
 PlaneSource = Literal["kinematics", "target"]

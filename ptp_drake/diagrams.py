@@ -11,13 +11,13 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, RandomSource, ZeroOrderHold
 
-from .calibration.model import LaserModel
 from .choices import DESIRED, SENSING, check_choice
 from .config import Intrinsics, Scenario
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, as_feature_set
 from .geometry import intersect_plane, plane_from_tilt, plane_in_camera
+from .sensor import Sensor
 from .systems import (
     CameraProjection,
     DiscreteFreeCameraPlant,
@@ -46,11 +46,12 @@ D_W = 0.0
 
 @dataclass
 class SensorModel:
-    """Everything the sensor side needs: cross geometry, intrinsics, features, s*.
+    """Everything the sensor side needs: cross geometry, features, s* and the estimated sensor.
 
-    ``p_CO``, ``u_C`` are the actual (world) lasers; ``model`` is the estimated sensor the extractor side uses
-    (calibration.model.LaserModel: rays and intrinsics; None: the ideal model of the paper) and ``intrinsics``
-    the estimated intrinsics the feature extractor normalizes with.
+    ``p_CO``, ``u_C`` are the actual (world) lasers; the estimated sensor the extractor side uses (a Sensor: the
+    paper's ideal model, Sensor.ideal, when none is given) is held once, by the features' context ``ctx.sensor``:
+    :attr:`estimate` and the :attr:`intrinsics` the extractor normalizes with come from it, and so does the
+    detector's identification (:meth:`epipolar`) in a rendered loop.
     """
 
     scenario: Scenario
@@ -60,25 +61,40 @@ class SensorModel:
     p_CO: np.ndarray
     u_C: np.ndarray
     x_star_pixels: np.ndarray
-    intrinsics: Intrinsics | None = None
-    model: LaserModel | None = None
     desired: str = "image"
+
+    @property
+    def estimate(self) -> Sensor:
+        """The estimated sensor (``ctx.sensor``)."""
+        return self.ctx.sensor
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        """The estimated intrinsics the feature extractor normalizes with (the estimate's)."""
+        return self.estimate.intrinsics
+
+    def epipolar(self):
+        """The identification's model (sensing.identify.EpipolarModel): the estimate with the scenario's depth range."""
+        from .sensing.identify import EpipolarModel
+
+        z = self.scenario.sensing.depth_range
+        return EpipolarModel(self.estimate, (float(z[0]), float(z[1])))
 
 
 def make_sensor_model(
-    scenario: Scenario, features: str | FeatureSet, model: LaserModel | None = None, desired: str = "image"
+    scenario: Scenario, features: str | FeatureSet, model: Sensor | None = None, desired: str = "image"
 ) -> SensorModel:
     """Desired image and s*: measured with the actual sensor at the desired pose (Section 4.1, ``desired="image"``)
     or predicted by the sensor model alone (``desired="model"``; ``model`` None: the scenario's nominal cross).
 
-    With a ``model`` the feature extractor normalizes with its intrinsics, the ideal model of the interaction
-    matrices takes its baseline, and the plane is triangulated from its lines (FeatureContext.sensor).
+    ``model`` None with ``desired="image"``: the paper's ideal model (Sensor.ideal). The feature extractor
+    normalizes with the model's intrinsics, the ideal model of the interaction matrices takes its baseline, and,
+    when its lines are known, the plane is triangulated from them (FeatureContext.sensor).
     """
     check_choice(desired, DESIRED, "desired")
     fs = as_feature_set(features)
-    if desired == "model" and model is None:
-        model = LaserModel.from_scenario(scenario, "nominal")
-    est_intrinsics = model.intrinsics if model is not None else scenario.estimated_intrinsics()
+    if model is None:
+        model = Sensor.from_scenario(scenario, "nominal") if desired == "model" else Sensor.ideal(scenario)
     cross = scenario.cross
     p_CO, u_C = cross.rays_C()
     n_star, D_star = np.array([0.0, 0.0, 1.0]), -scenario.depth
@@ -86,9 +102,8 @@ def make_sensor_model(
         if desired == "image":
             image_intrinsics = scenario.intrinsics
             pixels = project(image_intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
-            x_star = normalize(est_intrinsics, pixels.reshape(8))
+            x_star = normalize(model.intrinsics, pixels.reshape(8))
         else:
-            assert model is not None  # desired == "model" always has one (the nominal by default)
             image_intrinsics = model.intrinsics
             pixels = project(image_intrinsics, model.spots(n_star, D_star))
             x_star = model.desired_points(scenario.depth)
@@ -97,8 +112,7 @@ def make_sensor_model(
     except ServoTermination as exc:
         raise ConfigError(f"depth/cross: no valid desired image at Z* = {scenario.depth} m: {exc.detail}") from None
     # The ideal model uses the nominal baseline L (or the model's); x* carries the actual sensor (or the model).
-    L = model.ideal_baseline() if model is not None else cross.baseline
-    ctx = FeatureContext(L=L, Z_star=scenario.depth, x_star=x_star, sensor=model)
+    ctx = FeatureContext(L=model.ideal_baseline(), Z_star=scenario.depth, x_star=x_star, sensor=model)
     # The laser direction is identified once from the first (noise-free) image.
     X_WC0 = initial_camera_pose(scenario)
     n0, D0 = plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W)
@@ -106,14 +120,13 @@ def make_sensor_model(
         pixels0 = project(scenario.intrinsics, intersect_plane(n0, D0, p_CO, u_C))
     except ServoTermination as exc:
         raise ServoTermination(exc.reason, f"at the initial pose: {exc.detail}") from None
-    x0 = normalize(est_intrinsics, pixels0.reshape(8))
-    ctx.first_image = x0
+    ctx.first_image = normalize(model.intrinsics, pixels0.reshape(8))
     fs.prepare(ctx)
     try:
         s_star = np.asarray(fs.value(x_star, ctx), float)
     except ServoTermination as exc:
         raise ServoTermination(exc.reason, f"at the desired image (Z* = {scenario.depth} m): {exc.detail}") from None
-    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8), est_intrinsics, model, desired)
+    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8), desired)
 
 
 def initial_camera_pose(scenario: Scenario) -> RigidTransform:
@@ -170,9 +183,7 @@ def AddSensorAndController(
     camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
     extractor = b.AddNamedSystem(
         "features",
-        FeatureExtractor(
-            sensor.features, sensor.ctx, sensor.intrinsics or scenario.estimated_intrinsics(), sensor.s_star
-        ),
+        FeatureExtractor(sensor.features, sensor.ctx, sensor.intrinsics, sensor.s_star),
     )
     period = scenario.period if controller_period is None else controller_period
     controller = b.AddNamedSystem("controller", ServoController(servo_law, period))
@@ -183,14 +194,10 @@ def AddSensorAndController(
     chain = {}
     if sensing == "rendered":
         from .sensing.diagrams import AddRenderedSensing
-        from .sensing.identify import EpipolarModel
 
-        m = sensor.model  # the calibrated model's rays and intrinsics identify the spots, when there is one
-        z = scenario.sensing.depth_range
-        epipolar = None if m is None else EpipolarModel(m.p_CO, m.u_C, m.intrinsics, (float(z[0]), float(z[1])))
         chain = AddRenderedSensing(
             b, scenario, sensor.x_star_pixels, X_WC_port, lasers.GetOutputPort("p_CS"), **(rendered or {}),
-            with_noise=with_noise, model=epipolar,
+            with_noise=with_noise, model=sensor.epipolar(),
         )  # fmt: skip
         pixels = chain.pop("pixels")
     sensed = pixels
@@ -290,7 +297,7 @@ def MakeFreeCameraServoDiagram(
     log_period: float | None = None,
     with_noise: bool = True,
     discrete_camera: bool | None = None,
-    model: LaserModel | None = None,
+    model: Sensor | None = None,
     desired: str = "image",
     sensing: str = "analytic",
     save_frames: int = 0,

@@ -70,10 +70,19 @@ def laser_rays_C(L: float, R_CL: np.ndarray, p_CL: np.ndarray, direction_errors:
     return p_CO, u_C
 
 
+def points_at_depth(p_CO: np.ndarray, u_C: np.ndarray, Z) -> np.ndarray:
+    """The points p_CO + ((Z - p_z) / u_z) u_C of the rays at camera depth Z (eq. 206 at Z = 0).
+
+    p_CO, u_C: (..., 3), any leading (batch, laser) axes; ``Z`` broadcasts against p_CO[..., 2]
+    (a number, or e.g. (N, 1) for one depth per sensor of an (N, 4, 3) batch). Float or AutoDiffXd.
+    """
+    mu = np.divide(Z - p_CO[..., 2], u_C[..., 2])
+    return p_CO + np.expand_dims(mu, -1) * u_C
+
+
 def reference_points_X0(p_CO: np.ndarray, u_C: np.ndarray) -> np.ndarray:
-    """Laser reference points X0 on the plane Z = 0 of the camera (eq. 206)."""
-    mu = p_CO[:, 2] / u_C[:, 2]
-    return p_CO - mu[:, None] * u_C
+    """Laser reference points X0 on the plane Z = 0 of the camera (eq. 206), for any leading axes."""
+    return points_at_depth(p_CO, u_C, 0.0)
 
 
 #: A laser reaches the plane iff n.u > RAY_EPS, its origin is on the camera side, and the spot has Z > RAY_EPS.

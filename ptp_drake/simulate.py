@@ -8,7 +8,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -24,6 +24,9 @@ from .geometry import plane_in_camera
 from .outputs import atomic_write_json, atomic_write_text, check_output_dir, check_output_file
 from .systems import vector_to_pose
 from .validation import check_fields, check_number
+
+if TYPE_CHECKING:
+    from .sensing.identify import EpipolarModel
 
 #: ||e|| above this multiple of ||e(0)|| counts as divergence.
 DIVERGENCE_RATIO = 20.0
@@ -56,6 +59,8 @@ class SimulationResult:
     q: np.ndarray | None = None
     #: ``--sensing rendered --save-frames N``: (t, image, SpotDetection) of the kept frames.
     frames: list = field(default_factory=list)
+    #: The identification's model the detector used (rendered runs, ServoDiagram.sensor.epipolar()).
+    epipolar: EpipolarModel | None = None
 
     @property
     def converged(self) -> bool:
@@ -398,7 +403,7 @@ def simulate(
     ``discrete_camera`` (free camera only): True runs the purely discrete DiscreteFreeCameraPlant
     loop (needs period > 0), False the continuous camera (with a zero-order-hold controller when
     sampled), None (default) diagrams.DISCRETE_CAMERA_DEFAULT when sampled (docs/sampled.md).
-    ``model`` (a calibration.model.LaserModel) is the estimated sensor the feature side uses while the world keeps
+    ``model`` (a sensor.Sensor) is the estimated sensor the feature side uses while the world keeps
     the scenario's; ``desired``: s* from the image at the desired pose (``image``) or from the model (``model``;
     without a model, the scenario's nominal cross). summary.json records both.
     ``sensing``: ``analytic`` (pixels from the geometry) or ``rendered`` (rendered, formed and detected
@@ -428,9 +433,9 @@ def simulate(
     if not (isinstance(save_frames, int) and save_frames >= 0) or (save_frames and sensing != "rendered"):
         raise ConfigError(f"save_frames: a count >= 0 of rendered frames (needs --sensing rendered), got {save_frames}")
     if desired == "model" and model is None:
-        from .calibration.model import LaserModel
+        from .sensor import Sensor
 
-        model = LaserModel.from_scenario(scenario, "nominal")
+        model = Sensor.from_scenario(scenario, "nominal")
     try:
         if run.plant == "camera":
             sd = MakeFreeCameraServoDiagram(
@@ -465,7 +470,7 @@ def _with_frames(result: SimulationResult, sd) -> SimulationResult:
         frames = list(rec.frames)
         if rec.last is not None and all(abs(f[0] - rec.last[0]) > 1e-9 for f in frames):
             frames.append(rec.last)
-        result.frames = frames
+        result.frames, result.epipolar = frames, sd.parts["spot_sensor"].model
     return result
 
 
@@ -605,10 +610,9 @@ def write_outputs(result: SimulationResult, out_dir: Path, plots: bool = False) 
         from .plotting import plot_result
 
         plot_result(result, out)
-    if result.frames:
+    if result.frames and result.epipolar is not None:  # both set by _with_frames
         from .sensing.frames import write_frames
-        from .sensing.identify import EpipolarModel
 
-        write_frames(result.frames, EpipolarModel.from_scenario(result.scenario), out / "frames")
+        write_frames(result.frames, result.epipolar, out / "frames")
     atomic_write_json(out / "summary.json", result.summary())
     return out

@@ -15,7 +15,6 @@ from ptp_drake.calibration.fit import (
     line_theta,
     rays_from_theta,
 )
-from ptp_drake.calibration.model import LaserModel, line_errors
 from ptp_drake.calibration.observations import (
     Observations,
     ViewPlan,
@@ -32,18 +31,19 @@ from ptp_drake.errors import ConfigError
 from ptp_drake.features import FEATURE_SETS
 from ptp_drake.geometry import intersect_plane, laser_rays_C, normalized_points, plane_from_tilt
 from ptp_drake.scalar import jacobian
+from ptp_drake.sensor import Sensor, line_errors
 from ptp_drake.stability import StabilityConfig, linearized_sigma
 
 SCENARIO = load_scenario("misaligned-in-image")
 CROSS = SCENARIO.cross
 INTR = SCENARIO.intrinsics
 GAUGE = CROSS.translation[2]
-TRUTH = LaserModel.from_cross(CROSS, INTR)
+TRUTH = Sensor.from_cross(CROSS, INTR)
 #: A sensor the cross model cannot describe: the Section 9 laser direction errors (up to 0.5 deg) on the cross.
 SKEWED = dc.replace(CROSS, direction_errors_deg=[[0.5, -0.3], [-0.4, 0.2], [0.3, 0.5], [-0.2, -0.4]])
 
 
-def _obs(truth: LaserModel, seed: int, noise: float = 0.3, plan: ViewPlan = ViewPlan()) -> Observations:
+def _obs(truth: Sensor, seed: int, noise: float = 0.3, plan: ViewPlan = ViewPlan()) -> Observations:
     rng = np.random.default_rng(seed)
     n, d = plan.planes(rng)
     return observations_from_geometry(truth.p_CO, truth.u_C, INTR, n, d, noise, rng)
@@ -55,10 +55,10 @@ def test_sensor_file_round_trip(tmp_path):
         sf = cross_sensor_file(cross, INTR)
         assert sf.model == model
         save_sensor_file(sf, tmp_path / "s.yaml")
-        m = LaserModel.from_file(load_sensor_file(tmp_path / "s.yaml"))
+        m = Sensor.from_file(load_sensor_file(tmp_path / "s.yaml"))
         X = cross.X_CL()
         p, u = laser_rays_C(cross.baseline, X.rotation().matrix(), X.translation(), cross.direction_errors())
-        ep, ea = line_errors(m, LaserModel(INTR, p, u), 0.6)
+        ep, ea = line_errors(m, Sensor(INTR, p, u), 0.6)
         assert ep.max() < 1e-15 and ea.max() < 1e-15
         np.testing.assert_allclose(m.u_C, u, atol=1e-15)
         assert np.all(m.p_CO[:, 2] == 0.0) and np.all(m.u_C[:, 2] > 0)
@@ -76,11 +76,11 @@ def test_observations_csv_round_trip(tmp_path):
 @pytest.mark.parametrize("model, cross", [("cross", CROSS), ("lines", CROSS), ("lines", SKEWED)])
 def test_noise_free_observations_give_the_exact_lines(model, cross):
     """Without noise the refined parameters are the true ones (cross: in the gauge t_z = 0.03 m)."""
-    truth = LaserModel.from_cross(cross, INTR)
+    truth = Sensor.from_cross(cross, INTR)
     res = calibrate(_obs(truth, 3, noise=0.0), INTR, model, GAUGE)
     expected = cross_theta_in_gauge(cross, GAUGE) if model == "cross" else line_theta(truth.p_CO, truth.u_C)
     np.testing.assert_allclose(res.theta, expected, atol=1e-9)
-    ep, ea = line_errors(res.laser_model(), truth, SCENARIO.depth)
+    ep, ea = line_errors(res.sensor(), truth, SCENARIO.depth)
     assert ep.max() < 1e-9 and ea.max() < 1e-9
     assert res.rms_px < 1e-6 and not res.rejected
 
@@ -98,7 +98,7 @@ def test_misaligned_cross_recovered_within_half_a_millimetre():
     worst_p = worst_a = 0.0
     for seed in range(20):
         res = calibrate(_obs(TRUTH, seed), INTR, "cross", GAUGE)
-        ep, ea = line_errors(res.laser_model(), TRUTH, SCENARIO.depth)
+        ep, ea = line_errors(res.sensor(), TRUTH, SCENARIO.depth)
         worst_p, worst_a = max(worst_p, ep.max()), max(worst_a, np.degrees(ea.max()))
     assert worst_p < 0.5e-3 and worst_a < 0.05
 
@@ -106,11 +106,11 @@ def test_misaligned_cross_recovered_within_half_a_millimetre():
 def test_independent_lines_recovered_within_half_a_millimetre():
     """The 16-parameter `lines` model on non-parallel lasers: 0.5 mm at Z*; the direction, with 4 free slopes per
     laser from 10 points, within 0.1 deg (measured <= 0.43 mm and <= 0.08 deg over 20 seeds)."""
-    truth = LaserModel.from_cross(SKEWED, INTR)
+    truth = Sensor.from_cross(SKEWED, INTR)
     worst_p = worst_a = 0.0
     for seed in range(20):
         res = calibrate(_obs(truth, seed), INTR, "lines", GAUGE)
-        ep, ea = line_errors(res.laser_model(), truth, SCENARIO.depth)
+        ep, ea = line_errors(res.sensor(), truth, SCENARIO.depth)
         worst_p, worst_a = max(worst_p, ep.max()), max(worst_a, np.degrees(ea.max()))
     assert worst_p < 0.5e-3 and worst_a < 0.1
 
@@ -119,7 +119,7 @@ def test_independent_lines_recovered_within_half_a_millimetre():
 def test_two_sigma_intervals_cover_the_truth(model, cross):
     """Must show: the 2-sigma intervals of every parameter (and of the 16 line parameters, propagated for
     `cross`) cover the true value in >= 85 % of 20 seeds (nominal 95.4 %)."""
-    truth = LaserModel.from_cross(cross, INTR)
+    truth = Sensor.from_cross(cross, INTR)
     th_true = cross_theta_in_gauge(cross, GAUGE) if model == "cross" else line_theta(truth.p_CO, truth.u_C)
     lt_true = line_theta(truth.p_CO, truth.u_C)
     hits, line_hits = [], []
@@ -212,7 +212,7 @@ def test_cli_json_fields(tmp_path, capsys):
     assert out["rms_px"] == pytest.approx(res.rms_px, rel=1e-12)
     np.testing.assert_allclose(out["translation"], [res.theta[3], res.theta[4], GAUGE], atol=1e-15)
     np.testing.assert_allclose(out["rpy_deg"], np.degrees(res.theta[:3]), atol=1e-12)
-    m = LaserModel.from_file(load_sensor_file(tmp_path / "s.yaml"))
+    m = Sensor.from_file(load_sensor_file(tmp_path / "s.yaml"))
     for k, line in enumerate(out["lines"]):
         assert line["laser"] == k + 1 and line["point"][2] == 0.0 and line["direction"][2] > 0
         np.testing.assert_allclose(line["point"], m.p_CO[k], atol=1e-15)
@@ -257,7 +257,7 @@ def test_model_plane_estimate_is_exact_and_differentiable():
 def test_desired_from_the_true_model_equals_the_desired_image(features):
     sc = load_scenario("misaligned")
     img = make_sensor_model(sc, features)
-    mod = make_sensor_model(sc, features, LaserModel.from_scenario(sc, "true"), desired="model")
+    mod = make_sensor_model(sc, features, Sensor.from_scenario(sc, "true"), desired="model")
     np.testing.assert_allclose(mod.ctx.x_star, img.ctx.x_star, atol=1e-14)
     np.testing.assert_allclose(mod.s_star, img.s_star, atol=1e-11)
 
@@ -267,12 +267,12 @@ def test_plane_features_with_the_true_model_have_unit_sigma():
     5.1.2 misalignment (eq. 52's plane fit gives 1 too, README item 9)."""
     cfg = StabilityConfig(features="plane", law="current", translation=(0.04, 0.10, 0.09), rotation_deg=(-15, 9, 12))
     for sensor in (None, "true"):
-        sigma = linearized_sigma(dc.replace(cfg, sensor=sensor)).sigma
+        sigma = linearized_sigma(cfg.with_sensor(sensor)).sigma
         np.testing.assert_allclose(sigma, np.ones(3), atol=1e-6)
 
 
 def test_sensor_and_intrinsics_error_are_exclusive():
-    cfg = StabilityConfig(features="points", sensor="true", intrinsics_error=(1.1, 1, 0, 0))
+    cfg = StabilityConfig(features="points", intrinsics_error=(1.1, 1, 0, 0)).with_sensor("true")
     with pytest.raises(ConfigError, match="intrinsics_error"):
         linearized_sigma(cfg)
 
@@ -284,7 +284,7 @@ def test_desired_model_final_pose_errors():
 
     sc = load_scenario("misaligned-in-image")
     sc.pixel_noise_std, sc.duration, sc.gain = 0.0, 40.0, 0.5
-    true = simulate(sc, "points", model=LaserModel.from_scenario(sc, "true"), desired="model").summary()
+    true = simulate(sc, "points", model=Sensor.from_scenario(sc, "true"), desired="model").summary()
     nominal = simulate(sc, "points", desired="model").summary()
     assert abs(true["final_depth_error_mm"]) < 1e-3 and true["final_parallelism_error_deg"] < 1e-4
     assert abs(nominal["final_depth_error_mm"]) > 5.0 or nominal["final_parallelism_error_deg"] > 0.5
@@ -295,7 +295,7 @@ def test_intrinsics_model_is_used_by_the_extractor():
     """A model with other intrinsics normalizes with them: s* of the image route moves with the model's intrinsics."""
     sc = load_scenario("misaligned-in-image")
     other = Intrinsics(fku=1000.0, fkv=1010.0, u0=380.0, v0=300.0)
-    m = LaserModel(other, TRUTH.p_CO, TRUTH.u_C)
+    m = Sensor(other, TRUTH.p_CO, TRUTH.u_C)
     sm = make_sensor_model(sc, "points", m)
     pix = np.column_stack([INTR.fku * 0 + sm.x_star_pixels[0::2], sm.x_star_pixels[1::2]])
     np.testing.assert_allclose(sm.ctx.x_star[:, 0], (pix[:, 0] - 380.0) / 1000.0, atol=1e-15)
@@ -324,12 +324,11 @@ def test_stability_with_a_calibrated_sensor_file(tmp_path):
         law="current",
         translation=tuple(sc.cross.translation),
         rotation_deg=tuple(sc.cross.rpy_deg),
-        sensor=str(tmp_path / "sensor.yaml"),
-    )
+    ).with_sensor(str(tmp_path / "sensor.yaml"))
     sigma = linearized_sigma(cfg).sigma
     assert max(sim.position_error_m) < 0.5e-3
     np.testing.assert_allclose(sigma, np.ones(3), atol=5e-3)
-    assert not linearized_sigma(dc.replace(cfg, sensor="nominal")).stable
+    assert not linearized_sigma(cfg.with_sensor("nominal")).stable
 
 
 def test_rendered_calibration_end_to_end(tmp_path):
@@ -361,14 +360,14 @@ def test_spots_outside_the_image_are_dropped():
         inside += ok.sum()
     assert 0 < len(obs) == inside < 4 * len(d)
     res = calibrate(obs, INTR, "cross", GAUGE)
-    ep, ea = line_errors(res.laser_model(), TRUTH, SCENARIO.depth)
+    ep, ea = line_errors(res.sensor(), TRUTH, SCENARIO.depth)
     assert ep.max() < 1e-9 and ea.max() < 1e-9
 
 
 def test_section_512_misalignment_with_image_bounds_is_refused():
     """With image bounds the Section 5.1.2 cross puts laser 1 outside the image at every depth: refused by name."""
     sc = load_scenario("misaligned")
-    truth = LaserModel.from_scenario(sc, "true")
+    truth = Sensor.from_scenario(sc, "true")
     rng = np.random.default_rng(0)
     n, d = ViewPlan().planes(rng)
     obs = observations_from_geometry(truth.p_CO, truth.u_C, INTR, n, d, 0.3, rng, image_bounds=True)
@@ -399,7 +398,7 @@ def test_rendered_calibration_with_the_plane_from_a_target(tmp_path):
     assert main(args + ["--sensing", "rendered", "--plane", "target", "--out", str(tmp_path)]) == 0
     out = json.loads((tmp_path / "calibration.json").read_text())
     obs = read_observations(tmp_path / "OBS.csv")
-    truth = LaserModel.from_scenario(SCENARIO, "true")
+    truth = Sensor.from_scenario(SCENARIO, "true")
     assert max(out["truth_errors"]["position_mm_at_depth"]) < 0.5 and max(out["truth_errors"]["direction_deg"]) < 0.05
     # The planes in OBS.csv are PnP estimates: close to, but not exactly, the true planes of the views.
     n, d = ViewPlan().planes(np.random.default_rng(3))
@@ -446,12 +445,12 @@ def test_rendered_loop_identifies_the_spots_with_the_model():
 
     sc = load_scenario("misaligned-in-image")
     sc.duration = 1.0
-    other = LaserModel(Intrinsics(fku=1000.0), TRUTH.p_CO, TRUTH.u_C)
+    other = Sensor(Intrinsics(fku=1000.0), TRUTH.p_CO, TRUTH.u_C)
     sd = MakeFreeCameraServoDiagram(sc, "corrected", model=other, sensing="rendered")
     epi = sd.parts["spot_sensor"].model
-    np.testing.assert_array_equal(epi.p_CO, TRUTH.p_CO)
-    np.testing.assert_array_equal(epi.u_C, TRUTH.u_C)
+    np.testing.assert_array_equal(epi.sensor.p_CO, TRUTH.p_CO)
+    np.testing.assert_array_equal(epi.sensor.u_C, TRUTH.u_C)
     assert epi.intrinsics.fku == 1000.0
-    true = simulate(sc, "corrected", model=LaserModel.from_scenario(sc, "true"), desired="model", sensing="rendered")
+    true = simulate(sc, "corrected", model=Sensor.from_scenario(sc, "true"), desired="model", sensing="rendered")
     nominal = simulate(sc, "corrected", desired="model", sensing="rendered")
     assert true.reason != "spot_lost" and nominal.reason == "spot_lost"

@@ -33,7 +33,7 @@ def true_pixels(sc: Scenario, tilt_deg=(-10.0, 8.0), distance=0.8) -> np.ndarray
     """Pixels (true intrinsics) of the scenario's spots on a plane at the given tilt and distance."""
     model = EpipolarModel.from_scenario(sc)
     n, D = plane_from_tilt(*np.radians(tilt_deg), distance)
-    return project(sc.intrinsics, intersect_plane(n, D, model.p_CO, model.u_C))
+    return project(sc.intrinsics, intersect_plane(n, D, model.sensor.p_CO, model.sensor.u_C))
 
 
 def test_camera_info_shifts_the_principal_point_by_half_a_pixel():

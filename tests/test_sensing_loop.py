@@ -50,7 +50,7 @@ def _occluder_on_spot(sc, laser: int, t_start: float, t_end: float, radius=0.015
     model = EpipolarModel.from_scenario(sc)
     X = initial_camera_pose(sc)
     n, D = plane_in_camera(X.rotation().matrix(), X.translation(), np.array([0.0, 0.0, -1.0]), 0.0)
-    p = intersect_plane(n, D, model.p_CO, model.u_C)[laser]
+    p = intersect_plane(n, D, model.sensor.p_CO, model.sensor.u_C)[laser]
     sc.sensing.occluder = [*(p * depth / p[2]), radius, t_start, t_end]
 
 

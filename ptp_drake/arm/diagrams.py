@@ -196,7 +196,7 @@ def MakeArmServoDiagram(
             leave it out to Linearize: MultibodyPositionToGeometryPose is float-only).
         meshcat: a pydrake Meshcat: adds MeshcatVisualizer and the laser rays/spots.
         q0: initial joint angles (default: IK of the scenario's initial camera pose).
-        model, desired: the estimated sensor model (calibration.model.LaserModel) and where s* comes from
+        model, desired: the estimated sensor model (sensor.Sensor) and where s* comes from
             (diagrams.make_sensor_model).
         sensing: ``analytic`` or ``rendered`` (the arm's scene graph renders the panel, the spots and the
             robot's links, which can hide a spot; needs the scene graph); save_frames: as the free camera.

@@ -42,7 +42,7 @@ def arm_linearized_sigma(cfg: StabilityConfig, arm_config: ArmConfig | None = No
         with_noise=False,
         with_scene_graph=False,
         q0=q_goal,
-        model=sensor.model,
+        model=sensor.estimate,
     )
     ctx = sd.diagram.CreateDefaultContext()
     sd.joints.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(q_goal)

@@ -26,8 +26,8 @@ from ..choices import SENSOR_PARAMETRISATIONS, check_choice
 from ..config import Intrinsics, LaserCross
 from ..config.sensor import CalibrationFit, ParameterEstimate, RejectedObservation, SensorFile, lines_from_rays
 from ..errors import ConfigError
-from ..geometry import laser_rays_C
-from .model import LaserModel
+from ..geometry import laser_rays_C, points_at_depth, reference_points_X0
+from ..sensor import Sensor
 from .observations import Observations, back_project, check_observations, spots_on_planes
 
 #: Default rejection threshold, in robust standard deviations of the 2-D reprojection error.
@@ -58,8 +58,8 @@ def line_theta(p_CO: np.ndarray, u_C: np.ndarray) -> np.ndarray:
     """The ``lines`` parameters (X0, Y0, a, b) of each ray, flattened (16 for four lasers) (eq. 206 for the point on Z_C = 0)."""
     u = np.asarray(u_C, float)
     a, b = u[:, 0] / u[:, 2], u[:, 1] / u[:, 2]
-    mu = p_CO[:, 2] / u[:, 2]
-    return np.column_stack([p_CO[:, 0] - mu * u[:, 0], p_CO[:, 1] - mu * u[:, 1], a, b]).reshape(-1)
+    X0 = reference_points_X0(np.asarray(p_CO, float), u)
+    return np.column_stack([X0[:, 0], X0[:, 1], a, b]).reshape(-1)
 
 
 def cross_theta(cross: LaserCross) -> np.ndarray:
@@ -72,7 +72,7 @@ def cross_theta_in_gauge(cross: LaserCross, gauge_z: float) -> np.ndarray:
     theta = cross_theta(cross)
     u = cross.X_CL().rotation().matrix()[:, 2]
     t = np.asarray(cross.translation, float)
-    t = t + (gauge_z - t[2]) / u[2] * u
+    t = points_at_depth(t, u, gauge_z)
     theta[3:5] = t[:2]
     return theta
 
@@ -120,7 +120,7 @@ def cross_from_lines(theta_lines: np.ndarray, gauge_z: float) -> np.ndarray:
     x /= np.linalg.norm(x)
     R = np.column_stack([x, np.cross(z, x), z])
     rpy = RollPitchYaw(RotationMatrix(R)).vector()
-    t = c + (gauge_z - c[2]) / z[2] * z
+    t = points_at_depth(c, z, gauge_z)
     return np.concatenate([rpy, t[:2], [L]])
 
 
@@ -152,10 +152,10 @@ class CalibrationResult:
         """Standard errors of the 16 line parameters (X0, Y0 in m; slopes a, b)."""
         return np.sqrt(np.diag(self.line_cov))
 
-    def laser_model(self) -> LaserModel:
+    def sensor(self) -> Sensor:
         """The estimated model for the servo loop (rays in the camera frame, the intrinsics used)."""
         p, u = rays_from_theta(self.model, self.theta, self.gauge_z)
-        return LaserModel(self.intrinsics, p, u, self.theta[5] if self.model == "cross" else None, "calibrated")
+        return Sensor(self.intrinsics, p, u, self.theta[5] if self.model == "cross" else None, "calibrated")
 
     def cross(self) -> LaserCross | None:
         """The estimated cross (model ``cross``) in the gauge t_z = gauge_z."""
@@ -185,7 +185,7 @@ class CalibrationResult:
 
     def sensor_file(self) -> SensorFile:
         """The YAML model (lines always, the cross for ``cross``) with the fit report."""
-        m = self.laser_model()
+        m = self.sensor()
         note = (
             f"cross translation along the lasers is not observable: t_z fixed at {self.gauge_z:g} m"
             if self.model == "cross"

@@ -19,7 +19,7 @@ from ..camera import project
 from ..choices import PLANE_SOURCES, check_choice
 from ..config import Scenario
 from ..errors import ConfigError, ServoTermination
-from .model import LaserModel
+from ..sensor import Sensor
 from .observations import Observations
 
 #: The best blob-to-laser assignment must cost less than this fraction of the second best.
@@ -86,7 +86,7 @@ def rendered_observations(
     renderer = FrameRenderer(scenario)
     s = scenario.sensing
     params = DetectorParams.from_sensing(s)
-    nominal = LaserModel.from_scenario(scenario, "nominal")
+    nominal = Sensor.from_scenario(scenario, "nominal")
     intr = scenario.estimated_intrinsics()
     rows, notes = [], []
     for k in range(len(d)):

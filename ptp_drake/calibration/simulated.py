@@ -17,8 +17,8 @@ from ..config import Scenario
 from ..config.sensor import cross_sensor_file, save_sensor_file
 from ..errors import ConfigError
 from ..outputs import atomic_write_json
+from ..sensor import Sensor, line_errors
 from .fit import OUTLIER_SIGMA, CalibrationResult, calibrate
-from .model import LaserModel, line_errors
 from .observations import Observations, ViewPlan, observations_from_geometry, write_observations
 
 
@@ -28,7 +28,7 @@ class SimulatedCalibration:
 
     observations: Observations
     result: CalibrationResult
-    truth: LaserModel
+    truth: Sensor
     #: Per laser: distance (m) of the estimated and true lines on the plane Z_C = Z*, angle (rad) between them.
     position_error_m: np.ndarray
     direction_error_rad: np.ndarray
@@ -61,7 +61,7 @@ def simulated_observations(
         raise ConfigError(f"noise: pixel noise must be >= 0 px, got {noise_px}")
     rng = np.random.default_rng(seed)
     n, d = plan.planes(rng)
-    truth = LaserModel.from_scenario(scenario, "true")
+    truth = Sensor.from_scenario(scenario, "true")
     if sensing == "analytic":
         obs = observations_from_geometry(
             truth.p_CO, truth.u_C, scenario.intrinsics, n, d, noise_px, rng, scenario.image_bounds
@@ -97,8 +97,8 @@ def simulate_calibration(
         outlier_sigma,
         scenario.image_bounds,
     )
-    truth = LaserModel.from_scenario(scenario, "true")
-    ep, ea = line_errors(result.laser_model(), truth, scenario.depth)
+    truth = Sensor.from_scenario(scenario, "true")
+    ep, ea = line_errors(result.sensor(), truth, scenario.depth)
     sim = SimulatedCalibration(obs, result, truth, ep, ea, notes)
     if out_dir is not None:
         out_dir = Path(out_dir)

@@ -16,8 +16,8 @@ import numpy as np
 from ..choices import SENSING, check_choice
 from ..config import load_scenario
 from ..features import FEATURE_SETS
+from ..sensor import Sensor
 from ..simulate import simulate
-from .model import LaserModel
 from .observations import ViewPlan
 from .simulated import simulate_calibration
 
@@ -54,9 +54,9 @@ def study(
         for seed in calibration_seeds
     ]
     models = {
-        "nominal": [LaserModel.from_scenario(sc, "nominal")],
-        "calibrated": [c.result.laser_model() for c in cals],
-        "true": [LaserModel.from_scenario(sc, "true")],
+        "nominal": [Sensor.from_scenario(sc, "nominal")],
+        "calibrated": [c.result.sensor() for c in cals],
+        "true": [Sensor.from_scenario(sc, "true")],
     }
     out: dict[str, Any] = {
         "scenario": scenario_name,

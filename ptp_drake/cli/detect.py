@@ -1,7 +1,8 @@
-"""``ptp-drake detect IMAGE [IMAGE ...] --scenario NAME_OR_YAML [--channel gray|red|green] [--json]``.
+"""``ptp-drake detect IMAGE [IMAGE ...] --scenario NAME_OR_YAML [--channel gray|red|green] [--sensor MODEL]
+[--json]``.
 
-Detection and identification (sensing/) on image files with the scenario's sensor model; prints per
-image the four lasers' pixels (OpenCV convention: the centre of the top-left pixel is (0, 0)) or null,
+Detection and identification (sensing/) on image files with the scenario's sensor model (or ``--sensor``'s);
+prints per image the four lasers' pixels (OpenCV convention: the centre of the top-left pixel is (0, 0)) or null,
 the reason and the features of every set that can be computed. Exit 0 when every image has its four
 spots, 1 when one lacks a spot, 2 on bad input (missing or unreadable file, size not the scenario's).
 """
@@ -28,6 +29,12 @@ def add_detect_parser(sub) -> None:
         choices=list(CHANNELS),
         help="channel of colour images the spots are found in (default: the scenario's sensing.channel, red)",
     )
+    p.add_argument(
+        "--sensor",
+        metavar="MODEL",
+        help="sensor model whose epipolar segments identify the spots and whose intrinsics normalize them: nominal, "
+        "true or a sensor YAML file (ptp-drake calibrate); default: the scenario's cross, estimated intrinsics",
+    )
     p.add_argument("--json", action="store_true", help="one JSON object per image and line")
     p.set_defaults(func=detect_main)
 
@@ -53,15 +60,21 @@ def read_image(path: Path, width: int, height: int) -> np.ndarray:
     return img
 
 
-def image_report(path: Path, image: np.ndarray, scenario, channel: str | None) -> dict:
-    """The JSON object of one image: spots, status, reason, message, blobs and features (all finite)."""
+def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, sensor=None) -> dict:
+    """The JSON object of one image: spots, status, reason, message, blobs and features (all finite).
+
+    ``sensor`` (a sensor.Sensor; None: the paper's ideal model, Sensor.ideal) identifies the spots on its epipolar
+    segments and normalizes them with its intrinsics."""
     from ..camera import normalize
     from ..diagrams import make_sensor_model
     from ..features import FEATURE_SETS
     from ..sensing.detect import detect
     from ..sensing.identify import EpipolarModel
+    from ..sensor import Sensor
 
-    det = detect(image, EpipolarModel.from_scenario(scenario), scenario.sensing, channel)
+    sensor = sensor or Sensor.ideal(scenario)
+    z = scenario.sensing.depth_range
+    det = detect(image, EpipolarModel(sensor, (float(z[0]), float(z[1]))), scenario.sensing, channel)
     ident = det.identification
     status = ident.status
     reason = "ok" if det.all_valid else ("ambiguous" if "ambiguous" in status else "missing")
@@ -77,9 +90,9 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None) -
         "features": features,
     }
     if det.all_valid:
-        x = normalize(scenario.estimated_intrinsics(), det.pixels.reshape(8))
+        x = normalize(sensor.intrinsics, det.pixels.reshape(8))
         for name in FEATURE_SETS:
-            model = make_sensor_model(scenario, name)
+            model = make_sensor_model(scenario, name, sensor)
             model.ctx.first_image, model.ctx.u_prior = x, None  # the plane set's laser direction from this image
             try:
                 s = np.asarray(model.features.value(x, model.ctx), float)
@@ -93,13 +106,15 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None) -
 def detect_main(args) -> int:
     """Run ``ptp-drake detect``; exit 0 if every image has its four spots, else 1."""
     from ..config import load_scenario
+    from ..sensor import resolve_sensor
 
     sc = load_scenario(args.scenario).validate()
+    sensor = resolve_sensor(args.sensor, sc)
     intr = sc.intrinsics
     images = [(p, read_image(p, int(intr.width), int(intr.height))) for p in args.images]  # all checked first
     complete = True
     for path, img in images:
-        rep = image_report(path, img, sc, args.channel)
+        rep = image_report(path, img, sc, args.channel, sensor)
         complete &= rep["reason"] == "ok"
         if args.json:
             print(json.dumps(rep, allow_nan=False))

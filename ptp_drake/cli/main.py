@@ -174,7 +174,7 @@ def _scenario_from_args(args):
 
 def simulate_main(args) -> int:
     """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise, 130 if interrupted (outputs then incomplete)."""
-    from ..calibration.model import resolve_sensor
+    from ..sensor import resolve_sensor
     from ..simulate import SIMULATE_FILES, simulate, write_outputs
 
     sc = _scenario_from_args(args)

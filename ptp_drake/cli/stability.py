@@ -106,9 +106,9 @@ def stability_main(args) -> int:
         intrinsics_error=args.intrinsics_error,
         gain=args.gain,
         period=args.period,
-        sensor=args.sensor,
     )
     period = cfg.validate().checked_period()
+    cfg = cfg.with_sensor(args.sensor)
     if args.plant == "arm" and period > 0:
         raise ConfigError("period: the sampled-loop analysis (--period > 0) is available for --plant camera only")
     if args.plant == "arm" and args.route == "direct":

@@ -106,7 +106,7 @@ def _discrete_loop(cfg, latency: int, gain: float):
     sc.duration = sc.period  # one period: the run-length bounds of a simulation do not apply
     sc.faults.latency_frames = latency
     sd = MakeFreeCameraServoDiagram(
-        sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True, model=sensor.model
+        sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True, model=sensor.estimate
     )
     ctx = sd.diagram.CreateDefaultContext()
     plant: Any = sd.plant

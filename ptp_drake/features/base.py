@@ -18,6 +18,7 @@ from ..errors import ConfigError, ServoTermination
 from ..interaction import ideal_spots, spots_interaction
 from ..plane_fit import fit_plane, fit_plane_global
 from ..scalar import value
+from ..sensor import Sensor
 
 #: Smallest |coordinate| accepted in a division (decoupled features, eq. 115).
 SINGULAR_EPS = 1e-6
@@ -36,8 +37,9 @@ class FeatureContext:
             weight of its prior in the plane reconstruction (plane_fit).
         first_image: first image (4x2); the direction prior is identified on it when first needed.
         constants: per-run constants a feature set derives from x* in :meth:`FeatureSet.prepare`.
-        sensor: estimated sensor model (calibration.model.LaserModel, duck-typed: ``fit_plane(x)``); when given,
-            the plane is triangulated from the model's laser lines instead of eq. 52.
+        sensor: the estimated sensor (ptp_drake.sensor.Sensor); when its lines are known (``plane_from_lines``)
+            the plane is triangulated from them instead of eq. 52. Not given: the paper's ideal model of a
+            cross of baseline L (Sensor.ideal_cross), whose plane comes from eq. 52.
     """
 
     L: float
@@ -47,7 +49,11 @@ class FeatureContext:
     prior_weight: float = 1e-3
     first_image: np.ndarray | None = None
     constants: dict = field(default_factory=dict)
-    sensor: object | None = None
+    sensor: Sensor = None  # type: ignore[assignment]  # set by __post_init__ when not given
+
+    def __post_init__(self):
+        if self.sensor is None:
+            self.sensor = Sensor.ideal_cross(self.L)
 
     def direction_prior(self) -> np.ndarray:
         """u_prior, identified once from ``first_image`` (global scan, no prior) if not given."""
@@ -60,8 +66,8 @@ class FeatureContext:
         return self.u_prior
 
     def fit_plane(self, x):
-        """xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52 for image points x (or from ``sensor``)."""
-        if self.sensor is not None:
+        """xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52 for image points x (or from the sensor's lines)."""
+        if self.sensor.plane_from_lines:
             return self.sensor.fit_plane(x)
         return fit_plane(x, self.x_star, self.Z_star, self.direction_prior(), self.prior_weight)
 

@@ -28,13 +28,13 @@ def AddRenderedSensing(
     initial_pixels: np.ndarray,
     X_WC_port,
     p_CS_port,
+    model: EpipolarModel,
     scene_graph=None,
     camera_frame_id=None,
     X_WP: RigidTransform | None = None,
     panel_size=None,
     with_noise: bool = True,
     save_frames: int = 0,
-    model: EpipolarModel | None = None,
 ) -> dict:
     """The rendered sensor chain; returns its systems by name and ``pixels``, the port to feed the features.
 
@@ -42,12 +42,12 @@ def AddRenderedSensing(
         scenario: validated scenario (its SensingConfig, true intrinsics for the camera, seed, period).
         initial_pixels: pixels (8) held before the first good frame: the desired image (zero twist).
         X_WC_port, p_CS_port: camera pose and spots in the camera frame (LaserCrossSystem ``p_CS``).
+        model: the identification's sensor model (diagrams.SensorModel.epipolar: the estimated sensor).
         scene_graph, camera_frame_id, X_WP: as render.AddSpotScene (the arm passes its scene graph,
             camera_link frame and panel pose).
         panel_size: override of ``sensing.panel_size`` (the arm's panel).
         with_noise: the image noise (off for noise-free comparisons).
         save_frames: keep that many frames, evenly spread over the scenario duration, in ``frame_recorder``.
-        model: the identification's sensor model (default EpipolarModel.from_scenario).
     Returns:
         ``scene_graph``, ``spot_poses``, ``rgbd_camera``, ``formation``, ``spot_sensor``, ``pixels`` (output
         port), ``valid`` (output port) and, with save_frames, ``frame_recorder``.
@@ -62,9 +62,7 @@ def AddRenderedSensing(
         sc.sensing.panel_center = [0.0, 0.0]
     scene = AddSpotScene(builder, sc, X_WC_port, p_CS_port, scene_graph, camera_frame_id, X_WP)
     formation = builder.AddNamedSystem("formation", ImageFormation(scenario, with_noise))
-    sensor = builder.AddNamedSystem(
-        "spot_sensor", SpotSensor(scenario, model or EpipolarModel.from_scenario(scenario), initial_pixels, period)
-    )
+    sensor = builder.AddNamedSystem("spot_sensor", SpotSensor(scenario, model, initial_pixels, period))
     builder.Connect(scene["camera"].color_image_output_port(), formation.GetInputPort("rendered"))
     builder.Connect(formation.GetOutputPort("image"), sensor.GetInputPort("image"))
     parts = {

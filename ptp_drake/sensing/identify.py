@@ -13,22 +13,20 @@ laser; a laser with no candidate is ``missing``, one with several, or whose blob
 laser's candidate, is ``ambiguous``; blobs near no segment are rejected. Nothing is ever guessed: an
 ambiguous laser is reported invalid, not assigned.
 
-The sensor model is an explicit input (:class:`EpipolarModel`: laser rays p_CO, u_C in the camera
-frame, e.g. ``geometry.laser_rays_C``, and intrinsics), so a calibrated model can replace the
-scenario's (:meth:`EpipolarModel.from_scenario`: the scenario's cross and laser directions with the
-ESTIMATED intrinsics).
+The sensor model is an explicit input (:class:`EpipolarModel`: a :class:`ptp_drake.sensor.Sensor`, its
+laser rays p_CO, u_C in the camera frame and intrinsics, with a depth range), so a calibrated model can
+replace the scenario's (:meth:`EpipolarModel.from_scenario`: the paper's ideal model, Sensor.ideal: the
+scenario's cross and laser directions with the ESTIMATED intrinsics).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
 
 import numpy as np
 
-from ..camera import project
 from ..config import Intrinsics, Scenario
-from ..errors import ConfigError
+from ..sensor import Sensor
 
 #: A blob's size may differ from a spot's at its depth by this factor (identify).
 SIZE_RATIO = 2.0
@@ -38,51 +36,36 @@ STATUS_OK, STATUS_MISSING, STATUS_AMBIGUOUS = "ok", "missing", "ambiguous"
 
 @dataclass
 class EpipolarModel:
-    """Sensor model of the identification: laser rays in the camera frame, intrinsics, depth range (m).
+    """The identification's view of a sensor: its laser rays and intrinsics with a depth range (m).
 
-    Treat it as immutable: the segments are computed once.
+    Treat it as immutable: the segments (Sensor.segments) are computed once.
     """
 
-    p_CO: np.ndarray
-    u_C: np.ndarray
-    intrinsics: Intrinsics
+    sensor: Sensor
     depth_range: tuple[float, float] = (0.2, 2.5)
 
     def __post_init__(self):
-        self.p_CO = np.asarray(self.p_CO, float).reshape(4, 3)
-        self.u_C = np.asarray(self.u_C, float).reshape(4, 3)
-        z0, z1 = (float(z) for z in self.depth_range)
-        if not 0 < z0 < z1:
-            raise ConfigError(f"depth_range: needs 0 < Z_min < Z_max (m), got {self.depth_range}")
-        if np.any(self.u_C[:, 2] <= 1e-9):
-            raise ConfigError("laser directions: every laser must point forward (u_C z > 0) to be identified")
-        self.depth_range = (z0, z1)
+        self.depth_range = (float(self.depth_range[0]), float(self.depth_range[1]))
+        self._segments = self.sensor.segments(self.depth_range)  # checks the range and the directions
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> EpipolarModel:
-        """The scenario's cross pose and laser directions with its estimated intrinsics."""
-        p_CO, u_C = scenario.cross.rays_C()
+        """The paper's ideal model of the scenario (Sensor.ideal: its cross, estimated intrinsics), its depth range."""
         z = scenario.sensing.depth_range
-        return cls(p_CO, u_C, scenario.estimated_intrinsics(), (float(z[0]), float(z[1])))
+        return cls(Sensor.ideal(scenario), (float(z[0]), float(z[1])))
 
-    def points_at_depth(self, Z: float) -> np.ndarray:
-        """The 3-D points (4x3) of the rays at camera depth Z."""
-        mu = (Z - self.p_CO[:, 2]) / self.u_C[:, 2]
-        return self.p_CO + mu[:, None] * self.u_C
+    @property
+    def intrinsics(self) -> Intrinsics:
+        """The sensor's (estimated) intrinsics."""
+        return self.sensor.intrinsics
 
     def segments(self) -> np.ndarray:
         """Pixel end points (4, 2, 2) of each laser's segment: [i, 0] at Z_min, [i, 1] at Z_max (a copy)."""
         return self._segments.copy()
 
-    @cached_property
-    def _segments(self) -> np.ndarray:
-        z0, z1 = self.depth_range
-        return np.stack([project(self.intrinsics, self.points_at_depth(z0)),
-                         project(self.intrinsics, self.points_at_depth(z1))], axis=1)  # fmt: skip
-
     def vanishing_points(self) -> np.ndarray:
         """Pixels (4x2) of the lasers' vanishing points (the end of each half-line of positive depth)."""
-        return project(self.intrinsics, self.u_C)
+        return self.sensor.vanishing_points()
 
     def focal_px(self) -> float:
         """Mean focal length (px) of the intrinsics."""

@@ -7,7 +7,7 @@ import numpy as np
 from ..control import ServoLaw, combination_matrix
 from ..diagrams import D_W, N_W, initial_camera_pose
 from ..features import FeatureContext, FeatureSet, GoalBatch, as_feature_set
-from ..geometry import LASER_AXES_L, laser_directions_L, plane_in_camera
+from ..geometry import LASER_AXES_L, laser_directions_L, plane_in_camera, points_at_depth, reference_points_X0
 from .config import StabilityConfig
 from .direct import closed_loop_matrix
 from .results import BatchStabilityResult, sort_eigenvalues
@@ -80,10 +80,9 @@ def _reject_missing(p_CO, u_C, r, K, depth) -> tuple[np.ndarray, dict]:
 def _goal_image(p_CO, u_C, K, depth):
     """(x~* (N, 4, 2) seen with the estimated intrinsics (eq. 69), L_x (N, 8, 6) scaled by eq. 71)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        mu = (depth - p_CO[..., 2]) / u_C[..., 2]
-        p_CS = p_CO + mu[..., None] * u_C
+        p_CS = points_at_depth(p_CO, u_C, depth)
         x = p_CS[..., :2] / p_CS[..., 2:3]
-        X0 = p_CO - (p_CO[..., 2] / u_C[..., 2])[..., None] * u_C
+        X0 = reference_points_X0(p_CO, u_C)
         x_t = x * K[:, None, :2] + K[:, None, 2:]
         L_x = spots_interaction_batch(X0, x, p_CS[..., 2])
     return x_t, L_x * np.tile(K[:, :2], 4)[:, :, None]

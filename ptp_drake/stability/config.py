@@ -13,6 +13,7 @@ from ..control import ServoLaw
 from ..diagrams import make_sensor_model
 from ..errors import ConfigError, ServoTermination
 from ..features import make_feature_set
+from ..sensor import Sensor, resolve_sensor
 from ..validation import check_fields, check_number
 
 #: Largest lateral cross offset |t_x|, |t_y| analysed, in units of the baseline L (the maps reach 10 L too);
@@ -57,9 +58,10 @@ class StabilityConfig:
     initial_distance: float = 1.05
     #: Control period T (s): 0 analyses the continuous loop; T > 0 the sampled (zero-order-hold) loop.
     period: float = 0.0
-    #: Estimated sensor model of the feature side (calibration.model.resolve_sensor: None, ``nominal``, ``true`` or
-    #: a sensor YAML file); the world keeps the cross above. Its intrinsics replace ``intrinsics_error``.
-    sensor: str | None = None
+    #: Estimated sensor of the feature side (None: the paper's ideal model, Sensor.ideal; ``--sensor`` is resolved
+    #: once where the configuration is read, :meth:`with_sensor`); the world keeps the cross above. Its intrinsics
+    #: replace ``intrinsics_error``.
+    sensor: Sensor | None = None
 
     def validate(self) -> StabilityConfig:
         """ConfigError naming the field and its range: types, choices, Z* and L > 0, the cross offset
@@ -101,6 +103,11 @@ class StabilityConfig:
             )
         return T
 
+    def with_sensor(self, spec: str | None) -> StabilityConfig:
+        """A copy whose ``sensor`` is ``spec`` resolved (sensor.resolve_sensor: None, ``nominal`` or ``true`` of
+        :meth:`scenario`, or a sensor YAML file)."""
+        return dc.replace(self, sensor=resolve_sensor(spec, self.scenario()))
+
     def scenario(self):
         """The continuous, noise-free ``ideal`` scenario with this sensor (validated; period 0 whatever
         ``period``: :func:`linearized_sigma` sets the sampled period itself).
@@ -126,14 +133,11 @@ class StabilityConfig:
 
 def sensor_and_law(cfg: StabilityConfig):
     """Sensor model and law of ``cfg``; NoEquilibriumError if the goal is not a valid equilibrium."""
-    from ..calibration.model import resolve_sensor
-
     sc = cfg.scenario()
     if cfg.sensor is not None and [float(v) for v in cfg.intrinsics_error] != [1.0, 1.0, 0.0, 0.0]:
         raise ConfigError("intrinsics_error: with a sensor model the estimated intrinsics are the model's; drop one")
-    model = resolve_sensor(cfg.sensor, sc)
     try:
-        sensor = make_sensor_model(sc, cfg.features, model)
+        sensor = make_sensor_model(sc, cfg.features, cfg.sensor)
     except ServoTermination as exc:
         raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
     return sc, sensor, ServoLaw(sensor.features, sensor.ctx, cfg.law, sc.gain)

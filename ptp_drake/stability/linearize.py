@@ -35,7 +35,7 @@ def linearized_sigma(cfg: StabilityConfig) -> StabilityResult:
     if cfg.checked_period() > 0:
         return linearized_sampled(cfg)
     sc, sensor, _ = sensor_and_law(cfg)
-    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, model=sensor.model)
+    sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, model=sensor.estimate)
     ctx = sd.diagram.CreateDefaultContext()
     sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(goal_state(sc.depth))
     return linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize")
@@ -130,7 +130,7 @@ def linearized_sampled(cfg: StabilityConfig) -> StabilityResult:
     sc, sensor, _ = sensor_and_law(cfg)
     sc.period = sc.duration = T  # one period: the run-length bounds of a simulation do not apply
     sd = MakeFreeCameraServoDiagram(
-        sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True, model=sensor.model
+        sc, cfg.features, cfg.law, log_period=None, with_noise=False, discrete_camera=True, model=sensor.estimate
     )
     ctx = sd.diagram.CreateDefaultContext()
     # Linearize on a mixed continuous/discrete diagram aborts the process: refuse it here.

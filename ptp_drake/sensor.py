@@ -1,10 +1,18 @@
-"""The sensor model: intrinsics and each laser's line in the camera frame.
+"""The estimated sensor: intrinsics and each laser's ray in the camera frame, the one model the loop's sensor side uses.
 
-The file on disk is :class:`ptp_drake.config.sensor.SensorFile`;
-:class:`LaserModel` is what the sensor side of the loop consumes: estimated intrinsics and the laser rays
-  p_CO, u_C (4x3 each) in the camera frame, with the desired image of eq. 206-style ray-plane intersection and
-  the model-based plane estimate (triangulation of the four spots, replacing eq. 52 when a model is given).
+:class:`Sensor` is what the feature extractor normalizes with (its intrinsics), what the ideal model of the
+interaction matrices takes its baseline from (Table 1), what the plane is triangulated from (its lines, replacing
+eq. 52 when they are known), what predicts the desired image (eq. 206-style ray-plane intersection) and what gives
+each laser's epipolar segment to the identification of the blobs (Figs. 6, 9; sensing.identify.EpipolarModel is a
+view of it with a depth range).
+
+Where it comes from: a scenario (``nominal``: the ideal cross of baseline L with the estimated intrinsics, what a
+user assumes before calibrating; ``true``: the scenario's own sensor), a laser cross and intrinsics, a sensor file
+(:class:`ptp_drake.config.sensor.SensorFile`, written by ``ptp-drake calibrate``), or the paper's ideal model
+(:meth:`Sensor.ideal`: no line known to the feature side, the plane from eq. 52).
 """
+
+from __future__ import annotations
 
 import dataclasses as dc
 import math
@@ -12,36 +20,38 @@ from pathlib import Path
 
 import numpy as np
 
-from ..choices import check_choice
-from ..config import Intrinsics, LaserCross, Scenario
-from ..config.sensor import LaserLine, SensorFile, lines_from_rays, load_sensor_file
-from ..errors import ConfigError, ServoTermination
-from ..geometry import intersect_plane, normalized_points, reference_points_X0
-from ..scalar import is_symbolic, scalar_value, solve
+from .camera import project
+from .choices import check_choice
+from .config import Intrinsics, LaserCross, Scenario
+from .config.sensor import LaserLine, SensorFile, lines_from_rays, load_sensor_file
+from .errors import ConfigError, ServoTermination
+from .geometry import LASER_AXES_L, intersect_plane, normalized_points, points_at_depth, reference_points_X0
+from .scalar import is_symbolic, scalar_value, solve
 
 #: Which model a scenario gives: its ideal cross (what a user assumes before calibrating) or its true sensor.
 SCENARIO_MODELS = ("nominal", "true")
 
 
-def resolve_sensor(spec: str | None, scenario: Scenario) -> "LaserModel | None":
+def resolve_sensor(spec: str | None, scenario: Scenario) -> Sensor | None:
     """``--sensor``: None (the paper's ideal model), ``nominal`` or ``true`` (from the scenario) or a YAML file."""
     if spec is None:
         return None
     if spec in SCENARIO_MODELS:
-        return LaserModel.from_scenario(scenario, spec)
+        return Sensor.from_scenario(scenario, spec)
     if Path(spec).suffix not in (".yaml", ".yml"):
         raise ConfigError(f"sensor: {spec!r} is neither {' nor '.join(SCENARIO_MODELS)} nor a .yaml sensor file")
-    model = LaserModel.from_file(load_sensor_file(spec))
-    model.name = str(spec)
-    return model
+    return dc.replace(Sensor.from_file(load_sensor_file(spec)), name=str(spec))
 
 
 @dc.dataclass
-class LaserModel:
-    """The estimated sensor the loop's sensor side uses: intrinsics and laser rays p_CO, u_C in the camera frame.
+class Sensor:
+    """The estimated sensor: intrinsics and laser rays p_CO, u_C (4x3 each, u_C unit) in the camera frame.
 
     ``baseline`` is the L of the ideal model (Table 1) used by the interaction matrices; None: half the mean
-    distance between opposite lasers at Z_C = 0 (:meth:`ideal_baseline`).
+    distance between opposite lasers at Z_C = 0 (:meth:`ideal_baseline`). ``plane_from_lines``: the feature side
+    knows the lines and triangulates the plane from them (:meth:`fit_plane`); False for the paper's ideal model,
+    whose plane comes from eq. 52 (features.base.FeatureContext.fit_plane) and whose rays serve the
+    identification only. Treat it as immutable.
     """
 
     intrinsics: Intrinsics
@@ -49,6 +59,7 @@ class LaserModel:
     u_C: np.ndarray
     baseline: float | None = None
     name: str = ""
+    plane_from_lines: bool = True
 
     def __post_init__(self):
         self.p_CO = np.asarray(self.p_CO, float).reshape(4, 3)
@@ -56,7 +67,7 @@ class LaserModel:
         self.u_C = u / np.linalg.norm(u, axis=1, keepdims=True)
 
     @classmethod
-    def from_file(cls, sensor: SensorFile) -> "LaserModel":
+    def from_file(cls, sensor: SensorFile) -> Sensor:
         """The model of a sensor file (its four lines and intrinsics)."""
         sensor.validate()
         p_CO, u_C = sensor.rays()
@@ -64,18 +75,32 @@ class LaserModel:
         return cls(sensor.intrinsics, p_CO, u_C, baseline=L, name=f"file ({sensor.model})")
 
     @classmethod
-    def from_cross(cls, cross: LaserCross, intrinsics: Intrinsics, name: str = "") -> "LaserModel":
+    def from_cross(cls, cross: LaserCross, intrinsics: Intrinsics, name: str = "") -> Sensor:
         """The model of a laser cross (eqs. 202-203)."""
         p_CO, u_C = cross.rays_C()
         return cls(intrinsics, p_CO, u_C, cross.baseline, name)
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, which: str) -> "LaserModel":
+    def from_scenario(cls, scenario: Scenario, which: str) -> Sensor:
         """``nominal``: the ideal cross of baseline L with the estimated intrinsics; ``true``: the scenario's sensor."""
         check_choice(which, SCENARIO_MODELS, "sensor")
         if which == "nominal":
             return cls.from_cross(LaserCross(baseline=scenario.cross.baseline), scenario.estimated_intrinsics(), which)
         return cls.from_cross(scenario.cross, scenario.intrinsics, which)
+
+    @classmethod
+    def ideal(cls, scenario: Scenario) -> Sensor:
+        """The paper's ideal model of a scenario: its estimated intrinsics and nominal baseline L, the plane from
+        eq. 52; the rays, the scenario's cross (epipolar lines learnt from its images, Fig. 6), identify the blobs."""
+        p_CO, u_C = scenario.cross.rays_C()
+        return cls(scenario.estimated_intrinsics(), p_CO, u_C, scenario.cross.baseline, "ideal", False)
+
+    @classmethod
+    def ideal_cross(cls, L: float, intrinsics: Intrinsics | None = None) -> Sensor:
+        """The ideal model of a cross of baseline L at the camera centre, parallel to the optical axis (Table 1),
+        the plane from eq. 52: the sensor of a feature context built from L alone."""
+        u_C = np.tile([0.0, 0.0, 1.0], (4, 1))
+        return cls(intrinsics or Intrinsics(), L * LASER_AXES_L, u_C, float(L), "ideal", False)
 
     def ideal_baseline(self) -> float:
         """L of the ideal model: ``baseline`` or half the mean distance of lasers 1-3 and 2-4 on Z_C = 0."""
@@ -88,9 +113,28 @@ class LaserModel:
         """Spots p_CS (4x3) of the model's lasers on the plane n.X + D = 0 (eq. 20)."""
         return intersect_plane(n_C, D, self.p_CO, self.u_C)
 
+    def points_at_depth(self, Z) -> np.ndarray:
+        """The points (4x3) of the rays at camera depth Z (geometry.points_at_depth)."""
+        return points_at_depth(self.p_CO, self.u_C, Z)
+
     def desired_points(self, Z_star: float) -> np.ndarray:
         """Normalized desired image x* (4x2) predicted by the model at the plane Z = Z* (no image needed)."""
         return normalized_points(self.spots(np.array([0.0, 0.0, 1.0]), -float(Z_star)))
+
+    def segments(self, depth_range: tuple[float, float]) -> np.ndarray:
+        """Pixel end points (4, 2, 2) of each laser's epipolar segment: the projections of its points at the
+        camera depths Z_min ([i, 0]) and Z_max ([i, 1]); ConfigError unless 0 < Z_min < Z_max and every u_z > 0."""
+        z0, z1 = (float(z) for z in depth_range)
+        if not 0 < z0 < z1:
+            raise ConfigError(f"depth_range: needs 0 < Z_min < Z_max (m), got {tuple(depth_range)}")
+        if np.any(self.u_C[:, 2] <= 1e-9):
+            raise ConfigError("laser directions: every laser must point forward (u_C z > 0) to be identified")
+        ends = [project(self.intrinsics, self.points_at_depth(z)) for z in (z0, z1)]
+        return np.stack(ends, axis=1)
+
+    def vanishing_points(self) -> np.ndarray:
+        """Pixels (4x2) of the lasers' vanishing points (the end of each half-line of positive depth)."""
+        return project(self.intrinsics, self.u_C)
 
     def triangulate(self, x: np.ndarray) -> np.ndarray:
         """Spots p_CS (4x3) on the laser lines closest to the pixel rays (x, y, 1) of normalized points x (4x2).
@@ -127,10 +171,8 @@ class LaserModel:
         return lines_from_rays(self.p_CO, self.u_C)
 
 
-def line_errors(model: LaserModel, truth: LaserModel, Z: float) -> tuple[np.ndarray, np.ndarray]:
+def line_errors(model: Sensor, truth: Sensor, Z: float) -> tuple[np.ndarray, np.ndarray]:
     """Per laser: distance (m) between the two lines' points on the plane Z_C = Z, and angle (rad) between them."""
-    pa = model.p_CO + ((Z - model.p_CO[:, 2]) / model.u_C[:, 2])[:, None] * model.u_C
-    pb = truth.p_CO + ((Z - truth.p_CO[:, 2]) / truth.u_C[:, 2])[:, None] * truth.u_C
-    out_p = np.linalg.norm(pa - pb, axis=1)
+    out_p = np.linalg.norm(model.points_at_depth(Z) - truth.points_at_depth(Z), axis=1)
     out_a = np.arctan2(np.linalg.norm(np.cross(model.u_C, truth.u_C), axis=1), np.sum(model.u_C * truth.u_C, axis=1))
     return out_p, out_a
