@@ -252,3 +252,44 @@ def test_saved_frames_draw_the_detectors_segments(tmp_path):
     near_model, near_nominal = _colour_near(rgb, on_model, colour), _colour_near(rgb, on_nominal, colour)
     # measured: 17-25 on the file's segment (anti-aliased line), > 130 on the nominal one (grey panel, the blob)
     assert np.all(near_model < 40.0) and np.all(near_nominal > 100.0)
+
+
+def _spots_png(path, centres, shape=(582, 782), sigma=1.6):
+    """numpy: red Gaussian spots at sub-pixel centres on a grey background, an 8-bit BGR PNG."""
+    import cv2
+
+    rows, cols = np.mgrid[0 : shape[0], 0 : shape[1]].astype(float)
+    img = np.full(shape, 0.25)
+    for u, v in centres:
+        img += 0.6 * np.exp(-((cols - u) ** 2 + (rows - v) ** 2) / (2 * sigma**2))
+    g = np.round(np.clip(img, 0, 1) * 255).astype(np.uint8)
+    cv2.imwrite(str(path), np.dstack([np.full(shape, 64, np.uint8), np.full(shape, 64, np.uint8), g]))
+    return path
+
+
+def test_detect_cli_identifies_and_normalizes_with_the_given_sensor(tmp_path, capsys):
+    """``detect --sensor true``: the features are those of the pixels normalized with the true intrinsics (s - s*
+    of the true model); ``--sensor FILE`` with laser 1's line moved 4 cm: laser 1 is missing."""
+    import json
+
+    from ptp_drake.camera import normalize, project
+    from ptp_drake.cli.main import main
+    from ptp_drake.geometry import plane_from_tilt
+
+    sc = load_scenario("coarse")
+    n, D = plane_from_tilt(np.radians(-12.0), np.radians(9.0), 0.75)
+    px = project(sc.intrinsics, intersect_plane(n, D, *sc.cross.rays_C()))
+    image = _spots_png(tmp_path / "spots.png", px)
+    assert main(["detect", str(image), "--scenario", "coarse", "--sensor", "true", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(np.array(rep["spots"]), px, atol=0.1)
+    m = make_sensor_model(sc, "corrected", Sensor.from_scenario(sc, "true"))
+    x = normalize(sc.intrinsics, np.array(rep["spots"]).reshape(8))
+    m.ctx.first_image, m.ctx.u_prior = x, None
+    s = np.asarray(m.features.value(x, m.ctx), float)
+    np.testing.assert_allclose(rep["features"]["corrected"]["s"], s, atol=1e-12)
+    np.testing.assert_allclose(rep["features"]["corrected"]["e"], s - m.s_star, atol=1e-12)
+    _moved_sensor_file(sc, tmp_path / "moved.yaml", 0.04)
+    assert main(["detect", str(image), "--scenario", "coarse", "--sensor", str(tmp_path / "moved.yaml"), "--json"]) == 1
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["status"] == ["missing", "ok", "ok", "ok"]
