@@ -146,7 +146,7 @@ def _true_pixels(sc, tilt=(-12.0, 9.0), distance=0.75):
     n, D = plane_in_camera(X.rotation().matrix(), X.translation(), np.array([0.0, 0.0, -1.0]), 0.0)
     from ptp_drake.camera import project
 
-    return project(sc.intrinsics, intersect_plane(n, D, m.p_CO, m.u_C))
+    return project(sc.intrinsics, intersect_plane(n, D, m.sensor.p_CO, m.sensor.u_C))
 
 
 def test_detect_cli_on_numpy_images(tmp_path, capsys):
