@@ -15,6 +15,7 @@ user assumes before calibrating; ``true``: the scenario's own sensor), a laser c
 from __future__ import annotations
 
 import dataclasses as dc
+import functools
 import math
 from pathlib import Path
 
@@ -40,10 +41,10 @@ def resolve_sensor(spec: str | None, scenario: Scenario) -> Sensor | None:
         return Sensor.from_scenario(scenario, spec)
     if Path(spec).suffix not in (".yaml", ".yml"):
         raise ConfigError(f"sensor: {spec!r} is neither {' nor '.join(SCENARIO_MODELS)} nor a .yaml sensor file")
-    return dc.replace(Sensor.from_file(load_sensor_file(spec)), name=str(spec))
+    return Sensor.from_file(load_sensor_file(spec), str(spec))
 
 
-@dc.dataclass
+@dc.dataclass(frozen=True, eq=False)
 class Sensor:
     """The estimated sensor: intrinsics and laser rays p_CO, u_C (4x3 each, u_C unit) in the camera frame.
 
@@ -51,7 +52,7 @@ class Sensor:
     distance between opposite lasers at Z_C = 0 (:meth:`ideal_baseline`). ``plane_from_lines``: the feature side
     knows the lines and triangulates the plane from them (:meth:`fit_plane`); False for the paper's ideal model,
     whose plane comes from eq. 52 (features.base.FeatureContext.fit_plane) and whose rays serve the
-    identification only. Treat it as immutable.
+    identification only. Frozen (its arrays are not to be written either): contexts may share one.
     """
 
     intrinsics: Intrinsics
@@ -62,17 +63,17 @@ class Sensor:
     plane_from_lines: bool = True
 
     def __post_init__(self):
-        self.p_CO = np.asarray(self.p_CO, float).reshape(4, 3)
         u = np.asarray(self.u_C, float).reshape(4, 3)
-        self.u_C = u / np.linalg.norm(u, axis=1, keepdims=True)
+        object.__setattr__(self, "p_CO", np.asarray(self.p_CO, float).reshape(4, 3))
+        object.__setattr__(self, "u_C", u / np.linalg.norm(u, axis=1, keepdims=True))
 
     @classmethod
-    def from_file(cls, sensor: SensorFile) -> Sensor:
-        """The model of a sensor file (its four lines and intrinsics)."""
+    def from_file(cls, sensor: SensorFile, name: str | None = None) -> Sensor:
+        """The model of a sensor file (its four lines and intrinsics); ``name`` defaults to ``file (MODEL)``."""
         sensor.validate()
         p_CO, u_C = sensor.rays()
         L = sensor.cross.baseline if sensor.model == "cross" and sensor.cross is not None else None
-        return cls(sensor.intrinsics, p_CO, u_C, baseline=L, name=f"file ({sensor.model})")
+        return cls(sensor.intrinsics, p_CO, u_C, baseline=L, name=name or f"file ({sensor.model})")
 
     @classmethod
     def from_cross(cls, cross: LaserCross, intrinsics: Intrinsics, name: str = "") -> Sensor:
@@ -96,11 +97,11 @@ class Sensor:
         return cls(scenario.estimated_intrinsics(), p_CO, u_C, scenario.cross.baseline, "ideal", False)
 
     @classmethod
-    def ideal_cross(cls, L: float, intrinsics: Intrinsics | None = None) -> Sensor:
+    def ideal_cross(cls, L: float) -> Sensor:
         """The ideal model of a cross of baseline L at the camera centre, parallel to the optical axis (Table 1),
-        the plane from eq. 52: the sensor of a feature context built from L alone."""
-        u_C = np.tile([0.0, 0.0, 1.0], (4, 1))
-        return cls(intrinsics or Intrinsics(), L * LASER_AXES_L, u_C, float(L), "ideal", False)
+        default intrinsics, the plane from eq. 52: the sensor of a feature context built from L alone (one shared
+        instance per L)."""
+        return _ideal_cross(float(L))
 
     def ideal_baseline(self) -> float:
         """L of the ideal model: ``baseline`` or half the mean distance of lasers 1-3 and 2-4 on Z_C = 0."""
@@ -169,6 +170,11 @@ class Sensor:
     def lines(self) -> list[LaserLine]:
         """The four lines (point on Z_C = 0, unit direction with Z > 0)."""
         return lines_from_rays(self.p_CO, self.u_C)
+
+
+@functools.lru_cache(maxsize=64)
+def _ideal_cross(L: float) -> Sensor:
+    return Sensor(Intrinsics(), L * LASER_AXES_L, np.tile([0.0, 0.0, 1.0], (4, 1)), L, "ideal", False)
 
 
 def line_errors(model: Sensor, truth: Sensor, Z: float) -> tuple[np.ndarray, np.ndarray]:
