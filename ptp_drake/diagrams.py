@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydrake.common import RandomDistribution
@@ -32,6 +32,9 @@ from .systems import (
     project,
 )
 from .validation import check_number
+
+if TYPE_CHECKING:
+    from .sensing.identify import EpipolarModel
 
 #: Camera model of a sampled free-camera loop when ``discrete_camera`` is None (MakeFreeCameraServoDiagram,
 #: simulate): True = DiscreteFreeCameraPlant, the exact zero-order-hold motion (and 1.3-1.6x faster);
@@ -73,8 +76,9 @@ class SensorModel:
         """The estimated intrinsics the feature extractor normalizes with (the estimate's)."""
         return self.estimate.intrinsics
 
-    def epipolar(self):
-        """The identification's model (sensing.identify.EpipolarModel): the estimate with the scenario's depth range."""
+    def epipolar(self) -> EpipolarModel:
+        """The identification's model: the estimate with the scenario's depth range (what a rendered loop's
+        detector identifies the spots with)."""
         from .sensing.identify import EpipolarModel
 
         z = self.scenario.sensing.depth_range

@@ -293,3 +293,20 @@ def test_detect_cli_identifies_and_normalizes_with_the_given_sensor(tmp_path, ca
     assert main(["detect", str(image), "--scenario", "coarse", "--sensor", str(tmp_path / "moved.yaml"), "--json"]) == 1
     rep = json.loads(capsys.readouterr().out)
     assert rep["status"] == ["missing", "ok", "ok", "ok"]
+
+
+def test_the_servo_diagram_exposes_the_detectors_sensor(tmp_path):
+    """A rendered loop given a sensor: the diagram's estimate is that sensor (held once, by the features' context),
+    and the detector's segments are its segments, those computed here from the file with numpy."""
+    pytest.importorskip("ptp_drake.sensing.render")
+    from ptp_drake.diagrams import MakeFreeCameraServoDiagram
+
+    sc = load_scenario("ideal")
+    f = _moved_sensor_file(sc, tmp_path / "moved.yaml", 0.04)
+    moved = resolve_sensor(str(tmp_path / "moved.yaml"), sc)
+    sd = MakeFreeCameraServoDiagram(sc, "corrected", model=moved, sensing="rendered")
+    assert sd.sensor.estimate is moved and sd.sensor.ctx.sensor is moved and sd.sensor.intrinsics is moved.intrinsics
+    used = sd.parts["spot_sensor"].model
+    assert used.sensor is moved
+    np.testing.assert_array_equal(sd.sensor.epipolar().segments(), used.segments())
+    np.testing.assert_allclose(used.segments(), _segments_from_file(f, sc.sensing.depth_range), atol=1e-9)
