@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from ptp_drake.calibration.model import LaserModel
 from ptp_drake.calibration.observations import ViewPlan
 from ptp_drake.calibration.simulated import simulate_calibration
 from ptp_drake.choices import SENSING, check_choice
 from ptp_drake.config import load_scenario
 from ptp_drake.features import FEATURE_SETS
+from ptp_drake.sensor import Sensor
 from ptp_drake.simulate import simulate
 
 #: Gain and duration: the slowest mode of the table (`points` under `misaligned`, sigma = 0.35) decays by
@@ -58,9 +58,9 @@ def study(
         for seed in calibration_seeds
     ]
     models = {
-        "nominal": [LaserModel.from_scenario(sc, "nominal")],
-        "calibrated": [c.result.laser_model() for c in cals],
-        "true": [LaserModel.from_scenario(sc, "true")],
+        "nominal": [Sensor.from_scenario(sc, "nominal")],
+        "calibrated": [c.result.sensor() for c in cals],
+        "true": [Sensor.from_scenario(sc, "true")],
     }
     out: dict[str, Any] = {
         "scenario": scenario_name,

@@ -10,20 +10,20 @@ from __future__ import annotations
 
 import dataclasses as dc
 
-from .calibration.model import LaserModel, sensor_of_run
 from .config import ArmConfig, Scenario
 from .config.run import RunConfig
 from .control import ServoLaw
 from .diagrams import BuildFreeCameraServo, ServoDiagram, make_sensor_model
 from .errors import ConfigError
 from .features import FeatureSet
+from .sensor import Sensor, sensor_of_run
 
 
 def MakeServoDiagram(
     run: RunConfig,
     *,
     meshcat=None,
-    model: LaserModel | None = None,
+    model: Sensor | None = None,
     feature_set: FeatureSet | None = None,
     log: bool = True,
     with_noise: bool = True,
@@ -81,7 +81,7 @@ def MakeFreeCameraServoDiagram(
     log_period: float | None = None,
     with_noise: bool = True,
     discrete_camera: bool | None = None,
-    model: LaserModel | None = None,
+    model: Sensor | None = None,
     desired: str = "image",
     sensing: str = "analytic",
     save_frames: int = 0,
@@ -105,7 +105,7 @@ def MakeArmServoDiagram(
     with_scene_graph: bool = True,
     meshcat=None,
     q0=None,
-    model: LaserModel | None = None,
+    model: Sensor | None = None,
     desired: str = "image",
     sensing: str = "analytic",
     save_frames: int = 0,

@@ -8,6 +8,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydrake.common import RandomGenerator
@@ -25,6 +26,9 @@ from .geometry import plane_in_camera
 from .outputs import atomic_write_json, atomic_write_text, check_output_dir, check_output_file
 from .servo import MakeServoDiagram, run_of
 from .systems import vector_to_pose
+
+if TYPE_CHECKING:
+    from .sensing.identify import EpipolarModel
 
 #: ||e|| above this multiple of ||e(0)|| counts as divergence.
 DIVERGENCE_RATIO = 20.0
@@ -59,6 +63,8 @@ class SimulationResult:
     frames: list = field(default_factory=list)
     #: The run (``run.yaml``): what ``simulate --config`` replays.
     run: RunConfig | None = None
+    #: The identification's model the detector used (rendered runs, ServoDiagram.sensor.epipolar()).
+    epipolar: EpipolarModel | None = None
 
     @property
     def converged(self) -> bool:
@@ -324,7 +330,7 @@ def simulate(
     ``run``: a :class:`RunConfig`, or a Scenario with ``features``, ``law`` and the RunConfig fields as keywords
     (``plant``, ``arm_mode``, ``sensing``, ``desired``, ``discrete_camera``, ``log_period``, ``accuracy``,
     ``save_frames``, ...; ``arm_config``: the run's ``arm``). ``meshcat_html`` (arm only): save a Meshcat
-    recording there. ``model``: an estimated sensor model object (calibration.model.LaserModel) instead of the
+    recording there. ``model``: an estimated sensor model object (sensor.Sensor) instead of the
     run's ``sensor``. The run is validated (ConfigError) before any work; a run that ends while its diagram is
     built (the first image already has a laser off the plane) returns that reason with no samples.
     """
@@ -372,7 +378,7 @@ def _with_frames(result: SimulationResult, sd) -> SimulationResult:
         frames = list(rec.frames)
         if rec.last is not None and all(abs(f[0] - rec.last[0]) > 1e-9 for f in frames):
             frames.append(rec.last)
-        result.frames = frames
+        result.frames, result.epipolar = frames, sd.parts["spot_sensor"].model
     return result
 
 
@@ -479,11 +485,10 @@ def write_outputs(result: SimulationResult, out_dir: Path, plots: bool = False) 
         from .plotting import plot_result
 
         plot_result(result, out)
-    if result.frames:
+    if result.frames and result.epipolar is not None:  # both set by _with_frames
         from .sensing.frames import write_frames
-        from .sensing.identify import EpipolarModel
 
-        write_frames(result.frames, EpipolarModel.from_scenario(result.scenario), out / "frames")
+        write_frames(result.frames, result.epipolar, out / "frames")
     if result.run is not None:
         atomic_write_text(out / "run.yaml", save_run(result.run))
     atomic_write_json(out / "summary.json", result.summary())

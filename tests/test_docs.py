@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 from pathlib import Path
 
@@ -143,3 +144,17 @@ def test_the_paper_differences_are_numbered_without_a_gap():
     text = _prose((ROOT / "docs" / "paper_differences.md").read_text(encoding="utf-8"))
     numbers = [int(m) for m in re.findall(r"^(\d+)\. \*\*", text, re.MULTILINE)]
     assert numbers == list(range(1, len(numbers) + 1)) and len(numbers) >= 19, numbers
+
+
+@pytest.mark.parametrize("page", ["README.md", "docs/architecture.md"])
+def test_the_python_snippets_run(page, tmp_path):
+    """Every ```python block of the page runs as written (a fresh interpreter, the repository on the path)."""
+    import subprocess
+    import sys
+
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / page).read_text(encoding="utf-8"), flags=re.S)
+    assert blocks, f"{page} has no Python snippet"
+    for code in blocks:
+        r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                           env={**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"})  # fmt: skip
+        assert r.returncode == 0, r.stderr[-2000:]

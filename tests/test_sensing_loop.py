@@ -51,7 +51,7 @@ def _occluder_on_spot(sc, laser: int, t_start: float, t_end: float, radius=0.015
     model = EpipolarModel.from_scenario(sc)
     X = initial_camera_pose(sc)
     n, D = plane_in_camera(X.rotation().matrix(), X.translation(), np.array([0.0, 0.0, -1.0]), 0.0)
-    p = intersect_plane(n, D, model.p_CO, model.u_C)[laser]
+    p = intersect_plane(n, D, model.sensor.p_CO, model.sensor.u_C)[laser]
     sc.sensing.occluder = [*(p * depth / p[2]), radius, t_start, t_end]
 
 
@@ -147,7 +147,7 @@ def _true_pixels(sc, tilt=(-12.0, 9.0), distance=0.75):
     n, D = plane_in_camera(X.rotation().matrix(), X.translation(), np.array([0.0, 0.0, -1.0]), 0.0)
     from ptp_drake.camera import project
 
-    return project(sc.intrinsics, intersect_plane(n, D, m.p_CO, m.u_C))
+    return project(sc.intrinsics, intersect_plane(n, D, m.sensor.p_CO, m.sensor.u_C))
 
 
 def test_detect_cli_on_numpy_images(tmp_path, capsys):
