@@ -55,25 +55,45 @@ def laser_rays_C(L: float, R_CL: np.ndarray, p_CL: np.ndarray, direction_errors:
 
     Args:
         L: distance of each laser from the cross centre (m).
-        R_CL, p_CL: pose of the laser-cross frame L in the camera frame C.
-        direction_errors: optional (4, 2) small rotations (rad) of each laser
+        R_CL, p_CL: pose of the laser-cross frame L in the camera frame C; a batch of N crosses,
+            R_CL (N, 3, 3) and p_CL (N, 3) (:func:`rpy_matrices`), gives rays of shape (N, 4, 3).
+        direction_errors: optional (4, 2), or (N, 4, 2) for a batch, small rotations (rad) of each laser
             about the X and Y axes of L (lasers not exactly parallel).
     Returns:
-        (p_CO, u_C), each of shape (4, 3).
+        (p_CO, u_C), each of shape (4, 3) (or (N, 4, 3)).
     """
     u_L = np.tile(np.array([0.0, 0.0, 1.0]), (4, 1))
     if direction_errors is not None:
         u_L = laser_directions_L(direction_errors)
+    R_LC = np.swapaxes(R_CL, -1, -2)
     p_LO = L * LASER_AXES_L
-    p_CO = p_LO @ R_CL.T + p_CL
-    u_C = u_L @ R_CL.T
+    p_CO = p_LO @ R_LC + np.asarray(p_CL)[..., None, :]
+    u_C = u_L @ R_LC
     return p_CO, u_C
 
 
+def rpy_matrices(rpy_deg) -> np.ndarray:
+    """(N, 3, 3) rotations R_CL of N cross poses C M_L (eqs. 202-203) from (roll, pitch, yaw) in degrees (N, 3).
+
+    R = Rz(yaw) Ry(pitch) Rx(roll): Drake's RollPitchYaw(np.radians(rpy_deg)).ToRotationMatrix()
+    (LaserCross.X_CL) over a batch axis, float.
+    """
+    r, p, y = np.radians(np.asarray(rpy_deg, float).reshape(-1, 3)).T
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+            np.stack([-sp, cp * sr, cp * cr], -1),
+        ],
+        axis=1,
+    )
+
+
 def reference_points_X0(p_CO: np.ndarray, u_C: np.ndarray) -> np.ndarray:
-    """Laser reference points X0 on the plane Z = 0 of the camera (eq. 206)."""
-    mu = p_CO[:, 2] / u_C[:, 2]
-    return p_CO - mu[:, None] * u_C
+    """Laser reference points X0 on the plane Z = 0 of the camera (eq. 206); broadcasts over leading axes."""
+    mu = p_CO[..., 2] / u_C[..., 2]
+    return p_CO - mu[..., None] * u_C
 
 
 #: A laser reaches the plane iff n.u > RAY_EPS, its origin is on the camera side, and the spot has Z > RAY_EPS.
