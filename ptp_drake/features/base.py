@@ -81,7 +81,7 @@ class GoalBatch:
         depth, baseline: Z* and the nominal L (m).
         p_CO, u_C: (N, 4, 3) laser origins and directions in the camera frame.
         K: (N, 4) intrinsic errors (K_u, K_v, U_0, V_0) of eq. 68.
-        first_plane: (n_C, D) of the object plane at the first camera pose (direction identification).
+        first_image: (N, 4, 2) normalized first image (at the first camera pose: direction identification).
         ok: (N,) configurations still valid.
     """
 
@@ -91,7 +91,7 @@ class GoalBatch:
     p_CO: np.ndarray
     u_C: np.ndarray
     K: np.ndarray
-    first_plane: tuple
+    first_image: np.ndarray
     ok: np.ndarray
 
 

@@ -68,24 +68,13 @@ class PlaneFeatures(FeatureSet):
 
     def jacobians_at_goal(self, batch: GoalBatch, prior_weight: float = 1e-3) -> tuple[np.ndarray, dict]:
         """Batched: direction prior from the first image (vectorized global scan), then the implicit Jacobian."""
-        p_CO, u_C, K = batch.p_CO, batch.u_C, batch.K
-        n0, D0 = batch.first_plane
-        n_u = u_C @ n0
-        dist = p_CO @ n0 + D0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            p0 = p_CO - (dist / n_u)[..., None] * u_C
-            x0 = p0[..., :2] / p0[..., 2:3] * K[:, None, :2] + K[:, None, 2:]
-        hit = np.all((n_u > 1e-9) & (dist < 0.0), axis=1) & np.all(p0[..., 2] > 1e-9, axis=1) & batch.ok
-        J = np.full((len(p_CO), 3, 8), np.nan)
-        idx = np.flatnonzero(hit)
+        J = np.full((len(batch.x_star), 3, 8), np.nan)
+        idx = np.flatnonzero(batch.ok)
+        fit_ok = np.zeros(0, bool)
         if idx.size:
-            xi, fit_ok = fit_plane_global_batch(x0[idx], batch.x_star[idx], batch.depth)
+            xi, fit_ok = fit_plane_global_batch(batch.first_image[idx], batch.x_star[idx], batch.depth)
             J[idx[fit_ok]] = plane_features_jacobian(
                 batch.x_star[idx[fit_ok]], batch.depth, xi[fit_ok, 3:], prior_weight
             )
-            hit[idx[~fit_ok]] = False
-        msg = (
-            "singular_features: plane reconstruction (eq. 52) of the first image failed or "
-            "a laser misses the plane at the first pose"
-        )
-        return J, {int(i): msg for i in np.flatnonzero(batch.ok & ~hit)}
+        msg = "singular_features: plane reconstruction (eq. 52) of the first image failed"
+        return J, {int(i): msg for i in idx[~fit_ok]}

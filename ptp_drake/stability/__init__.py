@@ -18,7 +18,8 @@ real part. Two independent routes give the sigmas, both returning a :class:`Stab
 :func:`direct_sigma_batch` (``batch.py``) is the vectorized direct route (a :class:`BatchStabilityResult`).
 """
 
-from .batch import direct_sigma_batch, rays_batch, rpy_matrices, spots_interaction_batch
+from ..geometry import rpy_matrices  # re-exported: the batched RollPitchYaw of the batched routes
+from .batch import direct_sigma_batch, spots_interaction_batch
 from .config import MIN_GAIN_PERIOD, NoEquilibriumError, StabilityConfig, sensor_and_law
 from .direct import closed_loop_matrix, direct_M, direct_sigma, intrinsic_scaling
 from .linearize import (
@@ -69,7 +70,6 @@ __all__ = [
     "linearized_sigma",
     "max_stable_gain",
     "pairs",
-    "rays_batch",
     "rpy_matrices",
     "sensor_and_law",
     "sort_eigenvalues",
