@@ -6,9 +6,9 @@ X_WC(t_k) (with the run's pixel noise), the laser, image-bound and singular-feat
 LaserCrossSystem / CameraProjection / FeatureExtractor (in that order), e_k = s - s*, the twist
 v_k = -lambda K* e_k held over [t_k, t_k+1) and the exact SE(3) step X_k+1 = X_k exp(T v_k^)
 (se3.se3_exp_body_batch), the divergence monitor of run_servo (||e_k|| > 20 ||e_0||) and its
-classification (simulate.classify) of the rows e_0..e_K-1. The geometry is that of the LeafSystems,
-vectorized: stability.rays_batch, geometry.intersect_plane_batch / plane_in_camera, camera.project /
-in_image / normalize and FeatureSet.value_batch.
+classification (simulate.classify) of the rows e_0..e_K-1. The goal and the measurement are those of
+make_sensor_model and the LeafSystems, vectorized: goal.prepare_goals (desired image, x*, first image, s*) and
+goal.SensorBatch (spots, pixels, normalized points), geometry.plane_in_camera and FeatureSet.value_batch.
 
 Faults (Scenario.faults) as in faults/systems.py: image latency (the CommandDelay line) and lost frames
 (FrameDrop: the features see the last received image; the loss is drawn from numpy's generator seeded with
@@ -28,16 +28,15 @@ import dataclasses as dc
 
 import numpy as np
 
-from ..camera import in_image, normalize, project
 from ..config import Scenario
 from ..control import ServoLaw
 from ..diagrams import D_W, N_W, initial_camera_pose
 from ..features import FeatureContext, FeatureSet, make_feature_set
-from ..geometry import intersect_plane_batch, plane_in_camera
+from ..geometry import plane_in_camera
+from ..goal import SensorBatch, feature_context, prepare_goals
 from ..interaction import kernel_projector
 from ..se3 import se3_exp_body_batch
 from ..simulate import DIVERGENCE_RATIO, classify
-from ..stability import rays_batch
 from .spec import Draws
 
 #: Campaign-only end reason: the drawn sensor has no valid desired image (a laser misses the desired
@@ -74,16 +73,6 @@ class BatchOutcome:
     steps: np.ndarray  # (N,) int, rows e_0..e_steps-1
 
 
-def _estimated_intrinsics(scenario: Scenario, K: np.ndarray):
-    """The estimated intrinsics of N runs (fields (N, 1)) from their (K_u, K_v, U_0, V_0) (eq. 68)."""
-    cols = [K[:, i : i + 1] for i in range(4)]
-    return scenario.intrinsics.with_errors(*cols)  # type: ignore[arg-type]  # (N, 1) arrays: one camera per run
-
-
-def _subset_intrinsics(intr, idx):
-    return dc.replace(intr, fku=intr.fku[idx], fkv=intr.fkv[idx], u0=intr.u0[idx], v0=intr.v0[idx])
-
-
 def current_twist_batch(
     fs: FeatureSet, ctx: FeatureContext, gain: float, x: np.ndarray, s: np.ndarray, e: np.ndarray
 ) -> np.ndarray:
@@ -110,37 +99,29 @@ def _initial_poses(scenario: Scenario, draws: Draws) -> tuple[np.ndarray, np.nda
 
 
 def _prepare_runs(scenario: Scenario, fs: FeatureSet, law: str, draws: Draws, reason: np.ndarray) -> dict:
-    """make_sensor_model vectorized: rays, desired image, first image, s*, K*; ``reason`` set for the runs that
-    cannot start. Returns the per-run arrays of the others (key ``idx``: their rows in ``draws``)."""
-    intr, N = scenario.intrinsics, len(draws)
-    direction = None if draws.direction_deg is None else np.radians(draws.direction_deg)
-    p_CO, u_C = rays_batch(scenario.cross.baseline, draws.rpy_deg, draws.translation, direction)
-    p_star, reach = intersect_plane_batch(np.tile([0.0, 0.0, 1.0], (N, 1)), np.full(N, -scenario.depth), p_CO, u_C)
-    px_star = project(intr, p_star)
-    good = reach & (np.all(in_image(intr, px_star), axis=-1) if scenario.image_bounds else True)
-    good &= np.all(draws.intrinsics_error[:, :2] > 0, axis=1) & np.all(np.abs(draws.rpy_deg[:, :2]) < 90, axis=1)
-    reason[~good] = INVALID_GOAL
-    est = _estimated_intrinsics(scenario, np.where(good[:, None], draws.intrinsics_error, [1.0, 1.0, 0.0, 0.0]))
-    x_star = normalize(est, px_star)
+    """make_sensor_model for every run (goal.prepare_goals: desired image, x*, first image, s*) and K*; ``reason``
+    set for the runs that cannot start. Returns the per-run arrays of the others (key ``idx``: their rows in ``draws``)."""
+    cross = scenario.cross
+    sensors = SensorBatch.from_crosses(
+        scenario.intrinsics,
+        cross.baseline,
+        draws.translation,
+        draws.rpy_deg,
+        draws.direction_deg,
+        draws.intrinsics_error,
+    )
     R0, p0 = _initial_poses(scenario, draws)
-    n0, D0 = plane_in_camera(R0, p0, N_W, D_W)
-    _, reach0 = intersect_plane_batch(n0, D0, p_CO, u_C)
-    reason[good & ~reach0] = "laser_missed_plane"  # make_sensor_model's first image
-    good &= reach0
-    s_star = np.zeros((N, fs.k))
-    idx = np.flatnonzero(good)
-    if idx.size:
-        ctx = fs.prepare(FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=x_star[idx]))
-        s_star[idx], singular = fs.value_batch(x_star[idx], ctx)
-        reason[idx[singular]] = "singular_features"
-        good[idx[singular]] = False
-    idx = np.flatnonzero(good)
+    goals = prepare_goals(sensors, scenario.depth, plane_in_camera(R0, p0, N_W, D_W), scenario.image_bounds)
+    s_star = goals.values(fs)
+    reason[~goals.goal_ok] = INVALID_GOAL
+    started = goals.goal_ok & ~goals.ok  # make_sensor_model's first image or s*: the run ends at once
+    reason[started] = goals.reasons()[started]
+    idx = np.flatnonzero(goals.ok)
     gains = np.zeros((len(idx), 6, fs.k))
     for j, g in enumerate(idx if law == "constant" else ()):
-        ctx_g = fs.prepare(FeatureContext(scenario.cross.baseline, scenario.depth, x_star[g]))
-        gains[j] = ServoLaw(fs, ctx_g, law, 1.0).K_star
-    runs = {"idx": idx, "R": R0[idx], "p": p0[idx], "p_CO": p_CO[idx], "u_C": u_C[idx], "s_star": s_star[idx]}
-    runs.update({"G": gains, "x_star": x_star[idx], "est": _subset_intrinsics(est, idx)})
+        gains[j] = ServoLaw(fs, goals.context(fs, g), law, 1.0).K_star
+    runs = {"idx": idx, "R": R0[idx], "p": p0[idx], "sensors": sensors.subset(idx), "s_star": s_star[idx]}
+    runs.update({"G": gains, "x_star": goals.x_star[idx]})
     runs.update({"e0": np.zeros(idx.size), "e_last": np.zeros(idx.size)})
     runs.update(_random_streams(scenario, draws.seed[idx], control_steps(scenario)))
     return runs
@@ -160,34 +141,35 @@ def _random_streams(scenario: Scenario, seeds: np.ndarray, steps: int) -> dict:
 
 def _keep(runs: dict, keep: np.ndarray) -> dict:
     """The runs of ``keep`` (bool over the active runs): every per-run array compacted."""
-    out = {}
+    out: dict = {}
     for key, v in runs.items():
-        if v is None or key == "est":
+        if v is None:
             out[key] = v
         elif key == "delay":
             out[key] = v[:, keep]
+        elif key == "sensors":
+            out[key] = v.subset(keep)
         else:
             out[key] = v[keep]
-    out["est"] = _subset_intrinsics(runs["est"], keep)
     return out
 
 
 def _measure(scenario: Scenario, fs: FeatureSet, runs: dict, ctx: FeatureContext, k: int):
     """The image of every active run at t_k and its checks, in the order of the diagram's blocks
     (LaserCrossSystem, CameraProjection, FrameDrop, FeatureExtractor): (x, s, e, end code 0..3)."""
-    n_C, D = plane_in_camera(runs["R"], runs["p"], N_W, D_W)
-    p_CS, reach = intersect_plane_batch(n_C, D, runs["p_CO"], runs["u_C"])
-    pixels = project(scenario.intrinsics, p_CS)
+    sensors = runs["sensors"]
+    p_CS, reach = sensors.spots(*plane_in_camera(runs["R"], runs["p"], N_W, D_W))
+    pixels = sensors.pixels(p_CS)
     if runs["noise"] is not None:
         pixels = pixels + scenario.pixel_noise_std * runs["noise"][:, k].reshape(-1, 4, 2)
     end = np.where(reach, 0, 1)
     if scenario.image_bounds:
-        end[(end == 0) & ~np.all(in_image(scenario.intrinsics, pixels), axis=-1)] = 2
+        end[(end == 0) & ~sensors.in_image(pixels)] = 2
     if runs["lost"] is not None:  # a lost frame shows the features the last received image (never the first)
         if runs["held"] is not None:
             pixels = np.where((runs["lost"][:, k] < scenario.faults.drop_rate)[:, None, None], runs["held"], pixels)
         runs["held"] = pixels
-    x = normalize(runs["est"], pixels)
+    x = sensors.points(pixels)
     s, singular = fs.value_batch(x, ctx)
     end[(end == 0) & singular] = 3
     return x, s, s - runs["s_star"], end
@@ -220,7 +202,7 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
     latency, K_steps = scenario.faults.latency_frames, control_steps(scenario)
 
     def context(runs):
-        return fs.prepare(FeatureContext(L=scenario.cross.baseline, Z_star=scenario.depth, x_star=runs["x_star"]))
+        return feature_context(fs, scenario.cross.baseline, scenario.depth, runs["x_star"])
 
     ctx = context(runs)
     with np.errstate(invalid="ignore", divide="ignore"):
