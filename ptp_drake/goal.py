@@ -112,14 +112,14 @@ class SensorBatch:
 
         The LaserCrossSystem's intersect_plane: ``reach`` is False where it would raise laser_missed_plane.
         """
-        N = len(self)
-        n = np.broadcast_to(np.asarray(n_C, float), (N, 3))
-        return intersect_plane_batch(n, np.broadcast_to(np.asarray(D, float), (N,)), self.p_CO, self.u_C)
+        D = np.asarray(D, float)
+        return intersect_plane_batch(
+            np.asarray(n_C, float), np.full(len(self), D) if D.ndim == 0 else D, self.p_CO, self.u_C
+        )
 
     def pixels(self, p_CS: np.ndarray) -> np.ndarray:
         """(N, 4, 2) pixels of the spots by the actual camera (CameraProjection, eq. 64, noise-free)."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return project(self.intrinsics, p_CS)
+        return project(self.intrinsics, p_CS)
 
     def in_image(self, pixels: np.ndarray) -> np.ndarray:
         """(N,) every spot inside the image, borders included (check_in_image)."""
@@ -216,13 +216,14 @@ def prepare_goals(sensors: SensorBatch, depth: float, first_plane, image_bounds:
     """
     why = sensors.invalid.copy()
     p_CS, reach = sensors.spots(np.array([0.0, 0.0, 1.0]), -depth)
-    pixels = sensors.pixels(p_CS)
+    p_CS0, reach0 = sensors.spots(*first_plane)
+    with np.errstate(divide="ignore", invalid="ignore"):  # the rows of the lasers that miss are meaningless
+        pixels, pixels0 = sensors.pixels(p_CS), sensors.pixels(p_CS0)
     why[(why == "") & ~reach] = MISSED_DESIRED_PLANE
     if image_bounds:
         why[(why == "") & ~sensors.in_image(pixels)] = LEFT_DESIRED_IMAGE
     goal_ok = why == ""
-    p_CS0, reach0 = sensors.spots(*first_plane)
-    first_image = sensors.points(sensors.pixels(p_CS0))
+    first_image = sensors.points(pixels0)
     why[goal_ok & ~reach0] = MISSED_FIRST_PLANE
     x_star = sensors.points(pixels)
     return GoalImages(sensors, float(depth), p_CS, pixels, x_star, first_image, goal_ok, why == "", why)
