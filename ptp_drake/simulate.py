@@ -21,7 +21,7 @@ from .config.run import RunConfig, save_run
 from .diagrams import ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
 from .faults.systems import fault_summary
-from .features import FeatureSet
+from .features import FeatureSet, feature_names
 from .geometry import plane_in_camera
 from .outputs import atomic_write_json, atomic_write_text, check_output_dir, check_output_file
 from .servo import MakeServoDiagram, run_of
@@ -338,8 +338,10 @@ def simulate(
     feature_set = features if isinstance(features, FeatureSet) else None
     if not isinstance(run, RunConfig):
         if features is None:
-            raise ConfigError("features: a feature set is needed with a Scenario (or give a RunConfig)")
+            raise ConfigError(f"features: None is not one of {', '.join(feature_names())} (or give a RunConfig)")
         if arm_config is not None:
+            if not isinstance(arm_config, ArmConfig):
+                raise ConfigError(f"arm_config: expected a config.ArmConfig, got {arm_config!r}")
             fields["arm"] = arm_config
         run = run_of(run, features, law, **fields)
     elif features is not None or fields or arm_config is not None:

@@ -382,7 +382,7 @@ def _with(**kw):
         (lambda: simulate(_with(cross__translation=None), "corrected"), "cross.translation: expected a list"),
         (lambda: simulate(_with(seed=1.5), "corrected"), "seed: expected an integer"),
         (lambda: simulate(_with(image_bounds="yes"), "corrected"), "image_bounds: expected true or false"),
-        (lambda: simulate(_with(), "corrected", law=None), "law: None is not one of constant, current"),
+        (lambda: simulate(_with(), "corrected", law=None), "law: expected a string, got None"),
         (lambda: simulate(_with(), "corrected", plant="robot"), "plant: 'robot' is not one of camera, arm"),
         (lambda: simulate("ideal", "corrected"), "scenario: expected a Scenario"),
         (lambda: simulate(_with(), "corrected", plant="arm", arm_config="x"), "arm_config: expected"),
