@@ -145,8 +145,11 @@ def test_identification_half_lines_and_ambiguity():
 @pytest.mark.parametrize("kind", ["plain", "distractor", "hidden"])
 def test_accuracy_sweep_50_poses(kind):
     """Must show: over 50 poses at the default spot size, blur and noise, RMS <= 0.1 px, max <= 0.3 px and every
-    identification correct (distractor rejected, hidden spot reported missing, never swapped)."""
-    res = accuracy_sweep(load_scenario("ideal"), 50, kind, seed=1)
+    identification correct (distractor rejected, hidden spot reported missing, never swapped). Whole frames (the
+    windowed frames of the loop are test_sensing_look's)."""
+    sc = load_scenario("ideal")
+    sc.sensing.look_region = "full"
+    res = accuracy_sweep(sc, 50, kind, seed=1)
     st = res.stats()
     print(st)
     assert st["frames"] == 50 and st["spots"] == (150 if kind == "hidden" else 200)

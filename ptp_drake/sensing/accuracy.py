@@ -7,7 +7,9 @@ SensingConfig.distractor, or a default reflection of spot 1); ``hidden`` frames 
 the lens on the line of sight of one spot, chosen in turn). Errors are in the project's pixel
 convention (camera.project with the TRUE intrinsics). An identification is correct when every laser
 that is visible is found within ``match_px`` of its own true pixel and a hidden one is reported invalid;
-it is swapped when a laser is given a blob within ``match_px`` of another laser's spot.
+it is swapped when a laser is given a blob within ``match_px`` of another laser's spot. Frames are rendered
+and detected as the rendered loop sees them (SensingConfig.look_region: the windows around the epipolar
+segments, look.py, or the whole image).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from ..errors import ConfigError, ServoTermination
 from ..scenarios import Scenario
 from .detect import detect
 from .identify import EpipolarModel
+from .look import look_windows
 from .render import FrameRenderer
 
 KINDS = ("plain", "distractor", "hidden")
@@ -98,9 +101,10 @@ def accuracy_sweep(
         sc.sensing.distractor = list(DEFAULT_DISTRACTOR)
     if kind == "hidden":
         sc.sensing.occluder = [0.0, 0.0, 0.2, 0.012, 0.0, 1e9]  # a 12 mm sphere 20 cm in front of the lens
-    renderer = FrameRenderer(sc)
     model = EpipolarModel.from_scenario(sc)
     intr = sc.intrinsics
+    look = look_windows(model, sc.sensing, intr.width, intr.height)
+    renderer, mask = FrameRenderer(sc, look=None if look.full else look), None if look.full else look.mask()
     rng = np.random.default_rng(seed)
     errors: list[np.ndarray] = []
     hidden: list[int] = []
@@ -124,9 +128,9 @@ def accuracy_sweep(
             p_CS = renderer.spots_C(X_WC)[h]
             occ = p_CS * (sc.sensing.occluder[2] / p_CS[2])  # on the line of sight, 20 cm from the lens
         t0 = time.perf_counter()
-        img = renderer.render(X_WC, t=k * max(sc.period, 0.04), occluder_C=occ)
+        img = renderer.render(X_WC, t=k * max(sc.period, 0.04), occluder_C=occ, windowed=mask is not None)
         t1 = time.perf_counter()
-        det = detect(img, model, sc.sensing)
+        det = detect(img, model, sc.sensing, look=mask)
         t2 = time.perf_counter()
         t_render += t1 - t0
         t_detect += t2 - t1

@@ -13,6 +13,9 @@ import numpy as np
 from ..choices import CHANNELS, check_choice
 from ..errors import ConfigError
 
+#: Choices of SensingConfig.look_region.
+LOOK_REGIONS: tuple[str, ...] = ("epipolar", "full")
+
 
 @dc.dataclass
 class SensingConfig:
@@ -55,6 +58,10 @@ class SensingConfig:
     #: segment is the image of the ray between the depths ``depth_range`` (m, camera Z).
     epipolar_tolerance_px: float = 20.0
     depth_range: list[float] = dc.field(default_factory=lambda: [0.2, 2.5])
+    #: Where the rendered loop's camera renders and the detector looks: ``epipolar`` (the windows around the
+    #: lasers' epipolar segments outside which identification accepts no blob, look.py) or ``full`` (the whole
+    #: image). Single frames (FrameRenderer, ``ptp-drake detect``) are always whole.
+    look_region: str = "epipolar"
     #: Lost-spot policy: the run ends with ``spot_lost`` when a spot stays lost longer than this (s).
     spot_timeout: float = 0.2
 
@@ -90,6 +97,7 @@ class SensingConfig:
         finite("panel_gray", 0.0, hi=1.0)
         finite("beam_diameter", 0.0, lo_open=True, hi=0.1)
         check_choice(self.channel, CHANNELS, f"{what}.channel")
+        check_choice(self.look_region, LOOK_REGIONS, f"{what}.look_region")
         finite("blur_sigma_px", 0.0, hi=20.0)
         finite("ambient", 0.0, hi=1.0)
         finite("exposure", 0.0, lo_open=True)

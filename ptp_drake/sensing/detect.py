@@ -121,22 +121,47 @@ def to_channel(image: np.ndarray, channel: str = "red") -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
-def estimate_noise(gray: np.ndarray) -> float:
+def estimate_noise(gray: np.ndarray, look: np.ndarray | None = None) -> float:
     """Noise std of an image (its units): MAD of the differences of horizontal neighbours on every
-    NOISE_STRIDE-th row, / sqrt 2 (smooth shading and edges barely move the median)."""
+    NOISE_STRIDE-th row, / sqrt 2 (smooth shading and edges barely move the median).
+
+    ``look``: optional (H, W) bool mask; only pairs of neighbours both inside it count.
+    """
     rows = gray[::NOISE_STRIDE]
+    pairs = None if look is None else (look[::NOISE_STRIDE, 1:] & look[::NOISE_STRIDE, :-1])
     if rows.dtype == np.uint8:
         d = cv2.absdiff(rows[:, 1:], rows[:, :-1])  # exact in uint8
-        counts = cv2.calcHist([d], [0], None, [256], [0, 256]).ravel()
+        hist_mask = None if pairs is None else pairs.astype(np.uint8)
+        counts = cv2.calcHist([d], [0], hist_mask, [256], [0, 256]).ravel()
         cdf = np.cumsum(counts)
         half = cdf[-1] / 2.0
         k = int(np.searchsorted(cdf, half))  # the median's integer level, interpolated in its bin
         below = cdf[k - 1] if k > 0 else 0.0
         med = max(k - 0.5, 0.0) + (half - below) / counts[k] * (1.0 if k > 0 else 0.5)
     else:
-        d = np.abs(np.diff(rows.astype(np.float32), axis=1)).ravel()
-        med = float(np.median(d))
+        d = np.abs(np.diff(rows.astype(np.float32), axis=1))
+        med = float(np.median(d if pairs is None else d[pairs]))
     return 1.4826 * med / np.sqrt(2.0)
+
+
+def background_tophat(g: np.ndarray, look: np.ndarray | None = None) -> np.ndarray:
+    """White top-hat of ``g`` by the BACKGROUND_KERNEL square: g minus its grey opening.
+
+    With ``look`` (an (H, W) bool mask) the opening uses the looked pixels only (the others are ignored by the
+    erosion and the dilation, as OpenCV ignores the outside of the image) and the top-hat is 0 outside.
+    """
+    if look is None:
+        return cv2.morphologyEx(g, cv2.MORPH_TOPHAT, _KERNEL_BACKGROUND)
+    if g.dtype == np.uint8:  # the same with OpenCV's bitwise operations: 255 ignored by erode, 0 by dilate
+        inside = np.asarray(look, bool).view(np.uint8) * np.uint8(255)
+        eroded = cv2.bitwise_and(cv2.erode(cv2.bitwise_or(g, cv2.bitwise_not(inside)), _KERNEL_BACKGROUND), inside)
+        return cv2.bitwise_and(cv2.subtract(g, cv2.dilate(eroded, _KERNEL_BACKGROUND)), inside)
+    outside = ~look
+    eroded = cv2.erode(np.where(outside, np.float32(np.inf), g).astype(g.dtype), _KERNEL_BACKGROUND)
+    eroded[outside] = 0
+    top = cv2.subtract(g, cv2.dilate(eroded, _KERNEL_BACKGROUND))
+    top[outside] = 0
+    return top
 
 
 def _mirrored_centroid(wts, cols, rows, centre, cut, W: int, H: int):
@@ -250,18 +275,19 @@ def _measure(g, top, mask, own, box, cut, thr: float, full: float, p: DetectorPa
     return "ok", (u, v, s_minor, s_major, peak, total)
 
 
-def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None) -> Blobs:
+def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None, look: np.ndarray | None = None) -> Blobs:
     """Bright blobs of a (H, W) image (uint8, or float in [0, 1]): sub-pixel centroids (OpenCV convention).
 
-    Intensities in the result (noise_std, threshold, peaks, sums) are fractions of full scale.
+    Intensities in the result (noise_std, threshold, peaks, sums) are fractions of full scale. ``look``: an
+    optional (H, W) bool mask of the pixels to look at (look.py); the others are ignored.
     """
     p = params or DetectorParams()
     g = np.ascontiguousarray(gray)
     if g.dtype != np.uint8:
         g = g.astype(np.float32)
     full = 255.0 if g.dtype == np.uint8 else 1.0
-    top = cv2.morphologyEx(g, cv2.MORPH_TOPHAT, _KERNEL_BACKGROUND)  # g - its grey opening
-    noise = estimate_noise(g)
+    top = background_tophat(g, look)  # g - its grey opening
+    noise = estimate_noise(g, look)
     thr = max(p.threshold_sigmas * noise, p.min_contrast * full)
     mask = cv2.threshold(top, thr, 1, cv2.THRESH_BINARY)[1].astype(np.uint8, copy=False)  # top > thr
     H, W = g.shape
@@ -317,6 +343,7 @@ def detect(
     model: EpipolarModel,
     sensing: SensingConfig | None = None,
     channel: str | None = None,
+    look: np.ndarray | None = None,
 ) -> SpotDetection:
     """Find the four laser spots in an image: pixels (4, 2, OpenCV convention; NaN where invalid) and valid flags.
 
@@ -325,10 +352,11 @@ def detect(
         model: the sensor model giving each laser's epipolar segment (EpipolarModel.from_scenario).
         sensing: detector and identification settings (default SensingConfig()).
         channel: ``red``, ``green`` or ``gray`` (default ``sensing.channel``).
+        look: optional (H, W) bool mask of the pixels to look at (look.LookWindows.mask); None: all.
     """
     s = sensing or SensingConfig()
     gray = to_channel(image, channel or s.channel)
-    blobs = detect_blobs(gray, DetectorParams.from_sensing(s))
+    blobs = detect_blobs(gray, DetectorParams.from_sensing(s), look)
     ident = identify(
         blobs.centroids, model, s.epipolar_tolerance_px, blobs.sigmas[:, 0], s.beam_diameter / 4.0, s.blur_sigma_px
     )

@@ -3,8 +3,12 @@
 Used by ``diagrams.AddSensorAndController`` (free camera) and ``arm.diagrams.MakeArmServoDiagram`` when
 ``sensing="rendered"``::
 
-    X_WC, p_CS ─▶ spot_poses ─▶ scene_graph ─▶ rgbd_camera ─▶ formation ─▶ spot_sensor ─pixels─▶ features
+    X_WC, p_CS ─▶ spot_poses ─▶ scene_graph ─▶ look_camera ─▶ formation ─▶ spot_sensor ─pixels─▶ features
                                 (+ the arm's links)                               (+ frame_recorder)
+
+``look_camera`` (look.WindowedCamera) renders the windows around the epipolar segments where the detector
+looks (``sensing.look_region``, look.py), or the whole image; ``rgbd_camera`` (the whole frame) stays in the
+diagram, rendered only when its port is evaluated.
 
 The loop is for simulation only: the renderer is float-only and has no derivatives (Linearize the
 analytic loop instead).
@@ -16,8 +20,9 @@ import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder
 
-from .formation import ImageFormation
+from .formation import ImageFormation, WindowFormation
 from .identify import EpipolarModel
+from .look import WindowedCamera, look_windows
 from .loop import FrameRecorder, SpotSensor, frame_indices
 from .render import AddSpotScene
 
@@ -50,7 +55,8 @@ def AddRenderedSensing(
         model: the identification's sensor model (default EpipolarModel.from_scenario).
     Returns:
         ``scene_graph``, ``spot_poses``, ``rgbd_camera``, ``formation``, ``spot_sensor``, ``pixels`` (output
-        port), ``valid`` (output port) and, with save_frames, ``frame_recorder``.
+        port), ``valid`` (output port), ``look`` (look.LookWindows), with windows ``look_camera`` and, with
+        save_frames, ``frame_recorder``.
     """
     period = scenario.period if scenario.period > 0 else 0.04
     sc = scenario
@@ -61,13 +67,24 @@ def AddRenderedSensing(
         sc.sensing.panel_size = list(panel_size)
         sc.sensing.panel_center = [0.0, 0.0]
     scene = AddSpotScene(builder, sc, X_WC_port, p_CS_port, scene_graph, camera_frame_id, X_WP)
-    formation = builder.AddNamedSystem("formation", ImageFormation(scenario, with_noise))
-    sensor = builder.AddNamedSystem(
-        "spot_sensor", SpotSensor(scenario, model or EpipolarModel.from_scenario(scenario), initial_pixels, period)
-    )
-    builder.Connect(scene["camera"].color_image_output_port(), formation.GetInputPort("rendered"))
+    model = model or EpipolarModel.from_scenario(scenario)
+    intrinsics = scenario.intrinsics
+    look = look_windows(model, scenario.sensing, intrinsics.width, intrinsics.height)
+    extra = {"look": look}
+    if look.full:
+        formation = builder.AddNamedSystem("formation", ImageFormation(scenario, with_noise))
+        builder.Connect(scene["camera"].color_image_output_port(), formation.GetInputPort("rendered"))
+    else:
+        camera = builder.AddNamedSystem("look_camera", WindowedCamera(intrinsics, look, scene["camera_frame_id"]))
+        builder.Connect(scene["scene_graph"].get_query_output_port(), camera.GetInputPort("query_object"))
+        formation = builder.AddNamedSystem("formation", WindowFormation(scenario, look, with_noise))
+        builder.Connect(camera.GetOutputPort("windows"), formation.GetInputPort("windows"))
+        extra["look_camera"] = camera
+    mask = None if look.full else look.mask()
+    sensor = builder.AddNamedSystem("spot_sensor", SpotSensor(scenario, model, initial_pixels, period, mask))
     builder.Connect(formation.GetOutputPort("image"), sensor.GetInputPort("image"))
     parts = {
+        **extra,
         "scene_graph": scene["scene_graph"],
         "spot_poses": scene["spot_poses"],
         "rgbd_camera": scene["camera"],

@@ -85,6 +85,41 @@ def frame_index(t: float, period: float) -> int:
     return int(round(t / period))
 
 
+class WindowFormation(LeafSystem):
+    """Image formation of the windows of a WindowedCamera (look.py): input ``windows`` (WindowImages), output
+    ``image`` (ImageGrey8U): each window formed by :func:`form_image` with the noise of its pixels in the full
+    frame (the same noise as ImageFormation's), its inner box (LookWindows.boxes) written into the frame, the
+    other pixels 0.
+    """
+
+    def __init__(self, scenario: Scenario, look, with_noise: bool = True):
+        from .look import WindowImages
+
+        super().__init__()
+        self.sensing, self.seed, self.with_noise, self.look = scenario.sensing, scenario.seed, with_noise, look
+        self.period = scenario.period if scenario.period > 0 else 0.04
+        w, h = scenario.intrinsics.width, scenario.intrinsics.height
+        self._noise = None
+        self._shape = (h, w)
+        self._in = self.DeclareAbstractInputPort("windows", AbstractValue.Make(WindowImages()))
+        self.DeclareAbstractOutputPort(
+            "image", lambda: AbstractValue.Make(ImageGrey8U(w, h)), self._calc, {self.time_ticket(), self._in.ticket()}
+        )
+
+    def _calc(self, context, output):
+        windows = self._in.Eval(context)
+        noise = None
+        if self.with_noise:
+            if self._noise is None:
+                self._noise = NoiseBank(self.seed, self._shape[0] * self._shape[1])
+            noise = self._noise.frame(frame_index(context.get_time(), self.period)).reshape(self._shape)
+        out = output.get_mutable_value().mutable_data
+        for i, ((x0, y0, x1, y1), (a0, b0, a1, b1)) in enumerate(zip(windows.boxes, self.look.boxes)):
+            n = None if noise is None else np.ascontiguousarray(noise[y0:y1, x0:x1])
+            formed = form_image(windows.rgba(i), self.sensing, n)
+            out[b0:b1, a0:a1, 0] = formed[b0 - y0 : b1 - y0, a0 - x0 : a1 - x0]
+
+
 class ImageFormation(LeafSystem):
     """Input ``rendered`` (ImageRgba8U, the RgbdSensor's colour image); output ``image`` (ImageGrey8U, the
     monochrome sensor's frame, form_image).

@@ -33,15 +33,23 @@ def _empty_detection() -> SpotDetection:
 class SpotSensor(LeafSystem):
     """Image -> per-laser pixels with the lost-spot policy (module docstring).
 
-    Input ``image`` (ImageGrey8U, the formed frame). Outputs ``detection`` (a SpotDetection: pixels,
+    Input ``image`` (ImageGrey8U, the formed frame); ``look``: the (H, W) bool mask of the pixels the
+    detector looks at (look.LookWindows.mask), None for all. Outputs ``detection`` (a SpotDetection: pixels,
     valid flags, blobs), ``pixels`` (8: this frame's if all four spots are valid, else the last good
     frame's), ``valid`` (4: this frame's flags) and ``time_since_good`` (1, s). Discrete state: the last
     good pixels (8) and the time of that frame (1), updated every ``period``.
     """
 
-    def __init__(self, scenario: Scenario, model: EpipolarModel, initial_pixels: np.ndarray, period: float):
+    def __init__(
+        self,
+        scenario: Scenario,
+        model: EpipolarModel,
+        initial_pixels: np.ndarray,
+        period: float,
+        look: np.ndarray | None = None,
+    ):
         super().__init__()
-        self.sensing, self.model = scenario.sensing, model
+        self.sensing, self.model, self.look = scenario.sensing, model, look
         self.period, self.timeout = float(period), float(scenario.sensing.spot_timeout)
         w, h = scenario.intrinsics.width, scenario.intrinsics.height
         self._image = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageGrey8U(w, h)))
@@ -62,7 +70,7 @@ class SpotSensor(LeafSystem):
 
     def _calc_detection(self, context, output):
         image = self._image.Eval(context).data[:, :, 0]
-        output.set_value(detect(image, self.model, self.sensing))
+        output.set_value(detect(image, self.model, self.sensing, look=self.look))
 
     def _calc_pixels(self, context, output):
         det = self._detection.Eval(context)

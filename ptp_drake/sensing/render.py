@@ -209,7 +209,8 @@ def AddSpotScene(
         X_WP: panel frame (its plane z_P = 0, camera side z_P > 0); None: the world (free camera).
         with_panel: register the panel (False when the scene already has one, as on the arm).
     Returns:
-        ``scene_graph``, ``spot_poses`` (SpotPoses), ``camera`` (RgbdSensor; output ``color_image``).
+        ``scene_graph``, ``spot_poses`` (SpotPoses), ``camera`` (RgbdSensor; output ``color_image``), ``source_id``
+        and ``camera_frame_id`` (the frame the camera is fixed to).
     """
     sensing = scenario.sensing
     X_WP = RigidTransform() if X_WP is None else X_WP
@@ -253,7 +254,13 @@ def AddSpotScene(
         ),
     )
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
-    return {"scene_graph": scene_graph, "spot_poses": poses, "camera": sensor, "source_id": source_id}
+    return {
+        "scene_graph": scene_graph,
+        "spot_poses": poses,
+        "camera": sensor,
+        "source_id": source_id,
+        "camera_frame_id": camera_frame_id,
+    }
 
 
 def hide_from_camera(scene_graph: SceneGraph, source_id, name_contains: str) -> int:
@@ -273,9 +280,12 @@ class FrameRenderer:
     ``render(X_WC, t)`` returns the formed image (image formation applied, seeded by the scenario's seed
     and the frame index t / period; (H, W) uint8) or, with ``formed=False``, the raw (H, W, 4) RGBA rendering.
     Build once, render many times (the VTK scene is kept).
+
+    ``look`` (a look.LookWindows): also add the rendered loop's windowed chain, ``look_camera`` (WindowedCamera)
+    and ``look_formation`` (WindowFormation: the formed frame with only the windows, as the loop sees it).
     """
 
-    def __init__(self, scenario: Scenario, X_WP: RigidTransform | None = None):
+    def __init__(self, scenario: Scenario, X_WP: RigidTransform | None = None, look=None):
         from pydrake.systems.primitives import ConstantVectorSource
 
         from ..systems import LaserCrossSystem, PlaneSystem
@@ -299,6 +309,17 @@ class FrameRenderer:
         self.formation = b.AddNamedSystem("formation", ImageFormation(scenario))
         b.Connect(parts["camera"].color_image_output_port(), self.formation.GetInputPort("rendered"))
         self.lasers, self.camera, self.spot_poses = lasers, parts["camera"], parts["spot_poses"]
+        self.look, self.look_camera, self.look_formation = look, None, None
+        if look is not None:
+            from .formation import WindowFormation
+            from .look import WindowedCamera
+
+            self.look_camera = b.AddNamedSystem(
+                "look_camera", WindowedCamera(scenario.intrinsics, look, parts["camera_frame_id"])
+            )
+            b.Connect(parts["scene_graph"].get_query_output_port(), self.look_camera.GetInputPort("query_object"))
+            self.look_formation = b.AddNamedSystem("look_formation", WindowFormation(scenario, look))
+            b.Connect(self.look_camera.GetOutputPort("windows"), self.look_formation.GetInputPort("windows"))
         self.diagram = b.Build()
         self.context = self.diagram.CreateDefaultContext()
 
@@ -318,12 +339,21 @@ class FrameRenderer:
         return self.lasers.GetOutputPort("p_CS").Eval(self.lasers.GetMyContextFromRoot(self.context)).reshape(4, 3)
 
     def render(
-        self, X_WC: RigidTransform, t: float = 0.0, formed: bool = True, occluder_C: np.ndarray | None = None
+        self,
+        X_WC: RigidTransform,
+        t: float = 0.0,
+        formed: bool = True,
+        occluder_C: np.ndarray | None = None,
+        windowed: bool = False,
     ) -> np.ndarray:
         """The frame seen from X_WC at time t: formed, (H, W) uint8 (the sensor's), or the raw (H, W, 4) RGBA rendering.
 
         ``occluder_C``: put the scenario's occluder (it must have one) at this point of the camera frame.
+        ``windowed`` (needs ``look``): the formed frame of the windowed chain, the windows only (0 elsewhere).
         """
+        form = self.look_formation if windowed else self.formation
+        if form is None:
+            raise ValueError("windowed: this FrameRenderer was built without look windows")
         self.set_pose(X_WC, t)
         if occluder_C is not None and not self.scenario.sensing.occluder:
             raise ValueError("occluder_C: the scenario's sensing has no occluder")
@@ -331,8 +361,8 @@ class FrameRenderer:
             p_C = occluder_position_C(self.scenario.sensing, t) if occluder_C is None else occluder_C
             port = self.spot_poses.GetInputPort("occluder_C")
             port.FixValue(self.spot_poses.GetMyMutableContextFromRoot(self.context), np.asarray(p_C, float))
-        if formed:
-            img = self.formation.GetOutputPort("image").Eval(self.formation.GetMyContextFromRoot(self.context))
+        if formed or windowed:
+            img = form.GetOutputPort("image").Eval(form.GetMyContextFromRoot(self.context))
             return np.array(img.data[:, :, 0], copy=True)
         img = self.camera.color_image_output_port().Eval(self.camera.GetMyContextFromRoot(self.context))
         return np.array(img.data, copy=True)
