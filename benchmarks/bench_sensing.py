@@ -99,12 +99,11 @@ def loop_rates(duration: float, repeat: int) -> dict:
     out: dict = {k: {"whole": [], "marginal": []} for k in runs}
     for _ in range(repeat):
         for label, (sensing, look) in runs.items():
-            w_s, c_s, _ = _timed_run(short, sensing, look)
+            w_s, c_s, r_s = _timed_run(short, sensing, look)
             w, c, r = _timed_run(duration, sensing, look)
-            out[label]["whole"].append((duration / w, duration / c))
-            out[label]["marginal"].append(
-                ((duration - short) / max(w - w_s, 1e-9), (duration - short) / max(c - c_s, 1e-9))
-            )
+            sim, more = r.sim_time_s, r.sim_time_s - r_s.sim_time_s  # a converged run stops before its duration
+            out[label]["whole"].append((sim / w, sim / c))
+            out[label]["marginal"].append((more / max(w - w_s, 1e-9), more / max(c - c_s, 1e-9)))
             out[label]["result"] = r
     return out
 
@@ -126,14 +125,16 @@ def print_stages(st: dict, n: int) -> None:
 
 def print_rates(rates: dict, duration: float, repeat: int) -> None:
     print(f"loop real-time factors, ideal corrected/constant, {duration:g} s at 40 ms, {repeat} run(s): wall (CPU)")
+    print("  (simulated time / time of the simulate call; marginal: against a run of a tenth of the duration)")
     for label, v in rates.items():
         r = v["result"]
         extra = ""
         if "lost_frames" in r.extra:
             extra = (f"; lost frames {r.extra['lost_frames']}, detection RMS {r.extra['detection_rms_px']:.4f} px, "
                      f"max {r.extra['detection_max_px']:.4f} px")  # fmt: skip
+        whole = f"{_range([x[0] for x in v['whole']])} ({_range([x[1] for x in v['whole']])})"
         print(
-            f"  {label:20s} whole {_range([x[0] for x in v['whole']])} ({_range([x[1] for x in v['whole']])}), "
+            f"  {label:20s} {r.sim_time_s:5.2f} s simulated, whole {whole}, "
             f"marginal {_range([x[0] for x in v['marginal']])} ({_range([x[1] for x in v['marginal']])}); "
             f"{r.reason}{extra}"
         )

@@ -116,3 +116,22 @@ def test_the_accuracy_sweep_on_windows_gives_the_whole_frame_figures(kind):
     np.testing.assert_array_equal(a.correct, b.correct)
     np.testing.assert_allclose(a.errors, b.errors, atol=0.01, equal_nan=True)
     assert a.stats()["rms_px"] <= 0.1 and a.stats()["max_px"] <= 0.3
+
+
+def test_sensing_info_names_the_engine_and_the_windows():
+    """What a run's summary records of its camera: RenderEngineVtk, the look region and its windows."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from ptp_drake.sensing.diagrams import AddRenderedSensing
+    from ptp_drake.sensing.frames import sensing_info
+
+    sc = load_scenario("ideal")
+    b = DiagramBuilder()
+    src = b.AddSystem(ConstantVectorSource(np.zeros(12)))
+    parts = AddRenderedSensing(b, sc, np.zeros(8), src.get_output_port(), src.get_output_port())
+    info = sensing_info(parts)
+    look = look_windows(EpipolarModel.from_scenario(sc), sc.sensing, 782, 582)
+    assert info["renderer"] == "RenderEngineVtk" and info["look_region"] == "epipolar"
+    assert info["look_windows"] == [list(x) for x in look.render_boxes]
+    assert abs(info["look_fraction"] - look.mask().mean()) < 1e-4 and "look_camera" in parts

@@ -59,11 +59,12 @@ def write_frames(frames: list, model: EpipolarModel, out_dir: Path) -> list[str]
     return names
 
 
-def rendered_summary(hist: dict, spot_timeout: float) -> dict:
+def rendered_summary(hist: dict, spot_timeout: float, parts: dict | None = None) -> dict:
     """Figures of a rendered run from its aligned histories (``pixels``, ``true_pixels``, ``valid``).
 
     ``lost_frames``: control instants with a spot not identified; ``detection_rms_px``/``max_px``: the
-    detected pixels against the true projection over the frames with all four spots.
+    detected pixels against the true projection over the frames with all four spots. With ``parts`` (the
+    systems of AddRenderedSensing), also :func:`sensing_info`.
     """
     valid = hist["valid"] > 0.5
     good = valid.all(axis=1)
@@ -76,4 +77,20 @@ def rendered_summary(hist: dict, spot_timeout: float) -> dict:
         "detection_rms_px": float(np.sqrt(np.mean(err**2))) if err.size else None,
         "detection_max_px": float(err.max()) if err.size else None,
         "spot_timeout_s": float(spot_timeout),
+        **(sensing_info(parts) if parts is not None else {}),
+    }
+
+
+def sensing_info(parts: dict) -> dict:
+    """The render engine of a rendered chain (AddRenderedSensing's systems), its look region, the windows rendered
+    (x0, y0, x1, y1 px) and the fraction of the image's pixels looked at."""
+    from .render import RENDERER_NAME
+
+    look = parts.get("look")
+    sg = parts.get("scene_graph")
+    return {
+        "renderer": sg.GetRendererTypeName(RENDERER_NAME).rsplit("::", 1)[-1] if sg is not None else "",
+        "look_region": "full" if look is None or look.full else "epipolar",
+        "look_windows": [] if look is None else [list(b) for b in look.render_boxes],
+        "look_fraction": 1.0 if look is None else round(look.fraction(), 4),
     }
