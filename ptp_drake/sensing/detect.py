@@ -148,19 +148,22 @@ def background_tophat(g: np.ndarray, look: np.ndarray | None = None) -> np.ndarr
     """White top-hat of ``g`` by the BACKGROUND_KERNEL square: g minus its grey opening.
 
     With ``look`` (an (H, W) bool mask) the opening uses the looked pixels only (the others are ignored by the
-    erosion and the dilation, as OpenCV ignores the outside of the image) and the top-hat is 0 outside.
+    erosion and the dilation, as OpenCV ignores the outside of the image), and the top-hat is 0 but at the
+    pixels whose BACKGROUND_KERNEL square lies in the looked region (or the image border): a strip of panel
+    narrower than the kernel between a look edge and a dark object would stand out otherwise.
     """
     if look is None:
         return cv2.morphologyEx(g, cv2.MORPH_TOPHAT, _KERNEL_BACKGROUND)
+    inside = np.asarray(look, bool).view(np.uint8) * np.uint8(255)
+    inner = cv2.erode(inside, _KERNEL_BACKGROUND)  # outside the image counts as looked
     if g.dtype == np.uint8:  # the same with OpenCV's bitwise operations: 255 ignored by erode, 0 by dilate
-        inside = np.asarray(look, bool).view(np.uint8) * np.uint8(255)
         eroded = cv2.bitwise_and(cv2.erode(cv2.bitwise_or(g, cv2.bitwise_not(inside)), _KERNEL_BACKGROUND), inside)
-        return cv2.bitwise_and(cv2.subtract(g, cv2.dilate(eroded, _KERNEL_BACKGROUND)), inside)
+        return cv2.bitwise_and(cv2.subtract(g, cv2.dilate(eroded, _KERNEL_BACKGROUND)), inner)
     outside = ~look
     eroded = cv2.erode(np.where(outside, np.float32(np.inf), g).astype(g.dtype), _KERNEL_BACKGROUND)
     eroded[outside] = 0
     top = cv2.subtract(g, cv2.dilate(eroded, _KERNEL_BACKGROUND))
-    top[outside] = 0
+    top[inner == 0] = 0
     return top
 
 

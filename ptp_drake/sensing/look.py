@@ -6,10 +6,11 @@ rays and intrinsics). A pixel farther from every segment than
 
     reach = tolerance + R_blob + MARGIN_PX + RING_PX + BACKGROUND_KERNEL // 2
 
-can neither belong to a candidate blob (R_blob: 3 standard deviations of the largest spot, at the
-nearest depth of ``depth_range``, blur included), nor to its measurement window, nor to the local
-background of those pixels within half the background kernel. :func:`look_windows` covers every
-segment's band of half-width ``reach`` with a few axis-aligned rectangles (a segment cut in pieces,
+can neither belong to a round candidate blob (R_blob: where the largest and brightest spot, at the
+nearest depth of ``depth_range``, blur included, falls below the lowest threshold; reach_px), nor to its
+measurement window, nor to the local background of those pixels within half the background kernel. (At
+the nearest depth a spot on a plane tilted by theta is 1 / cos(theta) longer: up to about 55 deg it stays
+within those margins.) :func:`look_windows` covers every segment's band of half-width ``reach`` with a few axis-aligned rectangles (a segment cut in pieces,
 then rectangles merged, whichever costs fewer rendered pixels, a render call counted as
 RENDER_CALL_PX pixels) and falls back to the whole image when that is cheaper. Each rectangle is
 rendered by its own crop of the camera (:class:`WindowedCamera`: the same CameraInfo with the
@@ -86,9 +87,15 @@ class LookWindows:
 
 
 def reach_px(model: EpipolarModel, sensing: SensingConfig) -> float:
-    """Half-width (px) of the band around a segment that the detector must see (module docstring)."""
+    """Half-width (px) of the band around a segment that the detector must see (module docstring).
+
+    R_blob: the radius where a round spot at the nearest depth (standard deviation sigma, blur included) of the
+    brightest amplitude A = exposure / saturation (fractions of full scale) falls to the lowest threshold
+    T = min_contrast: sigma sqrt(2 ln(A / T)), plus one pixel.
+    """
     sigma = np.hypot(model.focal_px() * sensing.beam_diameter / 4.0 / model.depth_range[0], sensing.blur_sigma_px)
-    r_blob = min(3.0 * sigma, np.sqrt(sensing.max_area_px / np.pi) * 2.0)
+    ratio = max(sensing.exposure / sensing.saturation / sensing.min_contrast, 1.0)
+    r_blob = sigma * np.sqrt(2.0 * np.log(ratio)) + 1.0
     return float(sensing.epipolar_tolerance_px + r_blob + MARGIN_PX + RING_PX + BACKGROUND_KERNEL // 2)
 
 
