@@ -40,7 +40,7 @@ def stage_times(n: int) -> dict:
     """{look: {stage: (wall median, wall 90th percentile, CPU median) ms}} over the same n frames."""
     sc = load_scenario("ideal")
     model = EpipolarModel.from_scenario(sc)
-    look = look_windows(model, sc.sensing, sc.intrinsics.width, sc.intrinsics.height)
+    look = look_windows(model, sc.sensing, sc.intrinsics)
     renderer = FrameRenderer(sc, look=look)
     params = DetectorParams.from_sensing(sc.sensing)
     mask = look.mask()

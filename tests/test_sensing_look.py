@@ -19,17 +19,18 @@ def _pixels_near_segments(model: EpipolarModel, width: int, height: int, dist_px
     return (model.distances(px).min(axis=0) <= dist_px).reshape(height, width)
 
 
-@pytest.mark.parametrize("name", ["ideal", "misaligned-in-image", "large-misalignment"])
+@pytest.mark.parametrize("name", ["ideal", "misaligned", "misaligned-in-image", "coarse", "large-misalignment"])
 def test_the_windows_cover_every_pixel_within_reach_of_a_segment(name):
     """Every pixel within reach_px of a segment is looked at, and the windows stay well under the whole image."""
     sc = load_scenario(name)
     model = EpipolarModel.from_scenario(sc)
-    look = look_windows(model, sc.sensing, sc.intrinsics.width, sc.intrinsics.height)
+    look = look_windows(model, sc.sensing, sc.intrinsics)
     near = _pixels_near_segments(model, sc.intrinsics.width, sc.intrinsics.height, reach_px(model, sc.sensing))
     mask = look.mask()
     assert not look.full and not np.any(near & ~mask)
     assert near.mean() <= look.fraction() < 0.7
     for (x0, y0, x1, y1), (a0, b0, a1, b1) in zip(look.boxes, look.render_boxes):  # EDGE_PX more on inner sides
+        assert x0 < sc.intrinsics.u0 + 0.5 < x1 and y0 < sc.intrinsics.v0 + 0.5 < y1  # CameraInfo's condition
         assert (x0 - a0, y0 - b0) == (EDGE_PX * (x0 > 0), EDGE_PX * (y0 > 0))
         assert (a1 - x1, b1 - y1) == (EDGE_PX * (x1 < 782), EDGE_PX * (y1 < 582))
 
@@ -38,7 +39,7 @@ def test_full_look_region_and_its_validation():
     sc = load_scenario("ideal")
     sc.sensing.look_region = "full"
     model = EpipolarModel.from_scenario(sc)
-    assert look_windows(model, sc.sensing, 782, 582) == LookWindows.whole(782, 582)
+    assert look_windows(model, sc.sensing, sc.intrinsics) == LookWindows.whole(782, 582)
     sc.sensing.look_region = "tracks"
     with pytest.raises(ConfigError, match="sensing.look_region"):
         sc.sensing.validate()
@@ -49,7 +50,7 @@ def test_windowed_frames_are_the_whole_frames_inside_the_windows():
     (rasterization round-off) on at most a few pixels per frame, and 0 outside the windows."""
     sc = load_scenario("ideal")
     model = EpipolarModel.from_scenario(sc)
-    look = look_windows(model, sc.sensing, sc.intrinsics.width, sc.intrinsics.height)
+    look = look_windows(model, sc.sensing, sc.intrinsics)
     mask = look.mask()
     renderer = FrameRenderer(sc, look=look)
     rng = np.random.default_rng(3)
@@ -67,7 +68,7 @@ def test_windowed_detection_equals_whole_frame_detection():
     spot is the same opening), and the same noise estimate within 5 %."""
     sc = load_scenario("ideal")
     model = EpipolarModel.from_scenario(sc)
-    look = look_windows(model, sc.sensing, sc.intrinsics.width, sc.intrinsics.height)
+    look = look_windows(model, sc.sensing, sc.intrinsics)
     mask = look.mask()
     renderer = FrameRenderer(sc, look=look)
     params = DetectorParams.from_sensing(sc.sensing)
@@ -131,7 +132,7 @@ def test_sensing_info_names_the_engine_and_the_windows():
     src = b.AddSystem(ConstantVectorSource(np.zeros(12)))
     parts = AddRenderedSensing(b, sc, np.zeros(8), src.get_output_port(), src.get_output_port())
     info = sensing_info(parts)
-    look = look_windows(EpipolarModel.from_scenario(sc), sc.sensing, 782, 582)
+    look = look_windows(EpipolarModel.from_scenario(sc), sc.sensing, sc.intrinsics)
     assert info["renderer"] == "RenderEngineVtk" and info["look_region"] == "epipolar"
     assert info["look_windows"] == [list(x) for x in look.render_boxes]
     assert abs(info["look_fraction"] - look.mask().mean()) < 1e-4 and "look_camera" in parts

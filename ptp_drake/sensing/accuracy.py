@@ -103,7 +103,7 @@ def accuracy_sweep(
         sc.sensing.occluder = [0.0, 0.0, 0.2, 0.012, 0.0, 1e9]  # a 12 mm sphere 20 cm in front of the lens
     model = EpipolarModel.from_scenario(sc)
     intr = sc.intrinsics
-    look = look_windows(model, sc.sensing, intr.width, intr.height)
+    look = look_windows(model, sc.sensing, intr)
     renderer, mask = FrameRenderer(sc, look=None if look.full else look), None if look.full else look.mask()
     rng = np.random.default_rng(seed)
     errors: list[np.ndarray] = []

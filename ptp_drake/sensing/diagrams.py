@@ -69,7 +69,7 @@ def AddRenderedSensing(
     scene = AddSpotScene(builder, sc, X_WC_port, p_CS_port, scene_graph, camera_frame_id, X_WP)
     model = model or EpipolarModel.from_scenario(scenario)
     intrinsics = scenario.intrinsics
-    look = look_windows(model, scenario.sensing, intrinsics.width, intrinsics.height)
+    look = look_windows(model, scenario.sensing, intrinsics)
     extra = {"look": look}
     if look.full:
         formation = builder.AddNamedSystem("formation", ImageFormation(scenario, with_noise))

@@ -14,7 +14,7 @@ within those margins.) :func:`look_windows` covers every segment's band of half-
 then rectangles merged, whichever costs fewer rendered pixels, a render call counted as
 RENDER_CALL_PX pixels) and falls back to the whole image when that is cheaper. Each rectangle is
 rendered by its own crop of the camera (:class:`WindowedCamera`: the same CameraInfo with the
-principal point shifted, so a window pixel is the full frame's pixel, within one 8-bit level) EDGE_PX
+principal point shifted, which Drake wants inside the crop: every window holds it, so a window pixel is the full frame's pixel, within one 8-bit level) EDGE_PX
 larger on each inner side: the anti-aliasing pass and the blur differ there, and that edge is dropped.
 
 The formed frame (formation.WindowFormation) is the full (H, W) image with the pixels outside the
@@ -107,8 +107,16 @@ def _union(a: Box, b: Box) -> Box:
     return min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3])
 
 
-def _pieces(a: np.ndarray, b: np.ndarray, reach: float, W: int, H: int) -> list[Box]:
-    """The cheapest cover (boxes clipped to the image) of the band of half-width ``reach`` around segment a-b."""
+def _straddle(box: Box, centre: tuple[float, float]) -> Box:
+    """``box`` grown to hold the principal point (Drake's CameraInfo wants it strictly inside the image)."""
+    cx, cy = centre
+    return (min(box[0], int(np.floor(cx)) - 1), min(box[1], int(np.floor(cy)) - 1),
+            max(box[2], int(np.ceil(cx)) + 1), max(box[3], int(np.ceil(cy)) + 1))  # fmt: skip
+
+
+def _pieces(a: np.ndarray, b: np.ndarray, reach: float, W: int, H: int, centre: tuple[float, float]) -> list[Box]:
+    """The cheapest cover (boxes clipped to the image, each holding the principal point ``centre``) of the band of
+    half-width ``reach`` around segment a-b."""
     s = np.linspace(0.0, 1.0, 2049)
     p = a[None, :] + s[:, None] * (b - a)[None, :]
     inside = (p[:, 0] > -reach) & (p[:, 0] < W - 1 + reach) & (p[:, 1] > -reach) & (p[:, 1] < H - 1 + reach)
@@ -123,7 +131,7 @@ def _pieces(a: np.ndarray, b: np.ndarray, reach: float, W: int, H: int) -> list[
             lo, hi = chunk.min(axis=0) - reach, chunk.max(axis=0) + reach
             box = (max(int(np.floor(lo[0])), 0), max(int(np.floor(lo[1])), 0),
                    min(int(np.ceil(hi[0])) + 1, W), min(int(np.ceil(hi[1])) + 1, H))  # fmt: skip
-            boxes.append(box)
+            boxes.append(_straddle(box, centre))
         cost = sum(_area(bx) + RENDER_CALL_PX for bx in boxes)
         if cost < best_cost:
             best, best_cost = boxes, cost
@@ -149,15 +157,17 @@ def _merge(boxes: list[Box]) -> list[Box]:
     return boxes
 
 
-def look_windows(model: EpipolarModel, sensing: SensingConfig, width: int, height: int) -> LookWindows:
-    """The windows of an (height, width) image the detector must see (module docstring), or the whole image."""
-    W, H = int(width), int(height)
+def look_windows(model: EpipolarModel, sensing: SensingConfig, intrinsics: Intrinsics) -> LookWindows:
+    """The windows of the camera's image (``intrinsics``: the TRUE ones, which render) the detector must see
+    (module docstring), or the whole image. Every window holds the principal point (a CameraInfo condition)."""
+    W, H = int(intrinsics.width), int(intrinsics.height)
+    centre = (float(intrinsics.u0) + DRAKE_PIXEL_OFFSET, float(intrinsics.v0) + DRAKE_PIXEL_OFFSET)
     if sensing.look_region == "full":
         return LookWindows.whole(W, H)
     reach = reach_px(model, sensing)
     boxes: list[Box] = []
     for a, b in model.segments():
-        boxes.extend(_pieces(a, b, reach, W, H))
+        boxes.extend(_pieces(a, b, reach, W, H, centre))
     boxes = _merge(boxes)
     grown = [(x0 - EDGE_PX * (x0 > 0), y0 - EDGE_PX * (y0 > 0), x1 + EDGE_PX * (x1 < W), y1 + EDGE_PX * (y1 < H))
              for x0, y0, x1, y1 in boxes]  # fmt: skip
