@@ -12,20 +12,23 @@ from ptp_drake.sensing.look import EDGE_PX, LookWindows, look_windows, reach_px
 from ptp_drake.sensing.render import FrameRenderer
 
 
-def _pixels_near_segments(model: EpipolarModel, width: int, height: int, dist_px: float) -> np.ndarray:
-    """(H, W) bool: the pixels within dist_px of some laser's segment (brute force with EpipolarModel.distances)."""
+def _pixels_near_segments(model: EpipolarModel, sensing, width: int, height: int) -> np.ndarray:
+    """(H, W) bool: the pixels within reach_px (at the depth of the segment's nearest point) of some laser's segment
+    (brute force with EpipolarModel.distances and depths)."""
     rows, cols = np.mgrid[0:height, 0:width]
     px = np.stack([cols.ravel(), rows.ravel()], axis=1).astype(float)
-    return (model.distances(px).min(axis=0) <= dist_px).reshape(height, width)
+    near = model.distances(px) <= reach_px(model, sensing, model.depths(px))
+    return near.any(axis=0).reshape(height, width)
 
 
 @pytest.mark.parametrize("name", ["ideal", "misaligned", "misaligned-in-image", "coarse", "large-misalignment"])
 def test_the_windows_cover_every_pixel_within_reach_of_a_segment(name):
     """Every pixel within reach_px of a segment is looked at, and the windows stay well under the whole image."""
+    assert reach_px(EpipolarModel.from_scenario(load_scenario(name)), load_scenario(name).sensing) < 60.0
     sc = load_scenario(name)
     model = EpipolarModel.from_scenario(sc)
     look = look_windows(model, sc.sensing, sc.intrinsics)
-    near = _pixels_near_segments(model, sc.intrinsics.width, sc.intrinsics.height, reach_px(model, sc.sensing))
+    near = _pixels_near_segments(model, sc.sensing, sc.intrinsics.width, sc.intrinsics.height)
     mask = look.mask()
     assert not look.full and not np.any(near & ~mask)
     assert near.mean() <= look.fraction() < 0.7

@@ -247,9 +247,16 @@ def test_a_start_without_the_four_spots_waits_then_converges_normally():
 
 
 def test_rendered_loop_rejects_a_distractor():
-    """A reflection of spot 1 (6 cm, 6 cm away on the panel, 60 % as bright) is rejected in every frame of the loop."""
-    sc = load_scenario("ideal")
-    sc.duration, sc.sensing.distractor = 0.4, [1.0, 0.06, 0.06, 0.6]
-    r = simulate(sc, "corrected", "constant", sensing="rendered", save_frames=2)
+    """A reflection of spot 1 (6 cm, 6 cm away on the panel, 60 % as bright) is rejected in every frame of the loop
+    on whole frames; the windows of the default look region (sensing/look.py) do not reach it and give the same
+    run."""
+    runs = {}
+    for region in ("full", "epipolar"):
+        sc = load_scenario("ideal")
+        sc.duration, sc.sensing.distractor, sc.sensing.look_region = 0.4, [1.0, 0.06, 0.06, 0.6], region
+        runs[region] = simulate(sc, "corrected", "constant", sensing="rendered", save_frames=2)
+    r, w = runs["full"], runs["epipolar"]
     assert r.extra["lost_frames"] == 0 and r.extra["detection_max_px"] <= 0.3
     assert all(len(f[2].blobs) == 5 and len(f[2].identification.rejected) == 1 for f in r.frames)
+    assert w.extra["lost_frames"] == 0 and all(len(f[2].blobs) == 4 for f in w.frames)
+    np.testing.assert_allclose(w.e, r.e, atol=1e-3)

@@ -6,8 +6,8 @@ rays and intrinsics). A pixel farther from every segment than
 
     reach = tolerance + R_blob + MARGIN_PX + RING_PX + BACKGROUND_KERNEL // 2
 
-can neither belong to a round candidate blob (R_blob: where the largest and brightest spot, at the
-nearest depth of ``depth_range``, blur included, falls below the lowest threshold; reach_px), nor to its
+(at the segment's nearest point) can neither belong to a round candidate blob (R_blob: where the brightest
+spot at that point's depth, blur included, falls below the lowest threshold; reach_px), nor to its
 measurement window, nor to the local background of those pixels within half the background kernel. (At
 the nearest depth a spot on a plane tilted by theta is 1 / cos(theta) longer: up to about 55 deg it stays
 within those margins.) :func:`look_windows` covers every segment's band of half-width ``reach`` with a few axis-aligned rectangles (a segment cut in pieces,
@@ -86,17 +86,20 @@ class LookWindows:
         return cls(int(width), int(height), (box,), (box,))
 
 
-def reach_px(model: EpipolarModel, sensing: SensingConfig) -> float:
-    """Half-width (px) of the band around a segment that the detector must see (module docstring).
+def reach_px(model: EpipolarModel, sensing: SensingConfig, depth=None):
+    """Half-width (px) of the band around a segment that the detector must see (module docstring), at the camera
+    depth ``depth`` (m, a number or an array) of the segment's point, or at the nearest depth of the range (None).
 
-    R_blob: the radius where a round spot at the nearest depth (standard deviation sigma, blur included) of the
+    R_blob: the radius where a round spot at that depth (standard deviation sigma, blur included) of the
     brightest amplitude A = exposure / saturation (fractions of full scale) falls to the lowest threshold
     T = min_contrast: sigma sqrt(2 ln(A / T)), plus one pixel.
     """
-    sigma = np.hypot(model.focal_px() * sensing.beam_diameter / 4.0 / model.depth_range[0], sensing.blur_sigma_px)
+    z = model.depth_range[0] if depth is None else np.asarray(depth, float)
+    sigma = np.hypot(model.focal_px() * sensing.beam_diameter / 4.0 / z, sensing.blur_sigma_px)
     ratio = max(sensing.exposure / sensing.saturation / sensing.min_contrast, 1.0)
     r_blob = sigma * np.sqrt(2.0 * np.log(ratio)) + 1.0
-    return float(sensing.epipolar_tolerance_px + r_blob + MARGIN_PX + RING_PX + BACKGROUND_KERNEL // 2)
+    reach = sensing.epipolar_tolerance_px + r_blob + MARGIN_PX + RING_PX + BACKGROUND_KERNEL // 2
+    return float(reach) if depth is None else reach
 
 
 def _area(b: Box) -> int:
@@ -114,21 +117,20 @@ def _straddle(box: Box, centre: tuple[float, float]) -> Box:
             max(box[2], int(np.ceil(cx)) + 1), max(box[3], int(np.ceil(cy)) + 1))  # fmt: skip
 
 
-def _pieces(a: np.ndarray, b: np.ndarray, reach: float, W: int, H: int, centre: tuple[float, float]) -> list[Box]:
-    """The cheapest cover (boxes clipped to the image, each holding the principal point ``centre``) of the band of
-    half-width ``reach`` around segment a-b."""
-    s = np.linspace(0.0, 1.0, 2049)
-    p = a[None, :] + s[:, None] * (b - a)[None, :]
-    inside = (p[:, 0] > -reach) & (p[:, 0] < W - 1 + reach) & (p[:, 1] > -reach) & (p[:, 1] < H - 1 + reach)
+def _pieces(p: np.ndarray, reach: np.ndarray, W: int, H: int, centre: tuple[float, float]) -> list[Box]:
+    """The cheapest cover (boxes clipped to the image, each holding the principal point ``centre``) of the band
+    around a segment sampled at points p (n, 2) of half-widths ``reach`` (n)."""
+    r = reach[:, None]
+    inside = np.all((p > -r) & (p < np.array([W - 1, H - 1]) + r), axis=1)
     if not inside.any():
         return []
-    p = p[inside]
+    p, r = p[inside], r[inside]
     best: list[Box] = []
     best_cost = np.inf
     for n in range(1, MAX_PIECES + 1):
         boxes = []
-        for chunk in np.array_split(p, n):
-            lo, hi = chunk.min(axis=0) - reach, chunk.max(axis=0) + reach
+        for chunk, rc in zip(np.array_split(p, n), np.array_split(r, n)):
+            lo, hi = (chunk - rc).min(axis=0), (chunk + rc).max(axis=0)
             box = (max(int(np.floor(lo[0])), 0), max(int(np.floor(lo[1])), 0),
                    min(int(np.ceil(hi[0])) + 1, W), min(int(np.ceil(hi[1])) + 1, H))  # fmt: skip
             boxes.append(_straddle(box, centre))
@@ -164,10 +166,12 @@ def look_windows(model: EpipolarModel, sensing: SensingConfig, intrinsics: Intri
     centre = (float(intrinsics.u0) + DRAKE_PIXEL_OFFSET, float(intrinsics.v0) + DRAKE_PIXEL_OFFSET)
     if sensing.look_region == "full":
         return LookWindows.whole(W, H)
-    reach = reach_px(model, sensing)
+    s = np.linspace(0.0, 1.0, 2049)
+    z0, z1 = model.depth_range
+    reach = np.asarray(reach_px(model, sensing, 1.0 / ((1.0 - s) / z0 + s / z1)))  # 1/Z is affine along a segment
     boxes: list[Box] = []
     for a, b in model.segments():
-        boxes.extend(_pieces(a, b, reach, W, H, centre))
+        boxes.extend(_pieces(a[None, :] + s[:, None] * (b - a)[None, :], reach, W, H, centre))
     boxes = _merge(boxes)
     grown = [(x0 - EDGE_PX * (x0 > 0), y0 - EDGE_PX * (y0 > 0), x1 + EDGE_PX * (x1 < W), y1 + EDGE_PX * (y1 < H))
              for x0, y0, x1, y1 in boxes]  # fmt: skip
