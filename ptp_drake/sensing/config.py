@@ -58,9 +58,10 @@ class SensingConfig:
     #: segment is the image of the ray between the depths ``depth_range`` (m, camera Z).
     epipolar_tolerance_px: float = 20.0
     depth_range: list[float] = dc.field(default_factory=lambda: [0.2, 2.5])
-    #: Where the rendered loop's camera renders and the detector looks: ``epipolar`` (the windows around the
-    #: lasers' epipolar segments outside which identification accepts no blob, look.py) or ``full`` (the whole
-    #: image). Single frames (FrameRenderer, ``ptp-drake detect``) are always whole.
+    #: Where the rendered loop's camera renders and the detector looks (and the accuracy sweep): ``epipolar``
+    #: (the windows around the lasers' epipolar segments outside which identification accepts no blob, look.py;
+    #: the frames kept by --save-frames show those windows, black elsewhere) or ``full`` (the whole image).
+    #: ``ptp-drake detect`` and FrameRenderer.render (unless ``windowed``) look at whole frames.
     look_region: str = "epipolar"
     #: Lost-spot policy: the run ends with ``spot_lost`` when a spot stays lost longer than this (s).
     spot_timeout: float = 0.2
