@@ -370,7 +370,7 @@ def _rendered_extra(sd, ctx) -> dict:
     """summary.json figures of a rendered run (sensing.frames.rendered_summary)."""
     from .sensing.frames import rendered_summary
 
-    return rendered_summary(sd.histories(ctx)[1], sd.sensor.scenario.sensing.spot_timeout)
+    return rendered_summary(sd.histories(ctx)[1], sd.sensor.scenario.sensing.spot_timeout, parts=sd.parts)
 
 
 def _with_frames(result: SimulationResult, sd) -> SimulationResult:

@@ -28,9 +28,6 @@ NUMBER = r"(?<![\w.])[-+]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?|(?:nan|inf
 RATE_OR_RATIO = re.compile(rf"({NUMBER})(?:x\b|\s*[A-Za-z]+/s\b)", re.IGNORECASE)
 ANY_NUMBER = re.compile(NUMBER, re.IGNORECASE)
 
-#: Until bench_sensing.py has its --quick flag (it is being given the same convention).
-PENDING = {"bench_sensing.py": "bench_sensing --quick pending"}
-
 
 def figures(text: str) -> tuple[list[float], list[float]]:
     """(every number, the rates and ratios) printed in ``text``."""
@@ -51,20 +48,12 @@ def test_figures_reads_numbers_rates_and_ratios():
     assert math.isnan(rates[3]) and rates[4] == -3.0 and rates[5] == math.inf and len(rates) == 6
 
 
-def params():
-    for path in BENCHMARKS:
-        reason = PENDING.get(path.name)
-        pending = reason is not None and "--quick" not in path.read_text()
-        marks = [pytest.mark.xfail(reason=reason, strict=True)] if pending else []
-        yield pytest.param(path, marks=marks, id=path.stem)
-
-
 def test_every_benchmark_is_found():
     assert ROOT / "benchmarks" / "bench_maps.py" in BENCHMARKS
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("path", list(params()))
+@pytest.mark.parametrize("path", BENCHMARKS, ids=[p.stem for p in BENCHMARKS])
 def test_benchmark_quick_runs_and_prints_figures(path: Path, tmp_path: Path):
     env = dict(os.environ, TMPDIR=str(tmp_path), MPLBACKEND="Agg")
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])

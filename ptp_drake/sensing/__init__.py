@@ -10,6 +10,5 @@ Entry points (docs/sensing.md):
 * ``diagrams.AddRenderedSensing`` puts renderer, formation and detector in a servo diagram
   (``--sensing rendered``); ``loop.SpotSensor`` holds the lost-spot policy.
 
-Modules import Drake and OpenCV; this package's ``__init__`` imports nothing (``scenarios`` needs
-``sensing.config`` only).
+Modules import Drake and OpenCV; this package's ``__init__`` imports nothing.
 """
