@@ -6,6 +6,9 @@ the true model. Prints the Markdown table of the README and docs/calibration.md:
 
     PYTHONPATH=. python benchmarks/calibration_study.py [--scenarios ...] [--sensing analytic|rendered ...] [--json FILE]
     PYTHONPATH=. python benchmarks/calibration_study.py --from-json docs/calibration_study_analytic.json
+    PYTHONPATH=. python benchmarks/calibration_study.py --quick   # one scenario, one seed, corrected, 5 s runs
+
+It also prints how many servo runs it made and their rate (runs/s, wall time).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -119,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=DURATION_S)
     p.add_argument("--servo-noise", action="store_true", help="keep the scenario's pixel noise in the servo runs")
     p.add_argument("--json", help="also write the runs as JSON")
+    p.add_argument("--quick", action="store_true", help="misaligned-in-image, analytic, seed 0, corrected, 5 s")
     a = p.parse_args(argv)
     if a.from_json:
         results = [r for f in a.from_json for r in json.load(open(f))]
@@ -126,11 +131,21 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if len(a.sensing) != len(a.scenarios):
         p.error("--sensing takes one value per scenario")
+    if a.quick:
+        a.scenarios, a.sensing, a.seeds, a.duration = ["misaligned-in-image"], ["analytic"], [0], 5.0
+    features = ("corrected",) if a.quick else tuple(FEATURE_SETS)
+    t0 = time.perf_counter()
     results = [
-        study(s, m, tuple(a.seeds), duration=a.duration, servo_noise=a.servo_noise)
+        study(s, m, tuple(a.seeds), features=features, duration=a.duration, servo_noise=a.servo_noise)
         for s, m in zip(a.scenarios, a.sensing)
     ]
+    wall = time.perf_counter() - t0
     print(markdown(results))
+    n = len(results) * len(features) * (len(a.seeds) + 2)  # nominal, each calibration, true
+    print(
+        f"\n{n} servo runs of {a.duration:g} s (and {len(results) * len(a.seeds)} calibration fits) in {wall:.1f} s "
+        f"wall: {n / wall:.3g} runs/s"
+    )
     for r in results:
         c = r["calibration"]
         print(
