@@ -331,7 +331,7 @@ def simulate(
     (``plant``, ``arm_mode``, ``sensing``, ``desired``, ``discrete_camera``, ``log_period``, ``accuracy``,
     ``save_frames``, ...; ``arm_config``: the run's ``arm``). ``meshcat_html`` (arm only): save a Meshcat
     recording there. ``model``: an estimated sensor model object (sensor.Sensor) instead of the
-    run's ``sensor``. The run is validated (ConfigError) before any work; a run that ends while its diagram is
+    run's ``sensor``. The run is validated by MakeServoDiagram (ConfigError) before any work; a run that ends while its diagram is
     built (the first image already has a laser off the plane) returns that reason with no samples.
     """
     t0 = time.perf_counter()
@@ -346,7 +346,6 @@ def simulate(
         run = run_of(run, features, law, **fields)
     elif features is not None or fields or arm_config is not None:
         raise ConfigError("simulate: with a RunConfig, give the run's fields in it, not as arguments")
-    run.validate()
     if meshcat_html is not None:
         if run.plant != "arm":
             raise ConfigError("meshcat_html: the Meshcat view needs --plant arm")
