@@ -431,8 +431,10 @@ def test_rerun_leaves_only_its_own_files_and_writes_the_summary_last(tmp_path, c
     assert cli(["simulate", "--duration", "1", "--out", str(out)], capsys)[0] == 1
     assert {"servo.png", "image.png", "trajectory.csv", "summary.json"} <= {p.name for p in out.iterdir()}
     assert cli(["simulate", "--duration", "1", "--no-plots", "--out", str(out)], capsys)[0] == 1
-    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "summary.json", "trajectory.csv"]
-    assert (out / "summary.json").stat().st_mtime_ns >= (out / "trajectory.csv").stat().st_mtime_ns
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "run.yaml", "summary.json", "trajectory.csv"]
+    assert (out / "summary.json").stat().st_mtime_ns >= max(
+        (out / f).stat().st_mtime_ns for f in ("trajectory.csv", "run.yaml")
+    )
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     rc, _, err = cli(["simulate", "--depth", "0.3", "--out", str(out)], capsys)  # bad input found while building
     assert rc == 2 and one_error_line(err, "simulate", "no valid desired image at Z* = 0.3 m")
