@@ -33,7 +33,10 @@ def _texts() -> list[Path]:
     files += sorted((ROOT / "ptp_drake").rglob("*.py"))
     files += sorted((ROOT / "benchmarks").glob("*.py"))
     files += sorted((ROOT / "notebooks").glob("*.ipynb"))
-    return files
+    files += sorted((ROOT / "notebooks").glob("*.md")) + sorted((ROOT / "models").glob("*.md"))
+    files += sorted((ROOT / "tests").glob("*.py")) + sorted((ROOT / "docs").glob("*.yaml"))
+    files += [ROOT / "pyproject.toml", ROOT / ".ci" / "run"]
+    return [f for f in files if f.name != "test_docs.py"]  # this file names the patterns it refuses
 
 
 def _notebook_text(path: Path) -> str:

@@ -144,7 +144,7 @@ def test_identification_half_lines_and_ambiguity():
 
 @pytest.mark.parametrize("kind", ["plain", "distractor", "hidden"])
 def test_accuracy_sweep_50_poses(kind):
-    """Must show: over 50 poses at the default spot size, blur and noise, RMS <= 0.1 px, max <= 0.3 px and every
+    """Over 50 poses at the default spot size, blur and noise, RMS <= 0.1 px, max <= 0.3 px and every
     identification correct (distractor rejected, hidden spot reported missing, never swapped). Whole frames (the
     windowed frames of the loop are test_sensing_look's)."""
     sc = load_scenario("ideal")
