@@ -45,7 +45,7 @@ class Scenario:
     image_bounds: bool = True
     seed: int = 0
     convergence_ratio: float = 0.10
-    #: Image latency and lost frames (faults/config.py); none by default.
+    #: Image latency and lost frames (config/faults.py); none by default.
     faults: FaultConfig = dc.field(default_factory=FaultConfig)
     #: Rendered scene, image formation and detector (``--sensing rendered``, ``ptp-drake detect``).
     sensing: SensingConfig = dc.field(default_factory=SensingConfig)
