@@ -84,7 +84,7 @@ def rendered_summary(hist: dict, spot_timeout: float, parts: dict | None = None)
 def sensing_info(parts: dict) -> dict:
     """The render engine of a rendered chain (AddRenderedSensing's systems), its look region, the windows rendered
     (x0, y0, x1, y1 px) and the fraction of the image's pixels looked at."""
-    from .render import RENDERER_NAME
+    from .camera_model import RENDERER_NAME
 
     look = parts.get("look")
     sg = parts.get("scene_graph")

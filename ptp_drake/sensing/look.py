@@ -35,9 +35,9 @@ from pydrake.systems.sensors import CameraInfo
 
 from ..config import Intrinsics
 from ..config.sensing import SensingConfig
+from .camera_model import CLIPPING, DRAKE_PIXEL_OFFSET, RENDERER_NAME
 from .detect import BACKGROUND_KERNEL, MARGIN_PX, RING_PX
 from .identify import EpipolarModel
-from .render import CLIPPING, DRAKE_PIXEL_OFFSET, RENDERER_NAME
 
 #: Pixels rendered on each inner side of a window and dropped (anti-aliasing and blur edges).
 EDGE_PX = 4

@@ -54,14 +54,8 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 from ..camera import vector_to_pose
 from ..config import Intrinsics, Scenario
 from ..config.sensing import SensingConfig
+from .camera_model import CLIPPING, DRAKE_PIXEL_OFFSET, RENDERER_NAME
 
-#: Drake's continuous pixel coordinate minus the project's (OpenCV) one: Drake's pixel centres are at
-#: half-integers. Used once, in camera_info.
-DRAKE_PIXEL_OFFSET = 0.5
-#: Name of the render engine added to the scene graph.
-RENDERER_NAME = "ptp_vtk"
-#: Clipping range of the camera (m): the near plane clears the lens and laser-cross models of the arm.
-CLIPPING = (0.05, 20.0)
 #: Height of the spot squares above the panel (m) and their thickness.
 SPOT_LIFT, SPOT_THICKNESS = 2e-5, 1e-5
 #: Where absent geometry (a disabled occluder) is parked, in the camera frame: far behind the camera.
