@@ -15,6 +15,8 @@ REASONS = (
     "interrupted",
     #: --sensing rendered: a spot stayed undetected longer than --spot-timeout (sensing/loop.py).
     "spot_lost",
+    #: A moving surface reached the camera or a laser of the cross (systems.LaserCrossSystem).
+    "surface_reached_camera",
 )
 
 

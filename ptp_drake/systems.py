@@ -21,8 +21,10 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 from .camera import check_in_image, normalize, pose_to_vector, project, vector_to_pose  # noqa: F401 (re-exported)
 from .config import Intrinsics
 from .control import ServoLaw
+from .errors import ServoTermination
 from .features import FeatureContext, FeatureSet
 from .geometry import laser_rays_C
+from .scalar import scalar_value
 from .se3 import se3_exp_body
 from .surfaces import Pose, Surface, make_surface
 
@@ -179,7 +181,22 @@ def LaserCrossSystem_(T):
         def _calc(self, context, output):
             X_WC = Pose.from_vector(self._X_WC.Eval(context))
             X_WS = Pose.from_vector(self._X_WS.Eval(context))
+            if self.surface.moving and self.surface.is_planar:
+                self._check_sensor_side(X_WS, X_WC, context.get_time())
             output.SetFromVector(self.surface.intersect(X_WS, X_WC, self.p_CO, self.u_C).reshape(12))
+
+        def _check_sensor_side(self, X_WS, X_WC, t) -> None:
+            """ServoTermination('surface_reached_camera') when the camera centre or a laser origin is on the far side
+            of a moving plane (n_C . p + d_C >= 0; the camera side is < 0)."""
+            n_C, d_C = self.surface.plane(X_WS, X_WC)
+            points = np.vstack([np.zeros((1, 3)), self.p_CO])
+            side = np.array([scalar_value(v) for v in points @ n_C + d_C])
+            if np.any(side >= 0.0):
+                raise ServoTermination(
+                    "surface_reached_camera",
+                    f"the moving surface reached the camera and laser cross at t = {scalar_value(t):.4g} s "
+                    f"(largest signed distance {side.max():.3g} m; the loop did not move away fast enough)",
+                )
 
     return Impl
 

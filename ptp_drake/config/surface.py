@@ -28,23 +28,64 @@ KIND_FIELDS = {
 
 
 @dc.dataclass
+class MotionKeyframes:
+    """Keyframes of the surface motion: X_S0S(t) interpolated by Drake's ``PiecewisePose.MakeLinear``.
+
+    ``times`` (s, strictly increasing, >= 0, at least 2), ``xyz`` (m) and ``rpy_deg`` (RollPitchYaw, deg): one
+    row of 3 numbers per time, the pose of S relative to its pose at t = 0 (``SurfaceConfig.xyz``/``rpy_deg``),
+    like the twist: X_WS(t) = X_WS(0) X_S0S(t). Position linear, rotation slerped between keyframes; the first
+    keyframe is held before ``times[0]``, the last after ``times[-1]``.
+    """
+
+    times: list[float] = dc.field(default_factory=list)
+    xyz: list[list[float]] = dc.field(default_factory=list)
+    rpy_deg: list[list[float]] = dc.field(default_factory=list)
+
+    def validate(self, prefix: str = "surface.motion.keyframes.") -> "MotionKeyframes":
+        """ConfigError naming the field: >= 2 finite, strictly increasing times >= 0; one finite 3-row each."""
+        t = self.times
+        if len(t) < 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in t):
+            raise ConfigError(f"{prefix}times: takes at least 2 finite times (s), got {t}")
+        if t[0] < 0 or any(b <= a for a, b in zip(t, t[1:])):
+            raise ConfigError(f"{prefix}times: must be >= 0 s and strictly increasing, got {t}")
+        for name in ("xyz", "rpy_deg"):
+            rows = getattr(self, name)
+            if len(rows) != len(t):
+                raise ConfigError(f"{prefix}{name}: takes one row per time ({len(t)}), got {len(rows)}")
+            for i, row in enumerate(rows):
+                if len(row) != 3 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in row):
+                    raise ConfigError(f"{prefix}{name}[{i}]: takes 3 finite numbers, got {row}")
+        return self
+
+    def is_still(self) -> bool:
+        """True when every keyframe is the identity (no displacement)."""
+        return not any(any(r) for r in self.xyz) and not any(any(r) for r in self.rpy_deg)
+
+
+@dc.dataclass
 class SurfaceMotion:
-    """Constant twist of the surface frame S in the world: X_WS(t) = X_WS(0) exp(t [twist]^).
+    """Motion of the surface frame S in the world: a constant twist, or keyframes (one of them).
 
     ``twist`` = (w_x, w_y, w_z, v_x, v_y, v_z): angular (rad/s) then translational (m/s) velocity of S,
-    expressed in S (Drake's SpatialVelocity order, body frame). Zeros: a still surface.
+    expressed in S (Drake's SpatialVelocity order, body frame): X_WS(t) = X_WS(0) exp(t [twist]^). Zeros: a
+    still surface. ``keyframes`` (MotionKeyframes): X_WS(t) = X_WS(0) X_S0S(t), interpolated between poses.
     """
 
     twist: list[float] = dc.field(default_factory=lambda: [0.0] * 6)
+    keyframes: MotionKeyframes | None = None
 
     def is_still(self) -> bool:
-        """True when every twist component is zero."""
-        return not any(self.twist)
+        """True when every twist component is zero and there are no keyframes that move."""
+        return not any(self.twist) and (self.keyframes is None or self.keyframes.is_still())
 
     def validate(self, prefix: str = "surface.motion.") -> "SurfaceMotion":
-        """ConfigError unless ``twist`` is 6 finite numbers."""
+        """ConfigError unless ``twist`` is 6 finite numbers and ``keyframes`` (if given) are valid, not both."""
         if len(self.twist) != 6 or not all(math.isfinite(v) for v in self.twist):
             raise ConfigError(f"{prefix}twist: takes 6 finite numbers (w_x, w_y, w_z rad/s, v_x, v_y, v_z m/s)")
+        if self.keyframes is not None:
+            if any(self.twist):
+                raise ConfigError(f"{prefix}keyframes: give either a twist or keyframes, not both")
+            self.keyframes.validate(prefix + "keyframes.")
         return self
 
 
@@ -60,7 +101,7 @@ class SurfaceConfig:
         file: mesh file.
         xyz, rpy_deg: pose of S in the reference frame of the scene (the world of the free camera, the panel frame
             P of the arm), rpy as Drake's RollPitchYaw (deg).
-        motion: constant twist of S (SurfaceMotion).
+        motion: the motion of S (SurfaceMotion: a constant twist or keyframes).
     """
 
     kind: str = "plane"

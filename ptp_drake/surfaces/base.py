@@ -1,7 +1,7 @@
 """The surface interface, its pose type and the registry (the extension point for the object the lasers hit).
 
-A surface knows its pose X_WS(t) (the pose at t = 0 composed with its constant twist), where rays meet it, its
-normal at a point, and whether it is planar; a planar surface also gives its plane (n, d) in any frame, which the
+A surface knows its pose X_WS(t) (the pose at t = 0 composed with its motion: a constant twist or keyframes),
+where rays meet it, its normal at a point, and whether it is planar; a planar surface also gives its plane (n, d) in any frame, which the
 paper's plane features and the stability analysis use. The systems and builders ask the surface, never which
 kind it is. A new surface is one subclass registered with :func:`register_surface` (and its kind listed in
 config.surface.IMPLEMENTED_KINDS). Every method is generic over float and AutoDiffXd arrays (the plane also over
@@ -18,7 +18,7 @@ from pydrake.math import RigidTransform
 from ..camera import pose_to_vector, vector_to_pose
 from ..config.surface import IMPLEMENTED_KINDS, SurfaceConfig
 from ..errors import ConfigError
-from ..se3 import se3_exp_body, se3_exp_body_batch
+from .motion import SurfaceMotionModel
 
 
 class Pose(NamedTuple):
@@ -52,8 +52,8 @@ class Surface:
 
     Class attributes: ``kind`` (config.surface.SurfaceConfig.kind) and the capability ``is_planar`` (:meth:`plane`
     is implemented: the plane features, the interaction matrices at a plane and the stability analysis apply).
-    Instance attributes: ``config``, ``X_WS0`` (the pose at t = 0), ``twist`` ((w, v) in S, rad/s and m/s) and
-    ``moving`` (the twist is not zero: the pose depends on time).
+    Instance attributes: ``config``, ``X_WS0`` (the pose at t = 0), ``motion`` (surfaces.motion.SurfaceMotionModel),
+    ``twist`` ((w, v) in S, rad/s and m/s; zeros with keyframes) and ``moving`` (the pose depends on time).
     """
 
     kind: str = ""
@@ -66,8 +66,8 @@ class Surface:
         self.config = config.validate()
         X_WS0 = config.X_RS() if X_WR is None else X_WR @ config.X_RS()
         self.X_WS0 = Pose.from_rigid(X_WS0)
-        self.twist = np.asarray(config.motion.twist, float)
-        self.moving = not config.motion.is_still()
+        self.motion = SurfaceMotionModel(config.motion, self.X_WS0.R, self.X_WS0.p)
+        self.twist, self.moving = self.motion.twist, self.motion.moving
 
     def is_reference_plane(self) -> bool:
         """True for the still plane z = 0 of the scene's reference frame (what the rendered scene draws and the
@@ -75,18 +75,11 @@ class Surface:
         return self.is_planar and self.config.is_default_pose()
 
     def pose(self, t) -> Pose:
-        """X_WS(t) = X_WS(0) exp(t [twist]^) (se3.se3_exp_body); t a float, AutoDiffXd or a float array (N,)."""
+        """X_WS(t) = X_WS(0) X_S0S(t) (surfaces.motion: exp(t [twist]^) or the keyframes); t a float, AutoDiffXd
+        or a float array (N,)."""
         if not self.moving:
             return self.X_WS0
-        w, v = self.twist[:3], self.twist[3:]
-        if np.ndim(t) > 0:
-            t = np.asarray(t, float)[:, None]
-            R0, p0 = (
-                np.broadcast_to(self.X_WS0.R, t.shape[:1] + (3, 3)),
-                np.broadcast_to(self.X_WS0.p, t.shape[:1] + (3,)),
-            )
-            return Pose(*se3_exp_body_batch(R0, p0, t * v, t * w, 1.0))
-        return Pose(*se3_exp_body(self.X_WS0.R, self.X_WS0.p, v, w, t))
+        return Pose(*self.motion.pose(t))
 
     def intersect(self, X_WS: Pose, X_WF: Pose, p_FO: np.ndarray, u_F: np.ndarray) -> np.ndarray:
         """Points p_FS (..., k, 3) where the rays p_FO + mu u_F (mu > 0; (..., k, 3) each, in frame F) meet the surface.
