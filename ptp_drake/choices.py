@@ -25,6 +25,9 @@ PlaneSource = Literal["kinematics", "target"]
 #: Where s* comes from: the image at the desired pose (the paper) or the sensor model alone.
 Desired = Literal["image", "model"]
 CampaignRoute = Literal["batched", "drake"]
+#: Estimate of the target-motion term de/dt added to the constant law (feedforward.py): none, a
+#: constant-velocity Kalman filter, or an integral of e.
+Feedforward = Literal["none", "kalman", "integral"]
 
 LAWS: tuple[str, ...] = get_args(Law)
 PLANTS: tuple[str, ...] = get_args(Plant)
@@ -37,6 +40,7 @@ SENSOR_PARAMETRISATIONS: tuple[str, ...] = get_args(SensorParametrisation)
 DESIRED: tuple[str, ...] = get_args(Desired)
 PLANE_SOURCES: tuple[str, ...] = get_args(PlaneSource)
 CAMPAIGN_ROUTES: tuple[str, ...] = get_args(CampaignRoute)
+FEEDFORWARDS: tuple[str, ...] = get_args(Feedforward)
 
 
 def check_choice(value: object, choices: tuple[str, ...], what: str) -> str:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .choices import LAWS, check_choice  # noqa: F401 (LAWS re-exported)
+from .choices import FEEDFORWARDS, LAWS, check_choice  # noqa: F401 (LAWS re-exported)
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet
 from .interaction import kernel_projector
@@ -46,9 +46,13 @@ class ServoLaw:
     ctx: FeatureContext
     law: str = "constant"
     gain: float = 0.12
+    #: The estimate of de/dt added to the constant law (choices.FEEDFORWARDS; feedforward.py builds it).
+    feedforward: str = "none"
 
     def __post_init__(self):
         check_choice(self.law, LAWS, "law")
+        if check_choice(self.feedforward, FEEDFORWARDS, "feedforward") != "none" and self.law != "constant":
+            raise ConfigError(f"feedforward: {self.feedforward} is added to the constant law; got law {self.law}")
         if not (np.isfinite(self.gain) and self.gain > 0):
             raise ConfigError(f"gain: lambda must be a positive number, got {self.gain}")
         self.L_star = self.features.interaction_desired(self.ctx)
@@ -60,9 +64,12 @@ class ServoLaw:
         L_hat, n_hat = self.features.interaction_current(x, s, e, self.ctx)
         return L_hat, kernel_projector(n_hat)
 
-    def twist(self, x, s, e) -> np.ndarray:
-        """Camera twist (V, Omega) in the camera frame (eq. 32)."""
+    def twist(self, x, s, e, r_hat=None) -> np.ndarray:
+        """Camera twist (V, Omega) in the camera frame (eq. 32); with ``r_hat`` (constant law), the estimate of the
+        target-motion term de/dt: v = -(C L^)^+ C (lambda e + r_hat), which cancels it."""
         if self.law == "constant":
+            if r_hat is not None:
+                return -(self.K_star @ (self.gain * e + r_hat))
             return -self.gain * (self.K_star @ e)
         L_hat, NNt = self.interaction_estimate(x, s, e)
         try:

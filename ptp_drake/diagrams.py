@@ -173,7 +173,8 @@ def AddSensorAndController(
     Returns:
         The added systems by name: laser_cross, projection, features, controller and, with noise,
         pixel_noise; with ``scenario.faults`` the fault systems (faults/systems.py: frame_drop between
-        the projection and the features, command_delay after the controller); ``V_C``: the output port
+        the projection and the features, command_delay after the controller); with the law's feedforward,
+        ``feedforward`` (feedforward.py, fed by e and the applied twist, read by the controller); ``V_C``: the output port
         of the command the plant receives (the controller's, or the delay line's); rendered: the systems of
         AddRenderedSensing; ``pixels_port``: the sensor's pixels (the projection's, or the detector's).
     """
@@ -223,6 +224,14 @@ def AddSensorAndController(
         from .faults.systems import AddCommandDelay
 
         parts.update(AddCommandDelay(b, scenario, parts["V_C"]))
+    if servo_law.feedforward != "none":  # the estimate of de/dt from e and the twist the plant receives
+        from .feedforward import make_feedforward
+
+        ff = make_feedforward(servo_law.feedforward, servo_law.L_star, scenario.period, servo_law.gain)
+        ff = parts["feedforward"] = b.AddNamedSystem("feedforward", ff)
+        b.Connect(extractor.GetOutputPort("e"), ff.GetInputPort("e"))
+        b.Connect(parts["V_C"], ff.GetInputPort("V_C"))
+        b.Connect(ff.GetOutputPort("r_hat"), controller.GetInputPort("r_hat"))
     return parts
 
 

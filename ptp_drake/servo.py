@@ -49,7 +49,7 @@ def MakeServoDiagram(
     sensor = make_sensor_model(
         run.scenario, feature_set or run.features, model if model is not None else sensor_of_run(run), run.desired
     )
-    law = ServoLaw(sensor.features, sensor.ctx, run.law, run.scenario.gain)
+    law = ServoLaw(sensor.features, sensor.ctx, run.law, run.scenario.gain, run.feedforward)
     if run.plant == "camera":
         return BuildFreeCameraServo(run, sensor, law, log=log, with_noise=with_noise)
     from .arm.diagrams import BuildArmServo

@@ -153,13 +153,17 @@ def configure_integrator(sim: Simulator, scenario: Scenario, accuracy=None, fixe
 
 
 class DivergenceMonitor:
-    """Simulator monitor: ends the run when ||e|| is not finite or exceeds DIVERGENCE_RATIO ||e(0)||."""
+    """Simulator monitor: ends the run when ||e|| is not finite or exceeds DIVERGENCE_RATIO ||e(0)|| (the ratio
+    test is off for a moving surface)."""
 
     def __init__(self, sd) -> None:
         self.diagram = sd.diagram
         self.log = sd.loggers["e"]
         self.first = 1 if "e" in sd.held_logs else 0  # a held log starts with the hold's initial 0
         self.e0: float | None = None
+        # A moving surface's error settles at its lag, which can be any multiple of e(0) (a run started at the goal):
+        # only a non-finite error ends it here; a real loss of the target ends it in a block (spot, laser, camera).
+        self.ratio = math.inf if sd.diagram.GetSubsystemByName("plane").surface.moving else DIVERGENCE_RATIO
         # Per-step costs (the campaign's Drake route): the logger's context is looked up once, a step
         # that logged nothing new keeps the last verdict, one status object serves every step, and the
         # new sample is read from the logger's input: the monitor runs right after the step whose
@@ -181,7 +185,7 @@ class DivergenceMonitor:
             if en == 0.0:  # the four spots (sensing/loop.py)
                 return self._succeeded
             self.e0 = en
-        if not math.isfinite(en) or en > DIVERGENCE_RATIO * self.e0:
+        if not math.isfinite(en) or en > self.ratio * self.e0:
             return EventStatus.ReachedTermination(self.diagram, "diverged")
         return self._succeeded
 

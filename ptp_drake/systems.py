@@ -281,7 +281,8 @@ def ServoController_(T):
     class Impl(LeafSystem_[T]):
         """v = -lambda (C L^)^+ C (s - s*) (eq. 33), sampled with zero-order hold or continuous.
 
-        Inputs ``x`` (8), ``s`` (k), ``e`` (k); output ``V_C`` (6). With
+        Inputs ``x`` (8), ``s`` (k), ``e`` (k) and, with a law's feedforward, ``r_hat`` (k, feedforward.py: the
+        estimated de/dt, v = -K* (lambda e + r_hat)); output ``V_C`` (6). With
         ``period > 0`` the twist is a discrete state updated every period
         (first update at t = 0); with ``period == 0`` it is direct feedthrough.
         """
@@ -294,6 +295,7 @@ def ServoController_(T):
             self._x = self.DeclareVectorInputPort("x", 8)
             self._s = self.DeclareVectorInputPort("s", k)
             self._e = self.DeclareVectorInputPort("e", k)
+            self._r_hat = self.DeclareVectorInputPort("r_hat", k) if law.feedforward != "none" else None
             if self.period > 0:
                 state = self.DeclareDiscreteState(6)
                 self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
@@ -307,7 +309,8 @@ def ServoController_(T):
         def _twist(self, context):
             e = self._e.Eval(context)
             if self.law.law == "constant":  # v = -lambda K* e: x and s are not needed
-                return self.law.twist(None, None, e)
+                r_hat = self._r_hat.Eval(context) if self._r_hat is not None else None
+                return self.law.twist(None, None, e, r_hat)
             return self.law.twist(self._x.Eval(context).reshape(4, 2), self._s.Eval(context), e)
 
         def _update(self, context, discrete_state):

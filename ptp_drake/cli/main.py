@@ -7,7 +7,7 @@ import importlib
 import sys
 from pathlib import Path
 
-from ..choices import ARM_MODES, DESIRED, LAWS, ON_LIMIT, PLANTS, SENSING
+from ..choices import ARM_MODES, DESIRED, FEEDFORWARDS, LAWS, ON_LIMIT, PLANTS, SENSING
 from ..config import SCENARIO_NAMES
 from ..config.run import RunConfig
 from ..errors import ConfigError
@@ -27,6 +27,7 @@ COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign", "d
 RUN_FLAGS = {
     "features": "features",
     "law": "law",
+    "feedforward": "feedforward",
     "plant": "plant",
     "arm_mode": "arm_mode",
     "limits": "arm.limits",
@@ -80,6 +81,8 @@ def _add_simulate(sub) -> None:
     )
     _add(p, "--features", "feature set", choices=list(FEATURE_SETS))
     _add(p, "--law", "control law (eqs. 26-33)", choices=list(LAWS))
+    _add(p, "--feedforward", "constant law: estimate of the target motion de/dt it cancels (docs/tracking.md)",
+         choices=list(FEEDFORWARDS))  # fmt: skip
     _add(p, "--plant", "free-flying camera or the 6-DOF arm (models/ptp_arm.urdf)", choices=list(PLANTS))
     _add_arm_args(p)
     _add_sensing_args(p)

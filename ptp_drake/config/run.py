@@ -14,7 +14,7 @@ from pathlib import Path
 
 from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
 
-from ..choices import ARM_MODES, DESIRED, LAWS, PLANTS, SENSING, check_choice
+from ..choices import ARM_MODES, DESIRED, FEEDFORWARDS, LAWS, PLANTS, SENSING, check_choice
 from ..errors import ConfigError
 from ..validation import check_fields, check_number, is_integer
 from .arm import ArmConfig
@@ -42,6 +42,9 @@ class RunConfig:
     (needs period > 0), False the continuous one, None the default (discrete when sampled). ``log_period``: the
     loggers' period (None: the control period, 40 ms if continuous; 0: every step). ``accuracy``: integrator
     target accuracy (continuous states). ``save_frames`` (rendered): frames kept for the output's ``frames/``.
+    ``feedforward``: the estimate of the target-motion term de/dt the constant law adds (``none``, ``kalman``: a
+    constant-velocity Kalman filter on e and the applied twist, ``integral``: an integral of e; feedforward.py,
+    docs/tracking.md), on the free camera's discrete sampled loop.
     """
 
     scenario: Scenario = dc.field(default_factory=Scenario)
@@ -58,6 +61,7 @@ class RunConfig:
     log_period: float | None = None
     accuracy: float | None = None
     save_frames: int = 0
+    feedforward: str = "none"
 
     def validate(self) -> "RunConfig":
         """Check every field once; ConfigError naming the field and its range. Returns self."""
@@ -73,7 +77,19 @@ class RunConfig:
         self._check_sensor()
         self._check_timing()
         self._check_frames()
+        self._check_feedforward()
         return self
+
+    def _check_feedforward(self) -> None:
+        if check_choice(self.feedforward, FEEDFORWARDS, "feedforward") == "none":
+            return
+        if self.law != "constant":
+            raise ConfigError(f"feedforward: {self.feedforward} is added to the constant law; got law {self.law}")
+        if self.plant != "camera" or not self.scenario.period > 0 or self.discrete_camera is False:
+            raise ConfigError(
+                f"feedforward: {self.feedforward} runs on the free camera's discrete sampled loop (plant camera, "
+                f"period > 0, discrete_camera not False); got plant {self.plant}, period {self.scenario.period}"
+            )
 
     def _check_sensor(self) -> None:
         if self.sensor_file is not None:
