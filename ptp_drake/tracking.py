@@ -35,6 +35,8 @@ from .servo import MakeServoDiagram
 from .simulate import simulate
 from .systems import normalize, project, vector_to_pose
 
+#: How much farther than Z* a tracking run starts (m), parallel to the surface.
+START_OFFSET = 0.02
 #: Rows of the table: (label, twist in S) at 1, 2 and 5 mm/s receding along the normal and 0.5 deg/s about x_S.
 TABLE_MOTIONS = (
     ("1 mm/s along n", (0.0, 0.0, 0.0, 0.0, 0.0, -0.001)),
@@ -194,9 +196,12 @@ def measured_lag(run: RunConfig) -> Lag:
 
 def tracking_run(features: str, twist, feedforward: str = "none", *, gain=None, latency=None, duration=60.0,
                  scenario: Scenario | None = None) -> RunConfig:  # fmt: skip
-    """A run started at the goal on a surface moving with ``twist`` (in S; the paper's gain unless ``gain``)."""
+    """A run started parallel to the surface, START_OFFSET farther than Z*, the surface moving with ``twist`` (in S;
+    the paper's gain unless ``gain``). Not at the goal itself: the plane features identify the laser direction
+    from the first image, which the desired image alone does not determine."""
     sc = _receding(scenario or load_scenario("ideal"), twist, gain, latency)
-    sc.initial_distance, sc.initial_tilt_deg, sc.duration = sc.depth, [0.0, 0.0], float(duration)
+    sc.initial_distance, sc.initial_tilt_deg = sc.depth + START_OFFSET, [0.0, 0.0]
+    sc.duration = float(duration)
     return RunConfig(scenario=sc, features=features, feedforward=feedforward, log_period=sc.period).validate()
 
 
