@@ -205,9 +205,12 @@ def tracking_run(features: str, twist, feedforward: str = "none", *, gain=None, 
     return RunConfig(scenario=sc, features=features, feedforward=feedforward, log_period=sc.period).validate()
 
 
-def lag_table(features=None, feedforwards=("none", "kalman"), duration: float = 60.0, motions=TABLE_MOTIONS) -> list:
-    """Rows (motion, features, feedforward, closed form, measured, measured / closed form, reason) at the paper's
-    gain: the depth lag (mm) for the motions along n, the angular lag (deg) for the rotation."""
+def lag_table(
+    features=None, feedforwards=("none", "kalman"), duration: float = 60.0, motions=TABLE_MOTIONS, gain=None
+) -> list:
+    """Rows (motion, features, feedforward, closed form, measured, measured / closed form, end reason), at the
+    paper's gain unless ``gain``: the depth lag (mm) for the motions along n, the angular lag (deg) for a rotation
+    (closed form omega / lambda, first order)."""
     from .features import feature_names
 
     rows = []
@@ -216,10 +219,12 @@ def lag_table(features=None, feedforwards=("none", "kalman"), duration: float = 
         for fs in features or feature_names():
             closed = None
             for ff in feedforwards:
-                run = tracking_run(fs, twist, ff, duration=duration)
+                run = tracking_run(fs, twist, ff, gain=gain, duration=duration)
                 if closed is None:
                     lam = run.scenario.gain
-                    closed = np.degrees(twist[0] / lam) if rotation else 1e3 * steady_depth(run, -twist[5])
+                    closed = (
+                        np.degrees(np.linalg.norm(twist[:3]) / lam) if rotation else 1e3 * steady_depth(run, -twist[5])
+                    )
                 lag = measured_lag(run)
                 got = np.degrees(lag.angle) if rotation else 1e3 * lag.depth
                 rows.append((label, fs, ff, float(closed), float(got), float(got / closed), lag.reason))

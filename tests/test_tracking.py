@@ -262,3 +262,15 @@ def test_linearization_refuses_a_moving_surface():
     run = tracking_run("corrected", _receding(0.001), gain=GAIN)
     with pytest.raises(ConfigError, match="surface: the linearization at the goal needs a still surface"):
         linearized_tracking(run)
+
+
+def test_the_kinematic_arm_tracks_a_receding_panel_with_the_same_lag():
+    """The arm's surface is posed on its panel and moves the same way: the depth lag of the proportional law is the
+    closed form within 2 % (lambda = 0.5, 20 s: the transient is 16 mm x 0.98^500 ~ 1e-3 mm)."""
+    v = 0.002
+    run = tracking_run("corrected", _receding(v), gain=GAIN, duration=20.0)
+    closed = steady_depth(run, v)
+    run.plant = "arm"
+    r = simulate(run)
+    assert r.reason == "time_limit"
+    assert 1e-3 * r.extra["final_depth_error_mm"] == pytest.approx(closed, rel=0.02)
