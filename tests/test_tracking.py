@@ -274,3 +274,38 @@ def test_the_kinematic_arm_tracks_a_receding_panel_with_the_same_lag():
     r = simulate(run)
     assert r.reason == "time_limit"
     assert 1e-3 * r.extra["final_depth_error_mm"] == pytest.approx(closed, rel=0.02)
+
+
+def test_command_line_feedforward_and_keyframes(tmp_path):
+    """``simulate --feedforward kalman`` on a keyframed plane writes it to run.yaml and ``--config`` replays it;
+    bad keyframes and a feedforward on the current law exit 2 with the field named, before any work."""
+    import json
+    import subprocess
+    import sys
+
+    from ptp_drake.cli.main import main
+
+    scen = tmp_path / "moving.yaml"
+    scen.write_text(
+        "name: moving\ngain: 0.5\ninitial_distance: 0.62\ninitial_tilt_deg: [0, 0]\nduration: 10\nsurface:\n"
+        "  motion:\n    keyframes: {times: [0, 10], xyz: [[0, 0, 0], [0, 0, -0.02]], rpy_deg: [[0, 0, 0], [0, 0, 0]]}\n"
+    )
+    out = tmp_path / "run"
+    assert main(["simulate", "--scenario", str(scen), "--feedforward", "kalman", "--no-plots", "--out", str(out)]) == 0
+    assert "feedforward: kalman" in (out / "run.yaml").read_text()
+    again = tmp_path / "again"
+    assert main(["simulate", "--config", str(out / "run.yaml"), "--no-plots", "--out", str(again)]) == 0
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (out, again))
+    assert a["final_error_norm"] == b["final_error_norm"]
+    scen.write_text("surface:\n  motion:\n    keyframes: {times: [0, 0], xyz: [[0, 0, 0], [0, 0, 0]], rpy_deg: []}\n")
+    for args, message in (
+        (["--scenario", str(scen)], "surface.motion.keyframes.times: must be >= 0 s and strictly increasing"),
+        (["--law", "current", "--feedforward", "kalman"], "feedforward: kalman is added to the constant law"),
+    ):
+        r = subprocess.run(
+            [sys.executable, "-m", "ptp_drake.cli", "simulate", *args, "--out", str(tmp_path / "bad")],
+            capture_output=True,
+            text=True,
+        )
+        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
+        assert not (tmp_path / "bad" / "summary.json").exists()
