@@ -100,19 +100,22 @@ def max_stable_gain_mode(sigma, period: float, latency: int, feedforward: str = 
     return _first_unstable(radius, 2.02 / (period * float(np.min(np.abs(sigma)))))
 
 
-def linearized_tracking(run: RunConfig) -> np.ndarray:
-    """The eigenvalues of Drake's discrete update of ``run``'s loop linearized at the goal (still plane).
+def linearized_tracking(run: RunConfig, drake_linearize: bool | None = None) -> np.ndarray:
+    """The eigenvalues of the discrete update of ``run``'s loop linearized at the goal (still plane).
 
-    The task roots are those of :func:`mode_roots` for the sigmas of M; the others are the 6 of the rotation
-    matrix's redundancy and the 3 structural directions (1) and the 3N delayed structural twists and, with the
-    Kalman filter, its 2 (k - 3) extra components (0 or filter roots). ``run`` is copied: noise-free, no loggers.
+    ``drake_linearize``: True Drake's ``Linearize`` (one discrete group only: the diagram is checked first, since
+    Linearize aborts the process on several groups or mixed state; ConfigError otherwise), False the Jacobian of
+    ``EvalUniquePeriodicDiscreteUpdate`` in AutoDiffXd (faults.stability.discrete_linearization, any number of
+    groups), None the first where it applies. The task roots are those of :func:`mode_roots` for the sigmas of
+    M; the others are the 6 of the rotation matrix's redundancy and the 3 structural directions (1), the 3N
+    delayed structural twists (0) and, with the Kalman filter, those of its k - 3 extra components. ``run`` is
+    copied: noise-free, no loggers.
     """
-    run = copy.deepcopy(run)
     if not run.scenario.surface.motion.is_still():
         raise ConfigError(
             "surface: the linearization at the goal needs a still surface (a moving one has no equilibrium)"
         )
-    sd = MakeServoDiagram(run, log=False, with_noise=False)
+    sd = MakeServoDiagram(copy.deepcopy(run), log=False, with_noise=False)
     if not sd.discrete_camera:
         raise ConfigError("linearization of the tracking loop needs the discrete camera (period > 0)")
     from .stability import goal_pose_vector
@@ -124,6 +127,16 @@ def linearized_tracking(run: RunConfig) -> np.ndarray:
     sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_discrete_state_vector().SetFromVector(
         goal_pose_vector(run.scenario.depth)
     )
+    one_group = ctx.num_discrete_state_groups() == 1 and not (ctx.num_continuous_states() or ctx.num_abstract_states())
+    if drake_linearize and not one_group:
+        raise ConfigError(
+            f"linearize: Drake's Linearize needs one discrete state group, this loop has "
+            f"{ctx.num_discrete_state_groups()} (camera, delay line, feedforward); use the update's Jacobian"
+        )
+    if one_group and drake_linearize is not False:
+        from pydrake.systems.primitives import Linearize
+
+        return np.linalg.eigvals(Linearize(sd.diagram, ctx, equilibrium_check_tolerance=1e-9).A())
     A, _ = discrete_linearization(sd.diagram, ctx)
     assert A.shape[0] == len(stacked_discrete_state(ctx))
     return np.linalg.eigvals(A)

@@ -128,6 +128,19 @@ def test_kalman_linearization_through_drake_is_the_polynomial_route():
     )
 
 
+def test_drake_linearize_where_it_applies_and_the_update_jacobian_agree():
+    """One discrete group (no latency, no feedforward): Drake's Linearize and the AutoDiffXd Jacobian of the update
+    give the same eigenvalues; with the filter (two groups) Linearize is refused, not run (it would abort)."""
+    run = _misaligned("corrected", 0.5, 0)
+    a = np.sort_complex(linearized_tracking(run, drake_linearize=True))
+    b = np.sort_complex(linearized_tracking(run, drake_linearize=False))
+    np.testing.assert_allclose(a, b, atol=1e-10)
+    with pytest.raises(
+        ConfigError, match="linearize: Drake's Linearize needs one discrete state group, this loop has 2"
+    ):
+        linearized_tracking(_misaligned("corrected", 0.5, 0, "kalman"), drake_linearize=True)
+
+
 def test_kalman_gain_bound_under_latency_checked_by_simulation():
     """misaligned, points-combination, N = 5: the Kalman loop's largest stable gain (about half the proportional
     law's) is stable at 0.9x and diverges at 1.1x in the simulated loop, where the proportional law still converges."""
@@ -276,12 +289,10 @@ def test_the_kinematic_arm_tracks_a_receding_panel_with_the_same_lag():
     assert 1e-3 * r.extra["final_depth_error_mm"] == pytest.approx(closed, rel=0.02)
 
 
-def test_command_line_feedforward_and_keyframes(tmp_path):
+def test_command_line_feedforward_and_keyframes(tmp_path, capsys):
     """``simulate --feedforward kalman`` on a keyframed plane writes it to run.yaml and ``--config`` replays it;
     bad keyframes and a feedforward on the current law exit 2 with the field named, before any work."""
     import json
-    import subprocess
-    import sys
 
     from ptp_drake.cli.main import main
 
@@ -298,14 +309,12 @@ def test_command_line_feedforward_and_keyframes(tmp_path):
     a, b = (json.loads((d / "summary.json").read_text()) for d in (out, again))
     assert a["final_error_norm"] == b["final_error_norm"]
     scen.write_text("surface:\n  motion:\n    keyframes: {times: [0, 0], xyz: [[0, 0, 0], [0, 0, 0]], rpy_deg: []}\n")
+    capsys.readouterr()
     for args, message in (
         (["--scenario", str(scen)], "surface.motion.keyframes.times: must be >= 0 s and strictly increasing"),
         (["--law", "current", "--feedforward", "kalman"], "feedforward: kalman is added to the constant law"),
     ):
-        r = subprocess.run(
-            [sys.executable, "-m", "ptp_drake.cli", "simulate", *args, "--out", str(tmp_path / "bad")],
-            capture_output=True,
-            text=True,
-        )
-        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
-        assert not (tmp_path / "bad" / "summary.json").exists()
+        assert main(["simulate", *args, "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err
+        assert not (tmp_path / "bad").exists()
