@@ -163,7 +163,8 @@ class DivergenceMonitor:
         self.e0: float | None = None
         # A moving surface's error settles at its lag, which can be any multiple of e(0) (a run started at the goal):
         # only a non-finite error ends it here; a real loss of the target ends it in a block (spot, laser, camera).
-        self.ratio = math.inf if sd.diagram.GetSubsystemByName("plane").surface.moving else DIVERGENCE_RATIO
+        moving = sd.diagram.HasSubsystemNamed("plane") and sd.diagram.GetSubsystemByName("plane").surface.moving
+        self.ratio = math.inf if moving else DIVERGENCE_RATIO
         # Per-step costs (the campaign's Drake route): the logger's context is looked up once, a step
         # that logged nothing new keeps the last verdict, one status object serves every step, and the
         # new sample is read from the logger's input: the monitor runs right after the step whose
