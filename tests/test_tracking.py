@@ -318,3 +318,20 @@ def test_command_line_feedforward_and_keyframes(tmp_path, capsys):
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err
         assert not (tmp_path / "bad").exists()
+
+
+def test_body_twist_of_keyframes_is_the_derivative_of_the_pose():
+    """velocity_S(t) (PiecewisePose.GetVelocity expressed in S) against central differences of X_WS(t)."""
+
+    kf = MotionKeyframes(
+        [0.0, 2.0, 5.0], [[0, 0, 0], [0.01, 0, -0.02], [0.01, 0.03, -0.02]], [[0, 0, 0], [3, -2, 1], [5, 0, 4]]
+    )
+    s = make_surface(SurfaceConfig(xyz=[0.1, 0.0, 0.0], rpy_deg=[10.0, 0.0, 0.0], motion=SurfaceMotion(keyframes=kf)))
+    for t in (0.7, 3.1):
+        h = 1e-6
+        a, b, X = s.pose(t - h), s.pose(t + h), s.pose(t)
+        W = X.R.T @ (b.R - a.R) / (2 * h)  # [w_S]x
+        v_S = X.R.T @ (b.p - a.p) / (2 * h)
+        w_S = np.array([W[2, 1], W[0, 2], W[1, 0]])
+        np.testing.assert_allclose(s.motion.velocity_S(t), np.concatenate([w_S, v_S]), atol=1e-8)
+    np.testing.assert_array_equal(s.motion.velocity_S(6.0), np.zeros(6))  # held after the last keyframe
