@@ -93,7 +93,7 @@ def test_depth_lag_of_a_plane_moving_along_its_normal(features):
         assert abs(comp.depth) < 0.02 * closed and comp.reason == "converged"
 
 
-@pytest.mark.parametrize("features", ["plane", "corrected"])
+@pytest.mark.parametrize("features", ["plane", "points", "corrected"])
 def test_angular_lag_of_a_plane_rotating_about_an_axis_in_it(features):
     """0.5 deg/s about x_S (in the plane, under the camera): angular lag omega / lambda within 2 % (T = 40 ms, N = 2);
     with the Kalman feedforward below 2 % of it."""
@@ -115,17 +115,25 @@ def _misaligned(features, gain, latency, feedforward="none", duration=40.0):
     return RunConfig(scenario=sc, features=features, feedforward=feedforward, log_period=sc.period)
 
 
-def test_kalman_linearization_through_drake_is_the_polynomial_route():
+def _assert_same_roots(a, b, atol):
+    """Every root of ``a`` matches one root of ``b`` (nearest unused), to ``atol``."""
+    assert len(a) == len(b)
+    left = list(b)
+    for z in a:
+        i = int(np.argmin(np.abs(np.asarray(left) - z)))
+        assert abs(left.pop(i) - z) < atol, (z, a, b)
+
+
+def test_feedforward_linearization_through_drake_is_the_polynomial_route():
     """misaligned, points-combination, N = 2: sigma from Drake's linearization of the plain sampled loop, then the
-    eigenvalues of Drake's linearization of the Kalman loop against the roots of the mode matrices."""
+    eigenvalues of the linearized Kalman and integral loops against the roots of the mode matrices."""
     ev = linearized_tracking(_misaligned("points-combination", 0.5, 0))
     sigma = (1.0 - ev[np.abs(ev - 1.0) > 1e-7]) / (0.5 * T)
     assert len(sigma) == 3
-    ev = linearized_tracking(_misaligned("points-combination", 0.5, 2, "kalman"))
-    task = ev[(np.abs(ev - 1.0) > 1e-7) & (np.abs(ev) > 1e-7)]
-    np.testing.assert_allclose(
-        np.sort(np.abs(task)), np.sort(np.abs(mode_roots(sigma, 0.5, T, 2, "kalman"))), atol=1e-8
-    )
+    for ff in ("kalman", "integral"):
+        ev = linearized_tracking(_misaligned("points-combination", 0.5, 2, ff))
+        task = ev[(np.abs(ev - 1.0) > 1e-7) & (np.abs(ev) > 1e-7)]
+        _assert_same_roots(task, mode_roots(sigma, 0.5, T, 2, ff), 1e-8)
 
 
 def test_drake_linearize_where_it_applies_and_the_update_jacobian_agree():
