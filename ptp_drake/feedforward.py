@@ -29,8 +29,9 @@ from .scalar import scalar_value
 
 SCALARS = [float, AutoDiffXd]
 #: Kalman tuning: the standard deviation of the measured error (feature units) and of the change of the drift
-#: rate over one second (feature units per s per sqrt(s)); only their ratio matters: 2 /s^1.5 gives the filter a
-#: time constant of about 1 s at T = 40 ms (docs/tracking.md), eight times faster than the paper's 1/lambda.
+#: rate over one second (feature units per s per sqrt(s)); only their ratio matters: 2 /s^1.5 puts the filter's
+#: roots at 0.911 +- 0.082i at T = 40 ms (a time constant of 0.45 s, docs/tracking.md), 18 times faster than the
+#: paper's 1/lambda.
 KALMAN_MEASUREMENT_STD = 1e-3
 KALMAN_RATE_STD = 2e-3
 

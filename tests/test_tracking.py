@@ -343,3 +343,17 @@ def test_body_twist_of_keyframes_is_the_derivative_of_the_pose():
         w_S = np.array([W[2, 1], W[0, 2], W[1, 0]])
         np.testing.assert_allclose(s.motion.velocity_S(t), np.concatenate([w_S, v_S]), atol=1e-8)
     np.testing.assert_array_equal(s.motion.velocity_S(6.0), np.zeros(6))  # held after the last keyframe
+
+
+def test_kalman_gain_is_the_steady_state_of_the_riccati_recursion():
+    """feedforward.kalman_gains (Drake's DiscreteTimeSteadyStateKalmanFilter) against the covariance recursion of
+    the constant-velocity model iterated to convergence (filtered gain m = P- C^T / (C P- C^T + V))."""
+    from ptp_drake.feedforward import KALMAN_MEASUREMENT_STD, KALMAN_RATE_STD, kalman_gains
+
+    A, C = np.array([[1.0, T], [0.0, 1.0]]), np.array([[1.0, 0.0]])
+    W, V = np.diag([0.0, KALMAN_RATE_STD**2 * T]), KALMAN_MEASUREMENT_STD**2
+    P = np.eye(2)
+    for _ in range(20000):
+        m = P @ C.T / (C @ P @ C.T + V)
+        P = A @ (P - m @ C @ P) @ A.T + W
+    np.testing.assert_allclose(kalman_gains(T), (P @ C.T / (C @ P @ C.T + V)).ravel(), rtol=1e-9)
