@@ -275,7 +275,7 @@ def test_feedforward_refused_where_it_does_not_apply():
 def test_rendered_scene_refuses_a_moving_surface_before_any_work():
     sc = load_scenario("ideal")
     sc.surface = SurfaceConfig(motion=SurfaceMotion(twist=[0.0] * 5 + [-0.001]))
-    with pytest.raises(ConfigError, match="surface: the rendered scene draws the still reference plane only"):
+    with pytest.raises(ConfigError, match=r"surface: the rendered scene draws .*no motion"):
         simulate(RunConfig(scenario=sc, sensing="rendered"))
 
 
