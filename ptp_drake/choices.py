@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Literal, get_args
 
 from .errors import ConfigError
+from .validation import show
 
 Law = Literal["constant", "current"]
 Plant = Literal["camera", "arm"]
@@ -42,5 +43,5 @@ CAMPAIGN_ROUTES: tuple[str, ...] = get_args(CampaignRoute)
 def check_choice(value: object, choices: tuple[str, ...], what: str) -> str:
     """``value`` if it is one of ``choices``, else ConfigError naming ``what`` and the choices."""
     if not isinstance(value, str) or value not in choices:
-        raise ConfigError(f"{what}: {value!r} is not one of {', '.join(choices)}")
+        raise ConfigError(f"{what}: {show(value)} is not one of {', '.join(choices)}")
     return value

@@ -13,7 +13,7 @@ import numpy as np
 from .errors import ConfigError
 from .features import FEATURE_SETS, FeatureSet
 from .stability import direct_sigma_batch
-from .validation import check_number, is_integer
+from .validation import check_number, is_integer, show
 
 #: Accepted ranges of ``table2``: Z* and L (m) and the samples per rotation sweep.
 DEPTH_RANGE, BASELINE_RANGE, POINTS_RANGE = (0.2, 5.0), (0.01, 1.0), (3, 1001)
@@ -24,7 +24,7 @@ def check_table2_args(depth, baseline, n) -> None:
     check_number(depth, "depth", *DEPTH_RANGE)
     check_number(baseline, "baseline", *BASELINE_RANGE)
     if not is_integer(n) or not POINTS_RANGE[0] <= n <= POINTS_RANGE[1]:
-        raise ConfigError(f"points: samples per rotation sweep must be an integer in [3, 1001], got {n!r}")
+        raise ConfigError(f"points: samples per rotation sweep must be an integer in [3, 1001], got {show(n)}")
 
 
 #: Our cell of the paper's "Global" column: global asymptotic stability is a statement over every initial

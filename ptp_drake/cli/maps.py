@@ -14,6 +14,7 @@ from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import atomic_write_json, check_output_dir, output_path_arg, remove_stale
 from ..progress import Progress
+from ..validation import show
 
 #: Files ``maps`` writes (a rerun removes those of an earlier run first; maps_summary.json comes last).
 MAPS_FILES = ("translation_*.csv", "translation_*.png", "rotation_*.csv", "rotation_*.png", "fig26_*", "fig4*_*")
@@ -53,14 +54,14 @@ def add_maps_parser(subparsers) -> argparse.ArgumentParser:
 
 def _validate(args) -> None:
     if not 5 <= args.n <= 801:
-        raise ConfigError(f"n: the translation grid size must be in [5, 801], got {args.n}")
+        raise ConfigError(f"n: the translation grid size must be in [5, 801], got {show(args.n)}")
     if not (np.isfinite(args.extent) and 0 < args.extent <= 10):
-        raise ConfigError(f"extent: must be in (0, 10] (units of L), got {args.extent}")
+        raise ConfigError(f"extent: must be in (0, 10] (units of L), got {show(args.extent)}")
     if not 5 <= args.angles <= 1001:
-        raise ConfigError(f"angles: the number of rotation samples must be in [5, 1001], got {args.angles}")
+        raise ConfigError(f"angles: the number of rotation samples must be in [5, 1001], got {show(args.angles)}")
     bad = [z for z in args.depths if not (np.isfinite(z) and 0.2 <= z <= 5.0)]
     if bad or not args.depths:
-        raise ConfigError(f"depths: every Z* must be in [0.2, 5] m, got {args.depths}")
+        raise ConfigError(f"depths: every Z* must be in [0.2, 5] m, got {show(args.depths)}")
 
 
 def _sigma_cols(sig: np.ndarray) -> list:

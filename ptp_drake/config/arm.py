@@ -7,7 +7,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from ..choices import ON_LIMIT, check_choice
 from ..errors import ConfigError
-from ..validation import check_fields
+from ..validation import check_fields, show
 
 
 @dc.dataclass
@@ -46,18 +46,18 @@ class ArmConfig:
         for name in ("panel_xyz", "panel_rpy_deg", "panel_size"):
             v = getattr(self, name)
             if len(v) != 3 or not np.all(np.isfinite(v)):
-                raise ConfigError(f"arm.{name}: takes 3 finite numbers, got {v}")
+                raise ConfigError(f"arm.{name}: takes 3 finite numbers, got {show(v)}")
         if len(self.q_nominal) != 6:
-            raise ConfigError(f"arm.q_nominal: takes 6 joint angles (rad), got {self.q_nominal}")
+            raise ConfigError(f"arm.q_nominal: takes 6 joint angles (rad), got {show(self.q_nominal)}")
         for name in ("position_lower", "position_upper", "velocity_limit"):
             v = getattr(self, name)
             if v is not None and (len(v) != 6 or not np.all(np.isfinite(v))):
-                raise ConfigError(f"arm.{name}: takes 6 finite numbers (one per joint), got {v}")
+                raise ConfigError(f"arm.{name}: takes 6 finite numbers (one per joint), got {show(v)}")
         if self.velocity_limit is not None and min(self.velocity_limit) <= 0:
-            raise ConfigError(f"arm.velocity_limit: must be > 0 rad/s, got {self.velocity_limit}")
+            raise ConfigError(f"arm.velocity_limit: must be > 0 rad/s, got {show(self.velocity_limit)}")
         check_choice(self.on_limit, ON_LIMIT, "arm.on_limit")
         if self.on_limit == "saturate" and not self.limits:
             raise ConfigError("arm.on_limit: 'saturate' needs the limit-aware IK (limits on, not --no-limits)")
         if self.lookahead is not None and not self.lookahead > 0:
-            raise ConfigError(f"arm.lookahead: must be > 0 s, got {self.lookahead}")
+            raise ConfigError(f"arm.lookahead: must be > 0 s, got {show(self.lookahead)}")
         return self

@@ -8,6 +8,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from ..errors import ConfigError
 from ..geometry import laser_rays_C
+from ..validation import show
 
 
 @dc.dataclass
@@ -42,7 +43,7 @@ class LaserCross:
     def validate(self) -> None:
         """Check the baseline, pose and direction errors of the cross; raise ConfigError naming the field."""
         if not (math.isfinite(self.baseline) and self.baseline > 0):
-            raise ConfigError(f"cross.baseline: L must be > 0 m, got {self.baseline}")
+            raise ConfigError(f"cross.baseline: L must be > 0 m, got {show(self.baseline)}")
         if len(self.translation) != 3 or len(self.rpy_deg) != 3:
             raise ConfigError("cross.translation and cross.rpy_deg take 3 numbers each")
         for name, v in (
@@ -51,8 +52,8 @@ class LaserCross:
             ("direction_errors_deg", self.direction_errors_deg),
         ):
             if len(v) and not np.all(np.isfinite(np.asarray(v, float))):
-                raise ConfigError(f"cross.{name}: every entry must be a finite number, got {v}")
+                raise ConfigError(f"cross.{name}: every entry must be a finite number, got {show(v)}")
         if any(abs(a) >= 90.0 for a in self.rpy_deg[:2]):
-            raise ConfigError(f"cross.rpy_deg: roll and pitch must be in (-90, 90) deg, got {self.rpy_deg}")
+            raise ConfigError(f"cross.rpy_deg: roll and pitch must be in (-90, 90) deg, got {show(self.rpy_deg)}")
         if self.direction_errors_deg and np.shape(self.direction_errors_deg) != (4, 2):
             raise ConfigError("cross.direction_errors_deg must be 4 rows of 2 angles (deg)")

@@ -3,7 +3,7 @@
 import dataclasses as dc
 
 from ..errors import ConfigError
-from ..validation import check_fields, check_number
+from ..validation import check_fields, check_number, show
 
 #: Largest latency accepted (frames): beyond it no gain of interest is stable (max gain ~ 1/(T N)).
 MAX_LATENCY_FRAMES = 50
@@ -32,7 +32,7 @@ class FaultConfig:
         check_fields(self, "faults.")
         if not 0 <= self.latency_frames <= MAX_LATENCY_FRAMES:
             raise ConfigError(
-                f"faults.latency_frames: must be an integer in [0, {MAX_LATENCY_FRAMES}] frames, got {self.latency_frames}"
+                f"faults.latency_frames: must be an integer in [0, {MAX_LATENCY_FRAMES}] frames, got {show(self.latency_frames)}"
             )
         check_number(self.drop_rate, "faults.drop_rate", 0.0, 1.0, hi_open=True)
         if self.active and not period > 0:

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..choices import CHANNELS, check_choice
 from ..errors import ConfigError
+from ..validation import show
 
 #: Choices of SensingConfig.look_region.
 LOOK_REGIONS: tuple[str, ...] = ("epipolar", "full")
@@ -85,16 +86,16 @@ class SensingConfig:
             if not ok:
                 rng = f"{'>' if lo_open else '>='} {lo}" if lo is not None else "finite"
                 rng += f" and <= {hi}" if hi is not None else ""
-                raise ConfigError(f"{what}.{name}: must be {rng}, got {v}")
+                raise ConfigError(f"{what}.{name}: must be {rng}, got {show(v)}")
 
         for name, n in (("panel_size", 2), ("panel_center", 2), ("depth_range", 2)):
             v = getattr(self, name)
             if len(v) != n or not np.all(np.isfinite(np.asarray(v, float))):
-                raise ConfigError(f"{what}.{name}: takes {n} finite numbers, got {v}")
+                raise ConfigError(f"{what}.{name}: takes {n} finite numbers, got {show(v)}")
         if min(self.panel_size) <= 0:
-            raise ConfigError(f"{what}.panel_size: must be > 0 m, got {self.panel_size}")
+            raise ConfigError(f"{what}.panel_size: must be > 0 m, got {show(self.panel_size)}")
         if not (0 < self.depth_range[0] < self.depth_range[1]):
-            raise ConfigError(f"{what}.depth_range: needs 0 < Z_min < Z_max (m), got {self.depth_range}")
+            raise ConfigError(f"{what}.depth_range: needs 0 < Z_min < Z_max (m), got {show(self.depth_range)}")
         finite("panel_gray", 0.0, hi=1.0)
         finite("beam_diameter", 0.0, lo_open=True, hi=0.1)
         check_choice(self.channel, CHANNELS, f"{what}.channel")
@@ -112,7 +113,7 @@ class SensingConfig:
         finite("spot_timeout", 0.0)
         if not (isinstance(self.min_area_px, int) and 1 <= self.min_area_px <= self.max_area_px):
             raise ConfigError(
-                f"{what}.min_area_px/max_area_px: need integers 1 <= min <= max, got {self.min_area_px}, "
+                f"{what}.min_area_px/max_area_px: need integers 1 <= min <= max, got {show(self.min_area_px)}, "
                 f"{self.max_area_px}"
             )
         if self.panel_texture:
@@ -124,13 +125,13 @@ class SensingConfig:
             d = self.distractor
             if len(d) != 4 or int(d[0]) != d[0] or not 1 <= d[0] <= 4 or not np.all(np.isfinite(d)) or d[3] <= 0:
                 raise ConfigError(
-                    f"{what}.distractor: takes [laser 1..4, dx (m), dy (m), relative intensity > 0], got {d}"
+                    f"{what}.distractor: takes [laser 1..4, dx (m), dy (m), relative intensity > 0], got {show(d)}"
                 )
         if self.occluder:
             o = self.occluder
             if len(o) != 6 or not np.all(np.isfinite(o)) or o[2] <= 0 or o[3] <= 0 or o[5] < o[4]:
                 raise ConfigError(
                     f"{what}.occluder: takes [x_C, y_C, z_C > 0, radius > 0 (m), t_start, t_end >= t_start (s)], "
-                    f"got {o}"
+                    f"got {show(o)}"
                 )
         return self

@@ -38,10 +38,10 @@ GAIN_RTOL = 1e-9
 
 def check_latency(latency: Any) -> int:
     """``latency`` as an int in [0, MAX_ANALYSED_LATENCY] (frames), else ConfigError."""
-    from ..validation import is_integer
+    from ..validation import is_integer, show
 
     if not is_integer(latency) or not 0 <= int(latency) <= MAX_ANALYSED_LATENCY:
-        raise ConfigError(f"latency: must be an integer in [0, {MAX_ANALYSED_LATENCY}] frames, got {latency!r}")
+        raise ConfigError(f"latency: must be an integer in [0, {MAX_ANALYSED_LATENCY}] frames, got {show(latency)}")
     return int(latency)
 
 

@@ -14,7 +14,7 @@ from ..diagrams import make_sensor_model
 from ..errors import ConfigError, ServoTermination
 from ..features import make_feature_set
 from ..sensor import Sensor, resolve_sensor
-from ..validation import check_fields, check_number
+from ..validation import check_fields, check_number, show
 
 #: Largest lateral cross offset |t_x|, |t_y| analysed, in units of the baseline L (the maps reach 10 L too);
 #: far beyond it the spots leave any image and the routes' sigmas lose digits (1e9 m: opposite verdicts).
@@ -77,9 +77,9 @@ class StabilityConfig:
         ):
             check_number(getattr(self, name), name, 0.0, hi, lo_open=True)
         if self.baseline < MIN_BASELINE:
-            raise ConfigError(f"baseline: must be in [{MIN_BASELINE:g}, {MAX_BASELINE:g}] m, got {self.baseline}")
+            raise ConfigError(f"baseline: must be in [{MIN_BASELINE:g}, {MAX_BASELINE:g}] m, got {show(self.baseline)}")
         if len(self.translation) != 3:
-            raise ConfigError(f"translation: takes 3 numbers TX TY TZ (m), got {list(self.translation)}")
+            raise ConfigError(f"translation: takes 3 numbers TX TY TZ (m), got {show(list(self.translation))}")
         lim = MAX_CROSS_OFFSET_L * self.baseline
         for i, axis in enumerate("xy"):
             check_number(self.translation[i], f"translation t_{axis}", -lim, lim)
@@ -92,9 +92,9 @@ class StabilityConfig:
         try:
             T = float(self.period)
         except (TypeError, ValueError):
-            raise ConfigError(f"period: must be a number of seconds >= 0, got {self.period!r}") from None
+            raise ConfigError(f"period: must be a number of seconds >= 0, got {show(self.period)}") from None
         if not (np.isfinite(T) and T >= 0.0):
-            raise ConfigError(f"period: must be finite and >= 0 s (0 = continuous loop), got {self.period}")
+            raise ConfigError(f"period: must be finite and >= 0 s (0 = continuous loop), got {show(self.period)}")
         if 0.0 < T * self.gain < MIN_GAIN_PERIOD:
             # z = 1 - lambda T sigma is rounded at 1: sigma = (1 - z)/(lambda T) would be meaningless.
             raise ConfigError(
