@@ -44,11 +44,9 @@ def read_image(path: Path, width: int, height: int) -> np.ndarray:
     or not ``width`` x ``height``."""
     import cv2
 
-    if not path.is_file():
-        raise ConfigError(f"image: file {path} does not exist")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise ConfigError(f"image: cannot read {path} as an image (PNG or JPEG)")
+    from ..inputs import read_image_input
+
+    img = read_image_input(path, "image")  # one line, the decoder's own messages folded into it
     if img.shape[:2] != (height, width):
         raise ConfigError(
             f"image: {path} is {img.shape[1]}x{img.shape[0]} px, the scenario's intrinsics are {width}x{height}"

@@ -16,7 +16,8 @@ from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
 
 from ..choices import ARM_MODES, DESIRED, LAWS, PLANTS, SENSING, check_choice
 from ..errors import ConfigError
-from ..validation import check_fields, check_number, is_integer
+from ..inputs import read_yaml_input
+from ..validation import check_fields, check_number, is_integer, show
 from .arm import ArmConfig
 from .scenario import MAX_SAMPLES, Scenario, load_scenario
 from .sensor import SensorFile, load_sensor_file
@@ -26,6 +27,14 @@ from .sensor import SensorFile, load_sensor_file
 SCENARIO_SENSORS = ("nominal", "true")
 #: Logger period of a continuous run (period 0) when ``log_period`` is not given (s).
 CONTINUOUS_LOG_PERIOD = 0.04
+#: Rendered camera (``sensing: rendered``): the largest image side and image (pixels). Drake's renderer holds
+#: about 46 bytes a pixel (colour, depth and label images and their copies: 1.0 GB of RSS at 4096 x 4096 against
+#: 0.25 GB at 782 x 582) and takes 0.37 s a frame there; 20000 x 20000 ended in std::bad_alloc. docs/limits.md.
+MAX_RENDER_SIDE = 8192
+MAX_RENDER_PIXELS = 4096 * 4096
+#: Frames a rendered run keeps for ``frames/`` (each a W x H byte image in memory until written), and their bytes.
+MAX_SAVED_FRAMES = 1000
+MAX_SAVED_FRAME_BYTES = 2 * 2**30
 
 
 @dc.dataclass
@@ -105,19 +114,35 @@ class RunConfig:
         if self.discrete_camera and self.plant == "arm":
             raise ConfigError("discrete_camera: the discrete camera model is for the free camera (plant camera) only")
         if self.discrete_camera and not sc.period > 0:
-            raise ConfigError(f"discrete_camera: the sampled camera needs period > 0 s, got {sc.period}")
+            raise ConfigError(f"discrete_camera: the sampled camera needs period > 0 s, got {show(sc.period)}")
         if self.sensing == "rendered" and not sc.period > 0:
             raise ConfigError(
-                f"period: the rendered camera takes frames at the control period, needs > 0 s, got {sc.period}"
+                f"period: the rendered camera takes frames at the control period, needs > 0 s, got {show(sc.period)}"
             )
 
     def _check_frames(self) -> None:
         n = self.save_frames
         if not is_integer(n) or n < 0 or (n and self.sensing != "rendered"):
-            raise ConfigError(f"save_frames: a count >= 0 of rendered frames (needs sensing rendered), got {n!r}")
+            raise ConfigError(f"save_frames: a count >= 0 of rendered frames (needs sensing rendered), got {show(n)}")
+        if self.sensing == "rendered":
+            self._check_render_size()
         frames = int(self.scenario.duration / self.scenario.period) + 1 if self.scenario.period > 0 else 0
         if n > frames:
-            raise ConfigError(f"save_frames: at most the run's {frames} frames (duration / period + 1), got {n}")
+            raise ConfigError(f"save_frames: at most the run's {frames} frames (duration / period + 1), got {show(n)}")
+        w, h = self.scenario.intrinsics.width, self.scenario.intrinsics.height
+        if n > MAX_SAVED_FRAMES or n * w * h > MAX_SAVED_FRAME_BYTES:
+            raise ConfigError(
+                f"save_frames: at most {MAX_SAVED_FRAMES} frames and {MAX_SAVED_FRAME_BYTES >> 30} GiB of them "
+                f"({min(MAX_SAVED_FRAMES, MAX_SAVED_FRAME_BYTES // (w * h))} frames of {w} x {h} px), got {show(n)}"
+            )
+
+    def _check_render_size(self) -> None:
+        w, h = self.scenario.intrinsics.width, self.scenario.intrinsics.height
+        if max(w, h) > MAX_RENDER_SIDE or w * h > MAX_RENDER_PIXELS:
+            raise ConfigError(
+                f"intrinsics: the rendered camera takes images of at most {MAX_RENDER_SIDE} px a side and "
+                f"{MAX_RENDER_PIXELS:,} px (4096 x 4096), got {w} x {h}"
+            )
 
     def resolved_log_period(self) -> float:
         """The loggers' period: ``log_period``, else the control period (40 ms for a continuous loop)."""
@@ -176,10 +201,9 @@ def load_run(path: Path | str) -> RunConfig:
     path = Path(path)
     if path.suffix not in (".yaml", ".yml"):
         raise ConfigError(f"config: expected a .yaml run file, got {path}")
-    if not path.is_file():
-        raise ConfigError(f"config: file {path} does not exist")
+    text = read_yaml_input(path, "config")  # one line for a missing, binary or malformed file, a repeated key
     try:
-        return yaml_load_typed(schema=RunConfig, filename=str(path), defaults=RunConfig())
+        return yaml_load_typed(schema=RunConfig, data=text, defaults=RunConfig())
     except Exception as exc:  # Drake raises RuntimeError with the YAML location
         raise ConfigError(f"config: cannot read {path}: {exc}") from None
 

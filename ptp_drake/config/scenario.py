@@ -12,7 +12,8 @@ from pathlib import Path
 from pydrake.common.yaml import yaml_load_typed
 
 from ..errors import ConfigError
-from ..validation import check_fields, check_seed
+from ..inputs import read_yaml_input
+from ..validation import check_fields, check_seed, show
 from .camera import Intrinsics
 from .cross import LaserCross
 from .faults import FaultConfig
@@ -61,36 +62,36 @@ class Scenario:
 
         def positive(name, v):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"{name}: must be a positive number, got {v}")
+                raise ConfigError(f"{name}: must be a positive number, got {show(v)}")
 
         check_fields(self)
         if not (math.isfinite(self.period) and self.period >= 0):
-            raise ConfigError(f"period: must be >= 0 s (0 = continuous), got {self.period}")
+            raise ConfigError(f"period: must be >= 0 s (0 = continuous), got {show(self.period)}")
         positive("duration", self.duration)
         positive("gain", self.gain)
         positive("depth", self.depth)
         positive("initial_distance", self.initial_distance)
         if len(self.initial_tilt_deg) != 2 or any(not (abs(a) < 90.0) for a in self.initial_tilt_deg):
             raise ConfigError(
-                f"initial_tilt_deg: alpha_x, alpha_y must be in (-90, 90) deg, got {self.initial_tilt_deg}"
+                f"initial_tilt_deg: alpha_x, alpha_y must be in (-90, 90) deg, got {show(self.initial_tilt_deg)}"
             )
         self.intrinsics.validate("intrinsics")
         if len(self.intrinsics_error) != 4 or not all(math.isfinite(v) for v in self.intrinsics_error):
             raise ConfigError("intrinsics_error: takes 4 finite numbers KU KV U0 V0 (eq. 68)")
         if self.intrinsics_error[0] <= 0 or self.intrinsics_error[1] <= 0:
-            raise ConfigError(f"intrinsics_error: KU and KV must be > 0 (eq. 68), got {self.intrinsics_error}")
+            raise ConfigError(f"intrinsics_error: KU and KV must be > 0 (eq. 68), got {show(self.intrinsics_error)}")
         KU, KV, U0, V0 = self.intrinsics_error
         if not (0.1 <= KU <= 10 and 0.1 <= KV <= 10 and abs(U0) <= 1 and abs(V0) <= 1):
             raise ConfigError(
-                f"intrinsics_error: KU, KV must be in [0.1, 10] and |U0|, |V0| <= 1 (eq. 68), got {self.intrinsics_error}"
+                f"intrinsics_error: KU, KV must be in [0.1, 10] and |U0|, |V0| <= 1 (eq. 68), got {show(self.intrinsics_error)}"
             )
         self.cross.validate()
         if not (math.isfinite(self.pixel_noise_std) and self.pixel_noise_std >= 0):
-            raise ConfigError(f"pixel_noise_std: must be >= 0 px, got {self.pixel_noise_std}")
+            raise ConfigError(f"pixel_noise_std: must be >= 0 px, got {show(self.pixel_noise_std)}")
         if self.pixel_noise_std > 0 and self.period == 0:
             raise ConfigError("pixel_noise_std: image noise needs a sampled loop (period > 0)")
         if not (0 < self.convergence_ratio < 1):
-            raise ConfigError(f"convergence_ratio: must be in (0, 1), got {self.convergence_ratio}")
+            raise ConfigError(f"convergence_ratio: must be in (0, 1), got {show(self.convergence_ratio)}")
         check_seed(self.seed, "seed")
         self._check_length()
         self.faults.validate(self.period)
@@ -178,16 +179,15 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """A built-in scenario by name, or one read from a YAML file (yaml_load_typed)."""
     if not isinstance(name_or_path, (str, Path)):
         raise ConfigError(
-            f"scenario: expected a name ({', '.join(SCENARIO_NAMES)}) or a .yaml path, got {name_or_path!r}"
+            f"scenario: expected a name ({', '.join(SCENARIO_NAMES)}) or a .yaml path, got {show(name_or_path)}"
         )
     if isinstance(name_or_path, str) and name_or_path in _BUILTIN:
         return copy.deepcopy(_BUILTIN[name_or_path])
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml"):
-        if not path.is_file():
-            raise ConfigError(f"scenario: file {path} does not exist")
+        text = read_yaml_input(path, "scenario")  # one line for a missing, binary or malformed file, a repeated key
         try:
-            return yaml_load_typed(schema=Scenario, filename=str(path))
+            return yaml_load_typed(schema=Scenario, data=text)
         except Exception as exc:  # Drake raises RuntimeError with the YAML location
             raise ConfigError(f"scenario: cannot read {path}: {exc}") from None
     raise ConfigError(

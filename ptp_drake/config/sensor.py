@@ -16,9 +16,17 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from ..choices import SENSOR_PARAMETRISATIONS, check_choice
 from ..errors import ConfigError
 from ..geometry import reference_points_X0
+from ..inputs import read_yaml_input
 from ..outputs import atomic_write_text
 from .camera import Intrinsics
 from .cross import LaserCross
+
+#: How far a ``cross`` file's lines may be from the lines of its cross (point on Z_C = 0 in m, direction in rad).
+#: ``yaml_dump_typed`` writes floats to round-trip, so a file calibrate wrote agrees to ~1e-16; 1e-6 admits a
+#: hand copy to 6 decimals, and at Z* = 0.6 m it moves a spot by 1.6 um, 2e-3 px at the paper's 1024 px focal
+#: length, far below the 0.5 px pixel noise of the misaligned scenario.
+LINE_TOLERANCE_M = 1e-6
+LINE_TOLERANCE_RAD = 1e-6
 
 
 @dc.dataclass
@@ -99,7 +107,25 @@ class SensorFile:
                 raise ConfigError(f"{what}.lines[laser {line.laser}]: direction must be a unit vector with Z > 0")
             if abs(p[2]) > 1e-9:
                 raise ConfigError(f"{what}.lines[laser {line.laser}]: point must lie on Z_C = 0, got Z = {p[2]}")
+        if self.model == "cross":
+            self._check_lines_match_cross(what)
         return self
+
+    def _check_lines_match_cross(self, what: str) -> None:
+        """A ``cross`` file's lines are its cross's (eqs. 202-203, 206) to LINE_TOLERANCE: the loop uses the
+        lines, the cross is what a reader sees, so a file where they differ says two things."""
+        assert self.cross is not None
+        p_CO, u_C = self.rays()
+        for want in lines_from_rays(*self.cross.rays_C()):
+            k = want.laser - 1
+            dp = float(np.linalg.norm(p_CO[k] - np.asarray(want.point)))
+            du = float(np.linalg.norm(np.cross(u_C[k], np.asarray(want.direction))))
+            if dp > LINE_TOLERANCE_M or du > LINE_TOLERANCE_RAD:
+                raise ConfigError(
+                    f"{what}.lines[laser {want.laser}]: contradicts `cross` (the line of its laser is "
+                    f"{dp:.3g} m and {du:.3g} rad away; at most {LINE_TOLERANCE_M:g} m and {LINE_TOLERANCE_RAD:g} rad): "
+                    "fix or delete `lines` (ptp-drake calibrate writes both from one fit)"
+                )
 
     def rays(self) -> tuple[np.ndarray, np.ndarray]:
         """(p_CO, u_C), 4x3 each, in laser order 1-4."""
@@ -134,10 +160,9 @@ def save_sensor_file(sensor: SensorFile, path: Path | str) -> None:
 def load_sensor_file(path: Path | str) -> SensorFile:
     """Read and validate a sensor YAML file; ConfigError if missing or malformed."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"sensor: file {path} does not exist")
+    text = read_yaml_input(path, "sensor")  # one line for a missing, binary or malformed file, a repeated key
     try:
-        sensor = yaml_load_typed(schema=SensorFile, filename=str(path))
+        sensor = yaml_load_typed(schema=SensorFile, data=text)
     except Exception as exc:  # Drake raises RuntimeError with the YAML location
         raise ConfigError(f"sensor: cannot read {path}: {exc}") from None
     return sensor.validate(f"sensor ({path})")
