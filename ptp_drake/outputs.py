@@ -12,7 +12,9 @@ Every command that writes files uses these helpers:
 * :func:`remove_stale`: delete the files a previous run of the same command left and this run will not
   rewrite (plots of an earlier run after ``--no-plots``).
 * :func:`staged_dir`: build a whole output directory aside and swap it into place when complete, so an
-  interrupted or failed run leaves the previous complete directory (or nothing).
+  interrupted or failed run leaves the previous complete directory (or nothing): ``reproduce`` replaces the
+  directory, ``simulate`` its own files.
+* :func:`inside`: a relative output path (``--meshcat-html``) stays inside ``--out``.
 """
 
 from __future__ import annotations
@@ -65,23 +67,41 @@ def _resolve(path, what: str) -> Path:
     return p
 
 
-def check_output_dir(path, what: str = "--out") -> Path:
-    """The absolute output directory ``path``, created and probed for writing; ConfigError if it cannot hold files.
+def check_output_dir(path, what: str = "--out", create: bool = True) -> Path:
+    """The absolute output directory ``path``, probed for writing; ConfigError if it cannot hold files.
 
     Refused: ``""`` or None, an existing file, a path under a file, ``/proc``, ``/sys``, ``/dev``, a
-    read-only or unwritable location. Call it before any work.
+    read-only or unwritable location. Call it before any work. ``create``: make the directory (and its
+    parents); else nothing is created: a probe file goes into the nearest existing ancestor, so a run refused
+    later leaves no empty directory.
     """
     p = _resolve(path, what)
     if p.exists() and not p.is_dir():
         raise ConfigError(f"{what}: {path} exists and is a file; give a directory")
     try:
-        p.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".ptp-drake-probe-", dir=p)
+        if create:
+            p.mkdir(parents=True, exist_ok=True)
+        probe_dir = next(d for d in [p, *p.parents] if d.exists())
+        fd, probe = tempfile.mkstemp(prefix=".ptp-drake-probe-", dir=probe_dir)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
         raise ConfigError(f"{what}: cannot write into {path}: {exc.strerror or exc}") from None
     return p
+
+
+def inside(base: Path, path, what: str) -> Path:
+    """``path`` relative to the directory ``base`` (an absolute ``path`` as given); ConfigError if a relative
+    ``path`` leaves ``base`` (``../x.html``): every output stays inside ``--out`` unless given absolute."""
+    p = Path(path)
+    if p.is_absolute():
+        return p
+    full = Path(os.path.normpath(Path(base).absolute() / p))
+    if full != Path(base).absolute() and Path(base).absolute() not in full.parents:
+        raise ConfigError(
+            f"{what}: {path} leaves --out ({base}); a relative path stays inside --out, give an absolute one"
+        )
+    return full
 
 
 def check_output_file(path, what: str) -> Path:
@@ -127,16 +147,65 @@ def remove_stale(out: Path, names: Iterable[str]) -> list[str]:
     return removed
 
 
-@contextlib.contextmanager
-def staged_dir(out, markers: Iterable[str] = (), what: str = "--out") -> Iterator[Path]:
-    """Yield a fresh directory beside ``out``; on success swap it into place of ``out``, else delete it.
+def _made_dirs(p: Path) -> list[Path]:
+    """Create ``p`` and its missing parents; the directories created, deepest first."""
+    missing = [d for d in [p, *p.parents] if not d.exists()]
+    p.mkdir(parents=True, exist_ok=True)
+    return missing
 
-    ``out`` is replaced as a whole, so it must be new, empty, or a previous output of the same command
-    (one of the ``markers`` files present): ConfigError otherwise, and if ``out`` contains the current
-    directory. An interrupted or failed build leaves the previous ``out`` untouched.
+
+def _remove_if_empty(dirs: list[Path]) -> None:
+    for d in dirs:  # deepest first
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+@contextlib.contextmanager
+def staged_dir(
+    out, markers: Iterable[str] = (), what: str = "--out", owned: Iterable[str] | None = None
+) -> Iterator[Path]:
+    """Yield a fresh directory; on success swap its contents into ``out``, else delete it (and ``out`` if this
+    call created it).
+
+    Without ``owned`` (``reproduce``): the stage is a sibling of ``out`` and replaces it as a whole, so ``out``
+    must be new, empty, or a previous output of the same command (one of the ``markers`` files present):
+    ConfigError otherwise, and if ``out`` contains the current directory. With ``owned`` (the command's files,
+    glob patterns: ``simulate``): the stage is a hidden directory inside ``out`` (same file system, works for
+    ``--out .``), and on success the files of ``owned`` are removed from ``out`` and the stage's files moved in
+    (``os.replace``, each atomic), the ``markers`` last; other files of ``out`` are left alone. Either way an interrupted or failed
+    build leaves the previous ``out`` untouched.
     """
-    final = check_output_dir(out, what)
-    markers = tuple(markers)
+    final = check_output_dir(out, what, create=False)
+    made = _made_dirs(final)
+    try:
+        if owned is not None:
+            stage = Path(tempfile.mkdtemp(prefix=".ptp-drake-partial-", dir=final))
+        else:
+            _check_replaceable(final, out, tuple(markers), what)
+            stage = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
+    except BaseException:
+        _remove_if_empty(made)
+        raise
+    try:
+        yield stage
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        _remove_if_empty(made)
+        raise
+    if owned is not None:
+        _move_into(stage, final, tuple(owned), tuple(markers))
+        return
+    os.chmod(stage, 0o755)
+    old = Path(tempfile.mkdtemp(prefix=f".{final.name}.old-", dir=final.parent))
+    os.rmdir(old)
+    os.replace(final, old)
+    os.replace(stage, final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _check_replaceable(final: Path, out, markers: tuple[str, ...], what: str) -> None:
+    """ConfigError unless ``final`` may be replaced as a whole: empty or holding one of ``markers``, and not
+    containing the current directory."""
     entries = [e for e in final.iterdir() if not e.name.startswith(".ptp-drake-")]
     if entries and markers and not any((final / m).exists() for m in markers):
         raise ConfigError(
@@ -146,15 +215,15 @@ def staged_dir(out, markers: Iterable[str] = (), what: str = "--out") -> Iterato
     cwd = Path.cwd().resolve()
     if cwd == final.resolve() or final.resolve() in cwd.parents:
         raise ConfigError(f"{what}: {out} contains the current directory; give another directory")
-    stage = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
-    try:
-        yield stage
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    os.chmod(stage, 0o755)
-    old = Path(tempfile.mkdtemp(prefix=f".{final.name}.old-", dir=final.parent))
-    os.rmdir(old)
-    os.replace(final, old)
-    os.replace(stage, final)
-    shutil.rmtree(old, ignore_errors=True)
+
+
+def _move_into(stage: Path, final: Path, owned: tuple[str, ...], last: tuple[str, ...]) -> None:
+    """Remove the ``owned`` files of ``final``, move every file of ``stage`` to the same place in ``final``,
+    the ``last`` ones (the summary that marks a complete output) after the others."""
+    remove_stale(final, owned)
+    files = sorted(p for p in stage.rglob("*") if p.is_file())
+    for f in sorted(files, key=lambda p: str(p.relative_to(stage)) in last):
+        target = final / f.relative_to(stage)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(f, target)
+    shutil.rmtree(stage, ignore_errors=True)

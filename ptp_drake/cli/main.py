@@ -3,20 +3,34 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses as dc
 import importlib
+import json
+import os
+import select
+import shutil
 import sys
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from ..choices import ARM_MODES, DESIRED, LAWS, ON_LIMIT, PLANTS, SENSING
-from ..config import SCENARIO_NAMES
-from ..config.run import RunConfig
+from ..config import MAX_LATENCY_FRAMES, SCENARIO_NAMES
+from ..config.run import MAX_RENDER_PIXELS, MAX_RENDER_SIDE, MAX_SAVED_FRAME_BYTES, MAX_SAVED_FRAMES, RunConfig
+from ..config.scenario import MAX_SAMPLES
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
-from ..outputs import check_output_dir, check_output_file, output_path_arg, remove_stale
+from ..outputs import check_output_dir, check_output_file, inside, output_path_arg, staged_dir
+from ..validation import seed_arg
 from .interrupt import caused_by_interrupt
 
 #: Exit code of a run stopped by Ctrl-C (128 + SIGINT), as shells report it.
 EXIT_INTERRUPTED = 130
+#: Exit code when stdout is a pipe whose reader has gone (``ptp-drake table2 | head -1``): 128 + SIGPIPE, what
+#: a shell reports for ``cat`` or ``seq`` in the same place, so ``set -o pipefail`` treats ptp-drake like them.
+EXIT_BROKEN_PIPE = 141
 
 #: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
 COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign", "detect")
@@ -103,7 +117,7 @@ def _add_arm_args(p) -> None:
         type=output_path_arg,
         metavar="FILE",
         help="arm: save a Meshcat recording (arm, camera, laser rays and spots, panel) as HTML; "
-        "a relative FILE is inside --out",
+        "a relative FILE is inside --out (it may not leave it: ../x.html is refused), an absolute one anywhere",
     )
 
 
@@ -114,20 +128,23 @@ def _add_sensing_args(p) -> None:
     _add(p, "--spot-timeout", "rendered: end with spot_lost when a spot stays lost longer than S seconds",
          type=float, metavar="S")  # fmt: skip
     _add(p, "--save-frames", "rendered: write N frames (evenly spread, plus the last) with the detections to "
-         "OUT/frames/", type=int, metavar="N")  # fmt: skip
+         f"OUT/frames/; at most the run's frames, {MAX_SAVED_FRAMES} and {MAX_SAVED_FRAME_BYTES >> 30} GiB of images "
+         f"(the camera's width x height bytes each); the rendered camera takes at most {MAX_RENDER_SIDE} px a side "
+         f"and {MAX_RENDER_PIXELS:,} px", type=int, metavar="N")  # fmt: skip
 
 
 def _add_overrides(p) -> None:
     """Scenario fields that ``simulate`` can override."""
-    _add(p, "--duration", "simulated time (s)", type=float)
-    _add(p, "--period", "control period (s); 0 = continuous", type=float)
+    _add(p, "--duration", f"simulated time (s); at most {MAX_SAMPLES:,} control periods (40 ms periods if "
+         "continuous)", type=float)  # fmt: skip
+    _add(p, "--period", "control period (s), at most --duration; 0 = continuous", type=float)
     _add(p, "--gain", "lambda (1/s)", type=float)
     _add(p, "--depth", "desired depth Z* (m)", type=float)
     _add(p, "--initial-distance", "initial distance to the plane D(0) (m)", type=float)
     _add(p, "--initial-tilt", "initial alpha_x, alpha_y (deg, Appendix A)", type=float, nargs=2, metavar=("AX", "AY"))
     _add(p, "--seed", "seed of the pixel noise and the lost frames (0 .. 2^32 - 1)", type=int)
     _add(p, "--latency", "image latency in control periods: the command comes from the image of N periods ago "
-         "(0 .. 50)", type=int, metavar="N")  # fmt: skip
+         f"(0 .. {MAX_LATENCY_FRAMES})", type=int, metavar="N")  # fmt: skip
     _add(p, "--drop-rate", "probability that a frame is lost (0 <= P < 1, seeded); the controller keeps its last "
          "command", type=float, metavar="P")  # fmt: skip
 
@@ -167,25 +184,104 @@ def run_from_args(args) -> RunConfig:
     run = apply_overrides(run, overrides)
     if args.sensor is not None:
         run = run.with_sensor(args.sensor)
-    if args.spot_timeout is not None and run.sensing != "rendered":
-        raise ConfigError("--spot-timeout: applies to --sensing rendered only")
-    if args.meshcat_html is not None and run.plant != "arm":
-        raise ConfigError("--meshcat-html: the Meshcat view needs --plant arm")
+    check_applicable("simulate", args, run)
     return run.validate()
 
 
+@dc.dataclass(frozen=True)
+class Applies:
+    """An option that applies in some modes only: ``when(args, context)`` is True where it does.
+
+    ``context`` is what the command resolved before checking (``simulate``: the RunConfig with ``--config``
+    and every flag merged, so ``--plant arm`` from a run file counts), None for the other commands.
+    """
+
+    flag: str
+    when: Callable[[Any, Any], bool]
+    reason: str
+
+
+def _arm(args, run) -> bool:
+    return run.plant == "arm"
+
+
+#: Per command, the options that apply in some modes only; one given outside them is refused with the reason
+#: (exit 2, before any work). A command adds a row here: ``Applies("--flag", lambda args, ctx: ..., "why")``.
+APPLICABLE: dict[str, tuple[Applies, ...]] = {
+    "simulate": (
+        Applies("--arm-mode", _arm, "applies to --plant arm only (the free camera has no joints)"),
+        Applies("--limits", _arm, "applies to --plant arm only (the free camera has no joint limits)"),
+        Applies(
+            "--on-limit",
+            lambda a, run: run.plant == "arm" and run.arm.limits,
+            "applies to --plant arm with --limits only (what to do when a joint limit binds)",
+        ),
+        Applies("--meshcat-html", _arm, "the Meshcat view needs --plant arm"),
+        Applies("--spot-timeout", lambda a, run: run.sensing == "rendered", "applies to --sensing rendered only"),
+    ),
+    "stability": (
+        Applies(
+            "--intrinsics-error",
+            lambda a, _: a.sensor is None,
+            "--sensor's intrinsics replace the ratios of eq. 68; give one of the two",
+        ),
+    ),
+}
+
+
+def given(args, flag: str) -> bool:
+    """True if ``flag`` was given: its value is not the parser's None/False (options of APPLICABLE default to
+    None, or False for switches)."""
+    value = getattr(args, flag.lstrip("-").replace("-", "_"), None)
+    return value is not None and value is not False
+
+
+def check_applicable(command: str, args, context=None) -> None:
+    """ConfigError for the first option of ``APPLICABLE[command]`` given where it does not apply."""
+    for rule in APPLICABLE.get(command, ()):
+        if given(args, rule.flag) and not rule.when(args, context):
+            raise ConfigError(f"{rule.flag}: {rule.reason}")
+
+
+def _meshcat_target(args, out: Path) -> Path | None:
+    """``--meshcat-html``'s final path: a relative FILE inside ``--out`` (never outside), checked, nothing created."""
+    if args.meshcat_html is None:
+        return None
+    target = inside(out, args.meshcat_html, "--meshcat-html")
+    if target.is_dir():
+        raise ConfigError(f"--meshcat-html: {args.meshcat_html} is a directory; give a file name")
+    if out not in target.parents:
+        check_output_file(target, "--meshcat-html")
+    return target
+
+
+def holds_complete_run(out: Path) -> bool:
+    """True if ``out`` holds a complete simulate run (its summary.json says ``"complete": true``)."""
+    try:
+        return json.loads((out / "summary.json").read_text()).get("complete") is True
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def simulate_main(args) -> int:
-    """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise, 130 if interrupted (outputs then incomplete)."""
-    from ..simulate import SIMULATE_FILES, simulate, write_outputs
+    """Run ``ptp-drake simulate``; exit 0 if converged, 1 otherwise, 130 if interrupted.
+
+    Nothing is created before the run: its files are built in a stage and moved into ``--out`` when all are
+    written (outputs.staged_dir), so a failure or Ctrl-C while writing leaves the previous run; an interrupted
+    run replaces no complete one (it is written, ``"complete": false``, only into a new or incomplete ``--out``).
+    """
+    from ..simulate import SIMULATE_FILES, simulate
 
     run = run_from_args(args)
-    meshcat = None
-    if args.meshcat_html is not None:  # a relative FILE is inside --out; checked first, nothing created if bad
-        meshcat = check_output_file(Path(args.out) / args.meshcat_html, "--meshcat-html")
-    out = check_output_dir(args.out, "--out")
-    result = simulate(run, meshcat_html=meshcat)
-    remove_stale(out, SIMULATE_FILES)  # the folder holds only this run's files; summary.json comes last
-    write_outputs(result, out, plots=not args.no_plots)
+    out = check_output_dir(args.out, "--out", create=False)
+    html = _meshcat_target(args, out)
+    with tempfile.TemporaryDirectory(prefix="ptp-drake-meshcat-") as rec_dir:
+        result = simulate(run, meshcat_html=Path(rec_dir) / "recording.html" if html else None)
+        s = result.summary()
+        if result.reason == "interrupted" and holds_complete_run(out):
+            print(f"ptp-drake simulate: {s['message']}; {out} keeps its previous complete run", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        _write_simulate(result, out, html, Path(rec_dir) / "recording.html", SIMULATE_FILES, args.no_plots)
     s = result.summary()
     norms = (
         f"||e|| {s['initial_error_norm']:.4g} -> {s['final_error_norm']:.4g} "
@@ -204,7 +300,38 @@ def simulate_main(args) -> int:
     return 0 if result.converged else 1
 
 
-class _SubcommandParser(argparse.ArgumentParser):
+def _write_simulate(result, out: Path, html: Path | None, recording: Path, files, no_plots: bool) -> None:
+    """simulate's files into a stage swapped into ``out`` (summary.json last), the recording beside them."""
+    from ..simulate import write_outputs
+
+    owned = tuple(files)
+    if html is not None:
+        result.extra["meshcat_html"] = str(html)
+        if out in html.parents:
+            owned += (str(html.relative_to(out)),)
+    with staged_dir(out, markers=("summary.json",), owned=owned) as stage:
+        write_outputs(result, stage, plots=not no_plots)
+        if html is not None and out in html.parents and recording.is_file():
+            (stage / html.relative_to(out)).parent.mkdir(parents=True, exist_ok=True)
+            shutil.move(recording, stage / html.relative_to(out))
+    if html is not None and out not in html.parents and recording.is_file():
+        tmp = html.with_name(f".{html.name}.tmp")
+        shutil.move(recording, tmp)
+        os.replace(tmp, html)
+
+
+class UsageError(Exception):
+    """An argparse error (unknown option, bad value, missing argument): printed as one line by :func:`main`."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """The parsers of ``ptp-drake``: an error raises UsageError (one line, no usage block) instead of exiting."""
+
+    def error(self, message: str):
+        raise UsageError(message)
+
+
+class _SubcommandParser(_Parser):
     """A sub-command's parser: its ``--help`` shows the defaults (:class:`DefaultsHelpFormatter`)."""
 
     def __init__(self, *args, **kwargs):
@@ -227,7 +354,7 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``ptp-drake`` parser with every sub-command of ``COMMAND_MODULES``."""
-    parser = argparse.ArgumentParser(prog="ptp-drake", description=__doc__, formatter_class=DefaultsHelpFormatter)
+    parser = _Parser(prog="ptp-drake", description=__doc__, formatter_class=DefaultsHelpFormatter)
     # every sub-command's --help shows the defaults
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_SubcommandParser)
     _add_simulate(sub)
@@ -236,23 +363,89 @@ def build_parser() -> argparse.ArgumentParser:
         for name in dir(mod):
             if name.startswith("add_") and name.endswith("_parser"):
                 getattr(mod, name)(sub)
+    for p in sub.choices.values():
+        _shared_types(p)
     return parser
+
+
+def _shared_types(p: argparse.ArgumentParser) -> None:
+    """Every command's ``--seed`` takes validation.seed_arg (0 .. 2^32 - 1, one line otherwise) and says so."""
+    for action in p._actions:
+        if action.dest == "seed":
+            action.type = seed_arg
+            if action.help and "2^32" not in action.help:
+                action.help += " (0 .. 2^32 - 1)"
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line: its lines joined with "; " (a YAML or Drake message may span several)."""
+    return "; ".join(ln.strip() for ln in str(text).splitlines() if ln.strip())
+
+
+def _command_of(argv: list[str] | None) -> str | None:
+    """The sub-command named in ``argv`` (for the prefix of an argparse error), None if there is none."""
+    names = {"simulate", *_COMMANDS}
+    return next((a for a in (sys.argv[1:] if argv is None else argv) if a in names), None)
+
+
+#: Sub-command names, filled by :func:`main` from the parser.
+_COMMANDS: set[str] = set()
 
 
 def main(argv: list[str] | None = None) -> int:
     """Parse and run one command: exit 0 (success), 1 (a run that did not converge), 2 (bad input, one
-    ``ptp-drake <command>: error: ...`` line on stderr), 130 (Ctrl-C: one line, outputs marked incomplete)."""
+    ``ptp-drake <command>: error: ...`` line on stderr), 130 (Ctrl-C: one line, outputs marked incomplete),
+    141 (stdout closed by its reader, ``| head``: nothing more is printed)."""
     try:
-        args = build_parser().parse_args(argv)  # imports every command (and Drake)
+        rc = _main(argv)
+        sys.stdout.flush()  # inside the try: a closed pipe shows here, not at interpreter exit
+        return rc
+    except BrokenPipeError:
+        if not stdout_closed():
+            raise
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+
+
+def stdout_closed() -> bool:
+    """True if stdout is a pipe or socket whose reader has gone (poll reports an error on it)."""
+    try:
+        fd = sys.stdout.fileno()
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):
+        return False
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's final flush does not raise again."""
+    with contextlib.suppress(AttributeError, OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
+def _main(argv: list[str] | None) -> int:
+    parser = None
+    try:
+        parser = build_parser()  # imports every command (and Drake)
+        _COMMANDS.update(next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices)
+        args = parser.parse_args(argv)
     except KeyboardInterrupt:
         print("ptp-drake: interrupted before any work", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except UsageError as exc:
+        command = _command_of(argv)
+        print(f"ptp-drake{' ' + command if command else ''}: error: {one_line(str(exc))}", file=sys.stderr)
+        return 2
     try:
         if args.command == "simulate":
             return simulate_main(args)
+        check_applicable(args.command, args)
         return args.func(args)
     except ConfigError as exc:
-        print(f"ptp-drake {args.command}: error: {exc}", file=sys.stderr)
+        print(f"ptp-drake {args.command}: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"ptp-drake {args.command}: interrupted; outputs of this run are incomplete", file=sys.stderr)

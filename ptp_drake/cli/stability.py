@@ -7,6 +7,7 @@ import json
 
 from ..choices import LAWS, PLANTS, STABILITY_ROUTES
 from ..errors import ConfigError
+from ..faults.stability import MAX_ANALYSED_LATENCY
 from ..features import FEATURE_SETS
 from ..table2 import table2, table2_markdown
 
@@ -40,9 +41,10 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
         "--intrinsics-error",
         type=float,
         nargs=4,
-        default=[1.0, 1.0, 0.0, 0.0],
+        default=None,
         metavar=("KU", "KV", "U0", "V0"),
-        help="ratios of eq. 68",
+        help="ratios of eq. 68, KU, KV in [0.1, 10], |U0|, |V0| <= 1 (default: 1 1 0 0); not with --sensor, whose "
+        "intrinsics replace them",
     )
     _add_route_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -71,7 +73,9 @@ def _add_route_args(p) -> None:
         default=0,
         metavar="N",
         help="with --period T > 0: N frames of image latency (the command from the image of N periods ago); "
-        "z are the roots of z^N (z - 1) + lambda T sigma, max_stable_gain accounts for the delay (0 .. 50)",
+        "z are the roots of z^N (z - 1) + lambda T sigma, max_stable_gain accounts for the delay "
+        f"(0 .. {MAX_ANALYSED_LATENCY}: the linearization carries 12 + 6N derivatives, N = 10 takes about 2 s; "
+        "simulate takes up to 50)",
     )
     p.add_argument(
         "--sensor",
@@ -103,7 +107,7 @@ def stability_main(args) -> int:
         baseline=args.baseline,
         translation=args.translation,
         rotation_deg=args.rotation,
-        intrinsics_error=args.intrinsics_error,
+        intrinsics_error=args.intrinsics_error if args.intrinsics_error is not None else [1.0, 1.0, 0.0, 0.0],
         gain=args.gain,
         period=args.period,
     )
