@@ -229,17 +229,24 @@ APPLICABLE: dict[str, tuple[Applies, ...]] = {
 }
 
 
-def given(args, flag: str) -> bool:
-    """True if ``flag`` was given: its value is not the parser's None/False (options of APPLICABLE default to
-    None, or False for switches)."""
-    value = getattr(args, flag.lstrip("-").replace("-", "_"), None)
-    return value is not None and value is not False
+#: Each command's option defaults (filled by :func:`build_parser`): an option whose value differs was given.
+_DEFAULTS: dict[str, dict[str, Any]] = {}
+
+
+def given(command: str, args, flag: str) -> bool:
+    """True if ``flag`` of ``command`` was given: its value is not the parser's default (``--no-limits``, whose
+    default is None, counts; a value equal to the default is indistinguishable and harmless)."""
+    dest = flag.lstrip("-").replace("-", "_")
+    value = getattr(args, dest, None)
+    if command not in _DEFAULTS:  # args not from build_parser's parser
+        return value is not None and value is not False
+    return value != _DEFAULTS[command].get(dest)
 
 
 def check_applicable(command: str, args, context=None) -> None:
     """ConfigError for the first option of ``APPLICABLE[command]`` given where it does not apply."""
     for rule in APPLICABLE.get(command, ()):
-        if given(args, rule.flag) and not rule.when(args, context):
+        if given(command, args, rule.flag) and not rule.when(args, context):
             raise ConfigError(f"{rule.flag}: {rule.reason}")
 
 
@@ -363,8 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
         for name in dir(mod):
             if name.startswith("add_") and name.endswith("_parser"):
                 getattr(mod, name)(sub)
-    for p in sub.choices.values():
+    for name, p in sub.choices.items():
         _shared_types(p)
+        _DEFAULTS[name] = {a.dest: a.default for a in p._actions}
     return parser
 
 
