@@ -29,7 +29,7 @@ SCENARIO_SENSORS = ("nominal", "true")
 CONTINUOUS_LOG_PERIOD = 0.04
 #: Rendered camera (``sensing: rendered``): the largest image side and image (pixels). Drake's renderer holds
 #: about 46 bytes a pixel (colour, depth and label images and their copies: 1.0 GB of RSS at 4096 x 4096 against
-#: 0.25 GB at 782 x 582) and takes 0.37 s a frame there; 20000 x 20000 ended in std::bad_alloc. docs/reliability.md#limits.
+#: 0.25 GB at 782 x 582) and takes 0.33-0.54 s a frame there; 20000 x 20000 ended in std::bad_alloc. docs/reliability.md#limits.
 MAX_RENDER_SIDE = 8192
 MAX_RENDER_PIXELS = 4096 * 4096
 #: Frames a rendered run keeps for ``frames/`` (each a W x H byte image in memory until written), and their bytes.
