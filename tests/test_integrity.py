@@ -326,12 +326,13 @@ def test_the_plant_of_a_run_file_decides_too(tmp_path, capsys):
     assert run_from_args(args).arm_mode == "dynamic"
 
 
-def test_stability_sensor_and_intrinsics_error_are_exclusive(capsys):
-    refused(["stability", "--features", "corrected", "--sensor", "nominal", "--intrinsics-error", "1", "1", "0", "0"],
-            capsys, "stability", "--intrinsics-error: --sensor's intrinsics replace")  # fmt: skip
+def test_stability_options_that_contradict_are_one_line(capsys):
+    refused(["stability", "--features", "corrected", "--sensor", "nominal", "--intrinsics-error", "1.1", "1", "0", "0"],
+            capsys, "stability", "intrinsics_error")  # fmt: skip
+    refused(["stability", "--features", "corrected", "--latency", "2"], capsys, "stability", "latency")
     rc, out, err = cli(["stability", "--features", "corrected", "--sensor", "nominal", "--json"], capsys)
     assert rc == 0 and err == "" and json.loads(out)["stable"] is True
-    assert {r.flag for rules in APPLICABLE.values() for r in rules} >= {"--on-limit", "--arm-mode", "--limits"}
+    assert {r.flag for r in APPLICABLE["simulate"]} >= {"--on-limit", "--arm-mode", "--limits", "--spot-timeout"}
 
 
 def _sensor_file(tmp_path: Path, shift_m: float, laser: int = 2) -> Path:

@@ -219,13 +219,6 @@ APPLICABLE: dict[str, tuple[Applies, ...]] = {
         Applies("--meshcat-html", _arm, "the Meshcat view needs --plant arm"),
         Applies("--spot-timeout", lambda a, run: run.sensing == "rendered", "applies to --sensing rendered only"),
     ),
-    "stability": (
-        Applies(
-            "--intrinsics-error",
-            lambda a, _: a.sensor is None,
-            "--sensor's intrinsics replace the ratios of eq. 68; give one of the two",
-        ),
-    ),
 }
 
 
@@ -446,7 +439,7 @@ def _main(argv: list[str] | None) -> int:
     except UsageError as exc:
         command = _command_of(argv)
         print(f"ptp-drake{' ' + command if command else ''}: error: {one_line(str(exc))}", file=sys.stderr)
-        return 2
+        raise SystemExit(2) from None  # as argparse exits, after one line instead of the usage block
     try:
         if args.command == "simulate":
             return simulate_main(args)

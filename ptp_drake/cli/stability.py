@@ -41,10 +41,9 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
         "--intrinsics-error",
         type=float,
         nargs=4,
-        default=None,
+        default=[1.0, 1.0, 0.0, 0.0],
         metavar=("KU", "KV", "U0", "V0"),
-        help="ratios of eq. 68, KU, KV in [0.1, 10], |U0|, |V0| <= 1 (default: 1 1 0 0); not with --sensor, whose "
-        "intrinsics replace them",
+        help="ratios of eq. 68, KU, KV in [0.1, 10], |U0|, |V0| <= 1",
     )
     _add_route_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -107,7 +106,7 @@ def stability_main(args) -> int:
         baseline=args.baseline,
         translation=args.translation,
         rotation_deg=args.rotation,
-        intrinsics_error=args.intrinsics_error if args.intrinsics_error is not None else [1.0, 1.0, 0.0, 0.0],
+        intrinsics_error=args.intrinsics_error,
         gain=args.gain,
         period=args.period,
     )
