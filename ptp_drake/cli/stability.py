@@ -9,7 +9,8 @@ from ..choices import LAWS, PLANTS, STABILITY_ROUTES
 from ..errors import ConfigError
 from ..faults.stability import MAX_ANALYSED_LATENCY
 from ..features import FEATURE_SETS
-from ..table2 import table2, table2_markdown
+from ..stability.config import MAX_BASELINE, MAX_CROSS_OFFSET_L, MAX_DEPTH, MIN_BASELINE
+from ..table2 import BASELINE_RANGE, DEPTH_RANGE, POINTS_RANGE, table2, table2_markdown
 
 
 def add_stability_parser(subparsers) -> argparse.ArgumentParser:
@@ -18,16 +19,18 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--features", required=True, choices=list(FEATURE_SETS), help="feature set")
     p.add_argument("--law", choices=list(LAWS), default="constant", help="control law")
     p.add_argument("--plant", choices=list(PLANTS), default="camera", help="free camera or the kinematic arm")
-    p.add_argument("--depth", type=float, default=0.60, help="desired depth Z* (m)")
-    p.add_argument("--baseline", type=float, default=0.15, help="laser baseline L (m)")
-    p.add_argument("--gain", type=float, default=0.12, help="lambda (1/s)")
+    p.add_argument("--depth", type=float, default=0.60, help=f"desired depth Z* (m), in (0, {MAX_DEPTH:g}]")
+    p.add_argument(
+        "--baseline", type=float, default=0.15, help=f"laser baseline L (m), in [{MIN_BASELINE:g}, {MAX_BASELINE:g}]"
+    )
+    p.add_argument("--gain", type=float, default=0.12, help="lambda (1/s), > 0")
     p.add_argument(
         "--translation",
         type=float,
         nargs=3,
         default=[0.0, 0.0, 0.0],
         metavar=("TX", "TY", "TZ"),
-        help="laser-cross translation in the camera frame (m)",
+        help=f"laser-cross translation in the camera frame (m): |TX|, |TY| <= {MAX_CROSS_OFFSET_L:g} L, TZ < Z*",
     )
     p.add_argument(
         "--rotation",
@@ -149,9 +152,18 @@ def stability_main(args) -> int:
 def add_table2_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``table2``: Table 2 of the paper decided numerically."""
     p = subparsers.add_parser("table2", help="Table 2 of the paper, each cell decided numerically")
-    p.add_argument("--depth", type=float, default=0.60, help="desired depth Z* (m)")
-    p.add_argument("--baseline", type=float, default=0.15, help="laser baseline L (m)")
-    p.add_argument("--points", type=int, default=179, help="samples per rotation sweep over [-89, 89] deg")
+    p.add_argument(
+        "--depth", type=float, default=0.60, help="desired depth Z* (m), in [{:g}, {:g}]".format(*DEPTH_RANGE)
+    )
+    p.add_argument(
+        "--baseline", type=float, default=0.15, help="laser baseline L (m), in [{:g}, {:g}]".format(*BASELINE_RANGE)
+    )
+    p.add_argument(
+        "--points",
+        type=int,
+        default=179,
+        help="samples per rotation sweep over [-89, 89] deg, {} .. {}".format(*POINTS_RANGE),
+    )
     p.add_argument("--json", action="store_true", help="print the cells as JSON instead of Markdown")
     p.set_defaults(func=table2_main)
     return p
