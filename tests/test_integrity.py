@@ -406,7 +406,7 @@ def test_ctrl_c_while_writing_leaves_the_previous_run(tmp_path, capsys, monkeypa
 
     monkeypatch.setattr(plotting, "plot_result", interrupt)
     rc, _, err = cli(["simulate", "--duration", "3", "--out", out], capsys)
-    assert rc == 130 and err.count("\n") == 1
+    assert rc == 130 and err.count("\n") == 1 and "interrupted while writing" in err and "is as it was" in err
     assert {p: (out / p).read_bytes() for p in listing(out)} == before  # no stage left either
 
 

@@ -281,7 +281,11 @@ def simulate_main(args) -> int:
         if result.reason == "interrupted" and holds_complete_run(out):
             print(f"ptp-drake simulate: {s['message']}; {out} keeps its previous complete run", file=sys.stderr)
             return EXIT_INTERRUPTED
-        _write_simulate(result, out, html, Path(rec_dir) / "recording.html", SIMULATE_FILES, args.no_plots)
+        try:
+            _write_simulate(result, out, html, Path(rec_dir) / "recording.html", SIMULATE_FILES, args.no_plots)
+        except KeyboardInterrupt:
+            print(f"ptp-drake simulate: interrupted while writing; {out} is as it was", file=sys.stderr)
+            return EXIT_INTERRUPTED
     s = result.summary()
     norms = (
         f"||e|| {s['initial_error_norm']:.4g} -> {s['final_error_norm']:.4g} "
