@@ -112,7 +112,8 @@ def check_yaml_text(text: str, path, what: str) -> object:
 def read_yaml_input(path, what: str) -> str:
     """The text of the YAML file ``path``, checked (:func:`read_text_input`, :func:`check_yaml_text`)."""
     text = read_text_input(path, what)
-    check_yaml_text(text, path, what)
+    if check_yaml_text(text, path, what) is None:
+        raise ConfigError(f"{what}: {path} holds no YAML document (empty or comments only)")
     return text
 
 

@@ -240,6 +240,24 @@ def test_yaml_syntax_errors_and_repeated_keys_are_one_line(tmp_path, capsys, tex
     assert listing(tmp_path) == ["run.yaml", "scenario.yaml"]
 
 
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("bogus: 1\n", "The fields ['bogus'] were unknown to the schema"),
+        ("duration: abc\n", "could not convert string to float: 'abc'"),
+        ("- 1\n- 2\n", "YAML root was a <class 'list'> but should have been a dict"),
+        ("", "holds no YAML document"),
+        ("# only a comment\n", "holds no YAML document"),
+    ],
+)
+def test_schema_errors_are_one_line(tmp_path, capsys, text, message):
+    sc = _scenario_file(tmp_path, text)
+    rc, out, err = cli(["simulate", "--scenario", sc, "--no-plots", "--out", tmp_path / "o"], capsys)
+    assert rc == 2 and out == ""
+    assert_one_line(err, "simulate", "scenario: ", str(sc), message)
+    assert listing(tmp_path) == ["scenario.yaml"]
+
+
 def test_a_repeated_key_is_found_where_drake_keeps_the_last(tmp_path):
     """Drake's yaml_load_typed takes `duration: 6` from this text; the checking loader names both lines."""
     from pydrake.common.yaml import yaml_load_typed
