@@ -7,8 +7,10 @@ import json
 
 from ..choices import LAWS, PLANTS, STABILITY_ROUTES
 from ..errors import ConfigError
+from ..faults.stability import MAX_ANALYSED_LATENCY
 from ..features import FEATURE_SETS
-from ..table2 import table2, table2_markdown
+from ..stability.config import MAX_BASELINE, MAX_CROSS_OFFSET_L, MAX_DEPTH, MIN_BASELINE
+from ..table2 import BASELINE_RANGE, DEPTH_RANGE, POINTS_RANGE, table2, table2_markdown
 
 
 def add_stability_parser(subparsers) -> argparse.ArgumentParser:
@@ -17,16 +19,18 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--features", required=True, choices=list(FEATURE_SETS), help="feature set")
     p.add_argument("--law", choices=list(LAWS), default="constant", help="control law")
     p.add_argument("--plant", choices=list(PLANTS), default="camera", help="free camera or the kinematic arm")
-    p.add_argument("--depth", type=float, default=0.60, help="desired depth Z* (m)")
-    p.add_argument("--baseline", type=float, default=0.15, help="laser baseline L (m)")
-    p.add_argument("--gain", type=float, default=0.12, help="lambda (1/s)")
+    p.add_argument("--depth", type=float, default=0.60, help=f"desired depth Z* (m), in (0, {MAX_DEPTH:g}]")
+    p.add_argument(
+        "--baseline", type=float, default=0.15, help=f"laser baseline L (m), in [{MIN_BASELINE:g}, {MAX_BASELINE:g}]"
+    )
+    p.add_argument("--gain", type=float, default=0.12, help="lambda (1/s), > 0")
     p.add_argument(
         "--translation",
         type=float,
         nargs=3,
         default=[0.0, 0.0, 0.0],
         metavar=("TX", "TY", "TZ"),
-        help="laser-cross translation in the camera frame (m)",
+        help=f"laser-cross translation in the camera frame (m): |TX|, |TY| <= {MAX_CROSS_OFFSET_L:g} L, TZ < Z*",
     )
     p.add_argument(
         "--rotation",
@@ -42,7 +46,7 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
         nargs=4,
         default=[1.0, 1.0, 0.0, 0.0],
         metavar=("KU", "KV", "U0", "V0"),
-        help="ratios of eq. 68",
+        help="ratios of eq. 68, KU, KV in [0.1, 10], |U0|, |V0| <= 1",
     )
     _add_route_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -71,7 +75,9 @@ def _add_route_args(p) -> None:
         default=0,
         metavar="N",
         help="with --period T > 0: N frames of image latency (the command from the image of N periods ago); "
-        "z are the roots of z^N (z - 1) + lambda T sigma, max_stable_gain accounts for the delay (0 .. 50)",
+        "z are the roots of z^N (z - 1) + lambda T sigma, max_stable_gain accounts for the delay "
+        f"(0 .. {MAX_ANALYSED_LATENCY}: the linearization carries 12 + 6N derivatives, N = 10 takes about 2 s; "
+        "simulate takes up to 50)",
     )
     p.add_argument(
         "--sensor",
@@ -146,9 +152,18 @@ def stability_main(args) -> int:
 def add_table2_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``table2``: Table 2 of the paper decided numerically."""
     p = subparsers.add_parser("table2", help="Table 2 of the paper, each cell decided numerically")
-    p.add_argument("--depth", type=float, default=0.60, help="desired depth Z* (m)")
-    p.add_argument("--baseline", type=float, default=0.15, help="laser baseline L (m)")
-    p.add_argument("--points", type=int, default=179, help="samples per rotation sweep over [-89, 89] deg")
+    p.add_argument(
+        "--depth", type=float, default=0.60, help="desired depth Z* (m), in [{:g}, {:g}]".format(*DEPTH_RANGE)
+    )
+    p.add_argument(
+        "--baseline", type=float, default=0.15, help="laser baseline L (m), in [{:g}, {:g}]".format(*BASELINE_RANGE)
+    )
+    p.add_argument(
+        "--points",
+        type=int,
+        default=179,
+        help="samples per rotation sweep over [-89, 89] deg, {} .. {}".format(*POINTS_RANGE),
+    )
     p.add_argument("--json", action="store_true", help="print the cells as JSON instead of Markdown")
     p.set_defaults(func=table2_main)
     return p
