@@ -2,12 +2,15 @@
 
 Output directory:
 
-* ``campaign.json``: the campaign (its result-determining fields, the base scenario, the routes and the
-  chunk size), written before any work; ``--resume`` checks it.
-* ``chunks/<features>__<law>__<start>.csv`` + ``.json``: one finished chunk (rows, and its route and compute
-  time); each written atomically as soon as its task returns to the client, the ``.json`` last.
+* ``campaign.json``: the campaign (its result-determining fields, the base scenario, the routes, the
+  chunk size and their hash ``campaign_sha256``), written before any work; ``--resume`` checks it.
+* ``chunks/<features>__<law>__<start>.csv`` + ``.json``: one finished chunk (rows; its range, route, hashes
+  and compute time: :mod:`.chunks`); each written atomically as soon as its task returns to the client, the
+  ``.json`` last. ``--resume`` verifies every chunk and runs again each one that does not verify.
 * ``runs.csv`` (one row per run and feature set x law, sorted by run, then the order of ``features`` and
-  ``laws``), ``summary.json`` and the figures, assembled from the chunks at the end.
+  ``laws``), ``summary.json`` and the figures, assembled from the verified chunks at the end, and only when
+  every chunk of the campaign verifies.
+* ``campaign.lock``: held (``fcntl.flock``) while a process works on the directory.
 
 A chunk is one (feature set, law, run range) task. Workers receive plain dataclasses (the spec, the base
 Scenario, the run indices), draw their runs from (seed, run) and build their own diagrams or arrays; the
@@ -18,9 +21,9 @@ from __future__ import annotations
 
 import csv
 import dataclasses as dc
+import io
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -31,22 +34,14 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from ..config import Scenario
 from ..errors import ConfigError
 from .batched import batched_supports, simulate_batch
+from .chunks import COLUMNS, atomic_write, campaign_hash, campaign_lock, stray_files, verify_chunk, write_chunk
 from .drake_route import simulate_drake
-from .spec import CampaignSpec, Draws, draw_runs
+from .executor import available_cores, connect, local_client, quiet_close, run_tasks
+from .spec import MAX_CHUNK_SIZE, MAX_CHUNKS, CampaignSpec, Draws, draw_runs
 from .stats import wilson_interval
 
 #: Runs per chunk when ``chunk_size`` is 0, per route.
 DEFAULT_CHUNK = {"batched": 500, "drake": 10}
-#: Seconds to wait for an existing scheduler before giving up (exit 2).
-SCHEDULER_TIMEOUT_S = 3.0
-#: Columns of runs.csv (``d<i>x``, ``d<i>y``: direction error of laser i about X and Y of L, deg).
-COLUMNS = (
-    ["run", "features", "law", "route", "tx", "ty", "tz", "roll", "pitch", "yaw"]
-    + [f"d{i}{a}" for i in range(1, 5) for a in "xy"]
-    + ["ku", "kv", "u0", "v0", "tilt_x", "tilt_y", "tilt", "distance", "latency_frames", "drop_rate", "sensing"]
-    + ["seed"]
-    + ["reason", "converged", "final_error_ratio", "t_end", "steps"]
-)
 #: Drawn parameters of runs.csv that the figures plot success against.
 PARAMETERS = ("tx", "ty", "tz", "roll", "pitch", "yaw", "ku", "kv", "u0", "v0", "tilt_x", "tilt_y", "distance")
 
@@ -77,6 +72,8 @@ class ChunkResult:
     features: str
     law: str
     route: str
+    start: int
+    stop: int
     rows: list
     compute_s: float
 
@@ -124,7 +121,8 @@ def run_chunk(task: ChunkTask) -> ChunkResult:
     else:
         out = simulate_drake(task.base, task.features, task.law, draws, task.spec.sensing)
     rows = rows_of(task, draws, out)
-    return ChunkResult(task.key, task.features, task.law, task.route, rows, time.perf_counter() - t0)
+    dt = time.perf_counter() - t0
+    return ChunkResult(task.key, task.features, task.law, task.route, task.start, task.stop, rows, dt)
 
 
 def choose_routes(spec: CampaignSpec, base: Scenario) -> dict:
@@ -142,7 +140,14 @@ def choose_routes(spec: CampaignSpec, base: Scenario) -> dict:
 
 
 def plan_tasks(spec: CampaignSpec, base: Scenario, routes: dict, chunk_size: dict) -> list[ChunkTask]:
-    """Every chunk of the campaign."""
+    """Every chunk of the campaign (ConfigError past MAX_CHUNKS, before the list is built)."""
+    n = sum(-(-spec.runs // chunk_size[route]) for route in routes.values())
+    if n > MAX_CHUNKS:
+        raise ConfigError(
+            f"chunk-size: {spec.runs} runs x {len(routes)} feature set x law in chunks of "
+            f"{', '.join(f'{chunk_size[r]} ({r})' for r in sorted(set(routes.values())))} make {n} chunks; at most "
+            f"{MAX_CHUNKS} (each is a Dask task and two files): give a larger --chunk-size"
+        )
     tasks = []
     for (f, law), route in routes.items():
         size = chunk_size[route]
@@ -156,70 +161,81 @@ def scenario_from_state(state: dict) -> Scenario:
     return yaml_load_typed(schema=Scenario, data=state["base_scenario_yaml"])
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+def load_state(out: Path | str) -> dict:
+    """campaign.json of ``out``, checked: ConfigError (one line) if it is missing, unreadable or edited.
 
-
-def _write_chunk(out: Path, res: ChunkResult) -> None:
-    buf = [",".join(COLUMNS)] + [",".join(r) for r in res.rows]
-    _atomic_write(out / "chunks" / f"{res.key}.csv", "\n".join(buf) + "\n")
-    meta = {"features": res.features, "law": res.law, "route": res.route, "runs": len(res.rows)}
-    meta["compute_s"] = res.compute_s
-    _atomic_write(out / "chunks" / f"{res.key}.json", json.dumps(meta) + "\n")
-
-
-def _finished(out: Path) -> set:
-    d = out / "chunks"
-    return {p.stem for p in d.glob("*.json")} if d.is_dir() else set()
-
-
-def stored_spec(out: Path | str) -> CampaignSpec:
-    """The CampaignSpec stored in ``out/campaign.json`` (ConfigError if there is none)."""
+    Returns the stored dict with ``spec`` (CampaignSpec), ``base`` (Scenario) and ``campaign_sha256`` set."""
     path = Path(out) / "campaign.json"
     if not path.is_file():
         raise ConfigError(f"resume: {out} holds no campaign.json to resume")
-    return CampaignSpec(**json.loads(path.read_text())["spec"])
+    refuse = f"resume: {path} is not a readable campaign file"
+    try:
+        state = json.loads(path.read_bytes())
+        stored = state["spec"]
+        spec = CampaignSpec(**stored)
+        spec.validate()
+        base = scenario_from_state(state)
+        chunk = {r: int(state["chunk_size"][r]) for r in DEFAULT_CHUNK}
+    except ConfigError as exc:
+        raise ConfigError(f"{refuse} ({str(exc)[:120]}); it was left as it is") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(
+            f"{refuse} ({exc.msg} at line {exc.lineno} column {exc.colno}); it was left as it is"
+        ) from None
+    except Exception as exc:  # a missing key, a field of the wrong type, Drake's YAML parser
+        raise ConfigError(f"{refuse} ({type(exc).__name__}: {str(exc)[:100]}); it was left as it is") from None
+    if not all(isinstance(v, int) and 1 <= v <= MAX_CHUNK_SIZE for v in state["chunk_size"].values()):
+        raise ConfigError(f"{refuse} (chunk_size {state['chunk_size']}); it was left as it is")
+    h = campaign_hash(stored, state["base_scenario_yaml"])
+    if "campaign_sha256" in state and state["campaign_sha256"] != h:
+        raise ConfigError(f"{refuse} (its campaign_sha256 does not match its content: edited); it was left as it is")
+    return dict(state, spec=spec, base=base, chunk_size=chunk, campaign_sha256=h)
+
+
+def stored_spec(out: Path | str) -> CampaignSpec:
+    """The CampaignSpec stored in ``out/campaign.json`` (ConfigError if there is none or it is unreadable)."""
+    return load_state(out)["spec"]
 
 
 def _prepare_out(out: Path, spec: CampaignSpec, base: Scenario, routes: dict, resume: bool) -> dict:
-    """Create/check ``out`` and campaign.json; returns the chunk sizes to use."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"out: {out} exists and is not a directory")
+    """Check ``out``'s campaign.json (resume) or write it (new); returns {chunk_size, campaign_sha256}."""
     state_path = out / "campaign.json"
-    chunk = {r: (spec.chunk_size or DEFAULT_CHUNK[r]) for r in DEFAULT_CHUNK}
     if state_path.exists():
         if not resume:
             raise ConfigError(
                 f"out: {out} already holds a campaign; add --resume to continue it or choose another --out"
             )
-        state = json.loads(state_path.read_text())
-        stored = state["spec"]
+        state = load_state(out)
+        stored = state["spec"].identity()
         diff = sorted(k for k, v in spec.identity().items() if stored.get(k) != json.loads(json.dumps(v)))
         if diff:
             raise ConfigError(
                 f"resume: the campaign in {out} differs in {', '.join(diff)}; resume it with the same fields "
                 "(or with --resume --out DIR alone)"
             )
-        if state.get("base_scenario_yaml") != yaml_dump_typed(base):
+        if state["base_scenario_yaml"] != yaml_dump_typed(base):
             raise ConfigError(f"resume: the scenario {spec.scenario} has changed since the campaign in {out} started")
-        return {r: int(s) for r, s in state["chunk_size"].items()}
-    if resume and out.exists() and any(out.iterdir()):
+        if spec.chunk_size and any(spec.chunk_size != state["chunk_size"][r] for r in set(routes.values())):
+            raise ConfigError(
+                f"chunk-size: the campaign in {out} has chunks of {state['chunk_size']} runs and keeps them when "
+                "resumed; leave --chunk-size out"
+            )
+        return state
+    if resume and any(p.name != "campaign.lock" for p in out.iterdir()):
         raise ConfigError(f"resume: {out} holds no campaign.json to resume")
-    try:
-        (out / "chunks").mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"out: cannot create {out}: {exc.strerror}") from None
+    chunk = {r: (spec.chunk_size or DEFAULT_CHUNK[r]) for r in DEFAULT_CHUNK}
+    (out / "chunks").mkdir(exist_ok=True)
+    identity, base_yaml = spec.identity(), yaml_dump_typed(base)
     state = {
-        "spec": spec.identity(),
-        "base_scenario_yaml": yaml_dump_typed(base),
+        "format": 2,
+        "spec": identity,
+        "base_scenario_yaml": base_yaml,
         "routes": {f"{f}/{law}": r for (f, law), r in routes.items()},
         "chunk_size": chunk,
+        "campaign_sha256": campaign_hash(json.loads(json.dumps(identity)), base_yaml),
     }
-    _atomic_write(state_path, json.dumps(state, indent=1) + "\n")
-    return chunk
+    atomic_write(state_path, (json.dumps(state, indent=1) + "\n").encode())
+    return state
 
 
 class _NoBar:
@@ -242,75 +258,43 @@ def _progress_bar(total: int, initial: int, enabled: bool):
     return tqdm(total=total, initial=initial, desc="campaign", unit="run", file=sys.stderr)
 
 
-def _distributed():
-    """The ``distributed`` module; ConfigError naming the extra when it is not installed."""
-    try:
-        import distributed
-    except ImportError:
-        raise ConfigError(
-            "workers/scheduler: Dask is not installed: pip install 'ptp_drake[campaign]', or run in this "
-            "process with --workers 0"
-        ) from None
-    return distributed
-
-
-def connect(scheduler: str):
-    """A distributed.Client on an existing scheduler; ConfigError within SCHEDULER_TIMEOUT_S if unreachable."""
-    Client = _distributed().Client
-
-    try:
-        return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
-    except (OSError, TimeoutError) as exc:
-        raise ConfigError(
-            f"scheduler: cannot reach the Dask scheduler at {scheduler} within {SCHEDULER_TIMEOUT_S:g} s ({exc})"
-        ) from None
-
-
-def _local_client(workers: int):
-    import logging
-
-    dist = _distributed()
-    Client, LocalCluster = dist.Client, dist.LocalCluster
-
-    cluster = LocalCluster(
-        n_workers=workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
-        silence_logs=logging.ERROR,
-    )
-    return Client(cluster), cluster
-
-
-def _execute(tasks: list[ChunkTask], spec: CampaignSpec, on_result, client=None) -> dict:
-    """Run the tasks in this process (workers = 0), on a LocalCluster or on ``client`` (``spec.scheduler``)."""
-    if not tasks:
-        if client is not None:
-            client.close()
-        return {"executor": "none"}
-    if spec.scheduler is None and spec.workers == 0:
-        for t in tasks:
-            on_result(run_chunk(t))
-        return {"executor": "in-process", "workers": 0}
-    as_completed = _distributed().as_completed
-    cluster = None
-    info: dict[str, object]
+def _open_executor(spec: CampaignSpec, client) -> tuple:
+    """(client, cluster, info) for the campaign: ``client`` (its scheduler), a LocalCluster, or none."""
     if client is not None:
-        info = {"executor": "scheduler", "scheduler": spec.scheduler}
-    else:
-        n = spec.workers or os.cpu_count() or 1
-        client, cluster = _local_client(n)
-        info = {"executor": "LocalCluster", "workers": n}
+        info = client.scheduler_info()
+        workers = info.get("workers", {})
+        threads = sum(int(w.get("nthreads", 1)) for w in workers.values())
+        return client, None, {"executor": "scheduler", "scheduler": spec.scheduler, "workers": len(workers),
+                              "threads": threads}  # fmt: skip
+    if spec.workers == 0:
+        return None, None, {"executor": "in-process", "workers": 0}
+    n = spec.workers or available_cores()
+    client, cluster = local_client(n)
+    return client, cluster, {"executor": "LocalCluster", "workers": n}
+
+
+def _execute(tasks: list[ChunkTask], spec: CampaignSpec, on_result, client=None, bar=None) -> dict:
+    """Run the tasks in this process (workers = 0), on a LocalCluster or on ``client`` (``spec.scheduler``);
+    ``client`` is closed at the end. ``bar``: (total, initial, True) of the progress bar, or None."""
+    if not tasks:
+        quiet_close(client)
+        return {"executor": "none"}
+    cluster = None
     try:
-        info.setdefault("workers", len(client.scheduler_info().get("workers", {})))
-        futures = client.map(run_chunk, tasks, pure=False)
-        for fut in as_completed(futures):
-            on_result(fut.result())
+        client, cluster, info = _open_executor(spec, client)
+        with _progress_bar(*bar) if bar else _NoBar() as b:
+
+            def counted(res: ChunkResult) -> None:
+                on_result(res)
+                b.update(len(res.rows))
+
+            if client is None:
+                for t in tasks:
+                    counted(run_chunk(t))
+            else:
+                run_tasks(client, run_chunk, tasks, counted)
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        quiet_close(client, cluster)
     return info
 
 
@@ -320,25 +304,56 @@ def read_rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def _assemble(out: Path, spec: CampaignSpec) -> list[dict]:
-    """runs.csv from the chunk files, sorted by run, then features and law in the campaign's order."""
+def _fields(task: ChunkTask, h: str) -> dict:
+    return {"features": task.features, "law": task.law, "route": task.route, "start": task.start,
+            "stop": task.stop, "campaign_sha256": h}  # fmt: skip
+
+
+def scan_chunks(out: Path, plan: list[ChunkTask], h: str, sensing: str, warn=None) -> tuple[dict, list]:
+    """({key: (rows, meta)} of the chunks that verify, [tasks to run]); ``warn(line)`` once per chunk that does
+    not verify (it is run again) and per stray chunk outside the plan (ignored)."""
+    chunks = out / "chunks"
+    good, todo = {}, []
+    for t in plan:
+        rows, meta, why = verify_chunk(chunks, t.key, _fields(t, h), sensing)
+        if rows is not None:
+            good[t.key] = (rows, meta)
+            continue
+        todo.append(t)
+        if why and warn is not None:
+            warn(f"campaign: chunk {t.key} (runs {t.start}-{t.stop - 1}): {why}; it is run again")
+    stray = sorted({Path(n).stem for n in stray_files(chunks, {t.key for t in plan})})
+    for stem in stray if warn is not None else []:
+        warn(f"campaign: chunks/{stem}.* is not a chunk of this campaign; ignored")
+    return good, todo
+
+
+def _assemble(out: Path, spec: CampaignSpec, plan: list[ChunkTask], h: str) -> tuple[list[dict], list[dict]]:
+    """(rows, metas) of every chunk, verified again; runs.csv written atomically, sorted by run, then features
+    and law in the campaign's order. ConfigError (runs.csv untouched) if a chunk no longer verifies."""
+    good, todo = scan_chunks(out, plan, h, spec.sensing)
+    if todo:
+        _, _, why = verify_chunk(out / "chunks", todo[0].key, _fields(todo[0], h), spec.sensing)
+        raise ConfigError(
+            f"campaign: {len(todo)} chunks of {out} do not verify after the run ({todo[0].key}: {why or 'missing'}); "
+            "runs.csv was left as it is; run --resume again"
+        )
     order_f = {f: i for i, f in enumerate(spec.features)}
     order_l = {law: i for i, law in enumerate(spec.laws)}
-    rows = []
-    for p in sorted((out / "chunks").glob("*.csv")):
-        if (out / "chunks" / f"{p.stem}.json").exists():
-            rows.extend(read_rows(p))
+    rows = [r for t in plan for r in good[t.key][0]]
     rows.sort(key=lambda r: (int(r["run"]), order_f[r["features"]], order_l[r["law"]]))
-    with open(out / "runs.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS, lineterminator="\n")
-        w.writeheader()
-        w.writerows(rows)
-    return rows
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write(out / "runs.csv", buf.getvalue().encode())
+    return rows, [good[t.key][1] for t in plan]
 
 
-def summarize(rows: list[dict], spec: CampaignSpec, out: Path, routes: dict, wall_s: float, info: dict) -> dict:
+def summarize(
+    rows: list[dict], spec: CampaignSpec, out: Path, routes: dict, wall_s: float, info: dict, metas: list[dict]
+) -> dict:
     """summary.json: per feature set x law the count, success rate (Wilson 95 %), reasons, median ratio, times."""
-    metas = [json.loads(p.read_text()) for p in sorted((out / "chunks").glob("*.json"))]
     groups = []
     for (f, law), route in routes.items():
         g = [r for r in rows if r["features"] == f and r["law"] == law]
@@ -375,8 +390,29 @@ def summarize(rows: list[dict], spec: CampaignSpec, out: Path, routes: dict, wal
         "runs_per_s": len(rows) / wall_s if wall_s > 0 else None,
         "execution": info,
     }
-    _atomic_write(out / "summary.json", json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    atomic_write(out / "summary.json", (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode())
     return summary
+
+
+class CampaignInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a campaign: ``verified`` of ``total`` chunks are on disk and verify."""
+
+    def __init__(self, out: Path, verified: int, total: int):
+        super().__init__(f"{verified} of {total} chunks are verified in {out}")
+        self.out, self.verified, self.total = out, verified, total
+
+
+def _warn(line: str) -> None:
+    print(line, file=sys.stderr)
+
+
+def _make_dir(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"out: {out} exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"out: cannot create {out}: {exc.strerror}") from None
 
 
 def run_campaign(
@@ -387,42 +423,59 @@ def run_campaign(
     on_chunk=None,
     figures: bool = True,
     dpi: int = 80,
+    warn=_warn,
 ) -> dict:
     """Run (or resume) ``spec`` into ``out``; returns summary.json's content.
 
     ``on_chunk(result)`` runs after each chunk is written (tests use it to interrupt a campaign);
-    ``figures``: draw the PNGs (at ``dpi``).
-    Raises ConfigError on bad input, before any run.
+    ``figures``: draw the PNGs (at ``dpi``); ``warn(line)``: each chunk that does not verify on resume and each
+    stray chunk (default: a line on stderr). Raises ConfigError on bad input, before any run, and
+    CampaignInterrupted (a KeyboardInterrupt) on Ctrl-C, the chunks written so far kept.
     """
     t0 = time.perf_counter()
     spec.validate()
     out = Path(out)
     base = spec.base_scenario()
     routes = choose_routes(spec, base)
+    plan_tasks(spec, base, routes, {r: (spec.chunk_size or DEFAULT_CHUNK[r]) for r in DEFAULT_CHUNK})  # the limit
     client = connect(spec.scheduler) if spec.scheduler is not None else None  # fail fast, before any file
     try:
-        chunk = _prepare_out(out, spec, base, routes, resume)
-    except ConfigError:
-        if client is not None:
-            client.close()
-        raise
-    done = _finished(out)
-    tasks = [t for t in plan_tasks(spec, base, routes, chunk) if t.key not in done]
-    total = spec.runs * len(routes)
-    done_runs = total - sum(t.stop - t.start for t in tasks)
-    with _progress_bar(total, done_runs, progress) as bar:
-
-        def on_result(res: ChunkResult) -> None:
-            _write_chunk(out, res)
-            bar.update(len(res.rows))
-            if on_chunk is not None:
-                on_chunk(res)
-
-        info = _execute(tasks, spec, on_result, client)
-    rows = _assemble(out, spec)
-    summary = summarize(rows, spec, out, routes, time.perf_counter() - t0, info)
+        _make_dir(out)
+        with campaign_lock(out):
+            state = _prepare_out(out, spec, base, routes, resume)
+            plan = plan_tasks(spec, base, routes, state["chunk_size"])
+            h = state["campaign_sha256"]
+            _, tasks = scan_chunks(out, plan, h, spec.sensing, warn)
+            how, client = (client, progress, on_chunk), None  # _execute closes it
+            info = _run_tasks(out, spec, plan, tasks, h, how)
+            rows, metas = _assemble(out, spec, plan, h)
+            summary = summarize(rows, spec, out, routes, time.perf_counter() - t0, info, metas)
+    finally:
+        quiet_close(client)
     if figures:
         from .figures import plot_campaign
 
         plot_campaign(rows, spec, out, dpi=dpi)
     return summary
+
+
+def _run_tasks(out: Path, spec: CampaignSpec, plan: list, tasks: list, h: str, how: tuple) -> dict:
+    """Run ``tasks`` and write each chunk as it returns; returns the execution info (CampaignInterrupted on
+    Ctrl-C)."""
+    client, progress, on_chunk = how
+    written = [0]
+
+    def on_result(res: ChunkResult) -> None:
+        fields = {"features": res.features, "law": res.law, "route": res.route, "start": res.start,
+                  "stop": res.stop, "campaign_sha256": h}  # fmt: skip
+        write_chunk(out / "chunks", res.key, fields, res.rows, res.compute_s)
+        written[0] += 1
+        if on_chunk is not None:
+            on_chunk(res)
+
+    total = spec.runs * len({(t.features, t.law) for t in plan})
+    bar = (total, total - sum(t.stop - t.start for t in tasks), True) if progress else None
+    try:
+        return _execute(tasks, spec, on_result, client, bar)
+    except KeyboardInterrupt:
+        raise CampaignInterrupted(out, len(plan) - len(tasks) + written[0], len(plan)) from None

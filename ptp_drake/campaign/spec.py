@@ -24,10 +24,19 @@ from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING, check_choice
 from ..config import Scenario, load_scenario
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
+from .executor import available_cores, check_scheduler_address
 
 #: Draw stream of one run, in order: translation (3), rpy (3), directions (4 x 2), intrinsics (4): standard
 #: normals; tilt (2), distance (1): uniform in [0, 1); the noise seed: an integer in [0, 2^31 - 1).
 NOISE_SEED_BOUND = 2**31 - 1
+#: Most rows (runs x feature sets x laws) of one campaign: the client assembles runs.csv, the summary and the
+#: figures in memory, about 3.6 kB a row (measured), so 1,000,000 rows take about 3.6 GB (docs/campaign.md).
+MAX_ROWS = 1_000_000
+#: Most runs per chunk: the batched route holds about 100 kB per run of 750 steps while a chunk runs (measured),
+#: so 10,000 runs take about 1 GB on each worker.
+MAX_CHUNK_SIZE = 10_000
+#: Most chunks of one campaign: each is a Dask task and two files, verified one by one on resume.
+MAX_CHUNKS = 100_000
 
 
 @dc.dataclass
@@ -83,8 +92,14 @@ class CampaignSpec:
             check_choice(law, LAWS, "law")
         if len(set(self.features)) != len(self.features) or len(set(self.laws)) != len(self.laws):
             raise ConfigError("features/law: each feature set and law may be given once")
-        if not (isinstance(self.runs, int) and self.runs > 0):
+        if not (isinstance(self.runs, int) and not isinstance(self.runs, bool) and self.runs > 0):
             raise ConfigError(f"runs: N must be a positive integer, got {self.runs}")
+        groups = len(self.features) * len(self.laws)
+        if self.runs * groups > MAX_ROWS:
+            raise ConfigError(
+                f"runs: {self.runs} runs x {groups} feature set x law make {self.runs * groups} rows; at most "
+                f"{MAX_ROWS:,} (runs.csv is assembled in memory, about 3.6 kB a row)"
+            )
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ConfigError(f"seed: must be a non-negative integer, got {self.seed}")
         for name, unit in (
@@ -111,18 +126,29 @@ class CampaignSpec:
         if self.route is not None:
             check_choice(self.route, CAMPAIGN_ROUTES, "route")
         check_choice(self.sensing, SENSING, "sensing")
-        if self.workers is not None and not (isinstance(self.workers, int) and self.workers >= 0):
-            raise ConfigError(f"workers: must be >= 0 (0 = in this process), got {self.workers}")
-        if self.workers is not None and self.scheduler is not None:
-            raise ConfigError("workers/scheduler: give either --workers N (a local cluster) or --scheduler ADDRESS")
-        if self.scheduler is not None and not (
-            isinstance(self.scheduler, str) and "://" in self.scheduler and self.scheduler.rsplit(":", 1)[-1].isdigit()
-        ):
-            raise ConfigError(f"scheduler: expected an address like tcp://HOST:PORT, got {self.scheduler!r}")
-        if not (isinstance(self.chunk_size, int) and self.chunk_size >= 0):
-            raise ConfigError(f"chunk-size: must be >= 0 (0 = the route's default), got {self.chunk_size}")
+        self._validate_execution()
         self.base_scenario()
         return self
+
+    def _validate_execution(self) -> None:
+        """The execution fields: workers within the cores, a scheduler address's form, the chunk size."""
+        cores = available_cores()
+        if self.workers is not None and not (
+            isinstance(self.workers, int) and not isinstance(self.workers, bool) and 0 <= self.workers <= cores
+        ):
+            raise ConfigError(
+                f"workers: must be in [0, {cores}] (0 = in this process; at most the {cores} cores this process may "
+                f"use: each worker is a single-threaded process; for more, --scheduler a cluster), got {self.workers}"
+            )
+        if self.workers is not None and self.scheduler is not None:
+            raise ConfigError("workers/scheduler: give either --workers N (a local cluster) or --scheduler ADDRESS")
+        if self.scheduler is not None:
+            check_scheduler_address(self.scheduler)
+        if not (isinstance(self.chunk_size, int) and 0 <= self.chunk_size <= MAX_CHUNK_SIZE):
+            raise ConfigError(
+                f"chunk-size: must be in [0, {MAX_CHUNK_SIZE}] runs (0 = the route's default; a batched chunk holds "
+                f"about 100 kB per run on its worker), got {self.chunk_size}"
+            )
 
     def base_scenario(self) -> Scenario:
         """The scenario every run starts from, with ``noise`` and ``duration`` applied (validated)."""

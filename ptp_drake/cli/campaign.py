@@ -8,6 +8,8 @@ import shutil
 import sys
 from pathlib import Path
 
+from ..campaign.executor import SCHEDULER_TIMEOUT_S, available_cores
+from ..campaign.spec import MAX_CHUNK_SIZE, MAX_CHUNKS, MAX_ROWS
 from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
@@ -54,7 +56,13 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--features", nargs="+", choices=list(FEATURE_SETS), metavar="F", help="feature sets")
     p.add_argument("--law", nargs="+", choices=list(LAWS), metavar="L", help="control laws (constant, current)")
     p.add_argument("--scenario", help="base scenario: a built-in name or a Scenario YAML file (default ideal)")
-    p.add_argument("--runs", type=int, metavar="N", help="runs per feature set x law")
+    p.add_argument(
+        "--runs",
+        type=int,
+        metavar="N",
+        help=f"runs per feature set x law; runs x feature sets x laws <= {MAX_ROWS:,} (runs.csv is assembled in "
+        "memory, about 3.6 kB a row)",
+    )
     p.add_argument("--seed", type=int, metavar="K", help="campaign seed; run i draws from SeedSequence([K, i])")
     p.add_argument("--translation-std", type=float, metavar="M", help="cross translation deviation per axis (m)")
     p.add_argument("--rotation-std", type=float, metavar="DEG", help="cross roll/pitch/yaw deviation (deg)")
@@ -74,11 +82,7 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
         "--sensing", choices=list(SENSING), help="analytic spots (default) or rendered, formed and detected frames"
     )
     p.add_argument("--route", choices=list(CAMPAIGN_ROUTES), help="default: batched where supported, else drake")
-    ex = p.add_mutually_exclusive_group()
-    ex.add_argument("--workers", type=int, metavar="N", help="local Dask workers (default: the cores; 0: in-process)")
-    ex.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, tcp://HOST:PORT")
-    p.add_argument("--chunk-size", type=int, metavar="N", help="runs per task (default 500 batched, 10 drake)")
-    p.add_argument("--resume", action="store_true", help="continue the campaign in --out (finished chunks are kept)")
+    _add_execution_args(p)
     p.add_argument(
         "--out",
         type=output_path_arg,
@@ -86,11 +90,42 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
         "writes it (OUT/<features>_<law>/run.yaml, ...)",
     )
     p.add_argument("--replay", type=Path, metavar="DIR", help="replay one run of the campaign in DIR through Drake")
-    p.add_argument("--run", type=int, metavar="K", help="with --replay: the run index")
+    p.add_argument("--run", type=int, metavar="K", help="with --replay (only): the run index")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=campaign_main)
     return p
+
+
+def _add_execution_args(p) -> None:
+    """Where the chunks run, their size, and --resume."""
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help=f"local Dask worker processes, 0 .. the cores this process may use (here {available_cores()}: each "
+        "worker is single-threaded; default: that many; 0: in this process)",
+    )
+    ex.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help=f"an existing Dask scheduler, tcp://HOST:PORT or tls://HOST:PORT; refused unless it answers as a Dask "
+        f"scheduler with a worker within {SCHEDULER_TIMEOUT_S:g} s",
+    )
+    p.add_argument(
+        "--chunk-size",
+        type=int,
+        metavar="N",
+        help=f"runs per task, 0 .. {MAX_CHUNK_SIZE:,} (default 500 batched, 10 drake; at most {MAX_CHUNKS:,} "
+        "chunks); a resumed campaign keeps its own",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the campaign in --out: every chunk is verified (checksums, range, rows) and each one that "
+        "does not verify is run again",
+    )
 
 
 def spec_from_args(args):
@@ -109,10 +144,28 @@ def spec_from_args(args):
     return spec.validate()
 
 
+#: Options of a campaign run that do not apply to ``--replay`` (dest -> flag).
+_RUN_ONLY = {d: "--" + d.replace("_", "-") for d in _FIELDS} | {
+    "config": "--config",
+    "resume": "--resume",
+    "no_figures": "--no-figures",
+    "quiet": "--quiet",
+    "latency_frames": "--latency",
+    "law": "--law",
+}
+
+
 def replay_main(args) -> int:
-    """``--replay DIR --run K``: the stored rows of run K and the same draws through the Drake diagram."""
+    """``--replay DIR --run K``: the stored rows of run K and the same draws through the Drake diagram
+    (``--out``: each replayed run written as simulate writes it); the options of a campaign run are refused."""
     from ..campaign.replay import replay
 
+    given = [flag for d, flag in _RUN_ONLY.items() if getattr(args, d) is not None and getattr(args, d) is not False]
+    if given:
+        raise ConfigError(
+            f"replay: {', '.join(given)} {'does' if len(given) == 1 else 'do'} not apply to --replay DIR --run K "
+            "(the campaign in DIR fixes them)"
+        )
     if args.run is None:
         raise ConfigError("run: --replay DIR needs --run K")
     if args.out is not None:
@@ -126,7 +179,9 @@ def campaign_main(args) -> int:
     """Run, resume or replay a campaign; 0 on success (ConfigError: exit 2 in cli.main)."""
     if args.replay is not None:
         return replay_main(args)
-    from ..campaign.run import run_campaign, stored_spec
+    if args.run is not None:
+        raise ConfigError("run: --run K applies to --replay DIR only (the run of a campaign to replay)")
+    from ..campaign.run import CampaignInterrupted, run_campaign, stored_spec
 
     if args.out is None:
         raise ConfigError("out: give --out DIR")
@@ -149,9 +204,12 @@ def campaign_main(args) -> int:
         if created and not (args.out / "campaign.json").exists():
             shutil.rmtree(args.out, ignore_errors=True)  # refused before any run: leave nothing behind
         raise
-    except KeyboardInterrupt:
-        done = len(list((args.out / "chunks").glob("*.json")))
-        print(f"campaign: interrupted; {done} chunks are kept in {args.out}, continue with --resume", file=sys.stderr)
+    except CampaignInterrupted as exc:
+        print(
+            f"ptp-drake campaign: interrupted; {exc.verified} of {exc.total} chunks are verified in {args.out}, "
+            "continue with --resume",
+            file=sys.stderr,
+        )
         return 130
     for g in summary["groups"]:
         lo, hi = g["success_rate_wilson95"]
