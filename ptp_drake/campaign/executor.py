@@ -1,10 +1,11 @@
 """Where a campaign's chunks run: this process, a LocalCluster, or an existing Dask scheduler, checked first.
 
 * :func:`check_scheduler_address`: the address's form (``tcp://HOST:PORT`` or ``tls://HOST:PORT``), no network.
-* :func:`connect`: within :data:`SCHEDULER_TIMEOUT_S` in all: a TCP connection, then (tcp://) the first frame a
-  Dask server sends unasked (its handshake, read and decoded here with a deadline: an HTTP server sends
-  nothing, another service sends bytes that are no Dask frame), then ``distributed.Client`` in a thread
-  joined with the time left, then at least one worker.
+* :func:`connect`: first, within :data:`SCHEDULER_TIMEOUT_S` of the call and without importing Dask, a TCP
+  connection and (tcp://) the first message a Dask server sends unasked, its handshake, read with a deadline and
+  checked for the layout of a Dask message (an HTTP server sends nothing; another service sends bytes of
+  another layout); then, within SCHEDULER_TIMEOUT_S of distributed's import, ``distributed.Client`` in a
+  thread joined with the time left and at least one worker.
 * :func:`local_client`: a LocalCluster whose worker processes ignore SIGINT (they are started while this
   process ignores and holds it, and a spawned interpreter keeps an ignored SIGINT), so Ctrl-C reaches the
   client alone; a Ctrl-C during the start is delivered when the workers are up.
@@ -125,15 +126,15 @@ def _probe(address: str, scheme: str, host: str, port: int, deadline: float) -> 
 
 
 def _is_handshake(body: bytes) -> bool:
-    """True if ``body`` decodes as the handshake a Dask comm sends first (a dict naming the pickle protocol)."""
-    try:
-        from distributed.protocol.core import loads
-        from distributed.protocol.utils import unpack_frames
-
-        msg = loads(unpack_frames(body), deserialize=False)
-    except Exception:
+    """True if ``body`` has the layout of a Dask message (distributed.protocol.utils.pack_frames: the frame
+    count, each frame's length, the frames), as the handshake a Dask comm sends first."""
+    if len(body) < 8:
         return False
-    return isinstance(msg, dict) and "pickle-protocol" in msg
+    (count,) = struct.unpack_from("Q", body)
+    if not 1 <= count <= 64 or len(body) < 8 * (count + 1):
+        return False
+    lengths = struct.unpack_from(f"{count}Q", body, 8)
+    return 8 * (count + 1) + sum(lengths) == len(body)
 
 
 def _in_thread(fn, seconds: float):
@@ -157,13 +158,14 @@ def _in_thread(fn, seconds: float):
 
 
 def connect(address: str):
-    """A ``distributed.Client`` on the scheduler at ``address`` with at least one worker, within
-    SCHEDULER_TIMEOUT_S in all; ConfigError (one line) otherwise."""
+    """A ``distributed.Client`` on the scheduler at ``address`` with at least one worker; ConfigError (one line)
+    if the address does not answer as a Dask scheduler within SCHEDULER_TIMEOUT_S, or the client or a worker
+    does not come within SCHEDULER_TIMEOUT_S more."""
     scheme, host, port = check_scheduler_address(address)
-    dist = _distributed()
+    _probe(address, scheme, host, port, time.monotonic() + SCHEDULER_TIMEOUT_S)
+    dist = _distributed()  # imported once the address answers: 1-3 s here, outside the next bound
     deadline = time.monotonic() + SCHEDULER_TIMEOUT_S
-    _probe(address, scheme, host, port, deadline)
-    left = deadline - time.monotonic()
+    left = SCHEDULER_TIMEOUT_S
     import dask
 
     with dask.config.set({"distributed.comm.timeouts.connect": f"{max(left, 0.1):.3f}s"}):

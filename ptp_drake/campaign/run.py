@@ -34,7 +34,16 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from ..config import Scenario
 from ..errors import ConfigError
 from .batched import batched_supports, simulate_batch
-from .chunks import COLUMNS, atomic_write, campaign_hash, campaign_lock, stray_files, verify_chunk, write_chunk
+from .chunks import (
+    COLUMNS,
+    atomic_write,
+    campaign_hash,
+    campaign_lock,
+    sha256,
+    stray_files,
+    verify_chunk,
+    write_chunk,
+)
 from .drake_route import simulate_drake
 from .executor import available_cores, connect, local_client, quiet_close, run_tasks
 from .spec import MAX_CHUNK_SIZE, MAX_CHUNKS, CampaignSpec, Draws, draw_runs
@@ -328,26 +337,43 @@ def scan_chunks(out: Path, plan: list[ChunkTask], h: str, sensing: str, warn=Non
     return good, todo
 
 
-def _assemble(out: Path, spec: CampaignSpec, plan: list[ChunkTask], h: str) -> tuple[list[dict], list[dict]]:
-    """(rows, metas) of every chunk, verified again; runs.csv written atomically, sorted by run, then features
-    and law in the campaign's order. ConfigError (runs.csv untouched) if a chunk no longer verifies."""
-    good, todo = scan_chunks(out, plan, h, spec.sensing)
-    if todo:
-        _, _, why = verify_chunk(out / "chunks", todo[0].key, _fields(todo[0], h), spec.sensing)
-        raise ConfigError(
-            f"campaign: {len(todo)} chunks of {out} do not verify after the run ({todo[0].key}: {why or 'missing'}); "
-            "runs.csv was left as it is; run --resume again"
-        )
+def _unchanged(chunks: Path, key: str, meta: dict) -> bool:
+    """True if the chunk verified by the scan still has its bytes (both files; checksums only)."""
+    try:
+        data = (chunks / f"{key}.csv").read_bytes()
+        return sha256(data) == meta["csv_sha256"] and json.loads((chunks / f"{key}.json").read_bytes()) == meta
+    except (OSError, ValueError):
+        return False
+
+
+def _assemble(out: Path, spec: CampaignSpec, plan: list[ChunkTask], h: str, known: dict) -> tuple[list, list]:
+    """(rows, metas) of every chunk (``known``: those the scan verified, checked again by their checksums, the
+    others verified in full); runs.csv written atomically, sorted by run, then features and law in the
+    campaign's order. ConfigError (runs.csv untouched) if a chunk does not verify."""
+    chunks = out / "chunks"
+    rows: list[dict] = []
+    metas: list[dict] = []
+    for t in plan:
+        got = known.get(t.key)
+        if got is None or not _unchanged(chunks, t.key, got[1]):
+            r, m, why = verify_chunk(chunks, t.key, _fields(t, h), spec.sensing)
+            if r is None or m is None:
+                raise ConfigError(
+                    f"campaign: chunk {t.key} of {out} does not verify after the run ({why or 'missing'}); "
+                    "runs.csv was left as it is; run --resume again"
+                )
+            got = (r, m)
+        rows.extend(got[0])
+        metas.append(got[1])
     order_f = {f: i for i, f in enumerate(spec.features)}
     order_l = {law: i for i, law in enumerate(spec.laws)}
-    rows = [r for t in plan for r in good[t.key][0]]
     rows.sort(key=lambda r: (int(r["run"]), order_f[r["features"]], order_l[r["law"]]))
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
     atomic_write(out / "runs.csv", buf.getvalue().encode())
-    return rows, [good[t.key][1] for t in plan]
+    return rows, metas
 
 
 def summarize(
@@ -445,10 +471,10 @@ def run_campaign(
             state = _prepare_out(out, spec, base, routes, resume)
             plan = plan_tasks(spec, base, routes, state["chunk_size"])
             h = state["campaign_sha256"]
-            _, tasks = scan_chunks(out, plan, h, spec.sensing, warn)
+            known, tasks = scan_chunks(out, plan, h, spec.sensing, warn)
             how, client = (client, progress, on_chunk), None  # _execute closes it
             info = _run_tasks(out, spec, plan, tasks, h, how)
-            rows, metas = _assemble(out, spec, plan, h)
+            rows, metas = _assemble(out, spec, plan, h, known)
             summary = summarize(rows, spec, out, routes, time.perf_counter() - t0, info, metas)
     finally:
         quiet_close(client)

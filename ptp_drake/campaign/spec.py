@@ -30,7 +30,7 @@ from .executor import available_cores, check_scheduler_address
 #: normals; tilt (2), distance (1): uniform in [0, 1); the noise seed: an integer in [0, 2^31 - 1).
 NOISE_SEED_BOUND = 2**31 - 1
 #: Most rows (runs x feature sets x laws) of one campaign: the client assembles runs.csv, the summary and the
-#: figures in memory, about 3.6 kB a row (measured), so 1,000,000 rows take about 3.6 GB (docs/campaign.md).
+#: figures in memory, about 2.5 kB a row (measured), so 1,000,000 rows take about 2.5 GB (docs/campaign.md).
 MAX_ROWS = 1_000_000
 #: Most runs per chunk: the batched route holds about 100 kB per run of 750 steps while a chunk runs (measured),
 #: so 10,000 runs take about 1 GB on each worker.
@@ -98,7 +98,7 @@ class CampaignSpec:
         if self.runs * groups > MAX_ROWS:
             raise ConfigError(
                 f"runs: {self.runs} runs x {groups} feature set x law make {self.runs * groups} rows; at most "
-                f"{MAX_ROWS:,} (runs.csv is assembled in memory, about 3.6 kB a row)"
+                f"{MAX_ROWS:,} (runs.csv is assembled in memory, about 2.5 kB a row)"
             )
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ConfigError(f"seed: must be a non-negative integer, got {self.seed}")

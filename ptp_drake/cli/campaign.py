@@ -61,7 +61,7 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
         type=int,
         metavar="N",
         help=f"runs per feature set x law; runs x feature sets x laws <= {MAX_ROWS:,} (runs.csv is assembled in "
-        "memory, about 3.6 kB a row)",
+        "memory, about 2.5 kB a row)",
     )
     p.add_argument("--seed", type=int, metavar="K", help="campaign seed; run i draws from SeedSequence([K, i])")
     p.add_argument("--translation-std", type=float, metavar="M", help="cross translation deviation per axis (m)")
