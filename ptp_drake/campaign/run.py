@@ -229,6 +229,9 @@ def _prepare_out(out: Path, spec: CampaignSpec, base: Scenario, routes: dict, re
                 f"chunk-size: the campaign in {out} has chunks of {state['chunk_size']} runs and keeps them when "
                 "resumed; leave --chunk-size out"
             )
+        if (out / "chunks").exists() and not (out / "chunks").is_dir():
+            raise ConfigError(f"resume: {out / 'chunks'} is not a directory; move it away to resume")
+        (out / "chunks").mkdir(exist_ok=True)  # deleted: every chunk is run again
         return state
     if resume and any(p.name != "campaign.lock" for p in out.iterdir()):
         raise ConfigError(f"resume: {out} holds no campaign.json to resume")
