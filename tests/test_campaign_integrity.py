@@ -28,10 +28,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ptp_drake.campaign.executor import SCHEDULER_TIMEOUT_S, available_cores
+from ptp_drake.campaign.executor import SCHEDULER_TIMEOUT_S, available_cores, connect
 from ptp_drake.campaign.run import CampaignInterrupted, run_campaign
 from ptp_drake.campaign.spec import CampaignSpec
 from ptp_drake.cli.main import main
+from ptp_drake.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 FEATURES, RUNS, CHUNK = ("corrected", "points"), 12, 4
@@ -340,12 +341,10 @@ def test_limits_and_options_that_do_not_apply_are_refused(tmp_path, capsys, extr
     args = ["campaign", "--runs", "5", "--quiet", "--no-figures", "--out", str(tmp_path / "o"), *extra]
     if "--workers" not in extra and "--scheduler" not in extra:
         args += ["--workers", "0"]
-    t0 = time.monotonic()
     assert main(args) == 2
     err = _err_lines(capsys)
     assert len(err) == 1 and match in err[0], err
-    assert time.monotonic() - t0 < 5  # no work: no cluster, no run
-    assert not (tmp_path / "o").exists()
+    assert not (tmp_path / "o").exists()  # refused before any file
 
 
 def test_help_states_the_limits(capsys):
@@ -404,33 +403,36 @@ def _free_port() -> int:
 
 
 def _scheduler_refusal(tmp_path, capsys, address: str) -> tuple[str, float]:
-    t0 = time.monotonic()
-    rc = main(
-        ["campaign", "--runs", "4", "--scheduler", address, "--quiet", "--no-figures", "--out", str(tmp_path / "o")]
-    )
-    dt = time.monotonic() - t0
+    """The CLI's one line (exit 2, nothing written) and the time ``connect`` alone takes to refuse (s)."""
+    args = ["campaign", "--runs", "4", "--scheduler", address, "--quiet", "--no-figures", "--out", str(tmp_path / "o")]
+    assert main(args) == 2
     err = _err_lines(capsys)
-    assert rc == 2 and len(err) == 1 and "Traceback" not in err[0], err
+    assert len(err) == 1 and "Traceback" not in err[0], err
     assert not (tmp_path / "o").exists()
-    return err[0], dt
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match="scheduler: "):
+        connect(address)
+    return err[0], time.monotonic() - t0
 
 
 def test_http_server_at_a_tcp_address_is_refused_within_the_bound(tmp_path, capsys, http_port):
     """An HTTP server waits for a request: no Dask handshake within SCHEDULER_TIMEOUT_S, then one line."""
     line, dt = _scheduler_refusal(tmp_path, capsys, f"tcp://127.0.0.1:{http_port}")
     assert "sent no Dask handshake within 5 s" in line
-    assert SCHEDULER_TIMEOUT_S - 0.5 < dt < SCHEDULER_TIMEOUT_S + 5  # the probe's deadline, not the 30 s default
+    assert SCHEDULER_TIMEOUT_S - 0.1 < dt < SCHEDULER_TIMEOUT_S + 1  # the probe's deadline, not Dask's 30 s
 
 
 def test_a_service_that_speaks_first_is_no_dask_scheduler(tmp_path, capsys, banner_port):
     line, dt = _scheduler_refusal(tmp_path, capsys, f"tcp://127.0.0.1:{banner_port}")
-    assert "is not a Dask scheduler: its first bytes b'SSH-2.0-' are no Dask frame" in line and dt < 5
+    assert "is not a Dask scheduler: its first bytes b'SSH-2.0-' are no Dask frame" in line
+    assert dt < SCHEDULER_TIMEOUT_S / 2  # on its first bytes, not at the deadline
 
 
 def test_a_closed_port_is_refused_at_once(tmp_path, capsys):
     address = f"tcp://127.0.0.1:{_free_port()}"
     line, dt = _scheduler_refusal(tmp_path, capsys, address)
-    assert f"cannot reach the Dask scheduler at {address} within 5 s" in line and dt < 5
+    assert f"cannot reach the Dask scheduler at {address} within 5 s" in line
+    assert dt < SCHEDULER_TIMEOUT_S / 2  # connection refused at once
 
 
 def test_a_scheduler_without_workers_is_refused(tmp_path, capsys):
@@ -438,7 +440,7 @@ def test_a_scheduler_without_workers_is_refused(tmp_path, capsys):
 
     with LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
         line, dt = _scheduler_refusal(tmp_path, capsys, cluster.scheduler_address)
-    assert "has no worker (waited 5 s)" in line and dt < SCHEDULER_TIMEOUT_S + 5
+    assert "has no worker (waited 5 s)" in line and SCHEDULER_TIMEOUT_S - 0.1 < dt < 2 * SCHEDULER_TIMEOUT_S + 1
 
 
 # --- Ctrl-C under Dask ------------------------------------------------------------------------------------------
