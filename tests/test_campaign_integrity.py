@@ -85,7 +85,7 @@ def _err_lines(capsys) -> list[str]:
     return capsys.readouterr().err.strip().splitlines()
 
 
-# --- resume: each damage the adversarial user found ----------------------------------------------------------
+# --- resume: one damaged chunk of each kind ----------------------------------------------------------------
 
 DAMAGES = {
     "emptied": lambda c: (c / f"{KEYS[1]}.csv").write_bytes(b""),
