@@ -428,6 +428,11 @@ def test_a_service_that_speaks_first_is_no_dask_scheduler(tmp_path, capsys, bann
     assert dt < SCHEDULER_TIMEOUT_S / 2  # on its first bytes, not at the deadline
 
 
+def test_tls_without_certificates_is_refused(tmp_path, capsys, http_port):
+    line, _ = _scheduler_refusal(tmp_path, capsys, f"tls://127.0.0.1:{http_port}")
+    assert "tls:// needs the cluster's certificates in Dask's configuration" in line
+
+
 def test_a_closed_port_is_refused_at_once(tmp_path, capsys):
     address = f"tcp://127.0.0.1:{_free_port()}"
     line, dt = _scheduler_refusal(tmp_path, capsys, address)

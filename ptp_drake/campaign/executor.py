@@ -164,6 +164,11 @@ def connect(address: str):
     scheme, host, port = check_scheduler_address(address)
     _probe(address, scheme, host, port, time.monotonic() + SCHEDULER_TIMEOUT_S)
     dist = _distributed()  # imported once the address answers: 1-3 s here, outside the next bound
+    if scheme == "tls" and dist.Security().tls_ca_file is None:
+        raise ConfigError(
+            f"scheduler: {address}: tls:// needs the cluster's certificates in Dask's configuration "
+            "(distributed.comm.tls.ca-file, .client.cert, .client.key); none is set"
+        )
     deadline = time.monotonic() + SCHEDULER_TIMEOUT_S
     left = SCHEDULER_TIMEOUT_S
     import dask
