@@ -33,6 +33,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from ..config import Scenario
 from ..errors import ConfigError
+from ..inputs import read_text_input
 from .batched import batched_supports, simulate_batch
 from .chunks import (
     COLUMNS,
@@ -312,8 +313,7 @@ def _execute(tasks: list[ChunkTask], spec: CampaignSpec, on_result, client=None,
 
 def read_rows(path: Path) -> list[dict]:
     """runs.csv (or a chunk file) as a list of dicts of strings."""
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+    return list(csv.DictReader(io.StringIO(read_text_input(path, str(path.name)), newline="")))
 
 
 def _fields(task: ChunkTask, h: str) -> dict:

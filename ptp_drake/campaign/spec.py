@@ -24,6 +24,7 @@ from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING, check_choice
 from ..config import Scenario, load_scenario
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
+from ..inputs import read_yaml_input
 from .executor import available_cores, check_scheduler_address
 
 #: Draw stream of one run, in order: translation (3), rpy (3), directions (4 x 2), intrinsics (4): standard
@@ -175,12 +176,11 @@ class CampaignSpec:
 
 
 def load_campaign(path: str | Path) -> CampaignSpec:
-    """A CampaignSpec from a YAML file (Drake's ``yaml_load_typed``: an unknown field is bad input)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config: file {path} does not exist")
+    """A CampaignSpec from a YAML file (checked by inputs.read_yaml_input, then Drake's ``yaml_load_typed``: an
+    unknown field is bad input)."""
+    text = read_yaml_input(path, "config")  # missing, binary, repeated keys, syntax: one line
     try:
-        return yaml_load_typed(schema=CampaignSpec, filename=str(path))
+        return yaml_load_typed(schema=CampaignSpec, data=text)
     except Exception as exc:  # Drake raises RuntimeError naming the YAML location and the field
         raise ConfigError(f"config: cannot read {path}: {exc}") from None
 
