@@ -1,14 +1,22 @@
 """Estimate the laser lines from observations.
 
 1. Back-project each pixel with the intrinsics and intersect its ray with its view's plane.
-2. Fit each laser's line to its 3-D spots by total least squares (centroid and principal direction).
-3. Refine every parameter of the model (``cross``: roll, pitch, yaw, t_x, t_y, L; ``lines``: per laser the point
-   (X0, Y0) on Z_C = 0 and the slopes (a, b) of its direction (a, b, 1)) by non-linear least squares on the pixel
-   reprojection error (scipy.optimize.least_squares, trust-region reflective) with the ``soft_l1`` robust loss
-   scaled to the noise; reject the observations whose reprojection error exceeds ``outlier_sigma`` times the
-   robust noise estimate; refit the kept ones with the plain quadratic loss.
-4. Standard errors: covariance s^2 (J^T J)^-1 of the final fit, s^2 the residual variance per pixel coordinate
-   (2m - n degrees of freedom); for ``cross`` also propagated to the line parameters.
+2. Fit each laser's line to its 3-D spots robustly (matching.robust_line: least median of squares over pairs of
+   spots, then total least squares on the inliers; memory linear in the rows).
+3. Re-assign each view's spots to the lasers by the best permutation against the current lines
+   (matching.relabel_views): a spot written under the wrong laser is moved to the laser it fits, and reported.
+4. Refine every parameter of the model (``cross``: roll, pitch, yaw, t_x, t_y, L; ``lines``: per laser the point
+   (X0, Y0) on Z_C = 0 and the slopes (a, b) of its direction (a, b, 1), each laser its own problem) by non-linear
+   least squares on the pixel reprojection error (scipy.optimize.least_squares, trust-region reflective, the
+   analytic Jacobian) with the ``soft_l1`` robust loss scaled to the robust noise estimate; steps 3-4 repeat until
+   the labels no longer change; reject the observations whose reprojection error exceeds ``outlier_sigma`` times
+   the robust noise estimate; refit the kept ones with the plain quadratic loss.
+5. Canonical form (``cross``): the parametrisation's symmetries (L -> -L with R_CL -> R_CL Rz(pi), the second
+   roll-pitch-yaw solution, angles modulo 2 pi) are removed, so L > 0 and the angles are Drake's RollPitchYaw.
+6. Standard errors: covariance s^2 (J^T J)^-1 of the final fit (thin SVD of J), s^2 the residual variance per pixel
+   coordinate (2m - n degrees of freedom); for ``cross`` also propagated to the line parameters; per line, the
+   1-sigma position at Z* and direction. Refused with the reason: a line not determined (too few views, no
+   redundancy, rank-deficient Jacobian) or whose position uncertainty at Z* exceeds ``max_line_se_m``.
 
 The translation of a cross along its lasers does not change the lines, so it is not observable: the gauge keeps
 t_z at the scenario's value (``gauge_z``, the nominal cross's Z offset) and the cross origin moves along u.
@@ -18,16 +26,26 @@ import dataclasses as dc
 import math
 
 import numpy as np
-from pydrake.math import RollPitchYaw, RotationMatrix
+from pydrake.math import RollPitchYaw, RollPitchYaw_, RotationMatrix, RotationMatrix_
 from scipy.optimize import least_squares
 
 from ..camera import project
 from ..choices import SENSOR_PARAMETRISATIONS, check_choice
 from ..config import Intrinsics, LaserCross
-from ..config.sensor import CalibrationFit, ParameterEstimate, RejectedObservation, SensorFile, lines_from_rays
+from ..config.sensor import (
+    CalibrationFit,
+    LineUncertainty,
+    ParameterEstimate,
+    RejectedObservation,
+    RelabelledObservation,
+    SensorFile,
+    lines_from_rays,
+)
 from ..errors import ConfigError
 from ..geometry import laser_rays_C, points_at_depth, reference_points_X0
+from ..scalar import AutoDiffXd, is_symbolic, jacobian
 from ..sensor import Sensor
+from .matching import Relabelled, predicted_pixels, relabel_views, robust_line
 from .observations import Observations, back_project, check_observations, spots_on_planes
 
 #: Default rejection threshold, in robust standard deviations of the 2-D reprojection error.
@@ -38,6 +56,19 @@ OUTLIER_FLOOR_PX = 0.01
 RANK_TOL = 1e-10
 #: Residual (px) given to a ray that misses its plane during the iterations.
 MISS_PX = 1e3
+#: Default bound on each line's 1-sigma position at Z* (m): a line less determined than this is refused.
+MAX_LINE_SE_M = 0.5e-3
+#: Fewest views per laser: ``cross`` ties the lines together (2 suffice); a ``lines`` line has 4 parameters, so
+#: 2 views fit it exactly with nothing left to detect a wrong spot: 3.
+MIN_VIEWS = {"cross": 2, "lines": 3}
+#: Consensus rounds of a larger file run on this many views first (_robust_fit).
+ROBUST_SAMPLE_VIEWS = 2500
+#: A block with this many rows per parameter has leverages below 1 % and is not standardized.
+LEVERAGE_ROWS = 50
+#: Leverage above this: the row's residual carries no information (a line through exactly its spots).
+MAX_LEVERAGE = 0.99
+#: Relabel-and-refit rounds (each stops early when no label changes).
+MAX_ROUNDS = 4
 
 CROSS_NAMES = ("roll", "pitch", "yaw", "tx", "ty", "baseline")
 LINE_NAMES = tuple(f"laser{k}.{q}" for k in range(1, 5) for q in ("X0", "Y0", "a", "b"))
@@ -45,13 +76,26 @@ LINE_NAMES = tuple(f"laser{k}.{q}" for k in range(1, 5) for q in ("X0", "Y0", "a
 
 def rays_from_theta(model: str, theta: np.ndarray, gauge_z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """(p_CO, u_C) of a parameter vector: ``cross`` (roll, pitch, yaw rad, t_x, t_y m, L m; t_z = gauge_z, eqs.
-    202-203) or ``lines`` (per laser X0, Y0, a, b: the line (X0, Y0, 0) + mu (a, b, 1))."""
-    theta = np.asarray(theta, float)
+    202-203) or ``lines`` (per laser X0, Y0, a, b: the line (X0, Y0, 0) + mu (a, b, 1)); float or AutoDiffXd."""
+    sym = is_symbolic(theta)
+    theta = np.asarray(theta, dtype=object if sym else float)
     if model == "cross":
-        R_CL = RotationMatrix(RollPitchYaw(theta[:3])).matrix()
-        return laser_rays_C(theta[5], R_CL, np.array([theta[3], theta[4], gauge_z]))
+        T = AutoDiffXd if sym else float
+        R_CL = (RotationMatrix_[T] if sym else RotationMatrix)((RollPitchYaw_[T] if sym else RollPitchYaw)(theta[:3]))
+        p_CL = np.array([theta[3], theta[4], T(gauge_z)], dtype=object if sym else float)
+        return laser_rays_C(theta[5], R_CL.matrix(), p_CL)
     q = theta.reshape(4, 4)
-    return np.column_stack([q[:, 0], q[:, 1], np.zeros(4)]), np.column_stack([q[:, 2], q[:, 3], np.ones(4)])
+    zero, one = (AutoDiffXd(0.0), AutoDiffXd(1.0)) if sym else (0.0, 1.0)
+    col = np.full(4, zero, dtype=object) if sym else np.zeros(4)
+    ones = np.full(4, one, dtype=object) if sym else np.ones(4)
+    return np.column_stack([q[:, 0], q[:, 1], col]), np.column_stack([q[:, 2], q[:, 3], ones])
+
+
+def ray_jacobians(model: str, theta: np.ndarray, gauge_z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """d p_CO / d theta and d u_C / d theta, (4, 3, n) each (AutoDiffXd of rays_from_theta)."""
+    n = len(theta)
+    G = jacobian(lambda th: np.concatenate([a.reshape(-1) for a in rays_from_theta(model, th, gauge_z)]), theta)
+    return G[:12].reshape(4, 3, n), G[12:].reshape(4, 3, n)
 
 
 def line_theta(p_CO: np.ndarray, u_C: np.ndarray) -> np.ndarray:
@@ -77,6 +121,35 @@ def cross_theta_in_gauge(cross: LaserCross, gauge_z: float) -> np.ndarray:
     return theta
 
 
+def canonical_cross_theta(theta: np.ndarray) -> np.ndarray:
+    """The canonical ``cross`` parameters of the same four labelled lines: L > 0 (L -> -L with R_CL -> R_CL Rz(pi)
+    maps every laser onto itself, eqs. 202-203) and Drake's RollPitchYaw of R_CL (pitch in [-90, 90] deg, roll and
+    yaw in [-180, 180]: the second roll-pitch-yaw solution and the 2 pi periods removed). The translation (in the
+    gauge) is unchanged. ConfigError if the lasers point away from the camera (u_z <= 0: no labelled cross with
+    u_z > 0 has these lines)."""
+    theta = np.asarray(theta, float).copy()
+    R = RotationMatrix(RollPitchYaw(theta[:3])).matrix()
+    if theta[5] < 0:
+        R, theta[5] = R @ np.diag([-1.0, -1.0, 1.0]), -theta[5]
+    if R[2, 2] <= 0:
+        raise ConfigError(f"cross: the fitted lasers point away from the camera (u_z = {R[2, 2]:.3g})")
+    theta[:3] = RollPitchYaw(RotationMatrix(R)).vector()
+    return theta
+
+
+def _point_jacobian(intr: Intrinsics, P: np.ndarray, n: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """(m, 2, 3) d pixel / d p of the spot P = p + mu u on the plane n.X + d = 0 (eqs. 20, 64-65); d pixel / d u
+    is mu times it."""
+    X, Y, Z = P[:, 0], P[:, 1], P[:, 2]
+    D = np.zeros((len(P), 2, 3))
+    D[:, 0, 0], D[:, 0, 2] = intr.fku / Z, -intr.fku * X / Z**2
+    D[:, 1, 1], D[:, 1, 2] = intr.fkv / Z, -intr.fkv * Y / Z**2
+    w = np.sum(n * u, axis=1)
+    # dP/dp = I - u n^T / (n.u)
+    Du = D[:, :, 0] * u[:, 0:1] + D[:, :, 1] * u[:, 1:2] + D[:, :, 2] * u[:, 2:3]
+    return D - Du[:, :, None] * (n / w[:, None])[:, None, :]
+
+
 def reprojection_residuals(
     theta: np.ndarray, model: str, obs: Observations, intr: Intrinsics, gauge_z: float = 0.0
 ) -> np.ndarray:
@@ -89,20 +162,41 @@ def reprojection_residuals(
     return r.reshape(-1)
 
 
-def initial_lines(obs: Observations, intr: Intrinsics) -> np.ndarray:
-    """``lines`` parameters from the total-least-squares line through each laser's back-projected spots."""
+def reprojection_jacobian(
+    theta: np.ndarray, model: str, obs: Observations, intr: Intrinsics, gauge_z: float = 0.0
+) -> np.ndarray:
+    """(2m, n) d reprojection_residuals / d theta, analytic (zero on the rows whose ray misses its plane)."""
+    p, u = rays_from_theta(model, theta, gauge_z)
+    Gp, Gu = ray_jacobians(model, theta, gauge_z)
+    J = np.zeros((len(obs), 2, len(theta)))
+    for k in range(4):
+        rows = obs.laser == k + 1
+        nk, dk = obs.n[rows], obs.d[rows]
+        uk = np.broadcast_to(u[k], nk.shape)
+        P, ok = spots_on_planes(np.broadcast_to(p[k], nk.shape), uk, nk, dk)
+        P[~ok] = [0.0, 0.0, 1.0]
+        mu = -(nk @ p[k] + dk) / (nk @ u[k])
+        A = _point_jacobian(intr, P, nk, uk)
+        # A @ (Gp + mu Gu), written as three broadcasts (a tall (2m x 3) @ (3 x n) product is slow in BLAS)
+        Jk = sum(A[:, :, j, None] * (Gp[k][j] + mu[:, None, None] * Gu[k][j]) for j in range(3))
+        Jk[~ok] = 0.0
+        J[rows] = Jk
+    return J.reshape(-1, len(theta))
+
+
+def initial_lines(obs: Observations, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """``lines`` parameters from each laser's back-projected spots and the rows the lines agree with
+    (matching.robust_line: a wrong spot is outvoted)."""
     P = back_project(obs, intr)
     theta = np.zeros((4, 4))
+    inlier = np.zeros(len(obs), bool)
     for k in range(1, 5):
-        Q = P[obs.laser == k]
-        c = Q.mean(axis=0)
-        u = np.linalg.svd(Q - c)[2][0]
-        if u[2] < 0:
-            u = -u
+        rows = obs.laser == k
+        c, u, inlier[rows] = robust_line(P[rows])
         if u[2] < 1e-3:
             raise ConfigError(f"observations: the spots of laser {k} fit a line parallel to the image plane")
         theta[k - 1] = line_theta(c[None], u[None])
-    return theta.reshape(16)
+    return theta.reshape(16), inlier
 
 
 def cross_from_lines(theta_lines: np.ndarray, gauge_z: float) -> np.ndarray:
@@ -141,6 +235,9 @@ class CalibrationResult:
     n_views: int
     n_observations: int
     rejected: list[RejectedObservation]
+    relabelled: list[Relabelled] = dc.field(default_factory=list)
+    #: Per laser: the 1-sigma position at Z_C = depth (m) and direction (deg), and the views that fit it.
+    line_uncertainty: list[LineUncertainty] = dc.field(default_factory=list)
 
     @property
     def standard_errors(self) -> np.ndarray:
@@ -200,12 +297,15 @@ class CalibrationResult:
             self._line_parameters(),
             list(self.rejected),
             note,
+            [RelabelledObservation(**dc.asdict(x)) for x in self.relabelled],
+            list(self.line_uncertainty),
         )
         return SensorFile(self.model, dc.replace(self.intrinsics), self.cross(), lines_from_rays(m.p_CO, m.u_C), fit)
 
     def to_json(self) -> dict:
         """``rms_px``, ``lines`` ({laser, point, direction}), for ``cross`` ``translation`` (m) and ``rpy_deg``
-        (Drake RollPitchYaw), standard errors, the noise estimate and the rejected observations."""
+        (Drake RollPitchYaw), standard errors, the per-line uncertainty at Z*, the noise estimate, the rejected
+        and the relabelled observations."""
         sf = self.sensor_file()
         out: dict = {"model": self.model, "rms_px": float(self.rms_px)}
         cross, fit = sf.cross, sf.fit
@@ -225,16 +325,17 @@ class CalibrationResult:
         out["noise_px"] = float(self.noise_px)
         out["n_views"], out["n_observations"] = int(self.n_views), int(self.n_observations)
         out["rejected"] = [dc.asdict(r) for r in self.rejected]
+        out["relabelled"] = [dc.asdict(r) for r in self.relabelled]
+        out["line_uncertainty"] = [dc.asdict(u) for u in self.line_uncertainty]
         return out
 
 
-def _solve(model, theta0, obs, intr, gauge_z, loss, f_scale):
-    """scipy least_squares (trust-region reflective, 3-point Jacobian) on the reprojection residuals."""
+def _solve(fun, jac, theta0, loss, f_scale):
+    """scipy least_squares (trust-region reflective, analytic Jacobian)."""
     return least_squares(
-        reprojection_residuals,
+        fun,
         theta0,
-        args=(model, obs, intr, gauge_z),
-        jac="3-point",
+        jac=jac,
         method="trf",
         loss=loss,
         f_scale=f_scale,
@@ -242,8 +343,155 @@ def _solve(model, theta0, obs, intr, gauge_z, loss, f_scale):
         ftol=1e-12,
         xtol=1e-12,
         gtol=1e-12,
-        max_nfev=200 * len(theta0),
+        max_nfev=100 * len(theta0),
     )
+
+
+def _refine(model, theta, obs, intr, gauge_z, loss, f_scale):
+    """Refined parameters: ``cross`` one problem of 6; ``lines`` four problems of 4 (a laser's residuals depend
+    on its own line only)."""
+    if model == "cross":
+        fun = lambda th: reprojection_residuals(th, model, obs, intr, gauge_z)  # noqa: E731
+        jac = lambda th: reprojection_jacobian(th, model, obs, intr, gauge_z)  # noqa: E731
+        return _solve(fun, jac, theta, loss, f_scale).x
+    theta = np.array(theta, float)
+    for k in range(4):
+        sub = obs.subset(obs.laser == k + 1)
+        block = slice(4 * k, 4 * k + 4)
+
+        def full(th4, theta=theta, block=block):
+            t = theta.copy()
+            t[block] = th4
+            return t
+
+        fun = lambda th4, sub=sub, full=full: reprojection_residuals(full(th4), "lines", sub, intr)  # noqa: E731
+        jac = lambda th4, sub=sub, full=full, block=block: reprojection_jacobian(full(th4), "lines", sub, intr)[  # noqa: E731
+            :, block
+        ]
+        theta[block] = _solve(fun, jac, theta[block], loss, f_scale).x
+    return theta
+
+
+def _robust_sigma(rho: np.ndarray) -> float:
+    """Robust standard deviation per pixel coordinate of 2-D errors rho: median(rho^2) / (2 ln 2) (chi2(2))."""
+    return math.sqrt(float(np.median(rho**2)) / (2.0 * math.log(2.0)))
+
+
+def _norms(model, theta, obs, intr, gauge_z) -> np.ndarray:
+    """2-D reprojection error (px) of each row."""
+    return np.linalg.norm(reprojection_residuals(theta, model, obs, intr, gauge_z).reshape(-1, 2), axis=1)
+
+
+def _blocks(model: str) -> list[slice]:
+    """Parameter blocks with their own rows: ``cross`` one, ``lines`` one per laser (J is block diagonal)."""
+    return [slice(0, 6)] if model == "cross" else [slice(4 * k, 4 * k + 4) for k in range(4)]
+
+
+def _block_rows(model: str, obs: Observations, k: int) -> np.ndarray:
+    return np.ones(len(obs), bool) if model == "cross" else obs.laser == k + 1
+
+
+def standardized_errors(model, theta, obs, intr, gauge_z, fitted: np.ndarray | None = None) -> np.ndarray:
+    """Each row's 2-D error divided by sqrt(1 - h), h its leverage in the fit of the rows ``fitted`` (all by
+    default; half the trace of its 2x2 block of the hat matrix J (J^T J)^-1 J^T, from the thin SVD of J): with few
+    views per line the fitted residuals are smaller than the noise by that factor, so the outlier test and the
+    noise estimate use these. Rows outside ``fitted`` keep their plain error."""
+    rho = _norms(model, theta, obs, intr, gauge_z)
+    fitted = np.ones(len(obs), bool) if fitted is None else fitted
+    h = np.zeros(len(obs))
+    for k, b in enumerate(_blocks(model)):
+        rows = _block_rows(model, obs, k) & fitted
+        if np.count_nonzero(rows) >= LEVERAGE_ROWS * (b.stop - b.start):
+            continue  # h ~ n / 2m < 1 %: negligible
+        J = reprojection_jacobian(theta, model, obs.subset(rows), intr, gauge_z)[:, b]
+        U, s, _ = np.linalg.svd(J, full_matrices=False)
+        U = U[:, s > RANK_TOL * s[0]]
+        h[rows] = np.sum(U.reshape(-1, 2, U.shape[1]) ** 2, axis=(1, 2)) / 2.0
+    return rho / np.sqrt(1.0 - np.clip(h, 0.0, MAX_LEVERAGE))
+
+
+def _noise_sigma(t: np.ndarray, rows: np.ndarray) -> float:
+    """Robust noise estimate from the standardized errors of ``rows`` that carry a residual (error above 1e-12 of
+    the largest: a line through exactly two spots has none)."""
+    v = t[rows]
+    v = v[v > 1e-12 * max(float(v.max(initial=0.0)), 1e-300)]
+    return _robust_sigma(v) if len(v) else 0.0
+
+
+def _robust_fit(obs, intr, model, gauge_z, outlier_sigma, theta0):
+    """(theta, observations under their final labels, the consensus mask, the relabelled spots): consensus rounds
+    (:func:`_rounds`) from the robust lines, or from ``theta0``. A file of more than ROBUST_SAMPLE_VIEWS views runs
+    them on that many views (a fixed random sample) and then on every row from the sample's solution, so the
+    rounds cost as much as two or three refinements of the whole file."""
+    written = obs.laser.copy()
+    if theta0 is None:
+        views = obs.views()
+        sample = None
+        if len(views) > ROBUST_SAMPLE_VIEWS:
+            chosen = np.random.default_rng(0).choice(views, ROBUST_SAMPLE_VIEWS, replace=False)
+            sample = obs.subset(np.isin(obs.view, chosen))
+        theta_l, cons = initial_lines(sample or obs, intr)
+        theta = theta_l if model == "lines" else cross_from_lines(theta_l, gauge_z)
+        if sample is None:
+            theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, cons)
+        else:
+            theta = _rounds(sample, intr, model, gauge_z, outlier_sigma, theta, cons)[0]
+            theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, None)
+    else:
+        theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, np.asarray(theta0, float), None)
+    return theta, obs, cons, _relabel_records(model, theta, obs, written, intr, gauge_z)
+
+
+def _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, cons):
+    """Relabel each view against the current lines, keep the rows within ``outlier_sigma`` robust standard
+    deviations (first round: ``cons``, the robust lines' inliers, if given), refit them (the first round with the
+    soft_l1 loss, then quadratic);
+    until neither the labels nor the kept rows change (at most MAX_ROUNDS). (theta, obs relabelled, kept rows)."""
+    given = cons is not None
+    cons = cons if given else np.ones(len(obs), bool)
+    for r in range(MAX_ROUNDS):
+        t = standardized_errors(model, theta, obs, intr, gauge_z, cons)
+        sigma = _noise_sigma(t, cons)
+        thr = max(outlier_sigma * sigma, OUTLIER_FLOOR_PX)
+        p, u = rays_from_theta(model, theta, gauge_z)
+        labels, moved = relabel_views(obs, predicted_pixels(p, u, obs, intr), thr)
+        shifted = labels != obs.laser
+        obs = dc.replace(obs, laser=labels)
+        rho = _norms(model, theta, obs, intr, gauge_z)
+        new = (cons | shifted) if (r == 0 and given) else (np.where(shifted, rho, t) <= thr)
+        if r > 0 and not moved and np.array_equal(new, cons):
+            break
+        cons = _enough_views(obs, new, MIN_VIEWS[model])
+        loss = "soft_l1" if r == 0 else "linear"  # later rounds fit a consensus without gross outliers
+        theta = _refine(model, theta, obs.subset(cons), intr, gauge_z, loss, max(sigma, 1e-3))
+        if model == "cross":
+            theta = canonical_cross_theta(theta)
+    return theta, obs, cons
+
+
+def _enough_views(obs: Observations, keep: np.ndarray, min_views: int) -> np.ndarray:
+    """``keep`` where it leaves every laser ``min_views`` views, else every row of that laser (the refusal, if
+    any, comes after the final rejection)."""
+    out = keep.copy()
+    for k in range(1, 5):
+        rows = obs.laser == k
+        if len(np.unique(obs.view[rows & keep])) < min_views:
+            out[rows] = True
+    return out
+
+
+def _relabel_records(model, theta, obs, written, intr, gauge_z) -> list[Relabelled]:
+    """The spots whose final label differs from the one written, with their errors (px) under both labels."""
+    moved = np.flatnonzero(obs.laser != written)
+    if not len(moved):
+        return []
+    sub = obs.subset(moved)
+    after = _norms(model, theta, sub, intr, gauge_z)
+    before = _norms(model, theta, dc.replace(sub, laser=written[moved]), intr, gauge_z)
+    return [
+        Relabelled(int(sub.view[j]), int(written[i]), int(sub.laser[j]), float(before[j]), float(after[j]))
+        for j, i in enumerate(moved)
+    ]
 
 
 def calibrate(
@@ -253,69 +501,104 @@ def calibrate(
     gauge_z: float = 0.0,
     outlier_sigma: float = OUTLIER_SIGMA,
     image_bounds: bool = True,
+    depth: float = 0.6,
+    max_line_se_m: float = MAX_LINE_SE_M,
+    theta0: np.ndarray | None = None,
 ) -> CalibrationResult:
     """Estimate the sensor model ``model`` from the observations (module docstring); ConfigError if degenerate
-    (observations.check_observations; ``image_bounds=False`` accepts pixels outside the image)."""
+    (observations.check_observations; ``image_bounds=False`` accepts pixels outside the image) or if a line is
+    not determined (fewer than MIN_VIEWS[model] views after the rejections, a rank-deficient Jacobian, a 1-sigma
+    position at Z_C = ``depth`` above ``max_line_se_m``). ``theta0``: start the refinement there instead of at
+    the robust lines (any equivalent parametrisation: the result is canonical)."""
     check_choice(model, SENSOR_PARAMETRISATIONS, "model")
     if not (math.isfinite(outlier_sigma) and outlier_sigma >= 2.0):
         raise ConfigError(f"outlier_sigma: must be >= 2 (robust standard deviations), got {outlier_sigma}")
+    if not (math.isfinite(max_line_se_m) and max_line_se_m > 0):
+        raise ConfigError(f"max_line_se: must be > 0 m, got {max_line_se_m}")
     intr.validate("scenario.intrinsics")
-    check_observations(obs, intr, image_bounds=image_bounds)
+    check_observations(obs, intr, MIN_VIEWS[model], image_bounds=image_bounds)
     n_par = 6 if model == "cross" else 16
     if 2 * len(obs) <= n_par:
         raise ConfigError(f"observations: {len(obs)} spots give {2 * len(obs)} equations for {n_par} parameters")
-    theta_l = initial_lines(obs, intr)
-    theta0 = theta_l if model == "lines" else cross_from_lines(theta_l, gauge_z)
-    r0 = reprojection_residuals(theta0, model, obs, intr, gauge_z)
-    f_scale = max(1.4826 * float(np.median(np.abs(r0))), 1e-3)
-    robust = _solve(model, theta0, obs, intr, gauge_z, "soft_l1", f_scale)
-    rho = np.linalg.norm(robust.fun.reshape(-1, 2), axis=1)
-    sigma_robust = math.sqrt(float(np.median(rho**2)) / (2.0 * math.log(2.0)))  # median of chi2(2) = 2 ln 2
-    keep = rho <= max(outlier_sigma * sigma_robust, OUTLIER_FLOOR_PX)
+    theta, obs, cons, relabelled = _robust_fit(obs, intr, model, gauge_z, outlier_sigma, theta0)
+    rho, t = _norms(model, theta, obs, intr, gauge_z), standardized_errors(model, theta, obs, intr, gauge_z, cons)
+    keep = t <= max(outlier_sigma * _noise_sigma(t, cons), OUTLIER_FLOOR_PX)
     rejected = [RejectedObservation(int(obs.view[i]), int(obs.laser[i]), float(rho[i])) for i in np.nonzero(~keep)[0]]
     kept = obs.subset(keep)
     if len(rejected):
         try:
-            check_observations(kept, intr, image_bounds=image_bounds)
+            check_observations(kept, intr, MIN_VIEWS[model], image_bounds=image_bounds)
         except ConfigError as exc:
             raise ConfigError(f"{exc} (after rejecting {len(rejected)} outlier observation(s))") from None
-    final = _solve(model, robust.x, kept, intr, gauge_z, "linear", 1.0)
-    J, r = final.jac, final.fun
-    dof = len(r) - n_par
-    if dof <= 0:
-        raise ConfigError(f"observations: {len(kept)} kept spots leave no degree of freedom for {n_par} parameters")
-    U, s, Vt = np.linalg.svd(J, full_matrices=False)
-    names = CROSS_NAMES if model == "cross" else LINE_NAMES
-    if s[-1] <= RANK_TOL * s[0]:
-        worst = np.argsort(-np.abs(Vt[-1]))[:3]
-        raise ConfigError(
-            "observations: the parameters are not determined (Jacobian rank deficient; least-determined "
-            f"combination of {', '.join(names[i] for i in worst)}); add views at other depths and tilts"
-        )
-    s2 = float(r @ r) / dof
-    cov = s2 * (Vt.T / s**2) @ Vt
-    theta = final.x
+    theta = _refine(model, theta, kept, intr, gauge_z, "linear", 1.0)
+    if model == "cross":
+        theta = canonical_cross_theta(theta)
+    cov, s2, rms = _covariance(model, theta, kept, intr, gauge_z)
     if model == "cross":
         Jl = _line_jacobian(theta, gauge_z)
         lt, lcov = line_theta(*rays_from_theta("cross", theta, gauge_z)), Jl @ cov @ Jl.T
     else:
         lt, lcov = theta.copy(), cov
-    rho_k = np.linalg.norm(r.reshape(-1, 2), axis=1)
+    unc = line_uncertainty(lt, lcov, depth, kept)
+    _check_determined(unc, max_line_se_m, kept, intr)
+    names = CROSS_NAMES if model == "cross" else LINE_NAMES
     return CalibrationResult(
-        model,
-        theta,
-        cov,
-        names,
-        lt,
-        lcov,
-        float(gauge_z),
-        dc.replace(intr),
-        float(np.sqrt(np.mean(rho_k**2))),
-        math.sqrt(s2),
-        len(kept.views()),
-        len(kept),
-        rejected,
-    )
+        model, theta, cov, names, lt, lcov, float(gauge_z), dc.replace(intr), rms, math.sqrt(s2),
+        len(kept.views()), len(kept), rejected, relabelled, unc,
+    )  # fmt: skip
+
+
+def _covariance(model, theta, obs, intr, gauge_z) -> tuple[np.ndarray, float, float]:
+    """(covariance s^2 (J^T J)^-1, s^2, RMS of the 2-D errors) at the solution, from the thin SVD of J (per
+    laser for ``lines``, whose J is block diagonal); ConfigError naming the least-determined parameters."""
+    r = reprojection_residuals(theta, model, obs, intr, gauge_z)
+    n_par = len(theta)
+    dof = len(r) - n_par
+    if dof <= 0:
+        raise ConfigError(f"observations: {len(obs)} kept spots leave no degree of freedom for {n_par} parameters")
+    s2 = float(r @ r) / dof
+    names = CROSS_NAMES if model == "cross" else LINE_NAMES
+    cov = np.zeros((n_par, n_par))
+    for k, b in enumerate(_blocks(model)):
+        J = reprojection_jacobian(theta, model, obs.subset(_block_rows(model, obs, k)), intr, gauge_z)[:, b]
+        _, s, Vt = np.linalg.svd(J, full_matrices=False)
+        if s[-1] <= RANK_TOL * s[0]:
+            worst = np.argsort(-np.abs(Vt[-1]))[:3]
+            raise ConfigError(
+                "observations: the parameters are not determined (Jacobian rank deficient; least-determined "
+                f"combination of {', '.join(names[b][i] for i in worst)}); add views at other depths and tilts"
+            )
+        cov[b, b] = s2 * (Vt.T / s**2) @ Vt
+    return cov, s2, float(np.sqrt(np.mean(np.sum(r.reshape(-1, 2) ** 2, axis=1))))
+
+
+def line_uncertainty(lt: np.ndarray, lcov: np.ndarray, depth: float, obs: Observations) -> list[LineUncertainty]:
+    """Per laser, from the line parameters (X0, Y0, a, b) and their covariance: the 1-sigma position of the
+    line's point at Z_C = ``depth`` (m; the largest axis of its 2x2 covariance) and of its direction (deg)."""
+    out = []
+    for k in range(4):
+        C = lcov[4 * k : 4 * k + 4, 4 * k : 4 * k + 4]
+        Jz = np.array([[1.0, 0.0, depth, 0.0], [0.0, 1.0, 0.0, depth]])
+        pos = math.sqrt(max(float(np.linalg.eigvalsh(Jz @ C @ Jz.T)[-1]), 0.0))
+        v = np.array([lt[4 * k + 2], lt[4 * k + 3], 1.0])
+        u = v / np.linalg.norm(v)
+        Ju = (np.eye(3) - np.outer(u, u))[:, :2] / np.linalg.norm(v)
+        ang = math.sqrt(max(float(np.linalg.eigvalsh(Ju @ C[2:, 2:] @ Ju.T)[-1]), 0.0))
+        n_views = len(np.unique(obs.view[obs.laser == k + 1]))
+        out.append(LineUncertainty(k + 1, float(depth), pos, math.degrees(ang), n_views))
+    return out
+
+
+def _check_determined(unc: list[LineUncertainty], bound: float, obs: Observations, intr: Intrinsics) -> None:
+    """ConfigError for the first line whose 1-sigma position at Z* exceeds ``bound`` (m), with its views' depths."""
+    for u in unc:
+        if u.position_m > bound:
+            Z = back_project(obs.subset(obs.laser == u.laser), intr)[:, 2]
+            raise ConfigError(
+                f"observations: laser {u.laser}'s line is not determined: its 1-sigma position at Z* = {u.depth:g} m "
+                f"is {u.position_m * 1e3:.3g} mm > {bound * 1e3:g} mm (--max-line-se), from {u.n_views} views at "
+                f"depths {Z.min():.3g}-{Z.max():.3g} m; add views over a wider range of depths"
+            )
 
 
 def _line_jacobian(theta: np.ndarray, gauge_z: float, h: float = 1e-7) -> np.ndarray:

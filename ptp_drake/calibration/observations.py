@@ -8,8 +8,10 @@ cannot be estimated, before any fitting.
 
 import csv
 import dataclasses as dc
+import gzip
 import io
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +28,16 @@ UNIT_TOL = 1e-6
 SAME_PLANE_TOL = 1e-6
 #: A laser whose back-projected spots all lie within this distance (m) of each other gives no line.
 MIN_SPREAD_M = 0.01
+#: Largest observation file: the fit holds about BYTES_PER_ROW_FIT bytes a row (the rows, the residuals and the
+#: Jacobian of the refinement; measured by benchmarks/calibrate_large.py), so 2e6 rows stay under about 2 GiB.
+MAX_OBSERVATION_ROWS = 2_000_000
+BYTES_PER_ROW_FIT = 1000
+#: A row of 8 numbers written with 17 significant digits takes about 200 bytes.
+MAX_OBSERVATION_BYTES = 400 * MAX_OBSERVATION_ROWS
+#: Largest --simulate view plans: analytic views make 4 rows each; a rendered view renders and detects an image
+#: (0.1-0.5 s each on this machine).
+MAX_VIEWS = MAX_OBSERVATION_ROWS // 4
+MAX_RENDERED_VIEWS = 2000
 
 
 @dc.dataclass
@@ -51,35 +63,101 @@ class Observations:
 
 
 def read_observations(path: Path | str) -> Observations:
-    """Parse OBS.csv; ConfigError naming the row and column of any malformed entry."""
+    """Parse OBS.csv (plain text, or gzip-compressed whatever its name); ConfigError naming the row and column of
+    any malformed entry. Refused before parsing: a binary file, more than MAX_OBSERVATION_ROWS rows or
+    MAX_OBSERVATION_BYTES bytes (decompressed). Parsed by numpy.loadtxt (memory linear in the rows); the line and
+    column of an error are found by a second, row-by-row pass."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"observations: file {path} does not exist")
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    if not rows or tuple(c.strip() for c in rows[0]) != HEADER:
-        got = ",".join(rows[0]) if rows else "an empty file"
-        raise ConfigError(f"observations: {path} must start with the header {','.join(HEADER)}, got {got}")
-    data = []
-    for k, row in enumerate(rows[1:], start=2):
-        if not row or all(not c.strip() for c in row):
-            continue
-        if len(row) != len(HEADER):
-            raise ConfigError(f"observations: {path} line {k} has {len(row)} fields, expected {len(HEADER)}")
-        vals = []
-        for name, cell in zip(HEADER, row):
-            try:
-                v = float(cell)
-            except ValueError:
-                raise ConfigError(f"observations: {path} line {k}, column {name}: {cell!r} is not a number") from None
-            if name in ("view", "laser") and (not math.isfinite(v) or v != int(v)):
-                raise ConfigError(f"observations: {path} line {k}, column {name}: {cell!r} is not an integer")
-            vals.append(v)
-        data.append(vals)
-    if not data:
+    gz = _is_gzip(path)
+    _check_size(path, gz)
+    with _open_text(path, gz) as f:
+        first = f.readline()
+        header = tuple(c.strip() for c in first.rstrip("\r\n").split(",")) if first else ()
+        if header != HEADER:
+            got = first.strip() or "an empty file"
+            raise ConfigError(f"observations: {path} must start with the header {','.join(HEADER)}, got {got}")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "input contained no data"
+                a = np.loadtxt(f, delimiter=",", dtype=float, ndmin=2, comments=None, encoding=None)
+        except ValueError:
+            a = None
+        except UnicodeDecodeError:
+            raise ConfigError(f"observations: {path} is not UTF-8 text") from None
+    if a is not None and a.size == 0:
         raise ConfigError(f"observations: {path} has no rows")
-    a = np.array(data, float)
-    return Observations(a[:, 0].astype(int), a[:, 1:4], a[:, 4], a[:, 5].astype(int), a[:, 6:8])
+    if a is None or a.shape[1:] != (len(HEADER),) or not _integers_ok(a):
+        _locate_error(path, gz)
+        raise ConfigError(f"observations: {path} is not a CSV of {len(HEADER)} numbers per row")
+    return Observations(a[:, 0].astype(int), a[:, 1:4].copy(), a[:, 4].copy(), a[:, 5].astype(int), a[:, 6:8].copy())
+
+
+def _is_gzip(path: Path) -> bool:
+    """True if the file starts with the gzip magic bytes; ConfigError if it is another binary file."""
+    with open(path, "rb") as f:
+        head = f.read(8192)
+    if head[:2] == b"\x1f\x8b":
+        return True
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        if exc.start < len(head) - 4:  # not a multi-byte character cut by the 8 kB window
+            raise ConfigError(f"observations: {path} is a binary file, not CSV text (UTF-8)") from None
+    if b"\x00" in head:
+        raise ConfigError(f"observations: {path} is a binary file, not CSV text (NUL bytes)")
+    return False
+
+
+def _open_text(path: Path, gz: bool):
+    return gzip.open(path, "rt", newline="", encoding="utf-8") if gz else open(path, newline="", encoding="utf-8")
+
+
+def _check_size(path: Path, gz: bool) -> None:
+    """Count the rows (newlines) and bytes in one streaming pass, stopping past the limits; refuse a file beyond
+    them, a corrupt gzip stream or a file that is not UTF-8."""
+    rows = size = 0
+    try:
+        with gzip.open(path, "rb") if gz else open(path, "rb") as f:
+            while chunk := f.read(1 << 20):
+                rows, size = rows + chunk.count(b"\n"), size + len(chunk)
+                if rows > MAX_OBSERVATION_ROWS + 1 or size > MAX_OBSERVATION_BYTES:
+                    break
+    except (OSError, EOFError) as exc:
+        raise ConfigError(f"observations: cannot read {path} (gzip): {exc}") from None
+    if rows > MAX_OBSERVATION_ROWS + 1 or size > MAX_OBSERVATION_BYTES:
+        raise ConfigError(
+            f"observations: {path} has more than {MAX_OBSERVATION_ROWS:,} rows or {MAX_OBSERVATION_BYTES:,} bytes "
+            f"(the limit, about {MAX_OBSERVATION_ROWS * BYTES_PER_ROW_FIT / 2**30:.1f} GiB to fit)"
+        )
+
+
+def _integers_ok(a: np.ndarray) -> bool:
+    cols = a[:, [0, 5]]
+    return bool(np.all(np.isfinite(cols)) and np.all(cols == np.round(cols)))
+
+
+def _locate_error(path: Path, gz: bool) -> None:
+    """Row-by-row pass (nothing kept): ConfigError naming the line and column of the first malformed entry."""
+    try:
+        with _open_text(path, gz) as f:
+            for k, row in enumerate(csv.reader(f), start=1):
+                if k == 1 or not row or all(not c.strip() for c in row):
+                    continue
+                if len(row) != len(HEADER):
+                    raise ConfigError(f"observations: {path} line {k} has {len(row)} fields, expected {len(HEADER)}")
+                for name, cell in zip(HEADER, row):
+                    try:
+                        v = float(cell)
+                    except ValueError:
+                        raise ConfigError(
+                            f"observations: {path} line {k}, column {name}: {cell!r} is not a number"
+                        ) from None
+                    if name in ("view", "laser") and (not math.isfinite(v) or v != int(v)):
+                        raise ConfigError(f"observations: {path} line {k}, column {name}: {cell!r} is not an integer")
+    except UnicodeDecodeError:
+        raise ConfigError(f"observations: {path} is not UTF-8 text") from None
 
 
 def write_observations(obs: Observations, path: Path | str) -> None:
@@ -141,9 +219,9 @@ def check_observations(obs: Observations, intr: Intrinsics, min_views: int = 2, 
     _check_geometry(obs, intr, planes, min_views)
 
 
-def _check_entries(obs: Observations) -> dict[int, np.ndarray]:
+def _check_entries(obs: Observations) -> np.ndarray:
     """Finite entries, lasers 1-4, no repeated (view, laser), unit normals, one plane per view not through the
-    camera centre; returns {view: (n, d)}."""
+    camera centre; returns the planes (n, d) of the views (V, 4), vectorised (linear in the rows)."""
     for name, arr in (("nx,ny,nz", obs.n), ("d", obs.d), ("u,v", obs.uv)):
         bad = ~np.all(np.isfinite(np.reshape(arr, (len(obs), -1))), axis=1)
         if bad.any():
@@ -155,11 +233,11 @@ def _check_entries(obs: Observations) -> dict[int, np.ndarray]:
         raise ConfigError(
             f"observations: row {i + 1} (view {obs.view[i]}): laser must be 1, 2, 3 or 4, got {obs.laser[i]}"
         )
-    pairs = set()
-    for i, key in enumerate(zip(obs.view.tolist(), obs.laser.tolist())):
-        if key in pairs:
-            raise ConfigError(f"observations: row {i + 1}: view {key[0]} has laser {key[1]} twice")
-        pairs.add(key)
+    key = np.lexsort((obs.laser, obs.view))
+    same = (np.diff(obs.view[key]) == 0) & (np.diff(obs.laser[key]) == 0)
+    if same.any():
+        i = int(np.min(key[1:][same]))
+        raise ConfigError(f"observations: row {i + 1}: view {obs.view[i]} has laser {obs.laser[i]} twice")
     norms = np.linalg.norm(obs.n, axis=1)
     bad = np.abs(norms - 1.0) > UNIT_TOL
     if bad.any():
@@ -168,12 +246,13 @@ def _check_entries(obs: Observations) -> dict[int, np.ndarray]:
             f"observations: row {i + 1} (view {obs.view[i]}): the normal (nx, ny, nz) = {tuple(obs.n[i])} has norm "
             f"{norms[i]:.9g}; it must be a unit vector (| |n| - 1 | <= {UNIT_TOL:g})"
         )
-    planes: dict[int, np.ndarray] = {}
-    for i, v in enumerate(obs.view.tolist()):
-        plane = np.concatenate([obs.n[i], [obs.d[i]]])
-        if v in planes and np.max(np.abs(planes[v] - plane)) > SAME_PLANE_TOL:
-            raise ConfigError(f"observations: row {i + 1}: view {v} has two different planes (n, d)")
-        planes.setdefault(v, plane)
+    plane = np.column_stack([obs.n, obs.d])
+    _, first, inv = np.unique(obs.view, return_index=True, return_inverse=True)
+    bad = np.max(np.abs(plane - plane[first][inv]), axis=1) > SAME_PLANE_TOL
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ConfigError(f"observations: row {i + 1}: view {obs.view[i]} has two different planes (n, d)")
+    planes = plane[first]
     bad = np.abs(obs.d) < 1e-6
     if bad.any():
         i = int(np.argmax(bad))
@@ -206,9 +285,8 @@ def _check_pixels(obs: Observations, intr: Intrinsics, image_bounds: bool) -> No
         )
 
 
-def _check_geometry(obs: Observations, intr: Intrinsics, planes: dict[int, np.ndarray], min_views: int) -> None:
+def _check_geometry(obs: Observations, intr: Intrinsics, all_planes: np.ndarray, min_views: int) -> None:
     """More than one plane; every laser seen in ``min_views`` views with spots spread along its line."""
-    all_planes = np.array(list(planes.values()))
     if len(all_planes) < 2 or np.max(np.ptp(all_planes, axis=0)) <= SAME_PLANE_TOL:
         n0, d0 = all_planes[0, :3], all_planes[0, 3]
         tilt = math.degrees(math.acos(min(1.0, abs(n0[2]))))
@@ -243,8 +321,8 @@ class ViewPlan:
 
     def validate(self) -> "ViewPlan":
         """Check the fields; ConfigError naming the field and its range."""
-        if not (isinstance(self.n_views, int) and self.n_views >= 2):
-            raise ConfigError(f"views: need at least 2 views, got {self.n_views}")
+        if not (isinstance(self.n_views, int) and 2 <= self.n_views <= MAX_VIEWS):
+            raise ConfigError(f"views: must be an integer in [2, {MAX_VIEWS}] (4 rows a view), got {self.n_views}")
         lo, hi = self.depth_range
         if not (0 < lo <= hi and math.isfinite(hi)):
             raise ConfigError(f"depth_range: needs 0 < min <= max (m), got {self.depth_range}")

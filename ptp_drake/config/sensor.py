@@ -50,6 +50,30 @@ class RejectedObservation:
 
 
 @dc.dataclass
+class RelabelledObservation:
+    """A spot written under laser ``written`` in ``view`` that the fit gave to laser ``assigned`` (the labels of
+    the view permuted against the lines), with its reprojection error (px) under each label."""
+
+    view: int = 0
+    written: int = 1
+    assigned: int = 1
+    residual_written_px: float = 0.0
+    residual_assigned_px: float = 0.0
+
+
+@dc.dataclass
+class LineUncertainty:
+    """One laser line's 1-sigma uncertainty: its point on the plane Z_C = ``depth`` (m, largest axis of the 2x2
+    covariance) and its direction (deg), from the covariance of the fit."""
+
+    laser: int = 1
+    depth: float = 0.0
+    position_m: float = 0.0
+    direction_deg: float = 0.0
+    n_views: int = 0
+
+
+@dc.dataclass
 class CalibrationFit:
     """How a sensor file was estimated (written by ``ptp-drake calibrate``)."""
 
@@ -61,6 +85,8 @@ class CalibrationFit:
     line_parameters: list[ParameterEstimate] = dc.field(default_factory=list)
     rejected: list[RejectedObservation] = dc.field(default_factory=list)
     note: str = ""
+    relabelled: list[RelabelledObservation] = dc.field(default_factory=list)
+    line_uncertainty: list[LineUncertainty] = dc.field(default_factory=list)
 
 
 @dc.dataclass
