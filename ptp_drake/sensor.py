@@ -38,7 +38,7 @@ def sensor_of_run(run: RunConfig) -> Sensor | None:
     """The estimated sensor model of a validated run: None (the paper's ideal model), the scenario's ``nominal``
     or ``true`` sensor, or the run's ``sensor_file`` (named after the file it was read from)."""
     if run.sensor_file is not None:
-        return Sensor.from_file(run.sensor_file, run.sensor)
+        return check_reaches_image(Sensor.from_file(run.sensor_file, run.sensor), run.scenario)
     return resolve_sensor(run.sensor or None, run.scenario)
 
 
@@ -50,7 +50,32 @@ def resolve_sensor(spec: str | None, scenario: Scenario) -> Sensor | None:
         return Sensor.from_scenario(scenario, spec)
     if Path(spec).suffix not in (".yaml", ".yml"):
         raise ConfigError(f"sensor: {spec!r} is neither {' nor '.join(SCENARIO_MODELS)} nor a .yaml sensor file")
-    return Sensor.from_file(load_sensor_file(spec), str(spec))
+    return check_reaches_image(Sensor.from_file(load_sensor_file(spec), str(spec)), scenario)
+
+
+def check_reaches_image(sensor: Sensor, scenario: Scenario) -> Sensor:
+    """``sensor`` if, for a scenario with image bounds, each of its lines stays in the image over the scenario's
+    depth range, Z* to the initial distance (its spots on fronto-parallel planes at 9 depths); ConfigError naming
+    the laser and the depth otherwise (the camera cannot see such a line: a wrong model, whatever the loop would
+    report)."""
+    if not scenario.image_bounds:
+        return sensor
+    z0, z1 = sorted((float(scenario.depth), float(scenario.initial_distance)))
+    Z = np.linspace(z0, z1, 9)
+    intr = scenario.intrinsics
+    for k in range(4):
+        if sensor.u_C[k, 2] <= 1e-9:
+            raise ConfigError(f"sensor ({sensor.name}): laser {k + 1} does not point forward (u_z <= 0)")
+        px = np.array([project(intr, sensor.points_at_depth(z)[k : k + 1])[0] for z in Z])
+        inside = (px[:, 0] >= 0) & (px[:, 0] <= intr.width) & (px[:, 1] >= 0) & (px[:, 1] <= intr.height)
+        if not inside.all():
+            i = int(np.argmin(inside))
+            raise ConfigError(
+                f"sensor ({sensor.name}): laser {k + 1}'s line leaves the {intr.width}x{intr.height} image within "
+                f"the scenario's depths {z0:g}-{z1:g} m (pixel ({px[i, 0]:.0f}, {px[i, 1]:.0f}) at Z = {Z[i]:.3g} m): "
+                "not a model of this camera's lasers"
+            )
+    return sensor
 
 
 @dc.dataclass(frozen=True, eq=False)

@@ -18,8 +18,9 @@ from ..config.sensor import cross_sensor_file, save_sensor_file
 from ..errors import ConfigError
 from ..outputs import atomic_write_json
 from ..sensor import Sensor, line_errors
-from .fit import OUTLIER_SIGMA, CalibrationResult, calibrate
-from .observations import Observations, ViewPlan, observations_from_geometry, write_observations
+from ..validation import check_seed
+from .fit import MAX_LINE_SE_M, OUTLIER_SIGMA, CalibrationResult, calibrate
+from .observations import MAX_RENDERED_VIEWS, Observations, ViewPlan, observations_from_geometry, write_observations
 
 
 @dc.dataclass
@@ -57,6 +58,9 @@ def simulated_observations(
     if plane == "target" and sensing != "rendered":
         raise ConfigError("plane: a calibration target is found in rendered images; use --sensing rendered")
     plan.validate()
+    if sensing == "rendered" and plan.n_views > MAX_RENDERED_VIEWS:
+        raise ConfigError(f"views: at most {MAX_RENDERED_VIEWS} rendered views, got {plan.n_views}")
+    check_seed(seed, "seed")
     if not (np.isfinite(noise_px) and noise_px >= 0):
         raise ConfigError(f"noise: pixel noise must be >= 0 px, got {noise_px}")
     rng = np.random.default_rng(seed)
@@ -83,6 +87,7 @@ def simulate_calibration(
     out_dir: Path | None = None,
     outlier_sigma: float = OUTLIER_SIGMA,
     plane: str = "kinematics",
+    max_line_se_m: float = MAX_LINE_SE_M,
 ) -> SimulatedCalibration:
     """Observe, calibrate and compare with the truth; with ``out_dir`` write OBS.csv, sensor.yaml (the estimate),
     true_sensor.yaml and calibration.json."""
@@ -96,6 +101,8 @@ def simulate_calibration(
         float(scenario.cross.translation[2]),
         outlier_sigma,
         scenario.image_bounds,
+        scenario.depth,
+        max_line_se_m,
     )
     truth = Sensor.from_scenario(scenario, "true")
     ep, ea = line_errors(result.sensor(), truth, scenario.depth)
