@@ -349,3 +349,23 @@ def test_rays_of_the_canonical_fit_are_the_numpy_lines():
     np.testing.assert_allclose(
         line_theta(*rays_from_theta("cross", res.theta, GAUGE)), _numpy_lines(res.theta, GAUGE), atol=1e-12
     )
+
+
+@pytest.mark.parametrize("model", ["cross", "lines"])
+def test_large_file_route_equals_the_small_file_route(model, monkeypatch):
+    """A large file's route (consensus rounds on a sample of views, then Gauss-Newton on the normal equations
+    accumulated over chunks, the covariance from them) forced on 300 views gives the fit of the thin-SVD
+    least-squares route: the same parameters to 1e-9 and standard errors to 1e-6; a swapped view is still
+    relabelled."""
+    from ptp_drake.calibration import fit
+
+    obs = _swap(numpy_observations(300, 11), 250, 3, 4)
+    small = calibrate(obs, INTR, model, GAUGE, depth=SCENARIO.depth)
+    monkeypatch.setattr(fit, "LARGE_ROWS", 200)
+    monkeypatch.setattr(fit, "CHUNK_ROWS", 170)
+    monkeypatch.setattr(fit, "ROBUST_SAMPLE_VIEWS", 40)
+    large = calibrate(obs, INTR, model, GAUGE, depth=SCENARIO.depth)
+    assert sorted((r.view, r.written, r.assigned) for r in large.relabelled) == [(250, 3, 4), (250, 4, 3)]
+    assert [(r.view, r.laser) for r in large.rejected] == [(r.view, r.laser) for r in small.rejected]
+    np.testing.assert_allclose(large.theta, small.theta, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(large.standard_errors, small.standard_errors, rtol=1e-6)

@@ -61,6 +61,12 @@ MAX_LINE_SE_M = 0.5e-3
 #: Fewest views per laser: ``cross`` ties the lines together (2 suffice); a ``lines`` line has 4 parameters, so
 #: 2 views fit it exactly with nothing left to detect a wrong spot: 3.
 MIN_VIEWS = {"cross": 2, "lines": 3}
+#: Above this many rows the quadratic refinement and the covariance use the normal equations, accumulated over
+#: chunks of CHUNK_ROWS rows (no 2m x n Jacobian in memory).
+LARGE_ROWS = 100_000
+CHUNK_ROWS = 50_000
+#: With the normal equations: smallest singular value of the Jacobi-scaled J relative to the largest.
+RANK_TOL_NORMAL = 1e-7
 #: Consensus rounds of a larger file run on this many views first (_robust_fit).
 ROBUST_SAMPLE_VIEWS = 2500
 #: A block with this many rows per parameter has leverages below 1 % and is not standardized.
@@ -347,9 +353,56 @@ def _solve(fun, jac, theta0, loss, f_scale):
     )
 
 
+def _chunks(obs: Observations):
+    """The rows in slices of CHUNK_ROWS (views of the arrays, no copy)."""
+    for a in range(0, len(obs), CHUNK_ROWS):
+        b = slice(a, a + CHUNK_ROWS)
+        yield Observations(obs.view[b], obs.n[b], obs.d[b], obs.laser[b], obs.uv[b])
+
+
+def normal_equations(model, theta, obs, intr, gauge_z) -> tuple[np.ndarray, np.ndarray, float]:
+    """(J^T J, J^T r, r^T r) of the reprojection residuals, accumulated over chunks of rows: memory independent
+    of the number of rows."""
+    n = len(theta)
+    G, g, cost = np.zeros((n, n)), np.zeros(n), 0.0
+    for sub in _chunks(obs):
+        r = reprojection_residuals(theta, model, sub, intr, gauge_z)
+        J = reprojection_jacobian(theta, model, sub, intr, gauge_z)
+        G += J.T @ J
+        g += J.T @ r
+        cost += float(r @ r)
+    return G, g, cost
+
+
+def _cost(model, theta, obs, intr, gauge_z) -> float:
+    return sum(float(np.sum(reprojection_residuals(theta, model, sub, intr, gauge_z) ** 2)) for sub in _chunks(obs))
+
+
+def _gauss_newton(model, theta, obs, intr, gauge_z, max_iter: int = 30) -> np.ndarray:
+    """Quadratic-loss refinement of a large file by Gauss-Newton on the chunked normal equations (Jacobi-scaled,
+    the step halved until the cost does not increase); from the sample's solution it converges in 2-4 steps."""
+    theta = np.array(theta, float)
+    for _ in range(max_iter):
+        G, g, cost = normal_equations(model, theta, obs, intr, gauge_z)
+        d = np.sqrt(np.diag(G))
+        d[d == 0] = 1.0
+        step = -np.linalg.lstsq(G / np.outer(d, d), g / d, rcond=None)[0] / d
+        t = 1.0
+        while t > 1e-4 and _cost(model, theta + t * step, obs, intr, gauge_z) > cost:
+            t /= 2.0
+        if t <= 1e-4:
+            break
+        theta = theta + t * step
+        if np.all(np.abs(t * step) <= 1e-10 * (1.0 + np.abs(theta))):  # far below the standard errors
+            break
+    return theta
+
+
 def _refine(model, theta, obs, intr, gauge_z, loss, f_scale):
     """Refined parameters: ``cross`` one problem of 6; ``lines`` four problems of 4 (a laser's residuals depend
-    on its own line only)."""
+    on its own line only); more than LARGE_ROWS rows with the quadratic loss: :func:`_gauss_newton`."""
+    if loss == "linear" and len(obs) > LARGE_ROWS:
+        return _gauss_newton(model, theta, obs, intr, gauge_z)
     if model == "cross":
         fun = lambda th: reprojection_residuals(th, model, obs, intr, gauge_z)  # noqa: E731
         jac = lambda th: reprojection_jacobian(th, model, obs, intr, gauge_z)  # noqa: E731
@@ -436,17 +489,18 @@ def _robust_fit(obs, intr, model, gauge_z, outlier_sigma, theta0):
             theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, cons)
         else:
             theta = _rounds(sample, intr, model, gauge_z, outlier_sigma, theta, cons)[0]
-            theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, None)
+            theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, None, robust_first=False)
     else:
         theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, np.asarray(theta0, float), None)
     return theta, obs, cons, _relabel_records(model, theta, obs, written, intr, gauge_z)
 
 
-def _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, cons):
+def _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, cons, robust_first: bool = True):
     """Relabel each view against the current lines, keep the rows within ``outlier_sigma`` robust standard
     deviations (first round: ``cons``, the robust lines' inliers, if given), refit them (the first round with the
     soft_l1 loss, then quadratic);
-    until neither the labels nor the kept rows change (at most MAX_ROUNDS). (theta, obs relabelled, kept rows)."""
+    until neither the labels nor the kept rows change (at most MAX_ROUNDS). (theta, obs relabelled, kept rows).
+    ``robust_first`` False: every round quadratic (the rounds on a whole file after its sample's solution)."""
     given = cons is not None
     cons = cons if given else np.ones(len(obs), bool)
     for r in range(MAX_ROUNDS):
@@ -462,7 +516,7 @@ def _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, cons):
         if r > 0 and not moved and np.array_equal(new, cons):
             break
         cons = _enough_views(obs, new, MIN_VIEWS[model])
-        loss = "soft_l1" if r == 0 else "linear"  # later rounds fit a consensus without gross outliers
+        loss = "soft_l1" if r == 0 and robust_first else "linear"  # later: a consensus without gross outliers
         theta = _refine(model, theta, obs.subset(cons), intr, gauge_z, loss, max(sigma, 1e-3))
         if model == "cross":
             theta = canonical_cross_theta(theta)
@@ -530,7 +584,8 @@ def calibrate(
             check_observations(kept, intr, MIN_VIEWS[model], image_bounds=image_bounds)
         except ConfigError as exc:
             raise ConfigError(f"{exc} (after rejecting {len(rejected)} outlier observation(s))") from None
-    theta = _refine(model, theta, kept, intr, gauge_z, "linear", 1.0)
+    if not (np.array_equal(keep, cons) and len(kept) > LARGE_ROWS):  # else theta is already the quadratic fit
+        theta = _refine(model, theta, kept, intr, gauge_z, "linear", 1.0)
     if model == "cross":
         theta = canonical_cross_theta(theta)
     cov, s2, rms = _covariance(model, theta, kept, intr, gauge_z)
@@ -559,7 +614,11 @@ def _covariance(model, theta, obs, intr, gauge_z) -> tuple[np.ndarray, float, fl
     s2 = float(r @ r) / dof
     names = CROSS_NAMES if model == "cross" else LINE_NAMES
     cov = np.zeros((n_par, n_par))
+    G = normal_equations(model, theta, obs, intr, gauge_z)[0] if len(obs) > LARGE_ROWS else None
     for k, b in enumerate(_blocks(model)):
+        if G is not None:
+            cov[b, b] = s2 * _inverse_normal(G[b, b], names[b])
+            continue
         J = reprojection_jacobian(theta, model, obs.subset(_block_rows(model, obs, k)), intr, gauge_z)[:, b]
         _, s, Vt = np.linalg.svd(J, full_matrices=False)
         if s[-1] <= RANK_TOL * s[0]:
@@ -570,6 +629,20 @@ def _covariance(model, theta, obs, intr, gauge_z) -> tuple[np.ndarray, float, fl
             )
         cov[b, b] = s2 * (Vt.T / s**2) @ Vt
     return cov, s2, float(np.sqrt(np.mean(np.sum(r.reshape(-1, 2) ** 2, axis=1))))
+
+
+def _inverse_normal(G: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    """(J^T J)^-1 from J^T J (Jacobi-scaled eigen-decomposition); ConfigError if J is rank deficient."""
+    d = np.sqrt(np.diag(G))
+    d[d == 0] = 1.0
+    w, V = np.linalg.eigh(G / np.outer(d, d))
+    if w[0] <= (RANK_TOL_NORMAL**2) * w[-1]:
+        worst = np.argsort(-np.abs(V[:, 0]))[:3]
+        raise ConfigError(
+            "observations: the parameters are not determined (Jacobian rank deficient; least-determined "
+            f"combination of {', '.join(names[i] for i in worst)}); add views at other depths and tilts"
+        )
+    return ((V / w) @ V.T) / np.outer(d, d)
 
 
 def line_uncertainty(lt: np.ndarray, lcov: np.ndarray, depth: float, obs: Observations) -> list[LineUncertainty]:

@@ -27,6 +27,8 @@ LMEDS_SCORE_POINTS = 4000
 LMEDS_INLIER_SIGMA = 2.5
 #: The 24 assignments of four slots to four lasers.
 PERMUTATIONS = np.array(list(itertools.permutations(range(4))))
+#: Views relabelled at once (the 24 x 4 errors of each view are held for these only).
+RELABEL_CHUNK_VIEWS = 20_000
 
 
 @dc.dataclass
@@ -118,7 +120,17 @@ def relabel_views(obs: Observations, pred: np.ndarray, threshold_px: float) -> t
     min(e^2, threshold^2) (e the reprojection error against the lines' predictions ``pred``, (m, 4, 2)); a view's
     labels change only if every spot the map moves has e > threshold under its written label and e <= threshold
     under its new one (the other spots of the view, even outliers, keep their labels)."""
-    views, idx = _slots(obs)
+    all_views, all_idx = _slots(obs)
+    labels = obs.laser.copy()
+    out: list[Relabelled] = []
+    for a in range(0, len(all_views), RELABEL_CHUNK_VIEWS):
+        c = slice(a, a + RELABEL_CHUNK_VIEWS)
+        _relabel_chunk(obs, pred, threshold_px, all_views[c], all_idx[c], labels, out)
+    return labels, out
+
+
+def _relabel_chunk(obs, pred, threshold_px, views, idx, labels, out) -> None:
+    """relabel_views on the views ``views`` (their slots ``idx``), writing into ``labels`` and ``out``."""
     seen = idx >= 0
     rows = np.where(seen, idx, 0)
     err = np.linalg.norm(obs.uv[rows][:, :, None, :] - pred[rows], axis=3)  # (V, slot, laser)
@@ -134,11 +146,8 @@ def relabel_views(obs: Observations, pred: np.ndarray, threshold_px: float) -> t
     e_written = err[:, slot, slot]
     move = seen & changed[q]  # observed spots the best map gives to another laser
     moves = np.any(move, axis=1) & np.all(~move | ((e_written > threshold_px) & (e_best <= threshold_px)), axis=1)
-    labels = obs.laser.copy()
-    out = []
     for v in np.flatnonzero(moves):
         for s in np.flatnonzero(seen[v] & changed[q[v]]):
             k = int(PERMUTATIONS[q[v], s])
             labels[idx[v, s]] = k + 1
             out.append(Relabelled(int(views[v]), int(s + 1), k + 1, float(e_written[v, s]), float(e_best[v, s])))
-    return labels, out
