@@ -3,7 +3,8 @@
 The rows are made here with numpy (the scenario's true cross seen on fronto-parallel-ish planes over 0.65-1.2 m,
 0.3 px Gaussian noise), written as OBS.csv, read back by ``calibration.observations.read_observations`` and fitted
 by ``calibration.fit.calibrate`` (both models unless ``--model``). Prints the wall time of each stage and the peak
-resident memory of the process (resource.getrusage ru_maxrss), before and after the fit:
+resident memory of the process (resource.getrusage ru_maxrss), before and after the fit, and the load average
+(the machine is shared: wall time grows with it, CPU time less):
 
     PYTHONPATH=. python benchmarks/calibrate_large.py [--rows 1000000] [--model cross|lines]
     PYTHONPATH=. python benchmarks/calibrate_large.py --quick   # 10^4 rows
@@ -12,6 +13,7 @@ resident memory of the process (resource.getrusage ru_maxrss), before and after 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import sys
 import tempfile
@@ -60,6 +62,7 @@ def main(argv=None) -> int:
     n_rows = 10_000 if args.quick else args.rows
     sc = load_scenario("misaligned-in-image")
     truth = Sensor.from_scenario(sc, "true")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "OBS.csv"
         t0 = time.perf_counter()
@@ -68,15 +71,21 @@ def main(argv=None) -> int:
         np.savetxt(path, rows, fmt=fmt, delimiter=",", header="view,nx,ny,nz,d,laser,u,v", comments="")
         del rows
         print(f"{n_rows} rows written in {time.perf_counter() - t0:.2f} s ({path.stat().st_size / 2**20:.0f} MiB)")
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         obs = read_observations(path)
-        print(f"read in {time.perf_counter() - t0:.2f} s; peak RSS {peak_mib():.0f} MiB")
+        wall = time.perf_counter() - t0
+        print(
+            f"read in {wall:.2f} s wall ({time.process_time() - c0:.2f} s CPU), {n_rows / wall:.0f} rows/s; "
+            f"peak RSS {peak_mib():.0f} MiB"
+        )
     for model in args.model or ["cross", "lines"]:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = calibrate(obs, sc.intrinsics, model, float(sc.cross.translation[2]), depth=sc.depth)
+        wall = time.perf_counter() - t0
         ep, ea = line_errors(res.sensor(), truth, sc.depth)
         print(
-            f"{model}: fit of {len(obs)} rows in {time.perf_counter() - t0:.2f} s; peak RSS {peak_mib():.0f} MiB; "
+            f"{model}: fit of {len(obs)} rows in {wall:.2f} s wall ({time.process_time() - c0:.2f} s CPU), "
+            f"{len(obs) / wall:.0f} rows/s; peak RSS {peak_mib():.0f} MiB; "
             f"lines within {ep.max() * 1e3:.4f} mm at Z* and {np.degrees(ea.max()):.5f} deg; "
             f"stated 1-sigma up to {max(u.position_m for u in res.line_uncertainty) * 1e3:.4f} mm"
         )
