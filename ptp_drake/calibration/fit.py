@@ -483,7 +483,7 @@ def _robust_fit(obs, intr, model, gauge_z, outlier_sigma, theta0):
         if len(views) > ROBUST_SAMPLE_VIEWS:
             chosen = np.random.default_rng(0).choice(views, ROBUST_SAMPLE_VIEWS, replace=False)
             sample = obs.subset(np.isin(obs.view, chosen))
-        theta_l, cons = initial_lines(sample or obs, intr)
+        theta_l, cons = initial_lines(obs if sample is None else sample, intr)
         theta = theta_l if model == "lines" else cross_from_lines(theta_l, gauge_z)
         if sample is None:
             theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, cons)

@@ -60,7 +60,7 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         type=float,
         default=0.5,
         metavar="MM",
-        help="refuse (exit 2) a line whose 1-sigma position at the scenario's Z* exceeds this (mm, > 0; default 0.5)",
+        help="refuse (exit 2) a line whose 1-sigma position at the scenario's Z* exceeds this (mm, > 0)",
     )
     _add_simulate_args(p)
     p.set_defaults(func=calibrate_main)
