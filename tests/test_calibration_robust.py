@@ -243,6 +243,14 @@ def test_standard_errors_match_the_spread_over_seeds(model):
 SIM = ["calibrate", "--simulate", "--scenario", "misaligned-in-image"]
 
 
+def _exit_code(argv: list[str]) -> int:
+    """main's exit code, also when argparse refuses an argument (SystemExit(2) after its one line)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code)
+
+
 @pytest.mark.parametrize(
     "extra, message",
     [
@@ -258,7 +266,7 @@ SIM = ["calibrate", "--simulate", "--scenario", "misaligned-in-image"]
 )
 def test_simulate_refusals_leave_no_output(extra, message, tmp_path, capsys):
     out = tmp_path / "new" / "dir"
-    assert main(SIM + extra + ["--out", str(out)]) == 2
+    assert _exit_code(SIM + extra + ["--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
     assert not (tmp_path / "new").exists()
