@@ -1,7 +1,10 @@
 """Camera math shared by the LeafSystems, the batched routes and the sensing code.
 
 Pixel convention (everywhere in the project): OpenCV's, the centre of the top-left pixel is (0, 0);
-pixel (u, v) = (fk_u x + u_0, fk_v y + v_0) (eqs. 64-65).
+pixel (u, v) = (fk_u x_d + u_0, fk_v y_d + v_0) (eqs. 64-65), (x_d, y_d) the normalized point (x, y) = (X/Z, Y/Z)
+through OpenCV's lens distortion (:func:`distort`; the identity without distortion coefficients, eq. 64 exactly).
+:func:`project` distorts, :func:`normalize` undistorts (:func:`undistort`), so the pixels of every route are those
+of a real lens and the features see the pinhole's normalized points.
 """
 
 from __future__ import annotations
@@ -11,6 +14,11 @@ import numpy as np
 from .config import Intrinsics
 from .errors import ServoTermination
 from .scalar import scalar_value as value
+from .scalar import value as values
+
+#: :func:`undistort`: its fixed-point iteration stops when no point moves by more than this (normalized units,
+#: about 1e-12 px), after at most UNDISTORT_MAX_ITERATIONS.
+UNDISTORT_TOLERANCE, UNDISTORT_MAX_ITERATIONS = 1e-15, 200
 
 
 def pose_to_vector(R_WC: np.ndarray, p_WC: np.ndarray) -> np.ndarray:
@@ -29,9 +37,48 @@ def _points(a: np.ndarray) -> np.ndarray:
     return a.reshape(a.shape[:-1] + (4, 2)) if a.shape[-1] == 8 else a
 
 
+def _radial_tangential(d, x, y):
+    """(radial factor, tangential dx, dy) of OpenCV's distortion at the normalized pinhole point (x, y).
+
+    d: the coefficients (k1, k2, p1, p2, k3[, k4, k5, k6]), each a number or an array broadcasting with x.
+    radial = (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6),
+    dx = 2 p1 x y + p2 (r^2 + 2 x^2), dy = p1 (r^2 + 2 y^2) + 2 p2 x y.
+    """
+    k1, k2, p1, p2, k3 = d[:5]
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    if len(d) == 8:
+        k4, k5, k6 = d[5:8]
+        radial = radial / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    return radial, 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x), p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+
+
+def distort(d, x: np.ndarray) -> np.ndarray:
+    """Distorted normalized points (..., 2) of the pinhole's ``x`` (..., 2): x_d = x radial + dx (OpenCV)."""
+    radial, dx, dy = _radial_tangential(d, x[..., 0], x[..., 1])
+    return np.stack([x[..., 0] * radial + dx, x[..., 1] * radial + dy], axis=-1)
+
+
+def undistort(d, x_d: np.ndarray) -> np.ndarray:
+    """The pinhole's normalized points (..., 2) whose :func:`distort` is ``x_d``: OpenCV's fixed-point iteration
+    x <- (x_d - (dx, dy)(x)) / radial(x), run to UNDISTORT_TOLERANCE (float or AutoDiffXd, any batch axis)."""
+    x = x_d
+    for _ in range(UNDISTORT_MAX_ITERATIONS):
+        radial, dx, dy = _radial_tangential(d, x[..., 0], x[..., 1])
+        new = np.stack([(x_d[..., 0] - dx) / radial, (x_d[..., 1] - dy) / radial], axis=-1)
+        step = np.abs(values(new) - values(x))
+        x = new
+        if not np.any(step > UNDISTORT_TOLERANCE):  # NaN rows (lasers that miss) stop it too
+            break
+    return x
+
+
 def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:
-    """Pixels (4x2) of the spots with the pinhole model of eqs. 64-65; a batch (N, 4, 3) gives (N, 4, 2)."""
+    """Pixels (4x2) of the spots with the camera model of eqs. 64-65 and the lens distortion of ``intr``;
+    a batch (N, 4, 3) gives (N, 4, 2)."""
     x = p_CS[..., :2] / p_CS[..., 2:3]
+    if intr.has_distortion():
+        x = distort(intr.distortion, x)
     out = np.empty_like(x)
     out[..., 0] = intr.fku * x[..., 0] + intr.u0
     out[..., 1] = intr.fkv * x[..., 1] + intr.v0
@@ -58,7 +105,8 @@ def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
 
 
 def normalize(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
-    """Estimated normalized points (4x2) from pixels with estimated intrinsics (eq. 66).
+    """Estimated normalized points (4x2) from pixels with estimated intrinsics (eq. 66), undistorted with the
+    estimated distortion (:func:`undistort`).
 
     A batch of pixels (N, 8) or (N, 4, 2) gives (N, 4, 2); the fields of ``intr`` may then be (N, 1) arrays
     (one estimated camera per image).
@@ -67,4 +115,33 @@ def normalize(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
     out = np.empty_like(px)
     out[..., 0] = (px[..., 0] - intr.u0) / intr.fku
     out[..., 1] = (px[..., 1] - intr.v0) / intr.fkv
+    if intr.has_distortion():
+        out = undistort(intr.distortion, out)
     return out
+
+
+def undistort_pixels(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
+    """Pixels (..., 2) of the pinhole ``intr.pinhole()`` seeing what ``intr`` sees at ``pixels`` (..., 2):
+    the undistorted image points in the same intrinsics (what cv2.undistortPoints returns with P = K)."""
+    px = np.asarray(pixels)
+    if not intr.has_distortion():
+        return px
+    x = normalize(intr, px.reshape(-1, 2)).reshape(px.shape)
+    out = np.empty_like(x)
+    out[..., 0] = intr.fku * x[..., 0] + intr.u0
+    out[..., 1] = intr.fkv * x[..., 1] + intr.v0
+    return out
+
+
+def measurement_jacobian(true: Intrinsics, estimated: Intrinsics, x: np.ndarray) -> np.ndarray:
+    """(..., 2, 2) d x~ / d x of the measured point x~ = normalize(estimated, project(true, x)) at the true
+    normalized points ``x`` (..., 2), by AutoDiffXd: diag(K_u, K_v) of eq. 71 without distortion."""
+    from pydrake.autodiffutils import AutoDiffXd
+
+    x = np.asarray(x, float)
+    flat = x.reshape(-1, 2)
+    ad = np.array([[AutoDiffXd(a, [1.0, 0.0]), AutoDiffXd(b, [0.0, 1.0])] for a, b in flat], dtype=object)
+    p = np.concatenate([ad, np.full((len(ad), 1), AutoDiffXd(1.0, [0.0, 0.0]), dtype=object)], axis=1)
+    m = normalize(estimated, project(true, p))
+    J = np.array([[z.derivatives() for z in row] for row in m], float)
+    return J.reshape(x.shape[:-1] + (2, 2))

@@ -13,7 +13,7 @@ from pydrake.common.yaml import yaml_load_typed
 
 from ..errors import ConfigError
 from ..validation import check_fields, check_seed
-from .camera import Intrinsics
+from .camera import Intrinsics, check_distortion
 from .cross import LaserCross
 from .faults import FaultConfig
 from .sensing import SensingConfig
@@ -37,6 +37,13 @@ class Scenario:
     initial_tilt_deg: list[float] = dc.field(default_factory=lambda: [-30.0, 15.0])
     intrinsics: Intrinsics = dc.field(default_factory=Intrinsics)
     intrinsics_error: list[float] = dc.field(default_factory=lambda: [1.0, 1.0, 0.0, 0.0])
+    #: Error of the estimated distortion coefficients, added to ``intrinsics.distortion`` (the true lens's; the
+    #: shorter padded with zeros): empty, the distortion is known exactly.
+    distortion_error: list[float] = dc.field(default_factory=list)
+    #: The estimated camera itself (intrinsics and distortion, e.g. read from a camera_info file by ``--camera``);
+    #: None: the true ``intrinsics`` with ``intrinsics_error`` and ``distortion_error`` applied. When given,
+    #: ``intrinsics_error`` applies to it (its ratios to this camera) and ``distortion_error`` must be empty.
+    estimated_camera: Intrinsics | None = None
     cross: LaserCross = dc.field(default_factory=LaserCross)
     pixel_noise_std: float = 0.0
     #: Stop with `spot_left_image` when a spot leaves the image. The paper's
@@ -53,8 +60,15 @@ class Scenario:
     surface: SurfaceConfig = dc.field(default_factory=SurfaceConfig)
 
     def estimated_intrinsics(self) -> Intrinsics:
-        """Intrinsics used by the feature extractor (eq. 68 ratios applied)."""
-        return self.intrinsics.with_errors(*self.intrinsics_error)
+        """Intrinsics and distortion used by the feature extractor (eq. 68 ratios applied to the base estimate)."""
+        return self.estimated_base().with_errors(*self.intrinsics_error)
+
+    def estimated_base(self) -> Intrinsics:
+        """The estimate the ratios of eq. 68 apply to: ``estimated_camera``, else the true intrinsics with
+        ``distortion_error`` added to their distortion."""
+        if self.estimated_camera is not None:
+            return self.estimated_camera
+        return self.intrinsics.with_distortion_error(self.distortion_error)
 
     def validate(self) -> "Scenario":
         """Check every field; raise ConfigError naming the field and its range."""
@@ -84,6 +98,7 @@ class Scenario:
             raise ConfigError(
                 f"intrinsics_error: KU, KV must be in [0.1, 10] and |U0|, |V0| <= 1 (eq. 68), got {self.intrinsics_error}"
             )
+        self._check_estimated_camera()
         self.cross.validate()
         if not (math.isfinite(self.pixel_noise_std) and self.pixel_noise_std >= 0):
             raise ConfigError(f"pixel_noise_std: must be >= 0 px, got {self.pixel_noise_std}")
@@ -97,6 +112,21 @@ class Scenario:
         self.sensing.validate()
         self.surface.validate()
         return self
+
+    def _check_estimated_camera(self) -> None:
+        """The distortion error and the estimated camera: finite coefficients, the image size of the camera."""
+        check_distortion(self.distortion_error, "distortion_error")
+        est = self.estimated_camera
+        if est is None:
+            return
+        est.validate("estimated_camera")
+        if self.distortion_error:
+            raise ConfigError("distortion_error: the estimated_camera holds the estimated distortion; drop one")
+        if (est.width, est.height) != (self.intrinsics.width, self.intrinsics.height):
+            raise ConfigError(
+                f"estimated_camera: image size {est.width}x{est.height} is not the camera's "
+                f"{self.intrinsics.width}x{self.intrinsics.height}"
+            )
 
     def _check_length(self) -> None:
         """``period`` <= ``duration`` (a sampled run needs one period), at most MAX_SAMPLES periods."""
