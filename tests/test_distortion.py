@@ -85,3 +85,186 @@ def test_measurement_jacobian_is_eq71_without_distortion_and_identity_with_a_kno
     np.testing.assert_allclose(measurement_jacobian(LENS, LENS, x), np.broadcast_to(np.eye(2), J.shape), atol=1e-9)
     wrong = dc.replace(LENS, distortion=[-0.2, 0.08, 0.001, -0.0005, 0.0])
     assert np.abs(measurement_jacobian(LENS, wrong, x) - np.eye(2)).max() > 1e-3
+
+
+# --- camera files: ROS camera_info and OpenCV FileStorage -------------------------------------------------------
+
+ROS_CAMERA = """image_width: 782
+image_height: 582
+camera_name: ptp_camera
+camera_matrix:
+  rows: 3
+  cols: 3
+  data: [1030.5, 0, 392.25, 0, 1028.75, 289.5, 0, 0, 1]
+distortion_model: plumb_bob
+distortion_coefficients:
+  rows: 1
+  cols: 5
+  data: [-0.25, 0.08, 0.001, -0.0005, 0]
+rectification_matrix:
+  rows: 3
+  cols: 3
+  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]
+projection_matrix:
+  rows: 3
+  cols: 4
+  data: [1030.5, 0, 392.25, 0, 0, 1028.75, 289.5, 0, 0, 0, 1, 0]
+"""
+ROS_INTRINSICS = Intrinsics(1030.5, 1028.75, 392.25, 289.5, 782, 582, PLUMB_BOB)
+
+
+def _opencv_file(path, K, d, size=(782, 582)):
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", size[0])
+    fs.write("image_height", size[1])
+    fs.write("camera_matrix", np.asarray(K, float))
+    fs.write("distortion_coefficients", np.asarray(d, float).reshape(-1, 1))
+    fs.release()
+    return path
+
+
+def test_camera_files_of_ros_and_opencv_are_read(tmp_path):
+    from ptp_drake.config.camera_file import load_camera_file
+
+    ros = tmp_path / "ros.yaml"
+    ros.write_text(ROS_CAMERA)
+    assert load_camera_file(ros) == ROS_INTRINSICS
+    K = [[1031.0, 0.0, 390.5], [0.0, 1029.0, 292.0], [0.0, 0.0, 1.0]]
+    ocv = _opencv_file(tmp_path / "opencv.yaml", K, RATIONAL)
+    assert ocv.read_text().startswith("%YAML") and "!!opencv-matrix" in ocv.read_text()
+    assert load_camera_file(ocv) == Intrinsics(1031.0, 1029.0, 390.5, 292.0, 782, 582, RATIONAL)
+
+
+def test_camera_file_is_the_estimated_camera_of_a_run(tmp_path):
+    from ptp_drake.cli.main import build_parser, run_from_args
+
+    ros = tmp_path / "ros.yaml"
+    ros.write_text(ROS_CAMERA)
+    args = build_parser().parse_args(["simulate", "--camera", str(ros), "--out", str(tmp_path / "o")])
+    run = run_from_args(args)
+    assert run.scenario.estimated_intrinsics() == ROS_INTRINSICS
+    assert run.scenario.intrinsics == Intrinsics()  # the world keeps its camera
+
+
+def _bad_ros(tmp_path, old, new):
+    p = tmp_path / "bad.yaml"
+    assert old in ROS_CAMERA
+    p.write_text(ROS_CAMERA.replace(old, new))
+    return p
+
+
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        ("distortion_model: plumb_bob\n", "", "distortion_model: missing"),
+        (
+            "  data: [-0.25, 0.08, 0.001, -0.0005, 0]",
+            "  data: [-0.25, 0.08, 0.001, -0.0005]",
+            "distortion_coefficients",
+        ),
+        ("distortion_model: plumb_bob", "distortion_model: equidistant", "distortion_model"),
+        ("1030.5, 0, 392.25, 0, 1028.75", "1030.5, 0, .nan, 0, 1028.75", "camera_matrix: every number must be finite"),
+        ("image_width: 782", "image_width: 640", "image_width x image_height is 640x582"),
+        ("image_height: 582", "image_height: 58.5", "image_height"),
+    ],
+)
+def test_malformed_camera_file_is_refused_naming_the_field(tmp_path, capsys, old, new, field):
+    from ptp_drake.cli.main import main
+
+    bad = _bad_ros(tmp_path, old, new)
+    assert (
+        main(["simulate", "--camera", str(bad), "--duration", "0.1", "--no-plots", "--out", str(tmp_path / "o")]) == 2
+    )
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and field in err and "bad.yaml" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_malformed_opencv_camera_file_is_refused(tmp_path):
+    from ptp_drake.config.camera_file import load_camera_file
+    from ptp_drake.errors import ConfigError
+
+    K = np.eye(3)
+    with pytest.raises(ConfigError, match="distortion_coefficients: expected 4, 5 or 8 numbers, got 6"):
+        load_camera_file(_opencv_file(tmp_path / "six.yaml", K * 1000 + np.diag([0, 0, -999]), np.zeros(6)))
+    fs = cv2.FileStorage(str(tmp_path / "nok.yaml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", 782)
+    fs.write("image_height", 582)
+    fs.write("distortion_coefficients", np.zeros((5, 1)))
+    fs.release()
+    with pytest.raises(ConfigError, match="camera_matrix: missing"):
+        load_camera_file(tmp_path / "nok.yaml")
+
+
+# --- detection, identification and the loops with a lens -----------------------------------------------------------
+
+
+def _lens_scenario(d=PLUMB_BOB, name="ideal"):
+    from ptp_drake.config import load_scenario
+
+    sc = load_scenario(name)
+    sc.intrinsics.distortion = list(d)
+    return sc
+
+
+def test_detector_finds_spots_drawn_at_their_distorted_truth():
+    """Gaussian spots drawn by numpy at cv2.projectPoints' pixels of the cross's spots: detected within 0.1 px RMS
+    and identified on the undistorted epipolar segments."""
+    from ptp_drake.geometry import intersect_plane, plane_in_camera
+    from ptp_drake.poses import D_W, N_W, initial_camera_pose
+    from ptp_drake.sensing.detect import detect
+    from ptp_drake.sensing.identify import EpipolarModel
+
+    sc = _lens_scenario()
+    model = EpipolarModel.from_scenario(sc)
+    rows = []
+    for tilt in ([-30.0, 15.0], [20.0, -25.0], [0.0, 0.0]):
+        sc.initial_tilt_deg = tilt
+        X = initial_camera_pose(sc)
+        n, D = plane_in_camera(X.rotation().matrix(), X.translation(), N_W, D_W)
+        P = intersect_plane(n, D, *sc.cross.rays_C())
+        truth, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), LENS.matrix(), np.array(PLUMB_BOB))
+        truth = truth.reshape(4, 2)
+        v, u = np.mgrid[0:582, 0:782].astype(float)
+        img = np.zeros((582, 782))
+        for cu, cv in truth:
+            img += 200.0 * np.exp(-((u - cu) ** 2 + (v - cv) ** 2) / (2 * 2.5**2))
+        det = detect(np.clip(img + 10.0, 0, 255).astype(np.uint8), model, sc.sensing, channel="gray")
+        assert det.all_valid, det.identification.status
+        rows.append(det.pixels - truth)
+        np.testing.assert_array_less(model.distances(truth)[np.arange(4), np.arange(4)], 1e-6)
+    err = np.linalg.norm(np.concatenate(rows), axis=1)
+    assert np.sqrt(np.mean(err**2)) < 0.1
+
+
+def test_analytic_loop_with_a_known_lens_is_the_pinhole_loop():
+    """True = estimated distortion: the measured normalized points are the pinhole's, e(t) equal to 1e-9."""
+    from ptp_drake.simulate import simulate
+
+    runs = []
+    for d in (PLUMB_BOB, []):
+        sc = _lens_scenario(d, "misaligned-in-image")
+        sc.duration, sc.pixel_noise_std = 6.0, 0.0
+        runs.append(simulate(sc, "corrected", "constant"))
+    lens, pinhole = runs
+    assert lens.reason == pinhole.reason and len(lens.e) == len(pinhole.e) == 150
+    assert np.abs(lens.e - pinhole.e).max() < 1e-9 and np.abs(lens.X_WC - pinhole.X_WC).max() < 1e-9
+    assert np.abs(lens.pixels - pinhole.pixels).max() > 1.0  # the pixels are those of the lens
+
+
+def test_rendered_loop_through_a_lens_follows_the_pinhole_loop():
+    """Frames rendered by Drake's pinhole and remapped through the lens, detected, undistorted: the camera follows
+    the analytic pinhole loop within 0.05 mm and 0.01 deg (one short rendered run)."""
+    from ptp_drake.simulate import simulate
+
+    sc = _lens_scenario()
+    sc.duration = 1.2
+    r = simulate(sc, "corrected", "constant", sensing="rendered")
+    sc0 = _lens_scenario([])
+    sc0.duration, sc0.pixel_noise_std = 1.2, 0.0
+    a = simulate(sc0, "corrected", "constant")
+    assert r.reason == a.reason == "time_limit" and r.extra["lost_frames"] == 0
+    assert r.extra["detection_rms_px"] <= 0.1 and r.extra["look_region"] == "full"
+    dz = abs(r.extra["final_depth_error_mm"] - a.extra["final_depth_error_mm"])
+    da = abs(r.extra["final_parallelism_error_deg"] - a.extra["final_parallelism_error_deg"])
+    assert dz < 0.05 and da < 0.01

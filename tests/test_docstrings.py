@@ -40,6 +40,9 @@ NOT_A_PAPER_FORMULA = {
     "ptp_drake.camera.pose_to_vector": "packs an X_WC port value",
     "ptp_drake.camera.vector_to_pose": "unpacks an X_WC port value",
     "ptp_drake.camera.check_in_image": "the image-bounds test of a run, no formula",
+    "ptp_drake.camera.distort": "OpenCV's lens distortion, not in the paper (a pinhole there)",
+    "ptp_drake.camera.undistort": "the inverse of OpenCV's lens distortion, not in the paper",
+    "ptp_drake.camera.undistort_pixels": "undistorted pixels of OpenCV's camera model, not in the paper",
 }
 
 EQUATION = re.compile(r"\beqs?\.\s*\d+", re.IGNORECASE)

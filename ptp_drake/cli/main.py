@@ -141,6 +141,12 @@ def _add_model_args(p) -> None:
         "writes one; nominal: the ideal cross, true: the scenario's); the world keeps the scenario's sensor "
         "(default: the paper's ideal model)",
     )
+    p.add_argument(
+        "--camera",
+        metavar="CAMERA.yaml",
+        help="estimated camera (intrinsics and lens distortion): a ROS camera_info or OpenCV cv2.FileStorage YAML "
+        "(docs/camera.md); the world keeps the scenario's camera (default: the scenario's estimate)",
+    )
     _add(p, "--desired", "s* from the image at the desired pose (the paper) or from the sensor model alone "
          "(without --sensor: the nominal model)", choices=list(DESIRED))  # fmt: skip
 
@@ -167,6 +173,8 @@ def run_from_args(args) -> RunConfig:
     run = apply_overrides(run, overrides)
     if args.sensor is not None:
         run = run.with_sensor(args.sensor)
+    if args.camera is not None:
+        run = run.with_camera(args.camera)
     if args.spot_timeout is not None and run.sensing != "rendered":
         raise ConfigError("--spot-timeout: applies to --sensing rendered only")
     if args.meshcat_html is not None and run.plant != "arm":

@@ -80,6 +80,10 @@ class RunConfig:
             if not self.sensor or self.sensor in SCENARIO_SENSORS:
                 raise ConfigError("sensor: a sensor_file needs the name it was read from in `sensor`")
             self.sensor_file.validate(f"sensor ({self.sensor})")
+            if self.scenario.estimated_camera is not None:
+                raise ConfigError(
+                    "camera: a sensor file holds its own estimated intrinsics; give one of --camera, --sensor"
+                )
         elif self.sensor not in ("",) + SCENARIO_SENSORS:
             raise ConfigError(
                 f"sensor: {self.sensor!r} is neither {', '.join(SCENARIO_SENSORS)} nor given with its sensor_file "
@@ -134,6 +138,15 @@ class RunConfig:
             run.sensor, run.sensor_file = str(spec), load_sensor_file(spec)
         else:
             raise ConfigError(f"sensor: {spec!r} is neither {' nor '.join(SCENARIO_SENSORS)} nor a .yaml sensor file")
+        return run
+
+    def with_camera(self, path: str | Path) -> "RunConfig":
+        """A copy whose scenario's estimated camera (intrinsics and distortion) is the camera_info file ``path``
+        (config.camera_file: ROS or OpenCV YAML, read now)."""
+        from .camera_file import apply_camera_file
+
+        run = copy.deepcopy(self)
+        run.scenario = apply_camera_file(self.scenario, path)
         return run
 
 

@@ -72,7 +72,7 @@ def AddRenderedSensing(
     extra = {"look": look}
     if look.full:
         formation = builder.AddNamedSystem("formation", ImageFormation(scenario, with_noise))
-        builder.Connect(scene["camera"].color_image_output_port(), formation.GetInputPort("rendered"))
+        builder.Connect(scene["color_image"], formation.GetInputPort("rendered"))
     else:
         camera = builder.AddNamedSystem("look_camera", WindowedCamera(intrinsics, look, scene["camera_frame_id"]))
         builder.Connect(scene["scene_graph"].get_query_output_port(), camera.GetInputPort("query_object"))

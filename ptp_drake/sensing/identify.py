@@ -21,10 +21,12 @@ scenario's cross and laser directions with the ESTIMATED intrinsics).
 
 from __future__ import annotations
 
+import dataclasses as dc
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..camera import undistort_pixels
 from ..config import Intrinsics, Scenario
 from ..sensor import Sensor
 
@@ -46,7 +48,15 @@ class EpipolarModel:
 
     def __post_init__(self):
         self.depth_range = (float(self.depth_range[0]), float(self.depth_range[1]))
-        self._segments = self.sensor.segments(self.depth_range)  # checks the range and the directions
+        pinhole = self.sensor
+        if self.sensor.intrinsics.has_distortion():  # the segments are straight in the undistorted image
+            pinhole = dc.replace(self.sensor, intrinsics=self.sensor.intrinsics.pinhole())
+        self._segments = pinhole.segments(self.depth_range)  # checks the range and the directions
+
+    def undistorted(self, pixels: np.ndarray) -> np.ndarray:
+        """Pixels (n, 2) of the image undistorted with the sensor's estimated camera, in the pixels of its pinhole
+        K (camera.undistort_pixels): where the segments are straight. The pixels themselves without distortion."""
+        return undistort_pixels(self.intrinsics, np.asarray(pixels, float).reshape(-1, 2))
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> EpipolarModel:
@@ -60,7 +70,8 @@ class EpipolarModel:
         return self.sensor.intrinsics
 
     def segments(self) -> np.ndarray:
-        """Pixel end points (4, 2, 2) of each laser's segment: [i, 0] at Z_min, [i, 1] at Z_max (a copy)."""
+        """Pixel end points (4, 2, 2) of each laser's segment: [i, 0] at Z_min, [i, 1] at Z_max (a copy), in the
+        undistorted image (:meth:`undistorted`)."""
         return self._segments.copy()
 
     def vanishing_points(self) -> np.ndarray:
@@ -74,7 +85,7 @@ class EpipolarModel:
     def depths(self, pixels: np.ndarray) -> np.ndarray:
         """Camera depth Z (4, n) of each laser's ray point nearest (in the image) to each pixel (n, 2), from its
         place along the segment (perspective: 1/Z is affine along the image of the ray), clipped to depth_range."""
-        px = np.asarray(pixels, float).reshape(-1, 2)
+        px = self.undistorted(pixels)
         seg = self._segments
         a, d = seg[:, 0], seg[:, 1] - seg[:, 0]
         s = np.clip(np.einsum("inj,ij->in", px[None] - a[:, None], d) / np.einsum("ij,ij->i", d, d)[:, None], 0, 1)
@@ -82,8 +93,8 @@ class EpipolarModel:
         return 1.0 / ((1 - s) / z0 + s / z1)
 
     def distances(self, pixels: np.ndarray) -> np.ndarray:
-        """Distance (px, shape (4, n)) of each pixel (n, 2) to each laser's segment."""
-        px = np.asarray(pixels, float).reshape(-1, 2)
+        """Distance (px, shape (4, n)) of each pixel (n, 2) of the image to each laser's segment (undistorted)."""
+        px = self.undistorted(pixels)
         seg = self._segments
         a, d = seg[:, 0], seg[:, 1] - seg[:, 0]  # (4, 2)
         rel = px[None, :, :] - a[:, None, :]  # (4, n, 2)

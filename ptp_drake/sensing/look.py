@@ -161,10 +161,11 @@ def _merge(boxes: list[Box]) -> list[Box]:
 
 def look_windows(model: EpipolarModel, sensing: SensingConfig, intrinsics: Intrinsics) -> LookWindows:
     """The windows of the camera's image (``intrinsics``: the TRUE ones, which render) the detector must see
-    (module docstring), or the whole image. Every window holds the principal point (a CameraInfo condition)."""
+    (module docstring), or the whole image. Every window holds the principal point (a CameraInfo condition).
+    A camera with lens distortion looks at the whole image (its frame is a remapped pinhole render, lens.py)."""
     W, H = int(intrinsics.width), int(intrinsics.height)
     centre = (float(intrinsics.u0) + DRAKE_PIXEL_OFFSET, float(intrinsics.v0) + DRAKE_PIXEL_OFFSET)
-    if sensing.look_region == "full":
+    if sensing.look_region == "full" or intrinsics.has_distortion():  # a window is a pinhole crop: no lens
         return LookWindows.whole(W, H)
     s = np.linspace(0.0, 1.0, 2049)
     z0, z1 = model.depth_range

@@ -55,6 +55,7 @@ from ..camera import vector_to_pose
 from ..config import Intrinsics, Scenario
 from ..config.sensing import SensingConfig
 from .camera_model import CLIPPING, DRAKE_PIXEL_OFFSET, RENDERER_NAME
+from .lens import LensDistortion, render_intrinsics
 
 #: Height of the spot squares above the panel (m) and their thickness.
 SPOT_LIFT, SPOT_THICKNESS = 2e-5, 1e-5
@@ -203,7 +204,8 @@ def AddSpotScene(
         X_WP: panel frame (its plane z_P = 0, camera side z_P > 0); None: the world (free camera).
         with_panel: register the panel (False when the scene already has one, as on the arm).
     Returns:
-        ``scene_graph``, ``spot_poses`` (SpotPoses), ``camera`` (RgbdSensor; output ``color_image``), ``source_id``
+        ``color_image`` (the camera's colour image port: the RgbdSensor's, or through the lens of lens.py when the
+        camera has distortion), ``scene_graph``, ``spot_poses`` (SpotPoses), ``camera`` (RgbdSensor), ``source_id``
         and ``camera_frame_id`` (the frame the camera is fixed to).
     """
     sensing = scenario.sensing
@@ -237,7 +239,10 @@ def AddSpotScene(
     builder.Connect(X_WC_port, poses.GetInputPort("X_WC"))
     builder.Connect(p_CS_port, poses.GetInputPort("p_CS"))
     builder.Connect(poses.GetOutputPort("geometry_pose"), scene_graph.get_source_pose_port(source_id))
-    core = RenderCameraCore(RENDERER_NAME, camera_info(scenario.intrinsics), ClippingRange(*CLIPPING), RigidTransform())
+    intr = scenario.intrinsics
+    core = RenderCameraCore(
+        RENDERER_NAME, camera_info(render_intrinsics(intr)), ClippingRange(*CLIPPING), RigidTransform()
+    )
     sensor = builder.AddNamedSystem(
         "rgbd_camera",
         RgbdSensor(
@@ -248,7 +253,13 @@ def AddSpotScene(
         ),
     )
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    color = sensor.color_image_output_port()
+    if intr.has_distortion():  # the pinhole render seen through the lens (lens.py)
+        lens = builder.AddNamedSystem("lens", LensDistortion(intr))
+        builder.Connect(color, lens.GetInputPort("rendered"))
+        color = lens.GetOutputPort("color_image")
     return {
+        "color_image": color,
         "scene_graph": scene_graph,
         "spot_poses": poses,
         "camera": sensor,
@@ -303,8 +314,9 @@ class FrameRenderer:
         b.Connect(plane.GetOutputPort("X_WS"), lasers.GetInputPort("X_WS"))
         parts = AddSpotScene(b, scenario, self._pose_source.get_output_port(), lasers.GetOutputPort("p_CS"), X_WP=X_WP)
         self.formation = b.AddNamedSystem("formation", ImageFormation(scenario))
-        b.Connect(parts["camera"].color_image_output_port(), self.formation.GetInputPort("rendered"))
+        b.Connect(parts["color_image"], self.formation.GetInputPort("rendered"))
         self.lasers, self.camera, self.spot_poses = lasers, parts["camera"], parts["spot_poses"]
+        self._color = parts["color_image"]
         self.look, self.look_camera, self.look_formation = look, None, None
         if look is not None:
             from .formation import WindowFormation
@@ -360,5 +372,5 @@ class FrameRenderer:
         if formed or windowed:
             img = form.GetOutputPort("image").Eval(form.GetMyContextFromRoot(self.context))
             return np.array(img.data[:, :, 0], copy=True)
-        img = self.camera.color_image_output_port().Eval(self.camera.GetMyContextFromRoot(self.context))
+        img = self._color.Eval(self._color.get_system().GetMyContextFromRoot(self.context))
         return np.array(img.data, copy=True)

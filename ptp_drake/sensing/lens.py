@@ -1,0 +1,94 @@
+"""The rendered camera's lens: Drake renders a pinhole image, :class:`LensDistortion` remaps it through the lens.
+
+Drake's RenderEngineVtk renders the pinhole of eq. 64 only. A camera with OpenCV's distortion
+(``Intrinsics.distortion``) sees at its pixel u_d what the pinhole sees at its undistorted pixel u_p =
+K x, x = undistort(K^-1 u_d) (camera.project's model inverted). :func:`lens_maps` computes u_p for every pixel of
+the distorted image once per camera (cv2.undistortPoints on the pixel grid, iterated to 1e-15), and the pinhole
+it is rendered by, :func:`render_intrinsics`: the camera's K with the image grown on each side until it holds
+every u_p (plus a 2-pixel interpolation margin), so the distorted image has no hole at its border (barrel
+distortion sees beyond the pinhole's frame). Each frame is then one ``cv2.remap`` (bilinear).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import functools
+import math
+
+import cv2
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
+
+from ..config import Intrinsics
+
+#: Pixels of interpolation margin around the undistorted grid in the rendered pinhole image.
+MARGIN_PX = 2
+#: Iterations and tolerance (px) of cv2.undistortPoints on the pixel grid.
+GRID_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
+
+
+@dc.dataclass(frozen=True)
+class LensMaps:
+    """The pinhole the frame is rendered by and, for every pixel (row v, column u) of the camera's image, the
+    rendered pixel it shows: ``map_u``, ``map_v`` (H, W) float32, cv2.remap's maps."""
+
+    render: Intrinsics
+    map_u: np.ndarray
+    map_v: np.ndarray
+
+
+def _key(intr: Intrinsics) -> tuple:
+    return (float(intr.fku), float(intr.fkv), float(intr.u0), float(intr.v0), int(intr.width), int(intr.height),
+            tuple(float(c) for c in intr.distortion))  # fmt: skip
+
+
+@functools.lru_cache(maxsize=8)
+def _maps(key: tuple) -> LensMaps:
+    fku, fkv, u0, v0, W, H, d = key
+    intr = Intrinsics(fku, fkv, u0, v0, W, H, list(d))
+    u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+    grid = np.stack([u.ravel(), v.ravel()], axis=-1).reshape(-1, 1, 2)
+    K = intr.matrix()
+    pin = cv2.undistortPoints(grid, K, np.asarray(d, float), None, K, criteria=GRID_CRITERIA).reshape(H, W, 2)
+    left = max(0, math.ceil(-pin[..., 0].min())) + MARGIN_PX
+    top = max(0, math.ceil(-pin[..., 1].min())) + MARGIN_PX
+    right = max(0, math.ceil(pin[..., 0].max() - (W - 1))) + MARGIN_PX
+    bottom = max(0, math.ceil(pin[..., 1].max() - (H - 1))) + MARGIN_PX
+    render = Intrinsics(fku, fkv, u0 + left, v0 + top, W + left + right, H + top + bottom)
+    return LensMaps(render, (pin[..., 0] + left).astype(np.float32), (pin[..., 1] + top).astype(np.float32))
+
+
+def lens_maps(intr: Intrinsics) -> LensMaps:
+    """The remap of a camera with distortion (module docstring), computed once per camera (cached)."""
+    return _maps(_key(intr))
+
+
+def render_intrinsics(intr: Intrinsics) -> Intrinsics:
+    """The pinhole a camera's frames are rendered by: ``intr`` itself without distortion, else the wider one of
+    :func:`lens_maps`."""
+    return lens_maps(intr).render if intr.has_distortion() else intr
+
+
+def distort_image(image: np.ndarray, maps: LensMaps) -> np.ndarray:
+    """The camera's (H, W, ...) image from the rendered pinhole ``image`` (bilinear; outside it: 0)."""
+    return cv2.remap(image, maps.map_u, maps.map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+class LensDistortion(LeafSystem):
+    """Input ``rendered`` (ImageRgba8U of :func:`render_intrinsics`), output ``color_image`` (ImageRgba8U of the
+    camera, W x H): the pinhole render seen through the lens of ``intrinsics`` (:func:`distort_image`)."""
+
+    def __init__(self, intrinsics: Intrinsics):
+        super().__init__()
+        self.maps = lens_maps(intrinsics)
+        r = self.maps.render
+        self._in = self.DeclareAbstractInputPort("rendered", AbstractValue.Make(ImageRgba8U(r.width, r.height)))
+        W, H = int(intrinsics.width), int(intrinsics.height)
+        self.DeclareAbstractOutputPort(
+            "color_image", lambda: AbstractValue.Make(ImageRgba8U(W, H)), self._calc, {self._in.ticket()}
+        )
+
+    def _calc(self, context, output):
+        output.get_mutable_value().mutable_data[:] = distort_image(self._in.Eval(context).data, self.maps)
