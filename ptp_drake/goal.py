@@ -72,7 +72,14 @@ class SensorBatch:
 
     @classmethod
     def from_crosses(
-        cls, intrinsics: Intrinsics, baseline: float, translation, rpy_deg, direction_errors_deg=None, K=None
+        cls,
+        intrinsics: Intrinsics,
+        baseline: float,
+        translation,
+        rpy_deg,
+        direction_errors_deg=None,
+        K=None,
+        estimated: Intrinsics | None = None,
     ) -> SensorBatch:
         """N sensors from N cross poses (LaserCross.rays_C over a batch axis).
 
@@ -81,6 +88,8 @@ class SensorBatch:
             translation, rpy_deg: (N, 3) cross poses in the camera frame (m, deg: LaserCross.translation, rpy_deg).
             direction_errors_deg: None (parallel lasers) or (N, 4, 2) deg (LaserCross.direction_errors_deg).
             K: (N, 4) intrinsic errors of eq. 68, or None (IDEAL_K for all).
+            estimated: the estimate the errors K apply to (Scenario.estimated_base: its distortion is the
+                estimated lens's); None: ``intrinsics``.
         """
         t = np.asarray(translation, float).reshape(-1, 3)
         rpy = np.asarray(rpy_deg, float).reshape(-1, 3)
@@ -93,8 +102,9 @@ class SensorBatch:
         k_ok = np.all(K[:, :2] > 0.0, axis=1)
         invalid[~k_ok] = BAD_INTRINSICS  # Scenario.validate checks the intrinsic errors first
         Kc = np.where(k_ok[:, None], K, IDEAL_K)
-        estimated = intrinsics.with_errors(*(Kc[:, i : i + 1] for i in range(4)))  # type: ignore[arg-type]
-        return cls(float(baseline), p_CO, u_C, intrinsics, K, estimated, invalid)
+        base = intrinsics if estimated is None else estimated
+        est = base.with_errors(*(Kc[:, i : i + 1] for i in range(4)))  # type: ignore[arg-type]
+        return cls(float(baseline), p_CO, u_C, intrinsics, K, est, invalid)
 
     def __len__(self) -> int:
         return len(self.p_CO)

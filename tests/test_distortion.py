@@ -268,3 +268,77 @@ def test_rendered_loop_through_a_lens_follows_the_pinhole_loop():
     dz = abs(r.extra["final_depth_error_mm"] - a.extra["final_depth_error_mm"])
     da = abs(r.extra["final_parallelism_error_deg"] - a.extra["final_parallelism_error_deg"])
     assert dz < 0.05 and da < 0.01
+
+
+# --- a distortion error: a calibration error of the stability analysis, the campaigns and the settled pose --------
+
+LENS_ERROR = [0.1, -0.05, 0.002, 0.0, 0.0]  # the estimate: k1 = -0.15 for -0.25, k2 = 0.03 for 0.08, p1 doubled
+
+
+def test_a_distortion_error_in_the_direct_route_is_drakes_linearization():
+    """M(e*) with the lens's measurement Jacobian (direct route) against Linearize of the AutoDiffXd diagram."""
+    from ptp_drake.stability import StabilityConfig, direct_sigma, linearized_sigma
+
+    kw = dict(features="corrected", distortion=PLUMB_BOB, translation=(0.02, 0.03, 0.0), rotation_deg=(5, -3, 2))
+    known = direct_sigma(StabilityConfig(**kw))
+    cfg = StabilityConfig(**kw, distortion_error=LENS_ERROR)
+    d, lin = direct_sigma(cfg), linearized_sigma(cfg)
+    np.testing.assert_allclose(np.sort_complex(d.sigma), np.sort_complex(lin.sigma), atol=1e-9)
+    assert np.abs(np.sort_complex(d.sigma) - np.sort_complex(known.sigma)).max() > 1e-3  # the error shows
+    pinhole = direct_sigma(StabilityConfig(**{**kw, "distortion": ()}))
+    np.testing.assert_allclose(np.sort_complex(known.sigma), np.sort_complex(pinhole.sigma), atol=1e-12)
+
+
+def test_a_distortion_error_in_campaigns_batched_is_drake():
+    """The batched campaign route with a lens and a distortion error replays through the Drake diagram."""
+    from ptp_drake.campaign.batched import simulate_batch
+    from ptp_drake.campaign.drake_route import simulate_drake
+    from ptp_drake.campaign.spec import CampaignSpec, draw_runs
+
+    spec = CampaignSpec(scenario="misaligned-in-image", runs=4, seed=3, noise=0.0, duration=4.0, workers=0,
+                        translation_std=0.01, rotation_std=3.0, max_tilt=25.0).validate()  # fmt: skip
+    base = spec.base_scenario()
+    base.intrinsics.distortion, base.distortion_error = list(PLUMB_BOB), list(LENS_ERROR)
+    draws = draw_runs(spec, range(4), base)
+    b = simulate_batch(base, "corrected", "constant", draws)
+    d = simulate_drake(base, "corrected", "constant", draws)
+    np.testing.assert_array_equal(b.reason, d.reason)
+    np.testing.assert_allclose(b.final_error_ratio, d.final_error_ratio, rtol=1e-6)
+    known = dc.replace(base, distortion_error=[])
+    k = simulate_batch(known, "corrected", "constant", draw_runs(spec, range(4), known))
+    ran = b.reason == "time_limit"
+    assert ran.sum() >= 2 and np.abs(k.final_error_ratio - b.final_error_ratio)[ran].min() > 1e-4  # and it shows
+
+
+def test_a_distortion_error_moves_the_settled_pose_where_the_measurement_says():
+    """s* from the model (desired model): the loop settles where the features of the measured image, through the
+    true lens and undistorted with the wrong one, equal s*; that pose solved independently with scipy."""
+    from scipy.optimize import least_squares
+
+    from ptp_drake.diagrams import make_sensor_model
+    from ptp_drake.geometry import intersect_plane
+    from ptp_drake.sensor import Sensor
+    from ptp_drake.simulate import simulate
+
+    sc = _lens_scenario(PLUMB_BOB)  # the cross is the ideal one: the lens is the only error of the model
+    sc.distortion_error, sc.duration, sc.gain = list(LENS_ERROR), 40.0, 0.6  # settled to 1e-9 m
+    res = simulate(sc, "corrected", "constant", desired="model", sensor="nominal")
+    known = simulate(dc.replace(sc, distortion_error=[]), "corrected", "constant", desired="model", sensor="nominal")
+    assert res.reason == known.reason == "converged" and abs(known.extra["final_depth_error_mm"]) < 1e-6
+    model = make_sensor_model(sc, "corrected", Sensor.from_scenario(sc, "nominal"), desired="model")
+    true_est = sc.estimated_intrinsics()
+    p_CO, u_C = sc.cross.rays_C()
+
+    def residual(q):  # plane Z = depth with normal tilted by (a, b) rad, in the camera frame
+        a, b, depth = q
+        n = np.array([np.sin(b), -np.sin(a) * np.cos(b), np.cos(a) * np.cos(b)])
+        x = normalize(true_est, project(sc.intrinsics, intersect_plane(n, -depth * n[2], p_CO, u_C)))
+        return model.features.value(x.reshape(4, 2), model.ctx) - model.s_star
+
+    q = least_squares(residual, [0.0, 0.0, sc.depth], xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    tilt = np.degrees(np.arccos(np.cos(q[0]) * np.cos(q[1])))
+    assert abs(res.extra["final_depth_error_mm"] - 1e3 * (q[2] - sc.depth)) < 1e-3
+    assert abs(res.extra["final_parallelism_error_deg"] - tilt) < 1e-4
+    assert abs(q[2] - sc.depth) > 1e-4  # a visible error: more than 0.1 mm
+    print(f"settled with the lens error: {res.extra['final_depth_error_mm']:.4f} mm, "
+          f"{res.extra['final_parallelism_error_deg']:.5f} deg")  # fmt: skip

@@ -112,6 +112,7 @@ def _prepare_runs(scenario: Scenario, fs: FeatureSet, law: str, draws: Draws, re
         draws.rpy_deg,
         draws.direction_deg,
         draws.intrinsics_error,
+        scenario.estimated_base(),
     )
     R0, p0 = _initial_poses(scenario, draws)
     goals = prepare_goals(sensors, scenario.depth, plane_in_camera(R0, p0, N_W, D_W), scenario.image_bounds)

@@ -48,6 +48,10 @@ class StabilityConfig:
     rotation_deg: Sequence[float] = (0.0, 0.0, 0.0)
     intrinsics_error: Sequence[float] = (1.0, 1.0, 0.0, 0.0)
     gain: float = 0.12
+    #: The camera's lens (OpenCV's coefficients, Intrinsics.distortion; empty: the pinhole) and the error of its
+    #: estimate (Scenario.distortion_error): a distortion error is a calibration error like ``intrinsics_error``.
+    distortion: Sequence[float] = ()
+    distortion_error: Sequence[float] = ()
     #: First camera pose (Appendix A tilt, distance), defaults of the ``ideal`` scenario.
     #: Only the ``plane`` features depend on it: their laser-direction prior is
     #: identified from the first image (plane_fit). For every other feature set
@@ -123,6 +127,8 @@ class StabilityConfig:
         sc.initial_distance = float(self.initial_distance)
         sc.initial_tilt_deg = [float(v) for v in self.initial_tilt_deg] if fs.needs_first_image else [0.0, 0.0]
         sc.intrinsics_error = [float(v) for v in self.intrinsics_error]
+        sc.intrinsics.distortion = [float(v) for v in self.distortion]
+        sc.distortion_error = [float(v) for v in self.distortion_error]
         sc.cross = LaserCross(
             baseline=float(self.baseline),
             translation=[float(v) for v in self.translation],
@@ -136,6 +142,8 @@ def sensor_and_law(cfg: StabilityConfig):
     sc = cfg.scenario()
     if cfg.sensor is not None and [float(v) for v in cfg.intrinsics_error] != [1.0, 1.0, 0.0, 0.0]:
         raise ConfigError("intrinsics_error: with a sensor model the estimated intrinsics are the model's; drop one")
+    if cfg.sensor is not None and any(float(v) != 0.0 for v in cfg.distortion_error):
+        raise ConfigError("distortion_error: with a sensor model the estimated camera is the model's; drop one")
     try:
         sensor = make_sensor_model(sc, cfg.features, cfg.sensor)
     except ServoTermination as exc:

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import block_diag
 
+from ..camera import measurement_jacobian
+from ..config import Intrinsics
 from ..control import combination_matrix
 from ..errors import ServoTermination
 from ..geometry import intersect_plane, reference_points_X0
@@ -36,8 +39,16 @@ def direct_M(cfg: StabilityConfig) -> np.ndarray:
         J = np.asarray(sensor.features.jacobian(sensor.ctx.x_star, sensor.ctx), float)
     except ServoTermination as exc:
         raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
-    L_s = J @ intrinsic_scaling(KU, KV) @ L_x
+    L_s = J @ image_scaling(sc.intrinsics, sensor.intrinsics, p_CS, KU, KV) @ L_x
     return closed_loop_matrix(L_s, law.L_star, law.W)
+
+
+def image_scaling(true: Intrinsics, estimated: Intrinsics, p_CS: np.ndarray, KU: float, KV: float) -> np.ndarray:
+    """d x~ / d x (8x8) at the goal spots p_CS (4x3): eq. 71's diag(K_u, K_v, ...) for a pinhole; with a lens,
+    the 2x2 blocks of the measurement x~ = normalize(estimated, project(true, x)) (camera.measurement_jacobian)."""
+    if not (true.has_distortion() or estimated.has_distortion()):
+        return intrinsic_scaling(KU, KV)
+    return block_diag(*measurement_jacobian(true, estimated, p_CS[:, :2] / p_CS[:, 2:3]))
 
 
 def direct_sigma(cfg: StabilityConfig) -> StabilityResult:
