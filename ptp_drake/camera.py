@@ -135,13 +135,14 @@ def undistort_pixels(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
 
 def measurement_jacobian(true: Intrinsics, estimated: Intrinsics, x: np.ndarray) -> np.ndarray:
     """(..., 2, 2) d x~ / d x of the measured point x~ = normalize(estimated, project(true, x)) at the true
-    normalized points ``x`` (..., 2), by AutoDiffXd: diag(K_u, K_v) of eq. 71 without distortion."""
+    normalized points ``x`` (..., 4, 2), by AutoDiffXd: diag(K_u, K_v) of eq. 71 without distortion. The fields of
+    ``estimated`` may be (N, 1) arrays for x (N, 4, 2) (one estimated camera per row, as in normalize)."""
     from pydrake.autodiffutils import AutoDiffXd
 
     x = np.asarray(x, float)
-    flat = x.reshape(-1, 2)
-    ad = np.array([[AutoDiffXd(a, [1.0, 0.0]), AutoDiffXd(b, [0.0, 1.0])] for a, b in flat], dtype=object)
-    p = np.concatenate([ad, np.full((len(ad), 1), AutoDiffXd(1.0, [0.0, 0.0]), dtype=object)], axis=1)
-    m = normalize(estimated, project(true, p))
-    J = np.array([[z.derivatives() for z in row] for row in m], float)
-    return J.reshape(x.shape[:-1] + (2, 2))
+    ad = np.empty(x.shape, dtype=object)
+    ad[..., 0] = np.vectorize(lambda a: AutoDiffXd(a, [1.0, 0.0]), otypes=[object])(x[..., 0])
+    ad[..., 1] = np.vectorize(lambda b: AutoDiffXd(b, [0.0, 1.0]), otypes=[object])(x[..., 1])
+    one = np.full(x.shape[:-1] + (1,), AutoDiffXd(1.0, [0.0, 0.0]), dtype=object)
+    m = normalize(estimated, project(true, np.concatenate([ad, one], axis=-1)))
+    return np.vectorize(lambda z: np.asarray(z.derivatives(), float), signature="()->(n)")(m)

@@ -140,3 +140,32 @@ def table2_markdown(rows) -> str:
         cells = [f"{row['ours'][k]} (paper: {row['paper'].get(k, '—')})".replace("|", "\\|") for k, _ in COLUMNS]
         lines.append(f"| {row['label']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+#: The lens of :func:`lens_sensitivity` (OpenCV's plumb_bob: k1, k2, p1, p2, k3; about 40 px at the image corners).
+LENS = (-0.25, 0.08, 0.001, -0.0005, 0.0)
+
+
+def lens_errors(lens=LENS) -> np.ndarray:
+    """(135, 5) errors of the estimated lens: k1 and k2 off by up to 100 % of the lens's (5 and 3 values), p1 and p2
+    by -0.002, 0, 0.002 each, k3 exact: a distortion error as Table 2's columns sample the other errors."""
+    k1, k2 = abs(lens[0]), abs(lens[1])
+    t = np.linspace(-0.002, 0.002, 3)
+    E = np.array(np.meshgrid(np.linspace(-k1, k1, 5), np.linspace(-k2, k2, 3), t, t, [0.0], indexing="ij"))
+    return E.reshape(5, -1).T
+
+
+def lens_sensitivity(depth=0.60, baseline=0.15, lens=LENS) -> list[dict]:
+    """Table 2's verdict for a distortion error, every feature set: ``lens`` the camera's, its estimate off by
+    :func:`lens_errors` (the cross aligned); {"features", "label", "lens": verdict, "min_re_sigma"}."""
+    check_table2_args(depth, baseline, 3)
+    E = lens_errors(lens)
+    zeros = np.zeros((len(E), 3))
+    rows = []
+    for cls in FEATURE_SETS.values():
+        fs = cls()
+        out = direct_sigma_batch(fs, zeros, zeros, depth=depth, baseline=baseline, distortion=lens, distortion_errors=E)
+        re = out.sigma.real[out.valid]
+        rows.append({"features": fs.name, "label": fs.symbol, "lens": _verdict(out.stable, out.valid),
+                     "min_re_sigma": float(re.min()) if re.size else float("nan")})  # fmt: skip
+    return rows

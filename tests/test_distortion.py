@@ -342,3 +342,60 @@ def test_a_distortion_error_moves_the_settled_pose_where_the_measurement_says():
     assert abs(q[2] - sc.depth) > 1e-4  # a visible error: more than 0.1 mm
     print(f"settled with the lens error: {res.extra['final_depth_error_mm']:.4f} mm, "
           f"{res.extra['final_parallelism_error_deg']:.5f} deg")  # fmt: skip
+
+
+def test_calibration_undistorts_its_observations():
+    """Noise-free observations through the lens: the cross is recovered exactly with the lens known, and with a
+    lens the estimate ignores (a pinhole assumed) the lines are off by millimetres."""
+    from ptp_drake.calibration.observations import ViewPlan
+    from ptp_drake.calibration.simulated import simulate_calibration
+
+    sc = _lens_scenario(PLUMB_BOB, "misaligned-in-image")
+    known = simulate_calibration(sc, ViewPlan(10), 0.0, 0, "cross", "analytic")
+    assert known.result.rms_px < 1e-6 and known.position_error_m.max() < 1e-7
+    pinhole = simulate_calibration(dc.replace(sc, distortion_error=[-c for c in PLUMB_BOB]), ViewPlan(10), 0.0, 0)
+    assert pinhole.position_error_m.max() > 1e-3
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["detect", "IMAGE", "--scenario", "ideal"],
+        ["calibrate", "--simulate", "--scenario", "ideal", "--out", "OUT"],
+        ["campaign", "--runs", "2", "--workers", "0", "--out", "OUT"],
+    ],
+    ids=["detect", "calibrate", "campaign"],
+)
+def test_every_command_with_a_scenario_takes_a_camera_file(tmp_path, capsys, command):
+    from ptp_drake.campaign.spec import CampaignSpec
+    from ptp_drake.cli.main import main
+
+    image = tmp_path / "spots.png"
+    cv2.imwrite(str(image), np.zeros((582, 782), np.uint8))
+    argv = [str(image) if a == "IMAGE" else str(tmp_path / "out") if a == "OUT" else a for a in command]
+    bad = _bad_ros(tmp_path, "  rows: 3\n  cols: 3\n  data: [1030.5", "  rows: 3\n  cols: 4\n  data: [1030.5")
+    assert main([*argv, "--camera", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "camera_matrix: expected 3x3" in err
+    assert not (tmp_path / "out").exists()
+    good = tmp_path / "ros.yaml"
+    good.write_text(ROS_CAMERA)
+    assert CampaignSpec(camera=str(good)).validate().base_scenario().estimated_intrinsics() == ROS_INTRINSICS
+
+
+def test_lens_sensitivity_is_the_direct_route_sample_by_sample():
+    """Table 2's lens verdict: the batched route over the distortion errors equals the scalar direct route (itself
+    Drake's Linearize above) at the sample with the smallest Re(sigma) and at a few others."""
+    from ptp_drake.stability import StabilityConfig, direct_sigma, direct_sigma_batch
+    from ptp_drake.table2 import LENS, lens_errors, lens_sensitivity
+
+    rows = {r["features"]: r for r in lens_sensitivity()}
+    E = lens_errors()
+    T = np.zeros((len(E), 3))
+    b = direct_sigma_batch("points", T, T, distortion=LENS, distortion_errors=E)
+    worst = int(np.argmin(b.sigma.real.min(axis=1)))
+    assert rows["points"]["min_re_sigma"] == b.sigma.real.min() and rows["points"]["lens"] == "✓"
+    for i in (worst, 0, 67, len(E) - 1):
+        d = direct_sigma(StabilityConfig(features="points", distortion=LENS, distortion_error=E[i]))
+        np.testing.assert_allclose(np.sort_complex(d.sigma), np.sort_complex(b.sigma[i]), atol=1e-12)
+    assert b.sigma.real.min() < 0.99  # the error shows: sigma = 1 with the lens known

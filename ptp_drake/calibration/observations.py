@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import project
+from ..camera import project, undistort
 from ..config import Intrinsics
 from ..errors import ConfigError
 
@@ -108,8 +108,10 @@ def back_project(obs: Observations, intr: Intrinsics) -> np.ndarray:
 
 
 def _normalize_rows(intr: Intrinsics, uv: np.ndarray) -> np.ndarray:
-    """Normalized points (m x 2) of m pixels (eq. 66; camera.normalize is the 4-spot form)."""
-    return np.column_stack([(uv[:, 0] - intr.u0) / intr.fku, (uv[:, 1] - intr.v0) / intr.fkv])
+    """Normalized points (m x 2) of m pixels (eq. 66; camera.normalize is the 4-spot form), undistorted with the
+    camera's lens (camera.undistort; the pixels are those of a real lens)."""
+    x = np.column_stack([(uv[:, 0] - intr.u0) / intr.fku, (uv[:, 1] - intr.v0) / intr.fkv])
+    return undistort(intr.distortion, x) if intr.has_distortion() else x
 
 
 def spots_on_planes(p: np.ndarray, u: np.ndarray, n: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -22,6 +22,7 @@ from pydrake.common.yaml import yaml_load_typed
 
 from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING, check_choice
 from ..config import Scenario, load_scenario
+from ..config.camera_file import apply_camera_file
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 
@@ -49,6 +50,8 @@ class CampaignSpec:
     features: list[str] = dc.field(default_factory=lambda: ["corrected"])
     laws: list[str] = dc.field(default_factory=lambda: ["constant"])
     scenario: str = "ideal"
+    #: A camera_info file (config.camera_file): the estimated camera of every run; "": the scenario's.
+    camera: str = ""
     runs: int = 100
     seed: int = 0
     translation_std: float = 0.0
@@ -127,6 +130,8 @@ class CampaignSpec:
     def base_scenario(self) -> Scenario:
         """The scenario every run starts from, with ``noise`` and ``duration`` applied (validated)."""
         sc = load_scenario(self.scenario)
+        if self.camera:
+            sc = apply_camera_file(sc, self.camera)
         if self.noise is not None:
             sc.pixel_noise_std = float(self.noise)
         if self.duration is not None:

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 from ..choices import PLANE_SOURCES, SENSING, SENSOR_PARAMETRISATIONS
+from ..config.camera_file import CAMERA_HELP
 from ..errors import ConfigError
 from ..outputs import output_path_arg
 
@@ -32,6 +33,7 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         help="built-in scenario or a Scenario YAML: its (estimated) intrinsics, and the Z offset of its cross "
         "(the unobservable translation along the lasers); with --simulate also the true sensor",
     )
+    p.add_argument("--camera", metavar="CAMERA.yaml", help=CAMERA_HELP)
     p.add_argument(
         "--model",
         choices=list(SENSOR_PARAMETRISATIONS),
@@ -121,6 +123,7 @@ def _print_text(out: dict, where: Path) -> None:
 def calibrate_main(args) -> int:
     """Run ``ptp-drake calibrate``; 0 on success, 2 on bad or degenerate input."""
     from ..config import load_scenario
+    from ..config.camera_file import apply_camera_file
     from ..outputs import check_output_dir, check_output_file
 
     try:
@@ -132,6 +135,8 @@ def calibrate_main(args) -> int:
     from ..config.sensor import save_sensor_file
 
     sc = load_scenario(args.scenario).validate()
+    if args.camera is not None:
+        sc = apply_camera_file(sc, args.camera).validate()
     if not (math.isfinite(args.outlier_sigma) and args.outlier_sigma >= 2.0):
         raise ConfigError(f"outlier-sigma: must be >= 2, got {args.outlier_sigma}")
     if args.simulate:

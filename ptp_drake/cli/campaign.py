@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING
+from ..config.camera_file import CAMERA_HELP
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import check_output_dir, output_path_arg
@@ -18,6 +19,7 @@ _FIELDS = {
     "features": "features",
     "law": "laws",
     "scenario": "scenario",
+    "camera": "camera",
     "runs": "runs",
     "seed": "seed",
     "translation_std": "translation_std",
@@ -54,6 +56,7 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--features", nargs="+", choices=list(FEATURE_SETS), metavar="F", help="feature sets")
     p.add_argument("--law", nargs="+", choices=list(LAWS), metavar="L", help="control laws (constant, current)")
     p.add_argument("--scenario", help="base scenario: a built-in name or a Scenario YAML file (default ideal)")
+    p.add_argument("--camera", metavar="CAMERA.yaml", help=CAMERA_HELP)
     p.add_argument("--runs", type=int, metavar="N", help="runs per feature set x law")
     p.add_argument("--seed", type=int, metavar="K", help="campaign seed; run i draws from SeedSequence([K, i])")
     p.add_argument("--translation-std", type=float, metavar="M", help="cross translation deviation per axis (m)")

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..choices import CHANNELS
+from ..config.camera_file import CAMERA_HELP
 from ..errors import ConfigError, ServoTermination
 
 
@@ -35,6 +36,7 @@ def add_detect_parser(sub) -> None:
         help="sensor model whose epipolar segments identify the spots and whose intrinsics normalize them: nominal, "
         "true or a sensor YAML file (ptp-drake calibrate); default: the scenario's cross, estimated intrinsics",
     )
+    p.add_argument("--camera", metavar="CAMERA.yaml", help=CAMERA_HELP)
     p.add_argument("--json", action="store_true", help="one JSON object per image and line")
     p.set_defaults(func=detect_main)
 
@@ -106,9 +108,12 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, s
 def detect_main(args) -> int:
     """Run ``ptp-drake detect``; exit 0 if every image has its four spots, else 1."""
     from ..config import load_scenario
+    from ..config.camera_file import apply_camera_file
     from ..sensor import resolve_sensor
 
     sc = load_scenario(args.scenario).validate()
+    if args.camera is not None:
+        sc = apply_camera_file(sc, args.camera).validate()
     sensor = resolve_sensor(args.sensor, sc)
     intr = sc.intrinsics
     images = [(p, read_image(p, int(intr.width), int(intr.height))) for p in args.images]  # all checked first

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..choices import ARM_MODES, DESIRED, LAWS, ON_LIMIT, PLANTS, SENSING
 from ..config import SCENARIO_NAMES
+from ..config.camera_file import CAMERA_HELP
 from ..config.run import RunConfig
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
@@ -144,8 +145,7 @@ def _add_model_args(p) -> None:
     p.add_argument(
         "--camera",
         metavar="CAMERA.yaml",
-        help="estimated camera (intrinsics and lens distortion): a ROS camera_info or OpenCV cv2.FileStorage YAML "
-        "(docs/camera.md); the world keeps the scenario's camera (default: the scenario's estimate)",
+        help=CAMERA_HELP,
     )
     _add(p, "--desired", "s* from the image at the desired pose (the paper) or from the sensor model alone "
          "(without --sensor: the nominal model)", choices=list(DESIRED))  # fmt: skip

@@ -20,6 +20,12 @@ import numpy as np
 from ..errors import ConfigError
 from .camera import DISTORTION_MODELS, Intrinsics
 
+#: Help of ``--camera`` (every command that takes a scenario).
+CAMERA_HELP = (
+    "estimated camera (intrinsics and lens distortion): a ROS camera_info or OpenCV cv2.FileStorage YAML "
+    "(docs/camera.md); the world keeps the scenario's camera (default: the scenario's estimate)"
+)
+
 #: ROS distortion_model names and their number of coefficients.
 ROS_MODELS = {name: n for n, name in DISTORTION_MODELS.items() if n}
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..camera import measurement_jacobian
 from ..control import ServoLaw, combination_matrix
 from ..features import FeatureContext, FeatureSet, as_feature_set
 from ..geometry import plane_in_camera, reference_points_X0
@@ -31,13 +32,20 @@ def spots_interaction_batch(X0: np.ndarray, x: np.ndarray, Z: np.ndarray) -> np.
 
 
 def goal_interaction_batch(goals: GoalImages) -> np.ndarray:
-    """L_x~ (N, 8, 6) of the actual sensors at their goal: eq. 18 at n = (0, 0, 1), D = -Z*, scaled by eq. 71."""
+    """L_x~ (N, 8, 6) of the actual sensors at their goal: eq. 18 at n = (0, 0, 1), D = -Z*, scaled by eq. 71
+    (with a lens, by the 2x2 blocks of d x~ / d x, camera.measurement_jacobian, as direct.image_scaling)."""
     s = goals.sensors
     with np.errstate(divide="ignore", invalid="ignore"):
         X0 = reference_points_X0(s.p_CO, s.u_C)
         p_CS = goals.p_CS
-        L_x = spots_interaction_batch(X0, p_CS[..., :2] / p_CS[..., 2:3], p_CS[..., 2])
-    return L_x * np.tile(s.K[:, :2], 4)[:, :, None]
+        x = p_CS[..., :2] / p_CS[..., 2:3]
+        L_x = spots_interaction_batch(X0, x, p_CS[..., 2])
+    if not (s.intrinsics.has_distortion() or s.estimated.has_distortion()):
+        return L_x * np.tile(s.K[:, :2], 4)[:, :, None]
+    ok = np.all(np.isfinite(x), axis=(1, 2))
+    J = np.full(x.shape + (2,), np.nan)
+    J[ok] = measurement_jacobian(s.intrinsics, s.subset(ok).estimated, x[ok])
+    return np.einsum("nkij,nkjl->nkil", J, L_x.reshape(len(x), 4, 2, 6)).reshape(len(x), 8, 6)
 
 
 def _closed_loop_batch(fs, J, L_x, x_t, idx, baseline, depth, law, gain) -> np.ndarray:
@@ -64,15 +72,25 @@ def direct_sigma_batch(
     depth: float = 0.60,
     baseline: float = 0.15,
     law: str = "constant",
+    distortion=(),
+    distortion_errors=None,
 ) -> BatchStabilityResult:
     """Vectorized direct route over N sensors sharing features, Z*, L (same numbers as :func:`direct_sigma`).
 
     Args:
         translations, rotations_deg: (N, 3) cross poses; intrinsics_errors: (N, 4) or None.
+        distortion: the camera's lens (StabilityConfig.distortion); distortion_errors: (N, len(distortion)) errors
+            of each sensor's estimate (StabilityConfig.distortion_error), or None (the lens known).
     """
     fs = as_feature_set(features)
-    sc = StabilityConfig(features=fs.name, law=law, depth=depth, baseline=baseline).scenario()
-    sensors = SensorBatch.from_crosses(sc.intrinsics, baseline, translations, rotations_deg, K=intrinsics_errors)
+    sc = StabilityConfig(features=fs.name, law=law, depth=depth, baseline=baseline, distortion=distortion).scenario()
+    est = sc.intrinsics
+    if distortion_errors is not None:
+        err = np.asarray(distortion_errors, float).reshape(len(np.atleast_2d(translations)), -1)
+        est = sc.intrinsics.with_distortion_error([err[:, i : i + 1] for i in range(err.shape[1])])
+    sensors = SensorBatch.from_crosses(
+        sc.intrinsics, baseline, translations, rotations_deg, K=intrinsics_errors, estimated=est
+    )
     X_WC0 = initial_camera_pose(sc)
     goals = prepare_goals(sensors, depth, plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W))
     errors = goals.errors()
