@@ -113,7 +113,9 @@ class SensorBatch:
         """The sensors ``idx`` (indices or a bool mask)."""
         e = self.estimated
         est = dc.replace(e, **{f: np.asarray(getattr(e, f))[idx] for f in ("fku", "fkv", "u0", "v0")})
-        est.distortion = [np.asarray(c)[idx] if np.ndim(c) else c for c in e.distortion]  # per-sensor coefficients: (N, 1)
+        est.distortion = [
+            np.asarray(c)[idx] if np.ndim(c) else c for c in e.distortion
+        ]  # per-sensor coefficients: (N, 1)
         return SensorBatch(
             self.baseline, self.p_CO[idx], self.u_C[idx], self.intrinsics, self.K[idx], est, self.invalid[idx]
         )
