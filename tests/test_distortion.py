@@ -399,3 +399,32 @@ def test_lens_sensitivity_is_the_direct_route_sample_by_sample():
         d = direct_sigma(StabilityConfig(features="points", distortion=LENS, distortion_error=E[i]))
         np.testing.assert_allclose(np.sort_complex(d.sigma), np.sort_complex(b.sigma[i]), atol=1e-12)
     assert b.sigma.real.min() < 0.99  # the error shows: sigma = 1 with the lens known
+
+
+def test_a_run_with_a_lens_and_a_camera_file_replays_from_run_yaml(tmp_path):
+    from ptp_drake.config.run import RunConfig, load_run, save_run
+
+    ros = tmp_path / "ros.yaml"
+    ros.write_text(ROS_CAMERA)
+    run = RunConfig(scenario=_lens_scenario(RATIONAL)).with_camera(ros).validate()
+    (tmp_path / "run.yaml").write_text(save_run(run))
+    back = load_run(tmp_path / "run.yaml").validate()
+    assert back.scenario.intrinsics.distortion == RATIONAL
+    assert back.scenario.estimated_intrinsics() == ROS_INTRINSICS
+
+
+@pytest.mark.slow
+def test_rendered_loop_through_a_lens_ends_where_the_pinhole_rendered_loop_ends():
+    """30 s of rendered frames, ``ideal``: through the lens (estimate = truth) and without; the final poses within
+    0.05 mm and 0.01 deg (measured 0.014 mm, 0.0036 deg)."""
+    from ptp_drake.simulate import simulate
+
+    ends = []
+    for d in (PLUMB_BOB, []):
+        sc = _lens_scenario(d)
+        sc.duration = 30.0
+        r = simulate(sc, "corrected", "constant", sensing="rendered")
+        assert r.reason == "converged" and r.extra["lost_frames"] == 0
+        ends.append((r.extra["final_depth_error_mm"], r.extra["final_parallelism_error_deg"]))
+    (z1, a1), (z0, a0) = ends
+    assert abs(z1 - z0) < 0.05 and abs(a1 - a0) < 0.01

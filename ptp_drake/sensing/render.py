@@ -54,6 +54,7 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 from ..camera import vector_to_pose
 from ..config import Intrinsics, Scenario
 from ..config.sensing import SensingConfig
+from ..errors import ConfigError
 from .camera_model import CLIPPING, DRAKE_PIXEL_OFFSET, RENDERER_NAME
 from .lens import LensDistortion, render_intrinsics
 
@@ -298,6 +299,8 @@ class FrameRenderer:
         from .formation import ImageFormation
 
         self.scenario = scenario.validate()
+        if look is not None and not look.full and scenario.intrinsics.has_distortion():
+            raise ConfigError("look: the windows are pinhole crops; a camera with lens distortion renders whole frames")
         self.X_WP = RigidTransform() if X_WP is None else X_WP
         b = DiagramBuilder()
         cross = scenario.cross
