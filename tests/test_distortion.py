@@ -210,8 +210,6 @@ def _lens_scenario(d=PLUMB_BOB, name="ideal"):
 def test_detector_finds_spots_drawn_at_their_distorted_truth():
     """Gaussian spots drawn by numpy at cv2.projectPoints' pixels of the cross's spots: detected within 0.1 px RMS
     and identified on the undistorted epipolar segments."""
-    from ptp_drake.geometry import intersect_plane, plane_in_camera
-    from ptp_drake.poses import D_W, N_W, initial_camera_pose
     from ptp_drake.sensing.detect import detect
     from ptp_drake.sensing.identify import EpipolarModel
 
@@ -219,22 +217,53 @@ def test_detector_finds_spots_drawn_at_their_distorted_truth():
     model = EpipolarModel.from_scenario(sc)
     rows = []
     for tilt in ([-30.0, 15.0], [20.0, -25.0], [0.0, 0.0]):
-        sc.initial_tilt_deg = tilt
-        X = initial_camera_pose(sc)
-        n, D = plane_in_camera(X.rotation().matrix(), X.translation(), N_W, D_W)
-        P = intersect_plane(n, D, *sc.cross.rays_C())
-        truth, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), LENS.matrix(), np.array(PLUMB_BOB))
-        truth = truth.reshape(4, 2)
-        v, u = np.mgrid[0:582, 0:782].astype(float)
-        img = np.zeros((582, 782))
-        for cu, cv in truth:
-            img += 200.0 * np.exp(-((u - cu) ** 2 + (v - cv) ** 2) / (2 * 2.5**2))
-        det = detect(np.clip(img + 10.0, 0, 255).astype(np.uint8), model, sc.sensing, channel="gray")
+        img, truth, _ = _lens_image(sc, tilt)
+        det = detect(img, model, sc.sensing, channel="gray")
         assert det.all_valid, det.identification.status
         rows.append(det.pixels - truth)
         np.testing.assert_array_less(model.distances(truth)[np.arange(4), np.arange(4)], 1e-6)
     err = np.linalg.norm(np.concatenate(rows), axis=1)
     assert np.sqrt(np.mean(err**2)) < 0.1
+
+
+def _lens_image(sc, tilt):
+    """(image, distorted truth (4, 2), pinhole normalized truth (4, 2)): Gaussian spots drawn at cv2.projectPoints'
+    pixels of the cross's spots with the camera at the Appendix A pose of ``tilt``."""
+    from ptp_drake.geometry import intersect_plane, plane_in_camera
+    from ptp_drake.poses import D_W, N_W, initial_camera_pose
+
+    sc = dc.replace(sc, initial_tilt_deg=list(tilt))
+    X = initial_camera_pose(sc)
+    P = intersect_plane(*plane_in_camera(X.rotation().matrix(), X.translation(), N_W, D_W), *sc.cross.rays_C())
+    truth, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), LENS.matrix(), np.array(PLUMB_BOB))
+    truth = truth.reshape(4, 2)
+    v, u = np.mgrid[0:582, 0:782].astype(float)
+    img = np.full((582, 782), 10.0)
+    for cu, cv in truth:
+        img += 200.0 * np.exp(-((u - cu) ** 2 + (v - cv) ** 2) / (2 * 2.5**2))
+    return np.clip(img, 0, 255).astype(np.uint8), truth, P[:, :2] / P[:, 2:]
+
+
+def test_detect_with_a_camera_file_undistorts_the_spots(tmp_path, capsys):
+    """``ptp-drake detect --camera``: the spots are the distorted pixels, the features those of the pinhole's points."""
+    import json
+
+    from ptp_drake.cli.main import main
+
+    img, truth, x_true = _lens_image(_lens_scenario([]), [-20.0, 10.0])
+    cv2.imwrite(str(tmp_path / "spots.png"), img)
+    cam = _opencv_file(tmp_path / "camera.yaml", LENS.matrix(), PLUMB_BOB)
+    reports = []
+    for extra in (["--camera", str(cam)], []):
+        assert main(["detect", str(tmp_path / "spots.png"), "--scenario", "ideal", "--json", "--channel", "gray",
+                     *extra]) == 0  # fmt: skip
+        reports.append(json.loads(capsys.readouterr().out))
+    lens, pinhole = reports
+    assert np.linalg.norm(np.array(lens["spots"]) - truth, axis=1).max() < 0.2
+    s = np.array(lens["features"]["points"]["s"])  # (y1, x2, y3, x4), eq. 55
+    np.testing.assert_allclose(s, [x_true[0, 1], x_true[1, 0], x_true[2, 1], x_true[3, 0]], atol=2e-4)
+    x_d = normalize(Intrinsics(), np.array(pinhole["spots"]))  # without the file: the distorted points
+    np.testing.assert_allclose(pinhole["features"]["points"]["s"], [x_d[0, 1], x_d[1, 0], x_d[2, 1], x_d[3, 0]])
 
 
 def test_analytic_loop_with_a_known_lens_is_the_pinhole_loop():
