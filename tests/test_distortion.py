@@ -457,3 +457,14 @@ def test_rendered_loop_through_a_lens_ends_where_the_pinhole_rendered_loop_ends(
         ends.append((r.extra["final_depth_error_mm"], r.extra["final_parallelism_error_deg"]))
     (z1, a1), (z0, a0) = ends
     assert abs(z1 - z0) < 0.05 and abs(a1 - a0) < 0.01
+
+
+def test_epipolar_curves_through_the_lens_are_the_straight_undistorted_segments():
+    from ptp_drake.sensing.identify import EpipolarModel
+
+    model = EpipolarModel.from_scenario(_lens_scenario())
+    curves = model.image_segments()
+    for i in range(4):
+        assert model.distances(curves[i])[i].max() < 1e-6
+    bow = np.abs(curves[:, 32] - 0.5 * (curves[:, 0] + curves[:, -1])).max()
+    assert bow > 0.1  # the distorted segments are not straight

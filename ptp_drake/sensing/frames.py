@@ -27,7 +27,10 @@ def draw_detections(image: np.ndarray, detection: SpotDetection, model: Epipolar
         rgb = cv2.cvtColor(rgb, cv2.COLOR_GRAY2RGB)
     rgb = np.ascontiguousarray(rgb)
     h, w = rgb.shape[:2]
-    for i, (a, b) in enumerate(model.segments()):
+    if model.intrinsics.has_distortion():  # the segments are curves in the distorted image
+        for i, curve in enumerate(model.image_segments()):
+            cv2.polylines(rgb, [np.round(curve).astype(np.int32)], False, LASER_COLOURS[i], 1, cv2.LINE_AA)
+    for i, (a, b) in enumerate(() if model.intrinsics.has_distortion() else model.segments()):
         ok, p, q = cv2.clipLine((0, 0, w, h), tuple(int(round(c)) for c in a), tuple(int(round(c)) for c in b))
         if ok:
             cv2.line(rgb, p, q, LASER_COLOURS[i], 1, cv2.LINE_AA)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..camera import undistort_pixels
+from ..camera import project, undistort_pixels
 from ..config import Intrinsics, Scenario
 from ..sensor import Sensor
 
@@ -73,6 +73,14 @@ class EpipolarModel:
         """Pixel end points (4, 2, 2) of each laser's segment: [i, 0] at Z_min, [i, 1] at Z_max (a copy), in the
         undistorted image (:meth:`undistorted`)."""
         return self._segments.copy()
+
+    def image_segments(self, n: int = 65) -> np.ndarray:
+        """(4, n, 2) pixels along each laser's segment as the camera sees it (through the estimated lens, a curve
+        when it distorts): the projections of its ray's points at n depths from Z_min to Z_max (1/Z affine)."""
+        s = np.linspace(0.0, 1.0, n)
+        z0, z1 = self.depth_range
+        depths = 1.0 / ((1.0 - s) / z0 + s / z1)
+        return np.stack([project(self.intrinsics, self.sensor.points_at_depth(z)) for z in depths], axis=1)
 
     def vanishing_points(self) -> np.ndarray:
         """Pixels (4x2) of the lasers' vanishing points (the end of each half-line of positive depth)."""
