@@ -66,7 +66,7 @@ def undistort(d, x_d: np.ndarray) -> np.ndarray:
     for _ in range(UNDISTORT_MAX_ITERATIONS):
         radial, dx, dy = _radial_tangential(d, x[..., 0], x[..., 1])
         new = np.stack([(x_d[..., 0] - dx) / radial, (x_d[..., 1] - dy) / radial], axis=-1)
-        step = np.abs(values(new) - values(x))
+        step = np.abs(new - x) if new.dtype != object else np.abs(values(new) - values(x))
         x = new
         if not np.any(step > UNDISTORT_TOLERANCE):  # NaN rows (lasers that miss) stop it too
             break

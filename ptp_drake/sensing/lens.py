@@ -3,7 +3,8 @@
 Drake's RenderEngineVtk renders the pinhole of eq. 64 only. A camera with OpenCV's distortion
 (``Intrinsics.distortion``) sees at its pixel u_d what the pinhole sees at its undistorted pixel u_p =
 K x, x = undistort(K^-1 u_d) (camera.project's model inverted). :func:`lens_maps` computes u_p for every pixel of
-the distorted image once per camera (cv2.undistortPoints on the pixel grid, iterated to 1e-15), and the pinhole
+the distorted image once per camera (camera.undistort_pixels on the pixel grid, the model's own inverse, which
+tests/test_distortion.py checks against cv2.undistortPoints), and the pinhole
 it is rendered by, :func:`render_intrinsics`: the camera's K with the image grown on each side until it holds
 every u_p (plus a 2-pixel interpolation margin), so the distorted image has no hole at its border (barrel
 distortion sees beyond the pinhole's frame). Each frame is then one ``cv2.remap`` (bilinear).
@@ -21,12 +22,11 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
+from ..camera import undistort_pixels
 from ..config import Intrinsics
 
 #: Pixels of interpolation margin around the undistorted grid in the rendered pinhole image.
 MARGIN_PX = 2
-#: Iterations and tolerance (px) of cv2.undistortPoints on the pixel grid.
-GRID_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15)
 
 
 @dc.dataclass(frozen=True)
@@ -49,9 +49,7 @@ def _maps(key: tuple) -> LensMaps:
     fku, fkv, u0, v0, W, H, d = key
     intr = Intrinsics(fku, fkv, u0, v0, W, H, list(d))
     u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
-    grid = np.stack([u.ravel(), v.ravel()], axis=-1).reshape(-1, 1, 2)
-    K = intr.matrix()
-    pin = cv2.undistortPoints(grid, K, np.asarray(d, float), None, K, criteria=GRID_CRITERIA).reshape(H, W, 2)
+    pin = undistort_pixels(intr, np.stack([u, v], axis=-1))  # (H, W, 2), the project's undistortion
     left = max(0, math.ceil(-pin[..., 0].min())) + MARGIN_PX
     top = max(0, math.ceil(-pin[..., 1].min())) + MARGIN_PX
     right = max(0, math.ceil(pin[..., 0].max() - (W - 1))) + MARGIN_PX
