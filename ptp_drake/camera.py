@@ -13,6 +13,7 @@ import numpy as np
 
 from .config import Intrinsics
 from .errors import ServoTermination
+from .scalar import AutoDiffXd
 from .scalar import scalar_value as value
 from .scalar import value as values
 
@@ -137,8 +138,6 @@ def measurement_jacobian(true: Intrinsics, estimated: Intrinsics, x: np.ndarray)
     """(..., 2, 2) d x~ / d x of the measured point x~ = normalize(estimated, project(true, x)) at the true
     normalized points ``x`` (..., 4, 2), by AutoDiffXd: diag(K_u, K_v) of eq. 71 without distortion. The fields of
     ``estimated`` may be (N, 1) arrays for x (N, 4, 2) (one estimated camera per row, as in normalize)."""
-    from pydrake.autodiffutils import AutoDiffXd
-
     x = np.asarray(x, float)
     ad = np.empty(x.shape, dtype=object)
     ad[..., 0] = np.vectorize(lambda a: AutoDiffXd(a, [1.0, 0.0]), otypes=[object])(x[..., 0])

@@ -66,15 +66,17 @@ def _read_ros(text: str, what: str) -> dict:
 
 
 def _ros_matrix(node, name: str, shape: tuple[int, int], what: str) -> np.ndarray:
-    """A ROS {rows, cols, data} matrix of ``shape`` (the distortion may be written as 1 x n or n x 1)."""
+    """A ROS {rows, cols, data} matrix of ``shape`` (a vector, 1 x n, may also be written n x 1)."""
     if not isinstance(node, dict) or not all(k in node for k in ("rows", "cols", "data")):
         raise ConfigError(f"{what}: {name}: expected a mapping with rows, cols and data")
     rows, cols, data = node["rows"], node["cols"], node["data"]
     n = shape[0] * shape[1]
-    if not isinstance(data, list) or len(data) != n or {rows * cols} != {n} or rows not in (1, shape[0], shape[1]):
-        got = len(data) if isinstance(data, list) else data
-        raise ConfigError(f"{what}: {name}: expected {shape[0]}x{shape[1]} ({n} numbers), got rows {rows}, "
-                          f"cols {cols}, {got} numbers")  # fmt: skip
+    ok_shape = (rows, cols) == shape or (shape[0] == 1 and (rows, cols) == (n, 1))
+    if not ok_shape or not isinstance(data, list) or len(data) != n:
+        got = len(data) if isinstance(data, list) else repr(data)
+        raise ConfigError(
+            f"{what}: {name}: expected {shape[0]}x{shape[1]} ({n} numbers), got rows {rows}, cols {cols}, {got} numbers"
+        )
     return _finite(data, name, what).reshape(shape)
 
 
