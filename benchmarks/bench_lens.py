@@ -8,7 +8,7 @@ Four figures, each the minimum and maximum over ``--repeat`` repetitions (the ma
 * a rendered frame (RenderEngineVtk, image formation): the pinhole camera's whole frame, and the lens's (the wider
   pinhole render remapped);
 * the rendered loop (ideal, corrected, constant, 40 ms, ``--duration`` s): its real-time factor in wall time of the
-  whole ``simulate`` call with the lens (whole frames) and without (whole frames, and the epipolar windows).
+  whole ``simulate`` call with the lens and without, on the epipolar windows and on whole frames.
 
     PYTHONPATH=. python benchmarks/bench_lens.py [--frames 30] [--duration 10] [--repeat 3]
     PYTHONPATH=. python benchmarks/bench_lens.py --quick   # 3 frames, 1 s, one repetition
@@ -87,7 +87,7 @@ def frame_costs(frames: int, repeat: int) -> None:
 def loop_costs(duration: float, repeat: int) -> None:
     """Real-time factor (simulated / wall s) of the rendered loop with and without the lens."""
     for name, d, region in (("pinhole, windows", [], "epipolar"), ("pinhole, whole", [], "full"),
-                            ("lens, whole", LENS, "epipolar")):  # fmt: skip
+                            ("lens, windows", LENS, "epipolar"), ("lens, whole", LENS, "full")):  # fmt: skip
         rtf = []
         for _ in range(repeat):
             sc = load_scenario("ideal")

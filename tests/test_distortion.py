@@ -266,6 +266,30 @@ def test_detect_with_a_camera_file_undistorts_the_spots(tmp_path, capsys):
     np.testing.assert_allclose(pinhole["features"]["points"]["s"], [x_d[0, 1], x_d[1, 0], x_d[2, 1], x_d[3, 0]])
 
 
+def test_windows_through_the_lens_are_the_whole_frames_inside_the_windows():
+    """The windowed chain through the lens (pinhole windows rendered, each remapped) against the whole frame through
+    the lens: within one 8-bit level inside the windows, the same spots within 0.01 px."""
+    from ptp_drake.sensing.accuracy import sample_pose
+    from ptp_drake.sensing.detect import detect
+    from ptp_drake.sensing.identify import EpipolarModel
+    from ptp_drake.sensing.look import look_windows
+    from ptp_drake.sensing.render import FrameRenderer
+
+    sc = _lens_scenario()
+    model = EpipolarModel.from_scenario(sc)
+    look = look_windows(model, sc.sensing, sc.intrinsics)
+    assert not look.full and look.fraction() < 0.5
+    mask, renderer, rng = look.mask(), FrameRenderer(sc, look=look), np.random.default_rng(3)
+    for k in range(3):
+        X_WC = sample_pose(sc, rng)
+        whole, windowed = renderer.render(X_WC, t=0.04 * k), renderer.render(X_WC, t=0.04 * k, windowed=True)
+        diff = np.abs(whole.astype(int) - windowed.astype(int))[mask]
+        assert diff.max() <= 1 and np.count_nonzero(diff) <= 20 and not windowed[~mask].any()
+        a, b = detect(whole, model, sc.sensing), detect(windowed, model, sc.sensing, look=mask)
+        np.testing.assert_array_equal(a.valid, b.valid)
+        np.testing.assert_allclose(a.pixels[a.valid], b.pixels[b.valid], atol=0.01)
+
+
 def test_analytic_loop_with_a_known_lens_is_the_pinhole_loop():
     """True = estimated distortion: the measured normalized points are the pinhole's, e(t) equal to 1e-9."""
     from ptp_drake.simulate import simulate
@@ -293,7 +317,7 @@ def test_rendered_loop_through_a_lens_follows_the_pinhole_loop():
     sc0.duration, sc0.pixel_noise_std = 1.2, 0.0
     a = simulate(sc0, "corrected", "constant")
     assert r.reason == a.reason == "time_limit" and r.extra["lost_frames"] == 0
-    assert r.extra["detection_rms_px"] <= 0.1 and r.extra["look_region"] == "full"
+    assert r.extra["detection_rms_px"] <= 0.1 and r.extra["look_region"] == "epipolar"
     dz = abs(r.extra["final_depth_error_mm"] - a.extra["final_depth_error_mm"])
     da = abs(r.extra["final_parallelism_error_deg"] - a.extra["final_parallelism_error_deg"])
     assert dz < 0.05 and da < 0.01

@@ -8,7 +8,8 @@ Used by ``diagrams.AddSensorAndController`` (free camera) and ``arm.diagrams.Mak
 
 ``look_camera`` (look.WindowedCamera) renders the windows around the epipolar segments where the detector
 looks (``sensing.look_region``, look.py), or the whole image; ``rgbd_camera`` (the whole frame) stays in the
-diagram, rendered only when its port is evaluated.
+diagram, rendered only when its port is evaluated. Through a lens both render the pinhole and are remapped
+(lens.py: ``lens`` after ``rgbd_camera``, ``look_lens`` after ``look_camera``).
 
 The loop is for simulation only: the renderer is float-only and has no derivatives (Linearize the
 analytic loop instead).
@@ -22,7 +23,8 @@ from pydrake.systems.framework import DiagramBuilder
 
 from .formation import ImageFormation, WindowFormation
 from .identify import EpipolarModel
-from .look import WindowedCamera, look_windows
+from .lens import add_windowed_camera
+from .look import look_windows
 from .loop import FrameRecorder, SpotSensor, frame_indices
 from .render import AddSpotScene
 
@@ -74,10 +76,9 @@ def AddRenderedSensing(
         formation = builder.AddNamedSystem("formation", ImageFormation(scenario, with_noise))
         builder.Connect(scene["color_image"], formation.GetInputPort("rendered"))
     else:
-        camera = builder.AddNamedSystem("look_camera", WindowedCamera(intrinsics, look, scene["camera_frame_id"]))
-        builder.Connect(scene["scene_graph"].get_query_output_port(), camera.GetInputPort("query_object"))
+        camera, windows = add_windowed_camera(builder, intrinsics, look, scene)
         formation = builder.AddNamedSystem("formation", WindowFormation(scenario, look, with_noise))
-        builder.Connect(camera.GetOutputPort("windows"), formation.GetInputPort("windows"))
+        builder.Connect(windows, formation.GetInputPort("windows"))
         extra["look_camera"] = camera
     mask = None if look.full else look.mask()
     sensor = builder.AddNamedSystem("spot_sensor", SpotSensor(scenario, model, initial_pixels, period, mask))

@@ -90,3 +90,69 @@ class LensDistortion(LeafSystem):
 
     def _calc(self, context, output):
         output.get_mutable_value().mutable_data[:] = distort_image(self._in.Eval(context).data, self.maps)
+
+
+def pinhole_look(look, maps: LensMaps):
+    """The windows of the pinhole render that hold the undistorted pixels of each window of ``look`` (its
+    render_boxes, a look.LookWindows of the camera), EDGE_PX + MARGIN_PX wider (the render's edge effects stay out
+    of the remapped window) and the principal point (a CameraInfo condition)."""
+    from .look import EDGE_PX, LookWindows
+
+    r, pad = maps.render, EDGE_PX + MARGIN_PX
+    boxes = []
+    for x0, y0, x1, y1 in look.render_boxes:
+        mu, mv = maps.map_u[y0:y1, x0:x1], maps.map_v[y0:y1, x0:x1]
+        cx, cy = float(r.u0) + 0.5, float(r.v0) + 0.5
+        boxes.append((max(0, min(math.floor(mu.min()) - pad, math.floor(cx) - 1)),
+                      max(0, min(math.floor(mv.min()) - pad, math.floor(cy) - 1)),
+                      min(r.width, max(math.ceil(mu.max()) + pad + 1, math.ceil(cx) + 1)),
+                      min(r.height, max(math.ceil(mv.max()) + pad + 1, math.ceil(cy) + 1))))  # fmt: skip
+    return LookWindows(int(r.width), int(r.height), tuple(boxes), tuple(boxes))
+
+
+class LensWindows(LeafSystem):
+    """The windowed chain through the lens: input ``pinhole_windows`` (look.WindowImages of a WindowedCamera of the
+    pinhole render on :func:`pinhole_look`'s windows), output ``windows`` (WindowImages of the camera's windows,
+    ``look.render_boxes``), each remapped from its pinhole window (:func:`distort_image`)."""
+
+    def __init__(self, intrinsics: Intrinsics, look):
+        from .look import WindowImages
+
+        super().__init__()
+        self.maps, self.look = lens_maps(intrinsics), look
+        self.pinhole = pinhole_look(look, self.maps)
+        self._in = self.DeclareAbstractInputPort("pinhole_windows", AbstractValue.Make(WindowImages()))
+        self.DeclareAbstractOutputPort(
+            "windows", lambda: AbstractValue.Make(WindowImages()), self._calc, {self._in.ticket()}
+        )
+
+    def _calc(self, context, output):
+        from .look import WindowImages
+
+        src = self._in.Eval(context)
+        images = []
+        for i, ((x0, y0, x1, y1), (a0, b0, _, _)) in enumerate(zip(self.look.render_boxes, self.pinhole.boxes)):
+            sub = LensMaps(self.maps.render, self.maps.map_u[y0:y1, x0:x1] - a0, self.maps.map_v[y0:y1, x0:x1] - b0)
+            img = ImageRgba8U(x1 - x0, y1 - y0)
+            img.mutable_data[:] = distort_image(src.rgba(i), sub)
+            images.append(img)
+        output.set_value(WindowImages(self.look.render_boxes, tuple(images)))
+
+
+def add_windowed_camera(builder, intrinsics, look, scene: dict, prefix: str = "look"):
+    """The windows of ``look`` rendered (``{prefix}_camera``, look.WindowedCamera) and, through a lens, remapped
+    (``{prefix}_lens``, lens.LensWindows, from the windows of the pinhole render); returns (camera, windows port)."""
+    from .look import WindowedCamera
+
+    if not intrinsics.has_distortion():
+        camera = builder.AddNamedSystem(f"{prefix}_camera", WindowedCamera(intrinsics, look, scene["camera_frame_id"]))
+        builder.Connect(scene["scene_graph"].get_query_output_port(), camera.GetInputPort("query_object"))
+        return camera, camera.GetOutputPort("windows")
+    lens = LensWindows(intrinsics, look)
+    camera = builder.AddNamedSystem(
+        f"{prefix}_camera", WindowedCamera(lens.maps.render, lens.pinhole, scene["camera_frame_id"])
+    )
+    builder.Connect(scene["scene_graph"].get_query_output_port(), camera.GetInputPort("query_object"))
+    builder.AddNamedSystem(f"{prefix}_lens", lens)
+    builder.Connect(camera.GetOutputPort("windows"), lens.GetInputPort("pinhole_windows"))
+    return camera, lens.GetOutputPort("windows")

@@ -162,17 +162,23 @@ def _merge(boxes: list[Box]) -> list[Box]:
 def look_windows(model: EpipolarModel, sensing: SensingConfig, intrinsics: Intrinsics) -> LookWindows:
     """The windows of the camera's image (``intrinsics``: the TRUE ones, which render) the detector must see
     (module docstring), or the whole image. Every window holds the principal point (a CameraInfo condition).
-    A camera with lens distortion looks at the whole image (its frame is a remapped pinhole render, lens.py)."""
+    Through a lens (the model's estimated one) the windows cover the segments' curves (lens.py renders them)."""
     W, H = int(intrinsics.width), int(intrinsics.height)
     centre = (float(intrinsics.u0) + DRAKE_PIXEL_OFFSET, float(intrinsics.v0) + DRAKE_PIXEL_OFFSET)
-    if sensing.look_region == "full" or intrinsics.has_distortion():  # a window is a pinhole crop: no lens
+    if sensing.look_region == "full":
         return LookWindows.whole(W, H)
     s = np.linspace(0.0, 1.0, 2049)
     z0, z1 = model.depth_range
     reach = np.asarray(reach_px(model, sensing, 1.0 / ((1.0 - s) / z0 + s / z1)))  # 1/Z is affine along a segment
+    # Through a lens the segments are the curves of model.image_segments (the same depths); its magnification
+    # (d u_d / d u_p, above 1 where it stretches the image) widens the band.
+    curves = model.image_segments(len(s)) if model.intrinsics.has_distortion() else None
     boxes: list[Box] = []
-    for a, b in model.segments():
-        boxes.extend(_pieces(a[None, :] + s[:, None] * (b - a)[None, :], reach, W, H, centre))
+    for i, (a, b) in enumerate(model.segments()):
+        if curves is None:
+            boxes.extend(_pieces(a[None, :] + s[:, None] * (b - a)[None, :], reach, W, H, centre))
+        else:
+            boxes.extend(_pieces(curves[i], reach * _magnification(model.intrinsics), W, H, centre))
     boxes = _merge(boxes)
     grown = [(x0 - EDGE_PX * (x0 > 0), y0 - EDGE_PX * (y0 > 0), x1 + EDGE_PX * (x1 < W), y1 + EDGE_PX * (y1 < H))
              for x0, y0, x1, y1 in boxes]  # fmt: skip
@@ -180,6 +186,18 @@ def look_windows(model: EpipolarModel, sensing: SensingConfig, intrinsics: Intri
     if not boxes or sum(_area(b) + RENDER_CALL_PX for b in grown) >= W * H + RENDER_CALL_PX:
         return LookWindows.whole(W, H)
     return LookWindows(W, H, tuple(boxes), tuple(grown))
+
+
+def _magnification(intr: Intrinsics) -> float:
+    """Largest local magnification of the lens over the image, at least 1 (1 / the smallest singular value of the
+    undistortion's Jacobian, by differences on a 16-pixel grid)."""
+    from ..camera import undistort_pixels
+
+    u, v = np.meshgrid(np.arange(0.0, intr.width + 16, 16), np.arange(0.0, intr.height + 16, 16))
+    p = undistort_pixels(intr, np.stack([u, v], axis=-1))
+    du, dv = (p[:, 1:] - p[:, :-1])[:-1] / 16.0, (p[1:] - p[:-1])[:, :-1] / 16.0
+    J = np.stack([du, dv], axis=-1)  # (.., 2, 2): columns d p / du, d p / dv
+    return float(max(1.0, 1.0 / np.linalg.svd(J, compute_uv=False)[..., -1].min()))
 
 
 def crop_camera_info(intrinsics: Intrinsics, box: Box) -> CameraInfo:

@@ -54,7 +54,6 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 from ..camera import vector_to_pose
 from ..config import Intrinsics, Scenario
 from ..config.sensing import SensingConfig
-from ..errors import ConfigError
 from .camera_model import CLIPPING, DRAKE_PIXEL_OFFSET, RENDERER_NAME
 from .lens import LensDistortion, render_intrinsics
 
@@ -299,8 +298,6 @@ class FrameRenderer:
         from .formation import ImageFormation
 
         self.scenario = scenario.validate()
-        if look is not None and not look.full and scenario.intrinsics.has_distortion():
-            raise ConfigError("look: the windows are pinhole crops; a camera with lens distortion renders whole frames")
         self.X_WP = RigidTransform() if X_WP is None else X_WP
         b = DiagramBuilder()
         cross = scenario.cross
@@ -323,14 +320,11 @@ class FrameRenderer:
         self.look, self.look_camera, self.look_formation = look, None, None
         if look is not None:
             from .formation import WindowFormation
-            from .look import WindowedCamera
+            from .lens import add_windowed_camera
 
-            self.look_camera = b.AddNamedSystem(
-                "look_camera", WindowedCamera(scenario.intrinsics, look, parts["camera_frame_id"])
-            )
-            b.Connect(parts["scene_graph"].get_query_output_port(), self.look_camera.GetInputPort("query_object"))
+            self.look_camera, windows = add_windowed_camera(b, scenario.intrinsics, look, parts)
             self.look_formation = b.AddNamedSystem("look_formation", WindowFormation(scenario, look))
-            b.Connect(self.look_camera.GetOutputPort("windows"), self.look_formation.GetInputPort("windows"))
+            b.Connect(windows, self.look_formation.GetInputPort("windows"))
         self.diagram = b.Build()
         self.context = self.diagram.CreateDefaultContext()
 
