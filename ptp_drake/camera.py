@@ -63,15 +63,20 @@ def distort(d, x: np.ndarray) -> np.ndarray:
 def undistort(d, x_d: np.ndarray) -> np.ndarray:
     """The pinhole's normalized points (..., 2) whose :func:`distort` is ``x_d``: OpenCV's fixed-point iteration
     x <- (x_d - (dx, dy)(x)) / radial(x), run to UNDISTORT_TOLERANCE (float or AutoDiffXd, any batch axis)."""
-    x = x_d
+    xd, yd = x_d[..., 0], x_d[..., 1]
+    x, y = xd, yd
+    floats = np.asarray(x_d).dtype != object
     for _ in range(UNDISTORT_MAX_ITERATIONS):
-        radial, dx, dy = _radial_tangential(d, x[..., 0], x[..., 1])
-        new = np.stack([(x_d[..., 0] - dx) / radial, (x_d[..., 1] - dy) / radial], axis=-1)
-        step = np.abs(new - x) if new.dtype != object else np.abs(values(new) - values(x))
-        x = new
+        radial, dx, dy = _radial_tangential(d, x, y)
+        nx, ny = (xd - dx) / radial, (yd - dy) / radial
+        if floats:
+            step = np.maximum(np.abs(nx - x), np.abs(ny - y))
+        else:
+            step = np.maximum(np.abs(values(nx) - values(x)), np.abs(values(ny) - values(y)))
+        x, y = nx, ny
         if not np.any(step > UNDISTORT_TOLERANCE):  # NaN rows (lasers that miss) stop it too
             break
-    return x
+    return np.stack([x, y], axis=-1)
 
 
 def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:
