@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..calibration.observations import MAX_OBSERVATION_ROWS, MAX_RENDERED_VIEWS, MAX_VIEWS
 from ..choices import PLANE_SOURCES, SENSING, SENSOR_PARAMETRISATIONS
+from ..config.camera_file import CAMERA_HELP
 from ..errors import ConfigError
 from ..outputs import output_path_arg
 
@@ -39,6 +40,7 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         help="built-in scenario or a Scenario YAML: its (estimated) intrinsics, and the Z offset of its cross "
         "(the unobservable translation along the lasers); with --simulate also the true sensor",
     )
+    p.add_argument("--camera", metavar="CAMERA.yaml", help=CAMERA_HELP)
     p.add_argument(
         "--model",
         choices=list(SENSOR_PARAMETRISATIONS),
@@ -147,12 +149,15 @@ def calibrate_main(args) -> int:
     """Run ``ptp-drake calibrate``; 0 on success (relabelled or rejected observations are listed on stdout and
     summed up on stderr), 2 on bad or degenerate input or an undetermined line (nothing written)."""
     from ..config import load_scenario
+    from ..config.camera_file import apply_camera_file
 
     try:
         import scipy.optimize  # noqa: F401
     except ImportError as exc:  # scipy is the `calibration` extra
         raise ConfigError(f"calibrate needs scipy (pip install 'ptp_drake[calibration]'): {exc}") from None
     sc = load_scenario(args.scenario).validate()
+    if args.camera is not None:
+        sc = apply_camera_file(sc, args.camera).validate()
     _check_args(args)
     with _removed_if_refused(args.out):
         out, where = _run_simulate(args, sc) if args.simulate else _run_observations(args, sc)

@@ -11,6 +11,7 @@ from pathlib import Path
 from ..campaign.executor import SCHEDULER_TIMEOUT_S, available_cores
 from ..campaign.spec import MAX_CHUNK_SIZE, MAX_CHUNKS, MAX_ROWS
 from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING
+from ..config.camera_file import CAMERA_HELP
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import check_output_dir, output_path_arg
@@ -20,6 +21,7 @@ _FIELDS = {
     "features": "features",
     "law": "laws",
     "scenario": "scenario",
+    "camera": "camera",
     "runs": "runs",
     "seed": "seed",
     "translation_std": "translation_std",
@@ -56,6 +58,7 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--features", nargs="+", choices=list(FEATURE_SETS), metavar="F", help="feature sets")
     p.add_argument("--law", nargs="+", choices=list(LAWS), metavar="L", help="control laws (constant, current)")
     p.add_argument("--scenario", help="base scenario: a built-in name or a Scenario YAML file (default ideal)")
+    p.add_argument("--camera", metavar="CAMERA.yaml", help=CAMERA_HELP)
     p.add_argument(
         "--runs",
         type=int,

@@ -18,6 +18,7 @@ from typing import Any
 
 from ..choices import ARM_MODES, DESIRED, FEEDFORWARDS, LAWS, ON_LIMIT, PLANTS, SENSING
 from ..config import MAX_LATENCY_FRAMES, SCENARIO_NAMES
+from ..config.camera_file import CAMERA_HELP
 from ..config.run import MAX_RENDER_PIXELS, MAX_RENDER_SIDE, MAX_SAVED_FRAME_BYTES, MAX_SAVED_FRAMES, RunConfig
 from ..config.scenario import MAX_SAMPLES
 from ..errors import ConfigError
@@ -161,6 +162,11 @@ def _add_model_args(p) -> None:
         "writes one; nominal: the ideal cross, true: the scenario's); the world keeps the scenario's sensor "
         "(default: the paper's ideal model)",
     )
+    p.add_argument(
+        "--camera",
+        metavar="CAMERA.yaml",
+        help=CAMERA_HELP,
+    )
     _add(p, "--desired", "s* from the image at the desired pose (the paper) or from the sensor model alone "
          "(without --sensor: the nominal model)", choices=list(DESIRED))  # fmt: skip
 
@@ -187,6 +193,8 @@ def run_from_args(args) -> RunConfig:
     run = apply_overrides(run, overrides)
     if args.sensor is not None:
         run = run.with_sensor(args.sensor)
+    if args.camera is not None:
+        run = run.with_camera(args.camera)
     check_applicable("simulate", args, run)
     return run.validate()
 
