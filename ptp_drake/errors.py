@@ -15,6 +15,8 @@ REASONS = (
     "interrupted",
     #: --sensing rendered: a spot stayed undetected longer than --spot-timeout (sensing/loop.py).
     "spot_lost",
+    #: --sensing rendered: no frame had all four spots before the timeout, so no error was ever measured.
+    "never_measured",
 )
 
 

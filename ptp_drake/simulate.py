@@ -65,6 +65,9 @@ class SimulationResult:
     run: RunConfig | None = None
     #: The identification's model the detector used (rendered runs, ServoDiagram.sensor.epipolar()).
     epipolar: EpipolarModel | None = None
+    #: Rendered runs: per sample, True once a frame had all four spots (before it, e was not measured: null in
+    #: summary.json, empty cells in trajectory.csv). None: every sample was measured.
+    measured: np.ndarray | None = None
 
     @property
     def converged(self) -> bool:
@@ -88,9 +91,10 @@ class SimulationResult:
         return np.array(out)
 
     def summary(self) -> dict:
-        """The fields of ``summary.json`` (numbers only, no NaN)."""
-        e0 = float(np.linalg.norm(self.e[0])) if len(self.e) else None
-        ef = float(np.linalg.norm(self.e[-1])) if len(self.e) else None
+        """The fields of ``summary.json`` (numbers only, no NaN; the error norms null when e was never measured)."""
+        e = self.e if self.measured is None else self.e[self.measured]
+        e0 = float(np.linalg.norm(e[0])) if len(e) else None
+        ef = float(np.linalg.norm(e[-1])) if len(e) else None
         out = {
             "features": self.features,
             "law": self.law,
@@ -292,7 +296,12 @@ def run_servo(
     reason, message = advance(sim, scenario.duration)
     wall = time.perf_counter() - t_start
     t, hist = _finite_histories(sd, ctx)
-    reason, message = classify_outcome(reason, message, hist["e"], scenario)
+    measured = np.logical_or.accumulate(np.all(hist["valid"] > 0.5, axis=1)) if "valid" in hist else None
+    if measured is not None and reason is None and not measured.any():
+        reason, message = "never_measured", "no frame had all four spots: the errors were never measured"
+    reason, message = classify_outcome(
+        reason, message, hist["e"][measured] if measured is not None else hist["e"], scenario
+    )
     extra = on_finish(ctx) if on_finish is not None else {}
     extra.update(fault_summary(sd.diagram, ctx, scenario))
     surface = sd.diagram.GetSubsystemByName("plane").surface  # the plane at the last logged instant (it may move)
@@ -301,7 +310,7 @@ def run_servo(
     q = hist["q"][:, :6] if "q" in hist else None
     return SimulationResult(
         *names[:2], scenario, names[2], t, hist["e"], hist["v"], hist["X_WC"], hist["pixels"], reason, message,
-        wall, sd.sensor.s_star, sd.sensor.x_star_pixels, extra, q, run=sd.run,
+        wall, sd.sensor.s_star, sd.sensor.x_star_pixels, extra, q, run=sd.run, measured=measured,
     )  # fmt: skip
 
 
@@ -452,7 +461,8 @@ def _simulate_arm(run: RunConfig, meshcat_html, t0: float, model=None, feature_s
 
 
 def trajectory_csv(result: SimulationResult) -> str:
-    """trajectory.csv as text: t, e1..ek, the twist, the fixed point in C (and q1..q6 on the arm); no NaN."""
+    """trajectory.csv as text: t, e1..ek, the twist, the fixed point in C (and q1..q6 on the arm); no NaN (e1..ek
+    empty where e was not measured, SimulationResult.measured)."""
     buf = io.StringIO()
     w = csv.writer(buf)
     k = result.e.shape[1] if result.e.ndim == 2 else 0
@@ -466,7 +476,7 @@ def trajectory_csv(result: SimulationResult) -> str:
     for i in range(len(result.t)):
         w.writerow(
             [f"{result.t[i]:.6g}"]
-            + [f"{v + 0.0:.10g}" for v in result.e[i]]
+            + ([f"{v + 0.0:.10g}" for v in result.e[i]] if result.measured is None or result.measured[i] else [""] * k)
             + [f"{v + 0.0:.10g}" for v in result.v[i]]
             + [f"{v + 0.0:.10g}" for v in fp[i]]
             + ([f"{v:.10g}" for v in q[i]] if q is not None else [])

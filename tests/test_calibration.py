@@ -438,7 +438,7 @@ def test_stability_cli_sensor(capsys):
 def test_rendered_loop_identifies_the_spots_with_the_model():
     """`--sensing rendered` with a sensor model: the spot identification uses the model's rays and intrinsics. With
     the true model the first second of the loop keeps all four spots; with the nominal cross (whose epipolar lines
-    miss the misaligned spots) the run ends with spot_lost."""
+    miss the misaligned spots) the run ends with never_measured."""
     pytest.importorskip("ptp_drake.sensing.loop")
     from ptp_drake.servo import MakeFreeCameraServoDiagram
     from ptp_drake.simulate import simulate
@@ -453,4 +453,4 @@ def test_rendered_loop_identifies_the_spots_with_the_model():
     assert epi.intrinsics.fku == 1000.0
     true = simulate(sc, "corrected", model=Sensor.from_scenario(sc, "true"), desired="model", sensing="rendered")
     nominal = simulate(sc, "corrected", desired="model", sensing="rendered")
-    assert true.reason != "spot_lost" and nominal.reason == "spot_lost"
+    assert true.reason not in ("spot_lost", "never_measured") and nominal.reason == "never_measured"

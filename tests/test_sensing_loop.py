@@ -221,13 +221,15 @@ def test_rendered_loop_converges_like_the_analytic_loop(scenario, features):
     assert np.max(np.abs(rendered.e - analytic.e)) < FULL_RUN_E_TOL
 
 
-def test_the_arm_hides_a_spot_and_the_run_ends_with_spot_lost():
+def test_the_arm_hides_a_spot_and_the_run_ends_never_measured():
     """On the arm, tilted (-20, 30) deg at 1.05 m (coarse), the wrist is between the camera and spot 1 (the true
-    spot is well inside the image): never a good frame, the held command is zero, spot_lost after 0.2 s."""
+    spot is well inside the image): never a good frame, the held command is zero, never_measured after 0.2 s,
+    with null error norms."""
     sc = load_scenario("coarse")
     sc.initial_tilt_deg, sc.duration = [-20.0, 30.0], 1.0
     r = simulate(sc, "corrected", "constant", plant="arm", sensing="rendered", save_frames=1)
-    assert r.reason == "spot_lost" and "laser 1 missing" in r.message and "t = 0.240 s" in r.message
+    assert r.reason == "never_measured" and "laser 1 missing" in r.message and "t = 0.240 s" in r.message
+    assert r.summary()["initial_error_norm"] is None and r.summary()["final_error_norm"] is None
     assert r.extra["lost_spot_frames"][0] == len(r.t) and r.extra["lost_spot_frames"][1:] == [0, 0, 0]
     np.testing.assert_array_equal(r.v, 0.0)  # before any good frame the held pixels are the desired image
     true = r.frames[0][2].pixels  # the kept first frame: spots 2-4 found, spot 1 not

@@ -5,8 +5,9 @@ Lost-spot policy (:class:`SpotSensor`): a frame in which any of the four spots i
 which all four were found, so the feature extractor and the controller -- functions of the pixels
 alone -- repeat the last command exactly. Before the first good frame that is the desired image (zero
 error, zero twist). When the last good frame is older than ``spot_timeout`` at a control instant, the
-run ends with ``spot_lost`` (ServoTermination). With the 40 ms period and the default 0.2 s, five lost
-frames in a row are tolerated and the sixth ends the run.
+run ends with ``spot_lost`` (ServoTermination), or with ``never_measured`` when no frame of the run had
+all four spots (the errors were never measured: the summary's error norms are null, not zero). With the
+40 ms period and the default 0.2 s, five lost frames in a row are tolerated and the sixth ends the run.
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ class SpotSensor(LeafSystem):
     detector looks at (look.LookWindows.mask), None for all. Outputs ``detection`` (a SpotDetection: pixels,
     valid flags, blobs), ``pixels`` (8: this frame's if all four spots are valid, else the last good
     frame's), ``valid`` (4: this frame's flags) and ``time_since_good`` (1, s). Discrete state: the last
-    good pixels (8) and the time of that frame (1), updated every ``period``.
+    good pixels (8) and [the time of that frame, 1 once a frame had all four spots else 0] (2), updated every
+    ``period``.
     """
 
     def __init__(
@@ -54,7 +56,7 @@ class SpotSensor(LeafSystem):
         w, h = scenario.intrinsics.width, scenario.intrinsics.height
         self._image = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageGrey8U(w, h)))
         self._held = self.DeclareDiscreteState(BasicVector(np.asarray(initial_pixels, float).reshape(8)))
-        self._t_good = self.DeclareDiscreteState(BasicVector([0.0]))
+        self._t_good = self.DeclareDiscreteState(BasicVector([0.0, 0.0]))
         self._detection = self.DeclareAbstractOutputPort(
             "detection",
             lambda: AbstractValue.Make(_empty_detection()),
@@ -90,9 +92,15 @@ class SpotSensor(LeafSystem):
         t = context.get_time()
         if det.all_valid:
             discrete_state.get_mutable_vector(self._held).SetFromVector(det.pixels.reshape(8))
-            discrete_state.get_mutable_vector(self._t_good).SetFromVector([t])
+            discrete_state.get_mutable_vector(self._t_good).SetFromVector([t, 1.0])
             return EventStatus.Succeeded()
-        t_good = context.get_discrete_state(self._t_good).get_value()[0]
+        t_good, ever = context.get_discrete_state(self._t_good).get_value()
+        if t - t_good > self.timeout + TIME_EPS and not ever:
+            raise ServoTermination(
+                "never_measured",
+                f"{det.identification.message()} at t = {t:.3f} s; no frame had all four spots since t = 0 "
+                f"(timeout {self.timeout:g} s): the errors were never measured",
+            )
         if t - t_good > self.timeout + TIME_EPS:
             raise ServoTermination(
                 "spot_lost",
