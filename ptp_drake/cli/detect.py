@@ -4,12 +4,19 @@
 Detection and identification (sensing/) on image files with the scenario's sensor model (or ``--sensor``'s);
 prints per image the four lasers' pixels (OpenCV convention: the centre of the top-left pixel is (0, 0)) or null,
 the reason and the features of every set that can be computed. Exit 0 when every image has its four
-spots, 1 when one lacks a spot, 2 on bad input (missing or unreadable file, size not the scenario's).
+spots, 1 when one lacks a spot, 2 on bad input.
+
+Bad input: every file is checked first, before any image is decoded (it exists; the size its PNG, JPEG or TIFF
+header declares is at most MAX_IMAGE_SIDE_PX a side and MAX_IMAGE_PIXELS in all and is the scenario's); one that
+fails stops the command (exit 2, nothing printed on stdout). Then each image is decoded and refused if the
+decoder fails or a pixel is not finite (NaN or inf, float TIFF images): a refused image prints nothing on
+stdout and one line on stderr, the others go on, and the exit code is 2.
 """
 
 from __future__ import annotations
 
 import json
+import struct
 import sys
 from pathlib import Path
 
@@ -17,6 +24,10 @@ import numpy as np
 
 from ..choices import CHANNELS
 from ..errors import ConfigError, ServoTermination
+
+#: Largest side (px) and pixel count an image header may declare (checked before decoding).
+MAX_IMAGE_SIDE_PX = 16384
+MAX_IMAGE_PIXELS = 50_000_000
 
 
 def add_detect_parser(sub) -> None:
@@ -39,16 +50,77 @@ def add_detect_parser(sub) -> None:
     p.set_defaults(func=detect_main)
 
 
-def read_image(path: Path, width: int, height: int) -> np.ndarray:
-    """The image at ``path`` as a grey (H, W) or RGB(A) (H, W, 3|4) array; ConfigError if missing, unreadable
-    or not ``width`` x ``height``."""
-    import cv2
+def _tiff_size(head: bytes) -> tuple[int, int] | None:
+    """(width, height) from a TIFF's first IFD (within ``head``), or None."""
+    e = "<" if head[:2] == b"II" else ">"
+    (ifd,) = struct.unpack(e + "I", head[4:8])
+    if ifd + 2 > len(head):
+        return None
+    (n,) = struct.unpack(e + "H", head[ifd : ifd + 2])
+    size = {}
+    for k in range(n):
+        at = ifd + 2 + 12 * k
+        if at + 12 > len(head):
+            return None
+        tag, typ = struct.unpack(e + "HH", head[at : at + 4])
+        if tag in (256, 257):
+            size[tag] = struct.unpack(e + ("H" if typ == 3 else "I"), head[at + 8 : at + (10 if typ == 3 else 12)])[0]
+    return (size[256], size[257]) if len(size) == 2 else None
 
+
+def header_size(path: Path) -> tuple[int, int] | None:
+    """(width, height) declared by a PNG (IHDR), JPEG (first SOF marker) or TIFF (first IFD) header, read without
+    decoding the image; None for another format or a header not found in the file's first 64 KiB."""
+    with open(path, "rb") as f:
+        head = f.read(65536)
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) >= 24:
+        return struct.unpack(">II", head[16:24])
+    if head[:2] in (b"II", b"MM") and head[2:4] in (b"*\x00", b"\x00*") and len(head) >= 8:
+        return _tiff_size(head)
+    if head[:2] == b"\xff\xd8":
+        at = 2
+        while at + 9 <= len(head) and head[at] == 0xFF:
+            marker, length = head[at + 1], struct.unpack(">H", head[at + 2 : at + 4])[0]
+            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+                h, w = struct.unpack(">HH", head[at + 5 : at + 9])
+                return w, h
+            at += 2 + length
+    return None
+
+
+def check_image_file(path: Path, width: int, height: int) -> None:
+    """ConfigError unless ``path`` exists and its header (if PNG, JPEG or TIFF) declares ``width`` x ``height``
+    within MAX_IMAGE_SIDE_PX and MAX_IMAGE_PIXELS; nothing is decoded."""
     if not path.is_file():
         raise ConfigError(f"image: file {path} does not exist")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    size = header_size(path)
+    if size is None:
+        return
+    w, h = size
+    if max(w, h) > MAX_IMAGE_SIDE_PX or w * h > MAX_IMAGE_PIXELS:
+        raise ConfigError(
+            f"image: {path} declares {w}x{h} px in its header, over the limit of {MAX_IMAGE_SIDE_PX} px a side and "
+            f"{MAX_IMAGE_PIXELS} px in all (not decoded)"
+        )
+    if (w, h) != (width, height):
+        raise ConfigError(f"image: {path} is {w}x{h} px, the scenario's intrinsics are {width}x{height}")
+
+
+def read_image(path: Path, width: int, height: int) -> np.ndarray:
+    """The image at ``path`` as a grey (H, W) or RGB(A) (H, W, 3|4) array; ConfigError if missing, over the header
+    limits, unreadable, not ``width`` x ``height`` or with a non-finite pixel."""
+    import cv2
+
+    from ..sensing.detect import check_finite
+
+    check_image_file(path, width, height)
+    try:
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        raise ConfigError(f"image: cannot decode {path}: {str(exc).strip().splitlines()[-1]}") from None
     if img is None:
-        raise ConfigError(f"image: cannot read {path} as an image (PNG or JPEG)")
+        raise ConfigError(f"image: cannot read {path} as an image (PNG, JPEG or TIFF)")
+    check_finite(img, f"image {path}")
     if img.shape[:2] != (height, width):
         raise ConfigError(
             f"image: {path} is {img.shape[1]}x{img.shape[0]} px, the scenario's intrinsics are {width}x{height}"
@@ -104,17 +176,24 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, s
 
 
 def detect_main(args) -> int:
-    """Run ``ptp-drake detect``; exit 0 if every image has its four spots, else 1."""
+    """Run ``ptp-drake detect``; exit 0 if every image has its four spots, 1 if one lacks a spot, 2 if an image
+    was refused (module docstring)."""
     from ..config import load_scenario
     from ..sensor import resolve_sensor
 
     sc = load_scenario(args.scenario).validate()
     sensor = resolve_sensor(args.sensor, sc)
-    intr = sc.intrinsics
-    images = [(p, read_image(p, int(intr.width), int(intr.height))) for p in args.images]  # all checked first
-    complete = True
-    for path, img in images:
-        rep = image_report(path, img, sc, args.channel, sensor)
+    W, H = int(sc.intrinsics.width), int(sc.intrinsics.height)
+    for path in args.images:  # every file's header first, before any image is decoded
+        check_image_file(path, W, H)
+    complete, refused = True, 0
+    for path in args.images:
+        try:
+            rep = image_report(path, read_image(path, W, H), sc, args.channel, sensor)
+        except ConfigError as exc:
+            print(f"ptp-drake detect: error: {exc}; nothing written for it", file=sys.stderr)
+            refused += 1
+            continue
         complete &= rep["reason"] == "ok"
         if args.json:
             print(json.dumps(rep, allow_nan=False))
@@ -126,4 +205,4 @@ def detect_main(args) -> int:
             print(f"{path}: {spots} -- {rep['message']}")
     if not complete:
         print("ptp-drake detect: a spot was not found in at least one image", file=sys.stderr)
-    return 0 if complete else 1
+    return 2 if refused else (0 if complete else 1)
