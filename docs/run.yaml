@@ -45,10 +45,11 @@ scenario:
     min_area_px: 3
     max_area_px: 2000
     threshold_sigmas: 6.0
-    min_contrast: 0.08
+    min_contrast: 0.03
     max_elongation: 3.0
     epipolar_tolerance_px: 20.0
     depth_range: [0.2, 2.5]
+    plane_tolerance_px: 3.0
     spot_timeout: 0.2
 features: corrected
 law: constant

@@ -16,7 +16,7 @@ ArmMode = Literal["kinematic", "dynamic"]
 OnLimit = Literal["stop", "saturate"]
 Sensing = Literal["analytic", "rendered"]
 #: Image channel the spots are detected in (sensing/detect.py).
-Channel = Literal["red", "green", "gray"]
+Channel = Literal["red", "green", "gray", "red-excess", "green-excess"]
 StabilityRoute = Literal["linearize", "direct"]
 #: Sensor-model parametrisations of ``ptp-drake calibrate`` (sensor.py, config/sensor.py).
 SensorParametrisation = Literal["cross", "lines"]

@@ -159,6 +159,7 @@ def _section9(name: str, translation, rpy_deg) -> Scenario:
         initial_distance=1.05,
         intrinsics_error=list(_S9_INTRINSICS_ERROR),
         pixel_noise_std=0.5,
+        sensing=SensingConfig(plane_tolerance_px=20.0),  # the ideal model's intrinsics are 3 % off: up to 12 px
         cross=LaserCross(
             translation=list(translation),
             rpy_deg=list(rpy_deg),

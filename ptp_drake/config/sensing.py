@@ -30,7 +30,9 @@ class SensingConfig:
     panel_texture: str = ""
     #: Diameter (m) of a laser spot on the panel (a disc of that diameter is rendered).
     beam_diameter: float = 0.006
-    #: Image channel the lasers show in: ``red``/``green`` lasers are rendered in that colour, ``gray`` white.
+    #: Image channel the lasers show in: ``red``/``green`` lasers are rendered in that colour, ``gray`` white;
+    #: ``red-excess``/``green-excess``: a red/green laser seen in its colour's excess over the two other channels
+    #: (red - max(green, blue)), which a grey texture does not have (colour frames, demosaiced or 4:2:0 JPEG).
     channel: str = "red"
     #: Image formation (formation.py): Gaussian blur (px, defocus and beam profile), ambient light added
     #: to the scene, exposure gain, saturation level, Gaussian read noise and shot noise (std at full scale).
@@ -47,17 +49,23 @@ class SensingConfig:
     #: t_end (s)] in the camera frame, present for t_start <= t < t_end. Empty: none.
     occluder: list[float] = dc.field(default_factory=list)
     #: Detector: smallest and largest blob area (px) and threshold in units of the estimated noise std
-    #: above the local background (and at least ``min_contrast`` of full scale).
+    #: above the local background (and of the clutter of that background, detect.py; at least ``min_contrast`` of
+    #: full scale).
     min_area_px: int = 3
     max_area_px: int = 2000
     threshold_sigmas: float = 6.0
-    min_contrast: float = 0.08
+    min_contrast: float = 0.03
     #: Largest ratio of a blob's principal standard deviations (a round beam on a plane tilted by theta: 1/cos).
     max_elongation: float = 3.0
     #: Identification: a blob farther than this (px) from every laser's epipolar segment is rejected; the
     #: segment is the image of the ray between the depths ``depth_range`` (m, camera Z).
     epipolar_tolerance_px: float = 20.0
     depth_range: list[float] = dc.field(default_factory=lambda: [0.2, 2.5])
+    #: The plane test of the identification (identify.py): the four spots must lie on one plane within this
+    #: distance along their segments (px); 0 turns it off. It must cover the sensor model's error: a few tenths
+    #: of a pixel with an exact or calibrated model, up to 12 px with the ideal model of intrinsics 3 % off
+    #: (``coarse``, ``large-misalignment``: 20 px).
+    plane_tolerance_px: float = 3.0
     #: Where the rendered loop's camera renders and the detector looks (and the accuracy sweep): ``epipolar``
     #: (the windows around the lasers' epipolar segments outside which identification accepts no blob, look.py;
     #: the frames kept by --save-frames show those windows, black elsewhere) or ``full`` (the whole image).
@@ -69,7 +77,7 @@ class SensingConfig:
     def laser_rgba(self) -> np.ndarray:
         """Diffuse colour of the rendered spots (the laser's colour in ``channel``)."""
         return {"red": np.array([1.0, 0.0, 0.0, 1.0]), "green": np.array([0.0, 1.0, 0.0, 1.0])}.get(
-            self.channel, np.array([1.0, 1.0, 1.0, 1.0])
+            self.channel.removesuffix("-excess"), np.array([1.0, 1.0, 1.0, 1.0])
         )
 
     def validate(self, what: str = "sensing") -> "SensingConfig":
@@ -109,6 +117,7 @@ class SensingConfig:
         finite("min_contrast", 0.0, lo_open=True, hi=1.0)
         finite("max_elongation", 1.0)
         finite("epipolar_tolerance_px", 0.0, lo_open=True)
+        finite("plane_tolerance_px", 0.0)
         finite("spot_timeout", 0.0)
         if not (isinstance(self.min_area_px, int) and 1 <= self.min_area_px <= self.max_area_px):
             raise ConfigError(

@@ -36,14 +36,32 @@ BACKGROUND_KERNEL = 31
 MARGIN_PX = 2
 #: Width (px) of the ring around a blob whose median is the blob's own background.
 RING_PX = 3
-#: A blob cut by the image border is measured (mirrored window) only if its centre is this far inside (px).
+#: A blob cut by the image border is measured (mirrored window) only if its centre is this far from the
+#: image's edge (px; the edge is half a pixel outside the outer pixel centres).
 BORDER_MIN_PX = 1.5
+#: The threshold is at least the median of the looked top-hat plus CLUTTER_SIGMAS of its robust spread
+#: (1.4826 MAD): a textured panel's blobs set it, not the pixel noise alone.
+CLUTTER_SIGMAS = 5.0
+#: A blob is measured on its pixels above SPLIT_FRACTION of its peak (above its ring) connected to the peak,
+#: grown by SPLIT_GROW_PX within the blob: a spot is not merged with a dimmer neighbour it touches.
+SPLIT_FRACTION = 0.2
+SPLIT_GROW_PX = 2
+#: A blob within SIDELOBE_PX (px; a 4:2:0 JPEG's 16 px block) of one SIDELOBE_RATIO times brighter is dropped.
+SIDELOBE_PX = 16.0
+SIDELOBE_RATIO = 4.0
 #: Largest fraction of a blob's pixels at or above half its peak, unless it reaches saturation: a Gaussian
 #: beam thresholded at 1/7 of its peak has 0.36, a flat patch close to 1 (a saturated beam is flat too).
 MAX_PLATEAU = 0.8
+#: The flat-top test applies to blobs whose peak is at least this many thresholds: a Gaussian beam thresholded
+#: at T has ln 2 / ln(peak / T) of its pixels above half its peak, under MAX_PLATEAU from peak = 2.4 T; a
+#: dimmer one may have them all (a beam of peak 2 to 2.4 T can be taken for flat).
+PLATEAU_MIN_PEAK = 2.0
+#: A ring of at least this many pixels gives a blob a plane background (ring_background), else its mean.
+RING_MIN_PLANE = 12
 #: The noise std is estimated on every NOISE_STRIDE-th row.
 NOISE_STRIDE = 4
 _KERNEL_BACKGROUND = cv2.getStructuringElement(cv2.MORPH_RECT, (BACKGROUND_KERNEL, BACKGROUND_KERNEL))
+_KERNEL_3 = np.ones((3, 3), np.uint8)
 _KERNEL_MARGIN = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * MARGIN_PX + 1,) * 2)
 _KERNEL_RING = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * (MARGIN_PX + RING_PX) + 1,) * 2)
 
@@ -92,12 +110,28 @@ class Blobs:
         return len(self.centroids)
 
 
+def check_finite(image: np.ndarray, what: str = "image") -> None:
+    """ConfigError naming the count and the first (row, column) of the non-finite (NaN or inf) pixels of a float
+    image: such an image is refused, not searched (a NaN would hide a spot, an inf break the threshold)."""
+    img = np.asarray(image)
+    if not np.issubdtype(img.dtype, np.floating):
+        return
+    bad = ~np.isfinite(img)
+    if bad.ndim == 3:
+        bad = bad.any(axis=2)
+    n = int(np.count_nonzero(bad))
+    if n:
+        r, c = (int(k) for k in np.argwhere(bad)[0])
+        raise ConfigError(f"{what}: {n} non-finite pixel(s) (NaN or inf), the first at row {r}, column {c}: refused")
+
+
 def to_channel(image: np.ndarray, channel: str = "red") -> np.ndarray:
     """A (H, W) image of one channel: uint8 stays uint8 (full scale 255), anything else float32 in [0, 1].
 
     ``image``: grey (H, W), RGB or RGBA (H, W, 3|4), uint8, uint16 or float in [0, 1], colour in RGB
-    order (convert OpenCV's BGR first). ``channel``: ``red``, ``green`` or ``gray`` (ITU-R 601 luma); a
-    grey image is used as it is.
+    order (convert OpenCV's BGR first); a float image with a non-finite pixel is refused (check_finite).
+    ``channel``: ``red``, ``green``, ``gray`` (ITU-R 601 luma), ``red-excess`` (red - max(green, blue), 0 where
+    negative) or ``green-excess`` (green - max(red, blue)); a grey image is used as it is.
     """
     check_choice(channel, CHANNELS, "channel")
     img = np.asarray(image)
@@ -111,11 +145,14 @@ def to_channel(image: np.ndarray, channel: str = "red") -> np.ndarray:
         img = img.astype(np.float32)
     elif img.dtype != np.uint8:
         raise ConfigError(f"image: unsupported pixel type {img.dtype} (uint8, uint16 or float)")
+    check_finite(img)
     if img.ndim == 3:
-        if channel == "red":
-            img = img[..., 0]
-        elif channel == "green":
-            img = img[..., 1]
+        if channel in ("red", "green"):
+            img = img[..., 0 if channel == "red" else 1]
+        elif channel in ("red-excess", "green-excess"):  # the colour's excess over the two others, clipped at 0
+            k = 0 if channel == "red-excess" else 1
+            others = [c for c in range(3) if c != k]
+            img = cv2.subtract(np.ascontiguousarray(img[..., k]), cv2.max(img[..., others[0]], img[..., others[1]]))
         else:
             img = cv2.cvtColor(np.ascontiguousarray(img[..., :3]), cv2.COLOR_RGB2GRAY)
     return np.ascontiguousarray(img)
@@ -144,6 +181,37 @@ def estimate_noise(gray: np.ndarray, look: np.ndarray | None = None) -> float:
     return 1.4826 * med / np.sqrt(2.0)
 
 
+def _hist_quantile(counts: np.ndarray, q: float) -> float:
+    """The q-quantile of an integer histogram (counts per level), interpolated within its level."""
+    cdf = np.cumsum(counts)
+    target = q * cdf[-1]
+    k = int(np.searchsorted(cdf, target))
+    below = cdf[k - 1] if k > 0 else 0.0
+    return k - 0.5 + (target - below) / max(counts[k], 1.0)
+
+
+def clutter_threshold(top: np.ndarray, look: np.ndarray | None = None) -> float:
+    """Median of the top-hat plus CLUTTER_SIGMAS robust stds (1.4826 MAD), over the pixels of ``look`` (where the
+    top-hat is defined; None: all) of every NOISE_STRIDE-th row (its units): on a plain panel about the noise
+    threshold, on a textured one above the texture's blobs."""
+    rows = top[::NOISE_STRIDE]
+    sel = None if look is None else look[::NOISE_STRIDE]
+    if rows.dtype == np.uint8:
+        counts = cv2.calcHist([rows], [0], None if sel is None else sel.astype(np.uint8), [256], [0, 256]).ravel()
+        if counts.sum() == 0:
+            return 0.0
+        med = _hist_quantile(counts, 0.5)
+        dev = np.abs(np.arange(256) - np.floor(med + 0.5)).astype(int)  # |level - median| histogram
+        mad = max(_hist_quantile(np.bincount(dev, weights=counts, minlength=256), 0.5), 0.5)
+    else:
+        vals = rows if sel is None else rows[sel]
+        if vals.size == 0:
+            return 0.0
+        med = float(np.median(vals))
+        mad = float(np.median(np.abs(vals - med)))
+    return float(med + CLUTTER_SIGMAS * 1.4826 * max(mad, 0.0))
+
+
 def background_tophat(g: np.ndarray, look: np.ndarray | None = None) -> np.ndarray:
     """White top-hat of ``g`` by the BACKGROUND_KERNEL square: g minus its grey opening.
 
@@ -152,19 +220,24 @@ def background_tophat(g: np.ndarray, look: np.ndarray | None = None) -> np.ndarr
     pixels whose BACKGROUND_KERNEL square lies in the looked region (or the image border): a strip of panel
     narrower than the kernel between a look edge and a dark object would stand out otherwise.
     """
+    return _tophat(g, look)[0]
+
+
+def _tophat(g: np.ndarray, look: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """(background_tophat, the uint8 mask of the pixels where it is defined: None for all)."""
     if look is None:
-        return cv2.morphologyEx(g, cv2.MORPH_TOPHAT, _KERNEL_BACKGROUND)
+        return cv2.morphologyEx(g, cv2.MORPH_TOPHAT, _KERNEL_BACKGROUND), None
     inside = np.asarray(look, bool).view(np.uint8) * np.uint8(255)
     inner = cv2.erode(inside, _KERNEL_BACKGROUND)  # outside the image counts as looked
     if g.dtype == np.uint8:  # the same with OpenCV's bitwise operations: 255 ignored by erode, 0 by dilate
         eroded = cv2.bitwise_and(cv2.erode(cv2.bitwise_or(g, cv2.bitwise_not(inside)), _KERNEL_BACKGROUND), inside)
-        return cv2.bitwise_and(cv2.subtract(g, cv2.dilate(eroded, _KERNEL_BACKGROUND)), inner)
+        return cv2.bitwise_and(cv2.subtract(g, cv2.dilate(eroded, _KERNEL_BACKGROUND)), inner), inner
     outside = ~look
     eroded = cv2.erode(np.where(outside, np.float32(np.inf), g).astype(g.dtype), _KERNEL_BACKGROUND)
     eroded[outside] = 0
     top = cv2.subtract(g, cv2.dilate(eroded, _KERNEL_BACKGROUND))
     top[inner == 0] = 0
-    return top
+    return top, inner
 
 
 def _mirrored_centroid(wts, cols, rows, centre, cut, W: int, H: int):
@@ -179,12 +252,12 @@ def _mirrored_centroid(wts, cols, rows, centre, cut, W: int, H: int):
         wv = np.ones_like(rows)
         if left or right:
             hu = (u + 0.5) if left else (W - 0.5 - u)  # distance from the centre to the border (pixel edges)
-            if hu < BORDER_MIN_PX + 0.5:
+            if hu < BORDER_MIN_PX:
                 return None
             wu = np.clip(hu + 0.5 - np.abs(cols - u), 0.0, 1.0)
         if top or bottom:
             hv = (v + 0.5) if top else (H - 0.5 - v)
-            if hv < BORDER_MIN_PX + 0.5:
+            if hv < BORDER_MIN_PX:
                 return None
             wv = np.clip(hv + 0.5 - np.abs(rows - v), 0.0, 1.0)
         ww = wts * wv[:, None] * wu[None, :]
@@ -220,13 +293,21 @@ def _bands(mask: np.ndarray) -> list[tuple[int, int, int, int]]:
     ]
 
 
-def _moments(wts: np.ndarray, cols: np.ndarray, rows: np.ndarray, u: float, v: float) -> tuple[float, float]:
-    """Principal standard deviations (minor, major) of the weights about (u, v)."""
-    total = float(wts.sum())
+def _moments(wts: np.ndarray, cols: np.ndarray, rows: np.ndarray, u: float, v: float, cut=(False,) * 4):
+    """Principal standard deviations (minor, major) of the weights about (u, v). Along an axis cut by the border
+    (``cut``: left, right, top, bottom) only the inner half (away from the border) counts: a symmetric spot's
+    half has its whole variance."""
+    left, right, top, bottom = cut
+    keep_u = (cols >= u) if left else (cols <= u) if right else np.ones(cols.shape, bool)
+    keep_v = (rows >= v) if top else (rows <= v) if bottom else np.ones(rows.shape, bool)
+    w = wts * keep_v[:, None] * keep_u[None, :]
+    total = float(w.sum())
+    if total <= 0:
+        return 0.0, 0.0
     du, dv = cols - u, rows - v
-    cuu = float(wts.sum(axis=0) @ (du * du)) / total
-    cvv = float(wts.sum(axis=1) @ (dv * dv)) / total
-    cuv = float(dv @ wts @ du) / total
+    cuu = float(w.sum(axis=0) @ (du * du)) / total
+    cvv = float(w.sum(axis=1) @ (dv * dv)) / total
+    cuv = 0.0 if any(cut) else float(dv @ w @ du) / total  # a half spot's cross moment is not the spot's
     tr, det = cuu + cvv, cuu * cvv - cuv * cuv
     lam = np.sqrt(max(tr * tr / 4.0 - det, 0.0))
     return float(np.sqrt(max(tr / 2.0 - lam, 0.0))), float(np.sqrt(tr / 2.0 + lam))
@@ -243,39 +324,85 @@ def _own_mask(labels: np.ndarray, lab: int, box: tuple[int, int, int, int], orig
     return own
 
 
+def _ring_background(win: np.ndarray, ring: np.ndarray) -> tuple[float, np.ndarray | float]:
+    """The blob's own background: the least-squares plane through its ring's pixels (the mean, if the ring has
+    fewer than RING_MIN_PLANE pixels): (its value at the ring's centre, the plane over the window)."""
+    ys, xs = np.nonzero(ring)
+    if len(xs) == 0:
+        return 0.0, 0.0
+    vals = win[ys, xs]
+    if len(xs) < RING_MIN_PLANE:
+        return float(vals.mean()), float(vals.mean())
+    xm, ym = xs.mean(), ys.mean()
+    A = np.column_stack([np.ones(len(xs)), xs - xm, ys - ym])
+    c = np.linalg.lstsq(A, vals, rcond=None)[0]
+    rows, cols = np.arange(win.shape[0])[:, None] - ym, np.arange(win.shape[1])[None, :] - xm
+    return float(c[0]), c[0] + c[1] * cols + c[2] * rows
+
+
+def _peak_part(win: np.ndarray, own: np.ndarray, thr: float) -> np.ndarray:
+    """The part of a blob (``own``, uint8 0/1 in the window ``win`` of the top-hat) that is its spot: the pixels
+    above SPLIT_FRACTION of its peak connected to the peak, grown by SPLIT_GROW_PX within the blob (all of it
+    when that level is below the threshold)."""
+    vals = np.where(own > 0, win, -np.inf)
+    at = np.unravel_index(int(np.argmax(vals)), vals.shape)
+    level = SPLIT_FRACTION * float(vals[at])
+    if level <= thr:
+        return own
+    _, labels = cv2.connectedComponents((vals > level).astype(np.uint8), connectivity=8)
+    part = (labels == labels[at]).astype(np.uint8)
+    for _ in range(SPLIT_GROW_PX):
+        part = cv2.dilate(part, _KERNEL_3) & own
+    return part
+
+
 def _measure(g, top, mask, own, box, cut, thr: float, full: float, p: DetectorParams):
     """(status, (u, v, sigma_minor, sigma_major, peak, total)) of one blob; status ``ok``, ``truncated`` or
     ``not_beam`` (module docstring)."""
     x0, y0, x1, y1 = box
     H, W = g.shape
     win = top[y0:y1, x0:x1].astype(np.float64)
+    own = _peak_part(win, own, thr)
     other = mask[y0:y1, x0:x1].astype(bool) & (own == 0)
     core = cv2.dilate(own, _KERNEL_MARGIN) > 0
     ring = (cv2.dilate(own, _KERNEL_RING) > 0) & ~core & ~other
-    b = float(win[ring].mean()) if ring.any() else 0.0
-    wts = np.where(core & ~other, np.maximum(win - b, 0.0), 0.0)
+    b, plane = _ring_background(win, ring)
+    wts = np.where(core & ~other, np.maximum(win - plane, 0.0), 0.0)
     total = float(wts.sum())
     if total <= 0:
         return "not_beam", None
     cols, rows = np.arange(x0, x1, dtype=np.float64), np.arange(y0, y1, dtype=np.float64)
     u, v = float(wts.sum(axis=0) @ cols) / total, float(wts.sum(axis=1) @ rows) / total
+    s_minor, s_major = _moments(wts, cols, rows, u, v)
     if any(cut):
         centre = _mirrored_centroid(wts, cols, rows, (u, v), cut, W, H)
         if centre is None:
             return "truncated", None  # its centre is within BORDER_MIN_PX of the border: not measurable
-        u, v, wts = centre
-        total = float(wts.sum())
-    s_minor, s_major = _moments(wts, cols, rows, u, v)
-    vals = win[own > 0] - b
+        u, v, windowed = centre
+        total = float(windowed.sum())
+        s_minor, s_major = _moments(wts, cols, rows, u, v, cut)
+    vals = (win - plane)[own > 0]
     peak = float(vals.max())
     plateau = float(np.mean(vals >= 0.5 * peak))
     saturated = float(g[y0:y1, x0:x1][own > 0].max()) >= 0.999 * full  # a clipped beam is flat-topped
-    if peak < thr or s_major / max(s_minor, 1e-6) > p.max_elongation or (plateau > MAX_PLATEAU and not saturated):
+    flat = plateau > MAX_PLATEAU and not saturated and peak >= PLATEAU_MIN_PEAK * thr  # a dim beam is all "top"
+    if peak < thr or s_major / max(s_minor, 1e-6) > p.max_elongation or flat:
         # not a beam: no contrast above its own surroundings (a lit band next to a shadow, which the top-hat
         # lifts), a ridge or a strip, or a flat bright patch (e.g. panel between a dark object and the image
         # border, which the top-hat cannot tell from a spot by its level)
         return "not_beam", None
     return "ok", (u, v, s_minor, s_major, peak, total)
+
+
+def _drop_sidelobes(f: np.ndarray) -> np.ndarray:
+    """The rows (u, v, ..., peak at 4, ...) of the measured blobs without the sidelobes: a blob within SIDELOBE_PX
+    of one SIDELOBE_RATIO times brighter or more (a JPEG frame's ringing around a spot, a dim patch of texture
+    touching it) is not a beam."""
+    if len(f) < 2:
+        return f
+    d = np.linalg.norm(f[:, None, :2] - f[None, :, :2], axis=2)
+    brighter = (d <= SIDELOBE_PX) & (f[None, :, 4] >= SIDELOBE_RATIO * f[:, None, 4])
+    return f[~brighter.any(axis=1)]
 
 
 def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None, look: np.ndarray | None = None) -> Blobs:
@@ -289,9 +416,11 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None, look: n
     if g.dtype != np.uint8:
         g = g.astype(np.float32)
     full = 255.0 if g.dtype == np.uint8 else 1.0
-    top = background_tophat(g, look)  # g - its grey opening
+    top, inner = _tophat(g, look)  # g - its grey opening; where it is defined
     noise = estimate_noise(g, look)
-    thr = max(p.threshold_sigmas * noise, p.min_contrast * full)
+    thr = max(
+        p.threshold_sigmas * noise, clutter_threshold(top, None if inner is None else inner > 0), p.min_contrast * full
+    )
     mask = cv2.threshold(top, thr, 1, cv2.THRESH_BINARY)[1].astype(np.uint8, copy=False)  # top > thr
     H, W = g.shape
     found, counts = [], {"truncated": 0, "not_beam": 0}
@@ -312,7 +441,8 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None, look: n
                 counts[status] += 1
                 continue
             found.append((*m, int(area)))
-    f = np.array(found, float).reshape(-1, 7)
+    f = _drop_sidelobes(np.array(found, float).reshape(-1, 7))
+    counts["not_beam"] += len(found) - len(f)
     return Blobs(
         f[:, :2].copy(),
         f[:, 6].astype(int),
@@ -361,6 +491,7 @@ def detect(
     gray = to_channel(image, channel or s.channel)
     blobs = detect_blobs(gray, DetectorParams.from_sensing(s), look)
     ident = identify(
-        blobs.centroids, model, s.epipolar_tolerance_px, blobs.sigmas[:, 0], s.beam_diameter / 4.0, s.blur_sigma_px
-    )
+        blobs.centroids, model, s.epipolar_tolerance_px, blobs.sigmas[:, 0], s.beam_diameter / 4.0, s.blur_sigma_px,
+        s.plane_tolerance_px or None, blobs.peaks, blobs.sigmas[:, 1],
+    )  # fmt: skip
     return SpotDetection(ident.pixels, ident.valid, ident, blobs)

@@ -13,6 +13,16 @@ laser; a laser with no candidate is ``missing``, one with several, or whose blob
 laser's candidate, is ``ambiguous``; blobs near no segment are rejected. Nothing is ever guessed: an
 ambiguous laser is reported invalid, not assigned.
 
+The sensor's redundancy (with ``plane_tolerance_px``): four rays on one plane of three parameters leave one
+condition the four spots must meet besides their epipolar lines. When every laser has a candidate, each set
+of four distinct candidates (at most MAX_CANDIDATES per laser, the brightest) is triangulated on the model's
+rays and fitted with one plane (Sensor.triangulate, Sensor.fit_plane); its residual is, per laser, the
+distance along the segment (px) between the blob and the fitted plane's spot (Sensor.spots), and a set is
+consistent when its largest residual is within ``plane_tolerance_px``. A laser is ``ok`` when every
+consistent set gives it the same blob, else ``ambiguous``; with no consistent set every laser is
+``ambiguous`` and :attr:`Identification.reason` says why (one residual condition cannot tell which of the
+four spots is wrong). A frame with a laser without candidate has no redundancy left: the rule above applies.
+
 The sensor model is an explicit input (:class:`EpipolarModel`: a :class:`ptp_drake.sensor.Sensor`, its
 laser rays p_CO, u_C in the camera frame and intrinsics, with a depth range), so a calibrated model can
 replace the scenario's (:meth:`EpipolarModel.from_scenario`: the paper's ideal model, Sensor.ideal: the
@@ -21,15 +31,25 @@ scenario's cross and laser directions with the ESTIMATED intrinsics).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..camera import normalize
 from ..config import Intrinsics, Scenario
+from ..errors import ServoTermination
 from ..sensor import Sensor
 
-#: A blob's size may differ from a spot's at its depth by this factor (identify).
+#: A blob's size may be this factor smaller than a spot's at its depth, or SIZE_RATIO_MAX larger (a defocused
+#: spot; identify).
 SIZE_RATIO = 2.0
+SIZE_RATIO_MAX = 3.0
+#: Largest ratio of the principal standard deviations of a blob larger than SIZE_RATIO times a spot (a defocused
+#: spot is round; a spot half hidden by an edge is not).
+DEFOCUS_MAX_ELONGATION = 1.5
+#: Candidates per laser tried by the plane test (the brightest ones).
+MAX_CANDIDATES = 4
 #: Status of a laser after identification.
 STATUS_OK, STATUS_MISSING, STATUS_AMBIGUOUS = "ok", "missing", "ambiguous"
 
@@ -81,6 +101,23 @@ class EpipolarModel:
         z0, z1 = self.depth_range
         return 1.0 / ((1 - s) / z0 + s / z1)
 
+    def plane_residuals(self, pixels: np.ndarray) -> np.ndarray:
+        """Per laser, the distance along its segment (px) between pixels (4, 2) and the spot of the plane fitted to
+        their triangulated points (Sensor.triangulate, Sensor.fit_plane, Sensor.spots); inf if no plane fits."""
+        sensor = self.sensor
+        x = normalize(sensor.intrinsics, np.asarray(pixels, float).reshape(4, 2))
+        try:
+            Z = sensor.triangulate(x)[:, 2]
+            a, b, g = sensor.fit_plane(x)[:3]
+            Z_fit = sensor.spots(np.array([-a, -b, 1.0]), -g)[:, 2]  # the plane Z = g + b Y + a X (eq. 41)
+        except ServoTermination:  # no plane in front of every laser
+            return np.full(4, np.inf)
+        if not (np.all(Z > 0) and np.all(Z_fit > 0)):
+            return np.full(4, np.inf)
+        z0, z1 = self.depth_range
+        length = np.linalg.norm(self._segments[:, 1] - self._segments[:, 0], axis=1)
+        return length * np.abs(1.0 / Z - 1.0 / Z_fit) / (1.0 / z0 - 1.0 / z1)  # 1/Z is affine along a segment
+
     def distances(self, pixels: np.ndarray) -> np.ndarray:
         """Distance (px, shape (4, n)) of each pixel (n, 2) to each laser's segment."""
         px = np.asarray(pixels, float).reshape(-1, 2)
@@ -103,6 +140,10 @@ class Identification:
     rejected: list[int] = field(default_factory=list)
     #: Distances (4, n) of the blobs to the segments (px).
     distances: np.ndarray = field(default_factory=lambda: np.zeros((4, 0)))
+    #: Why the lasers are not ok beyond their candidates (the plane test), "" if nothing to add.
+    reason: str = ""
+    #: Largest along-segment residual (px) of the plane through the four reported spots (None: not tested).
+    plane_residual_px: float | None = None
 
     @property
     def all_valid(self) -> bool:
@@ -113,6 +154,8 @@ class Identification:
         """One line: which lasers were found, missing or ambiguous, and how many blobs were rejected."""
         bad = [f"laser {i + 1} {s}" for i, s in enumerate(self.status) if s != STATUS_OK]
         text = "all four spots identified" if not bad else "; ".join(bad)
+        if self.reason:
+            text += f" ({self.reason})"
         if self.rejected:
             text += f"; {len(self.rejected)} blob(s) far from every epipolar line rejected"
         return text
@@ -125,22 +168,48 @@ def identify(
     blob_sigma_px: np.ndarray | None = None,
     beam_sigma_m: float | None = None,
     blur_sigma_px: float = 0.0,
+    plane_tolerance_px: float | None = None,
+    peaks: np.ndarray | None = None,
+    blob_major_px: np.ndarray | None = None,
 ) -> Identification:
     """Assign blob centroids (n, 2) to the four lasers by their epipolar segments (see the module docstring).
 
     With ``blob_sigma_px`` (each blob's minor standard deviation, px) and ``beam_sigma_m`` (the beam's, m:
     a quarter of its 1/e^2 diameter), a blob is a laser's candidate only if its size fits a spot at the
-    depth its place on the segment implies: sigma within SIZE_RATIO of sqrt((f sigma_beam / Z)^2 + blur^2
-    + 1/12) (the minor axis is not stretched by the plane's tilt).
+    depth its place on the segment implies: sigma within SIZE_RATIO of s = sqrt((f sigma_beam / Z)^2 + blur^2
+    + 1/12) (the minor axis is not stretched by the plane's tilt). ``plane_tolerance_px``: the plane test (module
+    docstring; None: off), trying the MAX_CANDIDATES brightest candidates by ``peaks`` (n,); it also tries blobs up
+    to SIZE_RATIO_MAX s (a defocused spot) that are round (major / minor standard deviation at most
+    DEFOCUS_MAX_ELONGATION, ``blob_major_px``), which it alone can accept: without a consistent set of four they
+    are dropped and the identification is made again on the others.
     """
     c = np.asarray(centroids, float).reshape(-1, 2)
     n = len(c)
     dist = model.distances(c) if n else np.zeros((4, 0))
     cand = dist <= tolerance_px
+    strict = cand.copy()
     if blob_sigma_px is not None and beam_sigma_m is not None and n:
         expected = np.sqrt((model.focal_px() * beam_sigma_m / model.depths(c)) ** 2 + blur_sigma_px**2 + 1 / 12)
         ratio = np.asarray(blob_sigma_px, float)[None, :] / expected
-        cand &= (ratio <= SIZE_RATIO) & (ratio >= 1.0 / SIZE_RATIO)
+        strict &= (ratio <= SIZE_RATIO) & (ratio >= 1.0 / SIZE_RATIO)
+        round_ = True if blob_major_px is None else np.asarray(blob_major_px) <= DEFOCUS_MAX_ELONGATION * blob_sigma_px
+        cand &= strict | ((ratio <= SIZE_RATIO_MAX) & round_)
+    if plane_tolerance_px is not None:
+        rejected = [int(b) for b in range(n) if not cand[:, b].any()]
+        for k, trial in enumerate((cand, strict)):
+            last = k == 1 or not (cand != strict).any()
+            if trial.any(axis=1).all():
+                ident = _plane_identify(c, trial, model, float(plane_tolerance_px), peaks, rejected, dist)
+                if ident.valid.any() or last:
+                    return ident
+            if last:
+                break
+    return _unique_identify(c, strict, dist)
+
+
+def _unique_identify(c, cand, dist) -> Identification:
+    """identify without the plane test: laser i gets blob b iff b is i's only candidate and i is b's only laser."""
+    rejected = [int(b) for b in range(len(c)) if not cand[:, b].any()]
     pixels = np.full((4, 2), np.nan)
     valid = np.zeros(4, bool)
     status, blob_of = [], np.full(4, -1, int)
@@ -154,5 +223,32 @@ def identify(
             pixels[i] = c[blobs_i[0]]
         else:
             status.append(STATUS_AMBIGUOUS)
-    rejected = [int(b) for b in range(n) if not cand[:, b].any()]
     return Identification(pixels, valid, status, blob_of, rejected, dist)
+
+
+def _plane_identify(c, cand, model: EpipolarModel, tol: float, peaks, rejected, dist) -> Identification:
+    """identify's plane test (module docstring): every laser has a candidate."""
+    order = np.zeros(len(c)) if peaks is None else -np.asarray(peaks, float)
+    lists = [sorted(np.flatnonzero(cand[i]), key=lambda b: order[b])[:MAX_CANDIDATES] for i in range(4)]
+    consistent, best = [], np.inf
+    for combo in itertools.product(*lists):
+        if len(set(combo)) < 4:
+            continue
+        r = float(model.plane_residuals(c[list(combo)]).max())
+        best = min(best, r)
+        if r <= tol:
+            consistent.append((combo, r))
+    pixels, valid = np.full((4, 2), np.nan), np.zeros(4, bool)
+    status, blob_of = [STATUS_AMBIGUOUS] * 4, np.full(4, -1, int)
+    if not consistent:
+        why = f"no set of four candidates lies on one plane: residual {best:.2f} px > {tol:g} px"
+        return Identification(pixels, valid, status, blob_of, rejected, dist, why if np.isfinite(best) else
+                              "no set of four candidates fits a plane in front of the camera")  # fmt: skip
+    for i in range(4):
+        mine = {combo[i] for combo, _ in consistent}
+        if len(mine) == 1:
+            status[i], valid[i], blob_of[i] = STATUS_OK, True, mine.pop()
+            pixels[i] = c[blob_of[i]]
+    why = "" if valid.all() else f"{len(consistent)} sets of four candidates lie on one plane within {tol:g} px"
+    res = min(r for _, r in consistent) if valid.all() and len(consistent) == 1 else None
+    return Identification(pixels, valid, status, blob_of, rejected, dist, why, res)
