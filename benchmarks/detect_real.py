@@ -8,7 +8,8 @@ defocus (2.5 px) and border (one spot's centre 1.5 px from the edge). Per condit
 ambiguous, the ones found more than 1 px from their truth (``wrong``), the RMS and max error of the found ones,
 and the time of detect() (detection and identification) per frame, median and 90th percentile, on whole frames
 and on the windows around the epipolar segments (look.look_windows, the rendered loop's), with the frames per
-second of the median.
+second of the median. The machine may be shared: beside each time, its ratio to one whole-frame 31 px top-hat
+(cv2.morphologyEx, the detector's first step; the fastest of three) timed on the same frames in the same run.
 
     PYTHONPATH=. python benchmarks/detect_real.py [--frames 20]
     PYTHONPATH=. python benchmarks/detect_real.py --quick   # 3 frames per condition
@@ -21,13 +22,14 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from real_scenes import CONDITIONS, make_frame  # noqa: E402
 
 from ptp_drake.config import load_scenario  # noqa: E402
-from ptp_drake.sensing.detect import detect  # noqa: E402
+from ptp_drake.sensing.detect import BACKGROUND_KERNEL, detect, to_channel  # noqa: E402
 from ptp_drake.sensing.identify import EpipolarModel  # noqa: E402
 from ptp_drake.sensing.look import look_windows  # noqa: E402
 
@@ -38,9 +40,17 @@ CHANNELS = ("red", "red-excess", "gray")
 def run(condition: str, channel: str | None, n: int, sc, model, mask) -> dict:
     """Counts, errors and times (ms) of n frames of one condition."""
     counts = {"ok": 0, "missing": 0, "ambiguous": 0, "wrong": 0}
-    errors, t_full, t_look = [], [], []
+    errors, t_full, t_look, t_top = [], [], [], []
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (BACKGROUND_KERNEL, BACKGROUND_KERNEL))
     for seed in range(n):
         img, px = make_frame(condition, seed, sc.name)
+        grey = to_channel(img, channel or "gray")
+        reps = []
+        for _ in range(3):  # the fastest of three: the baseline, not its noise
+            t = time.perf_counter()
+            cv2.morphologyEx(grey, cv2.MORPH_TOPHAT, kernel)
+            reps.append(1e3 * (time.perf_counter() - t))
+        t_top.append(min(reps))
         t0 = time.perf_counter()
         det = detect(img, model, sc.sensing, channel=channel)
         t1 = time.perf_counter()
@@ -61,6 +71,7 @@ def run(condition: str, channel: str | None, n: int, sc, model, mask) -> dict:
         "max": float(err.max()) if err.size else float("nan"),
         "full": (float(np.median(t_full)), float(np.percentile(t_full, 90))),
         "look": (float(np.median(t_look)), float(np.percentile(t_look, 90))),
+        "top": float(np.median(t_top)),
     }
 
 
@@ -77,14 +88,16 @@ def main() -> None:
     print(f"coarse, ideal model, plane tolerance {sc.sensing.plane_tolerance_px:g} px, {n} frames per condition, "
           f"windows {100 * look.fraction():.0f} % of the image")  # fmt: skip
     print(f"{'condition':10s} {'channel':11s} {'ok':>4s} {'miss':>4s} {'amb':>4s} {'wrong':>5s} {'rms px':>7s} "
-          f"{'max px':>7s} {'whole ms p50/p90':>17s} {'windows ms p50/p90':>19s} {'frames/s':>9s}")  # fmt: skip
+          f"{'max px':>7s} {'whole ms p50/p90':>17s} {'windows ms p50/p90':>19s} {'p90 / top-hat':>14s} "
+          f"{'frames/s':>9s}")  # fmt: skip
     for condition in CONDITIONS:
         for channel in CHANNELS if condition in COLOUR else (None,):
             r = run(condition, channel, n, sc, model, mask)
             print(
                 f"{condition:10s} {channel or 'grey':11s} {r['ok']:4d} {r['missing']:4d} {r['ambiguous']:4d} "
                 f"{r['wrong']:5d} {r['rms']:7.3f} {r['max']:7.2f} {r['full'][0]:8.1f} /{r['full'][1]:6.1f}  "
-                f"{r['look'][0]:9.1f} /{r['look'][1]:6.1f}  {1e3 / r['look'][0]:6.0f} frames/s"
+                f"{r['look'][0]:9.1f} /{r['look'][1]:6.1f}  {r['full'][1] / r['top']:5.1f}x /{r['look'][1] / r['top']:5.1f}x "
+                f"{1e3 / r['look'][0]:6.0f} frames/s"
             )
 
 

@@ -179,3 +179,16 @@ def test_a_run_that_never_measured_its_errors(tmp_path, capsys):
     e_cols = [i for i, h in enumerate(header) if h.startswith("e")]
     assert len(rows) > 2 and e_cols
     assert all(all(r.split(",")[i] == "" for i in e_cols) for r in rows[1:])
+
+
+def test_a_spot_touching_a_dimmer_blob_is_measured_alone():
+    """A spot (peak 150, sigma 2 px) touching a broad dimmer blob (peak 40, sigma 5 px, 7 px away): the two are
+    one connected blob above the threshold, but the spot is measured on its own pixels (to 0.4 px, measured 0.24 px;
+    the merged blob's centroid is 3.4 px off) and keeps its size (minor std within 25 % of 2 px)."""
+    sc = load_scenario("ideal")
+    img = _frame_with_spots(sc, [(300.4, 200.7)]).astype(np.float32)
+    _spot(img, (307.4, 200.7), 5.0, 40.0)
+    b = detect_blobs(np.clip(np.round(img), 0, 255).astype(np.uint8))
+    assert len(b) == 1
+    np.testing.assert_allclose(b.centroids[0], (300.4, 200.7), atol=0.4)
+    assert abs(b.sigmas[0, 0] / 2.0 - 1.0) < 0.25

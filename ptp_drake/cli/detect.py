@@ -1,4 +1,4 @@
-"""``ptp-drake detect IMAGE [IMAGE ...] --scenario NAME_OR_YAML [--channel gray|red|green] [--sensor MODEL]
+"""``ptp-drake detect IMAGE [IMAGE ...] --scenario NAME_OR_YAML [--channel CHANNEL] [--sensor MODEL]
 [--json]``.
 
 Detection and identification (sensing/) on image files with the scenario's sensor model (or ``--sensor``'s);

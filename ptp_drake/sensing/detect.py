@@ -6,16 +6,18 @@ Pixel convention: OpenCV's, the centre of the top-left pixel is (0, 0); a centro
 Steps (:func:`detect_blobs`): the local background is the grey opening of the image by a
 ``BACKGROUND_KERNEL``-pixel square (it follows the ambient level, the panel's shading and its edges;
 the white top-hat is the image minus it); the noise std is the MAD of neighbouring-pixel differences;
-a pixel is a candidate when its top-hat exceeds ``threshold_sigmas`` noise stds and ``min_contrast``
-(so the threshold adapts to the ambient level and the noise); 8-connected components (OpenCV) of
-``min_area_px`` to ``max_area_px`` pixels are blobs; each blob's centre is the centroid of (top-hat -
-the mean of a ring around the blob) over the blob grown by ``MARGIN_PX`` pixels, so the blurred
-tails count. A blob cut by the image border is measured in a window mirrored at the border (iterated: the
-window is symmetric about the centre found), and dropped if its centre is within BORDER_MIN_PX of it.
-A blob whose peak above its ring is below the threshold (a lit band beside a shadow, which the top-hat
-lifts), more elongated than ``max_elongation`` (ratio of the principal standard deviations of its
-intensity) or flat-topped below saturation (more than MAX_PLATEAU of its pixels above half its peak) is
-not a beam and is dropped. :func:`detect` adds the identification (identify.py): image in, per-laser pixels and validity out.
+a pixel is a candidate when its top-hat exceeds ``threshold_sigmas`` noise stds, the clutter of the
+top-hat (its median plus CLUTTER_SIGMAS robust stds: a textured panel's blobs) and ``min_contrast``;
+8-connected components (OpenCV) of ``min_area_px`` to ``max_area_px`` pixels are blobs; each blob is cut to
+its spot (_peak_part: not merged with a dimmer neighbour it touches) and its centre is the centroid of
+(top-hat - the plane through a ring around the spot) over the spot grown by ``MARGIN_PX`` pixels, so the
+blurred tails count. A blob cut by the image border is measured in a window mirrored at the border (iterated:
+the window is symmetric about the centre found), and dropped if its centre is within BORDER_MIN_PX of the
+image's edge. A blob whose peak above its ring is below the threshold (a lit band beside a shadow, which the
+top-hat lifts), more elongated than ``max_elongation`` (ratio of the principal standard deviations of its
+intensity), flat-topped below saturation (more than MAX_PLATEAU of its pixels above half its peak) or a
+sidelobe of a brighter blob (_drop_sidelobes) is not a beam and is dropped. :func:`detect` adds the
+identification (identify.py, with its plane test): image in, per-laser pixels and validity out.
 """
 
 from __future__ import annotations
@@ -42,10 +44,9 @@ BORDER_MIN_PX = 1.5
 #: The threshold is at least the median of the looked top-hat plus CLUTTER_SIGMAS of its robust spread
 #: (1.4826 MAD): a textured panel's blobs set it, not the pixel noise alone.
 CLUTTER_SIGMAS = 5.0
-#: A blob is measured on its pixels above SPLIT_FRACTION of its peak (above its ring) connected to the peak,
-#: grown by SPLIT_GROW_PX within the blob: a spot is not merged with a dimmer neighbour it touches.
-SPLIT_FRACTION = 0.2
-SPLIT_GROW_PX = 2
+#: A blob is measured on the disc a round spot of its peak and of its area above SPLIT_FRACTION of the peak would
+#: cover down to the threshold (_peak_part): a spot is not merged with a dimmer neighbour it touches.
+SPLIT_FRACTION = 0.5
 #: A blob within SIDELOBE_PX (px; a 4:2:0 JPEG's 16 px block) of one SIDELOBE_RATIO times brighter is dropped.
 SIDELOBE_PX = 16.0
 SIDELOBE_RATIO = 4.0
@@ -73,7 +74,7 @@ class DetectorParams:
     min_area_px: int = 3
     max_area_px: int = 2000
     threshold_sigmas: float = 6.0
-    min_contrast: float = 0.08
+    min_contrast: float = 0.03
     #: Largest ratio of a blob's principal standard deviations (its intensity moments): a round beam on a
     #: plane tilted by theta gives 1 / cos(theta), 2.9 at 70 deg.
     max_elongation: float = 3.0
@@ -341,19 +342,22 @@ def _ring_background(win: np.ndarray, ring: np.ndarray) -> tuple[float, np.ndarr
 
 
 def _peak_part(win: np.ndarray, own: np.ndarray, thr: float) -> np.ndarray:
-    """The part of a blob (``own``, uint8 0/1 in the window ``win`` of the top-hat) that is its spot: the pixels
-    above SPLIT_FRACTION of its peak connected to the peak, grown by SPLIT_GROW_PX within the blob (all of it
-    when that level is below the threshold)."""
+    """The part of a blob (``own``, uint8 0/1 in the window ``win`` of the top-hat) that is its spot: its pixels
+    within the radius where a round Gaussian spot of the blob's peak P and half-peak area A falls to the
+    threshold T, sqrt(A / pi) sqrt(ln(P / T) / ln 2) + 1 px, of the peak, connected to it (all of an isolated
+    spot's pixels; not a neighbour it touches). All of the blob when P < 2 T (no half-peak level above T)."""
     vals = np.where(own > 0, win, -np.inf)
     at = np.unravel_index(int(np.argmax(vals)), vals.shape)
-    level = SPLIT_FRACTION * float(vals[at])
-    if level <= thr:
+    peak = float(vals[at])
+    if SPLIT_FRACTION * peak <= thr:
         return own
-    _, labels = cv2.connectedComponents((vals > level).astype(np.uint8), connectivity=8)
-    part = (labels == labels[at]).astype(np.uint8)
-    for _ in range(SPLIT_GROW_PX):
-        part = cv2.dilate(part, _KERNEL_3) & own
-    return part
+    _, labels = cv2.connectedComponents((vals > SPLIT_FRACTION * peak).astype(np.uint8), connectivity=8)
+    r_half = np.sqrt(np.count_nonzero(labels == labels[at]) / np.pi)
+    r = r_half * np.sqrt(np.log(peak / thr) / np.log(2.0)) + 1.0
+    rows, cols = np.ogrid[: win.shape[0], : win.shape[1]]
+    disc = ((rows - at[0]) ** 2 + (cols - at[1]) ** 2 <= r * r).astype(np.uint8) & own
+    _, labels = cv2.connectedComponents(disc, connectivity=8)
+    return (labels == labels[at]).astype(np.uint8)
 
 
 def _measure(g, top, mask, own, box, cut, thr: float, full: float, p: DetectorParams):
@@ -362,10 +366,14 @@ def _measure(g, top, mask, own, box, cut, thr: float, full: float, p: DetectorPa
     x0, y0, x1, y1 = box
     H, W = g.shape
     win = top[y0:y1, x0:x1].astype(np.float64)
-    own = _peak_part(win, own, thr)
-    other = mask[y0:y1, x0:x1].astype(bool) & (own == 0)
+    part = _peak_part(win, own, thr)
+    other = mask[y0:y1, x0:x1].astype(bool) & (own == 0)  # other blobs
+    whole = own > 0
+    rest = whole & (part == 0)  # a neighbour the spot touches: in its ring (its pedestal), not its centroid
+    own = part
     core = cv2.dilate(own, _KERNEL_MARGIN) > 0
     ring = (cv2.dilate(own, _KERNEL_RING) > 0) & ~core & ~other
+    core &= ~rest
     b, plane = _ring_background(win, ring)
     wts = np.where(core & ~other, np.maximum(win - plane, 0.0), 0.0)
     total = float(wts.sum())
@@ -383,9 +391,11 @@ def _measure(g, top, mask, own, box, cut, thr: float, full: float, p: DetectorPa
         s_minor, s_major = _moments(wts, cols, rows, u, v, cut)
     vals = (win - plane)[own > 0]
     peak = float(vals.max())
-    plateau = float(np.mean(vals >= 0.5 * peak))
+    # the flat-top test on the whole blob above its ring's mean (a flat patch cut to a disc is not a spot)
+    above = win[whole] - (float(win[ring].mean()) if ring.any() else 0.0)
+    plateau = float(np.mean(above >= 0.5 * above.max()))
     saturated = float(g[y0:y1, x0:x1][own > 0].max()) >= 0.999 * full  # a clipped beam is flat-topped
-    flat = plateau > MAX_PLATEAU and not saturated and peak >= PLATEAU_MIN_PEAK * thr  # a dim beam is all "top"
+    flat = plateau > MAX_PLATEAU and not saturated and above.max() >= PLATEAU_MIN_PEAK * thr  # a dim beam: all "top"
     if peak < thr or s_major / max(s_minor, 1e-6) > p.max_elongation or flat:
         # not a beam: no contrast above its own surroundings (a lit band next to a shadow, which the top-hat
         # lifts), a ridge or a strip, or a flat bright patch (e.g. panel between a dark object and the image
