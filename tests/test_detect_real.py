@@ -14,7 +14,7 @@ import zlib
 import cv2
 import numpy as np
 import pytest
-from real_scenes import CONDITIONS, READ_NOISE, _spot, make_frame
+from real_scenes import CONDITIONS, READ_NOISE, _spot, _texture, make_frame
 
 from ptp_drake.cli.main import main
 from ptp_drake.config import load_scenario
@@ -192,3 +192,35 @@ def test_a_spot_touching_a_dimmer_blob_is_measured_alone():
     assert len(b) == 1
     np.testing.assert_allclose(b.centroids[0], (300.4, 200.7), atol=0.4)
     assert abs(b.sigmas[0, 0] / 2.0 - 1.0) < 0.25
+
+
+def test_laser_on_off_differencing(tmp_path, capsys):
+    """A texture of std 20 grey levels, the frame with the lasers on and one with them off (fresh read noise):
+    `detect --background OFF` finds the four spots in the difference, to 0.3 px (without it, on that texture,
+    no spot is reported more than 1 px off either)."""
+    sc = load_scenario("coarse")
+    _, px = make_frame("clean", 1)
+    rng = np.random.default_rng(7)
+    shape = (sc.intrinsics.height, sc.intrinsics.width)
+    scene = 70.0 + _texture(rng, shape, 20.0)
+    spots = np.zeros(shape, np.float32)
+    for c in px:
+        _spot(spots, c, 2.0, 150.0)
+
+    def frame(img):
+        return np.clip(np.round(img + rng.normal(0.0, READ_NOISE, shape)), 0, 255).astype(np.uint8)
+
+    on, off = frame(scene + spots), frame(scene)
+    model = EpipolarModel.from_scenario(sc)
+    plain = detect(on, model, sc.sensing)
+    assert all(np.linalg.norm(plain.pixels[i] - px[i]) <= 1.0 for i in range(4) if plain.valid[i])
+    det = detect(on, model, sc.sensing, background=off)
+    assert det.all_valid
+    np.testing.assert_allclose(det.pixels, px, atol=0.3)
+    cv2.imwrite(str(tmp_path / "on.png"), on)
+    cv2.imwrite(str(tmp_path / "off.png"), off)
+    args = ["detect", str(tmp_path / "on.png"), "--background", str(tmp_path / "off.png"), "--scenario", "coarse"]
+    assert main([*args, "--json"]) == 0
+    np.testing.assert_allclose(np.array(json.loads(capsys.readouterr().out)["spots"]), det.pixels, atol=1e-9)
+    with pytest.raises(ConfigError, match="background"):
+        detect(on, model, sc.sensing, background=off[:100])

@@ -46,6 +46,13 @@ def add_detect_parser(sub) -> None:
         help="sensor model whose epipolar segments identify the spots and whose intrinsics normalize them: nominal, "
         "true or a sensor YAML file (ptp-drake calibrate); default: the scenario's cross, estimated intrinsics",
     )
+    p.add_argument(
+        "--background",
+        type=Path,
+        metavar="OFF",
+        help="a frame of the same scene with the lasers off: the spots are found in IMAGE - OFF (laser on/off "
+        "differencing; the same checks as IMAGE)",
+    )
     p.add_argument("--json", action="store_true", help="one JSON object per image and line")
     p.set_defaults(func=detect_main)
 
@@ -132,7 +139,7 @@ def read_image(path: Path, width: int, height: int) -> np.ndarray:
     return img
 
 
-def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, sensor=None) -> dict:
+def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, sensor=None, background=None) -> dict:
     """The JSON object of one image: spots, status, reason, message, blobs and features (all finite).
 
     ``sensor`` (a sensor.Sensor; None: the paper's ideal model, Sensor.ideal) identifies the spots on its epipolar
@@ -146,7 +153,7 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, s
 
     sensor = sensor or Sensor.ideal(scenario)
     z = scenario.sensing.depth_range
-    det = detect(image, EpipolarModel(sensor, (float(z[0]), float(z[1]))), scenario.sensing, channel)
+    det = detect(image, EpipolarModel(sensor, (float(z[0]), float(z[1]))), scenario.sensing, channel, None, background)
     ident = det.identification
     status = ident.status
     reason = "ok" if det.all_valid else ("ambiguous" if "ambiguous" in status else "missing")
@@ -184,12 +191,13 @@ def detect_main(args) -> int:
     sc = load_scenario(args.scenario).validate()
     sensor = resolve_sensor(args.sensor, sc)
     W, H = int(sc.intrinsics.width), int(sc.intrinsics.height)
-    for path in args.images:  # every file's header first, before any image is decoded
-        check_image_file(path, W, H)
+    for path in args.images + ([args.background] if args.background is not None else []):
+        check_image_file(path, W, H)  # every file's header first, before any image is decoded
+    off = read_image(args.background, W, H) if args.background is not None else None
     complete, refused = True, 0
     for path in args.images:
         try:
-            rep = image_report(path, read_image(path, W, H), sc, args.channel, sensor)
+            rep = image_report(path, read_image(path, W, H), sc, args.channel, sensor, off)
         except ConfigError as exc:
             print(f"ptp-drake detect: error: {exc}; nothing written for it", file=sys.stderr)
             refused += 1

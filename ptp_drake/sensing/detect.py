@@ -487,6 +487,7 @@ def detect(
     sensing: SensingConfig | None = None,
     channel: str | None = None,
     look: np.ndarray | None = None,
+    background: np.ndarray | None = None,
 ) -> SpotDetection:
     """Find the four laser spots in an image: pixels (4, 2, OpenCV convention; NaN where invalid) and valid flags.
 
@@ -494,11 +495,21 @@ def detect(
         image: grey (H, W) or RGB/RGBA (H, W, 3|4) array (RGB order), uint8, uint16 or float in [0, 1].
         model: the sensor model giving each laser's epipolar segment (EpipolarModel.from_scenario).
         sensing: detector and identification settings (default SensingConfig()).
-        channel: ``red``, ``green`` or ``gray`` (default ``sensing.channel``).
+        channel: ``red``, ``green``, ``gray``, ``red-excess`` or ``green-excess`` (default ``sensing.channel``).
         look: optional (H, W) bool mask of the pixels to look at (look.LookWindows.mask); None: all.
+        background: optional frame of the same scene with the lasers off (same shape and type): the spots are
+            found in image - background (that channel, 0 where negative), where the scene's texture cancels.
     """
     s = sensing or SensingConfig()
     gray = to_channel(image, channel or s.channel)
+    if background is not None:
+        off = to_channel(background, channel or s.channel)
+        if off.shape != gray.shape or off.dtype != gray.dtype:
+            raise ConfigError(
+                f"background: expected a {gray.shape[1]}x{gray.shape[0]} {gray.dtype} frame like the image, got "
+                f"{off.shape[1] if off.ndim > 1 else off.size}x{off.shape[0]} {off.dtype}"
+            )
+        gray = cv2.subtract(gray, off)  # saturating: 0 where the lasers-off frame is brighter
     blobs = detect_blobs(gray, DetectorParams.from_sensing(s), look)
     ident = identify(
         blobs.centroids, model, s.epipolar_tolerance_px, blobs.sigmas[:, 0], s.beam_diameter / 4.0, s.blur_sigma_px,
