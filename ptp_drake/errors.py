@@ -17,6 +17,8 @@ REASONS = (
     "spot_lost",
     #: A moving surface reached the camera or a laser of the cross (systems.LaserCrossSystem).
     "surface_reached_camera",
+    #: --sensing rendered: no frame had all four spots before the timeout, so no error was ever measured.
+    "never_measured",
 )
 
 
