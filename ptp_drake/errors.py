@@ -15,6 +15,9 @@ REASONS = (
     "interrupted",
     #: --sensing rendered: a spot stayed undetected longer than --spot-timeout (sensing/loop.py).
     "spot_lost",
+    #: ptp-drake servo (hardware/loop.py): no good joint status / camera frame for longer than its timeout.
+    "status_lost",
+    "image_lost",
 )
 
 

@@ -19,7 +19,7 @@ from .interrupt import caused_by_interrupt
 EXIT_INTERRUPTED = 130
 
 #: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
-COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign", "detect")
+COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign", "detect", "hardware")
 
 
 #: The flags of ``simulate`` and the RunConfig field each one sets (a dotted path). A flag left out leaves the
