@@ -74,6 +74,8 @@ class LcmServo:
     arm: ArmModel
     status_subscriber: Any
     image_subscriber: Any
+    status_decoder: Any
+    image_decoder: Any
     command_publisher: Any
     joint_command: Any
     spot_sensor: Any
@@ -132,7 +134,20 @@ def BuildLcmServo(run: RunConfig, lcm, *, suffix: str = "", max_dt: float = 0.05
     diagram = b.Build()
     diagram.set_name("ptp_lcm_servo")
     return LcmServo(
-        diagram, sensor, law, arm, status_sub, image_sub, publisher, command, spots, extractor, controller, ch
+        diagram,
+        sensor,
+        law,
+        arm,
+        status_sub,
+        image_sub,
+        status,
+        images,
+        publisher,
+        command,
+        spots,
+        extractor,
+        controller,
+        ch,
     )
 
 

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from drake import lcmt_iiwa_status, lcmt_image_array
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 
@@ -29,7 +28,7 @@ from ..simulate import SimulationResult, classify_outcome, final_pose_errors
 from ..surfaces import make_surface
 from ..systems import pose_to_vector
 from .diagrams import CELL_STATUS_PERIOD, BuildLcmCell, BuildLcmServo, LcmServo
-from .messages import CHANNELS, MessageError, decode, image_frame, status_positions
+from .messages import CHANNELS, MessageError
 
 #: Holds published when a run ends (a status may still come and be answered by the arm's driver).
 END_HOLDS = 3
@@ -114,7 +113,7 @@ class ServoLoop:
         self.ctx = self.sim.get_mutable_context()
         d = self.sv.diagram
         self._ctx = {name: getattr(self.sv, name).GetMyMutableContextFromRoot(self.ctx) for name in (
-            "status_subscriber", "image_subscriber", "command_publisher", "joint_command")}  # fmt: skip
+            "command_publisher", "joint_command")}  # fmt: skip
         self.sv.joint_command.GetInputPort("hold").FixValue(self._ctx["joint_command"], [0.0])
         self.rows = _Rows()
         self.seen = {"status": 0, "images": 0}
@@ -128,7 +127,7 @@ class ServoLoop:
         self._port = {k: (d.GetSubsystemByName(s).GetOutputPort(p), d.GetSubsystemByName(s)) for k, (s, p) in {
             "e": ("features", "e"), "v": ("controller", "V_C"), "pixels": ("spot_sensor", "pixels"),
             "q": ("status_decoder", "q"), "q_cmd": ("joint_command", "q_command"),
-            "image_utime": ("image_decoder", "utime")}.items()}  # fmt: skip
+            "image_utime": ("image_decoder", "utime"), "status_utime": ("status_decoder", "utime")}.items()}  # fmt: skip
         self._port = {k: (port, sys_.GetMyContextFromRoot(self.ctx)) for k, (port, sys_) in self._port.items()}
 
     # --- messages ---
@@ -139,24 +138,31 @@ class ServoLoop:
             self.refusals.add(line)
             print(f"ptp-drake servo: {line}; holding the last measured position", file=sys.stderr)
 
-    def _accept_frame(self) -> bool:
-        """Check the newest frame; copy it into the diagram and advance the clock to its exposure. False: refused."""
-        data = self.image_in.data or b""
-        sc = self.run.scenario
+    def _accept(self, what: str) -> bool:
+        """Copy the newest message of ``what`` (status, images) into its subscriber and let its decoder accept it."""
+        sub, dec = (self.sv.status_subscriber, self.sv.status_decoder) if what == "status" else (
+            self.sv.image_subscriber, self.sv.image_decoder)  # fmt: skip
+        sub.ExecuteForcedEvents(sub.GetMyMutableContextFromRoot(self.ctx))
         try:
-            arr = decode(lcmt_image_array, data, self.sv.channels["images"])
-            image_frame(arr, sc.intrinsics.width, sc.intrinsics.height, self.sv.channels["images"])
+            dec.ExecuteForcedEvents(dec.GetMyMutableContextFromRoot(self.ctx))
         except MessageError as exc:
-            self._refuse("frames", exc)
+            self._refuse("statuses" if what == "status" else "frames", exc)
             return False
-        utime = int(arr.images[0].header.utime)
+        except RuntimeError as exc:  # pydrake may wrap the callback's exception
+            if "message refused" not in str(exc) and "do not decode" not in str(exc):
+                raise
+            self._refuse("statuses" if what == "status" else "frames", MessageError(str(exc).splitlines()[-1]))
+            return False
+        return True
+
+    def _accept_frame(self) -> bool:
+        """Accept the newest frame and advance the clock to its exposure. False: refused."""
+        if not self._accept("images"):
+            return False
+        utime = int(self._port["image_utime"][0].Eval(self._port["image_utime"][1])[0])
         if self.t0 is None:
             self.t0 = utime
         t = (utime - self.t0) * 1e-6
-        if t < self.ctx.get_time() - 1e-9:
-            self._refuse("frames", MessageError(f"{self.sv.channels['images']}: exposure utime {utime} goes back"))
-            return False
-        self.sv.image_subscriber.ExecuteForcedEvents(self._ctx["image_subscriber"])
         if t > self.ctx.get_time():
             self.sim.AdvanceTo(t)  # the spot sensor's periodic updates (lost-spot policy)
         self.frame_clock, self.frame_new = self.image_in.clock, True
@@ -164,15 +170,10 @@ class ServoLoop:
         return True
 
     def _accept_status(self) -> bool:
-        """Check the newest status and copy it into the diagram. False: refused."""
-        try:
-            msg = decode(lcmt_iiwa_status, self.status_in.data or b"", self.sv.channels["status"])
-            status_positions(msg, 6, self.sv.channels["status"])
-        except MessageError as exc:
-            self._refuse("statuses", exc)
+        """Accept the newest status. False: refused."""
+        if not self._accept("status"):
             return False
-        self.sv.status_subscriber.ExecuteForcedEvents(self._ctx["status_subscriber"])
-        self.status_utime = int(msg.utime)
+        self.status_utime = int(self._port["status_utime"][0].Eval(self._port["status_utime"][1])[0])
         self.counts["statuses"] += 1
         return True
 

@@ -7,8 +7,8 @@
   (:func:`safe_command`); it holds the measured position while ``hold`` is set or a spot is not identified.
 * :class:`ImageEncoder`: the cell's formed frame -> ``lcmt_image_array`` stamped with its exposure time.
 
-The servo runs them event by event (hardware/loop.py): the messages are refused or accepted before they reach
-the subscribers' state, so the decoders only see well-formed messages.
+The servo runs them event by event (hardware/loop.py): the decoders accept a subscriber's message by a forced
+update, or refuse it (MessageError) and keep the last accepted one.
 """
 
 from __future__ import annotations
@@ -31,49 +31,52 @@ def safe_command(q_cmd_prev, q_measured, qdot, dt: float, q_lower, q_upper, v_ma
 
 
 class StatusDecoder(LeafSystem):
-    """Input ``status`` (lcmt_iiwa_status); outputs ``q`` (num_joints, rad) and ``utime`` (1, microseconds).
+    """Input ``status`` (lcmt_iiwa_status); outputs ``q`` (num_joints, rad) and ``utime`` (1, microseconds) of the
+    last accepted status (zero before the first).
 
-    Before the first message (num_joints 0) both are zero."""
+    A forced discrete update accepts the input's message (status_positions: MessageError, state unchanged, when it
+    is malformed); the subscriber's state may hold a refused message, the outputs never show it."""
 
     def __init__(self, num_joints: int = 6):
         super().__init__()
         self.num_joints = num_joints
         self._in = self.DeclareAbstractInputPort("status", AbstractValue.Make(lcmt_iiwa_status()))
-        self.DeclareVectorOutputPort("q", num_joints, self._calc_q)
-        self.DeclareVectorOutputPort("utime", 1, self._calc_utime)
+        self._q = self.DeclareDiscreteState(num_joints)
+        self._utime = self.DeclareDiscreteState(1)
+        self.DeclareForcedDiscreteUpdateEvent(self._accept)
+        self.DeclareStateOutputPort("q", self._q)
+        self.DeclareStateOutputPort("utime", self._utime)
 
-    def _calc_q(self, context, output):
+    def _accept(self, context, discrete_state):
         msg = self._in.Eval(context)
-        output.SetFromVector(status_positions(msg, self.num_joints) if msg.num_joints else np.zeros(self.num_joints))
-
-    def _calc_utime(self, context, output):
-        output.SetFromVector([float(self._in.Eval(context).utime)])
+        discrete_state.get_mutable_vector(self._q).SetFromVector(status_positions(msg, self.num_joints))
+        discrete_state.get_mutable_vector(self._utime).SetFromVector([float(msg.utime)])
+        return EventStatus.Succeeded()
 
 
 class ImageDecoder(LeafSystem):
-    """Input ``images`` (lcmt_image_array); outputs ``image`` (ImageGrey8U, width x height; black before the first
-    message) and ``utime`` (1, the exposure time in microseconds)."""
+    """Input ``images`` (lcmt_image_array); outputs ``image`` (ImageGrey8U, width x height; black before the first)
+    and ``utime`` (1, its exposure time in microseconds) of the last accepted frame.
+
+    A forced unrestricted update accepts the input's message (image_frame: MessageError, state unchanged, when it
+    is malformed)."""
 
     def __init__(self, width: int, height: int):
         super().__init__()
         self.width, self.height = width, height
         self._in = self.DeclareAbstractInputPort("images", AbstractValue.Make(lcmt_image_array()))
-        self.DeclareAbstractOutputPort(
-            "image", lambda: AbstractValue.Make(ImageGrey8U(width, height)), self._calc_image, {self._in.ticket()}
-        )
-        self.DeclareVectorOutputPort("utime", 1, self._calc_utime, {self._in.ticket()})
+        self._frame = self.DeclareAbstractState(AbstractValue.Make(ImageGrey8U(width, height)))
+        self._utime = self.DeclareDiscreteState(1)
+        self.DeclareForcedUnrestrictedUpdateEvent(self._accept)
+        self.DeclareStateOutputPort("image", self._frame)
+        self.DeclareStateOutputPort("utime", self._utime)
 
-    def _calc_image(self, context, output):
+    def _accept(self, context, state):
         msg = self._in.Eval(context)
-        frame = output.get_mutable_value().mutable_data
-        if msg.num_images == 0:
-            frame[:] = 0
-        else:
-            frame[:, :, 0] = image_frame(msg, self.width, self.height)
-
-    def _calc_utime(self, context, output):
-        msg = self._in.Eval(context)
-        output.SetFromVector([float(msg.images[0].header.utime) if msg.num_images else 0.0])
+        frame = image_frame(msg, self.width, self.height)
+        state.get_mutable_abstract_state(int(self._frame)).get_mutable_value().mutable_data[:, :, 0] = frame
+        state.get_mutable_discrete_state(int(self._utime)).SetFromVector([float(msg.images[0].header.utime)])
+        return EventStatus.Succeeded()
 
 
 class JointCommand(LeafSystem):
