@@ -61,6 +61,9 @@ arm:
   q_nominal: [0.0, -1.3, 1.6, -1.9, -1.5708, 0.0]
   limits: true
   on_limit: stop
+  urdf: ''
+  base_frame: base_link
+  camera_frame: camera_link
 sensing: analytic
 sensor: ''
 desired: image

@@ -330,3 +330,21 @@ def test_cell_and_servo_converge_where_simulate_goes(tmp_path):
     quat = RotationMatrix(R0).ToQuaternion().slerp(a, RotationMatrix(R1).ToQuaternion())
     R_err = RotationMatrix(quat).inverse() @ X.rotation()
     assert np.degrees(R_err.ToAngleAxis().angle()) < 0.1
+
+
+def test_a_users_robot_description_is_part_of_the_run(tmp_path):
+    """The same arm under other names (joints, base and camera frames) gives the same camera poses and limits."""
+    from ptp_drake.config import ArmConfig
+
+    text = (ROOT / "models" / "ptp_arm.urdf").read_text()
+    for old, new in (("camera_link", "my_camera"), ("base_link", "my_base"), ("_joint", "_axis")):
+        text = text.replace(old, new)
+    (tmp_path / "my_arm.urdf").write_text(text)
+    mine = ArmModel(ArmConfig(urdf=str(tmp_path / "my_arm.urdf"), base_frame="my_base", camera_frame="my_camera"))
+    ours = ArmModel()
+    assert mine.joint_names == [n.replace("_joint", "_axis") for n in ours.joint_names]
+    q = np.array(ours.config.q_nominal) + 0.1
+    assert mine.X_WC(q).IsExactlyEqualTo(ours.X_WC(q))
+    np.testing.assert_array_equal(mine.v_max, ours.v_max)
+    with pytest.raises(Exception, match=r"arm.urdf: .*6 joints and a frame 'flange'"):
+        ArmModel(ArmConfig(urdf=str(tmp_path / "my_arm.urdf"), base_frame="my_base", camera_frame="flange"))

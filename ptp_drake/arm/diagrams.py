@@ -71,7 +71,7 @@ def AddSceneVisuals(plant: MultibodyPlant, arm: ArmModel, scenario: Scenario) ->
     plant.RegisterVisualGeometry(
         plant.world_body(), X_WPanel, Box(sx, sy, sz), "panel", np.array([0.85, 0.8, 0.6, 1.0])
     )
-    cam = plant.GetBodyByName("camera_link")
+    cam = plant.GetFrameByName(arm.config.camera_frame).body()
     L = scenario.cross.baseline
     X_CL = scenario.cross.X_CL()
     for i, size in enumerate(((2 * L + 0.02, 0.012, 0.012), (0.012, 2 * L + 0.02, 0.012))):
@@ -95,7 +95,7 @@ def _AddKinematicArm(b: DiagramBuilder, arm: ArmModel, scenario: Scenario, joint
     scene_graph = b.AddNamedSystem("scene_graph", SceneGraph())
     plant = MultibodyPlant(0.0)  # geometry source only; its state is not simulated
     plant.RegisterAsSourceForSceneGraph(scene_graph)
-    AddArm(plant)
+    AddArm(plant, arm.config)
     AddSceneVisuals(plant, arm, scenario)
     plant.Finalize()
     to_pose = b.AddNamedSystem("to_geometry_pose", MultibodyPositionToGeometryPose(plant))
@@ -111,7 +111,7 @@ def _AddDynamicArm(b: DiagramBuilder, arm: ArmModel, scenario: Scenario, joints,
     """
     plant, scene_graph = AddMultibodyPlantSceneGraph(b, DYNAMIC_TIME_STEP)
     plant.set_name("arm_plant")
-    instance = AddArm(plant)
+    instance = AddArm(plant, arm.config)
     AddSceneVisuals(plant, arm, scenario)
     plant.Finalize()
     plant.SetDefaultPositions(instance, q0)
@@ -190,7 +190,7 @@ def BuildArmServo(
     if sensing == "rendered":
         from .rendering import arm_rendering
 
-        rendered = arm_rendering(plant, scene_graph, arm.X_WP, run.save_frames)
+        rendered = arm_rendering(plant, scene_graph, arm.X_WP, run.save_frames, arm.config.camera_frame)
     parts = AddSensorAndController(
         b, scenario, sensor, servo_law, camera_fk.GetOutputPort("X_WC"), plane, with_noise,
         sensing=sensing, rendered=rendered,

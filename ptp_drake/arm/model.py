@@ -59,12 +59,18 @@ MIN_SINGULAR_VALUE = 0.02
 IK_TOLERANCE = 1e-6
 
 
-def AddArm(plant: MultibodyPlant):
-    """Parse models/ptp_arm.urdf into ``plant`` and weld its base to the world; returns the model instance."""
-    if not ARM_URDF.is_file():
-        raise ConfigError(f"arm model: {ARM_URDF} is missing")
-    (instance,) = Parser(plant).AddModels(str(ARM_URDF))
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base_link", instance))
+def AddArm(plant: MultibodyPlant, config: ArmConfig | None = None):
+    """Parse the arm's description (``config.urdf``, default models/ptp_arm.urdf) into ``plant`` and weld its
+    ``config.base_frame`` to the world; returns the model instance (ConfigError naming the field if it fails)."""
+    config = config or ArmConfig()
+    path = Path(config.urdf) if config.urdf else ARM_URDF
+    if not path.is_file():
+        raise ConfigError(f"arm.urdf: {path} is missing")
+    try:
+        (instance,) = Parser(plant).AddModels(str(path))
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(config.base_frame, instance))
+    except (RuntimeError, ValueError) as exc:
+        raise ConfigError(f"arm.urdf: {path}: {str(exc).splitlines()[0]}") from None
     return instance
 
 
@@ -74,9 +80,19 @@ class ArmModel:
     def __init__(self, config: ArmConfig | None = None):
         self.config = (config or ArmConfig()).validate()
         self.plant = MultibodyPlant(0.0)
-        self.instance = AddArm(self.plant)
+        self.instance = AddArm(self.plant, self.config)
         self.plant.Finalize()
-        self.joints = [self.plant.GetJointByName(n) for n in JOINT_NAMES]
+        if self.plant.num_positions() != 6 or not self.plant.HasFrameNamed(self.config.camera_frame):
+            raise ConfigError(
+                f"arm.urdf: the arm must have 6 joints and a frame {self.config.camera_frame!r} (arm.camera_frame), "
+                f"got {self.plant.num_positions()} positions"
+            )
+        default = not self.config.urdf
+        self.joints = [self.plant.GetJointByName(n) for n in JOINT_NAMES] if default else [
+            self.plant.get_joint(i) for i in self.plant.GetJointIndices(self.instance)
+            if self.plant.get_joint(i).num_positions() == 1
+        ]  # fmt: skip
+        self.joint_names = [j.name() for j in self.joints]
         lo, hi = self.plant.GetPositionLowerLimits(), self.plant.GetPositionUpperLimits()
         vmax = self.plant.GetVelocityUpperLimits()
         c = self.config
@@ -96,7 +112,7 @@ class ArmModel:
             self._per_T[T] = dict(
                 plant=plant,
                 context=plant.CreateDefaultContext(),
-                frame_C=plant.GetFrameByName(CAMERA_FRAME),
+                frame_C=plant.GetFrameByName(self.config.camera_frame),
                 frame_W=plant.world_frame(),
                 last_q=None,
             )
@@ -137,7 +153,7 @@ class ArmModel:
         """
         seed = np.asarray(self.config.q_nominal if q_seed is None else q_seed, float)
         ik = InverseKinematics(self.plant, with_joint_limits=True)
-        frame_C = self.plant.GetFrameByName(CAMERA_FRAME)
+        frame_C = self.plant.GetFrameByName(self.config.camera_frame)
         p = X_WC_target.translation()
         ik.AddPositionConstraint(frame_C, np.zeros(3), self.plant.world_frame(), p, p)
         ik.AddOrientationConstraint(self.plant.world_frame(), X_WC_target.rotation(), frame_C, RotationMatrix(), 0.0)
@@ -195,7 +211,7 @@ class ArmModel:
         """A message naming the first joint whose position (q + qdot dt) or velocity limit binds, or None."""
         q, qdot = np.asarray(q, float), np.asarray(qdot, float)
         q_next = q + dt * qdot
-        for i, name in enumerate(JOINT_NAMES):
+        for i, name in enumerate(self.joint_names):
             if abs(qdot[i]) > self.v_max[i]:
                 return f"{name}: |qdot| = {abs(qdot[i]):.4g} rad/s exceeds the velocity limit {self.v_max[i]:.4g} rad/s"
             if q_next[i] > self.q_upper[i] or q_next[i] < self.q_lower[i]:
@@ -211,7 +227,7 @@ class ArmModel:
         q = np.asarray(q, float)
         bad = [
             f"{name} q = {q[i]:.4f} rad not in [{self.q_lower[i]:.4f}, {self.q_upper[i]:.4f}]"
-            for i, name in enumerate(JOINT_NAMES)
+            for i, name in enumerate(self.joint_names)
             if not self.q_lower[i] - 1e-9 <= q[i] <= self.q_upper[i] + 1e-9
         ]
         return "; ".join(bad)

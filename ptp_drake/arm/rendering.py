@@ -9,7 +9,9 @@ from ..sensing.render import hide_from_camera
 from .model import CAMERA_FRAME
 
 
-def arm_rendering(plant, scene_graph, X_WP: RigidTransform, save_frames: int = 0) -> dict:
+def arm_rendering(
+    plant, scene_graph, X_WP: RigidTransform, save_frames: int = 0, camera_frame: str = CAMERA_FRAME
+) -> dict:
     """AddRenderedSensing arguments on the arm: its scene graph and camera_link frame, the panel at X_WP.
 
     The arm scene's own panel and laser-cross boxes are hidden from the camera (they stay in the
@@ -22,7 +24,7 @@ def arm_rendering(plant, scene_graph, X_WP: RigidTransform, save_frames: int = 0
         raise ConfigError("sensing: the rendered camera on the arm needs its scene graph (with_scene_graph=True)")
     hide_from_camera(scene_graph, plant.get_source_id(), "panel")
     hide_from_camera(scene_graph, plant.get_source_id(), "laser_cross")
-    body = plant.GetBodyByName(CAMERA_FRAME)
+    body = plant.GetFrameByName(camera_frame).body()
     return {
         "scene_graph": scene_graph,
         "camera_frame_id": plant.GetBodyFrameIdOrThrow(body.index()),

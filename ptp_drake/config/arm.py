@@ -1,6 +1,7 @@
 """The arm scene as data: where the arm and the panel are, and which joint limits apply."""
 
 import dataclasses as dc
+from pathlib import Path
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -20,6 +21,9 @@ class ArmConfig:
     limits (rad, rad/s), one value per joint. ``limits``: use the limit-aware
     differential IK. ``lookahead``: horizon dt (s) of the position-limit
     constraint q + v dt (defaults to the control period, 1 ms if continuous).
+    ``urdf``: the robot description (a URDF or SDFormat file with 6 joints; "" the project's models/ptp_arm.urdf),
+    ``base_frame`` welded to the world, ``camera_frame`` the frame C of the camera (z_C its optical axis); the
+    joint order is the file's (``ptp-drake servo`` exchanges positions in that order).
     """
 
     panel_xyz: list[float] = dc.field(default_factory=lambda: [0.40, 0.10, -0.55])
@@ -35,6 +39,9 @@ class ArmConfig:
     #: ``saturate`` applies the limit-respecting velocities of Drake's QP and goes on (the run's
     #: summary reports the fraction of samples with a binding limit and the first time).
     on_limit: str = "stop"
+    urdf: str = ""
+    base_frame: str = "base_link"
+    camera_frame: str = "camera_link"
 
     def X_WP(self) -> RigidTransform:
         """Pose of the panel in the world, from ``panel_xyz`` and ``panel_rpy_deg``."""
@@ -58,6 +65,8 @@ class ArmConfig:
         check_choice(self.on_limit, ON_LIMIT, "arm.on_limit")
         if self.on_limit == "saturate" and not self.limits:
             raise ConfigError("arm.on_limit: 'saturate' needs the limit-aware IK (limits on, not --no-limits)")
+        if self.urdf and not Path(self.urdf).is_file():
+            raise ConfigError(f"arm.urdf: robot description {self.urdf} does not exist")
         if self.lookahead is not None and not self.lookahead > 0:
             raise ConfigError(f"arm.lookahead: must be > 0 s, got {self.lookahead}")
         return self

@@ -182,7 +182,7 @@ def _AddDynamicJoints(b: DiagramBuilder, arm: ArmModel, scenario, commanded, q0:
     Returns (q port, camera_fk, plant, plant, scene graph)."""
     plant, scene_graph = AddMultibodyPlantSceneGraph(b, DYNAMIC_TIME_STEP)
     plant.set_name("arm_plant")
-    instance = AddArm(plant)
+    instance = AddArm(plant, arm.config)
     AddSceneVisuals(plant, arm, scenario)
     plant.Finalize()
     plant.SetDefaultPositions(instance, q0)
@@ -256,7 +256,7 @@ def _AddCellCamera(b: DiagramBuilder, run: RunConfig, arm: ArmModel, camera_fk, 
     lasers = b.AddNamedSystem("laser_cross", laser_cross_system(scenario.cross, plane.surface))
     b.Connect(camera_fk.GetOutputPort("X_WC"), lasers.GetInputPort("X_WC"))
     b.Connect(plane.GetOutputPort("X_WS"), lasers.GetInputPort("X_WS"))
-    rendered = arm_rendering(plant, scene_graph, arm.X_WP)
+    rendered = arm_rendering(plant, scene_graph, arm.X_WP, camera_frame=arm.config.camera_frame)
     scene = AddSpotScene(
         b, scenario, camera_fk.GetOutputPort("X_WC"), lasers.GetOutputPort("p_CS"), rendered["scene_graph"],
         rendered["camera_frame_id"], arm.X_WP,
