@@ -226,15 +226,27 @@ def test_servo_refuses_a_status_with_seven_joints_and_holds(tmp_path):
 def test_servo_ends_with_image_lost_when_the_frames_stop(tmp_path):
     cell = FakeCell(url())
     timeout = 0.5
-    proc = _servo(cell.url, tmp_path, "--status-timeout", "1", "--image-timeout", str(timeout))
+    log = tmp_path / "run.lcmlog"
+    proc = _servo(cell.url, tmp_path / "out", "--status-timeout", "1", "--image-timeout", str(timeout), "--record",
+                  str(log))  # fmt: skip
     cell.wait_commands(30)
     cell.frames_on = False
     stopped = cell.last_good["frame"]
-    rc, err, summary = _finish(proc, cell, tmp_path)
+    rc, err, summary = _finish(proc, cell, tmp_path / "out")
     assert rc == 1 and summary["reason"] == "image_lost", err
     holds = [t for t, _, q in cell.commands if t > stopped and np.array_equal(q, cell.q0)]
     assert holds, "no hold after the frames stopped"
     assert timeout <= holds[0] - stopped <= timeout + 0.2
+    import lcm
+
+    events = [(event.channel, event.data) for event in lcm.EventLog(str(log), "r")]
+    ch = channel_names()
+    logged = [lcmt_iiwa_command.decode(d) for c, d in events if c == ch["command"]]
+    logged_iter = iter((m.utime, tuple(m.joint_position)) for m in logged)
+    # every command the bus carried to the cell is in the log, in the same order
+    assert all(any(x == (u, tuple(q)) for x in logged_iter) for _, u, q in cell.commands)
+    n_status = sum(c == ch["status"] for c, _ in events)
+    assert n_status >= summary["statuses"] and sum(c == ch["images"] for c, _ in events) >= summary["frames"]
 
 
 # --- two processes: the cell and the servo ---

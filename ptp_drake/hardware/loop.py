@@ -184,6 +184,9 @@ class ServoLoop:
         self.sv.joint_command.ExecuteForcedEvents(c)
         self.sv.command_publisher.ForcedPublish(self._ctx["command_publisher"])
         self.counts["holds"] += int(hold)
+        if self.recorder is not None:  # as published (LCM's loopback may deliver the last ones after the end)
+            msg = self.sv.joint_command.GetOutputPort("command").Eval(c)
+            self.recorder.write(self.sv.channels["command"], msg.encode())
 
     def _log(self) -> None:
         r, p = self.rows, self._port
@@ -293,7 +296,6 @@ class ServoLoop:
             if i + 1 < END_HOLDS:
                 time.sleep(min(self.settings.status_timeout, 0.01))
         if self.recorder is not None:
-            self.lcm.HandleSubscriptions(0)
             self.recorder.close()
 
     def result(self, reason: str | None, message: str, wall: float) -> SimulationResult:
@@ -333,14 +335,15 @@ class ServoLoop:
 
 
 class _Recorder:
-    """Every message of the three channels into an LCM log file (lcm.EventLog), with its receive time."""
+    """Every message of the three channels into an LCM log file (lcm.EventLog), with its receive time (the
+    servo's commands as it publishes them)."""
 
     def __init__(self, path: Path, lcm: DrakeLcm, channels: dict):
         import lcm as lcm_py
 
         self.log = lcm_py.EventLog(str(path), "w", overwrite=True)
         self.t0 = time.time()
-        for name in channels.values():
+        for name in (channels["status"], channels["images"]):
             lcm.Subscribe(name, lambda data, name=name: self.write(name, data))
 
     def write(self, channel: str, data: bytes) -> None:
