@@ -245,8 +245,18 @@ def test_servo_ends_with_image_lost_when_the_frames_stop(tmp_path):
     logged_iter = iter((m.utime, tuple(m.joint_position)) for m in logged)
     # every command the bus carried to the cell is in the log, in the same order
     assert all(any(x == (u, tuple(q)) for x in logged_iter) for _, u, q in cell.commands)
-    n_status = sum(c == ch["status"] for c, _ in events)
-    assert n_status >= summary["statuses"] and sum(c == ch["images"] for c, _ in events) >= summary["frames"]
+    n_status, n_frames = (sum(c == name for c, _ in events) for name in (ch["status"], ch["images"]))
+    assert n_status >= summary["statuses"] and n_frames >= summary["frames"], (n_status, n_frames, summary)
+
+    # The replay recomputes every recorded command from the recorded statuses and frames.
+    from ptp_drake.cli.main import main
+
+    rc = main(["replay", str(log), "--scenario", "misaligned-in-image", "--features", "corrected", "--law", "constant",
+               "--no-plots", "--out", str(tmp_path / "replay")])  # fmt: skip
+    assert rc == 0
+    diffs = np.genfromtxt(tmp_path / "replay" / "commands.csv", delimiter=",", names=True)
+    assert len(diffs) == len(logged) and np.all(diffs["max_abs_difference_rad"] <= 1e-9)
+    assert np.ptp([m.joint_position[0] for m in logged]) > 1e-6  # the commands moved: the comparison is not trivial
 
 
 # --- two processes: the cell and the servo ---

@@ -1,8 +1,9 @@
-"""``ptp-drake servo`` and ``ptp-drake cell``: the two halves of the arm loop over LCM (docs/hardware.md)."""
+"""``ptp-drake servo``, ``cell`` and ``replay``: the two halves of the arm loop over LCM (docs/hardware.md)."""
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from ..choices import ARM_MODES, DESIRED, LAWS
 from ..config.run import RunConfig
@@ -64,6 +65,44 @@ def add_cell_parser(sub) -> None:
     p.add_argument("--realtime-rate", type=float, default=1.0, help="cell time per wall time (Simulator target "
                    "real-time rate; below 1 on a machine too slow to render at the camera rate)")  # fmt: skip
     p.set_defaults(func=cell_main)
+
+
+def add_replay_parser(sub) -> None:
+    """``ptp-drake replay``: a recorded servo run (``servo --record``) through detection, features and control."""
+    p = sub.add_parser("replay", help="recompute the commands of a recorded servo run (servo --record LOG) offline")
+    p.add_argument("log", type=Path, metavar="LOG", help="the LCM log of ptp-drake servo --record")
+    p.add_argument("--channel-suffix", default="", help="the recorded channels' suffix")
+    p.add_argument("--config", metavar="RUN.yaml", help="the run (the run.yaml the recorded servo wrote)")
+    p.add_argument("--scenario", help="built-in scenario or a Scenario YAML file (default: --config's, else ideal)")
+    p.add_argument("--features", choices=list(FEATURE_SETS), help="feature set (default: --config's, else corrected)")
+    p.add_argument("--law", choices=list(LAWS), help="control law (default: --config's, else constant)")
+    p.add_argument("--sensor", metavar="SENSOR.yaml|nominal|true", help="estimated sensor model (as simulate)")
+    p.add_argument("--desired", choices=list(DESIRED), help="origin of s* (as simulate)")
+    p.add_argument("--status-period", type=float, default=0.005, help="as the recorded servo's --status-period")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--out", required=True, type=output_path_arg, help="output directory")
+    p.set_defaults(func=replay_main)
+
+
+def replay_main(args) -> int:
+    """``ptp-drake replay``: writes the servo's outputs and commands.csv (utime, |recomputed - recorded| rad)."""
+    from ..hardware.loop import ServoSettings, replay_log
+    from ..outputs import atomic_write_text
+    from ..simulate import SIMULATE_FILES, write_outputs
+
+    if not Path(args.log).is_file():
+        raise ConfigError(f"LOG: {args.log} does not exist")
+    run = hardware_run(args, features=args.features, law=args.law, desired=args.desired)
+    settings = ServoSettings(suffix=args.channel_suffix, status_period=args.status_period)
+    out = check_output_dir(args.out, "--out")
+    result, diffs = replay_log(run, Path(args.log), settings.validate(run.scenario.period))
+    remove_stale(out, SIMULATE_FILES + ("commands.csv",))
+    text = "utime,max_abs_difference_rad\n" + "".join(f"{int(u)},{d:.6g}\n" for u, d in diffs)
+    atomic_write_text(out / "commands.csv", text)
+    write_outputs(result, out, plots=not args.no_plots)
+    worst = result.extra["max_command_difference_rad"]
+    print(f"replay {args.log}: {len(diffs)} commands, largest difference {worst if worst is not None else 0:.3g} rad")
+    return 0
 
 
 def hardware_run(args, **fields) -> RunConfig:
@@ -135,4 +174,4 @@ def cell_main(args) -> int:
     return {"time_limit": 0, "interrupted": EXIT_INTERRUPTED}.get(reason, 1)
 
 
-__all__ = ["add_cell_parser", "add_servo_parser", "lcm_url"]
+__all__ = ["add_cell_parser", "add_replay_parser", "add_servo_parser", "lcm_url"]

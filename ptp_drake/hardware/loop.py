@@ -13,12 +13,14 @@ The cell is a Simulator at real-time rate 1 whose LcmInterfaceSystem receives th
 
 from __future__ import annotations
 
+import dataclasses as dc
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from drake import lcmt_iiwa_command
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 
@@ -28,7 +30,7 @@ from ..simulate import SimulationResult, classify_outcome, final_pose_errors
 from ..surfaces import make_surface
 from ..systems import pose_to_vector
 from .diagrams import CELL_STATUS_PERIOD, BuildLcmCell, BuildLcmServo, LcmServo
-from .messages import CHANNELS, MessageError
+from .messages import CHANNELS, MessageError, decode
 
 #: Holds published when a run ends (a status may still come and be answered by the arm's driver).
 END_HOLDS = 3
@@ -69,13 +71,16 @@ class ServoSettings:
 class _Inbox:
     """The latest message of a channel as received (bytes, wall arrival time) and how many came."""
 
-    def __init__(self) -> None:
+    def __init__(self, channel: str, recorder: _Recorder | None = None) -> None:
+        self.channel, self.recorder = channel, recorder
         self.data: bytes | None = None
         self.count, self.wall, self.clock = 0, 0.0, 0.0
 
     def __call__(self, data: bytes) -> None:
         self.data, self.wall, self.clock = data, time.monotonic(), time.time()
         self.count += 1
+        if self.recorder is not None:
+            self.recorder.write(self.channel, data)
 
 
 @dataclass
@@ -105,10 +110,10 @@ class ServoLoop:
         self.lcm = lcm if lcm is not None else DrakeLcm(settings.lcm_url)
         self.sv: LcmServo = BuildLcmServo(run, self.lcm, suffix=settings.suffix, max_dt=settings.status_period)
         ch = self.sv.channels
-        self.status_in, self.image_in = _Inbox(), _Inbox()
+        self.recorder = _Recorder(settings.record) if settings.record is not None else None
+        self.status_in, self.image_in = _Inbox(ch["status"], self.recorder), _Inbox(ch["images"], self.recorder)
         self.lcm.Subscribe(ch["status"], self.status_in)
         self.lcm.Subscribe(ch["images"], self.image_in)
-        self.recorder = _Recorder(settings.record, self.lcm, ch) if settings.record is not None else None
         self.sim = Simulator(self.sv.diagram)
         self.ctx = self.sim.get_mutable_context()
         d = self.sv.diagram
@@ -177,8 +182,8 @@ class ServoLoop:
         self.counts["statuses"] += 1
         return True
 
-    def publish(self, hold: bool) -> None:
-        """Update the joint command (a hold, or the servo's step) and publish it."""
+    def publish(self, hold: bool) -> np.ndarray:
+        """Update the joint command (a hold, or the servo's step), publish it; returns its joint positions."""
         c = self._ctx["joint_command"]
         self.sv.joint_command.GetInputPort("hold").FixValue(c, [1.0 if hold else 0.0])
         self.sv.joint_command.ExecuteForcedEvents(c)
@@ -187,6 +192,7 @@ class ServoLoop:
         if self.recorder is not None:  # as published (LCM's loopback may deliver the last ones after the end)
             msg = self.sv.joint_command.GetOutputPort("command").Eval(c)
             self.recorder.write(self.sv.channels["command"], msg.encode())
+        return np.array(self.sv.joint_command.GetOutputPort("q_command").Eval(c))
 
     def _log(self) -> None:
         r, p = self.rows, self._port
@@ -203,10 +209,30 @@ class ServoLoop:
             getattr(r, key).append(np.array(p[key][0].Eval(p[key][1])))
 
     # --- the loop ---
-    def wait_first(self) -> None:
+    def handle(self, waiting: bool, have: dict, now: float) -> bool:
+        """A status came: accept the newest frame if a new one came, then the status, and answer it (a hold while
+        ``waiting`` for the first messages or when the status is refused). True when the run reached its end."""
+        if self.image_in.count != self.seen["images"]:
+            self.seen["images"] = self.image_in.count
+            if self._accept_frame():
+                have["images"], self.good_wall["images"] = True, now
+        self.seen["status"] = self.status_in.count
+        good = self._accept_status()
+        if good:
+            have["status"], self.good_wall["status"] = True, now
+        if waiting:
+            if have["status"]:  # a hold needs a measured position: nothing is published before one
+                self.publish(hold=True)
+            return False
+        self.publish(hold=not good)
+        if not good:
+            return False
+        self._log()
+        return self.rows.t[-1] >= self.duration or self._converged()
+
+    def wait_first(self, have: dict) -> None:
         """Until a good status and a good frame came (answering statuses with holds); ServoTermination on timeout."""
         deadline = time.monotonic() + self.settings.wait
-        have = {"status": False, "images": False}
         while not all(have.values()):
             if time.monotonic() > deadline:
                 missing = "status" if not have["status"] else "images"
@@ -215,35 +241,17 @@ class ServoLoop:
                     reason, f"no good message on {self.sv.channels[missing]} within {self.settings.wait:g} s (--wait)"
                 )
             self.lcm.HandleSubscriptions(10)
-            if self.image_in.count != self.seen["images"]:
-                self.seen["images"] = self.image_in.count
-                have["images"] |= self._accept_frame()
             if self.status_in.count != self.seen["status"]:
-                self.seen["status"] = self.status_in.count
-                have["status"] |= self._accept_status()
-                if have["status"]:  # a hold needs a measured position: nothing is published before one
-                    self.publish(hold=True)
+                self.handle(True, have, time.monotonic())
         now = time.monotonic()
         self.good_wall = {"status": now, "images": now}
 
-    def step(self) -> bool:
-        """Handle what came; answer a new status. False when the run reached its duration."""
+    def step(self, have: dict) -> bool:
+        """Handle what came (frames are taken with the next status); answer a new status. False at the end."""
         self.lcm.HandleSubscriptions(1)
         now = time.monotonic()
-        if self.image_in.count != self.seen["images"]:
-            self.seen["images"] = self.image_in.count
-            if self._accept_frame():
-                self.good_wall["images"] = now
-        if self.status_in.count != self.seen["status"]:
-            self.seen["status"] = self.status_in.count
-            good = self._accept_status()
-            if good:
-                self.good_wall["status"] = now
-            self.publish(hold=not good)
-            if good:
-                self._log()
-                if self.rows.t[-1] >= self.duration or self._converged():
-                    return False
+        if self.status_in.count != self.seen["status"] and self.handle(False, have, now):
+            return False
         for key, reason, timeout in (
             ("status", "status_lost", self.settings.status_timeout),
             ("images", "image_lost", float(self.settings.image_timeout or 0.0)),
@@ -271,8 +279,9 @@ class ServoLoop:
         """Wait for the first messages, then answer every status until the end: (early end reason, message)."""
         try:
             self.sim.Initialize()
-            self.wait_first()
-            while self.step():
+            have = {"status": False, "images": False}
+            self.wait_first(have)
+            while self.step(have):
                 pass
             return None, ""
         except ServoTermination as exc:
@@ -338,19 +347,59 @@ class _Recorder:
     """Every message of the three channels into an LCM log file (lcm.EventLog), with its receive time (the
     servo's commands as it publishes them)."""
 
-    def __init__(self, path: Path, lcm: DrakeLcm, channels: dict):
+    def __init__(self, path: Path):
         import lcm as lcm_py
 
         self.log = lcm_py.EventLog(str(path), "w", overwrite=True)
-        self.t0 = time.time()
-        for name in (channels["status"], channels["images"]):
-            lcm.Subscribe(name, lambda data, name=name: self.write(name, data))
 
     def write(self, channel: str, data: bytes) -> None:
         self.log.write_event(int(time.time() * 1e6), channel, data)
 
     def close(self) -> None:
         self.log.close()
+
+
+def replay_log(run: RunConfig, log: Path, settings: ServoSettings) -> tuple[SimulationResult, np.ndarray]:
+    """Feed the statuses and frames of a recorded run (``servo --record``) through the servo, as fast as it can.
+
+    The log holds the messages as the live loop received them and each command as it was published: before each
+    command, the live loop took the newest frame (if a new one) and the newest status. The replay hands the same
+    messages to the same loop (memq://, no timeouts) and recomputes each command. Returns the run and, per
+    recorded command, (utime, max |recomputed - recorded| over the joints, rad).
+    """
+    import lcm as lcm_py
+
+    bus = DrakeLcm("memq://")
+    loop = ServoLoop(run, dc.replace(settings, lcm_url="memq://", record=None), bus)
+    ch, have = loop.sv.channels, {"status": False, "images": False}
+    t_start = time.perf_counter()
+    newest: dict[str, bytes | None] = {ch["status"]: None, ch["images"]: None}
+    recomputed, recorded = [], []
+    loop.sim.Initialize()
+    for event in lcm_py.EventLog(str(log), "r"):
+        if event.channel in newest:
+            newest[event.channel] = event.data
+            continue
+        if event.channel != ch["command"]:
+            continue
+        msg = decode(lcmt_iiwa_command, event.data, ch["command"])
+        recorded.append((msg.utime, np.array(msg.joint_position)))
+        for name in (ch["images"], ch["status"]):  # the frame first, then the status, as the live loop
+            if newest[name] is not None:
+                bus.Publish(name, newest[name])
+                bus.HandleSubscriptions(0)
+                newest[name] = None
+        if loop.status_in.count != loop.seen["status"]:
+            loop.handle(not all(have.values()), have, 0.0)
+        else:  # a command with no new status: one of the holds at the end of the run
+            loop.publish(hold=True)
+        recomputed.append(np.array(loop.sv.joint_command.GetOutputPort("q_command").Eval(loop._ctx["joint_command"])))
+    if len(recorded) != len(recomputed):
+        raise ConfigError(f"LOG: {len(recorded)} recorded commands, {len(recomputed)} recomputed")
+    diffs = np.array([(u, float(np.max(np.abs(q - c)))) for (u, q), c in zip(recorded, recomputed)]).reshape(-1, 2)
+    result = loop.result(None, "", time.perf_counter() - t_start)
+    result.extra["max_command_difference_rad"] = float(diffs[:, 1].max()) if len(diffs) else None
+    return result, diffs
 
 
 def run_servo_lcm(run: RunConfig, settings: ServoSettings, lcm: DrakeLcm | None = None) -> SimulationResult:
@@ -383,4 +432,4 @@ def run_cell_lcm(run: RunConfig, lcm_url: str, *, suffix: str = "", duration: fl
     return "time_limit", ctx.get_time()
 
 
-__all__ = ["CHANNELS", "ServoLoop", "ServoSettings", "run_cell_lcm", "run_servo_lcm"]
+__all__ = ["CHANNELS", "ServoLoop", "ServoSettings", "replay_log", "run_cell_lcm", "run_servo_lcm"]
