@@ -273,6 +273,7 @@ class ServoLoop:
 
     @property
     def duration(self) -> float:
+        """Cell time (s, from the first frame) at which the run ends: --duration, else the scenario's."""
         return self.settings.duration if self.settings.duration is not None else self.run.scenario.duration
 
     def serve(self) -> tuple[str | None, str]:
