@@ -370,3 +370,38 @@ def test_a_users_robot_description_is_part_of_the_run(tmp_path):
     np.testing.assert_array_equal(mine.v_max, ours.v_max)
     with pytest.raises(Exception, match=r"arm.urdf: .*6 joints and a frame 'flange'"):
         ArmModel(ArmConfig(urdf=str(tmp_path / "my_arm.urdf"), base_frame="my_base", camera_frame="flange"))
+
+
+def test_camera_bridge_publishes_every_frame_of_a_video_in_order_at_the_rate(tmp_path):
+    video = tmp_path / "spots.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (W, H))
+    levels = [20 + 10 * k for k in range(12)]  # each frame a uniform grey level: its index survives MJPG
+    for level in levels:
+        writer.write(np.full((H, W, 3), level, np.uint8))
+    writer.release()
+    lcm_url, rate, got = url(), 20.0, []
+    bus = DrakeLcm(lcm_url)
+    bus.Subscribe("PTP_CAMERA_IMAGES", lambda d: got.append(decode(lcmt_image_array, d, "PTP_CAMERA_IMAGES")))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "ptp_drake.cli", "camera", "--source", str(video), "--lcm-url",
+                             lcm_url, "--rate", str(rate)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    while proc.poll() is None or bus.HandleSubscriptions(50) > 0:
+        bus.HandleSubscriptions(10)
+    assert proc.returncode == 0, proc.stderr.read()
+    expected = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in _read_all(video)]  # OpenCV's reading of the file
+    frames = [image_frame(arr, W, H) for arr in got]  # the servo's decoding of each message
+    assert len(frames) == len(expected) == len(levels)
+    for f, e, level in zip(frames, expected, levels):
+        np.testing.assert_array_equal(f, e)
+        assert abs(float(np.median(f)) - level) <= 2  # in order
+    dt = np.diff([arr.images[0].header.utime * 1e-6 for arr in got])
+    assert abs(np.median(dt) - 1 / rate) < 0.2 / rate
+
+
+def _read_all(path: Path) -> list:
+    cap, out = cv2.VideoCapture(str(path)), []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            return out
+        out.append(frame)

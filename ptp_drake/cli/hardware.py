@@ -1,4 +1,4 @@
-"""``ptp-drake servo``, ``cell`` and ``replay``: the two halves of the arm loop over LCM (docs/hardware.md)."""
+"""``ptp-drake servo``, ``cell``, ``replay`` and ``camera``: the two halves of the arm loop over LCM (docs/hardware.md)."""
 
 from __future__ import annotations
 
@@ -105,6 +105,50 @@ def replay_main(args) -> int:
     return 0
 
 
+def add_camera_parser(sub) -> None:
+    """``ptp-drake camera``: a camera (cv2.VideoCapture) as the cell's PTP_CAMERA_IMAGES."""
+    p = sub.add_parser("camera", help="publish the frames of a camera device or a video file on PTP_CAMERA_IMAGES")
+    p.add_argument("--source", required=True, help="a camera device index (0, 1, ...) or a video file")
+    p.add_argument("--lcm-url", required=True, help="LCM URL: udpm://239.x.y.z:PORT?ttl=0")
+    p.add_argument("--channel-suffix", default="", help="appended to the channel name (as Drake's LcmBuses)")
+    p.add_argument("--rate", type=float, default=25.0, help="frames per second published (Hz)")
+    p.add_argument("--compression", choices=["none", "zlib", "png", "jpeg"], default="none", help="image compression")
+    p.add_argument("--frames", type=int, default=0, help="stop after N frames (0: at the end of the source)")
+    p.set_defaults(func=camera_main)
+
+
+def camera_main(args) -> int:
+    """``ptp-drake camera``: grey frames stamped with time.time() at capture, paced at --rate; exit 0 at the end."""
+    import time
+
+    import cv2
+    from pydrake.lcm import DrakeLcm
+
+    from ..hardware.messages import channel_names, image_message
+
+    if not 0 < args.rate <= 1000:
+        raise ConfigError(f"--rate: must be in (0, 1000] Hz, got {args.rate}")
+    source = int(args.source) if str(args.source).isdigit() else args.source
+    if not isinstance(source, int) and not Path(source).is_file():
+        raise ConfigError(f"--source: {source} is neither a device index nor a video file")
+    capture = cv2.VideoCapture(source)
+    if not capture.isOpened():
+        raise ConfigError(f"--source: OpenCV cannot open {source}")
+    lcm, channel = DrakeLcm(lcm_url(args.lcm_url)), channel_names(args.channel_suffix)["images"]
+    t0, k = time.time(), 0
+    while args.frames <= 0 or k < args.frames:
+        time.sleep(max(0.0, t0 + k / args.rate - time.time()))
+        ok, frame = capture.read()
+        if not ok:
+            break
+        grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        lcm.Publish(channel, image_message(int(time.time() * 1e6), grey, args.compression).encode())
+        k += 1
+    capture.release()
+    print(f"camera {source}: {k} frames at {args.rate:g} Hz on {channel}")
+    return 0
+
+
 def hardware_run(args, **fields) -> RunConfig:
     """The run of a servo / cell: --config (or RunConfig's defaults), --scenario, the flags; on the rendered arm."""
     from ..config import load_scenario
@@ -174,4 +218,4 @@ def cell_main(args) -> int:
     return {"time_limit": 0, "interrupted": EXIT_INTERRUPTED}.get(reason, 1)
 
 
-__all__ = ["add_cell_parser", "add_replay_parser", "add_servo_parser", "lcm_url"]
+__all__ = ["add_camera_parser", "add_cell_parser", "add_replay_parser", "add_servo_parser", "lcm_url"]
