@@ -167,9 +167,11 @@ class ServoLoop:
         utime = int(self._port["image_utime"][0].Eval(self._port["image_utime"][1])[0])
         if self.t0 is None:
             self.t0 = utime
-        t = (utime - self.t0) * 1e-6
+        period = self.run.scenario.period  # the frame's index on the camera's clock: the spot sensor updates at
+        t = round((utime - self.t0) * 1e-6 / period) * period  # each frame, on it, and detects it once
         if t > self.ctx.get_time():
             self.sim.AdvanceTo(t)  # the spot sensor's periodic updates (lost-spot policy)
+            self.sim.AdvancePendingEvents()
         self.frame_clock, self.frame_new = self.image_in.clock, True
         self.counts["frames"] += 1
         return True
