@@ -110,14 +110,20 @@ def main() -> None:
     lat, tr = f["latency_ms"], f["transport_ms"]
     print(f"servo {run.scenario.name}, {args.compression} frames, statuses at {args.status_rate:g} Hz, "
           f"{duration:g} s, load {load:.1f}: ended {reason or 'at its duration'} {message}")  # fmt: skip
-    print(f"statuses answered {loop.counts['statuses']}, frames used {f['frames_used']} of {f['frames_published']}")
+    answered = loop.counts["statuses"]
+    print(
+        f"statuses answered {answered} ({answered / (duration - 0.5):.1f} commands/s of {args.status_rate:g} "
+        f"statuses/s), frames used {f['frames_used']} of {f['frames_published']}"
+    )
     if lat.size:
         print(
             f"exposure -> first command: median {np.median(lat):.2f} ms, 90th percentile {np.percentile(lat, 90):.2f} "
             f"ms, max {lat.max():.2f} ms (goal < 10 ms); of which transport median {np.median(tr):.2f} ms"
         )
         print(f"longest wait of a frame for its first command {f['longest_wait_ms']:.2f} ms "
-              f"(one period = {f['period_ms']:g} ms); servo CPU {cpu / duration * 100:.0f} % of one core")  # fmt: skip
+              f"(one period = {f['period_ms']:g} ms, {f['longest_wait_ms'] / f['period_ms']:.2f}x); "
+              f"CPU of this process {cpu / duration * 100:.0f} % of one core, {cpu / max(f['frames_used'], 1) * 1e3:.1f} "
+              "ms per frame used")  # fmt: skip
 
 
 if __name__ == "__main__":
