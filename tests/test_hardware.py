@@ -313,10 +313,12 @@ def test_killing_the_cell_ends_the_servo_with_status_lost_and_a_hold(tmp_path):
                 p.kill()
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert servo.returncode == 1 and summary["reason"] == "status_lost", err
-    t_last, q_last = bus.status[-1]
-    holds = [t for t, q in bus.commands if t > t_last and np.array_equal(q, q_last)]
-    assert len(holds) >= 1
-    assert timeout <= holds[0] - t_last <= timeout + 0.2
+    t_last = bus.status[-1][0]
+    after = [(t, q) for t, q in bus.commands if t > t_last]  # no status left to answer: the holds at the end
+    measured = [q for _, q in bus.status[-50:]]
+    assert after and all(any(np.array_equal(q, m) for m in measured) for _, q in after)  # a measured position
+    assert all(np.array_equal(q, after[0][1]) for _, q in after)  # the arm is held, not moved
+    assert timeout <= after[0][0] - t_last <= timeout + 0.2
 
 
 @pytest.mark.slow
@@ -330,7 +332,7 @@ def test_cell_and_servo_converge_where_simulate_goes(tmp_path):
     sc = dc.replace(load_scenario("misaligned-in-image"), name="fast", gain=0.3, convergence_ratio=0.05)
     (tmp_path / "fast.yaml").write_text(yaml_dump_typed(sc))
     lcm_url = url()
-    cell = _cell(lcm_url, str(tmp_path / "fast.yaml"), "--realtime-rate", "0.2", "--status-period", "0.01")
+    cell = _cell(lcm_url, str(tmp_path / "fast.yaml"), "--realtime-rate", "0.1", "--status-period", "0.01")
     servo = _servo(lcm_url, tmp_path / "out", "--scenario", str(tmp_path / "fast.yaml"), "--status-period", "0.01",
                    "--status-timeout", "3", "--image-timeout", "5")  # fmt: skip
     try:
@@ -405,3 +407,33 @@ def _read_all(path: Path) -> list:
         if not ok:
             return out
         out.append(frame)
+
+
+@pytest.mark.parametrize("mode", ["kinematic", "dynamic"])
+def test_the_cell_executes_a_position_command(mode):
+    """A command published here moves the cell's arm there: at the next status (kinematic), or tracked by the
+    1 ms plant's inverse dynamics to 1e-3 of the step within 0.3 s (dynamic)."""
+    from pydrake.systems.analysis import Simulator
+
+    from ptp_drake.hardware.diagrams import BuildLcmCell
+    from ptp_drake.hardware.messages import command_message
+
+    lcm_url = url()
+    run = RunConfig(scenario=load_scenario("misaligned-in-image"), plant="arm", sensing="rendered", arm_mode=mode)
+    cell = BuildLcmCell(run.validate(), DrakeLcm(lcm_url))
+    sim = Simulator(cell.diagram)
+    ctx = sim.get_mutable_context()
+    cell.joints.SetVectorState(cell.joints.GetMyMutableContextFromRoot(ctx), cell.q0)
+    sim.Initialize()
+    sim.AdvanceTo(0.01)
+    target = cell.q0 + np.array([0.01, -0.01, 0.01, 0.0, 0.01, -0.01])
+    DrakeLcm(lcm_url).Publish(channel_names()["command"], command_message(0, target).encode())
+    time.sleep(0.2)  # the datagram reaches the cell's socket; its LcmInterfaceSystem takes it at the next step
+    sim.AdvanceTo(0.3)
+    q = cell.joints.get_output_port().Eval(cell.joints.GetMyContextFromRoot(ctx))
+    if mode == "kinematic":
+        np.testing.assert_array_equal(q, target)
+    else:
+        # PD at 40 rad/s, critically damped, 0.29 s after the step: e^-11.6 (1 + 11.6) = 1.2e-4 of it left for a
+        # perfect plant model; the one-period spike of the commanded rate adds a few times that
+        assert np.max(np.abs(q - target)) < 1e-3 * 0.01

@@ -179,7 +179,7 @@ def _AddDynamicJoints(b: DiagramBuilder, arm: ArmModel, scenario, commanded, q0:
     """Dynamic cell: a 1 ms MultibodyPlant tracking (q_cmd, its discrete derivative at the status period) by
     inverse dynamics (the gains of the dynamic arm loop); the status reports q sampled at the status period.
 
-    Returns (q port, camera_fk, plant, plant, scene graph)."""
+    Returns (q port, camera_fk, the status's sample of q, plant, scene graph)."""
     plant, scene_graph = AddMultibodyPlantSceneGraph(b, DYNAMIC_TIME_STEP)
     plant.set_name("arm_plant")
     instance = AddArm(plant, arm.config)
@@ -203,7 +203,7 @@ def _AddDynamicJoints(b: DiagramBuilder, arm: ArmModel, scenario, commanded, q0:
     b.Connect(plant.get_state_output_port(instance), split.get_input_port())
     sample = b.AddNamedSystem("position_sample", ZeroOrderHold(period, 6))  # the status's sample of q
     b.Connect(split.get_output_port(0), sample.get_input_port())
-    return sample.get_output_port(), camera_fk, plant, plant, scene_graph
+    return sample.get_output_port(), camera_fk, sample, plant, scene_graph
 
 
 def BuildLcmCell(

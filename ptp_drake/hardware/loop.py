@@ -421,8 +421,7 @@ def run_cell_lcm(run: RunConfig, lcm_url: str, *, suffix: str = "", duration: fl
     cell = BuildLcmCell(run, lcm, suffix=suffix, compression=compression, status_period=status_period)
     sim = Simulator(cell.diagram)
     ctx = sim.get_mutable_context()
-    if run.arm_mode == "kinematic":
-        cell.joints.SetVectorState(cell.joints.GetMyMutableContextFromRoot(ctx), cell.q0)
+    cell.joints.SetVectorState(cell.joints.GetMyMutableContextFromRoot(ctx), cell.q0)  # the status's q(0)
     sim.set_target_realtime_rate(realtime_rate)
     try:
         sim.Initialize()
