@@ -223,6 +223,19 @@ def test_servo_refuses_a_status_with_seven_joints_and_holds(tmp_path):
     assert True in held and all(held[held.index(True) :])  # from the first hold on, every answer is the hold
 
 
+def test_ctrl_c_publishes_a_hold_then_exits_130(tmp_path):
+    cell = FakeCell(url())
+    proc = _servo(cell.url, tmp_path, "--status-timeout", "1", "--image-timeout", "1")
+    cell.wait_commands(30)
+    assert _moving(cell)
+    proc.send_signal(signal.SIGINT)
+    sent = time.monotonic()
+    rc, err, summary = _finish(proc, cell, tmp_path)
+    assert rc == 130 and summary["reason"] == "interrupted" and "a hold was published" in err, err
+    held = [np.array_equal(q, cell.q0) for t, _, q in cell.commands if t > sent]
+    assert held and held[-1]  # the last command is the hold (the arm is never left moving)
+
+
 def test_servo_ends_with_image_lost_when_the_frames_stop(tmp_path):
     cell = FakeCell(url())
     timeout = 0.5
