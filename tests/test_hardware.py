@@ -327,11 +327,10 @@ def test_killing_the_cell_ends_the_servo_with_status_lost_and_a_hold(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert servo.returncode == 1 and summary["reason"] == "status_lost", err
     t_last = bus.status[-1][0]
-    after = [(t, q) for t, q in bus.commands if t > t_last]  # no status left to answer: the holds at the end
-    measured = [q for _, q in bus.status[-50:]]
-    assert after and all(any(np.array_equal(q, m) for m in measured) for _, q in after)  # a measured position
-    assert all(np.array_equal(q, after[0][1]) for _, q in after)  # the arm is held, not moved
-    assert timeout <= after[0][0] - t_last <= timeout + 0.2
+    q_hold = bus.commands[-1][1]  # the servo's last words
+    assert any(np.array_equal(q_hold, q) for _, q in bus.status[-50:])  # a measured position: the hold
+    holds = [t for t, q in bus.commands if t > t_last and np.array_equal(q, q_hold)]
+    assert timeout <= holds[0] - t_last <= timeout + 0.2  # (the answers to the last statuses may come before)
 
 
 @pytest.mark.slow
@@ -345,9 +344,9 @@ def test_cell_and_servo_converge_where_simulate_goes(tmp_path):
     sc = dc.replace(load_scenario("misaligned-in-image"), name="fast", gain=0.3, convergence_ratio=0.05)
     (tmp_path / "fast.yaml").write_text(yaml_dump_typed(sc))
     lcm_url = url()
-    cell = _cell(lcm_url, str(tmp_path / "fast.yaml"), "--realtime-rate", "0.1", "--status-period", "0.01")
-    servo = _servo(lcm_url, tmp_path / "out", "--scenario", str(tmp_path / "fast.yaml"), "--status-period", "0.01",
-                   "--status-timeout", "3", "--image-timeout", "5")  # fmt: skip
+    cell = _cell(lcm_url, str(tmp_path / "fast.yaml"), "--realtime-rate", "0.1")
+    servo = _servo(lcm_url, tmp_path / "out", "--scenario", str(tmp_path / "fast.yaml"), "--status-timeout", "3",
+                   "--image-timeout", "5")  # fmt: skip
     try:
         _, err = servo.communicate(timeout=900)
     finally:
@@ -450,3 +449,23 @@ def test_the_cell_executes_a_position_command(mode):
         # PD at 40 rad/s, critically damped, 0.29 s after the step: e^-11.6 (1 + 11.6) = 1.2e-4 of it left for a
         # perfect plant model; the one-period spike of the commanded rate adds a few times that
         assert np.max(np.abs(q - target)) < 1e-3 * 0.01
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["servo", "--lcm-url", "http://x", "--out", "o"], "--lcm-url: expected udpm://GROUP:PORT?ttl=N or memq://"),
+        (["servo", "--lcm-url", "memq://", "--status-timeout", "0", "--out", "o"], "--status-timeout: must be in (0"),
+        (["cell", "--lcm-url", "memq://", "--status-period", "0.05"], "--status-period: must be in [0.002, 0.01] s"),
+        (["replay", "missing.lcmlog", "--out", "o"], "LOG: missing.lcmlog does not exist"),
+        (["camera", "--source", "missing.avi", "--lcm-url", "memq://"], "--source: missing.avi is neither"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch, args, message):
+    from ptp_drake.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()  # no work, no output
