@@ -30,7 +30,7 @@ from ..simulate import SimulationResult, classify_outcome, final_pose_errors
 from ..surfaces import make_surface
 from ..systems import pose_to_vector
 from .diagrams import CELL_STATUS_PERIOD, BuildLcmCell, BuildLcmServo, LcmServo
-from .messages import CHANNELS, MessageError, decode
+from .messages import CHANNELS, MessageError, check_image, decode
 
 #: Holds published when a run ends (a status may still come and be answered by the arm's driver).
 END_HOLDS = 3
@@ -143,35 +143,44 @@ class ServoLoop:
             self.refusals.add(line)
             print(f"ptp-drake servo: {line}; holding the last measured position", file=sys.stderr)
 
-    def _accept(self, what: str) -> bool:
-        """Copy the newest message of ``what`` (status, images) into its subscriber and let its decoder accept it."""
+    def _accept(self, what: str, before=None) -> bool:
+        """Copy the newest message of ``what`` (status, images) into its subscriber, call ``before`` with it (False:
+        refused), and let its decoder accept it."""
         sub, dec = (self.sv.status_subscriber, self.sv.status_decoder) if what == "status" else (
             self.sv.image_subscriber, self.sv.image_decoder)  # fmt: skip
-        sub.ExecuteForcedEvents(sub.GetMyMutableContextFromRoot(self.ctx))
+        sub_ctx = sub.GetMyMutableContextFromRoot(self.ctx)
+        sub.ExecuteForcedEvents(sub_ctx)
+        kind = "statuses" if what == "status" else "frames"
         try:
+            if before is not None:
+                before(sub.get_output_port().Eval(sub_ctx))
             dec.ExecuteForcedEvents(dec.GetMyMutableContextFromRoot(self.ctx))
         except MessageError as exc:
-            self._refuse("statuses" if what == "status" else "frames", exc)
+            self._refuse(kind, exc)
             return False
         except RuntimeError as exc:  # pydrake may wrap the callback's exception
             if "message refused" not in str(exc) and "do not decode" not in str(exc):
                 raise
-            self._refuse("statuses" if what == "status" else "frames", MessageError(str(exc).splitlines()[-1]))
+            self._refuse(kind, MessageError(str(exc).splitlines()[-1]))
             return False
         return True
 
-    def _accept_frame(self) -> bool:
-        """Accept the newest frame and advance the clock to its exposure. False: refused."""
-        if not self._accept("images"):
-            return False
-        utime = int(self._port["image_utime"][0].Eval(self._port["image_utime"][1])[0])
+    def _advance(self, arr) -> None:
+        """Before a frame reaches the decoder: its header checked, the clock advanced to the previous frame's
+        index on the camera clock, where the spot sensor updates on the previous frame (detected once)."""
+        sc = self.run.scenario
+        check_image(arr, sc.intrinsics.width, sc.intrinsics.height, self.sv.channels["images"])
+        utime = int(arr.images[0].header.utime)
         if self.t0 is None:
             self.t0 = utime
-        period = self.run.scenario.period  # the frame's index on the camera's clock: the spot sensor updates at
-        t = round((utime - self.t0) * 1e-6 / period) * period  # each frame, on it, and detects it once
+        t = round((utime - self.t0) * 1e-6 / sc.period) * sc.period
         if t > self.ctx.get_time():
-            self.sim.AdvanceTo(t)  # the spot sensor's periodic updates (lost-spot policy)
-            self.sim.AdvancePendingEvents()
+            self.sim.AdvanceTo(t)  # the spot sensor's periodic updates (lost-spot policy), on the frames before
+
+    def _accept_frame(self) -> bool:
+        """Accept the newest frame and advance the clock to its exposure. False: refused."""
+        if not self._accept("images", self._advance):
+            return False
         self.frame_clock, self.frame_new = self.image_in.clock, True
         self.counts["frames"] += 1
         return True
