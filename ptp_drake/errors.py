@@ -19,6 +19,9 @@ REASONS = (
     "surface_reached_camera",
     #: --sensing rendered: no frame had all four spots before the timeout, so no error was ever measured.
     "never_measured",
+    #: ptp-drake servo (hardware/loop.py): no good joint status / camera frame for longer than its timeout.
+    "status_lost",
+    "image_lost",
 )
 
 
