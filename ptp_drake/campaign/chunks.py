@@ -24,11 +24,11 @@ import json
 import math
 import os
 import signal
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 from ..errors import REASONS, ConfigError
+from ..outputs import atomic_write_bytes
 
 #: Version of the chunk and campaign.json formats (chunks without it are redone).
 FORMAT = 2
@@ -80,22 +80,6 @@ def deferred_sigint() -> Iterator[None]:
         old(signal.SIGINT, None)
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file beside it, fsync and ``os.replace``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def csv_bytes(rows: list[list[str]]) -> bytes:
     """A chunk's CSV: the header and one line per row (the values never hold a comma or a quote)."""
     return ("\n".join([",".join(COLUMNS)] + [",".join(r) for r in rows]) + "\n").encode()
@@ -114,8 +98,8 @@ def write_chunk(chunks: Path, key: str, fields: dict, rows: list[list[str]], com
     meta["compute_s"] = compute_s
     meta["json_sha256"] = _meta_hash(meta)
     with deferred_sigint():
-        atomic_write(chunks / f"{key}.csv", data)
-        atomic_write(chunks / f"{key}.json", (json.dumps(meta) + "\n").encode())
+        atomic_write_bytes(chunks / f"{key}.csv", data)
+        atomic_write_bytes(chunks / f"{key}.json", (json.dumps(meta) + "\n").encode())
 
 
 def _read_meta(path: Path) -> tuple[dict | None, str]:

@@ -37,7 +37,7 @@ from ..inputs import read_text_input
 from .batched import batched_supports, simulate_batch
 from .chunks import (
     COLUMNS,
-    atomic_write,
+    atomic_write_bytes,
     campaign_hash,
     campaign_lock,
     sha256,
@@ -247,7 +247,7 @@ def _prepare_out(out: Path, spec: CampaignSpec, base: Scenario, routes: dict, re
         "chunk_size": chunk,
         "campaign_sha256": campaign_hash(json.loads(json.dumps(identity)), base_yaml),
     }
-    atomic_write(state_path, (json.dumps(state, indent=1) + "\n").encode())
+    atomic_write_bytes(state_path, (json.dumps(state, indent=1) + "\n").encode())
     return state
 
 
@@ -375,7 +375,7 @@ def _assemble(out: Path, spec: CampaignSpec, plan: list[ChunkTask], h: str, know
     w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
-    atomic_write(out / "runs.csv", buf.getvalue().encode())
+    atomic_write_bytes(out / "runs.csv", buf.getvalue().encode())
     return rows, metas
 
 
@@ -419,7 +419,7 @@ def summarize(
         "runs_per_s": len(rows) / wall_s if wall_s > 0 else None,
         "execution": info,
     }
-    atomic_write(out / "summary.json", (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode())
+    atomic_write_bytes(out / "summary.json", (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode())
     return summary
 
 
