@@ -167,7 +167,8 @@ def hardware_run(args, **fields) -> RunConfig:
 def servo_main(args) -> int:
     """``ptp-drake servo``: exit 0 converged, 1 otherwise (status_lost, image_lost, spot_lost, ...), 130 Ctrl-C."""
     from ..hardware.loop import ServoSettings, run_servo_lcm
-    from ..simulate import SIMULATE_FILES, write_outputs
+    from ..simulate import SIMULATE_FILES
+    from .main import end_of_run, holds_complete_run, write_run
 
     run = hardware_run(args, features=args.features, law=args.law, desired=args.desired)
     settings = ServoSettings(
@@ -176,21 +177,19 @@ def servo_main(args) -> int:
     ).validate(run.scenario.period)  # fmt: skip
     if args.record is not None:
         settings.record = check_output_file(args.record, "--record")
-    out = check_output_dir(args.out, "--out")
+    out = check_output_dir(args.out, "--out", create=False)
     result = run_servo_lcm(run, settings)
-    remove_stale(out, SIMULATE_FILES)
-    write_outputs(result, out, plots=not args.no_plots)
     s = result.summary()
+    if result.reason == "interrupted" and holds_complete_run(out):
+        print(f"ptp-drake servo: {s['message']}; a hold was published; {out} keeps its previous complete run",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_INTERRUPTED
+    write_run(result, out, SIMULATE_FILES, args.no_plots)
     print(
         f"servo {s['features']} / {s['law']} / {s['scenario']}: {s['reason']} after {s['sim_time_s']:.2f} s, "
         f"{s['statuses']} statuses, {s['frames']} frames -> {out}"
     )
-    if result.reason == "interrupted":
-        print(f"ptp-drake servo: {s['message']}; a hold was published; {out} holds the incomplete run", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    if not result.converged:
-        print(f"ptp-drake servo: run ended: {s['reason']}: {s['message']}", file=sys.stderr)
-    return 0 if result.converged else 1
+    return end_of_run("servo", result, out, "; a hold was published")
 
 
 def cell_main(args) -> int:

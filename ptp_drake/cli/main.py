@@ -293,7 +293,7 @@ def simulate_main(args) -> int:
             print(f"ptp-drake simulate: {s['message']}; {out} keeps its previous complete run", file=sys.stderr)
             return EXIT_INTERRUPTED
         try:
-            _write_simulate(result, out, html, Path(rec_dir) / "recording.html", SIMULATE_FILES, args.no_plots)
+            write_run(result, out, SIMULATE_FILES, args.no_plots, html, Path(rec_dir) / "recording.html")
         except KeyboardInterrupt:
             print(f"ptp-drake simulate: interrupted while writing; {out} is as it was", file=sys.stderr)
             return EXIT_INTERRUPTED
@@ -307,16 +307,26 @@ def simulate_main(args) -> int:
         f"{s['features']} / {s['law']} / {s['scenario']}: {s['reason']} ({norms}in {s['sim_time_s']:.2f} s, "
         f"wall {s['wall_time_s']:.2f} s) -> {args.out}"
     )
+    return end_of_run("simulate", result, out)
+
+
+def end_of_run(command: str, result, out: Path, note: str = "") -> int:
+    """The exit code of a run (0 converged, 1 ended otherwise, 130 interrupted) after its one stderr line
+    (simulate, servo)."""
+    s = result.summary()
     if result.reason == "interrupted":
-        print(f"ptp-drake simulate: {s['message']}; {out} holds the incomplete run", file=sys.stderr)
+        print(f"ptp-drake {command}: {s['message']}{note}; {out} holds the incomplete run", file=sys.stderr)
         return EXIT_INTERRUPTED
     if not result.converged:
-        print(f"ptp-drake simulate: run ended: {s['reason']}: {s['message']}", file=sys.stderr)
+        print(f"ptp-drake {command}: run ended: {s['reason']}: {s['message']}", file=sys.stderr)
     return 0 if result.converged else 1
 
 
-def _write_simulate(result, out: Path, html: Path | None, recording: Path, files, no_plots: bool) -> None:
-    """simulate's files into a stage swapped into ``out`` (summary.json last), the recording beside them."""
+def write_run(
+    result, out: Path, files, no_plots: bool, html: Path | None = None, recording: Path | None = None
+) -> None:
+    """A run's files into a stage swapped into ``out`` (summary.json last), the Meshcat recording beside them
+    (simulate, servo): a failure or Ctrl-C while writing leaves ``out`` as it was."""
     from ..simulate import write_outputs
 
     owned = tuple(files)
@@ -326,10 +336,10 @@ def _write_simulate(result, out: Path, html: Path | None, recording: Path, files
             owned += (str(html.relative_to(out)),)
     with staged_dir(out, markers=("summary.json",), owned=owned) as stage:
         write_outputs(result, stage, plots=not no_plots)
-        if html is not None and out in html.parents and recording.is_file():
+        if html is not None and recording is not None and out in html.parents and recording.is_file():
             (stage / html.relative_to(out)).parent.mkdir(parents=True, exist_ok=True)
             shutil.move(recording, stage / html.relative_to(out))
-    if html is not None and out not in html.parents and recording.is_file():
+    if html is not None and recording is not None and out not in html.parents and recording.is_file():
         tmp = html.with_name(f".{html.name}.tmp")
         shutil.move(recording, tmp)
         os.replace(tmp, html)
