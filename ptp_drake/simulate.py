@@ -25,6 +25,7 @@ from .features import FeatureSet, feature_names
 from .geometry import plane_in_camera
 from .outputs import atomic_write_json, atomic_write_text, check_output_dir, check_output_file
 from .servo import MakeServoDiagram, run_of
+from .surfaces import Pose
 from .systems import vector_to_pose
 
 if TYPE_CHECKING:
@@ -250,6 +251,31 @@ def final_pose_errors(X_WC: np.ndarray, plane_W: np.ndarray, depth: float) -> di
     }
 
 
+def surface_pose_errors(X_WC: np.ndarray, surface, t: float, depth: float) -> dict:
+    """The final pose errors against ``surface`` at time t: :func:`final_pose_errors` and, where the optical axis
+    meets the surface, ``normal_error_deg`` (angle between the axis and the normal there) and ``axis_distance_m``
+    (the distance along the axis). A curved surface's plane errors are those of its tangent plane at that point.
+    """
+    none = {"normal_error_deg": None, "axis_distance_m": None}
+    X_WS = surface.pose(t)
+    hit = surface.on_axis(X_WS, Pose(*vector_to_pose(X_WC[-1]))) if len(X_WC) else None
+    if surface.is_planar:
+        plane_W = np.concatenate([*map(np.atleast_1d, surface.plane(X_WS))])
+        out = final_pose_errors(X_WC, plane_W, depth)
+    elif hit is None:
+        out = final_pose_errors(np.zeros((0, 12)), np.zeros(4), depth)
+    else:
+        R_WC, p_WC = vector_to_pose(X_WC[-1])
+        n_W = R_WC @ hit[1]
+        p_W = p_WC + R_WC[:, 2] * hit[0]
+        out = final_pose_errors(X_WC, np.append(n_W, -n_W @ p_W), depth)
+    if hit is None:
+        return {**out, **none}
+    Z, n_C = hit
+    angle = float(np.degrees(np.arctan2(np.hypot(n_C[0], n_C[1]), n_C[2])))
+    return {**out, "normal_error_deg": angle + 0.0, "axis_distance_m": Z}
+
+
 def run_servo(
     sd: ServoDiagram,
     scenario: Scenario | None = None,
@@ -295,9 +321,8 @@ def run_servo(
     reason, message = classify_outcome(reason, message, hist["e"], scenario)
     extra = on_finish(ctx) if on_finish is not None else {}
     extra.update(fault_summary(sd.diagram, ctx, scenario))
-    surface = sd.diagram.GetSubsystemByName("plane").surface  # the plane at the last logged instant (it may move)
-    plane_W = np.concatenate([*map(np.atleast_1d, surface.plane(surface.pose(t[-1] if len(t) else 0.0)))])
-    extra = {**final_pose_errors(hist["X_WC"], plane_W, scenario.depth), **extra}
+    surface = sd.diagram.GetSubsystemByName("plane").surface  # the surface at the last logged instant (it may move)
+    extra = {**surface_pose_errors(hist["X_WC"], surface, t[-1] if len(t) else 0.0, scenario.depth), **extra}
     q = hist["q"][:, :6] if "q" in hist else None
     return SimulationResult(
         *names[:2], scenario, names[2], t, hist["e"], hist["v"], hist["X_WC"], hist["pixels"], reason, message,

@@ -194,19 +194,6 @@ def test_config_round_trips_through_yaml():
     assert yaml_load_typed(schema=Scenario, data="name: old\ngain: 0.2\n").surface == SurfaceConfig()
 
 
-@pytest.mark.parametrize("kind", ["sphere", "cylinder", "mesh"])
-def test_reserved_kinds_are_refused(kind):
-    msg = f"surface.kind: '{kind}' is not implemented; implemented: plane"
-    with pytest.raises(ConfigError) as exc:
-        SurfaceConfig(kind=kind, radius=0.5, file="a.obj").validate()
-    assert str(exc.value) == msg
-    sc = Scenario(surface=SurfaceConfig(kind=kind))
-    with pytest.raises(ConfigError, match=msg):
-        sc.validate()
-    with pytest.raises(ConfigError, match=msg):
-        make_surface(SurfaceConfig(kind=kind))
-
-
 @pytest.mark.parametrize(
     "cfg, match",
     [
@@ -217,7 +204,7 @@ def test_reserved_kinds_are_refused(kind):
         (SurfaceConfig(radius=0.3), r"surface.radius: not used by kind 'plane' \(only by sphere, cylinder\)"),
         (SurfaceConfig(file="x.obj"), r"surface.file: not used by kind 'plane' \(only by mesh\)"),
         (SurfaceConfig(concave=True), "surface.concave: not used by kind 'plane'"),
-        (SurfaceConfig(axis=[1.0, 0.0, 0.0]), "surface.axis: not used by kind 'plane'"),
+        (SurfaceConfig(axis="x"), "surface.axis: not used by kind 'plane'"),
         (SurfaceConfig(xyz=[0.0, 1.0]), "surface.xyz: takes 3 finite numbers"),
         (SurfaceConfig(rpy_deg=[0.0, float("nan"), 0.0]), "surface.rpy_deg: takes 3 finite numbers"),
         (SurfaceConfig(motion=SurfaceMotion([0.0] * 5)), "surface.motion.twist: takes 6 finite numbers"),
@@ -235,15 +222,15 @@ def test_registry():
     assert isinstance(s, Plane) and s.is_planar and s.kind == "plane"
     assert make_surface(None).config == SurfaceConfig()
 
-    class Sphere(Surface):
-        kind = "sphere"
+    class Torus(Surface):
+        kind = "torus"
 
-    with pytest.raises(ConfigError, match="kind 'sphere' is not in config.surface.IMPLEMENTED_KINDS"):
-        register_surface(Sphere)
+    with pytest.raises(ConfigError, match="kind 'torus' is not in config.surface.IMPLEMENTED_KINDS"):
+        register_surface(Torus)
     with pytest.raises(ConfigError, match="'sphere' given to the 'plane' surface"):
-        Plane(SurfaceConfig(kind="sphere"))
+        Plane(SurfaceConfig(kind="sphere", radius=1.0))
     with pytest.raises(ConfigError, match="is not planar"):
-        Surface.plane(Sphere.__new__(Sphere), Pose.identity())
+        Surface.plane(Torus.__new__(Torus), Pose.identity())
 
 
 def test_default_surface_is_the_plane_of_every_built_in_scenario():

@@ -2,11 +2,15 @@
 
 The surface frame S: a plane is z_S = 0 with its normal -z_S pointing away from the camera, which sees it from
 +z_S (the paper's convention n = (A, B, C) with C > 0 in the camera frame at the goal). The default pose is the
-identity: the world plane z_W = 0 with normal -z_W of every built-in scenario.
+identity: the world plane z_W = 0 with normal -z_W of every built-in scenario. A curved surface (sphere, cylinder)
+touches that plane at the origin of S with the same normal there: its centre (or axis) is at z_S = -radius (convex)
+or +radius (concave, the camera sees the inside). A mesh is given in S, in metres.
 """
 
 import dataclasses as dc
+import functools
 import math
+import os
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -17,7 +21,10 @@ from ..validation import check_fields
 #: Every kind the configuration knows; only IMPLEMENTED_KINDS have a class in surfaces/.
 KINDS = ("plane", "sphere", "cylinder", "mesh")
 #: The kinds a run accepts (surfaces.SURFACES registers one class for each).
-IMPLEMENTED_KINDS = ("plane",)
+IMPLEMENTED_KINDS = ("plane", "sphere", "cylinder", "mesh")
+#: The cylinder's axis letters: the axis of S it runs along (``y``: the arm of lasers 1 and 3 at the start pose,
+#: ``x``: the arm of lasers 2 and 4).
+CYLINDER_AXES = ("x", "y")
 #: The shape fields each kind uses; the others must keep their defaults.
 KIND_FIELDS = {
     "plane": (),
@@ -53,11 +60,12 @@ class SurfaceConfig:
     """The surface the lasers hit: ``kind`` (plane | sphere | cylinder | mesh), shape, pose X_WS and motion.
 
     Attributes:
-        kind: the surface class (surfaces.make_surface); only ``plane`` is implemented.
+        kind: the surface class (surfaces.make_surface).
         radius: sphere and cylinder radius (m).
         concave: sphere and cylinder seen from inside.
-        axis: cylinder axis in S (unit vector after normalization).
-        file: mesh file.
+        axis: the cylinder's axis, ``x`` or ``y`` of S (CYLINDER_AXES).
+        file: mesh file (any format trimesh reads: STL, OBJ, PLY, ...), in S, metres; relative to the working
+            directory.
         xyz, rpy_deg: pose of S in the reference frame of the scene (the world of the free camera, the panel frame
             P of the arm), rpy as Drake's RollPitchYaw (deg).
         motion: constant twist of S (SurfaceMotion).
@@ -66,7 +74,7 @@ class SurfaceConfig:
     kind: str = "plane"
     radius: float = 0.0
     concave: bool = False
-    axis: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 1.0])
+    axis: str = "y"
     file: str = ""
     xyz: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
     rpy_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
@@ -103,11 +111,44 @@ class SurfaceConfig:
         return self
 
     def _check_shape(self, prefix: str) -> None:
-        """The shape fields of the kind: radius > 0, axis nonzero, file given."""
+        """The shape fields of the kind: radius > 0 (finite), axis x or y, the mesh file given and present."""
         used = KIND_FIELDS[self.kind]
-        if "radius" in used and not (math.isfinite(self.radius) and self.radius > 0):
-            raise ConfigError(f"{prefix}radius: must be > 0 m for kind {self.kind!r}, got {self.radius}")
-        if "axis" in used and (len(self.axis) != 3 or not np.all(np.isfinite(self.axis)) or not any(self.axis)):
-            raise ConfigError(f"{prefix}axis: takes 3 finite numbers, not all zero, got {self.axis}")
+        if "radius" in used and not (isinstance(self.radius, (int, float)) and 0 < self.radius < math.inf):
+            raise ConfigError(
+                f"{prefix}radius: must be a finite number > 0 m for kind {self.kind!r}, got {self.radius}"
+            )
+        if "axis" in used and self.axis not in CYLINDER_AXES:
+            raise ConfigError(
+                f"{prefix}axis: must be x or y (the axis of S the cylinder runs along), got {self.axis!r}"
+            )
         if "file" in used and not self.file:
             raise ConfigError(f"{prefix}file: a mesh file is required for kind {self.kind!r}")
+        if "file" in used and not os.path.isfile(self.file):
+            raise ConfigError(f"{prefix}file: mesh file {self.file!r} does not exist")
+        if "file" in used:
+            load_mesh(self.file, prefix)
+
+
+def load_mesh(path: str, prefix: str = "surface."):
+    """The trimesh.Trimesh of the mesh file ``path`` (ConfigError naming the field if it does not parse, has no
+    triangle or a non-finite vertex); read once per file version (path, size, modification time)."""
+    st = os.stat(path)
+    return _load_mesh(os.path.abspath(path), st.st_size, st.st_mtime_ns, prefix)
+
+
+@functools.lru_cache(maxsize=8)
+def _load_mesh(path: str, size: int, mtime_ns: int, prefix: str):
+    try:
+        import trimesh
+    except ImportError:
+        raise ConfigError(f"{prefix}file: mesh surfaces need trimesh (pip install 'ptp_drake[meshes]')") from None
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as exc:  # trimesh raises ValueError, KeyError, IndexError, ... on a file it cannot read
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"{prefix}file: cannot read the mesh {path!r}: {text}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ConfigError(f"{prefix}file: {path!r} holds no triangle (not a mesh trimesh can read)")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ConfigError(f"{prefix}file: {path!r} has non-finite vertices")
+    return mesh

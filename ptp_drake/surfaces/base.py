@@ -17,7 +17,7 @@ from pydrake.math import RigidTransform
 
 from ..camera import pose_to_vector, vector_to_pose
 from ..config.surface import IMPLEMENTED_KINDS, SurfaceConfig
-from ..errors import ConfigError
+from ..errors import ConfigError, ServoTermination
 from ..se3 import se3_exp_body, se3_exp_body_batch
 
 
@@ -104,6 +104,16 @@ class Surface:
     def plane(self, X_WS: Pose, X_WF: Pose | None = None):
         """(n_F, d_F) of the plane n_F . p_F + d_F = 0 in frame F (None: the world); planar surfaces only."""
         raise ConfigError(f"surface.kind: {self.kind!r} is not planar (the plane features need a planar surface)")
+
+    def on_axis(self, X_WS: Pose, X_WC: Pose) -> tuple[float, np.ndarray] | None:
+        """(Z, n_C): the distance along the optical axis z_C to the surface and the surface normal there, in C
+        (float poses); None when the axis misses the surface."""
+        try:
+            p = self.intersect(X_WS, X_WC, np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]))
+        except ServoTermination:
+            return None
+        p = np.asarray(p, float)[0]
+        return float(p[2]), np.asarray(self.normal(X_WS, X_WC, p), float)
 
 
 #: The registered surfaces by kind.
