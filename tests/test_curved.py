@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses as dc
+
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -237,3 +239,65 @@ def test_a_mesh_that_does_not_parse_is_refused_and_one_the_rays_miss_ends_the_ru
     sc.surface = SurfaceConfig(kind="mesh", file=str(far))
     r = simulate(sc.validate(), "corrected", "constant")
     assert r.reason == "laser_missed_plane" and "misses the mesh" in r.message and len(r.t) == 0
+
+
+@pytest.mark.parametrize(
+    "features, law, family, radius",
+    [
+        ("corrected", "constant", "sphere", 0.5),
+        ("corrected", "constant", "sphere, concave", 0.5),
+        ("points", "constant", "cylinder y, concave", 1.0),
+        ("decoupled", "constant", "cylinder x", 2.0),
+        ("points", "current", "sphere, concave", 0.3),
+    ],
+)
+def test_curvature_table_linearize_and_the_run_agree(features, law, family, radius):
+    """Linearize at the curved equilibrium and a run from near it give the same verdict; a stable run ends at the
+    equilibrium's depth and normal (found by scipy from the diagram's rates, independently of the run)."""
+    from ptp_drake.stability.curvature import analyse
+
+    row = analyse(features, law, family, radius)
+    assert row.linearized_stable is not None and row.agree
+    if row.linearized_stable:
+        assert row.final_depth_error_mm == pytest.approx(row.goal_depth_error_mm, abs=1e-3)
+        assert row.final_normal_error_deg == pytest.approx(row.goal_normal_error_deg, abs=1e-3)
+
+
+def test_sphere_sigma_and_equilibrium_follow_the_closed_form():
+    """On a sphere the equilibrium is the closed-form pose (axis through the centre, apex at Z* -+ sagitta), and a
+    concave sphere whose centre is nearer than the camera is unstable (Re sigma < 0); convex ones are not."""
+    from ptp_drake.stability import StabilityConfig, linearized_sigma
+
+    for R, concave in ((0.5, False), (2.0, True), (0.5, True)):
+        cfg = StabilityConfig(features="corrected", surface=SurfaceConfig(kind="sphere", radius=R, concave=concave))
+        out = linearized_sigma(cfg)
+        q = out.extra["goal_state"]
+        np.testing.assert_allclose(q[:2], 0.0, atol=1e-12)
+        assert q[2] == pytest.approx(0.6 + (sagitta(R) if concave else -sagitta(R)), abs=1e-9)
+        assert out.stable == (not concave or R > 0.6 + sagitta(R))
+    with pytest.raises(ConfigError, match="a curved surface is analysed in the continuous loop only"):
+        linearized_sigma(dc.replace(cfg, period=0.04))
+
+
+def test_simulate_takes_a_surface_file(tmp_path, capsys):
+    """--surface FILE.yaml (a `surface:` block) runs on the part; a bad file is a one-line usage error, exit 2."""
+    import json
+
+    from ptp_drake.cli.main import main
+
+    good = tmp_path / "part.yaml"
+    good.write_text("surface:\n  kind: sphere\n  radius: 1.0\n")
+    out = tmp_path / "run"
+    flags = ["simulate", "--initial-tilt", "-10", "5", "--initial-distance", "0.7", "--gain", "0.5", "--no-plots"]
+    assert main([*flags, "--surface", str(good), "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["reason"] == "converged" and s["axis_distance_m"] == pytest.approx(0.6 - sagitta(1.0), abs=1e-6)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("kind: cylinder\nradius: 1.0\naxis: z\n")
+    with pytest.raises(SystemExit) as exc:
+        main([*flags, "--surface", str(bad), "--out", str(tmp_path / "bad")])
+    assert exc.value.code == 2 and not (tmp_path / "bad").exists()
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.endswith(
+        "argument --surface: surface.axis: must be x or y (the axis of S the cylinder runs along), got 'z'"
+    )

@@ -44,6 +44,7 @@ RUN_FLAGS = {
     "latency": "scenario.faults.latency_frames",
     "drop_rate": "scenario.faults.drop_rate",
     "spot_timeout": "scenario.sensing.spot_timeout",
+    "surface": "scenario.surface",
 }
 
 _DEFAULT_RUN = RunConfig()
@@ -130,6 +131,22 @@ def _add_overrides(p) -> None:
          "(0 .. 50)", type=int, metavar="N")  # fmt: skip
     _add(p, "--drop-rate", "probability that a frame is lost (0 <= P < 1, seeded); the controller keeps its last "
          "command", type=float, metavar="P")  # fmt: skip
+    p.add_argument("--surface", type=surface_arg, metavar="FILE.yaml", help="the part the lasers hit: a YAML "
+                   "SurfaceConfig (kind plane|sphere|cylinder|mesh, radius, concave, axis, file, ...; docs/surfaces.md)"
+                   " (default: the scenario's)")  # fmt: skip
+
+
+def surface_arg(text: str) -> dict:
+    """``argparse`` type of ``--surface FILE.yaml``: the file's SurfaceConfig (config.surface.load_surface) as the
+    nested dict of an override; a bad file is a one-line usage error (exit 2)."""
+    import dataclasses
+
+    from ..config.surface import load_surface
+
+    try:
+        return dataclasses.asdict(load_surface(text))
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _add_model_args(p) -> None:

@@ -152,3 +152,22 @@ def _load_mesh(path: str, size: int, mtime_ns: int, prefix: str):
     if not np.all(np.isfinite(mesh.vertices)):
         raise ConfigError(f"{prefix}file: {path!r} has non-finite vertices")
     return mesh
+
+
+def load_surface(path) -> SurfaceConfig:
+    """The SurfaceConfig of a YAML file (``--surface FILE.yaml``): its fields, or one ``surface:`` mapping holding
+    them (a scenario's block copied as is); validated. ConfigError naming the file on a bad one."""
+    from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise ConfigError(f"surface: file {path!r} does not exist")
+    try:
+        data = yaml_load(filename=path)
+        if isinstance(data, dict) and set(data) == {"surface"}:
+            data = data["surface"]
+        cfg = yaml_load_typed(schema=SurfaceConfig, data=yaml_dump(data), defaults=SurfaceConfig())
+    except Exception as exc:  # Drake raises RuntimeError naming the YAML key
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"surface: cannot read {path}: {text}") from None
+    return cfg.validate()

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..choices import LAWS, check_choice
 from ..config import LaserCross, load_scenario
+from ..config.surface import SurfaceConfig
 from ..control import ServoLaw
 from ..diagrams import make_sensor_model
 from ..errors import ConfigError, ServoTermination
@@ -25,6 +26,10 @@ MAX_DEPTH, MIN_BASELINE, MAX_BASELINE = 100.0, 1e-4, 10.0
 
 #: Smallest lambda T of the sampled-loop linearization (z = 1 - lambda T sigma keeps ~8 digits of sigma).
 MIN_GAIN_PERIOD = 1e-8
+
+#: First image of the ``plane`` features on a curved part (their direction prior): this tilt (deg) at Z* + 0.1 m,
+#: the part seen near the goal (the default first pose, 30 deg at 1.05 m, looks beside a part of radius < 1 m).
+CURVED_FIRST_TILT_DEG = (-10.0, 5.0)
 
 
 class NoEquilibriumError(ConfigError):
@@ -62,6 +67,13 @@ class StabilityConfig:
     #: once where the configuration is read, :meth:`with_sensor`); the world keeps the cross above. Its intrinsics
     #: replace ``intrinsics_error``.
     sensor: Sensor | None = None
+    #: The part the lasers hit (config.surface.SurfaceConfig; None: the paper's plane). A curved one is analysed
+    #: at its own equilibrium (stability.linearize.curved_goal_state), in the continuous loop, by Linearize.
+    surface: SurfaceConfig | None = None
+
+    def is_curved(self) -> bool:
+        """True when ``surface`` is given and is not the plane."""
+        return self.surface is not None and self.surface.kind != "plane"
 
     def validate(self) -> StabilityConfig:
         """ConfigError naming the field and its range: types, choices, Z* and L > 0, the cross offset
@@ -84,6 +96,11 @@ class StabilityConfig:
         for i, axis in enumerate("xy"):
             check_number(self.translation[i], f"translation t_{axis}", -lim, lim)
         check_number(self.translation[2], "translation t_z", -lim, self.depth, hi_open=True)
+        if self.surface is not None:
+            if not isinstance(self.surface, SurfaceConfig):
+                raise ConfigError(f"surface: expected a config.surface.SurfaceConfig, got {self.surface!r}")
+            if not self.surface.validate().is_default_pose():
+                raise ConfigError("surface: the stability analysis takes a still surface at the default pose")
         return self
 
     def checked_period(self) -> float:
@@ -122,6 +139,10 @@ class StabilityConfig:
         sc.depth, sc.gain = float(self.depth), float(self.gain)
         sc.initial_distance = float(self.initial_distance)
         sc.initial_tilt_deg = [float(v) for v in self.initial_tilt_deg] if fs.needs_first_image else [0.0, 0.0]
+        if self.surface is not None:
+            sc.surface = self.surface
+        if self.is_curved() and fs.needs_first_image:  # the first image must see the part: near the goal
+            sc.initial_tilt_deg, sc.initial_distance = list(CURVED_FIRST_TILT_DEG), self.depth + 0.1
         sc.intrinsics_error = [float(v) for v in self.intrinsics_error]
         sc.cross = LaserCross(
             baseline=float(self.baseline),

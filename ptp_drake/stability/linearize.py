@@ -33,12 +33,67 @@ def linearized_sigma(cfg: StabilityConfig) -> StabilityResult:
         NoEquilibriumError (a ConfigError) when the goal is not an equilibrium.
     """
     if cfg.checked_period() > 0:
+        if cfg.is_curved():
+            raise ConfigError("period: a curved surface is analysed in the continuous loop only (period 0)")
         return linearized_sampled(cfg)
     sc, sensor, _ = sensor_and_law(cfg)
     sd = MakeFreeCameraServoDiagram(sc, cfg.features, cfg.law, log_period=None, with_noise=False, model=sensor.estimate)
     ctx = sd.diagram.CreateDefaultContext()
-    sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(goal_state(sc.depth))
-    return linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize")
+    q_star = curved_goal_state(sd, ctx, sc.depth) if cfg.is_curved() else goal_state(sc.depth)
+    sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(q_star)
+    out = linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize")
+    out.extra["goal_state"] = [float(v) for v in q_star]
+    return out
+
+
+#: The state components the equilibrium search moves: z, roll and pitch (the task dof of the camera looking down);
+#: x, y and yaw stay those of the plane's goal (the law leaves them free, eq. 25).
+EQUILIBRIUM_DOF = (2, 3, 4)
+
+
+def curved_goal_state(sd, ctx, depth: float) -> np.ndarray:
+    """The equilibrium q* (p_WC, rpy_WC) of the continuous loop on a curved surface near the plane's goal.
+
+    scipy.optimize.least_squares drives the camera's rates q_dot (the diagram's time derivatives) to zero over
+    (z, roll, pitch), from the plane's goal shifted by the mean depth offset of its spots (a sphere's sagitta);
+    if no such pose zeroes them, over all six components from there (an equilibrium off the plane's x, y, yaw).
+    NoEquilibriumError when no pose zeroes them (|q_dot| > 1e-10 at the solution) or a block cannot evaluate.
+    """
+    from scipy.optimize import least_squares
+
+    plant_ctx = sd.plant.GetMyMutableContextFromRoot(ctx)
+    q0 = goal_state(depth)
+    lasers = sd.diagram.GetSubsystemByName("laser_cross")
+
+    def rates(u):
+        q = q0.copy()
+        q[list(EQUILIBRIUM_DOF)] = u
+        return np.minimum(rates_at(sd, ctx, q), 1e3)
+
+    plant_ctx.get_mutable_continuous_state_vector().SetFromVector(q0)
+    try:
+        offset = float(np.mean(lasers.GetOutputPort("p_CS").Eval(lasers.GetMyContextFromRoot(ctx))[2::3]) - depth)
+    except ServoTermination as exc:
+        raise NoEquilibriumError(f"no equilibrium near the goal: {exc}") from None
+    tol = dict(xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    sol = least_squares(rates, q0[list(EQUILIBRIUM_DOF)] - [offset, 0.0, 0.0], **tol)
+    q = q0.copy()
+    q[list(EQUILIBRIUM_DOF)] = sol.x
+    if not np.all(np.abs(sol.fun) < 1e-10):  # none with x, y, yaw at the plane's goal: let all six move
+        sol = least_squares(lambda u: np.minimum(rates_at(sd, ctx, u), 1e3), q, method="trf", **tol)
+        q = sol.x
+    if not np.all(np.abs(rates_at(sd, ctx, q)) < 1e-10):
+        raise NoEquilibriumError(f"no equilibrium near the goal: |q_dot| = {np.abs(sol.fun).max():.3g} at best")
+    return q
+
+
+def rates_at(sd, ctx, q: np.ndarray) -> np.ndarray:
+    """The camera's state derivative q_dot at the state q (the context's plant state is set to q)."""
+    sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(q)
+    try:
+        return sd.diagram.EvalTimeDerivatives(ctx).CopyToVector()
+    except ServoTermination:
+        return np.full(6, np.inf)
 
 
 def linearize_continuous_goal(diagram, context, gain: float, route: str) -> StabilityResult:

@@ -1,0 +1,47 @@
+"""The curvature table: local stability and the settled pose on spheres and cylinders, per feature set and law.
+
+Run: ``PYTHONPATH=. python benchmarks/curvature_table.py [--quick] [--json FILE]``. For each feature set, law,
+surface family (sphere, cylinder along y or x, convex or concave) and radius (0.3 .. 5 m): Linearize's verdict at
+the curved equilibrium (S stable, U unstable, - no equilibrium) with the equilibrium's depth error (axis distance -
+Z*, mm) and, above 0.005 deg, its normal error; ``!`` where a 60 s run from near the goal disagrees. Prints the
+Markdown table (docs/surfaces.md), the number of rows, the disagreements and the rows per second.
+``--quick``: the corrected features, constant law, spheres, R = 0.5 and 2 m (a few seconds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses as dc
+import json
+import time
+
+from ptp_drake.features import feature_names
+from ptp_drake.stability.curvature import FAMILIES, RADII, curvature_markdown, curvature_table
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="corrected/constant, spheres, R = 0.5 and 2 m")
+    ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    args = ap.parse_args(argv)
+    features, laws, families, radii = list(feature_names()), ["constant", "current"], list(FAMILIES), RADII
+    if args.quick:
+        features, laws, families, radii = ["corrected"], ["constant"], ["sphere", "sphere, concave"], (0.5, 2.0)
+    t0 = time.perf_counter()
+    rows = curvature_table(features, laws, families, radii)
+    wall = time.perf_counter() - t0
+    print(curvature_markdown(rows))
+    bad = [r for r in rows if not r.agree]
+    print(f"\n{len(rows)} rows, {len(bad)} where Linearize and the run disagree; {len(rows) / wall:.2f} rows/s")
+    for r in bad:
+        print(f"  disagree: {r.features} / {r.law} / {r.family} / R = {r.radius:g} m: linearize {r.linearized_stable},"
+              f" run {r.simulated_stable} ({r.reason}) {r.note}")  # fmt: skip
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump([{**dc.asdict(r), "sigma": None if r.sigma is None else [str(z) for z in r.sigma]} for r in rows],
+                      f, indent=1)  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
