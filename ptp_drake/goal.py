@@ -205,18 +205,22 @@ class GoalImages:
         return GoalBatch(self.x_star, self.depth, s.baseline, s.p_CO, s.u_C, s.K, self.first_image, self.ok.copy())
 
 
-def prepare_goals(sensors: SensorBatch, depth: float, first_plane, image_bounds: bool = False) -> GoalImages:
+def prepare_goals(
+    sensors: SensorBatch, depth: float, first_plane, image_bounds: bool = False, first_spots=None
+) -> GoalImages:
     """make_sensor_model's desired image, x* and first image for N sensors (checks in its order).
 
     Args:
         sensors: the N sensors. depth: Z* (m).
         first_plane: (n_C, D) of the object plane in the camera frame at the first camera pose, one plane
-            ((3,), scalar) or one per sensor ((N, 3), (N,)).
+            ((3,), scalar) or one per sensor ((N, 3), (N,)); None with ``first_spots``.
         image_bounds: a desired spot outside the image invalidates the goal (Scenario.image_bounds).
+        first_spots: (p_CS0 (N, 4, 3), reach0 (N,)) at the first pose on any surface (Surface.intersect_reach),
+            in place of ``first_plane``.
     """
     why = sensors.invalid.copy()
     p_CS, reach = sensors.spots(np.array([0.0, 0.0, 1.0]), -depth)
-    p_CS0, reach0 = sensors.spots(*first_plane)
+    p_CS0, reach0 = sensors.spots(*first_plane) if first_spots is None else first_spots
     with np.errstate(divide="ignore", invalid="ignore"):  # the rows of the lasers that miss are meaningless
         pixels, pixels0 = sensors.pixels(p_CS), sensors.pixels(p_CS0)
     why[(why == "") & ~reach] = MISSED_DESIRED_PLANE

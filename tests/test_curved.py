@@ -122,13 +122,13 @@ def test_batched_intersection_equals_the_per_run_one(cfg):
     R = np.stack([X.R for X in poses])
     p = np.stack([X.p for X in poses])
     X_WS = s.pose(0.0)
-    spots, reach = s.intersect_batch(Pose(np.broadcast_to(X_WS.R, R.shape), X_WS.p + 0 * p), Pose(R, p), p_CO, u_C)
+    spots, reach = s.intersect_reach(Pose(np.broadcast_to(X_WS.R, R.shape), X_WS.p + 0 * p), Pose(R, p), p_CO, u_C)
     assert reach.shape == (7,) and np.all(reach)
     for i, X in enumerate(poses):
         np.testing.assert_array_equal(spots[i], s.intersect(X_WS, X, p_CO, u_C))
     far = Pose(R, p + [0.0, 0.0, 0.5])
     far.p[2, :2] = [5.0, 5.0]  # row 2 looks beside the part
-    assert list(s.intersect_batch(X_WS, far, p_CO, u_C)[1]) == [i != 2 for i in range(7)]
+    assert list(s.intersect_reach(X_WS, far, p_CO, u_C)[1]) == [i != 2 for i in range(7)]
     with pytest.raises(ServoTermination, match="laser_missed_plane"):
         s.intersect(X_WS, Pose(R[2], far.p[2]), p_CO, u_C)
 
@@ -301,3 +301,30 @@ def test_simulate_takes_a_surface_file(tmp_path, capsys):
     assert err.endswith(
         "argument --surface: surface.axis: must be x or y (the axis of S the cylinder runs along), got 'z'"
     )
+
+
+@pytest.mark.parametrize("shape", ["sphere.yaml", "cylinder.yaml"])
+def test_batched_campaign_route_on_a_curved_part_matches_drake(tmp_path, shape):
+    """Rows of a campaign on a sphere (convex) and a concave cylinder: the batched route (the closed form over the
+    batch) and the Drake route give the same end reasons, t_end and ||e(T)||/||e(0)|| within 1e-6 relative."""
+    from ptp_drake.campaign.batched import batched_supports, simulate_batch
+    from ptp_drake.campaign.drake_route import simulate_drake
+    from ptp_drake.campaign.spec import CampaignSpec, draw_runs
+
+    body = {"sphere.yaml": "kind: sphere\nradius: 0.7\n", "cylinder.yaml": "kind: cylinder\nradius: 1.5\n"}
+    path = tmp_path / shape
+    path.write_text(body[shape] + ("concave: true\naxis: x\n" if shape == "cylinder.yaml" else ""))
+    spec = CampaignSpec(
+        scenario="ideal", surface=str(path), runs=6, seed=3, noise=0.0, workers=0, translation_std=0.005,
+        rotation_std=1.0, max_tilt=25.0, distance=[0.65, 0.9], duration=25.0,
+    ).validate()  # fmt: skip
+    base = spec.base_scenario()
+    assert base.surface.kind == shape[:-5] and batched_supports("corrected", "constant", base) == (True, "")
+    draws = draw_runs(spec, range(6), base)
+    b, d = simulate_batch(base, "corrected", "constant", draws), simulate_drake(base, "corrected", "constant", draws)
+    assert list(b.reason) == list(d.reason) and "converged" in set(b.reason)
+    np.testing.assert_allclose(b.t_end, d.t_end, atol=1e-12)
+    ok = ~np.isnan(d.final_error_ratio)
+    np.testing.assert_allclose(b.final_error_ratio[ok], d.final_error_ratio[ok], rtol=1e-6)
+    mesh = dc.replace(base, surface=SurfaceConfig(kind="mesh", file=write_cylinder_stl(tmp_path / "c.stl", 1.0, "y")))
+    assert batched_supports("corrected", "constant", mesh)[1].startswith("surface: the batched route has the closed")

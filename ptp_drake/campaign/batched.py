@@ -8,7 +8,9 @@ v_k = -lambda K* e_k held over [t_k, t_k+1) and the exact SE(3) step X_k+1 = X_k
 (se3.se3_exp_body_batch), the divergence monitor of run_servo (||e_k|| > 20 ||e_0||) and its
 classification (simulate.classify) of the rows e_0..e_K-1. The goal and the measurement are those of
 make_sensor_model and the LeafSystems, vectorized: goal.prepare_goals (desired image, x*, first image, s*) and
-goal.SensorBatch (spots, pixels, normalized points), geometry.plane_in_camera and FeatureSet.value_batch.
+goal.SensorBatch (spots, pixels, normalized points), geometry.plane_in_camera and FeatureSet.value_batch. On a
+still sphere or cylinder the spots are the surface's closed form over the batch (Surface.intersect_reach); a mesh
+or a moving surface runs on the Drake route.
 
 Faults (Scenario.faults) as in faults/systems.py: image latency (the CommandDelay line) and lost frames
 (FrameDrop: the features see the last received image; the loss is drawn from numpy's generator seeded with
@@ -37,7 +39,7 @@ from ..interaction import kernel_projector
 from ..poses import D_W, N_W, initial_camera_pose
 from ..se3 import se3_exp_body_batch
 from ..simulate import DIVERGENCE_RATIO, classify
-from ..surfaces import make_surface
+from ..surfaces import Pose, make_surface
 from .spec import Draws
 
 #: Campaign-only end reason: the drawn sensor has no valid desired image (a laser misses the desired
@@ -54,7 +56,10 @@ def batched_supports(features: str, law: str, scenario: Scenario) -> tuple[bool,
         return False, f"{features} / {law}: the current law of this set is not written in e alone (plane fit per frame)"
     if not scenario.period > 0:
         return False, "period 0: the batched route is the sampled loop"
-    if not make_surface(scenario.surface).is_reference_plane():
+    surface = make_surface(scenario.surface)
+    if surface.kind == "mesh":
+        return False, "surface: the batched route has the closed-form surfaces only (plane, sphere, cylinder)"
+    if surface.moving or (surface.is_planar and not surface.is_reference_plane()):
         return False, "surface: the batched route has the still plane z_W = 0 only"
     if control_steps(scenario) < 1:
         return False, "duration shorter than one control period"
@@ -114,7 +119,13 @@ def _prepare_runs(scenario: Scenario, fs: FeatureSet, law: str, draws: Draws, re
         draws.intrinsics_error,
     )
     R0, p0 = _initial_poses(scenario, draws)
-    goals = prepare_goals(sensors, scenario.depth, plane_in_camera(R0, p0, N_W, D_W), scenario.image_bounds)
+    surface = make_surface(scenario.surface)
+    first = (
+        None
+        if surface.is_planar
+        else surface.intersect_reach(surface.pose(0.0), Pose(R0, p0), sensors.p_CO, sensors.u_C)
+    )
+    goals = prepare_goals(sensors, scenario.depth, plane_in_camera(R0, p0, N_W, D_W), scenario.image_bounds, first)
     s_star = goals.values(fs)
     reason[~goals.goal_ok] = INVALID_GOAL
     started = goals.goal_ok & ~goals.ok  # make_sensor_model's first image or s*: the run ends at once
@@ -157,11 +168,15 @@ def _keep(runs: dict, keep: np.ndarray) -> dict:
     return out
 
 
-def _measure(scenario: Scenario, fs: FeatureSet, runs: dict, ctx: FeatureContext, k: int):
+def _measure(scenario: Scenario, fs: FeatureSet, runs: dict, ctx: FeatureContext, k: int, surface=None):
     """The image of every active run at t_k and its checks, in the order of the diagram's blocks
-    (LaserCrossSystem, CameraProjection, FrameDrop, FeatureExtractor): (x, s, e, end code 0..3)."""
+    (LaserCrossSystem, CameraProjection, FrameDrop, FeatureExtractor): (x, s, e, end code 0..3); ``surface``
+    (None: the reference plane) the still surface the lasers meet."""
     sensors = runs["sensors"]
-    p_CS, reach = sensors.spots(*plane_in_camera(runs["R"], runs["p"], N_W, D_W))
+    if surface is None or surface.is_planar:
+        p_CS, reach = sensors.spots(*plane_in_camera(runs["R"], runs["p"], N_W, D_W))
+    else:  # a still sphere or cylinder: its closed form over the batch (surfaces/quadric.py)
+        p_CS, reach = surface.intersect_reach(surface.X_WS0, Pose(runs["R"], runs["p"]), sensors.p_CO, sensors.u_C)
     pixels = sensors.pixels(p_CS)
     if runs["noise"] is not None:
         pixels = pixels + scenario.pixel_noise_std * runs["noise"][:, k].reshape(-1, 4, 2)
@@ -202,6 +217,7 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
     fs, N, T = make_feature_set(features), len(draws), scenario.period
     out = BatchOutcome(np.array([""] * N, dtype=object), np.zeros(N), np.full(N, np.nan), np.zeros(N, int))
     runs = _prepare_runs(scenario, fs, law, draws, out.reason)
+    surface = make_surface(scenario.surface)
     latency, K_steps = scenario.faults.latency_frames, control_steps(scenario)
 
     def context(runs):
@@ -212,7 +228,7 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
         for k in range(K_steps):
             if runs["idx"].size == 0:
                 break
-            x, s, e, end = _measure(scenario, fs, runs, ctx, k)
+            x, s, e, end = _measure(scenario, fs, runs, ctx, k, surface)
             en = np.sqrt(np.einsum("ni,ni->n", e, e))
             if k == 0:
                 runs["e0"] = np.where(end == 0, en, 0.0)

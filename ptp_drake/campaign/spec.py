@@ -43,6 +43,7 @@ class CampaignSpec:
     scenario's for every run. ``sensing``: ``analytic`` or ``rendered`` (rendered, formed and detected
     frames of ``ptp_drake.sensing``; Drake route only).
     ``route``: ``batched``, ``drake`` or None (batched where supported, else drake).
+    ``surface``: a SurfaceConfig YAML file (config.surface.load_surface) replacing the scenario's part ("": keep it).
     The execution fields (``workers``, ``scheduler``, ``chunk_size``) do not change any result.
     """
 
@@ -66,6 +67,7 @@ class CampaignSpec:
     workers: int | None = None
     scheduler: str | None = None
     chunk_size: int = 0
+    surface: str = ""
 
     #: Fields that change no result (a resumed campaign may change them).
     EXECUTION_FIELDS: typing.ClassVar[tuple] = ("workers", "scheduler", "chunk_size")
@@ -135,6 +137,10 @@ class CampaignSpec:
             sc.faults.latency_frames = self.latency_frames
         if self.drop_rate is not None:
             sc.faults.drop_rate = float(self.drop_rate)
+        if self.surface:
+            from ..config.surface import load_surface
+
+            sc.surface = load_surface(self.surface)
         try:
             return sc.validate()
         except ConfigError as exc:

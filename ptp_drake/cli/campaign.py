@@ -35,6 +35,7 @@ _FIELDS = {
     "workers": "workers",
     "scheduler": "scheduler",
     "chunk_size": "chunk_size",
+    "surface": "surface",
 }
 
 
@@ -66,6 +67,8 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--max-tilt", type=float, metavar="DEG", help="initial alpha_x, alpha_y uniform in +-DEG")
     p.add_argument("--distance", type=float, nargs=2, metavar=("A", "B"), help="initial distance uniform in [A, B] m")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time per run (s)")
+    p.add_argument("--surface", metavar="FILE.yaml", help="the part every run meets (docs/surfaces.md; default: the "
+                   "scenario's)")  # fmt: skip
     p.add_argument(
         "--latency", dest="latency_frames", type=int, metavar="N", help="fault: image latency in frames (every run)"
     )

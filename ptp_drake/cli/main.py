@@ -136,15 +136,13 @@ def _add_overrides(p) -> None:
                    " (default: the scenario's)")  # fmt: skip
 
 
-def surface_arg(text: str) -> dict:
-    """``argparse`` type of ``--surface FILE.yaml``: the file's SurfaceConfig (config.surface.load_surface) as the
-    nested dict of an override; a bad file is a one-line usage error (exit 2)."""
-    import dataclasses
-
+def surface_arg(text: str):
+    """``argparse`` type of ``--surface FILE.yaml``: the file's SurfaceConfig (config.surface.load_surface); a bad
+    file is a one-line usage error (exit 2)."""
     from ..config.surface import load_surface
 
     try:
-        return dataclasses.asdict(load_surface(text))
+        return load_surface(text)
     except ConfigError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 

@@ -45,6 +45,10 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
         help="ratios of eq. 68",
     )
     _add_route_args(p)
+    from .main import surface_arg
+
+    p.add_argument("--surface", type=surface_arg, metavar="FILE.yaml", help="a still curved part (sphere, cylinder, "
+                   "mesh; docs/surfaces.md): Linearize at its equilibrium, continuous loop (default: the plane)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=stability_main)
     return p
@@ -106,8 +110,11 @@ def stability_main(args) -> int:
         intrinsics_error=args.intrinsics_error,
         gain=args.gain,
         period=args.period,
+        surface=args.surface,
     )
     period = cfg.validate().checked_period()
+    if cfg.is_curved() and (args.plant == "arm" or args.route == "direct" or args.latency):
+        raise ConfigError("surface: a curved part is analysed by --route linearize, --plant camera, no --latency")
     cfg = cfg.with_sensor(args.sensor)
     if args.plant == "arm" and period > 0:
         raise ConfigError("period: the sampled-loop analysis (--period > 0) is available for --plant camera only")

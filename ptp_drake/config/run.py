@@ -156,7 +156,9 @@ def apply_overrides(run: RunConfig, overrides: dict) -> RunConfig:
 
 
 def _plain(d):
-    """Nested dict of lists and numbers (tuples, numpy scalars) that yaml_dump_typed writes."""
+    """Nested dict of lists and numbers (tuples, numpy scalars, config dataclasses) that yaml_dump_typed writes."""
+    if dc.is_dataclass(d) and not isinstance(d, type):
+        return _plain(dc.asdict(d))
     if isinstance(d, dict):
         return {k: _plain(v) for k, v in d.items()}
     if isinstance(d, (list, tuple)):

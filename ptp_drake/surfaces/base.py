@@ -97,6 +97,11 @@ class Surface:
         """
         raise NotImplementedError
 
+    def intersect_reach(self, X_WS: Pose, X_WF: Pose, p_FO, u_F) -> tuple[np.ndarray, np.ndarray]:
+        """(p_FS (..., k, 3), reach (...)): :meth:`intersect` without raising; ``reach`` is False on the rows where
+        it would raise (their points are meaningless). Curved surfaces; the plane has ``Plane.intersect_batch``."""
+        raise NotImplementedError
+
     def normal(self, X_WS: Pose, X_WF: Pose, p_F: np.ndarray) -> np.ndarray:
         """Unit normal n_F (..., 3) at the surface points p_F (..., 3), pointing away from the side the camera sees."""
         raise NotImplementedError

@@ -57,7 +57,7 @@ class Mesh(Surface):
         v_F = _rot_T(R_F, v_W - p_F)
         return n_F, -_dot(n_F, v_F)
 
-    def intersect_batch(self, X_WS: Pose, X_WF: Pose, p_FO, u_F) -> tuple[np.ndarray, np.ndarray]:
+    def intersect_reach(self, X_WS: Pose, X_WF: Pose, p_FO, u_F) -> tuple[np.ndarray, np.ndarray]:
         """(p_FS (..., k, 3), reach (...)): the spots on the hit triangles' planes; reach: every ray of the row hits
         a triangle in front of F (z_F > 0)."""
         faces = self.faces_hit(X_WS, X_WF, p_FO, u_F)
@@ -72,7 +72,7 @@ class Mesh(Surface):
 
     def intersect(self, X_WS: Pose, X_WF: Pose, p_FO: np.ndarray, u_F: np.ndarray) -> np.ndarray:
         """The spots (ServoTermination('laser_missed_plane') where a ray misses the mesh)."""
-        p, reach = self.intersect_batch(X_WS, X_WF, p_FO, u_F)
+        p, reach = self.intersect_reach(X_WS, X_WF, p_FO, u_F)
         if not np.all(reach):
             where = "" if np.ndim(reach) == 0 else f"batch row {int(np.flatnonzero(~np.asarray(reach))[0])}: "
             raise ServoTermination("laser_missed_plane", f"{where}a ray misses the mesh {self.config.file!r}")

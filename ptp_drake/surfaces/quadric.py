@@ -81,7 +81,7 @@ class Quadric(Surface):
         mu = (-B + self.sign * np.sqrt(safe_disc)) / safe_A
         return np.where(good, mu, -1.0) if mu.dtype != object else mu, disc, A
 
-    def intersect_batch(self, X_WS: Pose, X_WF: Pose, p_FO, u_F) -> tuple[np.ndarray, np.ndarray]:
+    def intersect_reach(self, X_WS: Pose, X_WF: Pose, p_FO, u_F) -> tuple[np.ndarray, np.ndarray]:
         """(p_FS (..., k, 3), reach (...)): the spots and whether every ray of a row meets the surface in front
         of F (z_F > 0) at mu > 0 (rows that do not reach hold meaningless points)."""
         mu, disc, A = self.roots(X_WS, X_WF, p_FO, u_F)
@@ -94,7 +94,7 @@ class Quadric(Surface):
 
     def intersect(self, X_WS: Pose, X_WF: Pose, p_FO: np.ndarray, u_F: np.ndarray) -> np.ndarray:
         """The spots where the rays meet the surface (ServoTermination('laser_missed_plane') where one misses)."""
-        p, reach = self.intersect_batch(X_WS, X_WF, p_FO, u_F)
+        p, reach = self.intersect_reach(X_WS, X_WF, p_FO, u_F)
         if not np.all(reach):
             where = "" if np.ndim(reach) == 0 else f"batch row {int(np.flatnonzero(~np.asarray(reach))[0])}: "
             raise ServoTermination("laser_missed_plane", f"{where}a ray does not reach the {self.kind}")
