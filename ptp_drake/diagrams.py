@@ -141,9 +141,12 @@ def laser_cross_system(cross: LaserCross, surface: Surface) -> LaserCrossSystem:
 
 
 def check_rendered_surface(surface: Surface) -> None:
-    """ConfigError unless the rendered scene can draw ``surface``: its panel is the still reference plane."""
-    if not surface.is_reference_plane():
+    """ConfigError unless the rendered scene can draw ``surface``: the still reference plane (its panel) or a still
+    curved part (its shape, part_shape.py)."""
+    if surface.is_planar and not surface.is_reference_plane():
         raise ConfigError("surface: the rendered scene draws the still reference plane only (default pose, no motion)")
+    if surface.moving:
+        raise ConfigError("surface: the rendered scene draws a still part only (no motion)")
 
 
 def AddSensorAndController(

@@ -47,8 +47,9 @@ def MakeServoDiagram(
     if feature_set is not None and feature_set.name != run.features:
         raise ConfigError(f"feature_set: {feature_set.name!r} given, but the run names {run.features!r}")
     sensor = make_sensor_model(
-        run.scenario, feature_set or run.features, model if model is not None else sensor_of_run(run), run.desired
-    )
+        run.desired_scenario(), feature_set or run.features, model if model is not None else sensor_of_run(run),
+        run.desired,
+    )  # fmt: skip
     law = ServoLaw(sensor.features, sensor.ctx, run.law, run.scenario.gain)
     if run.plant == "camera":
         return BuildFreeCameraServo(run, sensor, law, log=log, with_noise=with_noise)

@@ -328,3 +328,26 @@ def test_batched_campaign_route_on_a_curved_part_matches_drake(tmp_path, shape):
     np.testing.assert_allclose(b.final_error_ratio[ok], d.final_error_ratio[ok], rtol=1e-6)
     mesh = dc.replace(base, surface=SurfaceConfig(kind="mesh", file=write_cylinder_stl(tmp_path / "c.stl", 1.0, "y")))
     assert batched_supports("corrected", "constant", mesh)[1].startswith("surface: the batched route has the closed")
+
+
+@pytest.mark.slow
+def test_rendered_loop_on_a_sphere_reaches_the_closed_form():
+    """The rendered loop (the sphere drawn by Drake's renderer, the spots tangent to it, formed and detected) puts
+    the axis point at Z* - (R - sqrt(R^2 - L^2)) within 0.05 mm and the axis along the normal within 0.01 deg."""
+    sc = curved_scenario("sphere", 1.0, duration=20.0)
+    r = simulate(sc, "corrected", "constant", sensing="rendered")
+    assert r.reason == "converged"
+    assert abs(r.extra["axis_distance_m"] - (0.6 - sagitta(1.0))) < 5e-5
+    assert r.extra["normal_error_deg"] < 0.01
+
+
+@pytest.mark.parametrize("R", [1.0, -0.8])
+def test_the_radius_prior_puts_the_surface_on_the_axis_at_the_desired_depth(R):
+    """With surface_radius = R (a prior), the desired image is taken at Z* - offset(R): the part's surface on the
+    axis ends at Z* (within 1e-6 m), where it ends at Z* + offset without the prior."""
+    sc = curved_scenario("sphere", abs(R), R < 0, gain=2.0 if R < 0 else 0.5)
+    r = simulate(sc, "corrected", "constant", surface_radius=R)
+    assert r.reason == "converged" and abs(r.extra["axis_distance_m"] - 0.6) < 1e-6
+    assert abs(r.extra["final_depth_error_mm"]) < 1e-3
+    with pytest.raises(ConfigError, match=r"surface_radius: 0 \(none\) or a radius \|R\| > the baseline L = 0.15 m"):
+        simulate(sc, "corrected", "constant", surface_radius=0.1)

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 from pydrake.geometry import Box, SceneGraph
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.controllers import InverseDynamicsController
 from pydrake.systems.framework import DiagramBuilder
@@ -37,6 +37,7 @@ from ..diagrams import (
     initial_camera_pose,
     rendered_log_ports,
 )
+from ..part_shape import part_shape
 from ..surfaces import make_surface
 from ..systems import SurfaceSystem
 from .model import AddArm, ArmModel, CameraForwardKinematics, DifferentialIK
@@ -65,12 +66,16 @@ class ArmServoDiagram(ServoDiagram):
 
 
 def AddSceneVisuals(plant: MultibodyPlant, arm: ArmModel, scenario: Scenario) -> None:
-    """Panel (box under z_P = 0) on the world body and the laser cross (boxes at X_CL) on the camera body."""
+    """Panel (box under z_P = 0; a curved part's shape, part_shape.py) on the world body and the laser cross
+    (boxes at X_CL) on the camera body."""
     sx, sy, sz = arm.config.panel_size
     X_WPanel = arm.X_WP @ RigidTransform([0.0, 0.0, -sz / 2.0])
-    plant.RegisterVisualGeometry(
-        plant.world_body(), X_WPanel, Box(sx, sy, sz), "panel", np.array([0.85, 0.8, 0.6, 1.0])
-    )
+    surface = make_surface(scenario.surface, arm.X_WP)
+    part = part_shape(surface, length=max(sx, sy))
+    shape = Box(sx, sy, sz)
+    if part is not None:
+        shape, X_WPanel = part[0], RigidTransform(RotationMatrix(surface.X_WS0.R), surface.X_WS0.p) @ part[1]
+    plant.RegisterVisualGeometry(plant.world_body(), X_WPanel, shape, "panel", np.array([0.85, 0.8, 0.6, 1.0]))
     cam = plant.GetBodyByName("camera_link")
     L = scenario.cross.baseline
     X_CL = scenario.cross.X_CL()

@@ -45,6 +45,7 @@ RUN_FLAGS = {
     "drop_rate": "scenario.faults.drop_rate",
     "spot_timeout": "scenario.sensing.spot_timeout",
     "surface": "scenario.surface",
+    "surface_radius": "surface_radius",
 }
 
 _DEFAULT_RUN = RunConfig()
@@ -134,6 +135,9 @@ def _add_overrides(p) -> None:
     p.add_argument("--surface", type=surface_arg, metavar="FILE.yaml", help="the part the lasers hit: a YAML "
                    "SurfaceConfig (kind plane|sphere|cylinder|mesh, radius, concave, axis, file, ...; docs/surfaces.md)"
                    " (default: the scenario's)")  # fmt: skip
+    _add(p, "--surface-radius", "prior knowledge of a spherical part's radius R (m; negative: concave): the desired "
+         "image is taken at Z* + (|R| - sqrt(R^2 - L^2)) (convex), so the surface on the axis ends at Z*",
+         type=float, metavar="R")  # fmt: skip
 
 
 def surface_arg(text: str):

@@ -10,12 +10,14 @@ frames). ``ptp-drake simulate`` writes the resolved run as ``run.yaml`` beside `
 
 import copy
 import dataclasses as dc
+import math
 from pathlib import Path
 
 from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
 
 from ..choices import ARM_MODES, DESIRED, LAWS, PLANTS, SENSING, check_choice
 from ..errors import ConfigError
+from ..geometry import sphere_depth_offset
 from ..validation import check_fields, check_number, is_integer
 from .arm import ArmConfig
 from .scenario import MAX_SAMPLES, Scenario, load_scenario
@@ -58,6 +60,10 @@ class RunConfig:
     log_period: float | None = None
     accuracy: float | None = None
     save_frames: int = 0
+    #: Prior knowledge of the part: a sphere's radius (m; > 0 convex, < 0 concave; 0: none). The desired image is
+    #: taken at Z* - geometry.sphere_depth_offset(R, L), so the surface on the optical axis ends at Z* (not at the
+    #: sagitta R - sqrt(R^2 - L^2) from it); docs/surfaces.md.
+    surface_radius: float = 0.0
 
     def validate(self) -> "RunConfig":
         """Check every field once; ConfigError naming the field and its range. Returns self."""
@@ -73,7 +79,19 @@ class RunConfig:
         self._check_sensor()
         self._check_timing()
         self._check_frames()
+        r, L = self.surface_radius, self.scenario.cross.baseline
+        if not (isinstance(r, (int, float)) and math.isfinite(r) and (r == 0 or abs(r) > L)):
+            raise ConfigError(
+                f"surface_radius: 0 (none) or a radius |R| > the baseline L = {L} m (negative: concave), got {r}"
+            )
         return self
+
+    def desired_scenario(self) -> Scenario:
+        """The scenario the desired image is taken in: ``scenario`` with Z* moved by the prior ``surface_radius``."""
+        if not self.surface_radius:
+            return self.scenario
+        offset = float(sphere_depth_offset(self.surface_radius, self.scenario.cross.baseline))
+        return dc.replace(self.scenario, depth=self.scenario.depth - offset)
 
     def _check_sensor(self) -> None:
         if self.sensor_file is not None:

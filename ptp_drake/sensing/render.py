@@ -7,8 +7,8 @@ c lands at array index c - 0.5. ``camera_info`` therefore shifts the principal p
 :data:`DRAKE_PIXEL_OFFSET` = +0.5: the rendered image's array index (column, row) of a spot equals
 ``project(intrinsics, p_CS)``.
 
-Scene: the panel (a box under the plane, ``panel_gray`` or ``panel_texture``), the spots as thin
-squares lying 20 um in front of the plane, textured with a Gaussian beam of 1/e^2 diameter
+Scene: the panel (a box under the plane, ``panel_gray`` or ``panel_texture``; a curved part's own shape,
+part_shape.py), the spots as thin squares lying 20 um in front of the surface (tangent to it), textured with a Gaussian beam of 1/e^2 diameter
 ``beam_diameter`` on the panel's grey (spot_texture), an optional distractor (a dimmer copy: a
 reflection of a spot elsewhere on the panel) and an optional occluder sphere in front of the lens, all posed every
 step by :class:`SpotPoses` from the camera pose and the ray-plane intersections. Lighting is
@@ -54,6 +54,8 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 from ..camera import vector_to_pose
 from ..config import Intrinsics, Scenario
 from ..config.sensing import SensingConfig
+from ..part_shape import part_shape
+from ..surfaces import Pose, make_surface
 from .camera_model import CLIPPING, DRAKE_PIXEL_OFFSET, RENDERER_NAME
 
 #: Height of the spot squares above the panel (m) and their thickness.
@@ -129,10 +131,13 @@ class SpotPoses(LeafSystem):
     R_WP) at X_WC p_CS, lifted SPOT_LIFT towards the camera side (+z_P).
     """
 
-    def __init__(self, frames: dict, R_WP: np.ndarray, sensing: SensingConfig):
+    def __init__(self, frames: dict, R_WP: np.ndarray, sensing: SensingConfig, surface=None):
         super().__init__()
         self.frames, self.R_WP = frames, np.asarray(R_WP, float)
         self.sensing = sensing
+        #: A curved surface (surfaces.Surface, still): each square is tangent to it at its spot, lifted along
+        #: its normal; None or planar: parallel to the panel.
+        self.surface = None if surface is None or surface.is_planar else surface
         self.DeclareVectorInputPort("X_WC", 12)
         self.DeclareVectorInputPort("p_CS", 12)
         #: Optional: where the occluder is (camera frame); when given it overrides the occluder's time window.
@@ -141,11 +146,20 @@ class SpotPoses(LeafSystem):
             "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()), self._calc, {self.all_sources_ticket()}
         )
 
+    def spot_frames_W(self, X_WC: np.ndarray, p_CS: np.ndarray) -> tuple[np.ndarray, list]:
+        """Centres (4x3) of the rendered spots in the world frame and the rotations of their squares (z_square:
+        towards the camera's side of the surface)."""
+        R_WC, p_WC = vector_to_pose(X_WC)
+        p = p_CS.reshape(4, 3)
+        if self.surface is None:
+            return p @ R_WC.T + p_WC + SPOT_LIFT * self.R_WP[:, 2], [RotationMatrix(self.R_WP)] * 4
+        up_W = -(np.asarray(self.surface.normal(self.surface.X_WS0, Pose(R_WC, p_WC), p), float) @ R_WC.T)
+        rots = [RotationMatrix.MakeFromOneVector(u, 2) for u in up_W]
+        return p @ R_WC.T + p_WC + SPOT_LIFT * up_W, rots
+
     def spot_positions_W(self, X_WC: np.ndarray, p_CS: np.ndarray) -> np.ndarray:
         """Centres (4x3) of the rendered spots in the world frame."""
-        R_WC, p_WC = vector_to_pose(X_WC)
-        lift = SPOT_LIFT * self.R_WP[:, 2]
-        return p_CS.reshape(4, 3) @ R_WC.T + p_WC + lift
+        return self.spot_frames_W(X_WC, p_CS)[0]
 
     def _calc(self, context, output):
         X_WC = self.get_input_port(0).Eval(context)
@@ -156,9 +170,9 @@ class SpotPoses(LeafSystem):
         R_WP = RotationMatrix(self.R_WP)
         if "camera" in self.frames:
             poses.set_value(self.frames["camera"], RigidTransform(RotationMatrix(R_WC), p_WC))
-        p_WS = self.spot_positions_W(X_WC, p_CS)
+        p_WS, rots = self.spot_frames_W(X_WC, p_CS)
         for i in range(4):
-            poses.set_value(self.frames[f"spot_{i + 1}"], RigidTransform(R_WP, p_WS[i]))
+            poses.set_value(self.frames[f"spot_{i + 1}"], RigidTransform(rots[i], p_WS[i]))
         if "distractor" in self.frames:
             d = self.sensing.distractor
             k, dx, dy = int(d[0]) - 1, float(d[1]), float(d[2])
@@ -171,12 +185,18 @@ class SpotPoses(LeafSystem):
             poses.set_value(self.frames["occluder"], RigidTransform(RotationMatrix(R_WC), R_WC @ p_C + p_WC))
 
 
-def add_panel(scene_graph: SceneGraph, source_id, sensing: SensingConfig, X_WP: RigidTransform) -> None:
-    """The free camera's finite panel: a 1 cm box under the plane z_P = 0, centred at ``panel_center``."""
+def add_panel(scene_graph: SceneGraph, source_id, sensing: SensingConfig, X_WP: RigidTransform, surface=None) -> None:
+    """The free camera's finite panel: a 1 cm box under the plane z_P = 0, centred at ``panel_center``; a curved
+    ``surface`` (surfaces.Surface posed at X_WP X_PS) is drawn as its shape instead (part_shape.part_shape)."""
     sx, sy = sensing.panel_size
     cx, cy = sensing.panel_center
-    X_WPanel = X_WP @ RigidTransform([cx, cy, -0.005])
-    gid = scene_graph.RegisterAnchoredGeometry(source_id, GeometryInstance(X_WPanel, Box(sx, sy, 0.01), "panel"))
+    shape = None if surface is None else part_shape(surface, length=max(sx, sy))
+    if shape is not None:
+        X_WS = RigidTransform(RotationMatrix(surface.X_WS0.R), surface.X_WS0.p)
+        instance = GeometryInstance(X_WS @ shape[1], shape[0], "panel")
+    else:
+        instance = GeometryInstance(X_WP @ RigidTransform([cx, cy, -0.005]), Box(sx, sy, 0.01), "panel")
+    gid = scene_graph.RegisterAnchoredGeometry(source_id, instance)
     rgba = [sensing.panel_gray] * 3 + [1.0]
     if sensing.panel_texture:
         rgba = [1.0, 1.0, 1.0, 1.0]  # the texture is multiplied by the diffuse colour
@@ -208,6 +228,7 @@ def AddSpotScene(
     """
     sensing = scenario.sensing
     X_WP = RigidTransform() if X_WP is None else X_WP
+    surface = make_surface(scenario.surface, X_WP)
     if scene_graph is None:
         scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
     if not scene_graph.HasRenderer(RENDERER_NAME):
@@ -216,7 +237,7 @@ def AddSpotScene(
         scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(params))
     source_id = scene_graph.RegisterSource("ptp_sensing")
     if with_panel:
-        add_panel(scene_graph, source_id, sensing, X_WP)
+        add_panel(scene_graph, source_id, sensing, X_WP, surface)
     frames = {}
     if camera_frame_id is None:
         camera_frame_id = frames["camera"] = scene_graph.RegisterFrame(source_id, GeometryFrame("camera"))
@@ -233,7 +254,7 @@ def AddSpotScene(
         fid = frames[name] = scene_graph.RegisterFrame(source_id, GeometryFrame(name))
         gid = scene_graph.RegisterGeometry(source_id, fid, GeometryInstance(RigidTransform(), shape, name))
         scene_graph.AssignRole(source_id, gid, _perception(rgba, label, texture))
-    poses = builder.AddNamedSystem("spot_poses", SpotPoses(frames, X_WP.rotation().matrix(), sensing))
+    poses = builder.AddNamedSystem("spot_poses", SpotPoses(frames, X_WP.rotation().matrix(), sensing, surface))
     builder.Connect(X_WC_port, poses.GetInputPort("X_WC"))
     builder.Connect(p_CS_port, poses.GetInputPort("p_CS"))
     builder.Connect(poses.GetOutputPort("geometry_pose"), scene_graph.get_source_pose_port(source_id))
