@@ -182,15 +182,3 @@ def plane_from_tilt(alpha_x: float, alpha_y: float, distance: float):
     tx, ty = np.tan(alpha_x), np.tan(alpha_y)
     h = np.sqrt(tx * tx + ty * ty + 1.0)
     return np.array([tx / h, -ty / h, 1.0 / h]), -float(distance)
-
-
-def sphere_depth_offset(radius, baseline):
-    """Where a sphere's surface on the optical axis ends with respect to Z* at the goal: -(R - sqrt(R^2 - L^2))
-    for a convex sphere (``radius`` > 0), +(|R| - sqrt(R^2 - L^2)) for a concave one (``radius`` < 0).
-
-    Four parallel lasers at L from the axis meet a sphere on a circle: at the desired image that circle is at
-    Z*, and the surface on the axis is the sagitta nearer (convex) or farther (concave). Needs |R| >= L.
-    """
-    R = abs(radius)
-    s = R - np.sqrt(R * R - baseline * baseline)
-    return -s if radius > 0 else s

@@ -17,11 +17,11 @@ from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
 
 from ..choices import ARM_MODES, DESIRED, LAWS, PLANTS, SENSING, check_choice
 from ..errors import ConfigError
-from ..geometry import sphere_depth_offset
 from ..validation import check_fields, check_number, is_integer
 from .arm import ArmConfig
 from .scenario import MAX_SAMPLES, Scenario, load_scenario
 from .sensor import SensorFile, load_sensor_file
+from .surface import sphere_depth_offset
 
 #: ``sensor`` values that name a model derived from the scenario: its ideal cross (what a user assumes before
 #: calibrating, with the estimated intrinsics) or its true sensor. "" is the paper's ideal model (no sensor model).
@@ -61,7 +61,7 @@ class RunConfig:
     accuracy: float | None = None
     save_frames: int = 0
     #: Prior knowledge of the part: a sphere's radius (m; > 0 convex, < 0 concave; 0: none). The desired image is
-    #: taken at Z* - geometry.sphere_depth_offset(R, L), so the surface on the optical axis ends at Z* (not at the
+    #: taken at Z* - config.surface.sphere_depth_offset(R, L), so the surface on the optical axis ends at Z* (not at the
     #: sagitta R - sqrt(R^2 - L^2) from it); docs/surfaces.md.
     surface_radius: float = 0.0
 

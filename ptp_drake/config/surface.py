@@ -171,3 +171,15 @@ def load_surface(path) -> SurfaceConfig:
         text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError(f"surface: cannot read {path}: {text}") from None
     return cfg.validate()
+
+
+def sphere_depth_offset(radius, baseline):
+    """Where a sphere's surface on the optical axis ends with respect to Z* at the goal: -(R - sqrt(R^2 - L^2))
+    for a convex sphere (``radius`` > 0), +(|R| - sqrt(R^2 - L^2)) for a concave one (``radius`` < 0).
+
+    Four parallel lasers at L from the axis meet a sphere on a circle: at the desired image that circle is at
+    Z*, and the surface on the axis is the sagitta nearer (convex) or farther (concave). Needs |R| >= L.
+    """
+    R = abs(radius)
+    s = R - math.sqrt(R * R - baseline * baseline)
+    return -s if radius > 0 else s

@@ -10,7 +10,6 @@ final normal and depth errors. docs/surfaces.md holds the table (benchmarks/curv
 from __future__ import annotations
 
 import dataclasses as dc
-import math
 
 import numpy as np
 
@@ -42,18 +41,6 @@ def surface_of(family: str, radius: float) -> SurfaceConfig:
     except KeyError:
         raise ConfigError(f"family: {family!r} is not one of {', '.join(FAMILIES)}") from None
     return SurfaceConfig(kind=kind, radius=float(radius), concave=concave, axis=axis).validate()
-
-
-def depth_offset(radius: float, baseline: float, concave: bool) -> float:
-    """Where a sphere's axis point ends with respect to Z* (m): -(R - sqrt(R^2 - L^2)) convex, + concave.
-
-    The spots of four parallel lasers at L from the axis lie on a circle at the desired depth Z*; the surface on
-    the axis is the sagitta R - sqrt(R^2 - L^2) nearer (convex) or farther (concave). ConfigError when R <= L.
-    """
-    if not radius > baseline:
-        raise ConfigError(f"surface_radius: must be > the baseline L = {baseline} m, got {radius}")
-    s = radius - math.sqrt(radius * radius - baseline * baseline)
-    return s if concave else -s
 
 
 @dc.dataclass
