@@ -31,9 +31,9 @@ class _ThisInterpreter(KernelSpecManager):
         )
 
 
-def test_the_four_notebooks_exist_without_outputs():
+def test_the_five_notebooks_exist_without_outputs():
     names = [p.stem for p in NOTEBOOKS]
-    assert names == ["01_build_and_simulate", "02_linearize", "03_arm_meshcat", "04_compare_features"]
+    assert names == ["01_build_and_simulate", "02_linearize", "03_arm_meshcat", "04_compare_features", "05_curved_part"]
     for p in NOTEBOOKS:
         nb = nbformat.read(p, as_version=4)
         code = [c for c in nb.cells if c.cell_type == "code"]
