@@ -249,6 +249,9 @@ def test_a_mesh_that_does_not_parse_is_refused_and_one_the_rays_miss_ends_the_ru
         ("points", "constant", "cylinder y, concave", 1.0),
         ("decoupled", "constant", "cylinder x", 2.0),
         ("points", "current", "sphere, concave", 0.3),
+        ("plane", "constant", "sphere", 1.0),
+        ("points-combination", "constant", "cylinder x", 0.8),
+        ("area-angles", "current", "sphere, concave", 2.0),
     ],
 )
 def test_curvature_table_linearize_and_the_run_agree(features, law, family, radius):
