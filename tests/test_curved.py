@@ -266,18 +266,27 @@ def test_curvature_table_linearize_and_the_run_agree(features, law, family, radi
         assert row.final_normal_error_deg == pytest.approx(row.goal_normal_error_deg, abs=1e-3)
 
 
-def test_sphere_sigma_and_equilibrium_follow_the_closed_form():
-    """On a sphere the equilibrium is the closed-form pose (axis through the centre, apex at Z* -+ sagitta), and a
-    concave sphere whose centre is nearer than the camera is unstable (Re sigma < 0); convex ones are not."""
+@pytest.mark.parametrize("features", ["corrected", "points", "decoupled"])
+def test_sphere_sigma_and_equilibrium_follow_the_closed_form(features):
+    """On a sphere the equilibrium is the closed-form pose (axis through the centre, apex at Z* -+ sagitta) and the
+    tilt eigenvalues are 1 +- Z* / a, a = sqrt(R^2 - L^2) the distance from the spots' circle to the centre.
+
+    Tilting the axis by phi away from the centre moves the centre sideways by phi d in the camera frame, d = Z* + a
+    (convex; a - Z* concave); the sphere's slope at the spots, L / a, turns that into an apparent tilt of the spots'
+    circle of phi d / a, where a plane gives phi: sigma = d / a. A concave sphere is unstable once R < sqrt(Z*^2 +
+    L^2) (0.618 m): its centre is then nearer than the camera's distance to the spots."""
     from ptp_drake.stability import StabilityConfig, linearized_sigma
 
     for R, concave in ((0.5, False), (2.0, True), (0.5, True)):
-        cfg = StabilityConfig(features="corrected", surface=SurfaceConfig(kind="sphere", radius=R, concave=concave))
+        cfg = StabilityConfig(features=features, surface=SurfaceConfig(kind="sphere", radius=R, concave=concave))
         out = linearized_sigma(cfg)
         q = out.extra["goal_state"]
         np.testing.assert_allclose(q[:2], 0.0, atol=1e-12)
         assert q[2] == pytest.approx(0.6 + (sagitta(R) if concave else -sagitta(R)), abs=1e-9)
-        assert out.stable == (not concave or R > 0.6 + sagitta(R))
+        tilt = 1.0 + (-1.0 if concave else 1.0) * 0.6 / np.sqrt(R * R - L * L)
+        np.testing.assert_allclose(np.sort(out.sigma.real), np.sort([1.0, tilt, tilt]), atol=1e-6)
+        np.testing.assert_allclose(out.sigma.imag, 0.0, atol=1e-6)
+        assert out.stable == (not concave or R > np.hypot(0.6, L))
     with pytest.raises(ConfigError, match="a curved surface is analysed in the continuous loop only"):
         linearized_sigma(dc.replace(cfg, period=0.04))
 
