@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses as dc
 import json
+import sys
 import time
 
 from ptp_drake.features import feature_names
@@ -23,12 +24,20 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="corrected/constant, spheres, R = 0.5 and 2 m")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    ap.add_argument("--laws", nargs="+", default=["constant", "current"], help="the laws (default: both)")
+    ap.add_argument("--radii", nargs="+", type=float, default=list(RADII), help="the radii (m)")
+    ap.add_argument("--duration", type=float, default=60.0, help="simulated time of each run (s)")
     args = ap.parse_args(argv)
-    features, laws, families, radii = list(feature_names()), ["constant", "current"], list(FAMILIES), RADII
+    features, laws, families, radii = list(feature_names()), args.laws, list(FAMILIES), args.radii
     if args.quick:
         features, laws, families, radii = ["corrected"], ["constant"], ["sphere", "sphere, concave"], (0.5, 2.0)
     t0 = time.perf_counter()
-    rows = curvature_table(features, laws, families, radii)
+
+    def progress(r):
+        print(f"  {r.features} / {r.law} / {r.family} / R = {r.radius:g}: {r.linearized_stable} {r.simulated_stable}",
+              file=sys.stderr, flush=True)  # fmt: skip
+
+    rows = curvature_table(features, laws, families, radii, on_row=progress, duration=args.duration)
     wall = time.perf_counter() - t0
     print(curvature_markdown(rows))
     bad = [r for r in rows if not r.agree]

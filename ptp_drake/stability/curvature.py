@@ -116,9 +116,17 @@ def analyse(
     return CurvatureRow(features, law, family, float(radius), lin, sigma, gd, gn, reason, stable, fd, fn, note)
 
 
-def curvature_table(features, laws, families=tuple(FAMILIES), radii=RADII, **kw) -> list[CurvatureRow]:
-    """Every row of features x laws x families x radii."""
-    return [analyse(f, law, fam, R, **kw) for f in features for law in laws for fam in families for R in radii]
+def curvature_table(features, laws, families=tuple(FAMILIES), radii=RADII, on_row=None, **kw) -> list[CurvatureRow]:
+    """Every row of features x laws x families x radii (``on_row(row)`` after each; ``kw``: :func:`analyse`'s)."""
+    rows = []
+    for f in features:
+        for law in laws:
+            for fam in families:
+                for R in radii:
+                    rows.append(analyse(f, law, fam, R, **kw))
+                    if on_row is not None:
+                        on_row(rows[-1])
+    return rows
 
 
 def _cell(row: CurvatureRow) -> str:
