@@ -3,7 +3,7 @@
 Run: ``PYTHONPATH=. python benchmarks/curvature_table.py [--quick] [--json FILE]``. For each feature set, law,
 surface family (sphere, cylinder along y or x, convex or concave) and radius (0.3 .. 5 m): Linearize's verdict at
 the curved equilibrium (S stable, U unstable, - no equilibrium) with the equilibrium's depth error (axis distance -
-Z*, mm) and, above 0.005 deg, its normal error; ``!`` where a 60 s run from near the goal disagrees. Prints the
+Z*, mm) and, above 0.005 deg, its normal error; ``!`` where a run from near the goal (``--duration``, 60 s) disagrees. Prints the
 Markdown table (docs/surfaces.md), the number of rows, the disagreements and the rows per second.
 ``--quick``: the corrected features, constant law, spheres, R = 0.5 and 2 m (a few seconds).
 """

@@ -27,9 +27,10 @@ MAX_DEPTH, MIN_BASELINE, MAX_BASELINE = 100.0, 1e-4, 10.0
 #: Smallest lambda T of the sampled-loop linearization (z = 1 - lambda T sigma keeps ~8 digits of sigma).
 MIN_GAIN_PERIOD = 1e-8
 
-#: First image of the ``plane`` features on a curved part (their direction prior): this tilt (deg) at Z* + 0.1 m,
-#: the part seen near the goal (the default first pose, 30 deg at 1.05 m, looks beside a part of radius < 1 m).
-CURVED_FIRST_TILT_DEG = (-10.0, 5.0)
+#: First image of the ``plane`` features on a curved part (their direction prior): this tilt (deg) at Z* +
+#: CURVED_FIRST_OFFSET m, near the goal (the default first pose, 30 deg at 1.05 m, looks beside a part of radius
+#: < 1 m); the curvature table's runs start there (stability/curvature.py).
+CURVED_FIRST_TILT_DEG, CURVED_FIRST_OFFSET = (2.0, -1.5), 0.02
 
 
 class NoEquilibriumError(ConfigError):
@@ -142,7 +143,7 @@ class StabilityConfig:
         if self.surface is not None:
             sc.surface = self.surface
         if self.is_curved() and fs.needs_first_image:  # the first image must see the part: near the goal
-            sc.initial_tilt_deg, sc.initial_distance = list(CURVED_FIRST_TILT_DEG), self.depth + 0.1
+            sc.initial_tilt_deg, sc.initial_distance = list(CURVED_FIRST_TILT_DEG), self.depth + CURVED_FIRST_OFFSET
         sc.intrinsics_error = [float(v) for v in self.intrinsics_error]
         sc.cross = LaserCross(
             baseline=float(self.baseline),

@@ -16,7 +16,7 @@ import numpy as np
 from ..config import load_scenario
 from ..config.surface import SurfaceConfig
 from ..errors import ConfigError
-from .config import NoEquilibriumError, StabilityConfig
+from .config import CURVED_FIRST_OFFSET, CURVED_FIRST_TILT_DEG, NoEquilibriumError, StabilityConfig
 from .linearize import linearized_sigma
 
 #: The surface families of the table: (kind, concave, cylinder axis).
@@ -84,12 +84,14 @@ def goal_errors(surface: SurfaceConfig, q_star, depth: float) -> tuple[float, fl
 
 
 def simulated_verdict(features: str, law: str, surface: SurfaceConfig, depth: float, gain: float, duration: float):
-    """(reason, stable, depth error mm, normal error deg) of a run from 2 cm and (2, -1.5) deg off the goal."""
+    """(reason, stable, depth error mm, normal error deg) of a run from CURVED_FIRST_OFFSET (2 cm) and
+    CURVED_FIRST_TILT_DEG ((2, -1.5) deg) off the plane's goal (the first image of the linearized loop)."""
     from ..simulate import simulate
 
     sc = load_scenario("ideal")
     sc.surface, sc.depth, sc.gain, sc.duration, sc.image_bounds = surface, depth, gain, duration, False
-    sc.initial_distance, sc.initial_tilt_deg, sc.pixel_noise_std = depth + 0.02, [2.0, -1.5], 0.0
+    sc.initial_distance, sc.initial_tilt_deg = depth + CURVED_FIRST_OFFSET, list(CURVED_FIRST_TILT_DEG)
+    sc.pixel_noise_std = 0.0
     r = simulate(sc.validate(), features, law)
     if len(r.v) < 2:
         return r.reason, False, None, None
