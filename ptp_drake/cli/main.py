@@ -60,6 +60,8 @@ RUN_FLAGS = {
     "latency": "scenario.faults.latency_frames",
     "drop_rate": "scenario.faults.drop_rate",
     "spot_timeout": "scenario.sensing.spot_timeout",
+    "surface": "scenario.surface",
+    "surface_radius": "surface_radius",
 }
 
 _DEFAULT_RUN = RunConfig()
@@ -151,6 +153,23 @@ def _add_overrides(p) -> None:
          f"(0 .. {MAX_LATENCY_FRAMES})", type=int, metavar="N")  # fmt: skip
     _add(p, "--drop-rate", "probability that a frame is lost (0 <= P < 1, seeded); the controller keeps its last "
          "command", type=float, metavar="P")  # fmt: skip
+    p.add_argument("--surface", type=surface_arg, metavar="FILE.yaml", help="the part the lasers hit: a YAML "
+                   "SurfaceConfig (kind plane|sphere|cylinder|mesh, radius, concave, axis, file, ...; docs/surfaces.md)"
+                   " (default: the scenario's)")  # fmt: skip
+    _add(p, "--surface-radius", "prior knowledge of a spherical part's radius R (m; negative: concave): the desired "
+         "image is taken at Z* + (|R| - sqrt(R^2 - L^2)) (convex), so the surface on the axis ends at Z*",
+         type=float, metavar="R")  # fmt: skip
+
+
+def surface_arg(text: str):
+    """``argparse`` type of ``--surface FILE.yaml``: the file's SurfaceConfig (config.surface.load_surface); a bad
+    file is a one-line usage error (exit 2)."""
+    from ..config.surface import load_surface
+
+    try:
+        return load_surface(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _add_model_args(p) -> None:

@@ -10,6 +10,7 @@ frames). ``ptp-drake simulate`` writes the resolved run as ``run.yaml`` beside `
 
 import copy
 import dataclasses as dc
+import math
 from pathlib import Path
 
 from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load_typed
@@ -21,6 +22,7 @@ from ..validation import check_fields, check_number, is_integer, show
 from .arm import ArmConfig
 from .scenario import MAX_SAMPLES, Scenario, load_scenario
 from .sensor import SensorFile, load_sensor_file
+from .surface import sphere_depth_offset
 
 #: ``sensor`` values that name a model derived from the scenario: its ideal cross (what a user assumes before
 #: calibrating, with the estimated intrinsics) or its true sensor. "" is the paper's ideal model (no sensor model).
@@ -71,6 +73,10 @@ class RunConfig:
     accuracy: float | None = None
     save_frames: int = 0
     feedforward: str = "none"
+    #: Prior knowledge of the part: a sphere's radius (m; > 0 convex, < 0 concave; 0: none). The desired image is
+    #: taken at Z* - config.surface.sphere_depth_offset(R, L), so the surface on the optical axis ends at Z* (not at the
+    #: sagitta R - sqrt(R^2 - L^2) from it); docs/surfaces.md.
+    surface_radius: float = 0.0
 
     def validate(self) -> "RunConfig":
         """Check every field once; ConfigError naming the field and its range. Returns self."""
@@ -87,7 +93,19 @@ class RunConfig:
         self._check_timing()
         self._check_frames()
         self._check_feedforward()
+        r, L = self.surface_radius, self.scenario.cross.baseline
+        if not (isinstance(r, (int, float)) and math.isfinite(r) and (r == 0 or abs(r) > L)):
+            raise ConfigError(
+                f"surface_radius: 0 (none) or a radius |R| > the baseline L = {L} m (negative: concave), got {r}"
+            )
         return self
+
+    def desired_scenario(self) -> Scenario:
+        """The scenario the desired image is taken in: ``scenario`` with Z* moved by the prior ``surface_radius``."""
+        if not self.surface_radius:
+            return self.scenario
+        offset = float(sphere_depth_offset(self.surface_radius, self.scenario.cross.baseline))
+        return dc.replace(self.scenario, depth=self.scenario.depth - offset)
 
     def _check_feedforward(self) -> None:
         if check_choice(self.feedforward, FEEDFORWARDS, "feedforward") == "none":
@@ -210,7 +228,9 @@ def apply_overrides(run: RunConfig, overrides: dict) -> RunConfig:
 
 
 def _plain(d):
-    """Nested dict of lists and numbers (tuples, numpy scalars) that yaml_dump_typed writes."""
+    """Nested dict of lists and numbers (tuples, numpy scalars, config dataclasses) that yaml_dump_typed writes."""
+    if dc.is_dataclass(d) and not isinstance(d, type):
+        return _plain(dc.asdict(d))
     if isinstance(d, dict):
         return {k: _plain(v) for k, v in d.items()}
     if isinstance(d, (list, tuple)):
