@@ -269,6 +269,15 @@ def test_hand_written_direction_errors_load(tmp_path):
 # --- 10. Ctrl-C -----------------------------------------------------------------------------------------------
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of the process ``pid`` (s), from /proc/PID/stat (0 once it has ended)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def test_sigint_prints_one_line_exits_130_and_marks_the_run_incomplete(tmp_path):
     out = tmp_path / "o"
     args = ["--features", "points", "--law", "current", "--scenario", "misaligned", "--period", "0"]
@@ -280,11 +289,11 @@ def test_sigint_prints_one_line_exits_130_and_marks_the_run_incomplete(tmp_path)
         text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # a background shell may ignore SIGINT
     )
-    # Wait until the run is under way (Drake loaded, the diagram built), then interrupt it.
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and "libdrake" not in Path(f"/proc/{p.pid}/maps").read_text():
+    # Wait until the run is under way (Drake loaded, the diagram built: about 4 s of CPU), then interrupt it. The
+    # process's own CPU time is the clock, so a loaded machine (where wall time says nothing) waits longer.
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and _cpu_seconds(p.pid) < 10.0:
         time.sleep(0.2)
-    time.sleep(3.0)
     p.send_signal(signal.SIGINT)
     stdout, err = p.communicate(timeout=120)
     assert p.returncode == 130 and "Traceback" not in err
