@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import Intrinsics
-from .errors import ServoTermination
+from .errors import ConfigError, ServoTermination
 from .scalar import AutoDiffXd
 from .scalar import scalar_value as value
 from .scalar import value as values
@@ -77,6 +77,37 @@ def undistort(d, x_d: np.ndarray) -> np.ndarray:
         if not np.any(step > UNDISTORT_TOLERANCE):  # NaN rows (lasers that miss) stop it too
             break
     return np.stack([x, y], axis=-1)
+
+
+#: :func:`check_undistortion`: the image grid it checks (points per side) and the largest round-trip error
+#: |distort(undistort(x_d)) - x_d| it accepts (normalized units: 1e-10 is about 1e-7 px).
+INVERTIBLE_GRID, INVERTIBLE_TOLERANCE = 33, 1e-10
+
+
+def check_undistortion(intr: Intrinsics, what: str = "distortion") -> None:
+    """ConfigError naming ``what`` unless the lens of ``intr`` is invertible over its image: at every point of a
+    INVERTIBLE_GRID x INVERTIBLE_GRID grid of the image (borders included) :func:`undistort` converges to a point
+    that :func:`distort` maps back within INVERTIBLE_TOLERANCE, where the lens's Jacobian has a positive
+    determinant (the lens does not fold the image there: the undistortion is one-to-one)."""
+    if not intr.has_distortion():
+        return
+    u, v = np.meshgrid(np.linspace(0.0, intr.width, INVERTIBLE_GRID), np.linspace(0.0, intr.height, INVERTIBLE_GRID))
+    x_d = np.stack([(u - intr.u0) / intr.fku, (v - intr.v0) / intr.fkv], axis=-1).reshape(-1, 2)
+    d = [float(c) for c in intr.distortion]
+    with np.errstate(all="ignore"):
+        x = undistort(d, x_d)
+        err = np.abs(distort(d, x) - x_d).max(axis=-1)
+        h = 1e-7
+        J = [(distort(d, x + h * e) - distort(d, x - h * e)) / (2 * h) for e in np.eye(2)]
+        det = J[0][:, 0] * J[1][:, 1] - J[1][:, 0] * J[0][:, 1]
+    bad = ~((err <= INVERTIBLE_TOLERANCE) & (det > 0.0))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ConfigError(
+            f"{what}: the lens {d} is not invertible over the {intr.width}x{intr.height} image (at pixel "
+            f"({u.ravel()[k]:.0f}, {v.ravel()[k]:.0f}) the undistortion does not return a point the lens maps back, "
+            f"or the lens folds the image); use smaller coefficients"
+        )
 
 
 def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:

@@ -506,3 +506,72 @@ def test_epipolar_curves_through_the_lens_are_the_straight_undistorted_segments(
         assert model.distances(curves[i])[i].max() < 1e-6
     bow = np.abs(curves[:, 32] - 0.5 * (curves[:, 0] + curves[:, -1])).max()
     assert bow > 0.1  # the distorted segments are not straight
+
+
+# --- ptp-drake stability --distortion / --distortion-error ------------------------------------------------------
+
+
+def _cli_sigma(capsys, argv):
+    import json
+
+    from ptp_drake.cli.main import main
+
+    assert main(["stability", *argv, "--json"]) == 0
+    s = np.array(json.loads(capsys.readouterr().out)["sigma"])
+    return np.sort_complex(s[:, 0] + 1j * s[:, 1])
+
+
+@pytest.mark.parametrize("features", ["corrected", "points"])
+def test_stability_cli_with_a_lens_error_is_the_direct_route_and_drakes_linearization(capsys, features):
+    """``ptp-drake stability --distortion ... --distortion-error ...`` (Linearize, the CLI's default) against
+    direct_sigma and linearized_sigma of the StabilityConfig built here (two routes; the CLI a third run)."""
+    from ptp_drake.stability import StabilityConfig, direct_sigma, linearized_sigma
+
+    geo = ["--translation", "0.02", "0.03", "0", "--rotation", "5", "-3", "2"]
+    lens = ["--distortion", *map(str, PLUMB_BOB), "--distortion-error", *map(str, LENS_ERROR)]
+    cli = _cli_sigma(capsys, ["--features", features, *geo, *lens])
+    cfg = StabilityConfig(features=features, translation=(0.02, 0.03, 0.0), rotation_deg=(5, -3, 2),
+                          distortion=PLUMB_BOB, distortion_error=LENS_ERROR)  # fmt: skip
+    np.testing.assert_allclose(cli, np.sort_complex(direct_sigma(cfg).sigma), atol=1e-9)
+    np.testing.assert_allclose(cli, np.sort_complex(linearized_sigma(cfg).sigma), atol=1e-12)
+    known = _cli_sigma(capsys, ["--features", features, *geo, "--distortion", *map(str, PLUMB_BOB)])
+    assert np.abs(cli - known).max() > 1e-3  # the error shows
+    direct = _cli_sigma(capsys, ["--features", features, *geo, *lens, "--route", "direct"])
+    np.testing.assert_allclose(direct, np.sort_complex(direct_sigma(cfg).sigma), atol=1e-14)
+
+
+def test_lens_invertibility_bound_is_the_closed_form(capsys):
+    """k1 alone: the radial map r (1 + k1 r^2) is one-to-one up to the image corner's distorted radius r_d iff
+    k1 >= -4 / (27 r_d^2) (its maximum (2/3) sqrt(-1 / (3 k1)) reaches r_d); accepted just above, refused below,
+    for the lens and for the estimate."""
+    from ptp_drake.cli.main import main
+
+    i = Intrinsics()
+    r_d = np.hypot(max(i.u0, i.width - i.u0) / i.fku, max(i.v0, i.height - i.v0) / i.fkv)
+    k_min = -4.0 / (27.0 * r_d**2)  # -0.654
+    for k, rc in ((0.99 * k_min, 0), (1.01 * k_min, 2)):
+        assert main(["stability", "--features", "points", "--route", "direct", "--distortion", str(k), "0", "0", "0",
+                     "0"]) == rc  # fmt: skip
+        assert main(["stability", "--features", "points", "--route", "direct", "--distortion-error", str(k), "0",
+                     "0", "0", "0"]) == rc  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "distortion: the lens" in err[0] and "distortion_error: the lens" in err[1]
+    assert all("not invertible over the 782x582 image" in e for e in err)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--distortion", "-0.25", "0.08"], "distortion: takes 0, 5 (plumb_bob"),
+        (["--distortion-error", "0.1", "0", "0", "0", "0", "0"], "distortion_error: takes 0, 5"),
+        (["--distortion", "-0.25", "0.08", "0", "0", "inf"], "distortion: coefficients must be finite"),
+        (["--distortion-error", "0", "0", "0.3", "0", "0"], "distortion_error: the lens [0.0, 0.0, 0.3"),
+        (["--distortion-error", "0.1", "0", "0", "0", "0", "--sensor", "nominal"], "distortion_error: with a sensor"),
+    ],
+)
+def test_stability_cli_refuses_a_bad_lens_in_one_line(capsys, extra, message):
+    from ptp_drake.cli.main import main
+
+    assert main(["stability", "--features", "corrected", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err

@@ -48,10 +48,34 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
         metavar=("KU", "KV", "U0", "V0"),
         help="ratios of eq. 68, KU, KV in [0.1, 10], |U0|, |V0| <= 1",
     )
+    _add_lens_args(p)
     _add_route_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=stability_main)
     return p
+
+
+def _add_lens_args(p) -> None:
+    """The camera's lens and the error of its estimate (a calibration error, docs/camera.md)."""
+    p.add_argument(
+        "--distortion",
+        type=float,
+        nargs="+",
+        default=[],
+        metavar="D",
+        help="the camera's lens, OpenCV's coefficients K1 K2 P1 P2 K3 (plumb_bob) or K1 K2 P1 P2 K3 K4 K5 K6 "
+        "(rational_polynomial); default: the pinhole. Must be invertible over the 782x582 image (k1 alone: "
+        "k1 >= -4 / (27 r^2) = -0.654, r the corner's normalized radius)",
+    )
+    p.add_argument(
+        "--distortion-error",
+        type=float,
+        nargs="+",
+        default=[],
+        metavar="D",
+        help="error of the estimated lens, added to --distortion coefficient by coefficient (5 or 8 numbers, the "
+        "shorter padded with zeros); the estimate must be invertible over the image too; not with --sensor",
+    )
 
 
 def _add_route_args(p) -> None:
@@ -110,6 +134,8 @@ def stability_main(args) -> int:
         translation=args.translation,
         rotation_deg=args.rotation,
         intrinsics_error=args.intrinsics_error,
+        distortion=args.distortion,
+        distortion_error=args.distortion_error,
         gain=args.gain,
         period=args.period,
     )

@@ -7,8 +7,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..camera import check_undistortion
 from ..choices import LAWS, check_choice
-from ..config import LaserCross, load_scenario
+from ..config import Intrinsics, LaserCross, load_scenario
+from ..config.camera import check_distortion
 from ..control import ServoLaw
 from ..diagrams import make_sensor_model
 from ..errors import ConfigError, ServoTermination
@@ -88,7 +90,17 @@ class StabilityConfig:
         for i, axis in enumerate("xy"):
             check_number(self.translation[i], f"translation t_{axis}", -lim, lim)
         check_number(self.translation[2], "translation t_z", -lim, self.depth, hi_open=True)
+        self._check_lens()
         return self
+
+    def _check_lens(self) -> None:
+        """The lens and its estimate: 0, 5 or 8 finite coefficients each, both invertible over the image
+        (camera.check_undistortion: the features undistort with the estimate, the world's pixels are the lens's)."""
+        check_distortion(self.distortion, "distortion")
+        check_distortion(self.distortion_error, "distortion_error")
+        lens = Intrinsics(distortion=[float(v) for v in self.distortion])
+        check_undistortion(lens, "distortion")
+        check_undistortion(lens.with_distortion_error([float(v) for v in self.distortion_error]), "distortion_error")
 
     def checked_period(self) -> float:
         """``period`` as a float; ConfigError unless it is finite and >= 0 (and the whole config valid)."""
