@@ -575,3 +575,95 @@ def test_stability_cli_refuses_a_bad_lens_in_one_line(capsys, extra, message):
     assert main(["stability", "--features", "corrected", *extra]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err
+
+
+# --- campaigns: the estimated lens drawn per run (distortion_std) -----------------------------------------------
+
+
+def _lens_campaign(std, runs, **kw):
+    from ptp_drake.campaign.spec import CampaignSpec, draw_runs
+
+    spec = CampaignSpec(scenario="ideal", runs=runs, seed=1, noise=0.0, workers=0, distortion_std=std, **kw).validate()
+    base = spec.base_scenario()
+    base.intrinsics.distortion = list(PLUMB_BOB)
+    return spec, base, draw_runs(spec, range(runs), base)
+
+
+def test_drawn_lens_estimates_in_campaigns_batched_is_drake():
+    """Each run's estimated lens drawn (distortion_std): the batched route (per-run coefficients) replays through
+    the Drake route (Draws.scenario's distortion_error): same end reasons, ||e(T)|| / ||e(0)|| to 1e-6."""
+    from ptp_drake.campaign.batched import simulate_batch
+    from ptp_drake.campaign.drake_route import simulate_drake
+
+    spec, base, draws = _lens_campaign([0.05, 0.02, 0.001, 0.001, 0.0], 4, duration=4.0, translation_std=0.01,
+                                       rotation_std=3.0, max_tilt=25.0)  # fmt: skip
+    b = simulate_batch(base, "corrected", "constant", draws)
+    d = simulate_drake(base, "corrected", "constant", draws)
+    np.testing.assert_array_equal(b.reason, d.reason)
+    ran = b.reason == "time_limit"
+    assert ran.sum() >= 2
+    np.testing.assert_allclose(b.final_error_ratio[ran], d.final_error_ratio[ran], rtol=1e-6)
+    # the other draws are those of the campaign without the lens's: its normals come after every other draw
+    _, _, plain = _lens_campaign([], 4, duration=4.0, translation_std=0.01, rotation_std=3.0, max_tilt=25.0)
+    for f in ("translation", "rpy_deg", "intrinsics_error", "tilt_deg", "distance", "seed"):
+        np.testing.assert_array_equal(getattr(draws, f), getattr(plain, f))
+    assert plain.distortion_error is None and np.all(draws.distortion_error[:, 4] == 0.0)
+    sc = draws.scenario(base, 2)
+    np.testing.assert_array_equal(sc.estimated_intrinsics().distortion, np.add(PLUMB_BOB, draws.distortion_error[2]))
+    k = simulate_batch(base, "corrected", "constant", plain)
+    assert np.abs(k.final_error_ratio - b.final_error_ratio)[ran].min() > 1e-5  # the drawn lens shows
+
+
+def _rows(draws, idx):
+    """The Draws of rows ``idx``."""
+    return dc.replace(draws, **{f.name: None if getattr(draws, f.name) is None else getattr(draws, f.name)[idx]
+                                for f in dc.fields(draws)})  # fmt: skip
+
+
+def test_success_rate_falls_as_the_lens_estimate_spreads():
+    """At 26.2 s the run with the lens known just converges (||e(T)|| / ||e(0)|| = 0.0992 <= 0.1, fixed start
+    pose): the drawn lens errors spread the local gain sigma around 1 (Table 2's lens column: 0.95 .. 1.05), so
+    the slower runs end above 0.1. Success rate of 16 runs: 1, 0.625, 0.5 for k1 deviations 0, 0.03, 0.1 (k2 half
+    of it, p1 and p2 a fiftieth); the Drake route gives the batched end reasons and ratios on 3 runs of each."""
+    from ptp_drake.campaign.batched import simulate_batch
+    from ptp_drake.campaign.drake_route import simulate_drake
+
+    rates = []
+    for s in (0.0, 0.03, 0.1):
+        _, base, draws = _lens_campaign([s, s / 2, s / 50, s / 50, 0.0] if s else [], 16, duration=26.2)
+        b = simulate_batch(base, "points", "constant", draws)
+        rates.append(float(np.mean(b.reason == "converged")))
+        few = [int(np.argmin(b.final_error_ratio)), int(np.argmax(b.final_error_ratio)), 0]
+        d = simulate_drake(base, "points", "constant", _rows(draws, few))
+        np.testing.assert_array_equal(d.reason, b.reason[few])
+        np.testing.assert_allclose(d.final_error_ratio, b.final_error_ratio[few], rtol=1e-6)
+    assert rates[0] == 1.0 and rates[0] > rates[1] > rates[2]
+    print(f"success rate by k1 deviation 0, 0.03, 0.1: {rates}")
+
+
+def test_a_campaign_without_drawn_lens_is_byte_identical(tmp_path):
+    """distortion_std absent, empty or all zero: the same runs.csv bytes, campaign hash and columns (no draw, no
+    column, the identity without the field); a deviation > 0 changes the hash, not the other draws' columns."""
+    import json
+
+    from ptp_drake.cli.main import main
+
+    common = ["campaign", "--runs", "3", "--workers", "0", "--duration", "2", "--translation-std", "0.01",
+              "--max-tilt", "20", "--no-figures", "--quiet"]  # fmt: skip
+    outs = {}
+    for name, extra in (("none", []), ("zero", ["--distortion-std", "0", "0", "0", "0", "0"]),
+                        ("drawn", ["--distortion-std", "0.05", "0.02", "0.001", "0.001", "0"])):  # fmt: skip
+        assert main([*common, *extra, "--out", str(tmp_path / name)]) == 0
+        outs[name] = (
+            (tmp_path / name / "runs.csv").read_bytes(),
+            json.loads((tmp_path / name / "campaign.json").read_text()),
+        )
+    assert outs["zero"][0] == outs["none"][0]
+    assert outs["zero"][1]["campaign_sha256"] == outs["none"][1]["campaign_sha256"]
+    assert "distortion_std" not in outs["none"][1]["spec"]
+    assert outs["drawn"][1]["campaign_sha256"] != outs["none"][1]["campaign_sha256"]
+    plain, drawn = (o[0].decode().splitlines() for o in (outs["none"], outs["drawn"]))
+    head = plain[0].split(",")
+    upto = head.index("seed") + 1  # the draws' columns: the same values
+    for a, b in zip(plain[1:], drawn[1:]):
+        assert a.split(",")[:upto] == b.split(",")[:upto]

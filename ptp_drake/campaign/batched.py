@@ -105,6 +105,9 @@ def _prepare_runs(scenario: Scenario, fs: FeatureSet, law: str, draws: Draws, re
     """make_sensor_model for every run (goal.prepare_goals: desired image, x*, first image, s*) and K*; ``reason``
     set for the runs that cannot start. Returns the per-run arrays of the others (key ``idx``: their rows in ``draws``)."""
     cross = scenario.cross
+    estimated = scenario.estimated_base()
+    if draws.distortion_error is not None:  # one estimated lens per run: coefficients (N, 1)
+        estimated = estimated.with_distortion_error(list(draws.distortion_error.T[:, :, None]))
     sensors = SensorBatch.from_crosses(
         scenario.intrinsics,
         cross.baseline,
@@ -112,7 +115,7 @@ def _prepare_runs(scenario: Scenario, fs: FeatureSet, law: str, draws: Draws, re
         draws.rpy_deg,
         draws.direction_deg,
         draws.intrinsics_error,
-        scenario.estimated_base(),
+        estimated,
     )
     R0, p0 = _initial_poses(scenario, draws)
     goals = prepare_goals(sensors, scenario.depth, plane_in_camera(R0, p0, N_W, D_W), scenario.image_bounds)

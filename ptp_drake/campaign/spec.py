@@ -8,7 +8,8 @@ Conventions (those of ``ptp-drake stability``): the cross translation in metres 
 degrees (Drake's RollPitchYaw, R_CL = Rz(yaw) Ry(pitch) Rx(roll)), both *added* to the scenario's;
 each laser's direction error about X and Y of L in degrees (added to the scenario's, if any); the
 intrinsic errors (K_u, K_v, U_0, V_0) of eq. 68, added to the scenario's; the initial tilt as the two
-Appendix A angles (alpha_x, alpha_y) in degrees and the initial distance in metres.
+Appendix A angles (alpha_x, alpha_y) in degrees and the initial distance in metres; the estimated lens's
+coefficients (OpenCV's k1 k2 p1 p2 k3 [k4 k5 k6], absolute) added to the scenario's estimate.
 """
 
 import copy
@@ -29,7 +30,9 @@ from ..inputs import read_yaml_input
 from .executor import available_cores, check_scheduler_address
 
 #: Draw stream of one run, in order: translation (3), rpy (3), directions (4 x 2), intrinsics (4): standard
-#: normals; tilt (2), distance (1): uniform in [0, 1); the noise seed: an integer in [0, 2^31 - 1).
+#: normals; tilt (2), distance (1): uniform in [0, 1); the noise seed: an integer in [0, 2^31 - 1); then, only
+#: when ``distortion_std`` has a non-zero entry, one standard normal per coefficient of ``distortion_std`` (after
+#: every other draw: the others are those of a campaign without it, bit for bit).
 NOISE_SEED_BOUND = 2**31 - 1
 #: Most rows (runs x feature sets x laws) of one campaign: the client assembles runs.csv, the summary and the
 #: figures in memory, about 2.5 kB a row (measured), so 1,000,000 rows take about 2.5 GB (docs/campaign.md).
@@ -39,6 +42,10 @@ MAX_ROWS = 1_000_000
 MAX_CHUNK_SIZE = 10_000
 #: Most chunks of one campaign: each is a Dask task and two files, verified one by one on resume.
 MAX_CHUNKS = 100_000
+#: ``distortion_std``: every estimate of the box of +-DISTORTION_SIGMAS deviations around the scenario's estimate
+#: must be invertible over the image (camera.check_undistortion), so that a drawn estimate is one in 370 per
+#: coefficient beyond the checked range.
+DISTORTION_SIGMAS = 3.0
 
 
 @dc.dataclass
@@ -47,7 +54,9 @@ class CampaignSpec:
 
     Deviations are standard deviations of zero-mean Gaussians added to the scenario's values
     (``translation_std`` in m per axis, ``rotation_std`` in deg per angle, ``direction_std`` in deg per laser
-    and axis, ``intrinsics_std`` on each of K_u, K_v, U_0, V_0); ``max_tilt`` (deg) draws each Appendix A angle
+    and axis, ``intrinsics_std`` on each of K_u, K_v, U_0, V_0, ``distortion_std`` one absolute deviation per
+    lens coefficient k1 k2 p1 p2 k3 [k4 k5 k6] of the estimated camera, 5 or 8 numbers, empty: the scenario's
+    estimate in every run); ``max_tilt`` (deg) draws each Appendix A angle
     uniformly in [-max_tilt, max_tilt] and ``distance`` = [A, B] the initial distance uniformly in [A, B]
     (None / empty: the scenario's). ``noise`` (px), ``duration`` (s) and the faults ``latency_frames``,
     ``drop_rate`` (Scenario.faults: image latency in frames, probability of a lost frame) override the
@@ -68,6 +77,7 @@ class CampaignSpec:
     rotation_std: float = 0.0
     direction_std: float = 0.0
     intrinsics_std: float = 0.0
+    distortion_std: list[float] = dc.field(default_factory=list)
     noise: float | None = None
     max_tilt: float | None = None
     distance: list[float] = dc.field(default_factory=list)
@@ -131,8 +141,39 @@ class CampaignSpec:
             check_choice(self.route, CAMPAIGN_ROUTES, "route")
         check_choice(self.sensing, SENSING, "sensing")
         self._validate_execution()
-        self.base_scenario()
+        self._check_distortion_std(self.base_scenario())
         return self
+
+    def draws_distortion(self) -> bool:
+        """True when the runs draw their estimated lens (a ``distortion_std`` entry > 0)."""
+        return any(v > 0 for v in self.distortion_std)
+
+    def _check_distortion_std(self, base: Scenario) -> None:
+        """5 or 8 finite deviations >= 0, and the estimates within DISTORTION_SIGMAS of the scenario's invertible."""
+        from itertools import product
+
+        from ..camera import check_undistortion
+
+        d = self.distortion_std
+        if not d:
+            return
+        if len(d) not in (5, 8) or not all(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 for v in d):
+            raise ConfigError(
+                f"distortion-std: takes 5 (k1 k2 p1 p2 k3) or 8 (k1 ... k6) absolute deviations >= 0, got {d}"
+            )
+        est = base.estimated_intrinsics()
+        drawn = [j for j, v in enumerate(d) if v > 0]
+        for signs in product((-1.0, 1.0), repeat=len(drawn)):
+            e = [0.0] * len(d)
+            for j, sgn in zip(drawn, signs):
+                e[j] = sgn * DISTORTION_SIGMAS * d[j]
+            try:
+                check_undistortion(est.with_distortion_error(e), "distortion-std")
+            except ConfigError as exc:
+                raise ConfigError(
+                    f"distortion-std: the estimated lens {DISTORTION_SIGMAS:g} deviations off ({e}) is not "
+                    f"invertible over the {est.width}x{est.height} image; use smaller deviations ({exc})"
+                ) from None
 
     def _validate_execution(self) -> None:
         """The execution fields: workers within the cores, a scheduler address's form, the chunk size."""
@@ -177,6 +218,8 @@ class CampaignSpec:
         d = dc.asdict(self)
         for k in self.EXECUTION_FIELDS:
             d.pop(k)
+        if not self.draws_distortion():  # the campaigns without it keep their hash
+            d.pop("distortion_std")
         return d
 
 
@@ -202,6 +245,8 @@ class Draws:
     tilt_deg: np.ndarray  # (N, 2) alpha_x, alpha_y
     distance: np.ndarray  # (N,) m
     seed: np.ndarray  # (N,) int, seed of the run's pixel noise
+    #: (N, 5 or 8) drawn error of the estimated lens coefficients, added to the scenario's estimate; None: not drawn.
+    distortion_error: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.run)
@@ -217,6 +262,14 @@ class Draws:
         sc.initial_tilt_deg = [float(v) for v in self.tilt_deg[i]]
         sc.initial_distance = float(self.distance[i])
         sc.seed = int(self.seed[i])
+        if self.distortion_error is not None:
+            e = [float(v) for v in self.distortion_error[i]]
+            if sc.estimated_camera is not None:
+                sc.estimated_camera = sc.estimated_camera.with_distortion_error(e)
+            else:
+                n = max(len(e), len(sc.distortion_error))
+                base_error = list(sc.distortion_error) + [0.0] * (n - len(sc.distortion_error))
+                sc.distortion_error = [a + b for a, b in zip(base_error, e + [0.0] * (n - len(e)))]
         return sc
 
 
@@ -228,11 +281,14 @@ def draw_runs(spec: CampaignSpec, runs, base: Scenario | None = None) -> Draws:
     z = np.empty((n, 18))
     u = np.empty((n, 3))
     seeds = np.empty(n, np.int64)
+    lens = np.empty((n, len(spec.distortion_std))) if spec.draws_distortion() else None
     for i, r in enumerate(runs):
         rng = np.random.default_rng(np.random.SeedSequence([spec.seed, int(r)]))
         z[i] = rng.standard_normal(18)
         u[i] = rng.random(3)
         seeds[i] = rng.integers(0, NOISE_SEED_BOUND)
+        if lens is not None:  # after every other draw of the run (NOISE_SEED_BOUND's comment)
+            lens[i] = rng.standard_normal(len(spec.distortion_std))
     cross = base.cross
     base_dir = cross.direction_errors_deg
     direction = None
@@ -257,4 +313,5 @@ def draw_runs(spec: CampaignSpec, runs, base: Scenario | None = None) -> Draws:
         tilt_deg=tilt,
         distance=distance,
         seed=seeds,
+        distortion_error=None if lens is None else np.asarray(spec.distortion_std, float) * lens,
     )

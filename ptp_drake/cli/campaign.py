@@ -28,6 +28,7 @@ _FIELDS = {
     "rotation_std": "rotation_std",
     "direction_std": "direction_std",
     "intrinsics_std": "intrinsics_std",
+    "distortion_std": "distortion_std",
     "noise": "noise",
     "max_tilt": "max_tilt",
     "distance": "distance",
@@ -72,6 +73,14 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--direction-std", type=float, metavar="DEG", help="per-laser direction error deviation (deg)")
     p.add_argument(
         "--intrinsics-std", type=float, metavar="REL", help="deviation of K_u, K_v, U_0, V_0 (eq. 68, relative)"
+    )
+    p.add_argument(
+        "--distortion-std",
+        type=float,
+        nargs="+",
+        metavar="D",
+        help="absolute deviations of the estimated lens's K1 K2 P1 P2 K3 (or K1 ... K6), drawn per run and added to "
+        "the scenario's estimate; the estimates 3 deviations off must be invertible over the image",
     )
     p.add_argument("--noise", type=float, metavar="PX", help="pixel noise deviation (px; default the scenario's)")
     p.add_argument("--max-tilt", type=float, metavar="DEG", help="initial alpha_x, alpha_y uniform in +-DEG")
