@@ -641,11 +641,13 @@ def test_success_rate_falls_as_the_lens_estimate_spreads():
     print(f"success rate by k1 deviation 0, 0.03, 0.1: {rates}")
 
 
-def test_a_campaign_without_drawn_lens_is_byte_identical(tmp_path):
+def test_a_campaign_without_drawn_lens_is_byte_identical(tmp_path, capsys):
     """distortion_std absent, empty or all zero: the same runs.csv bytes, campaign hash and columns (no draw, no
-    column, the identity without the field); a deviation > 0 changes the hash, not the other draws' columns."""
+    column, the identity without the field); a deviation > 0 changes the hash, not the other draws' columns, adds
+    the columns lens_k1 .. lens_k3 (draw_runs' values) and resumes without running a chunk again."""
     import json
 
+    from ptp_drake.campaign.spec import CampaignSpec, draw_runs
     from ptp_drake.cli.main import main
 
     common = ["campaign", "--runs", "3", "--workers", "0", "--duration", "2", "--translation-std", "0.01",
@@ -667,3 +669,14 @@ def test_a_campaign_without_drawn_lens_is_byte_identical(tmp_path):
     upto = head.index("seed") + 1  # the draws' columns: the same values
     for a, b in zip(plain[1:], drawn[1:]):
         assert a.split(",")[:upto] == b.split(",")[:upto]
+    assert head == drawn[0].split(",")[:upto] + drawn[0].split(",")[upto + 5 :]
+    assert drawn[0].split(",")[upto : upto + 5] == ["lens_k1", "lens_k2", "lens_p1", "lens_p2", "lens_k3"]
+    spec = CampaignSpec(runs=3, workers=0, duration=2.0, translation_std=0.01, max_tilt=20.0,
+                        distortion_std=[0.05, 0.02, 0.001, 0.001, 0.0]).validate()  # fmt: skip
+    lens = draw_runs(spec, range(3)).distortion_error
+    cells = np.array([[float(c) for c in line.split(",")[upto : upto + 5]] for line in drawn[1:]])
+    np.testing.assert_allclose(cells, lens, rtol=1e-11)  # runs.csv's 12 digits
+    capsys.readouterr()
+    assert main(["campaign", "--resume", "--out", str(tmp_path / "drawn"), "--no-figures", "--quiet"]) == 0
+    assert "run again" not in capsys.readouterr().err
+    assert (tmp_path / "drawn" / "runs.csv").read_bytes() == outs["drawn"][0]

@@ -40,6 +40,19 @@ COLUMNS = (
     + ["seed"]
     + ["reason", "converged", "final_error_ratio", "t_end", "steps"]
 )
+#: Lens coefficients in OpenCV's order: ``lens_<name>`` columns (after ``seed``) hold a run's drawn error of the
+#: estimated lens, only in a campaign that draws it (``distortion_std``): the others keep COLUMNS and their hash.
+LENS_COEFFICIENTS = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+
+
+def columns(lens: int = 0) -> list[str]:
+    """runs.csv's columns with ``lens`` drawn lens coefficients (0: COLUMNS itself)."""
+    if not lens:
+        return COLUMNS
+    i = COLUMNS.index("seed") + 1
+    return COLUMNS[:i] + [f"lens_{c}" for c in LENS_COEFFICIENTS[:lens]] + COLUMNS[i:]
+
+
 #: Columns that must hold an integer >= 0.
 INT_COLUMNS = ("run", "latency_frames", "seed", "converged", "steps")
 #: Columns that must hold a finite number (``final_error_ratio`` may also be empty: no sample).
@@ -57,7 +70,8 @@ def sha256(data: bytes) -> str:
 
 def campaign_hash(identity: dict, base_yaml: str) -> str:
     """``campaign_sha256``: the hash of the result-determining fields, the base scenario and the columns."""
-    blob = json.dumps({"spec": identity, "base_scenario_yaml": base_yaml, "columns": COLUMNS}, sort_keys=True)
+    cols = columns(len(identity.get("distortion_std", [])))  # the field is in the identity only when drawn
+    blob = json.dumps({"spec": identity, "base_scenario_yaml": base_yaml, "columns": cols}, sort_keys=True)
     return sha256(blob.encode())
 
 
@@ -96,20 +110,22 @@ def atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
-def csv_bytes(rows: list[list[str]]) -> bytes:
-    """A chunk's CSV: the header and one line per row (the values never hold a comma or a quote)."""
-    return ("\n".join([",".join(COLUMNS)] + [",".join(r) for r in rows]) + "\n").encode()
+def csv_bytes(rows: list[list[str]], cols: list[str] = COLUMNS) -> bytes:
+    """A chunk's CSV: the header ``cols`` and one line per row (the values never hold a comma or a quote)."""
+    return ("\n".join([",".join(cols)] + [",".join(r) for r in rows]) + "\n").encode()
 
 
 def _meta_hash(meta: dict) -> str:
     return sha256(json.dumps({k: v for k, v in meta.items() if k != "json_sha256"}, sort_keys=True).encode())
 
 
-def write_chunk(chunks: Path, key: str, fields: dict, rows: list[list[str]], compute_s: float) -> None:
+def write_chunk(
+    chunks: Path, key: str, fields: dict, rows: list[list[str]], compute_s: float, cols: list[str] = COLUMNS
+) -> None:
     """The CSV, then the JSON of one chunk (``fields``: features, law, route, start, stop, campaign_sha256).
 
     Ctrl-C is held until both are written, so an interrupt never leaves a CSV without its JSON."""
-    data = csv_bytes(rows)
+    data = csv_bytes(rows, cols)
     meta = dict(fields, format=FORMAT, runs=len(rows), csv_sha256=sha256(data), csv_bytes=len(data))
     meta["compute_s"] = compute_s
     meta["json_sha256"] = _meta_hash(meta)
@@ -135,13 +151,13 @@ def _read_meta(path: Path) -> tuple[dict | None, str]:
     return meta, ""
 
 
-def _check_rows(text: str, fields: dict, sensing: str) -> tuple[list[dict] | None, str]:
+def _check_rows(text: str, fields: dict, sensing: str, cols: list[str]) -> tuple[list[dict] | None, str]:
     """The rows of a chunk CSV as dicts, or None and the first thing wrong with them."""
     import csv
 
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
-    if header != COLUMNS:
+    if header != cols:
         return None, "its CSV header is not that of runs.csv"
     lines = list(reader)
     start, stop = fields["start"], fields["stop"]
@@ -149,9 +165,9 @@ def _check_rows(text: str, fields: dict, sensing: str) -> tuple[list[dict] | Non
         return None, f"its CSV has {len(lines)} rows for runs [{start}, {stop})"
     rows = []
     for i, line in enumerate(lines):
-        if len(line) != len(COLUMNS):
-            return None, f"row {i + 1} of its CSV has {len(line)} cells, not {len(COLUMNS)}"
-        r = dict(zip(COLUMNS, line))
+        if len(line) != len(cols):
+            return None, f"row {i + 1} of its CSV has {len(line)} cells, not {len(cols)}"
+        r = dict(zip(cols, line))
         why = _check_row(r, start + i, fields, sensing)
         if why:
             return None, f"row {i + 1} of its CSV: {why}"
@@ -170,7 +186,7 @@ def _check_row(r: dict, run: int, fields: dict, sensing: str) -> str:
             return f"{c} {r[c]!r}, the chunk's is {fields[c]!r}"
     if r["sensing"] != sensing:
         return f"sensing {r['sensing']!r}, the campaign's is {sensing!r}"
-    for c in FINITE_COLUMNS + ("final_error_ratio",):
+    for c in FINITE_COLUMNS + tuple(k for k in r if k.startswith("lens_")) + ("final_error_ratio",):
         if c == "final_error_ratio" and r[c] == "":
             continue
         try:
@@ -186,7 +202,9 @@ def _check_row(r: dict, run: int, fields: dict, sensing: str) -> str:
     return ""
 
 
-def verify_chunk(chunks: Path, key: str, fields: dict, sensing: str) -> tuple[list[dict] | None, dict | None, str]:
+def verify_chunk(
+    chunks: Path, key: str, fields: dict, sensing: str, cols: list[str] = COLUMNS
+) -> tuple[list[dict] | None, dict | None, str]:
     """(rows, meta, "") of a chunk that verifies; (None, None, why) of one that does not; (None, None, "") if
     neither of its files exists (a chunk not run yet)."""
     csv_path, json_path = chunks / f"{key}.csv", chunks / f"{key}.json"
@@ -211,7 +229,7 @@ def verify_chunk(chunks: Path, key: str, fields: dict, sensing: str) -> tuple[li
         text = data.decode()
     except UnicodeDecodeError:
         return None, None, "its CSV is not text"
-    rows, why = _check_rows(text, fields, sensing)
+    rows, why = _check_rows(text, fields, sensing, cols)
     return (rows, meta, "") if rows is not None else (None, None, why)
 
 

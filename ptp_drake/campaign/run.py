@@ -36,10 +36,10 @@ from ..errors import ConfigError
 from ..inputs import read_text_input
 from .batched import batched_supports, simulate_batch
 from .chunks import (
-    COLUMNS,
     atomic_write,
     campaign_hash,
     campaign_lock,
+    columns,
     sha256,
     stray_files,
     verify_chunk,
@@ -98,6 +98,11 @@ def _fmt(v: float) -> str:
     return "" if not math.isfinite(v) else f"{float(v) + 0.0:.12g}"
 
 
+def spec_columns(spec: CampaignSpec) -> list[str]:
+    """runs.csv's columns of the campaign ``spec`` (chunks.columns: the lens columns only when it draws the lens)."""
+    return columns(len(spec.distortion_std) if spec.draws_distortion() else 0)
+
+
 def rows_of(task: ChunkTask, draws: Draws, out) -> list:
     """runs.csv rows (lists of strings) of ``draws`` and their outcome ``out``."""
     dirs = np.zeros((len(draws), 4, 2)) if draws.direction_deg is None else draws.direction_deg
@@ -116,7 +121,9 @@ def rows_of(task: ChunkTask, draws: Draws, out) -> list:
         rows.append(
             [str(int(draws.run[i])), task.features, task.law, task.route]
             + [_fmt(v) for v in vals]
-            + [task.spec.sensing, str(int(draws.seed[i])), reason, str(int(reason == "converged"))]
+            + [task.spec.sensing, str(int(draws.seed[i]))]
+            + ([] if draws.distortion_error is None else [_fmt(v) for v in draws.distortion_error[i]])
+            + [reason, str(int(reason == "converged"))]
             + [_fmt(out.final_error_ratio[i]), _fmt(out.t_end[i]), str(int(out.steps[i]))]
         )
     return rows
@@ -327,7 +334,7 @@ def scan_chunks(out: Path, plan: list[ChunkTask], h: str, sensing: str, warn=Non
     chunks = out / "chunks"
     good, todo = {}, []
     for t in plan:
-        rows, meta, why = verify_chunk(chunks, t.key, _fields(t, h), sensing)
+        rows, meta, why = verify_chunk(chunks, t.key, _fields(t, h), sensing, spec_columns(t.spec))
         if rows is not None:
             good[t.key] = (rows, meta)
             continue
@@ -359,7 +366,7 @@ def _assemble(out: Path, spec: CampaignSpec, plan: list[ChunkTask], h: str, know
     for t in plan:
         got = known.get(t.key)
         if got is None or not _unchanged(chunks, t.key, got[1]):
-            r, m, why = verify_chunk(chunks, t.key, _fields(t, h), spec.sensing)
+            r, m, why = verify_chunk(chunks, t.key, _fields(t, h), spec.sensing, spec_columns(spec))
             if r is None or m is None:
                 raise ConfigError(
                     f"campaign: chunk {t.key} of {out} does not verify after the run ({why or 'missing'}); "
@@ -372,7 +379,7 @@ def _assemble(out: Path, spec: CampaignSpec, plan: list[ChunkTask], h: str, know
     order_l = {law: i for i, law in enumerate(spec.laws)}
     rows.sort(key=lambda r: (int(r["run"]), order_f[r["features"]], order_l[r["law"]]))
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=spec_columns(spec), lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
     atomic_write(out / "runs.csv", buf.getvalue().encode())
@@ -497,7 +504,7 @@ def _run_tasks(out: Path, spec: CampaignSpec, plan: list, tasks: list, h: str, h
     def on_result(res: ChunkResult) -> None:
         fields = {"features": res.features, "law": res.law, "route": res.route, "start": res.start,
                   "stop": res.stop, "campaign_sha256": h}  # fmt: skip
-        write_chunk(out / "chunks", res.key, fields, res.rows, res.compute_s)
+        write_chunk(out / "chunks", res.key, fields, res.rows, res.compute_s, spec_columns(spec))
         written[0] += 1
         if on_chunk is not None:
             on_chunk(res)
