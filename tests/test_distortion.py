@@ -680,3 +680,25 @@ def test_a_campaign_without_drawn_lens_is_byte_identical(tmp_path, capsys):
     assert main(["campaign", "--resume", "--out", str(tmp_path / "drawn"), "--no-figures", "--quiet"]) == 0
     assert "run again" not in capsys.readouterr().err
     assert (tmp_path / "drawn" / "runs.csv").read_bytes() == outs["drawn"][0]
+
+
+@pytest.mark.parametrize(
+    "std, message",
+    [
+        ([0.05, 0.02], "distortion-std: takes 5 (k1 k2 p1 p2 k3) or 8"),
+        ([0.05, 0.0, 0.0, 0.0, -1.0], "absolute deviations >= 0"),
+        ([0.05, 0.0, 0.0, 0.0, float("nan")], "absolute deviations >= 0"),
+        ([0.22, 0.0, 0.0, 0.0, 0.0], "distortion-std: the estimated lens 3 deviations off"),
+    ],
+)
+def test_campaign_refuses_a_bad_distortion_std_in_one_line(tmp_path, capsys, std, message):
+    """Among them the invertibility bound of k1 alone (test_lens_invertibility_bound_is_the_closed_form): the
+    pinhole scenario's estimate 3 deviations off, k1 = -3 D, is invertible iff D <= 0.654 / 3 = 0.218."""
+    from ptp_drake.campaign.spec import CampaignSpec
+    from ptp_drake.cli.main import main
+
+    argv = ["campaign", "--runs", "2", "--workers", "0", "--out", str(tmp_path / "o"), "--distortion-std"]
+    assert main([*argv, *map(str, std)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err and not (tmp_path / "o").exists()
+    assert CampaignSpec(distortion_std=[0.21, 0.0, 0.0, 0.0, 0.0]).validate().draws_distortion()
