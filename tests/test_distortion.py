@@ -506,3 +506,199 @@ def test_epipolar_curves_through_the_lens_are_the_straight_undistorted_segments(
         assert model.distances(curves[i])[i].max() < 1e-6
     bow = np.abs(curves[:, 32] - 0.5 * (curves[:, 0] + curves[:, -1])).max()
     assert bow > 0.1  # the distorted segments are not straight
+
+
+# --- ptp-drake stability --distortion / --distortion-error ------------------------------------------------------
+
+
+def _cli_sigma(capsys, argv):
+    import json
+
+    from ptp_drake.cli.main import main
+
+    assert main(["stability", *argv, "--json"]) == 0
+    s = np.array(json.loads(capsys.readouterr().out)["sigma"])
+    return np.sort_complex(s[:, 0] + 1j * s[:, 1])
+
+
+@pytest.mark.parametrize("features", ["corrected", "points"])
+def test_stability_cli_with_a_lens_error_is_the_direct_route_and_drakes_linearization(capsys, features):
+    """``ptp-drake stability --distortion ... --distortion-error ...`` (Linearize, the CLI's default) against
+    direct_sigma and linearized_sigma of the StabilityConfig built here (two routes; the CLI a third run)."""
+    from ptp_drake.stability import StabilityConfig, direct_sigma, linearized_sigma
+
+    geo = ["--translation", "0.02", "0.03", "0", "--rotation", "5", "-3", "2"]
+    lens = ["--distortion", *map(str, PLUMB_BOB), "--distortion-error", *map(str, LENS_ERROR)]
+    cli = _cli_sigma(capsys, ["--features", features, *geo, *lens])
+    cfg = StabilityConfig(features=features, translation=(0.02, 0.03, 0.0), rotation_deg=(5, -3, 2),
+                          distortion=PLUMB_BOB, distortion_error=LENS_ERROR)  # fmt: skip
+    np.testing.assert_allclose(cli, np.sort_complex(direct_sigma(cfg).sigma), atol=1e-9)
+    np.testing.assert_allclose(cli, np.sort_complex(linearized_sigma(cfg).sigma), atol=1e-12)
+    known = _cli_sigma(capsys, ["--features", features, *geo, "--distortion", *map(str, PLUMB_BOB)])
+    assert np.abs(cli - known).max() > 1e-3  # the error shows
+    direct = _cli_sigma(capsys, ["--features", features, *geo, *lens, "--route", "direct"])
+    np.testing.assert_allclose(direct, np.sort_complex(direct_sigma(cfg).sigma), atol=1e-14)
+
+
+def test_lens_invertibility_bound_is_the_closed_form(capsys):
+    """k1 alone: the radial map r (1 + k1 r^2) is one-to-one up to the image corner's distorted radius r_d iff
+    k1 >= -4 / (27 r_d^2) (its maximum (2/3) sqrt(-1 / (3 k1)) reaches r_d); accepted just above, refused below,
+    for the lens and for the estimate."""
+    from ptp_drake.cli.main import main
+
+    i = Intrinsics()
+    r_d = np.hypot(max(i.u0, i.width - i.u0) / i.fku, max(i.v0, i.height - i.v0) / i.fkv)
+    k_min = -4.0 / (27.0 * r_d**2)  # -0.654
+    for k, rc in ((0.99 * k_min, 0), (1.01 * k_min, 2)):
+        assert main(["stability", "--features", "points", "--route", "direct", "--distortion", str(k), "0", "0", "0",
+                     "0"]) == rc  # fmt: skip
+        assert main(["stability", "--features", "points", "--route", "direct", "--distortion-error", str(k), "0",
+                     "0", "0", "0"]) == rc  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "distortion: the lens" in err[0] and "distortion_error: the lens" in err[1]
+    assert all("not invertible over the 782x582 image" in e for e in err)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--distortion", "-0.25", "0.08"], "distortion: takes 0, 5 (plumb_bob"),
+        (["--distortion-error", "0.1", "0", "0", "0", "0", "0"], "distortion_error: takes 0, 5"),
+        (["--distortion", "-0.25", "0.08", "0", "0", "inf"], "distortion: coefficients must be finite"),
+        (["--distortion-error", "0", "0", "0.3", "0", "0"], "distortion_error: the lens [0.0, 0.0, 0.3"),
+        (["--distortion-error", "0.1", "0", "0", "0", "0", "--sensor", "nominal"], "distortion_error: with a sensor"),
+    ],
+)
+def test_stability_cli_refuses_a_bad_lens_in_one_line(capsys, extra, message):
+    from ptp_drake.cli.main import main
+
+    assert main(["stability", "--features", "corrected", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err
+
+
+# --- campaigns: the estimated lens drawn per run (distortion_std) -----------------------------------------------
+
+
+def _lens_campaign(std, runs, **kw):
+    from ptp_drake.campaign.spec import CampaignSpec, draw_runs
+
+    spec = CampaignSpec(scenario="ideal", runs=runs, seed=1, noise=0.0, workers=0, distortion_std=std, **kw).validate()
+    base = spec.base_scenario()
+    base.intrinsics.distortion = list(PLUMB_BOB)
+    return spec, base, draw_runs(spec, range(runs), base)
+
+
+def test_drawn_lens_estimates_in_campaigns_batched_is_drake():
+    """Each run's estimated lens drawn (distortion_std): the batched route (per-run coefficients) replays through
+    the Drake route (Draws.scenario's distortion_error): same end reasons, ||e(T)|| / ||e(0)|| to 1e-6."""
+    from ptp_drake.campaign.batched import simulate_batch
+    from ptp_drake.campaign.drake_route import simulate_drake
+
+    spec, base, draws = _lens_campaign([0.05, 0.02, 0.001, 0.001, 0.0], 4, duration=4.0, translation_std=0.01,
+                                       rotation_std=3.0, max_tilt=25.0)  # fmt: skip
+    b = simulate_batch(base, "corrected", "constant", draws)
+    d = simulate_drake(base, "corrected", "constant", draws)
+    np.testing.assert_array_equal(b.reason, d.reason)
+    ran = b.reason == "time_limit"
+    assert ran.sum() >= 2
+    np.testing.assert_allclose(b.final_error_ratio[ran], d.final_error_ratio[ran], rtol=1e-6)
+    # the other draws are those of the campaign without the lens's: its normals come after every other draw
+    _, _, plain = _lens_campaign([], 4, duration=4.0, translation_std=0.01, rotation_std=3.0, max_tilt=25.0)
+    for f in ("translation", "rpy_deg", "intrinsics_error", "tilt_deg", "distance", "seed"):
+        np.testing.assert_array_equal(getattr(draws, f), getattr(plain, f))
+    assert plain.distortion_error is None and np.all(draws.distortion_error[:, 4] == 0.0)
+    sc = draws.scenario(base, 2)
+    np.testing.assert_array_equal(sc.estimated_intrinsics().distortion, np.add(PLUMB_BOB, draws.distortion_error[2]))
+    k = simulate_batch(base, "corrected", "constant", plain)
+    assert np.abs(k.final_error_ratio - b.final_error_ratio)[ran].min() > 1e-5  # the drawn lens shows
+
+
+def _rows(draws, idx):
+    """The Draws of rows ``idx``."""
+    return dc.replace(draws, **{f.name: None if getattr(draws, f.name) is None else getattr(draws, f.name)[idx]
+                                for f in dc.fields(draws)})  # fmt: skip
+
+
+def test_success_rate_falls_as_the_lens_estimate_spreads():
+    """At 26.2 s the run with the lens known just converges (||e(T)|| / ||e(0)|| = 0.0992 <= 0.1, fixed start
+    pose): the drawn lens errors spread the local gain sigma around 1 (Table 2's lens column: 0.95 .. 1.05), so
+    the slower runs end above 0.1. Success rate of 16 runs: 1, 0.625, 0.5 for k1 deviations 0, 0.03, 0.1 (k2 half
+    of it, p1 and p2 a fiftieth); the Drake route gives the batched end reasons and ratios on 3 runs of each."""
+    from ptp_drake.campaign.batched import simulate_batch
+    from ptp_drake.campaign.drake_route import simulate_drake
+
+    rates = []
+    for s in (0.0, 0.03, 0.1):
+        _, base, draws = _lens_campaign([s, s / 2, s / 50, s / 50, 0.0] if s else [], 16, duration=26.2)
+        b = simulate_batch(base, "points", "constant", draws)
+        rates.append(float(np.mean(b.reason == "converged")))
+        few = [int(np.argmin(b.final_error_ratio)), int(np.argmax(b.final_error_ratio)), 0]
+        d = simulate_drake(base, "points", "constant", _rows(draws, few))
+        np.testing.assert_array_equal(d.reason, b.reason[few])
+        np.testing.assert_allclose(d.final_error_ratio, b.final_error_ratio[few], rtol=1e-6)
+    assert rates[0] == 1.0 and rates[0] > rates[1] > rates[2]
+    print(f"success rate by k1 deviation 0, 0.03, 0.1: {rates}")
+
+
+def test_a_campaign_without_drawn_lens_is_byte_identical(tmp_path, capsys):
+    """distortion_std absent, empty or all zero: the same runs.csv bytes, campaign hash and columns (no draw, no
+    column, the identity without the field); a deviation > 0 changes the hash, not the other draws' columns, adds
+    the columns lens_k1 .. lens_k3 (draw_runs' values) and resumes without running a chunk again."""
+    import json
+
+    from ptp_drake.campaign.spec import CampaignSpec, draw_runs
+    from ptp_drake.cli.main import main
+
+    common = ["campaign", "--runs", "3", "--workers", "0", "--duration", "2", "--translation-std", "0.01",
+              "--max-tilt", "20", "--no-figures", "--quiet"]  # fmt: skip
+    outs = {}
+    for name, extra in (("none", []), ("zero", ["--distortion-std", "0", "0", "0", "0", "0"]),
+                        ("drawn", ["--distortion-std", "0.05", "0.02", "0.001", "0.001", "0"])):  # fmt: skip
+        assert main([*common, *extra, "--out", str(tmp_path / name)]) == 0
+        outs[name] = (
+            (tmp_path / name / "runs.csv").read_bytes(),
+            json.loads((tmp_path / name / "campaign.json").read_text()),
+        )
+    assert outs["zero"][0] == outs["none"][0]
+    assert outs["zero"][1]["campaign_sha256"] == outs["none"][1]["campaign_sha256"]
+    assert "distortion_std" not in outs["none"][1]["spec"]
+    assert outs["drawn"][1]["campaign_sha256"] != outs["none"][1]["campaign_sha256"]
+    plain, drawn = (o[0].decode().splitlines() for o in (outs["none"], outs["drawn"]))
+    head = plain[0].split(",")
+    upto = head.index("seed") + 1  # the draws' columns: the same values
+    for a, b in zip(plain[1:], drawn[1:]):
+        assert a.split(",")[:upto] == b.split(",")[:upto]
+    assert head == drawn[0].split(",")[:upto] + drawn[0].split(",")[upto + 5 :]
+    assert drawn[0].split(",")[upto : upto + 5] == ["lens_k1", "lens_k2", "lens_p1", "lens_p2", "lens_k3"]
+    spec = CampaignSpec(runs=3, workers=0, duration=2.0, translation_std=0.01, max_tilt=20.0,
+                        distortion_std=[0.05, 0.02, 0.001, 0.001, 0.0]).validate()  # fmt: skip
+    lens = draw_runs(spec, range(3)).distortion_error
+    cells = np.array([[float(c) for c in line.split(",")[upto : upto + 5]] for line in drawn[1:]])
+    np.testing.assert_allclose(cells, lens, rtol=1e-11)  # runs.csv's 12 digits
+    capsys.readouterr()
+    assert main(["campaign", "--resume", "--out", str(tmp_path / "drawn"), "--no-figures", "--quiet"]) == 0
+    assert "run again" not in capsys.readouterr().err
+    assert (tmp_path / "drawn" / "runs.csv").read_bytes() == outs["drawn"][0]
+
+
+@pytest.mark.parametrize(
+    "std, message",
+    [
+        ([0.05, 0.02], "distortion-std: takes 5 (k1 k2 p1 p2 k3) or 8"),
+        ([0.05, 0.0, 0.0, 0.0, -1.0], "absolute deviations >= 0"),
+        ([0.05, 0.0, 0.0, 0.0, float("nan")], "absolute deviations >= 0"),
+        ([0.22, 0.0, 0.0, 0.0, 0.0], "distortion-std: the estimated lens 3 deviations off"),
+    ],
+)
+def test_campaign_refuses_a_bad_distortion_std_in_one_line(tmp_path, capsys, std, message):
+    """Among them the invertibility bound of k1 alone (test_lens_invertibility_bound_is_the_closed_form): the
+    pinhole scenario's estimate 3 deviations off, k1 = -3 D, is invertible iff D <= 0.654 / 3 = 0.218."""
+    from ptp_drake.campaign.spec import CampaignSpec
+    from ptp_drake.cli.main import main
+
+    argv = ["campaign", "--runs", "2", "--workers", "0", "--out", str(tmp_path / "o"), "--distortion-std"]
+    assert main([*argv, *map(str, std)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err and not (tmp_path / "o").exists()
+    assert CampaignSpec(distortion_std=[0.21, 0.0, 0.0, 0.0, 0.0]).validate().draws_distortion()

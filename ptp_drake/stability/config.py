@@ -7,8 +7,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..camera import check_undistortion
 from ..choices import LAWS, check_choice
-from ..config import LaserCross, load_scenario
+from ..config import Intrinsics, LaserCross, load_scenario
+from ..config.camera import check_distortion
 from ..config.surface import SurfaceConfig
 from ..control import ServoLaw
 from ..diagrams import make_sensor_model
@@ -106,7 +108,17 @@ class StabilityConfig:
                 raise ConfigError(f"surface: expected a config.surface.SurfaceConfig, got {self.surface!r}")
             if not self.surface.validate().is_default_pose():
                 raise ConfigError("surface: the stability analysis takes a still surface at the default pose")
+        self._check_lens()
         return self
+
+    def _check_lens(self) -> None:
+        """The lens and its estimate: 0, 5 or 8 finite coefficients each, both invertible over the image
+        (camera.check_undistortion: the features undistort with the estimate, the world's pixels are the lens's)."""
+        check_distortion(self.distortion, "distortion")
+        check_distortion(self.distortion_error, "distortion_error")
+        lens = Intrinsics(distortion=[float(v) for v in self.distortion])
+        check_undistortion(lens, "distortion")
+        check_undistortion(lens.with_distortion_error([float(v) for v in self.distortion_error]), "distortion_error")
 
     def checked_period(self) -> float:
         """``period`` as a float; ConfigError unless it is finite and >= 0 (and the whole config valid)."""
