@@ -186,25 +186,32 @@ def steady_depth(run: RunConfig, speed: float) -> float:
 
 @dc.dataclass
 class Lag:
-    """The end of a tracking run: depth lag Z - Z* (m) and angular lag (rad, optical axis to normal), end reason."""
+    """The end of a tracking run: depth lag Z - Z* (m) and angular lag (rad, optical axis to normal), end reason;
+    ``t``, ``depth_t``, ``angle_t``: the same lags at every logged sample."""
 
     depth: float
     angle: float
     reason: str
+    t: np.ndarray = dc.field(default_factory=lambda: np.zeros(0), repr=False)
+    depth_t: np.ndarray = dc.field(default_factory=lambda: np.zeros(0), repr=False)
+    angle_t: np.ndarray = dc.field(default_factory=lambda: np.zeros(0), repr=False)
 
 
 def measured_lag(run: RunConfig) -> Lag:
-    """Simulate ``run`` and read its lag at the last logged sample against the plane where it then is."""
+    """Simulate ``run`` and read its lag at each logged sample against the plane where it then is (the last one:
+    ``depth``, ``angle``)."""
     r = simulate(run)
-    surface_cfg = run.scenario.surface
     from .surfaces import make_surface
 
-    surface = make_surface(surface_cfg)
-    R_WC, p_WC = vector_to_pose(r.X_WC[-1])
-    n_W, d_W = surface.plane(surface.pose(r.t[-1]))
-    n_C, D = plane_in_camera(R_WC, p_WC, n_W, d_W)
-    angle = float(np.arctan2(np.hypot(n_C[0], n_C[1]), n_C[2]))
-    return Lag(float(-D / n_C[2] - run.scenario.depth), angle, r.reason)
+    surface = make_surface(run.scenario.surface)
+    depth, angle = np.zeros(len(r.t)), np.zeros(len(r.t))
+    for k, (t, x) in enumerate(zip(r.t, r.X_WC)):
+        R_WC, p_WC = vector_to_pose(x)
+        n_W, d_W = surface.plane(surface.pose(t))
+        n_C, D = plane_in_camera(R_WC, p_WC, n_W, d_W)
+        angle[k] = np.arctan2(np.hypot(n_C[0], n_C[1]), n_C[2])
+        depth[k] = -D / n_C[2] - run.scenario.depth
+    return Lag(float(depth[-1]), float(angle[-1]), r.reason, np.asarray(r.t, float), depth, angle)
 
 
 def tracking_run(features: str, twist, feedforward: str = "none", *, gain=None, latency=None, duration=60.0,
@@ -219,11 +226,12 @@ def tracking_run(features: str, twist, feedforward: str = "none", *, gain=None, 
 
 
 def lag_table(
-    features=None, feedforwards=("none", "kalman"), duration: float = 60.0, motions=TABLE_MOTIONS, gain=None
-) -> list:
+    features=None, feedforwards=("none", "kalman"), duration: float = 60.0, motions=TABLE_MOTIONS, gain=None,
+    on_lag=None,
+) -> list:  # fmt: skip
     """Rows (motion, features, feedforward, closed form, measured, measured / closed form, end reason), at the
     paper's gain unless ``gain``: the depth lag (mm) for the motions along n, the angular lag (deg) for a rotation
-    (closed form omega / lambda, first order)."""
+    (closed form omega / lambda, first order). ``on_lag(label, features, feedforward, run, lag)`` after each run."""
     from .features import feature_names
 
     rows = []
@@ -239,6 +247,8 @@ def lag_table(
                         np.degrees(np.linalg.norm(twist[:3]) / lam) if rotation else 1e3 * steady_depth(run, -twist[5])
                     )
                 lag = measured_lag(run)
+                if on_lag is not None:
+                    on_lag(label, fs, ff, run, lag)
                 got = np.degrees(lag.angle) if rotation else 1e3 * lag.depth
                 rows.append((label, fs, ff, float(closed), float(got), float(got / closed), lag.reason))
     return rows
