@@ -19,6 +19,7 @@ from ..validation import check_fields, check_number, check_seed
 from . import sections as S
 from .campaign import campaign_section
 from .config import Figure, ReproduceConfig, Section, check_out_dir
+from .curved import curved_section
 from .diagram import diagram_blocks, render_diagram
 from .figures import ARM_CLAIM_RUNS, ARM_FIGURES, EXTRA_FIGURES, SIM_FIGURES
 from .html import PAPER_CITATION, build_html
@@ -68,6 +69,7 @@ def _build_report(cfg: ReproduceConfig) -> dict:
         + len(S.ARM_RUNS)
         + len(ARM_FIGURES)
         + len(ARM_CLAIM_RUNS)
+        + 2  # curved and moving parts
         + 1  # campaign
         + sensing_units(cfg)
     )
@@ -84,6 +86,7 @@ def _build_report(cfg: ReproduceConfig) -> dict:
             S.table2_section(cfg, bar),
             S.maps_section(cfg, bar),
             S.arm_section(cfg, bar),
+            curved_section(cfg, bar),
             campaign_section(cfg, bar),
             sensing_section(cfg, bar),
         ]
@@ -99,6 +102,7 @@ def _build_report(cfg: ReproduceConfig) -> dict:
         "fig26": by_key["fig26"].data,
         "table2": by_key["table2"].data,
         "maps": by_key["maps"].data,
+        "curved": by_key["curved"].data,
         "campaign": by_key["campaign"].data,
         "sensing": by_key["sensing"].data,
         "figures": [f.to_json() for s in sections for f in s.figures],
