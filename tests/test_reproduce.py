@@ -151,7 +151,9 @@ def test_out_pointing_at_a_file_exits_2(tmp_path, capsys):
     f.write_text("x")
     assert main(["reproduce", "--quick", "--quiet", "--out", str(f)]) == 2
     assert "--out" in capsys.readouterr().err
-    assert main(["reproduce", "--quick", "--quiet", "--seed", "-1", "--out", str(tmp_path / "r")]) == 2
+    with pytest.raises(SystemExit) as exc:  # refused by the parser (validation.seed_arg)
+        main(["reproduce", "--quick", "--quiet", "--seed", "-1", "--out", str(tmp_path / "r")])
+    assert exc.value.code == 2 and "--seed" in capsys.readouterr().err
 
 
 def test_diagram_fallback_draws_every_system_and_connection(tmp_path, monkeypatch):
@@ -227,3 +229,49 @@ def test_shape_checks_against_closed_forms():
     pts = shape_record(simulate(load_scenario("ideal"), "points", "constant"))
     assert shape_agrees("not pure exponential; non-monotonic rotations", pts) is True
     assert shape_agrees("strictly monotonic e and v", pts) is False
+
+
+def test_curved_section_numbers_are_the_closed_forms(report):
+    """Curved and moving parts. On a sphere the equilibrium's depth offset is R - sqrt(R^2 - L^2) (nearer when
+    convex, farther when concave) and the tilt sigma is 1 + Z*/a (convex) or 1 - Z*/a (concave), a = sqrt(R^2 - L^2),
+    so a concave sphere is unstable below sqrt(Z*^2 + L^2) (docs/surfaces.md). The receding plane's depth lag with
+    the proportional law is r / lambda (sigma = 1: ideal sensor, corrected features, linear in Z) within the 2 % of
+    tests/test_tracking.py, and below 2 % of it with the Kalman feedforward."""
+    import math
+
+    from ptp_drake.tracking import TABLE_MOTIONS
+
+    d, page, results = report
+    figs = {p: src for p, src, _ in FIGURE_RE.findall(page)}
+    for name in ("curved parts", "moving parts"):
+        png = d / figs[name]
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    section = re.search(r'<section id="curved">(.*?)</section>', page, re.S).group(1)
+    assert '<table class="curvature">' in section and '<table class="lag">' in section
+    sc = load_scenario("ideal")
+    L, Zs = sc.cross.baseline, sc.depth
+    curv = results["curved"]["curvature"]
+    spheres = [r for r in curv["rows"] if r["family"].startswith("sphere")]
+    assert {r["family"] for r in spheres} == {"sphere", "sphere, concave"}
+    for r in spheres:
+        R, concave = r["radius_m"], "concave" in r["family"]
+        a = math.sqrt(R * R - L * L)
+        offset_mm = 1e3 * (R - a) * (1.0 if concave else -1.0)
+        assert r["goal_depth_error_mm"] == pytest.approx(offset_mm, abs=1e-9)
+        tilt = 1.0 - Zs / a if concave else 1.0 + Zs / a
+        assert sum(abs(re_ - tilt) < 1e-6 and abs(im) < 1e-9 for re_, im in r["sigma"]) == 2
+        assert r["linearized_stable"] == (not concave or R > math.hypot(Zs, L))
+        if r["simulated_stable"]:  # the 2 cm start decays as exp(-0.5 t): about 0.01 mm left after 15 s
+            assert r["final_depth_error_mm"] == pytest.approx(offset_mm, abs=0.05)
+    trk = results["curved"]["tracking"]
+    speed = {label: -twist[5] for label, twist in TABLE_MOTIONS if not any(twist[:3])}
+    rows = [r for r in trk["rows"] if r["features"] == "corrected" and r["motion"] in speed]
+    assert {r["feedforward"] for r in rows} == {"none", "kalman"} and len(rows) >= 4
+    for r in rows:
+        closed_mm = 1e3 * speed[r["motion"]] / trk["gain"]
+        assert r["closed_form"] == pytest.approx(closed_mm, rel=1e-8)
+        assert trk["steady_lag_mm"][r["motion"]] == pytest.approx(closed_mm, rel=1e-12)
+        if r["feedforward"] == "none":
+            assert r["measured"] == pytest.approx(closed_mm, rel=0.02) and r["reason"] == "time_limit"
+        else:
+            assert abs(r["measured"]) < 0.02 * closed_mm
