@@ -12,9 +12,12 @@ direction identified from the first image; without it the plane estimate near
 the goal would depend on an arbitrary direction and the loop gain would be
 wrong (a measured effect: sigma = 0.18, 0.47, 0.54 instead of 1 under the
 misaligned scenario). The float solve
-runs in numpy; for AutoDiffXd inputs, a few Gauss-Newton steps are re-run on
-the AutoDiffXd residual from the converged float solution, which carries the
-derivatives of the solution (implicit function theorem) to the caller.
+runs in numpy and leaves a saddle of the cost (four spots that are not coplanar,
+seen from a symmetric pose: centred on a cylinder, u = 0 is a saddle between two
+minima) for the lower minimum; for AutoDiffXd inputs, Newton steps with the full
+Hessian are re-run on the AutoDiffXd gradient from the converged float solution,
+which carries the derivatives of the solution (implicit function theorem) to the
+caller, whether or not the spots are coplanar.
 
 Eq. 52 and its Jacobian are written once and broadcast over a batch axis; the
 Levenberg-Marquardt iteration is the per-frame one (called every control step),
@@ -65,6 +68,25 @@ def residual_jacobian(xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star:
     return J
 
 
+def residual_curvature(
+    xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior=(0.0, 0.0)
+) -> np.ndarray:
+    """(5, 5) or (N, 5, 5) second-order term sum_i r_i d^2 r_i / dxi^2 of the Hessian of |r|^2 / 2 (J^T J + it).
+
+    Eq. 52 is bilinear in (alpha, beta, gamma) and (u_xz, u_yz): d^2 r_x / (d(alpha, beta, gamma) d u_xz) =
+    -(p_x Z*, p_y Z*, 1), the same for r_y with u_yz, every other second derivative zero (the prior rows are linear).
+    Zero where the spots are coplanar (r = 0); a negative eigenvalue of the Hessian marks a saddle of the fit.
+    """
+    r = residuals(xi, x, x_star, Z_star, u_prior)
+    rx, ry, px, py = r[..., 0:4], r[..., 4:8], x[..., 0], x[..., 1]
+    S = np.zeros(r.shape[:-1] + (5, 5), dtype=np.result_type(xi, x, x_star))
+    for k, rk in ((3, rx), (4, ry)):
+        S[..., 0, k] = S[..., k, 0] = -Z_star * (rk * px).sum(-1)
+        S[..., 1, k] = S[..., k, 1] = -Z_star * (rk * py).sum(-1)
+        S[..., 2, k] = S[..., k, 2] = -rk.sum(-1)
+    return S
+
+
 def _initial_guess(x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior) -> tuple[np.ndarray, float]:
     """(alpha, beta, gamma) by linear least squares at u = u_prior (eq. 52 is linear in them): xi (5,), |r|^2."""
     xi0 = np.array([0.0, 0.0, 0.0, u_prior[0], u_prior[1]])
@@ -107,6 +129,25 @@ def _levenberg_marquardt(
     return xi
 
 
+def _escape_saddle(
+    xi: np.ndarray, x: np.ndarray, x_star: np.ndarray, Z_star: float, u_prior, w: float, max_iter: int, tol: float
+) -> np.ndarray:
+    """The LM solution xi, or, where the Hessian of |r|^2 / 2 has a negative eigenvalue there (a saddle: the four
+    spots are not coplanar and the pose is symmetric, e.g. centred on a cylinder), the lower of the two minima LM
+    reaches from xi +- 1e-3 along its eigenvector (sign fixed: largest component > 0; the + one on a tie)."""
+    for _ in range(3):
+        J = residual_jacobian(xi, x, x_star, Z_star, w)
+        H = J.T @ J + residual_curvature(xi, x, x_star, Z_star, u_prior)
+        lam, V = np.linalg.eigh(H)
+        if not lam[0] < -1e-9 * max(abs(lam[-1]), 1e-300):
+            return xi
+        v = V[:, 0] * np.sign(V[np.argmax(np.abs(V[:, 0])), 0])
+        ends = [_levenberg_marquardt(xi + t * v, x, x_star, Z_star, u_prior, w, max_iter, tol) for t in (1e-3, -1e-3)]
+        costs = [float(np.sum(residuals(e, x, x_star, Z_star, u_prior, w) ** 2)) for e in ends]
+        xi = ends[1] if costs[1] < costs[0] else ends[0]
+    return xi
+
+
 def _ok(xi: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(xi)) and xi[2] > 0.0)
 
@@ -125,6 +166,7 @@ def fit_plane_float(
     xi = _levenberg_marquardt(
         _initial_guess(x, x_star, Z_star, u_prior)[0], x, x_star, Z_star, u_prior, w, max_iter, tol
     )
+    xi = _escape_saddle(xi, x, x_star, Z_star, u_prior, w, max_iter, tol)
     if not _ok(xi):
         raise ServoTermination("singular_features", f"plane reconstruction (eq. 52) failed: xi = {xi}")
     return xi
@@ -135,6 +177,9 @@ def fit_plane(
 ) -> np.ndarray:
     """Solution xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52, float or AutoDiffXd.
 
+    For AutoDiffXd inputs, Newton steps on the AutoDiffXd gradient J^T r from the float solution, with the full
+    Hessian J^T J + sum_i r_i H_i (:func:`residual_curvature`, float values): after one step the derivative is
+    the implicit function theorem's, d xi = -H^-1 d(J^T r), also where the spots are not coplanar (r != 0).
     Args:
         u_prior, w: prior direction and its weight (0: the plain eq. 52).
     """
@@ -142,12 +187,13 @@ def fit_plane(
     if not (is_symbolic(x) or is_symbolic(x_star)):
         return xi0
     xi = xi0.astype(object)
+    S = residual_curvature(xi0, value(x), value(x_star), Z_star, u_prior)
     for _ in range(refine_steps):
         J = residual_jacobian(xi, x, x_star, Z_star, w)
         r = residuals(xi, x, x_star, Z_star, u_prior, w)
         JtJ = J.T @ J
         damping = 1e-13 * float(np.trace(value(JtJ)))
-        xi = xi - solve(JtJ + damping * np.eye(5), J.T @ r)
+        xi = xi - solve(JtJ + (S + damping * np.eye(5)), J.T @ r)
     return xi
 
 
