@@ -26,10 +26,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     ap.add_argument("--features", nargs="+", default=list(feature_names()), help="the feature sets (default: all)")
     ap.add_argument("--laws", nargs="+", default=["constant", "current"], help="the laws (default: both)")
+    ap.add_argument("--families", nargs="+", default=list(FAMILIES), choices=list(FAMILIES), help="surface families")
     ap.add_argument("--radii", nargs="+", type=float, default=list(RADII), help="the radii (m)")
     ap.add_argument("--duration", type=float, default=60.0, help="simulated time of each run (s)")
     args = ap.parse_args(argv)
-    features, laws, families, radii = args.features, args.laws, list(FAMILIES), args.radii
+    features, laws, families, radii = args.features, args.laws, args.families, args.radii
     if args.quick:
         features, laws, families, radii = ["corrected"], ["constant"], ["sphere", "sphere, concave"], (0.5, 2.0)
     t0 = time.perf_counter()

@@ -252,6 +252,8 @@ def test_a_mesh_that_does_not_parse_is_refused_and_one_the_rays_miss_ends_the_ru
         ("plane", "constant", "sphere", 1.0),
         ("points-combination", "constant", "cylinder x", 0.8),
         ("area-angles", "current", "sphere, concave", 2.0),
+        ("points", "current", "cylinder y", 0.5),
+        ("points", "current", "cylinder x", 1.0),
     ],
 )
 def test_curvature_table_linearize_and_the_run_agree(features, law, family, radius):
@@ -264,6 +266,61 @@ def test_curvature_table_linearize_and_the_run_agree(features, law, family, radi
     if row.linearized_stable:
         assert row.final_depth_error_mm == pytest.approx(row.goal_depth_error_mm, abs=1e-3)
         assert row.final_normal_error_deg == pytest.approx(row.goal_normal_error_deg, abs=1e-3)
+
+
+def test_plane_fit_leaves_the_saddle_of_symmetric_spots_and_its_derivative_is_exact_off_the_plane():
+    """Spots of a cylinder seen from its axis (the two arms at different depths, Z* +- 5.7 mm: not coplanar): eq. 52
+    has a saddle at u = 0 (the least-squares plane at u = 0, by lstsq) and the fit ends at a lower minimum (Hessian
+    J^T J + sum r H positive definite); off symmetry its AutoDiffXd derivative equals central finite differences."""
+    from ptp_drake.plane_fit import fit_plane, fit_plane_float, residual_curvature, residual_jacobian, residuals
+
+    Z, w, u0 = 0.6, 1e-3, np.zeros(2)
+    x_star = L / Z * np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+
+    def image(tilt):  # the x arm 5.7 mm deeper, tilted by +- tilt, the y arm 5.7 mm nearer
+        return x_star * (Z / np.array([Z + 0.0057 + tilt, Z - 0.0057, Z + 0.0057 - tilt, Z - 0.0057]))[:, None]
+
+    def hessian_and_cost(xi, x):
+        J = residual_jacobian(xi, x, x_star, Z, w)
+        return J.T @ J + residual_curvature(xi, x, x_star, Z, u0), float(
+            np.sum(residuals(xi, x, x_star, Z, u0, w) ** 2)
+        )
+
+    x = image(0.0)
+    J0 = residual_jacobian(np.zeros(5), x, x_star, Z)[:8, :3]
+    saddle = np.r_[np.linalg.lstsq(J0, -residuals(np.zeros(5), x, x_star, Z)[:8], rcond=None)[0], 0.0, 0.0]
+    H_saddle, cost_saddle = hessian_and_cost(saddle, x)
+    xi = fit_plane_float(x, x_star, Z, u0, w)
+    H, cost = hessian_and_cost(xi, x)
+    assert np.linalg.eigvalsh(H_saddle)[0] < 0.0 < np.linalg.eigvalsh(H)[0] and cost < 0.5 * cost_saddle
+    x8 = image(1e-4).ravel()
+    fun = lambda z: fit_plane(z.reshape(4, 2), x_star, Z, u0, w)  # noqa: E731
+    fd = np.column_stack([(fun(x8 + 1e-5 * e) - fun(x8 - 1e-5 * e)) / 2e-5 for e in np.eye(8)])
+    np.testing.assert_allclose(jacobian(fun, x8), fd, atol=1e-4 * np.abs(fd).max())
+
+
+@pytest.mark.parametrize("R", [0.5, 1.0])
+def test_linearize_at_a_cylinder_equilibrium_equals_finite_differences_of_the_rates(R):
+    """points / current on a y cylinder (the spots not coplanar, the plane fit in the interaction matrix): Drake's
+    Linearize A at the equilibrium equals the central finite differences of the diagram's float derivatives."""
+    from pydrake.systems.primitives import Linearize
+
+    from ptp_drake.servo import MakeFreeCameraServoDiagram
+    from ptp_drake.stability.config import StabilityConfig, sensor_and_law
+    from ptp_drake.stability.curvature import surface_of
+    from ptp_drake.stability.linearize import curved_goal_state, rates_at
+
+    cfg = StabilityConfig(features="points", law="current", depth=0.6, gain=0.5, surface=surface_of("cylinder y", R))
+    sc, sensor, _ = sensor_and_law(cfg)
+    sd = MakeFreeCameraServoDiagram(sc, "points", "current", log_period=None, with_noise=False, model=sensor.estimate)
+    ctx = sd.diagram.CreateDefaultContext()
+    q = curved_goal_state(sd, ctx, sc.depth)
+    sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(q)
+    A = Linearize(sd.diagram, ctx, equilibrium_check_tolerance=1e-6).A()
+    h = 1e-4
+    A_fd = np.column_stack([(rates_at(sd, ctx, q + h * e) - rates_at(sd, ctx, q - h * e)) / (2 * h) for e in np.eye(6)])
+    np.testing.assert_allclose(A, A_fd, atol=1e-4)
+    assert np.max(np.linalg.eigvals(A).real) < 1e-9
 
 
 @pytest.mark.parametrize("features", ["corrected", "points", "decoupled"])
