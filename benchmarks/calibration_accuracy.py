@@ -100,18 +100,20 @@ def worst(result: dict, keys: list[str]) -> str:
         return f"{min(v):.4g}-{max(v):.4g}"
 
     out = [
-        f"{len(rows)} calibrations: RMS {rng('rms_px')} px, line error at Z* {rng('line_error_mm')} mm, direction "
+        f"* {len(rows)} calibrations: RMS {rng('rms_px')} px, line error at Z* {rng('line_error_mm')} mm, direction "
         f"{rng('direction_error_deg')} deg, stated 1-sigma {rng('stated_se_mm')} mm"
     ]
     for k in keys:
         runs = [r["runs"][k] for r in rows if k in r["runs"]]
         ok = [r for r in runs if r["reason"] == "converged"]
         if not ok:
-            out.append(f"{k}: none of {len(runs)} converged")
+            out.append(f"* {k}: none of {len(runs)} converged")
             continue
         d = max(abs(r["depth_mm"]) for r in ok)
         p = max(r["parallelism_deg"] for r in ok)
-        out.append(f"{k}: {len(ok)} of {len(runs)} converged, worst |depth error| {d:.4f} mm, parallelism {p:.4f} deg")
+        out.append(
+            f"* {k}: {len(ok)} of {len(runs)} converged, worst |depth error| {d:.4f} mm, parallelism {p:.4f} deg"
+        )
     return "\n".join(out)
 
 
