@@ -87,8 +87,19 @@ class Surface:
         Raises:
             ServoTermination('laser_missed_plane') where a ray misses the surface or meets it behind the frame F
             (z_F <= 0, the camera's image side).
+
+        The default raises where :meth:`intersect_reach` says a ray does not reach (the curved surfaces); the plane
+        overrides it.
         """
-        raise NotImplementedError
+        p, reach = self.intersect_reach(X_WS, X_WF, p_FO, u_F)
+        if not np.all(reach):
+            where = "" if np.ndim(reach) == 0 else f"batch row {int(np.flatnonzero(~np.asarray(reach))[0])}: "
+            raise ServoTermination("laser_missed_plane", f"{where}{self.miss_message()}")
+        return p
+
+    def miss_message(self) -> str:
+        """What :meth:`intersect` says when a ray does not reach the surface."""
+        return f"a ray does not reach the {self.kind}"
 
     def intersect_reach(self, X_WS: Pose, X_WF: Pose, p_FO, u_F) -> tuple[np.ndarray, np.ndarray]:
         """(p_FS (..., k, 3), reach (...)): :meth:`intersect` without raising; ``reach`` is False on the rows where

@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..config.surface import load_mesh
-from ..errors import ServoTermination
 from ..scalar import value
 from .base import Pose, Surface, register_surface
 from .quadric import _dot, _rot, _rot_T
@@ -70,13 +69,9 @@ class Mesh(Surface):
         ok = hit & (value(mu) > 0.0) & (value(p[..., 2]) > 0.0)
         return p, np.all(ok, axis=-1)
 
-    def intersect(self, X_WS: Pose, X_WF: Pose, p_FO: np.ndarray, u_F: np.ndarray) -> np.ndarray:
-        """The spots (ServoTermination('laser_missed_plane') where a ray misses the mesh)."""
-        p, reach = self.intersect_reach(X_WS, X_WF, p_FO, u_F)
-        if not np.all(reach):
-            where = "" if np.ndim(reach) == 0 else f"batch row {int(np.flatnonzero(~np.asarray(reach))[0])}: "
-            raise ServoTermination("laser_missed_plane", f"{where}a ray misses the mesh {self.config.file!r}")
-        return p
+    def miss_message(self) -> str:
+        """A ray misses the mesh (named by its file)."""
+        return f"a ray misses the mesh {self.config.file!r}"
 
     def normal(self, X_WS: Pose, X_WF: Pose, p_F: np.ndarray) -> np.ndarray:
         """The hit triangle's normal at the points p_F, pointing away from the origin of F (the camera's side).

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ServoTermination
 from ..scalar import value
 from .base import Pose, Surface, register_surface
 
@@ -91,14 +90,6 @@ class Quadric(Surface):
         p = np.asarray(p_FO) + mu[..., None] * np.asarray(u_F)
         ok = (value(mu) > 0.0) & (value(p[..., 2]) > 0.0)
         return p, np.all(ok, axis=-1)
-
-    def intersect(self, X_WS: Pose, X_WF: Pose, p_FO: np.ndarray, u_F: np.ndarray) -> np.ndarray:
-        """The spots where the rays meet the surface (ServoTermination('laser_missed_plane') where one misses)."""
-        p, reach = self.intersect_reach(X_WS, X_WF, p_FO, u_F)
-        if not np.all(reach):
-            where = "" if np.ndim(reach) == 0 else f"batch row {int(np.flatnonzero(~np.asarray(reach))[0])}: "
-            raise ServoTermination("laser_missed_plane", f"{where}a ray does not reach the {self.kind}")
-        return p
 
     def normal(self, X_WS: Pose, X_WF: Pose, p_F: np.ndarray) -> np.ndarray:
         """(p - c)_perp / R times -1 (convex) or +1 (concave): away from the side the camera sees."""
