@@ -17,7 +17,7 @@ from ..config import load_scenario
 from ..config.surface import SurfaceConfig
 from ..errors import ConfigError
 from .config import CURVED_FIRST_OFFSET, CURVED_FIRST_TILT_DEG, NoEquilibriumError, StabilityConfig
-from .linearize import linearized_sigma
+from .linearize import goal_state, linearized_sigma
 
 #: The surface families of the table: (kind, concave, cylinder axis).
 FAMILIES = {
@@ -111,7 +111,7 @@ def analyse(
     try:
         out = linearized_sigma(cfg)
         lin, sigma = out.stable, [complex(z) for z in out.sigma]
-        gd, gn = goal_errors(surface, np.asarray(out.extra["goal_state"]), depth)
+        gd, gn = goal_errors(surface, np.asarray(out.extra.get("goal_state", goal_state(depth))), depth)
     except NoEquilibriumError as exc:
         note = str(exc)
     reason, stable, fd, fn = simulated_verdict(features, law, surface, depth, gain, duration)

@@ -42,7 +42,8 @@ def linearized_sigma(cfg: StabilityConfig) -> StabilityResult:
     q_star = curved_goal_state(sd, ctx, sc.depth) if cfg.is_curved() else goal_state(sc.depth)
     sd.plant.GetMyMutableContextFromRoot(ctx).get_mutable_continuous_state_vector().SetFromVector(q_star)
     out = linearize_continuous_goal(sd.diagram, ctx, sc.gain, "linearize")
-    out.extra["goal_state"] = [float(v) for v in q_star]
+    if cfg.is_curved():  # the equilibrium found on the part (on a plane it is the closed-form goal_state)
+        out.extra["goal_state"] = [float(v) for v in q_star]
     return out
 
 
