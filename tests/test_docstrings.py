@@ -43,6 +43,7 @@ NOT_A_PAPER_FORMULA = {
     "ptp_drake.camera.distort": "OpenCV's lens distortion, not in the paper (a pinhole there)",
     "ptp_drake.camera.undistort": "the inverse of OpenCV's lens distortion, not in the paper",
     "ptp_drake.camera.undistort_pixels": "undistorted pixels of OpenCV's camera model, not in the paper",
+    "ptp_drake.camera.check_undistortion": "the invertibility test of OpenCV's lens over the image, not in the paper",
 }
 
 EQUATION = re.compile(r"\beqs?\.\s*\d+", re.IGNORECASE)
