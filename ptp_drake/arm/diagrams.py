@@ -109,17 +109,24 @@ def _AddKinematicArm(b: DiagramBuilder, arm: ArmModel, scenario: Scenario, joint
     return camera_fk, plant, scene_graph
 
 
-def _AddDynamicArm(b: DiagramBuilder, arm: ArmModel, scenario: Scenario, joints, diff_ik, q0: np.ndarray):
-    """Dynamic mode: a time-stepping MultibodyPlant tracking the integrated (q, qdot) by inverse dynamics.
-
-    Returns (camera_fk, plant, scene_graph, tracking loggers of the reference and the measured state).
-    """
+def AddDynamicArmPlant(b: DiagramBuilder, arm: ArmModel, scenario: Scenario, q0: np.ndarray):
+    """The dynamic arm's time-stepping MultibodyPlant ("arm_plant", DYNAMIC_TIME_STEP) with its scene visuals,
+    finalized, at q0 by default (the simulated arm loop and the LCM cell). Returns (plant, scene graph, instance)."""
     plant, scene_graph = AddMultibodyPlantSceneGraph(b, DYNAMIC_TIME_STEP)
     plant.set_name("arm_plant")
     instance = AddArm(plant, arm.config)
     AddSceneVisuals(plant, arm, scenario)
     plant.Finalize()
     plant.SetDefaultPositions(instance, q0)
+    return plant, scene_graph, instance
+
+
+def _AddDynamicArm(b: DiagramBuilder, arm: ArmModel, scenario: Scenario, joints, diff_ik, q0: np.ndarray):
+    """Dynamic mode: a time-stepping MultibodyPlant tracking the integrated (q, qdot) by inverse dynamics.
+
+    Returns (camera_fk, plant, scene_graph, tracking loggers of the reference and the measured state).
+    """
+    plant, scene_graph, instance = AddDynamicArmPlant(b, arm, scenario, q0)
     camera_fk = b.AddNamedSystem("camera_fk", CameraForwardKinematics(arm, True))
     b.Connect(plant.get_state_output_port(instance), camera_fk.GetInputPort("q"))
     idc = b.AddNamedSystem(

@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 from drake import lcmt_iiwa_command, lcmt_iiwa_status, lcmt_image_array
 from pydrake.manipulation import IiwaCommandReceiver, IiwaControlMode, IiwaStatusSender
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.controllers import InverseDynamicsController
 from pydrake.systems.framework import DiagramBuilder, TriggerType
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
@@ -38,14 +37,13 @@ from pydrake.systems.primitives import (
 )
 
 from ..arm.diagrams import (
-    DYNAMIC_TIME_STEP,
     KD,
     KP,
-    AddSceneVisuals,
+    AddDynamicArmPlant,
     _AddKinematicArm,
     arm_initial_configuration,
 )
-from ..arm.model import AddArm, ArmModel, CameraForwardKinematics, DifferentialIK
+from ..arm.model import ArmModel, CameraForwardKinematics, DifferentialIK
 from ..arm.rendering import arm_rendering
 from ..config.run import RunConfig
 from ..control import ServoLaw
@@ -180,12 +178,7 @@ def _AddDynamicJoints(b: DiagramBuilder, arm: ArmModel, scenario, commanded, q0:
     inverse dynamics (the gains of the dynamic arm loop); the status reports q sampled at the status period.
 
     Returns (q port, camera_fk, the status's sample of q, plant, scene graph)."""
-    plant, scene_graph = AddMultibodyPlantSceneGraph(b, DYNAMIC_TIME_STEP)
-    plant.set_name("arm_plant")
-    instance = AddArm(plant, arm.config)
-    AddSceneVisuals(plant, arm, scenario)
-    plant.Finalize()
-    plant.SetDefaultPositions(instance, q0)
+    plant, scene_graph, instance = AddDynamicArmPlant(b, arm, scenario, q0)
     rate = b.AddNamedSystem("commanded_rate", DiscreteDerivative(6, period, suppress_initial_transient=True))
     b.Connect(commanded, rate.get_input_port())
     mux = b.AddNamedSystem("desired_state", Multiplexer([6, 6]))
