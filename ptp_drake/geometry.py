@@ -44,29 +44,51 @@ def rot_y(a):
 
 
 def laser_directions_L(direction_errors: np.ndarray) -> np.ndarray:
-    """Unit laser directions in L, Rot(X, e_x) Rot(Y, e_y) (0, 0, 1) (eqs. 208-209): (..., 4, 2) rad -> (..., 4, 3)."""
+    """Unit laser directions in L, Rot(X, e_x) Rot(Y, e_y) (0, 0, 1) (eqs. 208-209): (..., N, 2) rad -> (..., N, 3)."""
     e = np.asarray(direction_errors, float)
     cx, sx, cy, sy = np.cos(e[..., 0]), np.sin(e[..., 0]), np.cos(e[..., 1]), np.sin(e[..., 1])
     return np.stack([sy, -sx * cy, cx * cy], axis=-1)
 
 
-def laser_rays_C(L: float, R_CL: np.ndarray, p_CL: np.ndarray, direction_errors: np.ndarray | None = None):
-    """Origins p_CO (4x3) and unit directions u_C (4x3) of the lasers (eqs. 202-203).
+def tilted_directions(u_L: np.ndarray, direction_errors: np.ndarray) -> np.ndarray:
+    """Rot(X, e_x) Rot(Y, e_y) u_L for each laser (eqs. 208-209 applied to a layout's own directions):
+    u_L (N, 3), errors (..., N, 2) rad -> (..., N, 3). For u_L = (0, 0, 1) it is :func:`laser_directions_L`."""
+    e = np.asarray(direction_errors, float)
+    cx, sx, cy, sy = np.cos(e[..., 0]), np.sin(e[..., 0]), np.cos(e[..., 1]), np.sin(e[..., 1])
+    ux, uy, uz = u_L[..., 0], u_L[..., 1], u_L[..., 2]
+    vx, vz = cy * ux + sy * uz, -sy * ux + cy * uz  # Rot(Y, e_y) u
+    return np.stack([vx, cx * uy - sx * vz, sx * uy + cx * vz], axis=-1)
+
+
+def laser_rays_C(
+    L: float,
+    R_CL: np.ndarray,
+    p_CL: np.ndarray,
+    direction_errors: np.ndarray | None = None,
+    layout: tuple[np.ndarray, np.ndarray] | None = None,
+):
+    """Origins p_CO (Nx3) and unit directions u_C (Nx3) of the lasers (eqs. 202-203).
 
     Args:
-        L: distance of each laser from the cross centre (m).
-        R_CL, p_CL: pose of the laser-cross frame L in the camera frame C; a batch of N crosses,
-            R_CL (N, 3, 3) and p_CL (N, 3) (:func:`rpy_matrices`), gives rays of shape (N, 4, 3).
-        direction_errors: optional (4, 2), or (N, 4, 2) for a batch, small rotations (rad) of each laser
+        L: distance of each laser from the cross centre (m); unused with a ``layout``.
+        R_CL, p_CL: pose of the laser-cross frame L in the camera frame C; a batch of M crosses,
+            R_CL (M, 3, 3) and p_CL (M, 3) (:func:`rpy_matrices`), gives rays of shape (M, N, 3).
+        direction_errors: optional (N, 2), or (M, N, 2) for a batch, small rotations (rad) of each laser
             about the X and Y axes of L (lasers not exactly parallel).
+        layout: None, the paper's cross of four lasers at L (Table 1); or (p_LO, u_L), N x 3 each, the lasers'
+            origins and unit directions in L (config.layout.LaserLayout).
     Returns:
-        (p_CO, u_C), each of shape (4, 3) (or (N, 4, 3)).
+        (p_CO, u_C), each of shape (N, 3) (or (M, N, 3)).
     """
-    u_L = np.tile(np.array([0.0, 0.0, 1.0]), (4, 1))
-    if direction_errors is not None:
-        u_L = laser_directions_L(direction_errors)
+    if layout is None:
+        p_LO, u_L = L * LASER_AXES_L, np.tile(np.array([0.0, 0.0, 1.0]), (4, 1))
+        if direction_errors is not None:
+            u_L = laser_directions_L(direction_errors)
+    else:
+        p_LO, u_L = (np.asarray(a, float) for a in layout)
+        if direction_errors is not None:
+            u_L = tilted_directions(u_L, direction_errors)
     R_LC = np.swapaxes(R_CL, -1, -2)
-    p_LO = L * LASER_AXES_L
     p_CO = p_LO @ R_LC + np.asarray(p_CL)[..., None, :]
     u_C = u_L @ R_LC
     return p_CO, u_C
@@ -115,7 +137,7 @@ def _spots(p_CO, u_C, n_u, dist):
 
 
 def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np.ndarray:
-    """3-D spots p_CS (4x3) where the lasers hit the plane n.X + D = 0 (eqs. 8, 20).
+    """3-D spots p_CS (Nx3) where the N lasers hit the plane n.X + D = 0 (eqs. 8, 20).
 
     Raises:
         ServoTermination('laser_missed_plane') if a laser is parallel to the plane,
@@ -123,7 +145,7 @@ def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np
     """
     n_u = u_C @ n_C
     dist = p_CO @ n_C + D
-    for i in range(4):
+    for i in range(len(n_u)):
         nu, di = scalar_value(n_u[i]), scalar_value(dist[i])
         # A laser reaches the plane iff it points towards it (n.u > 0 with the
         # convention n away from the camera) and its origin is on the camera side.
@@ -133,7 +155,7 @@ def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np
                 f"laser {i + 1} does not reach the plane (n.u = {nu:.3g}, signed distance of its origin = {di:.3g} m)",
             )
     p_CS = _spots(p_CO, u_C, n_u, dist)
-    for i in range(4):
+    for i in range(len(p_CS)):
         if scalar_value(p_CS[i, 2]) <= RAY_EPS:
             raise ServoTermination(
                 "laser_missed_plane",
@@ -143,10 +165,11 @@ def intersect_plane(n_C: np.ndarray, D, p_CO: np.ndarray, u_C: np.ndarray) -> np
 
 
 def intersect_plane_batch(n_C: np.ndarray, D: np.ndarray, p_CO: np.ndarray, u_C: np.ndarray):
-    """:func:`intersect_plane` (eqs. 8, 20) for N planes and sensors: n_C (N, 3), D (N,), p_CO and u_C (N, 4, 3).
+    """:func:`intersect_plane` (eqs. 8, 20) for N planes and sensors: n_C (N, 3), D (N,), p_CO and u_C (N, K, 3)
+    for K lasers.
 
     Returns:
-        (p_CS (N, 4, 3), reach (N,) bool): ``reach`` is False where intersect_plane would raise
+        (p_CS (N, K, 3), reach (N,) bool): ``reach`` is False where intersect_plane would raise
         laser_missed_plane (those rows of p_CS are meaningless).
     """
     n_u = np.einsum("...kj,...j->...k", u_C, n_C)
@@ -158,7 +181,7 @@ def intersect_plane_batch(n_C: np.ndarray, D: np.ndarray, p_CO: np.ndarray, u_C:
 
 
 def normalized_points(p_CS: np.ndarray) -> np.ndarray:
-    """Normalized image coordinates x = X / Z of the four spots (those of eq. 6), shape (4, 2)."""
+    """Normalized image coordinates x = X / Z of the spots (those of eq. 6), shape (N, 2)."""
     return p_CS[:, :2] / p_CS[:, 2:3]
 
 

@@ -49,9 +49,9 @@ def point_interaction(X0: np.ndarray, x: np.ndarray, Z, n_C: np.ndarray) -> np.n
 
 
 def spots_interaction(X0: np.ndarray, p_CS: np.ndarray, n_C: np.ndarray) -> np.ndarray:
-    """8x6 stacked interaction matrix of the four spots (eqs. 18-19 per spot), rows (x1, y1, ..., x4, y4)."""
+    """2N x 6 stacked interaction matrix of the N spots (eqs. 18-19 per spot), rows (x1, y1, ..., xN, yN)."""
     x = p_CS[:, :2] / p_CS[:, 2:3]
-    return np.vstack([point_interaction(X0[i], x[i], p_CS[i, 2], n_C) for i in range(4)])
+    return np.vstack([point_interaction(X0[i], x[i], p_CS[i, 2], n_C) for i in range(len(X0))])
 
 
 def ideal_spots(L: float, n_C: np.ndarray, D):

@@ -63,7 +63,7 @@ def check_reaches_image(sensor: Sensor, scenario: Scenario) -> Sensor:
     z0, z1 = sorted((float(scenario.depth), float(scenario.initial_distance)))
     Z = np.linspace(z0, z1, 9)
     intr = scenario.intrinsics
-    for k in range(4):
+    for k in range(sensor.n_lasers):
         if sensor.u_C[k, 2] <= 1e-9:
             raise ConfigError(f"sensor ({sensor.name}): laser {k + 1} does not point forward (u_z <= 0)")
         px = np.array([project(intr, sensor.points_at_depth(z)[k : k + 1])[0] for z in Z])
@@ -80,7 +80,7 @@ def check_reaches_image(sensor: Sensor, scenario: Scenario) -> Sensor:
 
 @dc.dataclass(frozen=True, eq=False)
 class Sensor:
-    """The estimated sensor: intrinsics and laser rays p_CO, u_C (4x3 each, u_C unit) in the camera frame.
+    """The estimated sensor: intrinsics and laser rays p_CO, u_C (N x 3 each, N >= 3, u_C unit) in the camera frame.
 
     ``baseline`` is the L of the ideal model (Table 1) used by the interaction matrices; None: half the mean
     distance between opposite lasers at Z_C = 0 (:meth:`ideal_baseline`). ``plane_from_lines``: the feature side
@@ -97,13 +97,18 @@ class Sensor:
     plane_from_lines: bool = True
 
     def __post_init__(self):
-        u = np.asarray(self.u_C, float).reshape(4, 3)
-        object.__setattr__(self, "p_CO", np.asarray(self.p_CO, float).reshape(4, 3))
+        u = np.asarray(self.u_C, float).reshape(-1, 3)
+        object.__setattr__(self, "p_CO", np.asarray(self.p_CO, float).reshape(-1, 3))
         object.__setattr__(self, "u_C", u / np.linalg.norm(u, axis=1, keepdims=True))
+
+    @property
+    def n_lasers(self) -> int:
+        """N, the number of lasers."""
+        return len(self.u_C)
 
     @classmethod
     def from_file(cls, sensor: SensorFile, name: str | None = None) -> Sensor:
-        """The model of a sensor file (its four lines and intrinsics); ``name`` defaults to ``file (MODEL)``."""
+        """The model of a sensor file (its lines and intrinsics); ``name`` defaults to ``file (MODEL)``."""
         sensor.validate()
         p_CO, u_C = sensor.rays()
         L = sensor.cross.baseline if sensor.model == "cross" and sensor.cross is not None else None
@@ -117,10 +122,12 @@ class Sensor:
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, which: str) -> Sensor:
-        """``nominal``: the ideal cross of baseline L with the estimated intrinsics; ``true``: the scenario's sensor."""
+        """``nominal``: the ideal cross of baseline L (or the scenario's layout, at the camera centre, unrotated) with
+        the estimated intrinsics; ``true``: the scenario's sensor."""
         check_choice(which, SCENARIO_MODELS, "sensor")
         if which == "nominal":
-            return cls.from_cross(LaserCross(baseline=scenario.cross.baseline), scenario.estimated_intrinsics(), which)
+            nominal = LaserCross(baseline=scenario.cross.baseline, layout=scenario.cross.layout)
+            return cls.from_cross(nominal, scenario.estimated_intrinsics(), which)
         return cls.from_cross(scenario.cross, scenario.intrinsics, which)
 
     @classmethod
@@ -138,26 +145,29 @@ class Sensor:
         return _ideal_cross(float(L))
 
     def ideal_baseline(self) -> float:
-        """L of the ideal model: ``baseline`` or half the mean distance of lasers 1-3 and 2-4 on Z_C = 0."""
+        """L of the ideal model: ``baseline``, or for four lasers half the mean distance of lasers 1-3 and 2-4 on
+        Z_C = 0, or for N lasers their RMS distance from their centroid on Z_C = 0."""
         if self.baseline is not None:
             return float(self.baseline)
         X0 = reference_points_X0(self.p_CO, self.u_C)
+        if self.n_lasers != 4:
+            return float(np.sqrt(np.mean(np.sum((X0 - X0.mean(axis=0)) ** 2, axis=1))))
         return 0.25 * float(np.linalg.norm(X0[0] - X0[2]) + np.linalg.norm(X0[1] - X0[3]))
 
     def spots(self, n_C: np.ndarray, D) -> np.ndarray:
-        """Spots p_CS (4x3) of the model's lasers on the plane n.X + D = 0 (eq. 20)."""
+        """Spots p_CS (N x 3) of the model's lasers on the plane n.X + D = 0 (eq. 20)."""
         return intersect_plane(n_C, D, self.p_CO, self.u_C)
 
     def points_at_depth(self, Z) -> np.ndarray:
-        """The points (4x3) of the rays at camera depth Z (geometry.points_at_depth)."""
+        """The points (N x 3) of the rays at camera depth Z (geometry.points_at_depth)."""
         return points_at_depth(self.p_CO, self.u_C, Z)
 
     def desired_points(self, Z_star: float) -> np.ndarray:
-        """Normalized desired image x* (4x2) predicted by the model at the plane Z = Z* (no image needed)."""
+        """Normalized desired image x* (N x 2) predicted by the model at the plane Z = Z* (no image needed)."""
         return normalized_points(self.spots(np.array([0.0, 0.0, 1.0]), -float(Z_star)))
 
     def segments(self, depth_range: tuple[float, float]) -> np.ndarray:
-        """Pixel end points (4, 2, 2) of each laser's epipolar segment: the projections of its points at the
+        """Pixel end points (N, 2, 2) of each laser's epipolar segment: the projections of its points at the
         camera depths Z_min ([i, 0]) and Z_max ([i, 1]); ConfigError unless 0 < Z_min < Z_max and every u_z > 0."""
         z0, z1 = (float(z) for z in depth_range)
         if not 0 < z0 < z1:
@@ -168,22 +178,22 @@ class Sensor:
         return np.stack(ends, axis=1)
 
     def vanishing_points(self) -> np.ndarray:
-        """Pixels (4x2) of the lasers' vanishing points (the end of each half-line of positive depth)."""
+        """Pixels (N x 2) of the lasers' vanishing points (the end of each half-line of positive depth)."""
         return project(self.intrinsics, self.u_C)
 
     def triangulate(self, x: np.ndarray) -> np.ndarray:
-        """Spots p_CS (4x3) on the laser lines closest to the pixel rays (x, y, 1) of normalized points x (4x2).
+        """Spots p_CS (N x 3) on the laser lines closest to the pixel rays (x, y, 1) of normalized points x (N x 2).
 
         For each laser the point p + mu u minimizing its distance to the ray t (x, y, 1):
         mu = ((r.u)(r.p) - (r.r)(u.p)) / ((r.r) - (r.u)^2), u unit. Float or AutoDiffXd x.
         """
-        x = np.asarray(x).reshape(4, 2)
+        x = np.asarray(x).reshape(-1, 2)
         r = np.column_stack([x[:, 0], x[:, 1], 1.0 + 0.0 * x[:, 0]])
         p, u = self.p_CO, self.u_C
         rr, ru = np.sum(r * r, axis=1), np.sum(r * u, axis=1)
         rp, up = np.sum(r * p, axis=1), np.sum(u * p, axis=1)
         den = rr - ru * ru
-        for i in range(4):
+        for i in range(len(den)):
             if scalar_value(den[i]) <= 1e-12 * scalar_value(rr[i]):
                 raise ServoTermination("singular_features", f"laser {i + 1} is parallel to its pixel ray")
         mu = (ru * rp - rr * up) / den
@@ -202,7 +212,7 @@ class Sensor:
         return np.array([abg[0], abg[1], abg[2], u[0] / u[2] + 0.0 * abg[0], u[1] / u[2] + 0.0 * abg[0]])
 
     def lines(self) -> list[LaserLine]:
-        """The four lines (point on Z_C = 0, unit direction with Z > 0)."""
+        """The lines (point on Z_C = 0, unit direction with Z > 0)."""
         return lines_from_rays(self.p_CO, self.u_C)
 
 

@@ -2,8 +2,8 @@
 
 :class:`SensorFile` is the YAML file written by ``ptp-drake calibrate`` and read by ``--sensor``
 (``yaml_load_typed`` / ``yaml_dump_typed``). Its ``model`` is ``cross`` (the paper's parametrisation: the pose
-C M_L of a cross of four parallel lasers at distance L from its centre, Appendix B) or ``lines`` (four
-independent lines). Both carry the four ``lines`` (the point where a line crosses the camera plane Z_C = 0 and
+C M_L of a cross of four parallel lasers at distance L from its centre, Appendix B, or of any laser layout in
+the frame L, ``cross.layout``) or ``lines`` (N >= 3 independent lines). Both carry the N ``lines`` (the point where a line crosses the camera plane Z_C = 0 and
 its unit direction with positive Z), which are what the servo loop uses.
 """
 
@@ -20,6 +20,7 @@ from ..inputs import read_yaml_input
 from ..outputs import atomic_write_text
 from .camera import Intrinsics
 from .cross import LaserCross
+from .layout import MAX_LASERS, MIN_LASERS
 
 #: How far a ``cross`` file's lines may be from the lines of its cross (point on Z_C = 0 in m, direction in rad).
 #: ``yaml_dump_typed`` writes floats to round-trip, so a file calibrate wrote agrees to ~1e-16; 1e-6 admits a
@@ -99,7 +100,7 @@ class CalibrationFit:
 
 @dc.dataclass
 class SensorFile:
-    """A sensor model on disk: intrinsics, the model's parameters and the four laser lines (camera frame).
+    """A sensor model on disk: intrinsics, the model's parameters and the N laser lines (camera frame).
 
     ``cross`` holds the cross pose and baseline for ``model: cross`` (its ``direction_errors_deg`` stays empty:
     the lasers are parallel); ``lines`` is authoritative for both models.
@@ -123,8 +124,11 @@ class SensorFile:
                 raise ConfigError(
                     f"{what}.cross.direction_errors_deg: the cross model has parallel lasers (leave empty)"
                 )
-        if sorted(line.laser for line in self.lines) != [1, 2, 3, 4]:
-            raise ConfigError(f"{what}.lines: needs one line for each laser 1, 2, 3, 4")
+        n = self.cross.n_lasers if self.model == "cross" and self.cross is not None else len(self.lines)
+        if not MIN_LASERS <= n <= MAX_LASERS:
+            raise ConfigError(f"{what}.lines: needs {MIN_LASERS} to {MAX_LASERS} lines, got {n}")
+        if sorted(line.laser for line in self.lines) != list(range(1, n + 1)):
+            raise ConfigError(f"{what}.lines: needs one line for each laser 1, ..., {n}")
         for line in self.lines:
             p, u = np.asarray(line.point, float), np.asarray(line.direction, float)
             if p.shape != (3,) or u.shape != (3,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(u))):
@@ -154,7 +158,7 @@ class SensorFile:
                 )
 
     def rays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(p_CO, u_C), 4x3 each, in laser order 1-4."""
+        """(p_CO, u_C), N x 3 each, in laser order 1..N."""
         by_laser = sorted(self.lines, key=lambda line: line.laser)
         return np.array([line.point for line in by_laser], float), np.array(
             [line.direction for line in by_laser], float
@@ -162,11 +166,11 @@ class SensorFile:
 
 
 def lines_from_rays(p_CO: np.ndarray, u_C: np.ndarray) -> list[LaserLine]:
-    """The four LaserLine of rays (any origins): point on Z_C = 0 (eq. 206), direction normalized with Z > 0."""
+    """The LaserLine of each of N rays (any origins): point on Z_C = 0 (eq. 206), direction normalized with Z > 0."""
     u = np.asarray(u_C, float) / np.linalg.norm(u_C, axis=1, keepdims=True)
     u = u * np.sign(u[:, 2:3])
     X0 = reference_points_X0(np.asarray(p_CO, float), u)
-    return [LaserLine(i + 1, [float(v) + 0.0 for v in X0[i]], [float(v) + 0.0 for v in u[i]]) for i in range(4)]
+    return [LaserLine(i + 1, [float(v) + 0.0 for v in X0[i]], [float(v) + 0.0 for v in u[i]]) for i in range(len(u))]
 
 
 def cross_sensor_file(cross: LaserCross, intrinsics: Intrinsics, fit: CalibrationFit | None = None) -> SensorFile:
