@@ -31,7 +31,7 @@ from scipy.optimize import least_squares
 
 from ..camera import project
 from ..choices import SENSOR_PARAMETRISATIONS, check_choice
-from ..config import Intrinsics, LaserCross
+from ..config import Intrinsics, LaserCross, LaserLayout
 from ..config.sensor import (
     CalibrationFit,
     LineUncertainty,
@@ -78,30 +78,64 @@ MAX_ROUNDS = 4
 
 CROSS_NAMES = ("roll", "pitch", "yaw", "tx", "ty", "baseline")
 LINE_NAMES = tuple(f"laser{k}.{q}" for k in range(1, 5) for q in ("X0", "Y0", "a", "b"))
+#: ``layout`` below: None, the paper's cross; or (p_LO, u_L), N x 3 each, a layout's lasers in L (LaserLayout.p_LO,
+#: u_L), whose ``cross`` model is the mount pose C M_L alone (the layout known): roll, pitch, yaw, t_x, t_y and, when
+#: the lasers are not parallel, t_z (parallel lasers: t_z is the gauge, as for the cross).
 
 
-def rays_from_theta(model: str, theta: np.ndarray, gauge_z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def line_names(n: int) -> tuple[str, ...]:
+    """Names of the 4n ``lines`` parameters of n lasers (LINE_NAMES for four)."""
+    return LINE_NAMES if n == 4 else tuple(f"laser{k}.{q}" for k in range(1, n + 1) for q in ("X0", "Y0", "a", "b"))
+
+
+def layout_is_parallel(layout) -> bool:
+    """True when the lasers (p_LO, u_L) of a layout share one direction (t_z along them is not observable)."""
+    u = np.asarray(layout[1], float)
+    return bool(np.all(np.linalg.norm(np.cross(u, u[0]), axis=1) <= 1e-9))
+
+
+def cross_names(layout=None) -> tuple[str, ...]:
+    """Names of the ``cross`` parameters: CROSS_NAMES for the paper's cross, the mount pose for a layout."""
+    if layout is None:
+        return CROSS_NAMES
+    return CROSS_NAMES[:5] if layout_is_parallel(layout) else (*CROSS_NAMES[:5], "tz")
+
+
+def n_lasers_of(model: str, theta: np.ndarray, layout=None) -> int:
+    """N, the lasers a parameter vector describes (``lines``: 4 parameters each)."""
+    if model == "lines":
+        return len(theta) // 4
+    return 4 if layout is None else len(layout[0])
+
+
+def rays_from_theta(model: str, theta: np.ndarray, gauge_z: float = 0.0, layout=None) -> tuple[np.ndarray, np.ndarray]:
     """(p_CO, u_C) of a parameter vector: ``cross`` (roll, pitch, yaw rad, t_x, t_y m, L m; t_z = gauge_z, eqs.
-    202-203) or ``lines`` (per laser X0, Y0, a, b: the line (X0, Y0, 0) + mu (a, b, 1)); float or AutoDiffXd."""
+    202-203; with a ``layout``, its lasers at the pose (roll, pitch, yaw, t_x, t_y[, t_z])) or ``lines`` (per laser
+    X0, Y0, a, b: the line (X0, Y0, 0) + mu (a, b, 1), any number of lasers); float or AutoDiffXd."""
     sym = is_symbolic(theta)
     theta = np.asarray(theta, dtype=object if sym else float)
     if model == "cross":
         T = AutoDiffXd if sym else float
         R_CL = (RotationMatrix_[T] if sym else RotationMatrix)((RollPitchYaw_[T] if sym else RollPitchYaw)(theta[:3]))
-        p_CL = np.array([theta[3], theta[4], T(gauge_z)], dtype=object if sym else float)
-        return laser_rays_C(theta[5], R_CL.matrix(), p_CL)
-    q = theta.reshape(4, 4)
+        if layout is None:
+            p_CL = np.array([theta[3], theta[4], T(gauge_z)], dtype=object if sym else float)
+            return laser_rays_C(theta[5], R_CL.matrix(), p_CL)
+        t_z = theta[5] if len(theta) == 6 else T(gauge_z)
+        p_CL = np.array([theta[3], theta[4], t_z], dtype=object if sym else float)
+        return laser_rays_C(0.0, R_CL.matrix(), p_CL, layout=layout)
+    q = theta.reshape(-1, 4)
+    n = len(q)
     zero, one = (AutoDiffXd(0.0), AutoDiffXd(1.0)) if sym else (0.0, 1.0)
-    col = np.full(4, zero, dtype=object) if sym else np.zeros(4)
-    ones = np.full(4, one, dtype=object) if sym else np.ones(4)
+    col = np.full(n, zero, dtype=object) if sym else np.zeros(n)
+    ones = np.full(n, one, dtype=object) if sym else np.ones(n)
     return np.column_stack([q[:, 0], q[:, 1], col]), np.column_stack([q[:, 2], q[:, 3], ones])
 
 
-def ray_jacobians(model: str, theta: np.ndarray, gauge_z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """d p_CO / d theta and d u_C / d theta, (4, 3, n) each (AutoDiffXd of rays_from_theta)."""
-    n = len(theta)
-    G = jacobian(lambda th: np.concatenate([a.reshape(-1) for a in rays_from_theta(model, th, gauge_z)]), theta)
-    return G[:12].reshape(4, 3, n), G[12:].reshape(4, 3, n)
+def ray_jacobians(model: str, theta: np.ndarray, gauge_z: float = 0.0, layout=None) -> tuple[np.ndarray, np.ndarray]:
+    """d p_CO / d theta and d u_C / d theta, (N, 3, n) each (AutoDiffXd of rays_from_theta)."""
+    n, N = len(theta), n_lasers_of(model, theta, layout)
+    G = jacobian(lambda th: np.concatenate([a.reshape(-1) for a in rays_from_theta(model, th, gauge_z, layout)]), theta)
+    return G[: 3 * N].reshape(N, 3, n), G[3 * N :].reshape(N, 3, n)
 
 
 def line_theta(p_CO: np.ndarray, u_C: np.ndarray) -> np.ndarray:
@@ -127,14 +161,17 @@ def cross_theta_in_gauge(cross: LaserCross, gauge_z: float) -> np.ndarray:
     return theta
 
 
-def canonical_cross_theta(theta: np.ndarray) -> np.ndarray:
+def canonical_cross_theta(theta: np.ndarray, layout=None) -> np.ndarray:
     """The canonical ``cross`` parameters of the same four labelled lines: L > 0 (L -> -L with R_CL -> R_CL Rz(pi)
     maps every laser onto itself, eqs. 202-203) and Drake's RollPitchYaw of R_CL (pitch in [-90, 90] deg, roll and
     yaw in [-180, 180]: the second roll-pitch-yaw solution and the 2 pi periods removed). The translation (in the
     gauge) is unchanged. ConfigError if the lasers point away from the camera (u_z <= 0: no labelled cross with
-    u_z > 0 has these lines)."""
+    u_z > 0 has these lines). With a ``layout`` (no baseline) only the angles are made canonical."""
     theta = np.asarray(theta, float).copy()
     R = RotationMatrix(RollPitchYaw(theta[:3])).matrix()
+    if layout is not None:
+        theta[:3] = RollPitchYaw(RotationMatrix(R)).vector()
+        return theta
     if theta[5] < 0:
         R, theta[5] = R @ np.diag([-1.0, -1.0, 1.0]), -theta[5]
     if R[2, 2] <= 0:
@@ -157,10 +194,10 @@ def _point_jacobian(intr: Intrinsics, P: np.ndarray, n: np.ndarray, u: np.ndarra
 
 
 def reprojection_residuals(
-    theta: np.ndarray, model: str, obs: Observations, intr: Intrinsics, gauge_z: float = 0.0
+    theta: np.ndarray, model: str, obs: Observations, intr: Intrinsics, gauge_z: float = 0.0, layout=None
 ) -> np.ndarray:
     """Predicted minus observed pixels, (u, v) of every row (2m,); rays that miss their plane get MISS_PX."""
-    p, u = rays_from_theta(model, theta, gauge_z)
+    p, u = rays_from_theta(model, theta, gauge_z, layout)
     P, ok = spots_on_planes(p[obs.laser - 1], u[obs.laser - 1], obs.n, obs.d)
     P[~ok] = np.array([0.0, 0.0, 1.0])
     r = project(intr, P) - obs.uv
@@ -169,13 +206,13 @@ def reprojection_residuals(
 
 
 def reprojection_jacobian(
-    theta: np.ndarray, model: str, obs: Observations, intr: Intrinsics, gauge_z: float = 0.0
+    theta: np.ndarray, model: str, obs: Observations, intr: Intrinsics, gauge_z: float = 0.0, layout=None
 ) -> np.ndarray:
     """(2m, n) d reprojection_residuals / d theta, analytic (zero on the rows whose ray misses its plane)."""
-    p, u = rays_from_theta(model, theta, gauge_z)
-    Gp, Gu = ray_jacobians(model, theta, gauge_z)
+    p, u = rays_from_theta(model, theta, gauge_z, layout)
+    Gp, Gu = ray_jacobians(model, theta, gauge_z, layout)
     J = np.zeros((len(obs), 2, len(theta)))
-    for k in range(4):
+    for k in range(n_lasers_of(model, theta, layout)):
         rows = obs.laser == k + 1
         nk, dk = obs.n[rows], obs.d[rows]
         uk = np.broadcast_to(u[k], nk.shape)
@@ -190,24 +227,26 @@ def reprojection_jacobian(
     return J.reshape(-1, len(theta))
 
 
-def initial_lines(obs: Observations, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+def initial_lines(obs: Observations, intr: Intrinsics, n_lasers: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """``lines`` parameters from each laser's back-projected spots and the rows the lines agree with
     (matching.robust_line: a wrong spot is outvoted)."""
     P = back_project(obs, intr)
-    theta = np.zeros((4, 4))
+    theta = np.zeros((n_lasers, 4))
     inlier = np.zeros(len(obs), bool)
-    for k in range(1, 5):
+    for k in range(1, n_lasers + 1):
         rows = obs.laser == k
         c, u, inlier[rows] = robust_line(P[rows])
         if u[2] < 1e-3:
             raise ConfigError(f"observations: the spots of laser {k} fit a line parallel to the image plane")
         theta[k - 1] = line_theta(c[None], u[None])
-    return theta.reshape(16), inlier
+    return theta.reshape(-1), inlier
 
 
-def cross_from_lines(theta_lines: np.ndarray, gauge_z: float) -> np.ndarray:
+def cross_from_lines(theta_lines: np.ndarray, gauge_z: float, layout=None) -> np.ndarray:
     """``cross`` parameters closest to four lines: common direction the mean one, L and the axes from the spots
-    on the plane through the camera centre orthogonal to it."""
+    on the plane through the camera centre orthogonal to it (a ``layout``: :func:`_pose_from_lines`)."""
+    if layout is not None:
+        return _pose_from_lines(theta_lines, gauge_z, layout)
     p, u = rays_from_theta("lines", theta_lines)
     u = u / np.linalg.norm(u, axis=1, keepdims=True)
     z = u.mean(axis=0)
@@ -222,6 +261,31 @@ def cross_from_lines(theta_lines: np.ndarray, gauge_z: float) -> np.ndarray:
     rpy = RollPitchYaw(RotationMatrix(R)).vector()
     t = points_at_depth(c, z, gauge_z)
     return np.concatenate([rpy, t[:2], [L]])
+
+
+def _pose_from_lines(theta_lines: np.ndarray, gauge_z: float, layout) -> np.ndarray:
+    """The mount pose (roll, pitch, yaw, t_x, t_y[, t_z]) of a layout (p_LO, u_L) closest to its N fitted lines:
+    each line cut by the plane orthogonal to the mean direction (through the camera centre in C, through the origin
+    in L), those points and the points one metre further along the lines matched by Kabsch (SVD); t_z moved to
+    ``gauge_z`` along the lasers when they are parallel. A start for the refinement, not a fit."""
+    p, u = rays_from_theta("lines", theta_lines)
+    u = u / np.linalg.norm(u, axis=1, keepdims=True)
+    p_L, u_L = (np.asarray(a, float) for a in layout)
+
+    def cut(p, u):
+        z = u.mean(axis=0) / np.linalg.norm(u.mean(axis=0))
+        return p - ((p @ z) / (u @ z))[:, None] * u, z
+
+    (q_C, z_C), (q_L, _) = cut(p, u), cut(p_L, u_L)
+    A, B = np.vstack([q_L, q_L + u_L]), np.vstack([q_C, q_C + u])
+    a0, b0 = A.mean(axis=0), B.mean(axis=0)
+    U, _, Vt = np.linalg.svd((B - b0).T @ (A - a0))
+    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    t = b0 - R @ a0
+    rpy = RollPitchYaw(RotationMatrix(R)).vector()
+    if layout_is_parallel(layout):
+        return np.concatenate([rpy, points_at_depth(t, z_C, gauge_z)[:2]])
+    return np.concatenate([rpy, t])
 
 
 @dc.dataclass
@@ -244,6 +308,13 @@ class CalibrationResult:
     relabelled: list[Relabelled] = dc.field(default_factory=list)
     #: Per laser: the 1-sigma position at Z_C = depth (m) and direction (deg), and the views that fit it.
     line_uncertainty: list[LineUncertainty] = dc.field(default_factory=list)
+    #: ``cross`` of a laser layout: the layout (its mount pose was fitted) and the L its LaserCross carries.
+    layout: LaserLayout | None = None
+    baseline: float = 0.15
+
+    def layout_arrays(self):
+        """(p_LO, u_L) of the layout, or None (the paper's cross or ``lines``)."""
+        return None if self.layout is None else (self.layout.p_LO(), self.layout.u_L())
 
     @property
     def standard_errors(self) -> np.ndarray:
@@ -252,19 +323,28 @@ class CalibrationResult:
 
     @property
     def line_standard_errors(self) -> np.ndarray:
-        """Standard errors of the 16 line parameters (X0, Y0 in m; slopes a, b)."""
+        """Standard errors of the 4N line parameters (X0, Y0 in m; slopes a, b)."""
         return np.sqrt(np.diag(self.line_cov))
 
     def sensor(self) -> Sensor:
         """The estimated model for the servo loop (rays in the camera frame, the intrinsics used)."""
-        p, u = rays_from_theta(self.model, self.theta, self.gauge_z)
-        return Sensor(self.intrinsics, p, u, self.theta[5] if self.model == "cross" else None, "calibrated")
+        p, u = rays_from_theta(self.model, self.theta, self.gauge_z, self.layout_arrays())
+        L = self.theta[5] if self.model == "cross" and self.layout is None else None
+        return Sensor(self.intrinsics, p, u, L, "calibrated")
 
     def cross(self) -> LaserCross | None:
         """The estimated cross (model ``cross``) in the gauge t_z = gauge_z."""
         if self.model != "cross":
             return None
         th = self.theta
+        if self.layout is not None:
+            t_z = float(th[5]) if len(th) == 6 else float(self.gauge_z)
+            return LaserCross(
+                baseline=float(self.baseline),
+                translation=[float(th[3]), float(th[4]), t_z],
+                rpy_deg=[float(v) for v in np.degrees(th[:3])],
+                layout=dc.replace(self.layout),
+            )
         return LaserCross(
             baseline=float(th[5]),
             translation=[float(th[3]), float(th[4]), float(self.gauge_z)],
@@ -283,7 +363,7 @@ class CalibrationResult:
     def _line_parameters(self) -> list[ParameterEstimate]:
         return [
             ParameterEstimate(n, float(v), float(se), "" if n.endswith((".a", ".b")) else "m")
-            for n, v, se in zip(LINE_NAMES, self.line_theta, self.line_standard_errors)
+            for n, v, se in zip(line_names(len(self.line_theta) // 4), self.line_theta, self.line_standard_errors)
         ]
 
     def sensor_file(self) -> SensorFile:
@@ -291,7 +371,7 @@ class CalibrationResult:
         m = self.sensor()
         note = (
             f"cross translation along the lasers is not observable: t_z fixed at {self.gauge_z:g} m"
-            if self.model == "cross"
+            if self.model == "cross" and len(self.theta) < 6 + int(self.layout is not None)
             else ""
         )
         fit = CalibrationFit(
@@ -360,35 +440,37 @@ def _chunks(obs: Observations):
         yield Observations(obs.view[b], obs.n[b], obs.d[b], obs.laser[b], obs.uv[b])
 
 
-def normal_equations(model, theta, obs, intr, gauge_z) -> tuple[np.ndarray, np.ndarray, float]:
+def normal_equations(model, theta, obs, intr, gauge_z, layout) -> tuple[np.ndarray, np.ndarray, float]:
     """(J^T J, J^T r, r^T r) of the reprojection residuals, accumulated over chunks of rows: memory independent
     of the number of rows."""
     n = len(theta)
     G, g, cost = np.zeros((n, n)), np.zeros(n), 0.0
     for sub in _chunks(obs):
-        r = reprojection_residuals(theta, model, sub, intr, gauge_z)
-        J = reprojection_jacobian(theta, model, sub, intr, gauge_z)
+        r = reprojection_residuals(theta, model, sub, intr, gauge_z, layout)
+        J = reprojection_jacobian(theta, model, sub, intr, gauge_z, layout)
         G += J.T @ J
         g += J.T @ r
         cost += float(r @ r)
     return G, g, cost
 
 
-def _cost(model, theta, obs, intr, gauge_z) -> float:
-    return sum(float(np.sum(reprojection_residuals(theta, model, sub, intr, gauge_z) ** 2)) for sub in _chunks(obs))
+def _cost(model, theta, obs, intr, gauge_z, layout) -> float:
+    return sum(
+        float(np.sum(reprojection_residuals(theta, model, sub, intr, gauge_z, layout) ** 2)) for sub in _chunks(obs)
+    )
 
 
-def _gauss_newton(model, theta, obs, intr, gauge_z, max_iter: int = 30) -> np.ndarray:
+def _gauss_newton(model, theta, obs, intr, gauge_z, layout, max_iter: int = 30) -> np.ndarray:
     """Quadratic-loss refinement of a large file by Gauss-Newton on the chunked normal equations (Jacobi-scaled,
     the step halved until the cost does not increase); from the sample's solution it converges in 2-4 steps."""
     theta = np.array(theta, float)
     for _ in range(max_iter):
-        G, g, cost = normal_equations(model, theta, obs, intr, gauge_z)
+        G, g, cost = normal_equations(model, theta, obs, intr, gauge_z, layout)
         d = np.sqrt(np.diag(G))
         d[d == 0] = 1.0
         step = -np.linalg.lstsq(G / np.outer(d, d), g / d, rcond=None)[0] / d
         t = 1.0
-        while t > 1e-4 and _cost(model, theta + t * step, obs, intr, gauge_z) > cost:
+        while t > 1e-4 and _cost(model, theta + t * step, obs, intr, gauge_z, layout) > cost:
             t /= 2.0
         if t <= 1e-4:
             break
@@ -398,17 +480,17 @@ def _gauss_newton(model, theta, obs, intr, gauge_z, max_iter: int = 30) -> np.nd
     return theta
 
 
-def _refine(model, theta, obs, intr, gauge_z, loss, f_scale):
-    """Refined parameters: ``cross`` one problem of 6; ``lines`` four problems of 4 (a laser's residuals depend
+def _refine(model, theta, obs, intr, gauge_z, layout, loss, f_scale):
+    """Refined parameters: ``cross`` one problem (6 parameters for the paper's cross); ``lines`` N problems of 4 (a laser's residuals depend
     on its own line only); more than LARGE_ROWS rows with the quadratic loss: :func:`_gauss_newton`."""
     if loss == "linear" and len(obs) > LARGE_ROWS:
-        return _gauss_newton(model, theta, obs, intr, gauge_z)
+        return _gauss_newton(model, theta, obs, intr, gauge_z, layout)
     if model == "cross":
-        fun = lambda th: reprojection_residuals(th, model, obs, intr, gauge_z)  # noqa: E731
-        jac = lambda th: reprojection_jacobian(th, model, obs, intr, gauge_z)  # noqa: E731
+        fun = lambda th: reprojection_residuals(th, model, obs, intr, gauge_z, layout)  # noqa: E731
+        jac = lambda th: reprojection_jacobian(th, model, obs, intr, gauge_z, layout)  # noqa: E731
         return _solve(fun, jac, theta, loss, f_scale).x
     theta = np.array(theta, float)
-    for k in range(4):
+    for k in range(len(theta) // 4):
         sub = obs.subset(obs.laser == k + 1)
         block = slice(4 * k, 4 * k + 4)
 
@@ -430,33 +512,34 @@ def _robust_sigma(rho: np.ndarray) -> float:
     return math.sqrt(float(np.median(rho**2)) / (2.0 * math.log(2.0)))
 
 
-def _norms(model, theta, obs, intr, gauge_z) -> np.ndarray:
+def _norms(model, theta, obs, intr, gauge_z, layout) -> np.ndarray:
     """2-D reprojection error (px) of each row."""
-    return np.linalg.norm(reprojection_residuals(theta, model, obs, intr, gauge_z).reshape(-1, 2), axis=1)
+    return np.linalg.norm(reprojection_residuals(theta, model, obs, intr, gauge_z, layout).reshape(-1, 2), axis=1)
 
 
-def _blocks(model: str) -> list[slice]:
-    """Parameter blocks with their own rows: ``cross`` one, ``lines`` one per laser (J is block diagonal)."""
-    return [slice(0, 6)] if model == "cross" else [slice(4 * k, 4 * k + 4) for k in range(4)]
+def _blocks(model: str, n_par: int = 16) -> list[slice]:
+    """Parameter blocks of the ``n_par`` parameters with their own rows: ``cross`` one, ``lines`` one per laser (J is
+    block diagonal)."""
+    return [slice(0, n_par)] if model == "cross" else [slice(4 * k, 4 * k + 4) for k in range(n_par // 4)]
 
 
 def _block_rows(model: str, obs: Observations, k: int) -> np.ndarray:
     return np.ones(len(obs), bool) if model == "cross" else obs.laser == k + 1
 
 
-def standardized_errors(model, theta, obs, intr, gauge_z, fitted: np.ndarray | None = None) -> np.ndarray:
+def standardized_errors(model, theta, obs, intr, gauge_z, layout, fitted: np.ndarray | None = None) -> np.ndarray:
     """Each row's 2-D error divided by sqrt(1 - h), h its leverage in the fit of the rows ``fitted`` (all by
     default; half the trace of its 2x2 block of the hat matrix J (J^T J)^-1 J^T, from the thin SVD of J): with few
     views per line the fitted residuals are smaller than the noise by that factor, so the outlier test and the
     noise estimate use these. Rows outside ``fitted`` keep their plain error."""
-    rho = _norms(model, theta, obs, intr, gauge_z)
+    rho = _norms(model, theta, obs, intr, gauge_z, layout)
     fitted = np.ones(len(obs), bool) if fitted is None else fitted
     h = np.zeros(len(obs))
-    for k, b in enumerate(_blocks(model)):
+    for k, b in enumerate(_blocks(model, len(theta))):
         rows = _block_rows(model, obs, k) & fitted
         if np.count_nonzero(rows) >= LEVERAGE_ROWS * (b.stop - b.start):
             continue  # h ~ n / 2m < 1 %: negligible
-        J = reprojection_jacobian(theta, model, obs.subset(rows), intr, gauge_z)[:, b]
+        J = reprojection_jacobian(theta, model, obs.subset(rows), intr, gauge_z, layout)[:, b]
         U, s, _ = np.linalg.svd(J, full_matrices=False)
         U = U[:, s > RANK_TOL * s[0]]
         h[rows] = np.sum(U.reshape(-1, 2, U.shape[1]) ** 2, axis=(1, 2)) / 2.0
@@ -471,7 +554,7 @@ def _noise_sigma(t: np.ndarray, rows: np.ndarray) -> float:
     return _robust_sigma(v) if len(v) else 0.0
 
 
-def _robust_fit(obs, intr, model, gauge_z, outlier_sigma, theta0):
+def _robust_fit(obs, intr, model, gauge_z, layout, outlier_sigma, theta0):
     """(theta, observations under their final labels, the consensus mask, the relabelled spots): consensus rounds
     (:func:`_rounds`) from the robust lines, or from ``theta0``. A file of more than ROBUST_SAMPLE_VIEWS views runs
     them on that many views (a fixed random sample) and then on every row from the sample's solution, so the
@@ -483,19 +566,22 @@ def _robust_fit(obs, intr, model, gauge_z, outlier_sigma, theta0):
         if len(views) > ROBUST_SAMPLE_VIEWS:
             chosen = np.random.default_rng(0).choice(views, ROBUST_SAMPLE_VIEWS, replace=False)
             sample = obs.subset(np.isin(obs.view, chosen))
-        theta_l, cons = initial_lines(obs if sample is None else sample, intr)
-        theta = theta_l if model == "lines" else cross_from_lines(theta_l, gauge_z)
+        n_lasers = 4 if layout is None else len(layout[0])
+        theta_l, cons = initial_lines(obs if sample is None else sample, intr, n_lasers)
+        theta = theta_l if model == "lines" else cross_from_lines(theta_l, gauge_z, layout)
         if sample is None:
-            theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, cons)
+            theta, obs, cons = _rounds(obs, intr, model, gauge_z, layout, outlier_sigma, theta, cons)
         else:
-            theta = _rounds(sample, intr, model, gauge_z, outlier_sigma, theta, cons)[0]
-            theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, None, robust_first=False)
+            theta = _rounds(sample, intr, model, gauge_z, layout, outlier_sigma, theta, cons)[0]
+            theta, obs, cons = _rounds(
+                obs, intr, model, gauge_z, layout, outlier_sigma, theta, None, robust_first=False
+            )
     else:
-        theta, obs, cons = _rounds(obs, intr, model, gauge_z, outlier_sigma, np.asarray(theta0, float), None)
-    return theta, obs, cons, _relabel_records(model, theta, obs, written, intr, gauge_z)
+        theta, obs, cons = _rounds(obs, intr, model, gauge_z, layout, outlier_sigma, np.asarray(theta0, float), None)
+    return theta, obs, cons, _relabel_records(model, theta, obs, written, intr, gauge_z, layout)
 
 
-def _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, cons, robust_first: bool = True):
+def _rounds(obs, intr, model, gauge_z, layout, outlier_sigma, theta, cons, robust_first: bool = True):
     """Relabel each view against the current lines, keep the rows within ``outlier_sigma`` robust standard
     deviations (first round: ``cons``, the robust lines' inliers, if given), refit them (the first round with the
     soft_l1 loss, then quadratic);
@@ -504,48 +590,55 @@ def _rounds(obs, intr, model, gauge_z, outlier_sigma, theta, cons, robust_first:
     given = cons is not None
     cons = cons if given else np.ones(len(obs), bool)
     for r in range(MAX_ROUNDS):
-        t = standardized_errors(model, theta, obs, intr, gauge_z, cons)
+        t = standardized_errors(model, theta, obs, intr, gauge_z, layout, cons)
         sigma = _noise_sigma(t, cons)
         thr = max(outlier_sigma * sigma, OUTLIER_FLOOR_PX)
-        p, u = rays_from_theta(model, theta, gauge_z)
+        p, u = rays_from_theta(model, theta, gauge_z, layout)
         labels, moved = relabel_views(obs, predicted_pixels(p, u, obs, intr), thr)
         shifted = labels != obs.laser
         obs = dc.replace(obs, laser=labels)
-        rho = _norms(model, theta, obs, intr, gauge_z)
+        rho = _norms(model, theta, obs, intr, gauge_z, layout)
         new = (cons | shifted) if (r == 0 and given) else (np.where(shifted, rho, t) <= thr)
         if r > 0 and not moved and np.array_equal(new, cons):
             break
-        cons = _enough_views(obs, new, MIN_VIEWS[model])
+        cons = _enough_views(obs, new, MIN_VIEWS[model], n_lasers_of(model, theta, layout))
         loss = "soft_l1" if r == 0 and robust_first else "linear"  # later: a consensus without gross outliers
-        theta = _refine(model, theta, obs.subset(cons), intr, gauge_z, loss, max(sigma, 1e-3))
+        theta = _refine(model, theta, obs.subset(cons), intr, gauge_z, layout, loss, max(sigma, 1e-3))
         if model == "cross":
-            theta = canonical_cross_theta(theta)
+            theta = canonical_cross_theta(theta, layout)
     return theta, obs, cons
 
 
-def _enough_views(obs: Observations, keep: np.ndarray, min_views: int) -> np.ndarray:
+def _enough_views(obs: Observations, keep: np.ndarray, min_views: int, n_lasers: int = 4) -> np.ndarray:
     """``keep`` where it leaves every laser ``min_views`` views, else every row of that laser (the refusal, if
     any, comes after the final rejection)."""
     out = keep.copy()
-    for k in range(1, 5):
+    for k in range(1, n_lasers + 1):
         rows = obs.laser == k
         if len(np.unique(obs.view[rows & keep])) < min_views:
             out[rows] = True
     return out
 
 
-def _relabel_records(model, theta, obs, written, intr, gauge_z) -> list[Relabelled]:
+def _relabel_records(model, theta, obs, written, intr, gauge_z, layout) -> list[Relabelled]:
     """The spots whose final label differs from the one written, with their errors (px) under both labels."""
     moved = np.flatnonzero(obs.laser != written)
     if not len(moved):
         return []
     sub = obs.subset(moved)
-    after = _norms(model, theta, sub, intr, gauge_z)
-    before = _norms(model, theta, dc.replace(sub, laser=written[moved]), intr, gauge_z)
+    after = _norms(model, theta, sub, intr, gauge_z, layout)
+    before = _norms(model, theta, dc.replace(sub, laser=written[moved]), intr, gauge_z, layout)
     return [
         Relabelled(int(sub.view[j]), int(written[i]), int(sub.laser[j]), float(before[j]), float(after[j]))
         for j, i in enumerate(moved)
     ]
+
+
+def _parametrisation(model: str, layout: LaserLayout | None) -> tuple[tuple | None, int, tuple[str, ...]]:
+    """(layout arrays (p_LO, u_L) or None, N lasers, the parameter names) of a model of a sensor."""
+    arrays = None if layout is None else (layout.validate("layout").p_LO(), layout.u_L())
+    n = 4 if layout is None else layout.n_lasers
+    return arrays, n, (cross_names(arrays) if model == "cross" else line_names(n))
 
 
 def calibrate(
@@ -558,68 +651,73 @@ def calibrate(
     depth: float = 0.6,
     max_line_se_m: float = MAX_LINE_SE_M,
     theta0: np.ndarray | None = None,
+    layout: LaserLayout | None = None,
+    baseline: float = 0.15,
 ) -> CalibrationResult:
     """Estimate the sensor model ``model`` from the observations (module docstring); ConfigError if degenerate
     (observations.check_observations; ``image_bounds=False`` accepts pixels outside the image) or if a line is
     not determined (fewer than MIN_VIEWS[model] views after the rejections, a rank-deficient Jacobian, a 1-sigma
     position at Z_C = ``depth`` above ``max_line_se_m``). ``theta0``: start the refinement there instead of at
-    the robust lines (any equivalent parametrisation: the result is canonical)."""
+    the robust lines (any equivalent parametrisation: the result is canonical). ``layout``: the sensor's N lasers
+    in L (None: the paper's cross); ``lines`` fits N lines, ``cross`` the layout's mount pose C M_L (module
+    docstring), its LaserCross carrying ``baseline``."""
     check_choice(model, SENSOR_PARAMETRISATIONS, "model")
     if not (math.isfinite(outlier_sigma) and outlier_sigma >= 2.0):
         raise ConfigError(f"outlier_sigma: must be >= 2 (robust standard deviations), got {outlier_sigma}")
     if not (math.isfinite(max_line_se_m) and max_line_se_m > 0):
         raise ConfigError(f"max_line_se: must be > 0 m, got {max_line_se_m}")
     intr.validate("scenario.intrinsics")
-    check_observations(obs, intr, MIN_VIEWS[model], image_bounds=image_bounds)
-    n_par = 6 if model == "cross" else 16
+    arrays, n_lasers, names = _parametrisation(model, layout)
+    check_observations(obs, intr, MIN_VIEWS[model], image_bounds=image_bounds, n_lasers=n_lasers)
+    n_par = len(names)
     if 2 * len(obs) <= n_par:
         raise ConfigError(f"observations: {len(obs)} spots give {2 * len(obs)} equations for {n_par} parameters")
-    theta, obs, cons, relabelled = _robust_fit(obs, intr, model, gauge_z, outlier_sigma, theta0)
-    rho, t = _norms(model, theta, obs, intr, gauge_z), standardized_errors(model, theta, obs, intr, gauge_z, cons)
+    theta, obs, cons, relabelled = _robust_fit(obs, intr, model, gauge_z, arrays, outlier_sigma, theta0)
+    rho = _norms(model, theta, obs, intr, gauge_z, arrays)
+    t = standardized_errors(model, theta, obs, intr, gauge_z, arrays, cons)
     keep = t <= max(outlier_sigma * _noise_sigma(t, cons), OUTLIER_FLOOR_PX)
     rejected = [RejectedObservation(int(obs.view[i]), int(obs.laser[i]), float(rho[i])) for i in np.nonzero(~keep)[0]]
     kept = obs.subset(keep)
     if len(rejected):
         try:
-            check_observations(kept, intr, MIN_VIEWS[model], image_bounds=image_bounds)
+            check_observations(kept, intr, MIN_VIEWS[model], image_bounds=image_bounds, n_lasers=n_lasers)
         except ConfigError as exc:
             raise ConfigError(f"{exc} (after rejecting {len(rejected)} outlier observation(s))") from None
     if not (np.array_equal(keep, cons) and len(kept) > LARGE_ROWS):  # else theta is already the quadratic fit
-        theta = _refine(model, theta, kept, intr, gauge_z, "linear", 1.0)
+        theta = _refine(model, theta, kept, intr, gauge_z, arrays, "linear", 1.0)
     if model == "cross":
-        theta = canonical_cross_theta(theta)
-    cov, s2, rms = _covariance(model, theta, kept, intr, gauge_z)
+        theta = canonical_cross_theta(theta, arrays)
+    cov, s2, rms = _covariance(model, theta, kept, intr, gauge_z, arrays)
     if model == "cross":
-        Jl = _line_jacobian(theta, gauge_z)
-        lt, lcov = line_theta(*rays_from_theta("cross", theta, gauge_z)), Jl @ cov @ Jl.T
+        Jl = _line_jacobian(theta, gauge_z, arrays)
+        lt, lcov = line_theta(*rays_from_theta("cross", theta, gauge_z, arrays)), Jl @ cov @ Jl.T
     else:
         lt, lcov = theta.copy(), cov
     unc = line_uncertainty(lt, lcov, depth, kept)
     _check_determined(unc, max_line_se_m, kept, intr)
-    names = CROSS_NAMES if model == "cross" else LINE_NAMES
     return CalibrationResult(
         model, theta, cov, names, lt, lcov, float(gauge_z), dc.replace(intr), rms, math.sqrt(s2),
-        len(kept.views()), len(kept), rejected, relabelled, unc,
+        len(kept.views()), len(kept), rejected, relabelled, unc, dc.replace(layout) if layout else None, baseline,
     )  # fmt: skip
 
 
-def _covariance(model, theta, obs, intr, gauge_z) -> tuple[np.ndarray, float, float]:
+def _covariance(model, theta, obs, intr, gauge_z, layout) -> tuple[np.ndarray, float, float]:
     """(covariance s^2 (J^T J)^-1, s^2, RMS of the 2-D errors) at the solution, from the thin SVD of J (per
     laser for ``lines``, whose J is block diagonal); ConfigError naming the least-determined parameters."""
-    r = reprojection_residuals(theta, model, obs, intr, gauge_z)
+    r = reprojection_residuals(theta, model, obs, intr, gauge_z, layout)
     n_par = len(theta)
     dof = len(r) - n_par
     if dof <= 0:
         raise ConfigError(f"observations: {len(obs)} kept spots leave no degree of freedom for {n_par} parameters")
     s2 = float(r @ r) / dof
-    names = CROSS_NAMES if model == "cross" else LINE_NAMES
+    names = cross_names(layout) if model == "cross" else line_names(n_par // 4)
     cov = np.zeros((n_par, n_par))
-    G = normal_equations(model, theta, obs, intr, gauge_z)[0] if len(obs) > LARGE_ROWS else None
-    for k, b in enumerate(_blocks(model)):
+    G = normal_equations(model, theta, obs, intr, gauge_z, layout)[0] if len(obs) > LARGE_ROWS else None
+    for k, b in enumerate(_blocks(model, n_par)):
         if G is not None:
             cov[b, b] = s2 * _inverse_normal(G[b, b], names[b])
             continue
-        J = reprojection_jacobian(theta, model, obs.subset(_block_rows(model, obs, k)), intr, gauge_z)[:, b]
+        J = reprojection_jacobian(theta, model, obs.subset(_block_rows(model, obs, k)), intr, gauge_z, layout)[:, b]
         _, s, Vt = np.linalg.svd(J, full_matrices=False)
         if s[-1] <= RANK_TOL * s[0]:
             worst = np.argsort(-np.abs(Vt[-1]))[:3]
@@ -649,7 +747,7 @@ def line_uncertainty(lt: np.ndarray, lcov: np.ndarray, depth: float, obs: Observ
     """Per laser, from the line parameters (X0, Y0, a, b) and their covariance: the 1-sigma position of the
     line's point at Z_C = ``depth`` (m; the largest axis of its 2x2 covariance) and of its direction (deg)."""
     out = []
-    for k in range(4):
+    for k in range(len(lt) // 4):
         C = lcov[4 * k : 4 * k + 4, 4 * k : 4 * k + 4]
         Jz = np.array([[1.0, 0.0, depth, 0.0], [0.0, 1.0, 0.0, depth]])
         pos = math.sqrt(max(float(np.linalg.eigvalsh(Jz @ C @ Jz.T)[-1]), 0.0))
@@ -674,14 +772,16 @@ def _check_determined(unc: list[LineUncertainty], bound: float, obs: Observation
             )
 
 
-def _line_jacobian(theta: np.ndarray, gauge_z: float, h: float = 1e-7) -> np.ndarray:
-    """d line_theta / d cross theta (16 x 6), central differences."""
-    J = np.zeros((16, 6))
-    for j in range(6):
+def _line_jacobian(theta: np.ndarray, gauge_z: float, layout=None, h: float = 1e-7) -> np.ndarray:
+    """d line_theta / d cross theta (4N x n: 16 x 6 for the paper's cross), central differences."""
+    n, N = len(theta), n_lasers_of("cross", theta, layout)
+    J = np.zeros((4 * N, n))
+    for j in range(n):
         dp, dm = theta.copy(), theta.copy()
         dp[j] += h
         dm[j] -= h
         J[:, j] = (
-            line_theta(*rays_from_theta("cross", dp, gauge_z)) - line_theta(*rays_from_theta("cross", dm, gauge_z))
+            line_theta(*rays_from_theta("cross", dp, gauge_z, layout))
+            - line_theta(*rays_from_theta("cross", dm, gauge_z, layout))
         ) / (2 * h)
     return J

@@ -10,6 +10,7 @@ the new ones put every moved spot within it.
 """
 
 import dataclasses as dc
+import functools
 import itertools
 import math
 
@@ -27,8 +28,17 @@ LMEDS_SCORE_POINTS = 4000
 LMEDS_INLIER_SIGMA = 2.5
 #: The 24 assignments of four slots to four lasers.
 PERMUTATIONS = np.array(list(itertools.permutations(range(4))))
-#: Views relabelled at once (the 24 x 4 errors of each view are held for these only).
+#: Views relabelled at once (the 24 x 4 errors of each view are held for these only; with N lasers, N! x N errors
+#: a view, so that many fewer views).
 RELABEL_CHUNK_VIEWS = 20_000
+#: Most lasers relabelled by trying every permutation at once; more: scipy's linear_sum_assignment view by view.
+MAX_PERMUTED_LASERS = 6
+
+
+@functools.cache
+def permutations(n: int) -> np.ndarray:
+    """The n! assignments of n slots to n lasers (PERMUTATIONS for four)."""
+    return PERMUTATIONS if n == 4 else np.array(list(itertools.permutations(range(n))))
 
 
 @dc.dataclass
@@ -97,9 +107,10 @@ def robust_line(P: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray, n
 
 
 def predicted_pixels(p_CO: np.ndarray, u_C: np.ndarray, obs: Observations, intr: Intrinsics) -> np.ndarray:
-    """(m, 4, 2): the pixel of each laser's ray on each row's plane (NaN where the ray misses the plane)."""
-    out = np.full((len(obs), 4, 2), np.nan)
-    for k in range(4):
+    """(m, N, 2): the pixel of each of the N lasers' rays on each row's plane (NaN where the ray misses it)."""
+    n = len(p_CO)
+    out = np.full((len(obs), n, 2), np.nan)
+    for k in range(n):
         P, ok = spots_on_planes(
             np.broadcast_to(p_CO[k], obs.n.shape), np.broadcast_to(u_C[k], obs.n.shape), obs.n, obs.d
         )
@@ -107,24 +118,29 @@ def predicted_pixels(p_CO: np.ndarray, u_C: np.ndarray, obs: Observations, intr:
     return out
 
 
-def _slots(obs: Observations) -> tuple[np.ndarray, np.ndarray]:
-    """(view ids (V,), row index of each view's laser slot (V, 4), -1 where not observed)."""
+def _slots(obs: Observations, n: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """(view ids (V,), row index of each view's laser slot (V, n), -1 where not observed)."""
     views, vi = np.unique(obs.view, return_inverse=True)
-    idx = np.full((len(views), 4), -1)
+    idx = np.full((len(views), n), -1)
     idx[vi, obs.laser - 1] = np.arange(len(obs))
     return views, idx
 
 
 def relabel_views(obs: Observations, pred: np.ndarray, threshold_px: float) -> tuple[np.ndarray, list[Relabelled]]:
     """(labels (m,), the changed spots): per view, the injective map of its spots to the lasers of least total
-    min(e^2, threshold^2) (e the reprojection error against the lines' predictions ``pred``, (m, 4, 2)); a view's
+    min(e^2, threshold^2) (e the reprojection error against the lines' predictions ``pred``, (m, N, 2)); a view's
     labels change only if every spot the map moves has e > threshold under its written label and e <= threshold
     under its new one (the other spots of the view, even outliers, keep their labels)."""
-    all_views, all_idx = _slots(obs)
+    n = pred.shape[1]
+    all_views, all_idx = _slots(obs, n)
     labels = obs.laser.copy()
     out: list[Relabelled] = []
-    for a in range(0, len(all_views), RELABEL_CHUNK_VIEWS):
-        c = slice(a, a + RELABEL_CHUNK_VIEWS)
+    if n > MAX_PERMUTED_LASERS:
+        _relabel_assignment(obs, pred, threshold_px, all_views, all_idx, labels, out)
+        return labels, out
+    chunk = max(1, RELABEL_CHUNK_VIEWS * 24 * 4 // (len(permutations(n)) * n))
+    for a in range(0, len(all_views), chunk):
+        c = slice(a, a + chunk)
         _relabel_chunk(obs, pred, threshold_px, all_views[c], all_idx[c], labels, out)
     return labels, out
 
@@ -136,10 +152,11 @@ def _relabel_chunk(obs, pred, threshold_px, views, idx, labels, out) -> None:
     err = np.linalg.norm(obs.uv[rows][:, :, None, :] - pred[rows], axis=3)  # (V, slot, laser)
     err = np.where(np.isfinite(err), err, np.inf)
     cap = threshold_px**2
-    slot = np.arange(4)
+    perms = permutations(idx.shape[1])
+    slot = np.arange(idx.shape[1])
     # cost[v, q] = sum over observed slots s of min(err[v, s, perm_q[s]]^2, cap); ties prefer fewer changes.
-    e_perm = err[:, slot[None, :], PERMUTATIONS]  # (V, 24, 4)
-    changed = PERMUTATIONS != slot[None, :]
+    e_perm = err[:, slot[None, :], perms]  # (V, N!, N)
+    changed = perms != slot[None, :]
     cost = np.sum(np.where(seen[:, None, :], np.minimum(e_perm**2, cap) + 1e-9 * cap * changed, 0.0), axis=2)
     q = np.argmin(cost, axis=1)
     e_best = e_perm[np.arange(len(views)), q]
@@ -148,6 +165,29 @@ def _relabel_chunk(obs, pred, threshold_px, views, idx, labels, out) -> None:
     moves = np.any(move, axis=1) & np.all(~move | ((e_written > threshold_px) & (e_best <= threshold_px)), axis=1)
     for v in np.flatnonzero(moves):
         for s in np.flatnonzero(seen[v] & changed[q[v]]):
-            k = int(PERMUTATIONS[q[v], s])
+            k = int(perms[q[v], s])
             labels[idx[v, s]] = k + 1
             out.append(Relabelled(int(views[v]), int(s + 1), k + 1, float(e_written[v, s]), float(e_best[v, s])))
+
+
+def _relabel_assignment(obs, pred, threshold_px, views, idx, labels, out) -> None:
+    """relabel_views for more than MAX_PERMUTED_LASERS lasers: each view's least-cost injective map of its observed
+    spots to the lasers by scipy's linear_sum_assignment (the same cost as the permutations'), the same rule for
+    changing labels."""
+    from scipy.optimize import linear_sum_assignment
+
+    cap = threshold_px**2
+    for v in range(len(views)):
+        slots = np.flatnonzero(idx[v] >= 0)
+        rows = idx[v, slots]
+        err = np.linalg.norm(obs.uv[rows][:, None, :] - pred[rows], axis=2)  # (observed slot, laser)
+        err = np.where(np.isfinite(err), err, np.inf)
+        cost = np.minimum(err**2, cap) + 1e-9 * cap * (slots[:, None] != np.arange(err.shape[1])[None, :])
+        _, lasers = linear_sum_assignment(cost)
+        e_written, e_best = err[np.arange(len(slots)), slots], err[np.arange(len(slots)), lasers]
+        move = lasers != slots
+        if move.any() and np.all(~move | ((e_written > threshold_px) & (e_best <= threshold_px))):
+            for j in np.flatnonzero(move):
+                labels[rows[j]] = lasers[j] + 1
+                out.append(Relabelled(int(views[v]), int(slots[j] + 1), int(lasers[j] + 1), float(e_written[j]),
+                                      float(e_best[j])))  # fmt: skip

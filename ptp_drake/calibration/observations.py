@@ -205,10 +205,12 @@ def spots_on_planes(p: np.ndarray, u: np.ndarray, n: np.ndarray, d: np.ndarray) 
     return P, ok & (P[:, 2] > 1e-9)
 
 
-def check_observations(obs: Observations, intr: Intrinsics, min_views: int = 2, image_bounds: bool = True) -> None:
+def check_observations(
+    obs: Observations, intr: Intrinsics, min_views: int = 2, image_bounds: bool = True, n_lasers: int = 4
+) -> None:
     """ConfigError with the reason if the lines cannot be estimated from ``obs``.
 
-    Refused: non-finite entries, a laser outside 1-4, a repeated (view, laser), a view whose rows disagree on the
+    Refused: non-finite entries, a laser outside 1..``n_lasers`` (1-4 for the paper's cross), a repeated (view, laser), a view whose rows disagree on the
     plane, a normal that is not unit, a plane through the camera centre, pixels outside the image, a pixel whose
     ray meets its plane behind the camera, every view on one plane (one depth and tilt), a laser seen in fewer
     than ``min_views`` views or whose spots do not spread along its line (MIN_SPREAD_M). ``image_bounds=False``
@@ -216,24 +218,25 @@ def check_observations(obs: Observations, intr: Intrinsics, min_views: int = 2, 
     """
     if len(obs) == 0:
         raise ConfigError("observations: no observation")
-    planes = _check_entries(obs)
+    planes = _check_entries(obs, n_lasers)
     _check_pixels(obs, intr, image_bounds)
-    _check_geometry(obs, intr, planes, min_views)
+    _check_geometry(obs, intr, planes, min_views, n_lasers)
 
 
-def _check_entries(obs: Observations) -> np.ndarray:
-    """Finite entries, lasers 1-4, no repeated (view, laser), unit normals, one plane per view not through the
+def _check_entries(obs: Observations, n_lasers: int = 4) -> np.ndarray:
+    """Finite entries, lasers 1..n_lasers, no repeated (view, laser), unit normals, one plane per view not through the
     camera centre; returns the planes (n, d) of the views (V, 4), vectorised (linear in the rows)."""
     for name, arr in (("nx,ny,nz", obs.n), ("d", obs.d), ("u,v", obs.uv)):
         bad = ~np.all(np.isfinite(np.reshape(arr, (len(obs), -1))), axis=1)
         if bad.any():
             i = int(np.argmax(bad))
             raise ConfigError(f"observations: row {i + 1} (view {obs.view[i]}): {name} must be finite numbers")
-    bad = (obs.laser < 1) | (obs.laser > 4)
+    bad = (obs.laser < 1) | (obs.laser > n_lasers)
     if bad.any():
         i = int(np.argmax(bad))
+        allowed = "1, 2, 3 or 4" if n_lasers == 4 else f"in 1..{n_lasers} (the sensor's lasers)"
         raise ConfigError(
-            f"observations: row {i + 1} (view {obs.view[i]}): laser must be 1, 2, 3 or 4, got {obs.laser[i]}"
+            f"observations: row {i + 1} (view {obs.view[i]}): laser must be {allowed}, got {obs.laser[i]}"
         )
     key = np.lexsort((obs.laser, obs.view))
     same = (np.diff(obs.view[key]) == 0) & (np.diff(obs.laser[key]) == 0)
@@ -287,7 +290,7 @@ def _check_pixels(obs: Observations, intr: Intrinsics, image_bounds: bool) -> No
         )
 
 
-def _check_geometry(obs: Observations, intr: Intrinsics, all_planes: np.ndarray, min_views: int) -> None:
+def _check_geometry(obs: Observations, intr: Intrinsics, all_planes: np.ndarray, min_views: int, n_lasers: int) -> None:
     """More than one plane; every laser seen in ``min_views`` views with spots spread along its line."""
     if len(all_planes) < 2 or np.max(np.ptp(all_planes, axis=0)) <= SAME_PLANE_TOL:
         n0, d0 = all_planes[0, :3], all_planes[0, 3]
@@ -297,7 +300,7 @@ def _check_geometry(obs: Observations, intr: Intrinsics, all_planes: np.ndarray,
             "gives one point, not a line; take views at different depths and tilts"
         )
     P = back_project(obs, intr)
-    for k in range(1, 5):
+    for k in range(1, n_lasers + 1):
         rows = obs.laser == k
         n_views = len(np.unique(obs.view[rows]))
         if n_views < min_views:
@@ -352,12 +355,13 @@ def observations_from_geometry(
     image_bounds: bool = True,
 ) -> Observations:
     """Observations of the rays (p_CO, u_C) on the planes (n, d) projected with ``intr``, Gaussian pixel noise of
-    ``noise_px`` on u and v; spots that miss a plane or (``image_bounds``) fall outside the image are dropped."""
-    N = len(d)
-    view, laser = np.repeat(np.arange(N), 4), np.tile(np.arange(1, 5), N)
-    nn, dd = np.repeat(n, 4, axis=0), np.repeat(d, 4)
+    ``noise_px`` on u and v; spots that miss a plane or (``image_bounds``) fall outside the image are dropped. One
+    row per laser (the K rows of p_CO, u_C) and view."""
+    N, K = len(d), len(p_CO)
+    view, laser = np.repeat(np.arange(N), K), np.tile(np.arange(1, K + 1), N)
+    nn, dd = np.repeat(n, K, axis=0), np.repeat(d, K)
     P, ok = spots_on_planes(p_CO[laser - 1], u_C[laser - 1], nn, dd)
-    uv = project(intr, P) + noise_px * rng.standard_normal((4 * N, 2))
+    uv = project(intr, P) + noise_px * rng.standard_normal((K * N, 2))
     if image_bounds:
         ok &= (uv[:, 0] >= 0.0) & (uv[:, 0] <= intr.width) & (uv[:, 1] >= 0.0) & (uv[:, 1] <= intr.height)
     if not ok.any():

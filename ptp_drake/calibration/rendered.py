@@ -3,7 +3,7 @@
 For each view the free camera is placed so that the panel (z_W = 0) is the view's plane (n, d) in the camera
 frame; the scenario's true cross is rendered by Drake's VTK renderer with the scenario's image formation
 (ptp_drake.sensing), the spots are detected by the OpenCV blob detector, and each blob is given to a laser by
-matching the four blobs with the spots the NOMINAL model predicts on the known plane (the sensor is not yet
+matching the blobs with the spots the NOMINAL model (the scenario's laser layout at the camera centre) predicts on the known plane (the sensor is not yet
 calibrated, so its epipolar lines are not known): the assignment of least total distance over all injective maps
 after removing the mean offset of the blobs from their predictions, kept only when it is unambiguous (its cost
 below AMBIGUITY_RATIO times that of the second best and every blob within MAX_MATCH_PX of its predicted spot). The plane of each view comes from the camera pose (the robot's
@@ -37,11 +37,11 @@ def camera_pose_for_plane(n_C: np.ndarray, d: float) -> RigidTransform:
 
 
 def assign_blobs(centroids: np.ndarray, predicted: np.ndarray) -> dict[int, int]:
-    """{laser index 0-3: blob index}: the injective map whose blobs best match the predicted pixels (4x2, NaN: not
-    predicted) once their mean offset is removed (a misaligned cross shifts every spot alike; with one blob the raw
+    """{laser index 0..N-1: blob index}: the injective map whose blobs best match the predicted pixels (N x 2, NaN:
+    not predicted) once their mean offset is removed (a misaligned cross shifts every spot alike; with one blob the raw
     distance), empty when ambiguous (see the module docstring)."""
     c = np.asarray(centroids, float).reshape(-1, 2)
-    lasers = [i for i in range(4) if np.all(np.isfinite(predicted[i]))]
+    lasers = [i for i in range(len(predicted)) if np.all(np.isfinite(predicted[i]))]
     k = min(len(c), len(lasers))
     if k == 0:
         return {}
@@ -103,8 +103,8 @@ def rendered_observations(
         if not match:
             notes.append(f"view {k}: {len(blobs.centroids)} blob(s), no unambiguous assignment; view dropped")
             continue
-        if len(match) < 4:
-            notes.append(f"view {k}: {4 - len(match)} spot(s) not found")
+        if len(match) < len(predicted):
+            notes.append(f"view {k}: {len(predicted) - len(match)} spot(s) not found")
         n_k, d_k = n[k], d[k]
         if plane == "target":
             from .target import DotGridTarget, plane_from_target, render_target

@@ -103,6 +103,8 @@ def simulate_calibration(
         scenario.image_bounds,
         scenario.depth,
         max_line_se_m,
+        layout=scenario.cross.layout,
+        baseline=scenario.cross.baseline,
     )
     truth = Sensor.from_scenario(scenario, "true")
     ep, ea = line_errors(result.sensor(), truth, scenario.depth)

@@ -31,7 +31,7 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         type=Path,
         metavar="OBS.csv",
         help="CSV with header view,nx,ny,nz,d,laser,u,v (plane n.p + d = 0 in the camera frame, n unit, d in m; "
-        f"pixel of laser 1-4); at most {MAX_OBSERVATION_ROWS:,} rows; gzip-compressed files are read as such",
+        f"pixel of laser 1-4, or 1..N for the scenario's layout of N lasers); at most {MAX_OBSERVATION_ROWS:,} rows; gzip-compressed files are read as such",
     )
     src.add_argument("--simulate", action="store_true", help="observe the scenario's true sensor on N simulated views")
     p.add_argument(
@@ -45,7 +45,8 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         "--model",
         choices=list(SENSOR_PARAMETRISATIONS),
         default="cross",
-        help="cross: the paper's cross of four parallel lasers (pose and baseline); lines: four independent lines",
+        help="cross: the paper's cross of four parallel lasers (pose and baseline), or the mount pose of the "
+        "scenario's laser layout; lines: one independent line per laser",
     )
     p.add_argument(
         "--out", required=True, type=output_path_arg, help="SENSOR.yaml (with --observations) or a directory"
@@ -113,10 +114,12 @@ def _print_text(out: dict, where: Path) -> None:
     if out["model"] == "cross":
         se = out["standard_errors"]
         t, r = out["translation"], out["rpy_deg"]
+        tz = f"{t[2]:.5f} +- {se['tz']:.1e}" if "tz" in se else f"{t[2]:.5f} fixed"
+        L = f"; L = {out['baseline']:.5f} +- {se['baseline']:.1e} m" if "baseline" in se else " (the layout's lasers)"
         print(
-            f"  translation (m) = ({t[0]:.5f} +- {se['tx']:.1e}, {t[1]:.5f} +- {se['ty']:.1e}, {t[2]:.5f} fixed)"
+            f"  translation (m) = ({t[0]:.5f} +- {se['tx']:.1e}, {t[1]:.5f} +- {se['ty']:.1e}, {tz})"
             f"; rpy (deg) = ({r[0]:.4f} +- {se['roll']:.1e}, {r[1]:.4f} +- {se['pitch']:.1e}, "
-            f"{r[2]:.4f} +- {se['yaw']:.1e}); L = {out['baseline']:.5f} +- {se['baseline']:.1e} m"
+            f"{r[2]:.4f} +- {se['yaw']:.1e}){L}"
         )
     for line in out["lines"]:
         p, u = line["point"], line["direction"]
@@ -254,6 +257,8 @@ def _run_observations(args, sc) -> tuple[dict, Path]:
         sc.image_bounds,
         sc.depth,
         args.max_line_se * 1e-3,
+        layout=sc.cross.layout,
+        baseline=sc.cross.baseline,
     )
     save_sensor_file(result.sensor_file(), args.out)
     return result.to_json(), args.out
