@@ -36,9 +36,9 @@ def StartMeshcat(quiet: bool = False) -> Meshcat:
 
 
 class LaserRayVisualizer(LeafSystem):
-    """Draws the four laser rays (origin -> spot) and spots in meshcat every ``period``.
+    """Draws the N laser rays (origin -> spot) and spots in meshcat every ``period`` (N = len(p_CO), 4 for the cross).
 
-    Inputs ``X_WC`` (12) and ``p_CS`` (12). When the meshcat is recording the
+    Inputs ``X_WC`` (12) and ``p_CS`` (3N). When the meshcat is recording the
     transforms are also written into the animation at the simulation time.
     """
 
@@ -46,22 +46,23 @@ class LaserRayVisualizer(LeafSystem):
         super().__init__()
         self.meshcat, self.p_CO, self.prefix = meshcat, np.asarray(p_CO, float), prefix
         self.recording = False
+        self.n_lasers = len(self.p_CO.reshape(-1, 3))
         self.DeclareVectorInputPort("X_WC", 12)
-        self.DeclareVectorInputPort("p_CS", 12)
+        self.DeclareVectorInputPort("p_CS", 3 * self.n_lasers)
         self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
         self.DeclareForcedPublishEvent(self._publish)
-        for i in range(4):
+        for i in range(self.n_lasers):
             meshcat.SetObject(f"{prefix}/ray{i + 1}/beam", Cylinder(0.002, 1.0), RAY_RGBA)
             meshcat.SetObject(f"{prefix}/spot{i + 1}", Sphere(0.008), SPOT_RGBA)
 
     def _publish(self, context):
         try:
             R_WC, p_WC = vector_to_pose(self.get_input_port(0).Eval(context))
-            p_CS = self.get_input_port(1).Eval(context).reshape(4, 3)
+            p_CS = self.get_input_port(1).Eval(context).reshape(-1, 3)
         except ServoTermination:  # a laser misses the plane: keep the last frame
             return
         t = context.get_time() if self.recording else None
-        for i in range(4):
+        for i in range(self.n_lasers):
             o, s = p_WC + R_WC @ self.p_CO[i], p_WC + R_WC @ p_CS[i]
             d = s - o
             length = float(np.linalg.norm(d))

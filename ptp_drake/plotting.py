@@ -29,7 +29,7 @@ class ServoRun(Protocol):
     plant: str
     reason: str
     scenario: Scenario
-    #: Times (N,), errors e (N, k), twists v (N, 6), pixels (N, 8) of the samples; s* in pixels (8,).
+    #: Times (S,), errors e (S, k), twists v (S, 6), pixels (S, 2N) of the S samples of N spots; s* in pixels (2N,).
     t: np.ndarray
     e: np.ndarray
     v: np.ndarray
@@ -71,11 +71,11 @@ def plot_result(result: ServoRun, out_dir: Path, title: str = "") -> list[Path]:
 def plot_image(result: ServoRun, path: Path) -> Path:
     """Initial spots (dots), desired spots (circles) and epipolar lines (Figs. 6, 9)."""
     intr = result.scenario.intrinsics
-    p0 = result.pixels[0].reshape(4, 2)
-    ps = result.x_star_pixels.reshape(4, 2)
+    p0 = result.pixels[0].reshape(-1, 2)
+    ps = result.x_star_pixels.reshape(-1, 2)
     fig, ax = plt.subplots(figsize=(7, 5.5))
     span = max(intr.width, intr.height) * 3
-    for i in range(4):
+    for i in range(len(ps)):
         d = p0[i] - ps[i]
         if np.linalg.norm(d) > 1e-9:
             d = d / np.linalg.norm(d)
@@ -210,18 +210,18 @@ def plot_image_traces(result: ServoRun, path: Path, title: str = "", dpi: int = 
         ``path``.
     """
     intr = result.scenario.intrinsics
-    px = result.pixels.reshape(len(result.pixels), 4, 2)
-    ps = result.x_star_pixels.reshape(4, 2)
+    ps = result.x_star_pixels.reshape(-1, 2)
+    px = result.pixels.reshape(len(result.pixels), len(ps), 2)
     fig, axs = plt.subplots(1, 2, figsize=(12, 5.5), layout="constrained")
     allp = np.vstack([px.reshape(-1, 2), ps])
     for k, ax in enumerate(axs):
         cur = px[0] if k == 0 else px[-1]
         if k == 1:
-            for i in range(4):
+            for i in range(len(ps)):
                 ax.plot(px[:, i, 0], px[:, i, 1], "b-", lw=0.8)
         ax.plot(cur[:, 0], cur[:, 1], "r.", ms=10, label="initial" if k == 0 else "final")
         ax.plot(ps[:, 0], ps[:, 1], "ko", mfc="none", ms=10, label="desired")
-        for i in range(4):
+        for i in range(len(ps)):
             ax.annotate(str(i + 1), cur[i], textcoords="offset points", xytext=(5, 5))
         _image_frame(ax, intr, allp, "a) initial image" if k == 0 else "b) final image and spot traces")
     fig.suptitle(title or f"{result.scenario.name}: image")

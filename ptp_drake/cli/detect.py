@@ -2,9 +2,9 @@
 [--json]``.
 
 Detection and identification (sensing/) on image files with the scenario's sensor model (or ``--sensor``'s);
-prints per image the four lasers' pixels (OpenCV convention: the centre of the top-left pixel is (0, 0)) or null,
-the reason and the features of every set that can be computed. Exit 0 when every image has its four
-spots, 1 when one lacks a spot, 2 on bad input.
+prints per image each laser's pixels (the sensor's N lasers, four for the paper's cross; OpenCV convention: the
+centre of the top-left pixel is (0, 0)) or null, the reason and the features of every set that can be computed
+(and takes the layout). Exit 0 when every image has all its spots, 1 when one lacks a spot, 2 on bad input.
 
 Bad input: every file is checked first, before any image is decoded (it exists; the size its PNG, JPEG or TIFF
 header declares is at most MAX_IMAGE_SIDE_PX a side and MAX_IMAGE_PIXELS in all and is the scenario's); one that
@@ -33,7 +33,7 @@ MAX_IMAGE_PIXELS = 50_000_000
 
 def add_detect_parser(sub) -> None:
     """Register ``detect``."""
-    p = sub.add_parser("detect", help="find and identify the four laser spots in image files (PNG or JPEG)")
+    p = sub.add_parser("detect", help="find and identify the laser spots in image files (PNG or JPEG)")
     p.add_argument("images", nargs="+", type=Path, metavar="IMAGE", help="grey or RGB image files")
     p.add_argument("--scenario", required=True, help="built-in scenario or a YAML file: intrinsics, cross, sensing")
     p.add_argument(
@@ -167,9 +167,14 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, s
         "features": features,
     }
     if det.all_valid:
-        x = normalize(sensor.intrinsics, det.pixels.reshape(8))
+        x = normalize(sensor.intrinsics, det.pixels)  # (N, 2)
         for name in FEATURE_SETS:
-            model = make_sensor_model(scenario, name, sensor)
+            try:
+                model = make_sensor_model(scenario, name, sensor)
+            except ConfigError:
+                if scenario.cross.layout is None:
+                    raise
+                continue  # a feature set that does not take this layout (FeatureSet.layouts)
             model.ctx.first_image, model.ctx.u_prior = x, None  # the plane set's laser direction from this image
             try:
                 s = np.asarray(model.features.value(x, model.ctx), float)
@@ -181,7 +186,7 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, s
 
 
 def detect_main(args) -> int:
-    """Run ``ptp-drake detect``; exit 0 if every image has its four spots, 1 if one lacks a spot, 2 if an image
+    """Run ``ptp-drake detect``; exit 0 if every image has all its spots, 1 if one lacks a spot, 2 if an image
     was refused (module docstring)."""
     from ..config import load_scenario
     from ..config.camera_file import apply_camera_file

@@ -252,7 +252,7 @@ def draw(spec: FigureSpec, result: SimulationResult, path: Path, dpi: int) -> Pa
 
 
 def epipolar_intersection(result: SimulationResult) -> dict:
-    """Least-squares common point of the four epipolar lines (initial -> desired spot) of a run (Figs. 6, 9).
+    """Least-squares common point of the N epipolar lines (initial -> desired spot) of a run (Figs. 6, 9).
 
     Args:
         result: a finished run.
@@ -260,8 +260,8 @@ def epipolar_intersection(result: SimulationResult) -> dict:
         dict(point_px, max_distance_px (largest distance of that point to a line), angle_1_2_deg
         (between the lines of lasers 1 and 2), initial_px, desired_px).
     """
-    p0 = result.pixels[0].reshape(4, 2)
-    ps = result.x_star_pixels.reshape(4, 2)
+    p0 = result.pixels[0].reshape(-1, 2)
+    ps = result.x_star_pixels.reshape(-1, 2)
     d = p0 - ps
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
     nrm = np.column_stack([-d[:, 1], d[:, 0]])

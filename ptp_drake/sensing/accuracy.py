@@ -40,9 +40,9 @@ class SweepResult:
     """Per-frame figures of one sweep."""
 
     kind: str
-    #: Detection error (n, 4, 2) px (NaN where the laser was not found or is hidden).
+    #: Detection error (n, N, 2) px (NaN where the laser was not found or is hidden).
     errors: np.ndarray
-    #: Which laser was hidden in each frame (-1: none), and the valid flags (n, 4).
+    #: Which laser was hidden in each frame (-1: none), and the valid flags (n, N).
     hidden: np.ndarray
     valid: np.ndarray
     correct: np.ndarray
@@ -80,13 +80,14 @@ def sample_pose(scenario: Scenario, rng: np.random.Generator, distance=(0.45, 1.
 
 
 def score(pixels: np.ndarray, valid: np.ndarray, true: np.ndarray, hidden: int, match_px: float):
-    """(errors (4, 2), NaN for the hidden laser; identification correct; number of swaps) of one frame."""
+    """(errors (N, 2), NaN for the hidden laser; identification correct; number of swaps) of one frame."""
     err = pixels - true
     if hidden >= 0:
         err[hidden] = np.nan
     d_all = np.linalg.norm(pixels[:, None, :] - true[None, :, :], axis=2)  # (laser, true spot)
-    ok = all((not valid[i]) if i == hidden else bool(valid[i] and d_all[i, i] <= match_px) for i in range(4))
-    swap = sum(1 for i in range(4) for j in range(4) if i != j and valid[i] and j != hidden and d_all[i, j] <= match_px)
+    n = len(true)
+    ok = all((not valid[i]) if i == hidden else bool(valid[i] and d_all[i, i] <= match_px) for i in range(n))
+    swap = sum(1 for i in range(n) for j in range(n) if i != j and valid[i] and j != hidden and d_all[i, j] <= match_px)
     return err, bool(ok), swap
 
 
@@ -124,7 +125,7 @@ def accuracy_sweep(
             continue
         h, occ = -1, None
         if kind == "hidden":
-            h = k % 4
+            h = k % sc.cross.n_lasers
             p_CS = renderer.spots_C(X_WC)[h]
             occ = p_CS * (sc.sensing.occluder[2] / p_CS[2])  # on the line of sight, 20 cm from the lens
         t0 = time.perf_counter()

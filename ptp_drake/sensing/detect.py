@@ -468,7 +468,7 @@ def detect_blobs(gray: np.ndarray, params: DetectorParams | None = None, look: n
 
 @dataclass
 class SpotDetection:
-    """Detection and identification of one image: per-laser pixels (4, 2) and validity (4,), with the details."""
+    """Detection and identification of one image: per-laser pixels (N, 2) and validity (N,), with the details."""
 
     pixels: np.ndarray
     valid: np.ndarray
@@ -477,7 +477,7 @@ class SpotDetection:
 
     @property
     def all_valid(self) -> bool:
-        """True when all four lasers were identified."""
+        """True when every laser was identified."""
         return bool(np.all(self.valid))
 
 
@@ -489,7 +489,7 @@ def detect(
     look: np.ndarray | None = None,
     background: np.ndarray | None = None,
 ) -> SpotDetection:
-    """Find the four laser spots in an image: pixels (4, 2, OpenCV convention; NaN where invalid) and valid flags.
+    """Find the model's N laser spots in an image: pixels (N, 2, OpenCV convention; NaN where invalid) and valid flags.
 
     Args:
         image: grey (H, W) or RGB/RGBA (H, W, 3|4) array (RGB order), uint8, uint16 or float in [0, 1].

@@ -47,7 +47,8 @@ def AddRenderedSensing(
 
     Args:
         scenario: validated scenario (its SensingConfig, true intrinsics for the camera, seed, period).
-        initial_pixels: pixels (8) held before the first good frame: the desired image (zero twist).
+        initial_pixels: pixels (2N for the model's N lasers) held before the first good frame: the desired image
+            (zero twist).
         X_WC_port, p_CS_port: camera pose and spots in the camera frame (LaserCrossSystem ``p_CS``).
         model: the identification's sensor model (diagrams.SensorModel.epipolar: the estimated sensor).
         scene_graph, camera_frame_id, X_WP: as render.AddSpotScene (the arm passes its scene graph,
@@ -95,7 +96,7 @@ def AddRenderedSensing(
     }
     if save_frames > 0:
         keep = frame_indices(save_frames, scenario.duration, period)
-        rec = builder.AddNamedSystem("frame_recorder", FrameRecorder(scenario, period, keep))
+        rec = builder.AddNamedSystem("frame_recorder", FrameRecorder(scenario, period, keep, model.n_lasers))
         builder.Connect(formation.GetOutputPort("image"), rec.GetInputPort("image"))
         builder.Connect(sensor.GetOutputPort("detection"), rec.GetInputPort("detection"))
         parts["frame_recorder"] = rec

@@ -10,8 +10,21 @@ import numpy as np
 from .detect import SpotDetection
 from .identify import EpipolarModel
 
-#: Drawing colours (RGB) of lasers 1-4, as in the project's epipolar figure.
+#: Drawing colours (RGB) of lasers 1-4, as in the project's epipolar figure; lasers 5.. take laser_colour.
 LASER_COLOURS = ((60, 160, 255), (255, 200, 0), (0, 220, 120), (255, 80, 255))
+#: Colours of lasers 5-12 (after LASER_COLOURS; further lasers cycle through all twelve).
+EXTRA_COLOURS = (
+    (255, 110, 60), (150, 110, 255), (0, 200, 220), (200, 230, 60),
+    (255, 150, 180), (170, 120, 60), (120, 200, 140), (230, 230, 230),
+)  # fmt: skip
+
+
+def laser_colour(i: int) -> tuple[int, int, int]:
+    """RGB (0-255) drawing colour of laser i + 1 (i from 0): LASER_COLOURS for lasers 1-4, then EXTRA_COLOURS."""
+    palette = LASER_COLOURS + EXTRA_COLOURS
+    return palette[i % len(palette)]
+
+
 _SHIFT = 4  # sub-pixel drawing: coordinates in 1/16 px
 
 
@@ -29,21 +42,21 @@ def draw_detections(image: np.ndarray, detection: SpotDetection, model: Epipolar
     h, w = rgb.shape[:2]
     if model.intrinsics.has_distortion():  # the segments are curves in the distorted image
         for i, curve in enumerate(model.image_segments()):
-            cv2.polylines(rgb, [np.round(curve).astype(np.int32)], False, LASER_COLOURS[i], 1, cv2.LINE_AA)
+            cv2.polylines(rgb, [np.round(curve).astype(np.int32)], False, laser_colour(i), 1, cv2.LINE_AA)
     for i, (a, b) in enumerate(() if model.intrinsics.has_distortion() else model.segments()):
         ok, p, q = cv2.clipLine((0, 0, w, h), tuple(int(round(c)) for c in a), tuple(int(round(c)) for c in b))
         if ok:
-            cv2.line(rgb, p, q, LASER_COLOURS[i], 1, cv2.LINE_AA)
+            cv2.line(rgb, p, q, laser_colour(i), 1, cv2.LINE_AA)
     ident = detection.identification
     for j in ident.rejected:
         u, v = detection.blobs.centroids[j]
         cv2.drawMarker(rgb, (int(round(u)), int(round(v))), (160, 160, 160), cv2.MARKER_TILTED_CROSS, 10, 1)
-    for i in range(4):
+    for i in range(len(detection.valid)):
         if detection.valid[i]:
             c = detection.pixels[i]
-            cv2.circle(rgb, _pt(c), 8 << _SHIFT, LASER_COLOURS[i], 1, cv2.LINE_AA, _SHIFT)
+            cv2.circle(rgb, _pt(c), 8 << _SHIFT, laser_colour(i), 1, cv2.LINE_AA, _SHIFT)
             at = (min(int(c[0]) + 10, w - 12), int(c[1]) - 10 if c[1] > 24 else int(c[1]) + 22)  # inside the image
-            cv2.putText(rgb, str(i + 1), at, cv2.FONT_HERSHEY_SIMPLEX, 0.5, LASER_COLOURS[i], 1, cv2.LINE_AA)
+            cv2.putText(rgb, str(i + 1), at, cv2.FONT_HERSHEY_SIMPLEX, 0.5, laser_colour(i), 1, cv2.LINE_AA)
     text = (label + "  " if label else "") + ident.message()
     cv2.putText(rgb, text, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
     return rgb
@@ -66,12 +79,13 @@ def rendered_summary(hist: dict, spot_timeout: float, parts: dict | None = None)
     """Figures of a rendered run from its aligned histories (``pixels``, ``true_pixels``, ``valid``).
 
     ``lost_frames``: control instants with a spot not identified; ``detection_rms_px``/``max_px``: the
-    detected pixels against the true projection over the frames with all four spots. With ``parts`` (the
+    detected pixels against the true projection over the frames with all N spots. With ``parts`` (the
     systems of AddRenderedSensing), also :func:`sensing_info`.
     """
     valid = hist["valid"] > 0.5
     good = valid.all(axis=1)
-    err = np.linalg.norm((hist["pixels"] - hist["true_pixels"]).reshape(-1, 4, 2), axis=2)[good]
+    n = valid.shape[1]
+    err = np.linalg.norm((hist["pixels"] - hist["true_pixels"]).reshape(-1, n, 2), axis=2)[good]
     return {
         "sensing": "rendered",
         "frames": int(len(valid)),

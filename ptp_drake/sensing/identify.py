@@ -13,9 +13,10 @@ laser; a laser with no candidate is ``missing``, one with several, or whose blob
 laser's candidate, is ``ambiguous``; blobs near no segment are rejected. Nothing is ever guessed: an
 ambiguous laser is reported invalid, not assigned.
 
-The sensor's redundancy (with ``plane_tolerance_px``): four rays on one plane of three parameters leave one
-condition the four spots must meet besides their epipolar lines. When every laser has a candidate, each set
-of four distinct candidates (at most MAX_CANDIDATES per laser, the brightest) is triangulated on the model's
+The sensor's redundancy (with ``plane_tolerance_px``): N rays on one plane of three parameters leave N - 3
+conditions the N spots must meet besides their epipolar lines (one for the paper's four lasers, none for three).
+When every laser has a candidate, each set of N distinct candidates (at most MAX_CANDIDATES per laser, the
+brightest, fewer when the sets would exceed MAX_SETS) is triangulated on the model's
 rays and fitted with one plane (Sensor.triangulate, Sensor.fit_plane); its residual is, per laser, the
 distance along the segment (px) between the blob and the fitted plane's spot (Sensor.spots), and a set is
 consistent when its largest residual is within ``plane_tolerance_px``. A laser is ``ok`` when every
@@ -51,6 +52,18 @@ SIZE_RATIO_MAX = 3.0
 DEFOCUS_MAX_ELONGATION = 1.5
 #: Candidates per laser tried by the plane test (the brightest ones).
 MAX_CANDIDATES = 4
+#: Most sets of candidates the plane test triangulates (4^4 = 256 for the paper's cross); with more lasers the
+#: lasers with the most candidates keep fewer of them until the product fits.
+MAX_SETS = 1024
+#: Words for the number of lasers in the messages ("all four spots identified").
+_WORDS = {3: "three", 4: "four", 5: "five", 6: "six", 7: "seven", 8: "eight", 9: "nine", 10: "ten"}
+
+
+def count_word(n: int) -> str:
+    """``n`` in words up to ten ("four"), else in digits."""
+    return _WORDS.get(int(n), str(int(n)))
+
+
 #: Status of a laser after identification.
 STATUS_OK, STATUS_MISSING, STATUS_AMBIGUOUS = "ok", "missing", "ambiguous"
 
@@ -72,6 +85,11 @@ class EpipolarModel:
             pinhole = dc.replace(self.sensor, intrinsics=self.sensor.intrinsics.pinhole())
         self._segments = pinhole.segments(self.depth_range)  # checks the range and the directions
 
+    @property
+    def n_lasers(self) -> int:
+        """N, the number of lasers of the sensor."""
+        return self.sensor.n_lasers
+
     def undistorted(self, pixels: np.ndarray) -> np.ndarray:
         """Pixels (n, 2) of the image undistorted with the sensor's estimated camera, in the pixels of its pinhole
         K (camera.undistort_pixels): where the segments are straight. The pixels themselves without distortion."""
@@ -89,12 +107,12 @@ class EpipolarModel:
         return self.sensor.intrinsics
 
     def segments(self) -> np.ndarray:
-        """Pixel end points (4, 2, 2) of each laser's segment: [i, 0] at Z_min, [i, 1] at Z_max (a copy), in the
+        """Pixel end points (N, 2, 2) of each laser's segment: [i, 0] at Z_min, [i, 1] at Z_max (a copy), in the
         undistorted image (:meth:`undistorted`)."""
         return self._segments.copy()
 
     def image_segments(self, n: int = 65) -> np.ndarray:
-        """(4, n, 2) pixels along each laser's segment as the camera sees it (through the estimated lens, a curve
+        """(N, n, 2) pixels along each laser's segment as the camera sees it (through the estimated lens, a curve
         when it distorts): the projections of its ray's points at n depths from Z_min to Z_max (1/Z affine)."""
         s = np.linspace(0.0, 1.0, n)
         z0, z1 = self.depth_range
@@ -102,7 +120,7 @@ class EpipolarModel:
         return np.stack([project(self.intrinsics, self.sensor.points_at_depth(z)) for z in depths], axis=1)
 
     def vanishing_points(self) -> np.ndarray:
-        """Pixels (4x2) of the lasers' vanishing points (the end of each half-line of positive depth)."""
+        """Pixels (N x 2) of the lasers' vanishing points (the end of each half-line of positive depth)."""
         return self.sensor.vanishing_points()
 
     def focal_px(self) -> float:
@@ -110,7 +128,7 @@ class EpipolarModel:
         return 0.5 * (self.intrinsics.fku + self.intrinsics.fkv)
 
     def depths(self, pixels: np.ndarray) -> np.ndarray:
-        """Camera depth Z (4, n) of each laser's ray point nearest (in the image) to each pixel (n, 2), from its
+        """Camera depth Z (N, n) of each laser's ray point nearest (in the image) to each pixel (n, 2), from its
         place along the segment (perspective: 1/Z is affine along the image of the ray), clipped to depth_range."""
         px = self.undistorted(pixels)
         seg = self._segments
@@ -120,35 +138,35 @@ class EpipolarModel:
         return 1.0 / ((1 - s) / z0 + s / z1)
 
     def plane_residuals(self, pixels: np.ndarray) -> np.ndarray:
-        """Per laser, the distance along its segment (px) between pixels (4, 2) and the spot of the plane fitted to
+        """Per laser, the distance along its segment (px) between pixels (N, 2) and the spot of the plane fitted to
         their triangulated points (Sensor.triangulate, Sensor.fit_plane, Sensor.spots); inf if no plane fits."""
         sensor = self.sensor
-        x = normalize(sensor.intrinsics, np.asarray(pixels, float).reshape(4, 2))
+        x = normalize(sensor.intrinsics, np.asarray(pixels, float).reshape(-1, 2))
         try:
             Z = sensor.triangulate(x)[:, 2]
             a, b, g = sensor.fit_plane(x)[:3]
             Z_fit = sensor.spots(np.array([-a, -b, 1.0]), -g)[:, 2]  # the plane Z = g + b Y + a X (eq. 41)
         except ServoTermination:  # no plane in front of every laser
-            return np.full(4, np.inf)
+            return np.full(self.n_lasers, np.inf)
         if not (np.all(Z > 0) and np.all(Z_fit > 0)):
-            return np.full(4, np.inf)
+            return np.full(self.n_lasers, np.inf)
         z0, z1 = self.depth_range
         length = np.linalg.norm(self._segments[:, 1] - self._segments[:, 0], axis=1)
         return length * np.abs(1.0 / Z - 1.0 / Z_fit) / (1.0 / z0 - 1.0 / z1)  # 1/Z is affine along a segment
 
     def distances(self, pixels: np.ndarray) -> np.ndarray:
-        """Distance (px, shape (4, n)) of each pixel (n, 2) of the image to each laser's segment (undistorted)."""
+        """Distance (px, shape (N, n)) of each pixel (n, 2) of the image to each laser's segment (undistorted)."""
         px = self.undistorted(pixels)
         seg = self._segments
-        a, d = seg[:, 0], seg[:, 1] - seg[:, 0]  # (4, 2)
-        rel = px[None, :, :] - a[:, None, :]  # (4, n, 2)
+        a, d = seg[:, 0], seg[:, 1] - seg[:, 0]  # (N, 2)
+        rel = px[None, :, :] - a[:, None, :]  # (N, n, 2)
         s = np.clip(np.einsum("inj,ij->in", rel, d) / np.einsum("ij,ij->i", d, d)[:, None], 0.0, 1.0)
         return np.linalg.norm(rel - s[..., None] * d[:, None, :], axis=2)
 
 
 @dataclass
 class Identification:
-    """Blobs assigned to lasers 1-4: pixels (4, 2) (NaN where not valid), valid flags and a status each."""
+    """Blobs assigned to lasers 1..N: pixels (N, 2) (NaN where not valid), valid flags and a status each."""
 
     pixels: np.ndarray
     valid: np.ndarray
@@ -156,22 +174,22 @@ class Identification:
     #: Index of the blob given to each laser (-1: none) and the blobs near no segment.
     blob_of_laser: np.ndarray
     rejected: list[int] = field(default_factory=list)
-    #: Distances (4, n) of the blobs to the segments (px).
+    #: Distances (N, n) of the blobs to the segments (px).
     distances: np.ndarray = field(default_factory=lambda: np.zeros((4, 0)))
     #: Why the lasers are not ok beyond their candidates (the plane test), "" if nothing to add.
     reason: str = ""
-    #: Largest along-segment residual (px) of the plane through the four reported spots (None: not tested).
+    #: Largest along-segment residual (px) of the plane through the N reported spots (None: not tested).
     plane_residual_px: float | None = None
 
     @property
     def all_valid(self) -> bool:
-        """True when all four lasers were identified."""
+        """True when every laser was identified."""
         return bool(np.all(self.valid))
 
     def message(self) -> str:
         """One line: which lasers were found, missing or ambiguous, and how many blobs were rejected."""
         bad = [f"laser {i + 1} {s}" for i, s in enumerate(self.status) if s != STATUS_OK]
-        text = "all four spots identified" if not bad else "; ".join(bad)
+        text = f"all {count_word(len(self.status))} spots identified" if not bad else "; ".join(bad)
         if self.reason:
             text += f" ({self.reason})"
         if self.rejected:
@@ -190,7 +208,7 @@ def identify(
     peaks: np.ndarray | None = None,
     blob_major_px: np.ndarray | None = None,
 ) -> Identification:
-    """Assign blob centroids (n, 2) to the four lasers by their epipolar segments (see the module docstring).
+    """Assign blob centroids (n, 2) to the N lasers of the model by their epipolar segments (see the module docstring).
 
     With ``blob_sigma_px`` (each blob's minor standard deviation, px) and ``beam_sigma_m`` (the beam's, m:
     a quarter of its 1/e^2 diameter), a blob is a laser's candidate only if its size fits a spot at the
@@ -198,12 +216,12 @@ def identify(
     + 1/12) (the minor axis is not stretched by the plane's tilt). ``plane_tolerance_px``: the plane test (module
     docstring; None: off), trying the MAX_CANDIDATES brightest candidates by ``peaks`` (n,); it also tries blobs up
     to SIZE_RATIO_MAX s (a defocused spot) that are round (major / minor standard deviation at most
-    DEFOCUS_MAX_ELONGATION, ``blob_major_px``), which it alone can accept: without a consistent set of four they
+    DEFOCUS_MAX_ELONGATION, ``blob_major_px``), which it alone can accept: without a consistent set of N they
     are dropped and the identification is made again on the others.
     """
     c = np.asarray(centroids, float).reshape(-1, 2)
     n = len(c)
-    dist = model.distances(c) if n else np.zeros((4, 0))
+    dist = model.distances(c) if n else np.zeros((model.n_lasers, 0))
     cand = dist <= tolerance_px
     strict = cand.copy()
     if blob_sigma_px is not None and beam_sigma_m is not None and n:
@@ -228,10 +246,11 @@ def identify(
 def _unique_identify(c, cand, dist) -> Identification:
     """identify without the plane test: laser i gets blob b iff b is i's only candidate and i is b's only laser."""
     rejected = [int(b) for b in range(len(c)) if not cand[:, b].any()]
-    pixels = np.full((4, 2), np.nan)
-    valid = np.zeros(4, bool)
-    status, blob_of = [], np.full(4, -1, int)
-    for i in range(4):
+    N = len(cand)
+    pixels = np.full((N, 2), np.nan)
+    valid = np.zeros(N, bool)
+    status, blob_of = [], np.full(N, -1, int)
+    for i in range(N):
         blobs_i = np.flatnonzero(cand[i])
         if len(blobs_i) == 0:
             status.append(STATUS_MISSING)
@@ -244,29 +263,41 @@ def _unique_identify(c, cand, dist) -> Identification:
     return Identification(pixels, valid, status, blob_of, rejected, dist)
 
 
+def _candidate_lists(cand, peaks) -> list[list[int]]:
+    """Each laser's candidates tried by the plane test: the MAX_CANDIDATES brightest, and fewer (one at a time off
+    the laser with the most) while the sets would exceed MAX_SETS."""
+    order = np.zeros(cand.shape[1]) if peaks is None else -np.asarray(peaks, float)
+    lists = [[int(b) for b in sorted(np.flatnonzero(row), key=lambda b: order[b])[:MAX_CANDIDATES]] for row in cand]
+    while np.prod([len(x) for x in lists], dtype=float) > MAX_SETS:
+        longest = max(range(len(lists)), key=lambda i: len(lists[i]))
+        lists[longest] = lists[longest][:-1]
+    return lists
+
+
 def _plane_identify(c, cand, model: EpipolarModel, tol: float, peaks, rejected, dist) -> Identification:
     """identify's plane test (module docstring): every laser has a candidate."""
-    order = np.zeros(len(c)) if peaks is None else -np.asarray(peaks, float)
-    lists = [sorted(np.flatnonzero(cand[i]), key=lambda b: order[b])[:MAX_CANDIDATES] for i in range(4)]
+    N = len(cand)
+    lists = _candidate_lists(cand, peaks)
     consistent, best = [], np.inf
     for combo in itertools.product(*lists):
-        if len(set(combo)) < 4:
+        if len(set(combo)) < N:
             continue
         r = float(model.plane_residuals(c[list(combo)]).max())
         best = min(best, r)
         if r <= tol:
             consistent.append((combo, r))
-    pixels, valid = np.full((4, 2), np.nan), np.zeros(4, bool)
-    status, blob_of = [STATUS_AMBIGUOUS] * 4, np.full(4, -1, int)
+    pixels, valid = np.full((N, 2), np.nan), np.zeros(N, bool)
+    status, blob_of = [STATUS_AMBIGUOUS] * N, np.full(N, -1, int)
+    word = count_word(N)
     if not consistent:
-        why = f"no set of four candidates lies on one plane: residual {best:.2f} px > {tol:g} px"
+        why = f"no set of {word} candidates lies on one plane: residual {best:.2f} px > {tol:g} px"
         return Identification(pixels, valid, status, blob_of, rejected, dist, why if np.isfinite(best) else
-                              "no set of four candidates fits a plane in front of the camera")  # fmt: skip
-    for i in range(4):
+                              f"no set of {word} candidates fits a plane in front of the camera")  # fmt: skip
+    for i in range(N):
         mine = {combo[i] for combo, _ in consistent}
         if len(mine) == 1:
             status[i], valid[i], blob_of[i] = STATUS_OK, True, mine.pop()
             pixels[i] = c[blob_of[i]]
-    why = "" if valid.all() else f"{len(consistent)} sets of four candidates lie on one plane within {tol:g} px"
+    why = "" if valid.all() else f"{len(consistent)} sets of {word} candidates lie on one plane within {tol:g} px"
     res = min(r for _, r in consistent) if valid.all() and len(consistent) == 1 else None
     return Identification(pixels, valid, status, blob_of, rejected, dist, why, res)

@@ -1,4 +1,4 @@
-"""Rendering the laser spots with Drake: a finite panel and four spots in a SceneGraph, seen by an RgbdSensor.
+"""Rendering the laser spots with Drake: a finite panel and one spot per laser in a SceneGraph, seen by an RgbdSensor.
 
 The one place where the pixel convention is fixed (:func:`camera_info`): the project uses OpenCV's
 (the centre of the top-left pixel is (0, 0), ``ptp_drake.camera.project``); Drake's ``CameraInfo``
@@ -54,6 +54,7 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 from ..camera import vector_to_pose
 from ..config import Intrinsics, Scenario
 from ..config.sensing import SensingConfig
+from ..errors import ConfigError
 from ..part_shape import part_shape
 from ..surfaces import Pose, make_surface
 from .camera_model import CLIPPING, DRAKE_PIXEL_OFFSET, RENDERER_NAME
@@ -126,7 +127,8 @@ def occluder_position_C(sensing: SensingConfig, t: float) -> np.ndarray:
 class SpotPoses(LeafSystem):
     """Poses of the spot squares (and the camera frame, distractor, occluder) as a FramePoseVector.
 
-    Inputs ``X_WC`` (12), ``p_CS`` (12, the ray-plane intersections of LaserCrossSystem) and, optional,
+    Inputs ``X_WC`` (12), ``p_CS`` (3N for the N frames ``spot_1`` .. ``spot_N`` of ``frames``: the ray-plane
+    intersections of LaserCrossSystem) and, optional,
     ``occluder_C`` (3: the occluder's centre in the camera frame, overriding its time window); output
     ``geometry_pose`` for the scene graph. Each spot square lies on the panel (parallel to it, axes
     R_WP) at X_WC p_CS, lifted SPOT_LIFT towards the camera side (+z_P).
@@ -136,11 +138,12 @@ class SpotPoses(LeafSystem):
         super().__init__()
         self.frames, self.R_WP = frames, np.asarray(R_WP, float)
         self.sensing = sensing
+        self.n_lasers = sum(1 for name in frames if name.startswith("spot_"))
         #: A curved surface (surfaces.Surface, still): each square is tangent to it at its spot, lifted along
         #: its normal; None or planar: parallel to the panel.
         self.surface = None if surface is None or surface.is_planar else surface
         self.DeclareVectorInputPort("X_WC", 12)
-        self.DeclareVectorInputPort("p_CS", 12)
+        self.DeclareVectorInputPort("p_CS", 3 * self.n_lasers)
         #: Optional: where the occluder is (camera frame); when given it overrides the occluder's time window.
         self._occluder_C = self.DeclareVectorInputPort("occluder_C", 3)
         self.DeclareAbstractOutputPort(
@@ -148,18 +151,18 @@ class SpotPoses(LeafSystem):
         )
 
     def spot_frames_W(self, X_WC: np.ndarray, p_CS: np.ndarray) -> tuple[np.ndarray, list]:
-        """Centres (4x3) of the rendered spots in the world frame and the rotations of their squares (z_square:
+        """Centres (N x 3) of the rendered spots in the world frame and the rotations of their squares (z_square:
         towards the camera's side of the surface)."""
         R_WC, p_WC = vector_to_pose(X_WC)
-        p = p_CS.reshape(4, 3)
+        p = p_CS.reshape(-1, 3)
         if self.surface is None:
-            return p @ R_WC.T + p_WC + SPOT_LIFT * self.R_WP[:, 2], [RotationMatrix(self.R_WP)] * 4
+            return p @ R_WC.T + p_WC + SPOT_LIFT * self.R_WP[:, 2], [RotationMatrix(self.R_WP)] * len(p)
         up_W = -(np.asarray(self.surface.normal(self.surface.X_WS0, Pose(R_WC, p_WC), p), float) @ R_WC.T)
         rots = [RotationMatrix.MakeFromOneVector(u, 2) for u in up_W]
         return p @ R_WC.T + p_WC + SPOT_LIFT * up_W, rots
 
     def spot_positions_W(self, X_WC: np.ndarray, p_CS: np.ndarray) -> np.ndarray:
-        """Centres (4x3) of the rendered spots in the world frame."""
+        """Centres (N x 3) of the rendered spots in the world frame."""
         return self.spot_frames_W(X_WC, p_CS)[0]
 
     def _calc(self, context, output):
@@ -172,7 +175,7 @@ class SpotPoses(LeafSystem):
         if "camera" in self.frames:
             poses.set_value(self.frames["camera"], RigidTransform(RotationMatrix(R_WC), p_WC))
         p_WS, rots = self.spot_frames_W(X_WC, p_CS)
-        for i in range(4):
+        for i in range(self.n_lasers):
             poses.set_value(self.frames[f"spot_{i + 1}"], RigidTransform(rots[i], p_WS[i]))
         if "distractor" in self.frames:
             d = self.sensing.distractor
@@ -204,6 +207,23 @@ def add_panel(scene_graph: SceneGraph, source_id, sensing: SensingConfig, X_WP: 
     scene_graph.AssignRole(source_id, gid, _perception(rgba, _LABEL_PANEL, sensing.panel_texture))
 
 
+def _scene_shapes(sensing: SensingConfig, n: int) -> list[tuple]:
+    """(name, shape, rgba, label, texture) of the posed geometry: the n spot squares ``spot_1`` .. ``spot_n``, the
+    optional distractor and occluder."""
+    side = SPOT_SQUARE * sensing.beam_diameter
+    white = [1.0, 1.0, 1.0, 1.0]
+    square = Box(side, side, SPOT_THICKNESS)
+    shapes: list[tuple] = [(f"spot_{i + 1}", square, white, _LABEL_SPOT, spot_texture(sensing)) for i in range(n)]
+    if sensing.distractor and int(sensing.distractor[0]) > n:
+        raise ConfigError(f"sensing.distractor: laser {int(sensing.distractor[0])} of a sensor of {n} lasers")
+    if sensing.distractor:
+        tex = spot_texture(sensing, sensing.distractor[3])
+        shapes.append(("distractor", square, white, _LABEL_DISTRACTOR, tex))
+    if sensing.occluder:
+        shapes.append(("occluder", Sphere(sensing.occluder[3]), [0.02, 0.02, 0.02, 1.0], _LABEL_OCCLUDER, ""))
+    return shapes
+
+
 def AddSpotScene(
     builder: DiagramBuilder,
     scenario: Scenario,
@@ -217,7 +237,8 @@ def AddSpotScene(
     """Spot squares posed by SpotPoses, a VTK renderer and an RgbdSensor with the scenario's TRUE intrinsics.
 
     Args:
-        X_WC_port, p_CS_port: camera pose and spots in the camera frame (LaserCrossSystem).
+        X_WC_port, p_CS_port: camera pose and spots in the camera frame (LaserCrossSystem: 3N for the N lasers of
+            ``scenario.cross``, one spot square each).
         scene_graph: an existing SceneGraph (the arm's, whose links then hide spots); None adds one.
         camera_frame_id: the geometry frame of the camera (the arm's camera_link); None registers a
             camera frame posed by SpotPoses from X_WC.
@@ -243,16 +264,7 @@ def AddSpotScene(
     frames = {}
     if camera_frame_id is None:
         camera_frame_id = frames["camera"] = scene_graph.RegisterFrame(source_id, GeometryFrame("camera"))
-    side = SPOT_SQUARE * sensing.beam_diameter
-    white = [1.0, 1.0, 1.0, 1.0]
-    square = Box(side, side, SPOT_THICKNESS)
-    shapes = [(f"spot_{i + 1}", square, white, _LABEL_SPOT, spot_texture(sensing)) for i in range(4)]
-    if sensing.distractor:
-        tex = spot_texture(sensing, sensing.distractor[3])
-        shapes.append(("distractor", square, white, _LABEL_DISTRACTOR, tex))
-    if sensing.occluder:
-        shapes.append(("occluder", Sphere(sensing.occluder[3]), [0.02, 0.02, 0.02, 1.0], _LABEL_OCCLUDER, ""))
-    for name, shape, rgba, label, texture in shapes:
+    for name, shape, rgba, label, texture in _scene_shapes(sensing, scenario.cross.n_lasers):
         fid = frames[name] = scene_graph.RegisterFrame(source_id, GeometryFrame(name))
         gid = scene_graph.RegisterGeometry(source_id, fid, GeometryInstance(RigidTransform(), shape, name))
         scene_graph.AssignRole(source_id, gid, _perception(rgba, label, texture))
@@ -324,10 +336,16 @@ class FrameRenderer:
         cross = scenario.cross
         X_CL = cross.X_CL()
         plane = b.AddNamedSystem("plane", SurfaceSystem(make_surface(None, self.X_WP)))  # the panel z_P = 0
+        layout = {} if cross.layout is None else {"layout": cross.layout_arrays()}  # N lasers: p_CS has 3N entries
         lasers = b.AddNamedSystem(
             "laser_cross",
             LaserCrossSystem(
-                cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors(), plane.surface
+                cross.baseline,
+                X_CL.rotation().matrix(),
+                X_CL.translation(),
+                cross.direction_errors(),
+                plane.surface,
+                **layout,
             ),
         )
         self._pose_source = b.AddNamedSystem("X_WC", ConstantVectorSource(np.zeros(12)))
@@ -360,9 +378,9 @@ class FrameRenderer:
         self.context.SetTime(float(t))
 
     def spots_C(self, X_WC: RigidTransform) -> np.ndarray:
-        """The true spots p_CS (4x3) at camera pose X_WC (ServoTermination if a laser misses the plane)."""
+        """The true spots p_CS (N x 3) at camera pose X_WC (ServoTermination if a laser misses the plane)."""
         self.set_pose(X_WC, self.context.get_time())
-        return self.lasers.GetOutputPort("p_CS").Eval(self.lasers.GetMyContextFromRoot(self.context)).reshape(4, 3)
+        return self.lasers.GetOutputPort("p_CS").Eval(self.lasers.GetMyContextFromRoot(self.context)).reshape(-1, 3)
 
     def render(
         self,
