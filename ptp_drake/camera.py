@@ -132,7 +132,7 @@ def in_image(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
 
 def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
     """ServoTermination('spot_left_image') if a spot is outside the image."""
-    for i, (u, v) in enumerate(np.asarray(pixels, dtype=object).reshape(4, 2)):
+    for i, (u, v) in enumerate(np.asarray(pixels, dtype=object).reshape(-1, 2)):
         uf, vf = value(u), value(v)
         if not (0.0 <= uf <= intr.width and 0.0 <= vf <= intr.height):
             raise ServoTermination(

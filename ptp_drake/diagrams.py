@@ -17,6 +17,7 @@ from .config.run import RunConfig
 from .control import ServoLaw
 from .errors import ConfigError, ServoTermination
 from .features import FeatureContext, FeatureSet, as_feature_set
+from .features.base import is_paper_cross
 from .geometry import intersect_plane
 from .poses import initial_camera_pose
 from .sensor import Sensor
@@ -96,16 +97,17 @@ def make_sensor_model(
     """
     check_choice(desired, DESIRED, "desired")
     fs = as_feature_set(features)
-    if model is None:
-        model = Sensor.from_scenario(scenario, "nominal") if desired == "model" else Sensor.ideal(scenario)
     cross = scenario.cross
+    fs.check_layout(cross)
+    paper_cross = is_paper_cross(cross)
+    model = estimated_sensor(scenario, model, desired, paper_cross)
     p_CO, u_C = cross.rays_C()
     n_star, D_star = np.array([0.0, 0.0, 1.0]), -scenario.depth
     try:
         if desired == "image":
             image_intrinsics = scenario.intrinsics
             pixels = project(image_intrinsics, intersect_plane(n_star, D_star, p_CO, u_C))
-            x_star = normalize(model.intrinsics, pixels.reshape(8))
+            x_star = normalize(model.intrinsics, pixels.reshape(-1, 2))
         else:
             image_intrinsics = model.intrinsics
             pixels = project(image_intrinsics, model.spots(n_star, D_star))
@@ -115,7 +117,9 @@ def make_sensor_model(
     except ServoTermination as exc:
         raise ConfigError(f"depth/cross: no valid desired image at Z* = {scenario.depth} m: {exc.detail}") from None
     # The ideal model uses the nominal baseline L (or the model's); x* carries the actual sensor (or the model).
-    ctx = FeatureContext(L=model.ideal_baseline(), Z_star=scenario.depth, x_star=x_star, sensor=model)
+    ctx = FeatureContext(
+        L=model.ideal_baseline(), Z_star=scenario.depth, x_star=x_star, sensor=model, paper_cross=paper_cross
+    )
     # The laser direction is identified once from the first (noise-free) image.
     X_WC0 = initial_camera_pose(scenario)
     surface = make_surface(scenario.surface)  # posed in the frame of X_WC0 (the world, or the arm's panel)
@@ -123,21 +127,40 @@ def make_sensor_model(
         pixels0 = project(scenario.intrinsics, surface.intersect(surface.pose(0.0), Pose.from_rigid(X_WC0), p_CO, u_C))
     except ServoTermination as exc:
         raise ServoTermination(exc.reason, f"at the initial pose: {exc.detail}") from None
-    ctx.first_image = normalize(model.intrinsics, pixels0.reshape(8))
+    ctx.first_image = normalize(model.intrinsics, pixels0.reshape(-1, 2))
     fs.prepare(ctx)
     try:
         s_star = np.asarray(fs.value(x_star, ctx), float)
     except ServoTermination as exc:
         raise ServoTermination(exc.reason, f"at the desired image (Z* = {scenario.depth} m): {exc.detail}") from None
-    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(8), desired)
+    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(-1), desired)
+
+
+def estimated_sensor(scenario: Scenario, model: Sensor | None, desired: str, paper_cross: bool) -> Sensor:
+    """The estimated sensor of make_sensor_model: ``model``, or without one the paper's ideal model (Sensor.ideal) of
+    the cross, the nominal sensor (Sensor.from_scenario ``nominal``, its plane from its lines) of any other layout or
+    with ``desired="model"``. ConfigError when ``model`` has another number of lasers than the scenario's sensor."""
+    if model is None:
+        if desired == "model" or not paper_cross:
+            return Sensor.from_scenario(scenario, "nominal")
+        return Sensor.ideal(scenario)
+    n = scenario.cross.n_lasers
+    if model.n_lasers != n:
+        raise ConfigError(
+            f"sensor ({model.name}): has {model.n_lasers} lasers, the scenario's sensor {n}; give a model of its lasers"
+        )
+    if not (paper_cross or model.plane_from_lines):
+        raise ConfigError(f"sensor ({model.name}): eq. 52's plane is the cross's; this layout needs the model's lines")
+    return model
 
 
 def laser_cross_system(cross: LaserCross, surface: Surface) -> LaserCrossSystem:
     """The LaserCrossSystem of a cross (its rays in C) meeting ``surface``."""
     X_CL = cross.X_CL()
     return LaserCrossSystem(
-        cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors(), surface
-    )
+        cross.baseline, X_CL.rotation().matrix(), X_CL.translation(), cross.direction_errors(), surface,
+        layout=cross.layout_arrays(),
+    )  # fmt: skip
 
 
 def check_rendered_surface(surface: Surface) -> None:
@@ -185,7 +208,9 @@ def AddSensorAndController(
     b = builder
     lasers = b.AddNamedSystem("laser_cross", laser_cross_system(scenario.cross, surface.surface))
     noise_std = scenario.pixel_noise_std if with_noise and sensing == "analytic" else 0.0
-    camera = b.AddNamedSystem("projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds))
+    camera = b.AddNamedSystem(
+        "projection", CameraProjection(scenario.intrinsics, noise_std, scenario.image_bounds, scenario.cross.n_lasers)
+    )
     extractor = b.AddNamedSystem(
         "features",
         FeatureExtractor(sensor.features, sensor.ctx, sensor.intrinsics, sensor.s_star),
@@ -219,7 +244,8 @@ def AddSensorAndController(
     parts = {"laser_cross": lasers, "projection": camera, "features": extractor, "controller": controller}
     parts.update(chain, pixels_port=sensed)
     if noise_std > 0:
-        rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, 8, scenario.period))
+        n_px = 2 * scenario.cross.n_lasers
+        rnd = b.AddNamedSystem("pixel_noise", RandomSource(RandomDistribution.kGaussian, n_px, scenario.period))
         b.Connect(rnd.get_output_port(0), camera.GetInputPort("pixel_noise"))
         parts["pixel_noise"] = rnd
     parts.update(faults, V_C=controller.GetOutputPort("V_C"))

@@ -15,7 +15,7 @@ from .config.run import RunConfig
 from .control import ServoLaw
 from .diagrams import BuildFreeCameraServo, ServoDiagram, make_sensor_model
 from .errors import ConfigError
-from .features import FeatureSet
+from .features import FeatureSet, make_feature_set
 from .sensor import Sensor, sensor_of_run
 
 
@@ -46,6 +46,7 @@ def MakeServoDiagram(
         raise ConfigError("meshcat: the Meshcat view needs plant arm")
     if feature_set is not None and feature_set.name != run.features:
         raise ConfigError(f"feature_set: {feature_set.name!r} given, but the run names {run.features!r}")
+    (feature_set or make_feature_set(run.features)).check_layout(run.scenario.cross)  # before the sensor is read
     sensor = make_sensor_model(
         run.desired_scenario(), feature_set or run.features, model if model is not None else sensor_of_run(run),
         run.desired,

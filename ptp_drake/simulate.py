@@ -22,6 +22,7 @@ from .diagrams import ServoDiagram, aligned_histories
 from .errors import ConfigError, ServoTermination
 from .faults.systems import fault_summary
 from .features import FeatureSet, feature_names
+from .features.base import is_paper_cross
 from .geometry import plane_in_camera
 from .outputs import atomic_write_json, atomic_write_text, check_output_dir, check_output_file
 from .servo import MakeServoDiagram, run_of
@@ -349,7 +350,7 @@ def ended_while_building(exc: ServoTermination, run: RunConfig, t0: float) -> Si
     empty = np.zeros((0, 0))
     return SimulationResult(
         run.features, run.law, run.scenario, run.plant, np.zeros(0), empty, np.zeros((0, 6)), np.zeros((0, 12)),
-        np.zeros((0, 8)), exc.reason, f"while the loop was built, before the first control update: {exc.detail}",
+        np.zeros((0, 2 * run.scenario.cross.n_lasers)), exc.reason, f"while the loop was built, before the first control update: {exc.detail}",
         time.perf_counter() - t0, np.zeros(0), np.zeros(0), fault_summary(None, None, run.scenario), run=run,
     )  # fmt: skip
 
@@ -399,7 +400,8 @@ def simulate(
     except ServoTermination as exc:
         # Raised by the builders only (run_servo catches the simulation's own): the first image fails.
         result = ended_while_building(exc, run, t0)
-    sensor_name = model.name if model is not None else (run.sensor or ("nominal" if run.desired == "model" else ""))
+    nominal = run.desired == "model" or not is_paper_cross(run.scenario.cross)  # make_sensor_model's default
+    sensor_name = model.name if model is not None else (run.sensor or ("nominal" if nominal else ""))
     result.extra.update({"sensor_model": sensor_name or "ideal", "desired": run.desired})
     return result
 

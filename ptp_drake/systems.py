@@ -4,9 +4,9 @@ Port conventions:
     ``X_WC``: camera pose as 12 numbers, R_WC column-major then p_WC.
     ``X_WS``: surface pose, the same 12 numbers (surfaces.Surface).
     ``plane_W``: (n_W, d_W) of a planar surface n_W . p + d_W = 0 in the world.
-    ``p_CS``: the four spots in the camera frame, 4 x 3 row-major.
-    ``pixels``: (u1, v1, ..., u4, v4).
-    ``x``: estimated normalized points (x1, y1, ..., x4, y4).
+    ``p_CS``: the N spots of the N lasers in the camera frame, N x 3 row-major (N = 4: the paper's cross).
+    ``pixels``: (u1, v1, ..., uN, vN).
+    ``x``: estimated normalized points (x1, y1, ..., xN, yN).
     ``V_C``: camera twist (V, Omega) in the camera frame (eq. 1).
 """
 
@@ -159,31 +159,41 @@ def DiscreteFreeCameraPlant_(T):
 @TemplateSystem.define("LaserCrossSystem_", T_list=SCALARS)
 def LaserCrossSystem_(T):
     class Impl(LeafSystem_[T]):
-        """Four lasers on a cross at pose X_CL; the spots are where they meet the surface (Surface.intersect).
+        """The lasers (the paper's four on a cross, or a ``layout`` of N: (p_LO, u_L), geometry.laser_rays_C) at pose
+        X_CL; the spots are where they meet the surface (Surface.intersect).
 
-        Inputs ``X_WC`` (12), ``X_WS`` (12, the surface pose: SurfaceSystem); output ``p_CS`` (12).
+        Inputs ``X_WC`` (12), ``X_WS`` (12, the surface pose: SurfaceSystem); output ``p_CS`` (3N).
         """
 
         def _construct(
-            self, L=0.15, R_CL=np.eye(3), p_CL=np.zeros(3), direction_errors=None, surface=None, converter=None
+            self,
+            L=0.15,
+            R_CL=np.eye(3),
+            p_CL=np.zeros(3),
+            direction_errors=None,
+            surface=None,
+            layout=None,
+            converter=None,
         ):
             LeafSystem_[T].__init__(self, converter)
             self.args = (L, np.asarray(R_CL, float), np.asarray(p_CL, float), direction_errors)
+            self.layout = layout
             self.surface = make_surface() if surface is None else surface
-            self.p_CO, self.u_C = laser_rays_C(*self.args)
+            self.p_CO, self.u_C = laser_rays_C(*self.args, layout=layout)
+            self._n = 3 * len(self.p_CO)
             self._X_WC = self.DeclareVectorInputPort("X_WC", 12)  # port handles: get_input_port(i) costs ~1 us
             self._X_WS = self.DeclareVectorInputPort("X_WS", 12)
-            self.DeclareVectorOutputPort("p_CS", 12, self._calc)
+            self.DeclareVectorOutputPort("p_CS", self._n, self._calc)
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, *other.args, surface=other.surface, converter=converter)
+            Impl._construct(self, *other.args, surface=other.surface, layout=other.layout, converter=converter)
 
         def _calc(self, context, output):
             X_WC = Pose.from_vector(self._X_WC.Eval(context))
             X_WS = Pose.from_vector(self._X_WS.Eval(context))
             if self.surface.moving and self.surface.is_planar:
                 self._check_sensor_side(X_WS, X_WC, context.get_time())
-            output.SetFromVector(self.surface.intersect(X_WS, X_WC, self.p_CO, self.u_C).reshape(12))
+            output.SetFromVector(self.surface.intersect(X_WS, X_WC, self.p_CO, self.u_C).reshape(self._n))
 
         def _check_sensor_side(self, X_WS, X_WC, t) -> None:
             """ServoTermination('surface_reached_camera') when the camera centre or a laser origin is on the far side
@@ -206,24 +216,27 @@ def CameraProjection_(T):
     class Impl(LeafSystem_[T]):
         """Pinhole projection to pixels with optional additive noise.
 
-        Inputs ``p_CS`` (12) and ``pixel_noise`` (8, optional, multiplied by
-        ``noise_std``); output ``pixels`` (8). With ``image_bounds`` a spot
+        Inputs ``p_CS`` (3N) and ``pixel_noise`` (2N, optional, multiplied by
+        ``noise_std``); output ``pixels`` (2N), N = ``n_lasers``. With ``image_bounds`` a spot
         outside the image raises ServoTermination('spot_left_image').
         """
 
-        def _construct(self, intrinsics=Intrinsics(), noise_std=0.0, image_bounds=True, converter=None):
+        def _construct(self, intrinsics=Intrinsics(), noise_std=0.0, image_bounds=True, n_lasers=4, converter=None):
             LeafSystem_[T].__init__(self, converter)
             self.intrinsics, self.noise_std, self.image_bounds = intrinsics, float(noise_std), image_bounds
-            self._p_CS = self.DeclareVectorInputPort("p_CS", 12)
-            self._noise = self.DeclareVectorInputPort("pixel_noise", 8)
-            self.DeclareVectorOutputPort("pixels", 8, self._calc)
+            self.n_lasers = n = int(n_lasers)
+            self._p_CS = self.DeclareVectorInputPort("p_CS", 3 * n)
+            self._noise = self.DeclareVectorInputPort("pixel_noise", 2 * n)
+            self.DeclareVectorOutputPort("pixels", 2 * n, self._calc)
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other.intrinsics, other.noise_std, other.image_bounds, converter=converter)
+            Impl._construct(
+                self, other.intrinsics, other.noise_std, other.image_bounds, other.n_lasers, converter=converter
+            )
 
         def _calc(self, context, output):
-            p_CS = self._p_CS.Eval(context).reshape(4, 3)
-            pixels = project(self.intrinsics, p_CS).reshape(8)
+            p_CS = self._p_CS.Eval(context).reshape(self.n_lasers, 3)
+            pixels = project(self.intrinsics, p_CS).reshape(2 * self.n_lasers)
             noise_port = self._noise
             if self.noise_std > 0 and noise_port.HasValue(context):
                 pixels = pixels + self.noise_std * noise_port.Eval(context)
@@ -239,7 +252,8 @@ def FeatureExtractor_(T):
     class Impl(LeafSystem_[T]):
         """Pixels -> normalized points (estimated intrinsics) -> features.
 
-        Input ``pixels`` (8); outputs ``x`` (8), ``s`` (k) and ``e`` = s - s* (k).
+        Input ``pixels`` (2N); outputs ``x`` (2N), ``s`` (k) and ``e`` = s - s* (k), N the lasers of x* (``ctx``),
+        k the size of s*.
         """
 
         def _construct(
@@ -254,9 +268,11 @@ def FeatureExtractor_(T):
             self.features, self.ctx, self.intrinsics = features, ctx, intrinsics
             self.s_star = np.asarray(s_star, float)
             assert features is not None, "features: a FeatureSet is required"
-            k = features.k
-            self._pixels = self.DeclareVectorInputPort("pixels", 8)
-            self._x = self.DeclareVectorOutputPort("x", 8, self._calc_x)
+            k = len(self.s_star)
+            assert ctx is not None, "ctx: a FeatureContext is required"
+            self._n = n = 2 * len(np.reshape(ctx.x_star, (-1, 2)))
+            self._pixels = self.DeclareVectorInputPort("pixels", n)
+            self._x = self.DeclareVectorOutputPort("x", n, self._calc_x)
             self._s = self.DeclareVectorOutputPort("s", k, self._calc_s)
             self.DeclareVectorOutputPort("e", k, self._calc_e)
 
@@ -264,10 +280,10 @@ def FeatureExtractor_(T):
             Impl._construct(self, other.features, other.ctx, other.intrinsics, other.s_star, converter=converter)
 
         def _calc_x(self, context, output):
-            output.SetFromVector(normalize(self.intrinsics, self._pixels.Eval(context)).reshape(8))
+            output.SetFromVector(normalize(self.intrinsics, self._pixels.Eval(context).reshape(-1, 2)).reshape(self._n))
 
         def _calc_s(self, context, output):
-            x = self._x.Eval(context).reshape(4, 2)
+            x = self._x.Eval(context).reshape(-1, 2)
             output.SetFromVector(self.features.value(x, self.ctx))
 
         def _calc_e(self, context, output):
@@ -281,7 +297,7 @@ def ServoController_(T):
     class Impl(LeafSystem_[T]):
         """v = -lambda (C L^)^+ C (s - s*) (eq. 33), sampled with zero-order hold or continuous.
 
-        Inputs ``x`` (8), ``s`` (k), ``e`` (k) and, with a law's feedforward, ``r_hat`` (k, feedforward.py: the
+        Inputs ``x`` (2N), ``s`` (k), ``e`` (k) and, with a law's feedforward, ``r_hat`` (k, feedforward.py: the
         estimated de/dt, v = -K* (lambda e + r_hat)); output ``V_C`` (6). With
         ``period > 0`` the twist is a discrete state updated every period
         (first update at t = 0); with ``period == 0`` it is direct feedthrough.
@@ -291,8 +307,8 @@ def ServoController_(T):
             LeafSystem_[T].__init__(self, converter)
             self.law, self.period = law, float(period)
             assert law is not None, "law: a ServoLaw is required"
-            k = law.features.k
-            self._x = self.DeclareVectorInputPort("x", 8)
+            k = law.L_star.shape[0]
+            self._x = self.DeclareVectorInputPort("x", 2 * len(np.reshape(law.ctx.x_star, (-1, 2))))
             self._s = self.DeclareVectorInputPort("s", k)
             self._e = self.DeclareVectorInputPort("e", k)
             self._r_hat = self.DeclareVectorInputPort("r_hat", k) if law.feedforward != "none" else None
@@ -311,7 +327,7 @@ def ServoController_(T):
             if self.law.law == "constant":  # v = -lambda K* e: x and s are not needed
                 r_hat = self._r_hat.Eval(context) if self._r_hat is not None else None
                 return self.law.twist(None, None, e, r_hat)
-            return self.law.twist(self._x.Eval(context).reshape(4, 2), self._s.Eval(context), e)
+            return self.law.twist(self._x.Eval(context).reshape(-1, 2), self._s.Eval(context), e)
 
         def _update(self, context, discrete_state):
             discrete_state.set_value(0, self._twist(context))

@@ -61,6 +61,7 @@ RUN_FLAGS = {
     "drop_rate": "scenario.faults.drop_rate",
     "spot_timeout": "scenario.sensing.spot_timeout",
     "surface": "scenario.surface",
+    "layout": "scenario.cross.layout",
     "surface_radius": "surface_radius",
 }
 
@@ -156,6 +157,9 @@ def _add_overrides(p) -> None:
     p.add_argument("--surface", type=surface_arg, metavar="FILE.yaml", help="the part the lasers hit: a YAML "
                    "SurfaceConfig (kind plane|sphere|cylinder|mesh, radius, concave, axis, file, ...; docs/surfaces.md)"
                    " (default: the scenario's)")  # fmt: skip
+    p.add_argument("--layout", type=layout_arg, metavar="FILE.yaml", help="the sensor's lasers: a YAML laser layout "
+                   "(lasers: [{point, direction}, ...] in the sensor frame, N >= 3) or a sensor file's cross.layout; "
+                   "the scenario's mount pose stays (docs/layouts.md) (default: the scenario's)")  # fmt: skip
     _add(p, "--surface-radius", "prior knowledge of a spherical part's radius R (m; negative: concave): the desired "
          "image is taken at Z* + (|R| - sqrt(R^2 - L^2)) (convex), so the surface on the axis ends at Z*",
          type=float, metavar="R")  # fmt: skip
@@ -168,6 +172,17 @@ def surface_arg(text: str):
 
     try:
         return load_surface(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def layout_arg(text: str):
+    """``argparse`` type of ``--layout FILE.yaml``: the file's LaserLayout (config.run.load_layout); a bad file is a
+    one-line usage error (exit 2)."""
+    from ..config.run import load_layout
+
+    try:
+        return load_layout(text)
     except ConfigError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 

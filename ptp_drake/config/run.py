@@ -20,6 +20,7 @@ from ..errors import ConfigError
 from ..inputs import read_yaml_input
 from ..validation import check_fields, check_number, is_integer, show
 from .arm import ArmConfig
+from .layout import LaserLayout, cross_layout
 from .scenario import MAX_SAMPLES, Scenario, load_scenario
 from .sensor import SensorFile, load_sensor_file
 from .surface import sphere_depth_offset
@@ -81,6 +82,7 @@ class RunConfig:
     def validate(self) -> "RunConfig":
         """Check every field once; ConfigError naming the field and its range. Returns self."""
         check_fields(self)
+        self._check_layout()
         self.scenario.validate()
         check_choice(self.law, LAWS, "law")
         check_choice(self.plant, PLANTS, "plant")
@@ -106,6 +108,24 @@ class RunConfig:
             return self.scenario
         offset = float(sphere_depth_offset(self.surface_radius, self.scenario.cross.baseline))
         return dc.replace(self.scenario, depth=self.scenario.depth - offset)
+
+    def _check_layout(self) -> None:
+        """The scenario's direction errors and the sensor file have one row, one line, per laser of its layout."""
+        cross = self.scenario.cross
+        n, rows = cross.n_lasers, len(cross.direction_errors_deg)
+        if cross.layout is not None and rows and rows != n:
+            raise ConfigError(
+                f"layout: the sensor has {n} lasers but scenario.cross.direction_errors_deg has {rows} rows; "
+                "give one row per laser (or none)"
+            )
+        if self.sensor_file is not None and self.sensor_file.cross is not None:
+            m = self.sensor_file.cross.n_lasers
+        else:
+            m = len(self.sensor_file.lines) if self.sensor_file is not None else n
+        if m != n:
+            raise ConfigError(
+                f"sensor ({self.sensor}): a model of {m} lasers, the scenario's sensor has {n}; give a model of its lasers"
+            )
 
     def _check_feedforward(self) -> None:
         if check_choice(self.feedforward, FEEDFORWARDS, "feedforward") == "none":
@@ -255,6 +275,29 @@ def load_run(path: Path | str) -> RunConfig:
         return yaml_load_typed(schema=RunConfig, data=text, defaults=RunConfig())
     except Exception as exc:  # Drake raises RuntimeError with the YAML location
         raise ConfigError(f"config: cannot read {path}: {exc}") from None
+
+
+def load_layout(path: Path | str) -> LaserLayout:
+    """``--layout FILE.yaml``: a LaserLayout (``lasers: [{point, direction}, ...]``) or a sensor file (SensorFile) whose
+    ``cross`` gives it (its ``layout``, or the paper's cross of its baseline); validated. ConfigError naming the file."""
+    from pydrake.common.yaml import yaml_load
+
+    path = Path(path)
+    if path.suffix not in (".yaml", ".yml"):
+        raise ConfigError(f"layout: expected a .yaml layout or sensor file, got {path}")
+    text = read_yaml_input(path, "layout")
+    data = yaml_load(data=text) if text.strip() else None
+    if isinstance(data, dict) and "lasers" in data:
+        try:
+            layout = yaml_load_typed(schema=LaserLayout, data=text)
+        except Exception as exc:  # Drake raises RuntimeError naming the YAML key
+            raise ConfigError(f"layout: cannot read {path}: {str(exc).strip().splitlines()[0]}") from None
+        return layout.validate(f"layout ({path})")
+    if isinstance(data, dict) and isinstance(data.get("cross"), dict):
+        cross = load_sensor_file(path).cross
+        assert cross is not None
+        return cross.layout if cross.layout is not None else cross_layout(cross.baseline)
+    raise ConfigError(f"layout: {path} holds neither `lasers` (a laser layout) nor `cross` (a sensor file of a cross)")
 
 
 def default_run(scenario: str | Path = "ideal") -> RunConfig:

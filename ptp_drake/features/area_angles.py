@@ -62,6 +62,7 @@ class AreaAnglesFeatures(FeatureSet):
     name = "area-angles"
     label = "s = (a_n, α13n, α24n) (eq. 101)"
     symbol = "(a_n, α13n, α24n)"
+    layouts = "cross"
     paper_table2 = {"local": "✓", "t": "✓", "rx": "✓", "ry": "✓", "rz": "✓", "K": "✓", "global": "?"}
 
     def _parts(self, x):

@@ -1,7 +1,7 @@
 """The feature-set interface (ViSP-style), the per-run context and the registry.
 
 A feature set is the project's only extension point for visual features: it knows its value s(x)
-from the normalized image points x (4x2), its Jacobian ds/dx, the ideal-model interaction matrix
+from the normalized image points x (N x 2, N lasers), its Jacobian ds/dx, the ideal-model interaction matrix
 at a plane (L* at the desired plane, L^ for the `current` law), how to estimate the plane, its label,
 its capabilities and the paper's verdicts about it. The controller, the analysis, the maps and the
 report ask the feature set, never which set it is. A new feature set is one subclass registered
@@ -14,7 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..config import LaserCross
+from ..config.layout import cross_layout
 from ..errors import ConfigError, ServoTermination
+from ..geometry import intersect_plane, reference_points_X0
 from ..interaction import ideal_spots, spots_interaction
 from ..plane_fit import fit_plane, fit_plane_global
 from ..scalar import value
@@ -22,6 +25,52 @@ from ..sensor import Sensor
 
 #: Smallest |coordinate| accepted in a division (decoupled features, eq. 115).
 SINGULAR_EPS = 1e-6
+
+#: What a feature set needs of the sensor (FeatureSet.layouts): any N >= 3 lasers, parallel lasers, or the paper's
+#: four-laser cross.
+LAYOUT_CAPABILITIES = ("any", "parallel", "cross")
+#: How close (m, and unit directions) a layout must be to cross_layout(baseline) to be the paper's cross.
+CROSS_TOLERANCE = 1e-12
+
+
+#: A laser whose line meets the camera plane Z_C = 0 closer than this to the centre (m) has a degenerate epipolar
+#: line (its spot does not move with depth) and gives no ``points`` feature.
+DEGENERATE_EPIPOLAR_M = 1e-9
+
+
+def epipolar_directions(p_CO: np.ndarray, u_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(d (k, 2), used (k,) laser indices): the unit image direction along which each laser's spot moves with depth,
+    signed so that its largest-magnitude component is positive, for the lasers whose spot moves.
+
+    The image of the line X0 + mu u (X0 on Z_C = 0, eq. 206) is x = u_xy / u_z + X0_xy / (mu u_z): the line
+    through the vanishing point with direction X0_xy; a line through the camera centre (X0_xy = 0) is left out.
+    """
+    X0 = reference_points_X0(np.asarray(p_CO, float), np.asarray(u_C, float))[:, :2]
+    norm = np.linalg.norm(X0, axis=1)
+    used = np.flatnonzero(norm > DEGENERATE_EPIPOLAR_M)
+    d = X0[used] / norm[used, None]
+    big = np.argmax(np.abs(d), axis=1)
+    return d * np.sign(d[np.arange(len(used)), big])[:, None], used
+
+
+def is_paper_cross(cross: LaserCross) -> bool:
+    """True when ``cross`` has the paper's four lasers: no ``layout``, or one equal to cross_layout(baseline) to
+    CROSS_TOLERANCE (the pose C M_L and the direction errors are the mount's, not the layout's)."""
+    if cross.layout is None:
+        return True
+    want = cross_layout(cross.baseline)
+    if cross.layout.n_lasers != want.n_lasers:
+        return False
+    same_p = np.max(np.abs(cross.layout.p_LO() - want.p_LO())) <= CROSS_TOLERANCE
+    return bool(same_p and np.max(np.abs(cross.layout.u_L() - want.u_L())) <= CROSS_TOLERANCE)
+
+
+def describe_layout(cross: LaserCross) -> str:
+    """``this sensor has N lasers, parallel`` (or ``not parallel``, or ``the paper's cross``) for an error line."""
+    if is_paper_cross(cross):
+        return "this sensor is the paper's four-laser cross"
+    parallel = "parallel" if cross.layout is not None and cross.layout.is_parallel() else "not parallel"
+    return f"this sensor has {cross.n_lasers} lasers, {parallel}"
 
 
 @dataclass
@@ -31,15 +80,17 @@ class FeatureContext:
     Attributes:
         L: nominal laser baseline of the ideal model (m).
         Z_star: desired depth (m).
-        x_star: desired normalized image points (4x2), measured with the actual
+        x_star: desired normalized image points (N x 2), measured with the actual
             sensor and the estimated intrinsics.
         u_prior, prior_weight: laser direction (u_xz, u_yz) identified from the first image and the
             weight of its prior in the plane reconstruction (plane_fit).
-        first_image: first image (4x2); the direction prior is identified on it when first needed.
+        first_image: first image (N x 2); the direction prior is identified on it when first needed.
         constants: per-run constants a feature set derives from x* in :meth:`FeatureSet.prepare`.
         sensor: the estimated sensor (ptp_drake.sensor.Sensor); when its lines are known (``plane_from_lines``)
             the plane is triangulated from them instead of eq. 52. Not given: the paper's ideal model of a
             cross of baseline L (Sensor.ideal_cross), whose plane comes from eq. 52.
+        paper_cross: the sensor is the paper's four-laser cross (features.base.is_paper_cross): the interaction
+            matrices are those of the ideal model of baseline L (Table 1). False: those of ``sensor``'s rays.
     """
 
     L: float
@@ -50,6 +101,7 @@ class FeatureContext:
     first_image: np.ndarray | None = None
     constants: dict = field(default_factory=dict)
     sensor: Sensor = None  # type: ignore[assignment]  # set by __post_init__ when not given
+    paper_cross: bool = True
 
     def __post_init__(self):
         if self.sensor is None:
@@ -66,10 +118,29 @@ class FeatureContext:
         return self.u_prior
 
     def fit_plane(self, x):
-        """xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52 for image points x (or from the sensor's lines)."""
+        """xi = (alpha, beta, gamma, u_xz, u_yz) of eq. 52 for image points x (or from the sensor's lines; for a
+        layout other than the paper's cross, from those of its lines that do not meet the camera centre)."""
         if self.sensor.plane_from_lines:
-            return self.sensor.fit_plane(x)
+            if self.paper_cross:
+                return self.sensor.fit_plane(x)
+            sensor, used = self.plane_sensor()
+            return sensor.fit_plane(np.reshape(x, (-1, 2))[used])
         return fit_plane(x, self.x_star, self.Z_star, self.direction_prior(), self.prior_weight)
+
+    def plane_sensor(self) -> tuple[Sensor, np.ndarray]:
+        """(the sensor's lasers that triangulate, their indices): a line through the camera centre is its own
+        pixel ray (epipolar_directions leaves it out). ConfigError if fewer than 3 are left."""
+        if "plane_sensor" not in self.constants:
+            used = epipolar_directions(self.sensor.p_CO, self.sensor.u_C)[1]
+            if len(used) < 3:
+                raise ConfigError(
+                    f"sensor ({self.sensor.name}): the plane needs 3 lasers whose lines miss the camera centre, "
+                    f"got {len(used)} of {self.sensor.n_lasers}"
+                )
+            s = self.sensor
+            sub = Sensor(s.intrinsics, s.p_CO[used], s.u_C[used], s.baseline, s.name, s.plane_from_lines)
+            self.constants["plane_sensor"] = (sub, used)
+        return self.constants["plane_sensor"]
 
 
 def plane_from_gba(gamma, beta, alpha):
@@ -80,15 +151,17 @@ def plane_from_gba(gamma, beta, alpha):
 
 @dataclass
 class GoalBatch:
-    """N sensors at their goal (camera parallel to the plane at Z*), for the batched direct route.
+    """M sensors of N lasers at their goal (camera parallel to the plane at Z*), for the batched direct route.
 
     Attributes:
-        x_star: (N, 4, 2) desired normalized points seen with the estimated intrinsics (eq. 69).
+        x_star: (M, N, 2) desired normalized points seen with the estimated intrinsics (eq. 69).
         depth, baseline: Z* and the nominal L (m).
-        p_CO, u_C: (N, 4, 3) laser origins and directions in the camera frame.
-        K: (N, 4) intrinsic errors (K_u, K_v, U_0, V_0) of eq. 68.
-        first_image: (N, 4, 2) normalized first image (at the first camera pose: direction identification).
-        ok: (N,) configurations still valid.
+        p_CO, u_C: (M, N, 3) laser origins and directions in the camera frame.
+        K: (M, 4) intrinsic errors (K_u, K_v, U_0, V_0) of eq. 68.
+        first_image: (M, N, 2) normalized first image (at the first camera pose: direction identification).
+        ok: (M,) configurations still valid.
+        sensor, paper_cross: the ideal model of the feature contexts (FeatureContext.sensor, paper_cross); None:
+            the paper's cross of baseline L.
     """
 
     x_star: np.ndarray
@@ -99,13 +172,24 @@ class GoalBatch:
     K: np.ndarray
     first_image: np.ndarray
     ok: np.ndarray
+    sensor: Sensor | None = None
+    paper_cross: bool = True
+
+    def context(self, i: int) -> FeatureContext:
+        """The (unprepared) FeatureContext of sensor ``i`` at its goal."""
+        sensor: Sensor = self.sensor  # type: ignore[assignment]  # None: the ideal cross of L (__post_init__)
+        return FeatureContext(
+            L=self.baseline, Z_star=self.depth, x_star=self.x_star[i], sensor=sensor, paper_cross=self.paper_cross
+        )
 
 
 class FeatureSet:
     """Interface of a visual feature set (k features controlling m = 3 dof).
 
     Class attributes describe the set: ``name`` (command-line name), ``label`` (report), ``symbol``
-    (tables), ``k``, ``m``,
+    (tables), ``k`` (the paper's cross; a set whose size depends on the layout sets it in :meth:`prepare`), ``m``,
+    ``layouts`` (the sensors it works with, LAYOUT_CAPABILITIES: ``any`` N >= 3 lasers, ``parallel`` lasers,
+    or the paper's four-laser ``cross``; :meth:`check_layout`),
     the capabilities ``needs_first_image`` (s depends on a laser direction identified from the first
     image, so the goal equilibrium depends on the first pose) and ``model_depends_on_desired`` (ds/dx
     and L* depend on x* beyond the ideal model, so the batched route cannot share one L* across
@@ -118,6 +202,7 @@ class FeatureSet:
     symbol: str = ""
     k: int = 3
     m: int = 3
+    layouts: str = "cross"
     needs_first_image: bool = False
     model_depends_on_desired: bool = False
     paper_table2: dict | None = None
@@ -126,16 +211,29 @@ class FeatureSet:
     #: :meth:`interaction_current` depends on e alone and broadcasts over a batch (the batched `current` law).
     batched_current: bool = False
 
+    def check_layout(self, cross: LaserCross) -> None:
+        """ConfigError (one line: the set, what it needs, what the sensor has) unless ``cross`` is a sensor this set
+        works with (``layouts``)."""
+        if self.layouts == "any" or is_paper_cross(cross):
+            return
+        if self.layouts == "parallel":
+            if cross.layout is not None and cross.layout.is_parallel():
+                return
+            need = "parallel lasers"
+        else:
+            need = "the paper's four-laser cross"
+        raise ConfigError(f"features {self.name}: works only with {need}; {describe_layout(cross)}")
+
     def prepare(self, ctx: FeatureContext) -> FeatureContext:
         """Derive the per-run constants from x* into ``ctx.constants`` (once x* is known); returns ctx."""
         return ctx
 
     def value(self, x: np.ndarray, ctx: FeatureContext) -> np.ndarray:
-        """Feature vector s from normalized points x (4x2)."""
+        """Feature vector s from normalized points x (N x 2)."""
         raise NotImplementedError
 
     def value_batch(self, x: np.ndarray, ctx: FeatureContext) -> tuple[np.ndarray, np.ndarray]:
-        """(s (N, k), singular (N,) bool) for N images x (N, 4, 2), float; ``ctx`` prepared for x* (N, 4, 2).
+        """(s (M, k), singular (M,) bool) for M images x (M, N, 2), float; ``ctx`` prepared for x* (M, N, 2).
 
         The formulas of :meth:`value` over a batch axis; where :meth:`value` would raise
         ServoTermination('singular_features'), ``singular`` is True (and that row of s is meaningless).
@@ -143,12 +241,17 @@ class FeatureSet:
         raise NotImplementedError(f"{self.name}: no batched form")
 
     def jacobian(self, x: np.ndarray, ctx: FeatureContext) -> np.ndarray:
-        """ds/dx (k x 8), columns (x1, y1, ..., x4, y4)."""
+        """ds/dx (k x 2N), columns (x1, y1, ..., xN, yN)."""
         raise NotImplementedError
 
     def interaction_model(self, n_C, D, ctx: FeatureContext) -> np.ndarray:
-        """k x 6 interaction matrix of the ideal sensor (Table 1) at the plane (n_C, D) (eq. 18 composed)."""
-        X0, p_CS = ideal_spots(ctx.L, n_C, D)
+        """k x 6 interaction matrix of the ideal sensor at the plane (n_C, D) (eq. 18 composed): the cross of
+        baseline L (Table 1) for the paper's cross, the rays of ``ctx.sensor`` for any other layout."""
+        if ctx.paper_cross:
+            X0, p_CS = ideal_spots(ctx.L, n_C, D)
+        else:
+            X0 = reference_points_X0(ctx.sensor.p_CO, ctx.sensor.u_C)
+            p_CS = intersect_plane(n_C, D, ctx.sensor.p_CO, ctx.sensor.u_C)
         x = p_CS[:, :2] / p_CS[:, 2:3]
         return self.jacobian(x, ctx) @ spots_interaction(X0, p_CS, n_C)
 
@@ -171,20 +274,24 @@ class FeatureSet:
         return np.eye(6)[2:5]
 
     def jacobians_at_goal(self, batch: GoalBatch) -> tuple[np.ndarray, dict]:
-        """(J (N, k, 8) = ds/dx at each x*, {index: message} of the configurations without equilibrium).
+        """(J (M, k, 2N) = ds/dx at each x*, {index: message} of the configurations without equilibrium).
 
         The batched evaluation of the direct route; this default evaluates each sensor in turn.
         """
-        N = len(batch.x_star)
-        J = np.full((N, self.k, 8), np.nan)
+        M, N = np.shape(batch.x_star)[:2]
+        J = np.full((M, self.k, 2 * N), np.nan)
         errors = {}
         for i in np.flatnonzero(batch.ok):
-            ctx = self.prepare(FeatureContext(L=batch.baseline, Z_star=batch.depth, x_star=batch.x_star[i]))
+            ctx = self.prepare(batch.context(int(i)))
             try:
                 self.value(batch.x_star[i], ctx)  # raises on singular features, as make_sensor_model does
-                J[i] = self.jacobian(batch.x_star[i], ctx)
+                J_i = self.jacobian(batch.x_star[i], ctx)
             except ServoTermination as exc:
                 errors[int(i)] = str(exc)
+                continue
+            if J.shape[1] != len(J_i):  # k of the prepared context (a set sized by the layout)
+                J = np.full((M, len(J_i), 2 * N), np.nan)
+            J[i] = J_i
         return J, errors
 
     def translation_region(self, tx: np.ndarray, ty: np.ndarray, L: float) -> np.ndarray | None:

@@ -16,6 +16,7 @@ class DecoupledFeatures(FeatureSet):
     name = "decoupled"
     label = "s (eq. 115)"
     symbol = "s"
+    layouts = "cross"
     paper_table2 = {"local": "✓", "t": "|tx,y|<L", "rx": "restricted", "ry": "✓", "rz": "✓", "K": "?", "global": "✓"}
 
     @staticmethod

@@ -1,4 +1,8 @@
-"""s = (gamma, beta, alpha): the plane reconstructed from the four spots (Section 5, eqs. 41-44, 52)."""
+"""s = (gamma, beta, alpha): the plane reconstructed from the four spots (Section 5, eqs. 41-44, 52).
+
+For any other layout the plane is triangulated from the context sensor's lines (Sensor.fit_plane; make_sensor_model
+gives the nominal layout as the ideal model): eq. 52 is the cross's.
+"""
 
 from __future__ import annotations
 
@@ -39,6 +43,7 @@ class PlaneFeatures(FeatureSet):
     label = "s = (γ, β, α) (eq. 53)"
     symbol = "(γ, β, α)"
     needs_first_image = True
+    layouts = "any"
     paper_table2 = {"local": "✓", "t": "?", "rx": "?", "ry": "?", "rz": "?", "K": "?", "global": "✓"}
 
     def value(self, x, ctx):
@@ -48,7 +53,7 @@ class PlaneFeatures(FeatureSet):
 
     def jacobian(self, x, ctx):
         """ds/dx by AutoDiffXd through the Levenberg-Marquardt fit."""
-        return ad_jacobian(lambda z: self.value(z.reshape(4, 2), ctx), value(x))
+        return ad_jacobian(lambda z: self.value(z.reshape(-1, 2), ctx), value(x))
 
     def interaction_model(self, n_C, D, ctx):
         """Eq. 42 written in (gamma, beta, alpha)."""

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..camera import check_undistortion
 from ..choices import LAWS, check_choice
-from ..config import Intrinsics, LaserCross, load_scenario
+from ..config import Intrinsics, LaserCross, LaserLayout, load_scenario
 from ..config.camera import check_distortion
 from ..config.surface import SurfaceConfig
 from ..control import ServoLaw
@@ -77,6 +77,9 @@ class StabilityConfig:
     #: The part the lasers hit (config.surface.SurfaceConfig; None: the paper's plane). A curved one is analysed
     #: at its own equilibrium (stability.linearize.curved_goal_state), in the continuous loop, by Linearize.
     surface: SurfaceConfig | None = None
+    #: The lasers in the sensor frame (config.layout.LaserLayout; None: the paper's cross of ``baseline``), mounted
+    #: at ``translation`` and ``rotation_deg``.
+    layout: LaserLayout | None = None
 
     def is_curved(self) -> bool:
         """True when ``surface`` is given and is not the plane."""
@@ -167,6 +170,7 @@ class StabilityConfig:
             baseline=float(self.baseline),
             translation=[float(v) for v in self.translation],
             rpy_deg=[float(v) for v in self.rotation_deg],
+            layout=self.layout,
         )
         return sc.validate()
 

@@ -16,9 +16,9 @@ from .linearize import N_STRUCTURAL_ZEROS
 from .results import StabilityResult
 
 
-def intrinsic_scaling(KU: float, KV: float) -> np.ndarray:
-    """diag(K_u, K_v, ..., K_u, K_v) (8x8): L_x~ = K_u L_x, L_y~ = K_v L_y (eq. 71)."""
-    return np.diag(np.tile([KU, KV], 4))
+def intrinsic_scaling(KU: float, KV: float, n_lasers: int = 4) -> np.ndarray:
+    """diag(K_u, K_v, ..., K_u, K_v) (2N x 2N): L_x~ = K_u L_x, L_y~ = K_v L_y (eq. 71)."""
+    return np.diag(np.tile([KU, KV], n_lasers))
 
 
 def closed_loop_matrix(L_s: np.ndarray, L_hat: np.ndarray, W: np.ndarray) -> np.ndarray:
@@ -44,10 +44,10 @@ def direct_M(cfg: StabilityConfig) -> np.ndarray:
 
 
 def image_scaling(true: Intrinsics, estimated: Intrinsics, p_CS: np.ndarray, KU: float, KV: float) -> np.ndarray:
-    """d x~ / d x (8x8) at the goal spots p_CS (4x3): eq. 71's diag(K_u, K_v, ...) for a pinhole; with a lens,
+    """d x~ / d x (2N x 2N) at the goal spots p_CS (N x 3): eq. 71's diag(K_u, K_v, ...) for a pinhole; with a lens,
     the 2x2 blocks of the measurement x~ = normalize(estimated, project(true, x)) (camera.measurement_jacobian)."""
     if not (true.has_distortion() or estimated.has_distortion()):
-        return intrinsic_scaling(KU, KV)
+        return intrinsic_scaling(KU, KV, len(p_CS))
     return block_diag(*measurement_jacobian(true, estimated, p_CS[:, :2] / p_CS[:, 2:3]))
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..config.layout import MIN_LASERS
 from ..errors import ServoTermination
 from ..geometry import intersect_plane, intersect_plane_batch, plane_in_camera
 from .base import Pose, Surface, register_surface
@@ -30,10 +31,11 @@ class Plane(Surface):
         return plane_in_camera(np.asarray(X_WF.R), np.asarray(X_WF.p), n_W, d_W)
 
     def intersect(self, X_WS: Pose, X_WF: Pose, p_FO: np.ndarray, u_F: np.ndarray) -> np.ndarray:
-        """The spots of eq. 20 (geometry.intersect_plane; over a batch, geometry.intersect_plane_batch)."""
+        """The spots of eq. 20 of N rays (geometry.intersect_plane; over a batch, or for fewer rays than a sensor has,
+        geometry.intersect_plane_batch)."""
         n_F, d_F = self.plane(X_WS, X_WF)
-        if np.ndim(n_F) == 1 and np.ndim(p_FO) == 2 and np.ndim(u_F) == 2 and len(p_FO) == 4:
-            return intersect_plane(n_F, d_F, p_FO, u_F)
+        if np.ndim(n_F) == 1 and np.ndim(p_FO) == 2 and np.ndim(u_F) == 2 and len(p_FO) >= MIN_LASERS:
+            return intersect_plane(n_F, d_F, p_FO, u_F)  # a sensor's N rays: each laser checked and named
         p_FS, reach = self.intersect_batch(n_F, d_F, p_FO, u_F)
         if not np.all(reach):
             i = int(np.flatnonzero(~reach)[0])
