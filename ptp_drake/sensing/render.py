@@ -336,7 +336,6 @@ class FrameRenderer:
         cross = scenario.cross
         X_CL = cross.X_CL()
         plane = b.AddNamedSystem("plane", SurfaceSystem(make_surface(None, self.X_WP)))  # the panel z_P = 0
-        layout = {} if cross.layout is None else {"layout": cross.layout_arrays()}  # N lasers: p_CS has 3N entries
         lasers = b.AddNamedSystem(
             "laser_cross",
             LaserCrossSystem(
@@ -345,7 +344,7 @@ class FrameRenderer:
                 X_CL.translation(),
                 cross.direction_errors(),
                 plane.surface,
-                **layout,
+                layout=cross.layout_arrays(),  # N lasers: p_CS has 3N entries
             ),
         )
         self._pose_source = b.AddNamedSystem("X_WC", ConstantVectorSource(np.zeros(12)))
