@@ -20,6 +20,9 @@
 
 The translation of a cross along its lasers does not change the lines, so it is not observable: the gauge keeps
 t_z at the scenario's value (``gauge_z``, the nominal cross's Z offset) and the cross origin moves along u.
+
+Any laser layout (``layout``, N lasers): ``lines`` is N lines; ``cross`` is the layout's mount pose C M_L, its
+geometry known (roll, pitch, yaw, t_x, t_y, and t_z unless the lasers are parallel, when it is the gauge).
 """
 
 import dataclasses as dc
@@ -481,8 +484,9 @@ def _gauss_newton(model, theta, obs, intr, gauge_z, layout, max_iter: int = 30) 
 
 
 def _refine(model, theta, obs, intr, gauge_z, layout, loss, f_scale):
-    """Refined parameters: ``cross`` one problem (6 parameters for the paper's cross); ``lines`` N problems of 4 (a laser's residuals depend
-    on its own line only); more than LARGE_ROWS rows with the quadratic loss: :func:`_gauss_newton`."""
+    """Refined parameters: ``cross`` one problem (6 parameters for the paper's cross); ``lines`` N problems of 4
+    (a laser's residuals depend on its own line only); more than LARGE_ROWS rows with the quadratic loss:
+    :func:`_gauss_newton`."""
     if loss == "linear" and len(obs) > LARGE_ROWS:
         return _gauss_newton(model, theta, obs, intr, gauge_z, layout)
     if model == "cross":

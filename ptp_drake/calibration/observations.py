@@ -1,9 +1,9 @@
 """Calibration observations: OBS.csv (``view,nx,ny,nz,d,laser,u,v``), its checks, and observations made from geometry.
 
-Each row is the pixel (u, v) of laser ``laser`` (1-4) in view ``view``, whose plane is n.p + d = 0 in the camera
-frame (n a unit normal, d in m), known from a calibration target or from the robot's kinematics. Rows may be
-missing (a spot not seen). :func:`check_observations` refuses, with the reason, the inputs from which the lines
-cannot be estimated, before any fitting.
+Each row is the pixel (u, v) of laser ``laser`` (1-4, or 1..N for a layout of N lasers) in view ``view``, whose
+plane is n.p + d = 0 in the camera frame (n a unit normal, d in m), known from a calibration target or from the
+robot's kinematics. Rows may be missing (a spot not seen). :func:`check_observations` refuses, with the reason, the
+inputs from which the lines cannot be estimated, before any fitting.
 """
 
 import csv
@@ -42,7 +42,7 @@ MAX_RENDERED_VIEWS = 2000
 
 @dc.dataclass
 class Observations:
-    """One row per seen spot: view id, plane (n, d) in the camera frame, laser (1-4), pixel (u, v)."""
+    """One row per seen spot: view id, plane (n, d) in the camera frame, laser (1..N), pixel (u, v)."""
 
     view: np.ndarray
     n: np.ndarray
@@ -210,11 +210,12 @@ def check_observations(
 ) -> None:
     """ConfigError with the reason if the lines cannot be estimated from ``obs``.
 
-    Refused: non-finite entries, a laser outside 1..``n_lasers`` (1-4 for the paper's cross), a repeated (view, laser), a view whose rows disagree on the
-    plane, a normal that is not unit, a plane through the camera centre, pixels outside the image, a pixel whose
-    ray meets its plane behind the camera, every view on one plane (one depth and tilt), a laser seen in fewer
-    than ``min_views`` views or whose spots do not spread along its line (MIN_SPREAD_M). ``image_bounds=False``
-    accepts pixels outside the image (the unbounded virtual camera of the `misaligned` scenario).
+    Refused: non-finite entries, a laser outside 1..``n_lasers`` (1-4 for the paper's cross), a repeated (view,
+    laser), a view whose rows disagree on the plane, a normal that is not unit, a plane through the camera centre,
+    pixels outside the image, a pixel whose ray meets its plane behind the camera, every view on one plane (one
+    depth and tilt), a laser seen in fewer than ``min_views`` views or whose spots do not spread along its line
+    (MIN_SPREAD_M). ``image_bounds=False`` accepts pixels outside the image (the unbounded virtual camera of the
+    `misaligned` scenario).
     """
     if len(obs) == 0:
         raise ConfigError("observations: no observation")

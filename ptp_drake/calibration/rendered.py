@@ -1,13 +1,14 @@
 """Calibration observations from rendered images (``calibrate --simulate --sensing rendered``).
 
-For each view the free camera is placed so that the panel (z_W = 0) is the view's plane (n, d) in the camera
-frame; the scenario's true cross is rendered by Drake's VTK renderer with the scenario's image formation
+For each view the free camera is placed so that the panel (z_W = 0) is the view's plane (n, d) in the camera frame;
+the scenario's true cross is rendered by Drake's VTK renderer with the scenario's image formation
 (ptp_drake.sensing), the spots are detected by the OpenCV blob detector, and each blob is given to a laser by
-matching the blobs with the spots the NOMINAL model (the scenario's laser layout at the camera centre) predicts on the known plane (the sensor is not yet
-calibrated, so its epipolar lines are not known): the assignment of least total distance over all injective maps
-after removing the mean offset of the blobs from their predictions, kept only when it is unambiguous (its cost
-below AMBIGUITY_RATIO times that of the second best and every blob within MAX_MATCH_PX of its predicted spot). The plane of each view comes from the camera pose (the robot's
-kinematics) or from a PnP of a rendered calibration target (calibration/target.py).
+matching the blobs with the spots the NOMINAL model (the scenario's laser layout at the camera centre) predicts on
+the known plane (the sensor is not yet calibrated, so its epipolar lines are not known): the assignment of least
+total distance over all injective maps after removing the mean offset of the blobs from their predictions, kept only
+when it is unambiguous (its cost below AMBIGUITY_RATIO times that of the second best and every blob within
+MAX_MATCH_PX of its predicted spot). The plane of each view comes from the camera pose (the robot's kinematics) or
+from a PnP of a rendered calibration target (calibration/target.py).
 """
 
 import itertools

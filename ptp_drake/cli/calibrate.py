@@ -31,7 +31,8 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
         type=Path,
         metavar="OBS.csv",
         help="CSV with header view,nx,ny,nz,d,laser,u,v (plane n.p + d = 0 in the camera frame, n unit, d in m; "
-        f"pixel of laser 1-4, or 1..N for the scenario's layout of N lasers); at most {MAX_OBSERVATION_ROWS:,} rows; gzip-compressed files are read as such",
+        "pixel of laser 1-4, or 1..N for the scenario's layout of N lasers); "
+        f"at most {MAX_OBSERVATION_ROWS:,} rows; gzip-compressed files are read as such",
     )
     src.add_argument("--simulate", action="store_true", help="observe the scenario's true sensor on N simulated views")
     p.add_argument(
