@@ -8,6 +8,7 @@ the rendered frame, the truth of simulated calibration observations, and the ana
 from __future__ import annotations
 
 import copy
+import json
 
 import cv2
 import numpy as np
@@ -258,3 +259,38 @@ def test_a_layout_file_of_lasers_numbered_beyond_the_sensor_is_refused():
     obs.laser[0] = 4
     with pytest.raises(ConfigError, match=r"laser must be in 1\.\.3"):
         check_observations(obs, sc.intrinsics, 2, n_lasers=3)
+
+
+def test_detect_and_calibrate_commands_take_a_five_laser_scenario(tmp_path, capsys):
+    """`ptp-drake detect` on a drawn 5-laser frame prints five spots (within 0.25 px of where they were drawn) and the
+    features of the sets that take the layout only; `ptp-drake calibrate` fits five lines (``lines``) and the
+    layout's mount pose (``cross``, five parameters: the lasers are parallel), and writes the layout."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    from ptp_drake.calibration.observations import write_observations
+    from ptp_drake.cli.main import main
+    from ptp_drake.config.sensor import load_sensor_file
+    from ptp_drake.features import FEATURE_SETS
+
+    sc = _scenario(5)
+    scenario = tmp_path / "five.yaml"
+    scenario.write_text(yaml_dump_typed(sc))
+    px, z = _pixels(sc, _plane(6.0, -4.0), 0.8)
+    png = tmp_path / "frame.png"
+    cv2.imwrite(str(png), _drawn_frame(sc, px, z, seed=11))
+    assert main(["detect", str(png), "--scenario", str(scenario), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["reason"] == "ok" and len(rep["spots"]) == 5
+    assert np.linalg.norm(np.array(rep["spots"]) - px, axis=1).max() < 0.25
+    takes = {name for name, cls in FEATURE_SETS.items() if cls.layouts != "cross"}
+    assert "points" in rep["features"] and set(rep["features"]) <= takes
+    obs, _ = _layout_observations(sc, seed=4)
+    write_observations(obs, tmp_path / "OBS.csv")
+    for model, n_par in (("lines", 20), ("cross", 5)):
+        out = tmp_path / f"{model}.yaml"
+        args = ["calibrate", "--observations", str(tmp_path / "OBS.csv"), "--scenario", str(scenario)]
+        assert main([*args, "--model", model, "--out", str(out), "--json"]) == 0
+        res = json.loads(capsys.readouterr().out)
+        assert len(res["lines"]) == 5 and len(res["standard_errors"]) == n_par and res["rms_px"] < 0.6
+        sf = load_sensor_file(out)
+        assert len(sf.lines) == 5 and (model == "lines" or sf.cross.layout.n_lasers == 5)

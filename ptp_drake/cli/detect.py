@@ -137,6 +137,30 @@ def read_image(path: Path, width: int, height: int) -> np.ndarray:
     return img
 
 
+def _sets_of_layout(cross) -> list[str]:
+    """The feature sets that take the sensor's layout (FeatureSet.layouts, check_layout): all of them for the cross."""
+    from ..features import FEATURE_SETS, make_feature_set
+
+    names = []
+    for name in FEATURE_SETS:
+        try:
+            make_feature_set(name).check_layout(cross)
+        except ConfigError:
+            continue
+        names.append(name)
+    return names
+
+
+def _feature_sensor(sensor, cross):
+    """The features' sensor: ``sensor``; for a layout other than the paper's cross, whose plane eq. 52 does not give,
+    the same rays with the plane from their lines (Sensor.plane_from_lines)."""
+    import dataclasses as dc
+
+    from ..features.base import is_paper_cross
+
+    return sensor if sensor.plane_from_lines or is_paper_cross(cross) else dc.replace(sensor, plane_from_lines=True)
+
+
 def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, sensor=None, background=None) -> dict:
     """The JSON object of one image: spots, status, reason, message, blobs and features (all finite).
 
@@ -144,7 +168,6 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, s
     segments and normalizes them with its intrinsics."""
     from ..camera import normalize
     from ..diagrams import make_sensor_model
-    from ..features import FEATURE_SETS
     from ..sensing.detect import detect
     from ..sensing.identify import EpipolarModel
     from ..sensor import Sensor
@@ -168,13 +191,8 @@ def image_report(path: Path, image: np.ndarray, scenario, channel: str | None, s
     }
     if det.all_valid:
         x = normalize(sensor.intrinsics, det.pixels)  # (N, 2)
-        for name in FEATURE_SETS:
-            try:
-                model = make_sensor_model(scenario, name, sensor)
-            except ConfigError:
-                if scenario.cross.layout is None:
-                    raise
-                continue  # a feature set that does not take this layout (FeatureSet.layouts)
+        for name in _sets_of_layout(scenario.cross):
+            model = make_sensor_model(scenario, name, _feature_sensor(sensor, scenario.cross))
             model.ctx.first_image, model.ctx.u_prior = x, None  # the plane set's laser direction from this image
             try:
                 s = np.asarray(model.features.value(x, model.ctx), float)
