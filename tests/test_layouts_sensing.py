@@ -8,6 +8,7 @@ the rendered frame, the truth of simulated calibration observations, and the ana
 from __future__ import annotations
 
 import copy
+import dataclasses as dc
 import json
 
 import cv2
@@ -294,3 +295,30 @@ def test_detect_and_calibrate_commands_take_a_five_laser_scenario(tmp_path, caps
         assert len(res["lines"]) == 5 and len(res["standard_errors"]) == n_par and res["rms_px"] < 0.6
         sf = load_sensor_file(out)
         assert len(sf.lines) == 5 and (model == "lines" or sf.cross.layout.n_lasers == 5)
+
+
+def test_swapped_spots_are_relabelled_by_both_assignment_routes(monkeypatch):
+    """Five lasers, lasers 2 and 5 swapped in one view and laser 3 written as 1 in another (its own spot missing):
+    the N! permutations and linear_sum_assignment (the route of more than MAX_PERMUTED_LASERS lasers) give every spot
+    its true laser back, and the same records."""
+    from ptp_drake.calibration import matching
+    from ptp_drake.calibration.matching import predicted_pixels, relabel_views
+
+    sc = _scenario(5)
+    obs, (p, u) = _layout_observations(sc, seed=5)
+    truth = obs.laser.copy()
+    written = obs.laser.copy()
+    v0, v1 = obs.view == 2, obs.view == 6
+    written[v0 & (truth == 2)], written[v0 & (truth == 5)] = 5, 2
+    keep = ~(v1 & (truth == 1))
+    written[v1 & (truth == 3)] = 1
+    bad = dc.replace(obs, laser=written).subset(keep)
+    pred = predicted_pixels(p, u, bad, sc.estimated_intrinsics())
+    labels, moved = relabel_views(bad, pred, 3.0)
+    np.testing.assert_array_equal(labels, truth[keep])
+    monkeypatch.setattr(matching, "MAX_PERMUTED_LASERS", 0)
+    labels2, moved2 = relabel_views(bad, pred, 3.0)
+    np.testing.assert_array_equal(labels2, truth[keep])
+    key = lambda r: (r.view, r.written)  # noqa: E731
+    assert [dc.astuple(r) for r in sorted(moved, key=key)] == [dc.astuple(r) for r in sorted(moved2, key=key)]
+    assert len(moved) == 3
