@@ -213,6 +213,7 @@ def test_mount_pose_of_a_three_laser_layout(slant_deg):
     assert np.all(np.abs(res.theta - truth) <= 4.0 * res.standard_errors), (res.theta - truth) / res.standard_errors
     sf = res.sensor_file()
     sf.validate()
+    assert ("t_z fixed" in sf.fit.note) == (slant_deg == 0.0)
     assert sf.cross is not None and sf.cross.layout is not None and sf.cross.n_lasers == 3
     p, u = sf.rays()
     np.testing.assert_allclose(u, res.sensor().u_C, atol=1e-12)

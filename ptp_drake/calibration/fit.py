@@ -374,7 +374,7 @@ class CalibrationResult:
         m = self.sensor()
         note = (
             f"cross translation along the lasers is not observable: t_z fixed at {self.gauge_z:g} m"
-            if self.model == "cross" and len(self.theta) < 6 + int(self.layout is not None)
+            if self.model == "cross" and (self.layout is None or len(self.theta) == 5)  # t_z is the gauge
             else ""
         )
         fit = CalibrationFit(
