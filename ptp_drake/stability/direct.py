@@ -40,7 +40,20 @@ def direct_M(cfg: StabilityConfig) -> np.ndarray:
     except ServoTermination as exc:
         raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
     L_s = J @ image_scaling(sc.intrinsics, sensor.intrinsics, p_CS, KU, KV) @ L_x
-    return closed_loop_matrix(L_s, law.L_star, law.W)
+    return closed_loop_matrix(L_s, goal_interaction_estimate(sensor, law), law.W)
+
+
+def goal_interaction_estimate(sensor, law) -> np.ndarray:
+    """L^ of the law at the goal: L* (the constant law, or the current one when its plane estimate at x* is the
+    desired plane by construction: eq. 52, the ideal model); with a sensor model's lines, the current law's
+    estimate at x* (the plane triangulated from the model's lines, which a wrong model biases)."""
+    if law.law != "current" or not sensor.ctx.sensor.plane_from_lines:
+        return law.L_star
+    x_star = sensor.ctx.x_star
+    try:
+        return np.asarray(law.interaction_estimate(x_star, sensor.s_star, np.zeros(len(sensor.s_star)))[0], float)
+    except ServoTermination as exc:
+        raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
 
 
 def image_scaling(true: Intrinsics, estimated: Intrinsics, p_CS: np.ndarray, KU: float, KV: float) -> np.ndarray:
