@@ -244,3 +244,38 @@ def test_cli_bad_layout_and_sensor_files(tmp_path, capsys):
         tmp_path / "ring.yaml", RING3), "--features", "points", "--out", str(tmp_path / "o")], capsys)  # fmt: skip
     assert code == 2 and "the sensor has 3 lasers but scenario.cross.direction_errors_deg has 4 rows" in err[-1]
     assert not (tmp_path / "o").exists()
+
+
+# ---------------------------------------------------------------- surfaces meet N rays
+@pytest.mark.parametrize("kind", ["plane", "sphere", "cylinder", "mesh"])
+def test_surfaces_meet_the_rays_of_any_layout(kind, tmp_path):
+    """The N spots of one call are those of N one-ray calls and lie on the surface (its closed form)."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from ptp_drake.config.surface import SurfaceConfig
+    from ptp_drake.surfaces import Pose, make_surface
+
+    if kind == "mesh":
+        trimesh = pytest.importorskip("trimesh")
+        box = trimesh.creation.box(extents=(2.0, 2.0, 0.2))
+        box.apply_translation((0.0, 0.0, -0.1))  # top face on z_S = 0, like the plane
+        box.export(str(tmp_path / "box.stl"))
+        config = SurfaceConfig(kind="mesh", file=str(tmp_path / "box.stl"))
+    else:
+        config = SurfaceConfig(kind=kind, radius=0.8 if kind != "plane" else 0.0, axis="y")
+    surface = make_surface(config)
+    X_WC = Pose.from_rigid(RigidTransform(RollPitchYaw(np.pi + 0.2, -0.1, 0.3), [0.05, -0.02, 0.7]))
+    for layout in (RING5, SLANTED3):
+        p_CO, u_C = LaserCross(translation=[0.03, 0.02, 0.0], rpy_deg=[2, -3, 5], layout=layout).rays_C()
+        together = surface.intersect(surface.pose(0.0), X_WC, p_CO, u_C)
+        assert together.shape == (layout.n_lasers, 3)
+        for i in range(layout.n_lasers):
+            one = surface.intersect(surface.pose(0.0), X_WC, p_CO[i : i + 1], u_C[i : i + 1])
+            np.testing.assert_allclose(together[i], one[0], atol=1e-12)
+        p_W = together @ X_WC.R.T + X_WC.p
+        if kind in ("plane", "mesh"):
+            np.testing.assert_allclose(p_W[:, 2], 0.0, atol=1e-12)
+        else:
+            d = p_W - [0.0, 0.0, -0.8]
+            r = np.linalg.norm(d if kind == "sphere" else d[:, [0, 2]], axis=1)
+            np.testing.assert_allclose(r, 0.8, atol=1e-12)
