@@ -279,3 +279,37 @@ def test_surfaces_meet_the_rays_of_any_layout(kind, tmp_path):
             d = p_W - [0.0, 0.0, -0.8]
             r = np.linalg.norm(d if kind == "sphere" else d[:, [0, 2]], axis=1)
             np.testing.assert_allclose(r, 0.8, atol=1e-12)
+
+
+# ---------------------------------------------------------------- the batched goal for N lasers
+@pytest.mark.parametrize("features", ["plane", "points"])
+@pytest.mark.parametrize("layout", [RING3, RING5], ids=["3", "5"])
+def test_batched_goal_matches_make_sensor_model(features, layout, rng):
+    """goal.SensorBatch / prepare_goals / GoalImages.values for M mounts of one layout (rays (M, N, 3), direction
+    errors (M, N, 2)) against make_sensor_model of each mount (the Drake route's): x*, first image, s* to 1e-13."""
+    from ptp_drake.geometry import plane_in_camera
+    from ptp_drake.goal import SensorBatch, prepare_goals
+    from ptp_drake.poses import D_W, N_W, initial_camera_pose
+
+    M, n = 4, layout.n_lasers
+    t = rng.uniform(-0.02, 0.02, (M, 3)) + [0.03, 0.02, 0.0]
+    rpy, dirs = rng.uniform(-4, 4, (M, 3)), rng.uniform(-0.5, 0.5, (M, n, 2))
+    scenarios = []
+    for i in range(M):
+        sc = scenario_with(layout, (t[i], rpy[i]))
+        sc.cross.direction_errors_deg = dirs[i].tolist()
+        scenarios.append(sc.validate())
+    X = [initial_camera_pose(sc) for sc in scenarios]
+    first = plane_in_camera(
+        np.array([x.rotation().matrix() for x in X]), np.array([x.translation() for x in X]), N_W, D_W
+    )
+    base = scenarios[0]
+    sensors = SensorBatch.from_crosses(base.intrinsics, base.cross.baseline, t, rpy, dirs, layout=layout)
+    goals = prepare_goals(sensors, base.depth, first, base.image_bounds)
+    s_star = goals.values(make_feature_set(features))
+    assert goals.ok.all() and s_star.shape == (M, 4 if (features == "points" and n == 5) else 3)
+    for i, sc in enumerate(scenarios):
+        sm = make_sensor_model(sc, features)
+        np.testing.assert_allclose(goals.x_star[i], sm.ctx.x_star, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(goals.first_image[i], sm.ctx.first_image, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(s_star[i], sm.s_star, rtol=0, atol=1e-13)
