@@ -313,3 +313,35 @@ def test_batched_goal_matches_make_sensor_model(features, layout, rng):
         np.testing.assert_allclose(goals.x_star[i], sm.ctx.x_star, rtol=0, atol=1e-13)
         np.testing.assert_allclose(goals.first_image[i], sm.ctx.first_image, rtol=0, atol=1e-13)
         np.testing.assert_allclose(s_star[i], sm.s_star, rtol=0, atol=1e-13)
+
+
+def test_a_set_declares_a_known_capability():
+    from ptp_drake.features import FeatureSet, register_feature_set
+
+    class Toy(FeatureSet):
+        name, label, layouts = "toy-layouts", "toy", "some"
+
+    with pytest.raises(ConfigError, match="layouts must be one of any, parallel, cross"):
+        register_feature_set(Toy)
+    assert "toy-layouts" not in FEATURE_SETS
+
+
+def test_the_parallel_capability():
+    from ptp_drake.features import FeatureSet
+
+    class Parallel(FeatureSet):
+        name, layouts = "parallel-toy", "parallel"
+
+    fs = Parallel()
+    for cross in (
+        LaserCross(),
+        LaserCross(layout=RING3),
+        LaserCross(layout=RING5, direction_errors_deg=[[0.1, 0]] * 5),
+    ):
+        fs.check_layout(cross)  # parallel layouts (direction errors are the mount's, as for the cross)
+    with pytest.raises(ConfigError) as exc:
+        fs.check_layout(LaserCross(layout=SLANTED3))
+    assert (
+        str(exc.value)
+        == "features parallel-toy: works only with parallel lasers; this sensor has 3 lasers, not parallel"
+    )

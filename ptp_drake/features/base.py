@@ -321,6 +321,8 @@ def register_feature_set(cls: type[FeatureSet]) -> type[FeatureSet]:
     """Class decorator: make ``cls`` available by ``cls.name`` everywhere (CLI, maps, report)."""
     if not cls.name or not cls.label:
         raise ConfigError(f"feature set {cls.__name__}: name and label are required")
+    if cls.layouts not in LAYOUT_CAPABILITIES:
+        raise ConfigError(f"feature set {cls.__name__}: layouts must be one of {', '.join(LAYOUT_CAPABILITIES)}")
     if not cls.symbol:
         cls.symbol = cls.name
     FEATURE_SETS[cls.name] = cls
