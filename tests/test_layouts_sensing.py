@@ -252,7 +252,8 @@ def test_meshcat_draws_one_beam_per_laser():
 
 
 def test_a_layout_file_of_lasers_numbered_beyond_the_sensor_is_refused():
-    """Observations of laser 4 for a 3-laser layout: one line naming the range."""
+    """Observations of laser 4 for a 3-laser layout, and more simulated views than the rows a file may hold for
+    five lasers: one line naming the range, before any work."""
     from ptp_drake.calibration.observations import check_observations
     from ptp_drake.errors import ConfigError
 
@@ -261,6 +262,12 @@ def test_a_layout_file_of_lasers_numbered_beyond_the_sensor_is_refused():
     obs.laser[0] = 4
     with pytest.raises(ConfigError, match=r"laser must be in 1\.\.3"):
         check_observations(obs, sc.intrinsics, 2, n_lasers=3)
+    from ptp_drake.calibration.observations import MAX_OBSERVATION_ROWS, MAX_VIEWS
+    from ptp_drake.calibration.simulated import simulated_observations
+
+    five = _scenario(5)
+    with pytest.raises(ConfigError, match=f"views: at most {MAX_OBSERVATION_ROWS // 5} views of 5 lasers"):
+        simulated_observations(five, ViewPlan(MAX_VIEWS), 0.3, 0)
 
 
 def test_detect_and_calibrate_commands_take_a_five_laser_scenario(tmp_path, capsys):

@@ -20,7 +20,14 @@ from ..outputs import atomic_write_json
 from ..sensor import Sensor, line_errors
 from ..validation import check_seed
 from .fit import MAX_LINE_SE_M, OUTLIER_SIGMA, CalibrationResult, calibrate
-from .observations import MAX_RENDERED_VIEWS, Observations, ViewPlan, observations_from_geometry, write_observations
+from .observations import (
+    MAX_OBSERVATION_ROWS,
+    MAX_RENDERED_VIEWS,
+    Observations,
+    ViewPlan,
+    observations_from_geometry,
+    write_observations,
+)
 
 
 @dc.dataclass
@@ -58,6 +65,12 @@ def simulated_observations(
     if plane == "target" and sensing != "rendered":
         raise ConfigError("plane: a calibration target is found in rendered images; use --sensing rendered")
     plan.validate()
+    n_lasers = scenario.cross.n_lasers
+    if plan.n_views * n_lasers > MAX_OBSERVATION_ROWS:
+        raise ConfigError(
+            f"views: at most {MAX_OBSERVATION_ROWS // n_lasers} views of {n_lasers} lasers ({MAX_OBSERVATION_ROWS:,} "
+            f"rows), got {plan.n_views}"
+        )
     if sensing == "rendered" and plan.n_views > MAX_RENDERED_VIEWS:
         raise ConfigError(f"views: at most {MAX_RENDERED_VIEWS} rendered views, got {plan.n_views}")
     check_seed(seed, "seed")
