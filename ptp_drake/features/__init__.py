@@ -24,6 +24,7 @@ from .plane import PlaneFeatures, plane_features_jacobian
 from .points import PointsCombinationFeatures, PointsFeatures
 from .area_angles import AreaAnglesFeatures
 from .decoupled import CorrectedFeatures, DecoupledFeatures, correction_transform
+from .depths import DepthFeatures
 
 __all__ = [
     "FEATURE_SETS",
@@ -31,6 +32,7 @@ __all__ = [
     "AreaAnglesFeatures",
     "CorrectedFeatures",
     "DecoupledFeatures",
+    "DepthFeatures",
     "FeatureContext",
     "FeatureSet",
     "GoalBatch",
