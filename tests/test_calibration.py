@@ -253,7 +253,8 @@ def test_model_plane_estimate_is_exact_and_differentiable():
         np.testing.assert_allclose(J, Jfd, rtol=1e-6, atol=1e-8)
 
 
-@pytest.mark.parametrize("features", list(FEATURE_SETS))
+# depths measures along the model's rays, so its s* is the model's (test_layouts_depths checks its own desired image).
+@pytest.mark.parametrize("features", [f for f in FEATURE_SETS if f != "depths"])
 def test_desired_from_the_true_model_equals_the_desired_image(features):
     sc = load_scenario("misaligned")
     img = make_sensor_model(sc, features)

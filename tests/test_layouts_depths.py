@@ -6,9 +6,10 @@ import pytest
 from pydrake.autodiffutils import AutoDiffXd
 from pydrake.math import RigidTransform_, RollPitchYaw_
 
-from ptp_drake.config import Intrinsics, LaserCross, cross_layout, ring_layout
+from ptp_drake.config import Intrinsics, LaserCross, cross_layout, load_scenario, ring_layout
 from ptp_drake.config.layout import Laser, LaserLayout
 from ptp_drake.config.surface import SurfaceConfig
+from ptp_drake.diagrams import make_sensor_model
 from ptp_drake.errors import ConfigError, ServoTermination
 from ptp_drake.features import FeatureContext, make_feature_set
 from ptp_drake.features.depths import (
@@ -332,3 +333,19 @@ def test_observed_surface_on_a_plane(rng):
     assert abs(obs["curvature"]) < 1e-9 and abs(obs["radius"]) > 1e9
     cross = FS.observed_surface(ctx_of(LAYOUTS[4]).x_star, ctx_of(LAYOUTS[4]))
     assert not cross["curvature_observable"] and cross["radius"] == np.inf and cross["sphere_radius"] is None
+
+
+def test_desired_image_from_the_true_model_on_the_misaligned_cross():
+    """With the true sensor as the model, s* predicted from the model alone is the measured one, and it is the
+    desired plane itself, (Z*, 0, 0); the paper's ideal model (the cross of L along the axis) reads the misaligned
+    sensor's x* as another plane (its s* is the model's), the servo's error e = s - s* being what it regulates."""
+    sc = load_scenario("misaligned")
+    true = Sensor.from_scenario(sc, "true")
+    img = make_sensor_model(sc, "depths", true)
+    mod = make_sensor_model(sc, "depths", true, desired="model")
+    np.testing.assert_allclose(mod.ctx.x_star, img.ctx.x_star, atol=1e-14)
+    np.testing.assert_allclose(mod.s_star, img.s_star, atol=1e-11)
+    np.testing.assert_allclose(img.s_star, [sc.depth, 0.0, 0.0], atol=1e-12)
+    ideal = make_sensor_model(sc, "depths")
+    assert FS.rays(ideal.ctx) is Sensor.ideal_cross(sc.cross.baseline)
+    np.testing.assert_allclose(ideal.s_star, FS.value(ideal.ctx.x_star, FeatureContext(L, ZS)), atol=1e-14)

@@ -38,12 +38,14 @@ def sig(features, t=(0, 0, 0), r=(0, 0, 0), k=(1, 1, 0, 0), depth=Z, law="consta
 
 
 def assert_same_spectrum(got, expected, tol=TOL):
-    """Multiset equality of eigenvalues (greedy nearest matching), tolerance relative to max(1, |e|)."""
+    """Multiset equality of eigenvalues (greedy nearest matching), tolerance relative to max(1, spectral radius)
+    (an eigenvalue moves by about eps |M|: a small one beside a 1e5 one is not known to 1e-10 of itself)."""
     got = list(np.asarray(got, complex))
     assert len(got) == len(expected)
+    scale = max(1.0, float(np.max(np.abs(np.asarray(expected, complex)), initial=0.0)))
     for e in np.asarray(expected, complex):
         i = int(np.argmin([abs(g - e) for g in got]))
-        assert abs(got[i] - e) < tol * max(1.0, abs(e)), (got, expected)
+        assert abs(got[i] - e) < tol * scale, (got, expected)
         got.pop(i)
 
 

@@ -307,8 +307,10 @@ class DepthFeatures(FeatureSet):
         return self.jacobian(x, ctx) @ spots_interaction(reference_points_X0(p_CO, u_C), p_CS, n_C)
 
     def estimate_plane(self, x, s, e, ctx):
-        """The plane of the features themselves (q = -(D, A, B) / (n.w) inverted) for the `current` law."""
-        return plane_of_features(s[0], s[1], s[2], self.model(ctx).w_axis)
+        """The plane of the `current` law from the task error, like eqs. 122-124: q^ = e + q*, q* = (Z*, 0, 0) the
+        features of the desired plane, inverted (q = -(D, A, B) / (n.w)): the desired plane at e = 0, whatever the
+        true sensor."""
+        return plane_of_features(e[0] + ctx.Z_star, e[1], e[2], self.model(ctx).w_axis)
 
     def observed_surface(self, x, ctx: FeatureContext, exact_sphere: bool = True) -> dict:
         """What the set observes at image x: ``axis_depth`` q0 (m), unit ``normal`` n_C of the plane (q0, qx, qy),
