@@ -44,7 +44,7 @@ def _compare(spec: CampaignSpec, features: str, runs) -> list:
 
 
 def test_batched_rows_replayed_through_drake_noise_free():
-    """50 random noise-free rows: same end reason and t_end, ||e(T)||/||e(0)|| within 1e-6 relative."""
+    """7 random noise-free rows per batched set and 15 more: same end reason and t_end, ||e(T)||/||e(0)|| within 1e-6 relative."""
     rng = np.random.default_rng(2024)
     cases = []
     # 35 rows on the misaligned sensor (no image bounds), 15 on the ideal one with image bounds and wide tilts.
@@ -61,7 +61,7 @@ def test_batched_rows_replayed_through_drake_noise_free():
     )
     cases += _compare(ideal, "corrected", rng.choice(1000, 8, replace=False))
     cases += _compare(ideal, "points", rng.choice(1000, 7, replace=False))
-    assert len(cases) == 50
+    assert len(cases) == 7 * len(BATCHED_SETS) + 15
     reasons = {c[1] for c in cases}
     assert {"converged", "time_limit", "laser_missed_plane", "spot_left_image"} <= reasons, reasons
     for rb, rd, qb, qd, tb, td in cases:
