@@ -16,9 +16,9 @@ from .linearize import N_STRUCTURAL_ZEROS
 from .results import StabilityResult
 
 
-def intrinsic_scaling(KU: float, KV: float) -> np.ndarray:
-    """diag(K_u, K_v, ..., K_u, K_v) (8x8): L_x~ = K_u L_x, L_y~ = K_v L_y (eq. 71)."""
-    return np.diag(np.tile([KU, KV], 4))
+def intrinsic_scaling(KU: float, KV: float, n_lasers: int = 4) -> np.ndarray:
+    """diag(K_u, K_v, ..., K_u, K_v) (2N x 2N): L_x~ = K_u L_x, L_y~ = K_v L_y (eq. 71)."""
+    return np.diag(np.tile([KU, KV], n_lasers))
 
 
 def closed_loop_matrix(L_s: np.ndarray, L_hat: np.ndarray, W: np.ndarray) -> np.ndarray:
@@ -40,14 +40,27 @@ def direct_M(cfg: StabilityConfig) -> np.ndarray:
     except ServoTermination as exc:
         raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
     L_s = J @ image_scaling(sc.intrinsics, sensor.intrinsics, p_CS, KU, KV) @ L_x
-    return closed_loop_matrix(L_s, law.L_star, law.W)
+    return closed_loop_matrix(L_s, goal_interaction_estimate(sensor, law), law.W)
+
+
+def goal_interaction_estimate(sensor, law) -> np.ndarray:
+    """L^ of the law at the goal: L* (the constant law, or the current one when its plane estimate at x* is the
+    desired plane by construction: eq. 52, the ideal model); with a sensor model's lines, the current law's
+    estimate at x* (the plane triangulated from the model's lines, which a wrong model biases)."""
+    if law.law != "current" or not sensor.ctx.sensor.plane_from_lines:
+        return law.L_star
+    x_star = sensor.ctx.x_star
+    try:
+        return np.asarray(law.interaction_estimate(x_star, sensor.s_star, np.zeros(len(sensor.s_star)))[0], float)
+    except ServoTermination as exc:
+        raise NoEquilibriumError(f"no equilibrium at the goal for this configuration: {exc}") from None
 
 
 def image_scaling(true: Intrinsics, estimated: Intrinsics, p_CS: np.ndarray, KU: float, KV: float) -> np.ndarray:
-    """d x~ / d x (8x8) at the goal spots p_CS (4x3): eq. 71's diag(K_u, K_v, ...) for a pinhole; with a lens,
+    """d x~ / d x (2N x 2N) at the goal spots p_CS (N x 3): eq. 71's diag(K_u, K_v, ...) for a pinhole; with a lens,
     the 2x2 blocks of the measurement x~ = normalize(estimated, project(true, x)) (camera.measurement_jacobian)."""
     if not (true.has_distortion() or estimated.has_distortion()):
-        return intrinsic_scaling(KU, KV)
+        return intrinsic_scaling(KU, KV, len(p_CS))
     return block_diag(*measurement_jacobian(true, estimated, p_CS[:, :2] / p_CS[:, 2:3]))
 
 
