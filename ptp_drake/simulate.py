@@ -16,6 +16,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from pydrake.systems.framework import EventStatus
 
 from .arm.diagrams import DYNAMIC_TIME_STEP
+from .camera import normalize
 from .config import ArmConfig, Scenario
 from .config.run import RunConfig, save_run
 from .diagrams import ServoDiagram, aligned_histories
@@ -395,6 +396,7 @@ def simulate(
             sd = MakeServoDiagram(run, model=model, feature_set=feature_set)
             on_finish = (lambda ctx: _rendered_extra(sd, ctx)) if run.sensing == "rendered" else None
             result = _with_frames(run_servo(sd, t_start=t0, on_finish=on_finish), sd)
+            result.extra.update(observed_surface_extra(sd, result.pixels))
         else:
             result = _simulate_arm(run, meshcat_html, t0, model, feature_set)
     except ServoTermination as exc:
@@ -404,6 +406,22 @@ def simulate(
     sensor_name = model.name if model is not None else (run.sensor or ("nominal" if nominal else ""))
     result.extra.update({"sensor_model": sensor_name or "ideal", "desired": run.desired})
     return result
+
+
+def observed_surface_extra(sd, pixels: np.ndarray, frames: int = 25) -> dict:
+    """``{"observed_surface": ...}`` for a feature set that reports what it observes (``observed_surface``, the
+    depths set: axis depth, normal, radius) at the mean of the last ``frames`` images; {} otherwise. inf -> None."""
+    fs = sd.sensor.features
+    if not hasattr(fs, "observed_surface") or len(pixels) == 0:
+        return {}
+    x = normalize(sd.sensor.intrinsics, np.mean(pixels[-frames:], axis=0).reshape(-1, 2))
+    try:
+        obs = fs.observed_surface(x, sd.sensor.ctx)
+    except (ServoTermination, ConfigError):
+        return {}
+    return {
+        "observed_surface": {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in obs.items()}
+    }
 
 
 def _rendered_extra(sd, ctx) -> dict:

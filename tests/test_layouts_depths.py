@@ -1,6 +1,8 @@
 """The depths feature set: the plane linear in the spots' depths along N parallel lasers, and the curvature a
 central beam sees. Analytic route: closed forms, finite differences, Drake autodiff of the spot geometry."""
 
+import dataclasses as dc
+
 import numpy as np
 import pytest
 from pydrake.autodiffutils import AutoDiffXd
@@ -23,8 +25,11 @@ from ptp_drake.geometry import intersect_plane, normalized_points, plane_from_ti
 from ptp_drake.interaction import spots_interaction
 from ptp_drake.scalar import jacobian
 from ptp_drake.sensor import Sensor
+from ptp_drake.servo import run_of
+from ptp_drake.simulate import simulate
 from ptp_drake.stability.config import StabilityConfig
 from ptp_drake.stability.direct import direct_sigma
+from ptp_drake.stability.linearize import linearized_sigma
 from ptp_drake.surfaces import Pose, make_surface
 
 L, ZS = 0.15, 0.60
@@ -349,3 +354,61 @@ def test_desired_image_from_the_true_model_on_the_misaligned_cross():
     ideal = make_sensor_model(sc, "depths")
     assert FS.rays(ideal.ctx) is Sensor.ideal_cross(sc.cross.baseline)
     np.testing.assert_allclose(ideal.s_star, FS.value(ideal.ctx.x_star, FeatureContext(L, ZS)), atol=1e-14)
+
+
+# ---------------------------------------------------------------- the loop (noise-free, lambda = 0.6, T = 40 ms)
+def run_scenario(layout, translation, surface=None):
+    sc = load_scenario("ideal")
+    sc.cross.layout, sc.cross.translation = layout, [float(v) for v in translation]
+    if surface is not None:  # started near the part, as tests/test_curved.py
+        sc.surface, sc.initial_tilt_deg, sc.initial_distance = surface, [-10.0, 5.0], sc.depth + 0.1
+    return dc.replace(sc, gain=0.6, duration=30.0)
+
+
+@pytest.mark.parametrize("n_lasers", [3, 5])
+def test_simulate_converges_on_a_plane(n_lasers):
+    """From the default first pose (30 deg, 1.05 m) to the goal; the summary reports what the set observes there."""
+    cross = LAYOUTS[n_lasers]
+    res = simulate(run_of(run_scenario(cross.layout, cross.translation), "depths", sensor="true"))
+    assert res.reason == "converged", res.message
+    s = res.summary()
+    assert abs(s["final_depth_error_mm"]) < 1e-3 and s["final_parallelism_error_deg"] < 1e-4
+    obs = s["observed_surface"]
+    assert abs(obs["axis_depth"] - ZS) < 1e-6 and obs["curvature_observable"] == (n_lasers == 5)
+    assert obs["radius"] is None if n_lasers == 3 else abs(obs["curvature"]) < 1e-6
+
+
+def test_simulate_on_a_sphere_puts_the_axis_point_at_the_desired_depth_without_its_radius():
+    """Sphere R = 0.5 m, no surface_radius: the 5-laser set ends with the surface on the optical axis at Z* (within
+    the paraboloid's bias at the goal, 0.06 mm) and reports the radius it sees, the exact sphere's R and the
+    paraboloid's, as observed_surface at the perpendicular goal pose (spots from surfaces.Sphere) does. The paper's
+    cross cannot see curvature: it ends at Z* minus the sagitta at L (R - sqrt(R^2 - L^2) = 23.0 mm)."""
+    R, sphere = 0.5, SurfaceConfig(kind="sphere", radius=0.5)
+    res = simulate(run_of(run_scenario(CURVED.layout, CURVED.translation, sphere), "depths", sensor="true"))
+    assert res.reason == "converged", res.message
+    s = res.summary()
+    assert abs(s["final_depth_error_mm"]) < 0.1 and s["normal_error_deg"] < 0.1
+    ctx = ctx_of(CURVED)
+    at_goal = FS.observed_surface(normalized_points(sphere_spots(ctx.sensor, R)), ctx)
+    obs = s["observed_surface"]
+    assert obs["sphere_radius"] == pytest.approx(R, rel=1e-6)
+    assert obs["radius"] == pytest.approx(at_goal["radius"], rel=1e-3) and obs["radius"] < 0.495
+    cross = simulate(run_of(run_scenario(None, (0, 0, 0), sphere), "depths", sensor="true")).summary()
+    assert cross["final_depth_error_mm"] == pytest.approx(-1e3 * (R - np.sqrt(R * R - L * L)), abs=1e-3)
+
+
+@pytest.mark.parametrize("law", ["constant", "current"])
+@pytest.mark.parametrize("n_lasers", sorted(LAYOUTS))
+def test_closed_loop_eigenvalues_linearize_vs_direct(n_lasers, law):
+    """-lambda sigma at the goal: Drake's Linearize of the servo diagram (continuous loop) against the direct
+    products of stability.direct, for a sensor mounted off its model (5 mm, 2 deg, intrinsics 3 % off; the
+    5-laser model knows the mount's offset, so it sees curvature); stable."""
+    cross = LAYOUTS[n_lasers]
+    model = Sensor.from_cross(cross, Intrinsics().with_errors(1.03, 0.98, 0.005, -0.005), "model")
+    p = perturbed(cross)
+    cfg = StabilityConfig(
+        "depths", law, translation=p.translation, rotation_deg=p.rpy_deg, layout=cross.layout, sensor=model
+    )
+    a, b = linearized_sigma(cfg), direct_sigma(cfg)
+    np.testing.assert_allclose(np.sort_complex(a.sigma), np.sort_complex(b.sigma), atol=1e-8)
+    assert a.stable and b.stable

@@ -60,8 +60,6 @@ from .base import SINGULAR_EPS, FeatureContext, FeatureSet, register_feature_set
 CENTRE_EPS = 1e-9
 #: Relative size of the r^2 column's part outside span(1, X0x, X0y) above which the curvature is observable.
 CURVATURE_RANK_TOL = 1e-6
-#: Largest angle (rad) between the lasers of a "parallel" layout.
-PARALLEL_TOL = 1e-9
 
 
 @dc.dataclass(frozen=True)
@@ -234,13 +232,9 @@ class DepthFeatures(FeatureSet):
     batched = True
 
     def check_layout(self, cross: LaserCross) -> None:
-        """ConfigError unless the lasers are parallel and three of them, off the camera centre, have non-collinear
-        reference points."""
-        if cross.layout is not None and not cross.layout.is_parallel(PARALLEL_TOL):
-            raise ConfigError(
-                f"features {self.name}: works only with parallel lasers; this sensor has {cross.n_lasers} lasers, "
-                "not parallel"
-            )
+        """FeatureSet.check_layout (parallel lasers), and ConfigError unless three lasers off the camera centre have
+        non-collinear reference points."""
+        super().check_layout(cross)
         depth_model(*cross.rays_C())
 
     @staticmethod
@@ -249,7 +243,7 @@ class DepthFeatures(FeatureSet):
         four-laser sensor whose lines the feature side does not know, ``plane_from_lines`` False) the cross of
         baseline L along the optical axis (Table 1)."""
         sensor = ctx.sensor
-        if not sensor.plane_from_lines and sensor.n_lasers == 4 and getattr(ctx, "paper_cross", True):
+        if ctx.paper_cross and not sensor.plane_from_lines:
             return Sensor.ideal_cross(ctx.L)
         return sensor
 
