@@ -412,3 +412,13 @@ def test_closed_loop_eigenvalues_linearize_vs_direct(n_lasers, law):
     a, b = linearized_sigma(cfg), direct_sigma(cfg)
     np.testing.assert_allclose(np.sort_complex(a.sigma), np.sort_complex(b.sigma), atol=1e-8)
     assert a.stable and b.stable
+
+
+def test_translation_region_of_the_cross_is_the_direct_routes():
+    """The ideal model of the cross is stable exactly for |t_x|, |t_y| < L (constant law, direct route on a grid
+    of offsets, off the boundary)."""
+    grid = np.array([-1.6, -1.1, -0.9, -0.4, 0.0, 0.5, 0.95, 1.05, 2.0]) * L
+    for tx in grid:
+        for ty in grid[::2]:
+            stable = direct_sigma(StabilityConfig("depths", translation=(tx, ty, 0.0))).stable
+            assert stable == bool(FS.translation_region(tx, ty, L)), (tx, ty)

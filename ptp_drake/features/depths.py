@@ -55,6 +55,7 @@ from ..interaction import spots_interaction
 from ..scalar import scalar_value
 from ..sensor import Sensor
 from .base import SINGULAR_EPS, FeatureContext, FeatureSet, register_feature_set
+from .decoupled import DecoupledFeatures
 
 #: |X0| (m) below which a laser passes through the camera centre and carries no depth.
 CENTRE_EPS = 1e-9
@@ -305,6 +306,15 @@ class DepthFeatures(FeatureSet):
         features of the desired plane, inverted (q = -(D, A, B) / (n.w)): the desired plane at e = 0, whatever the
         true sensor."""
         return plane_of_features(e[0] + ctx.Z_star, e[1], e[2], self.model(ctx).w_axis)
+
+    def translation_region(self, tx, ty, L):
+        """For the paper's cross and its ideal model, the decoupled set's square |t_x|, |t_y| < L (eqs. 161, 167):
+        beyond, a laser of the translated cross images across the optical axis and is read at a negative depth."""
+        return DecoupledFeatures().translation_region(tx, ty, L)
+
+    def region_radius(self, angle, L):
+        """Distance to the square's edge along ``angle``."""
+        return DecoupledFeatures().region_radius(angle, L)
 
     def observed_surface(self, x, ctx: FeatureContext, exact_sphere: bool = True) -> dict:
         """What the set observes at image x: ``axis_depth`` q0 (m), unit ``normal`` n_C of the plane (q0, qx, qy),
