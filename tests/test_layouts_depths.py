@@ -422,3 +422,32 @@ def test_translation_region_of_the_cross_is_the_direct_routes():
         for ty in grid[::2]:
             stable = direct_sigma(StabilityConfig("depths", translation=(tx, ty, 0.0))).stable
             assert stable == bool(FS.translation_region(tx, ty, L)), (tx, ty)
+
+
+@pytest.mark.parametrize("n_lasers", [3, 5])
+def test_batched_goal_values_are_make_sensor_models(n_lasers, rng):
+    """goal.prepare_goals + GoalImages.values (value_batch on (M, N, 2), the nominal model of the layout) against
+    make_sensor_model of each mount (the Drake route's s*), to 1e-13."""
+    from ptp_drake.geometry import plane_in_camera
+    from ptp_drake.goal import SensorBatch, prepare_goals
+    from ptp_drake.poses import D_W, N_W, initial_camera_pose
+
+    layout = LAYOUTS[n_lasers].layout
+    M = 4
+    t = rng.uniform(-0.02, 0.02, (M, 3)) + [0.03, 0.02, 0.0]
+    rpy, dirs = rng.uniform(-4, 4, (M, 3)), rng.uniform(-0.5, 0.5, (M, n_lasers, 2))
+    scenarios = []
+    for i in range(M):
+        sc = load_scenario("ideal")
+        sc.cross = LaserCross(translation=t[i].tolist(), rpy_deg=rpy[i].tolist(), layout=layout)
+        sc.cross.direction_errors_deg = dirs[i].tolist()
+        scenarios.append(sc.validate())
+    X = [initial_camera_pose(sc) for sc in scenarios]
+    R_WC, p_WC = np.array([x.rotation().matrix() for x in X]), np.array([x.translation() for x in X])
+    base = scenarios[0]
+    sensors = SensorBatch.from_crosses(base.intrinsics, base.cross.baseline, t, rpy, dirs, layout=layout)
+    goals = prepare_goals(sensors, base.depth, plane_in_camera(R_WC, p_WC, N_W, D_W), base.image_bounds)
+    s_star = goals.values(FS)
+    assert goals.ok.all()
+    for i, sc in enumerate(scenarios):
+        np.testing.assert_allclose(s_star[i], make_sensor_model(sc, "depths").s_star, rtol=0, atol=1e-13)
