@@ -451,3 +451,20 @@ def test_batched_goal_values_are_make_sensor_models(n_lasers, rng):
     assert goals.ok.all()
     for i, sc in enumerate(scenarios):
         np.testing.assert_allclose(s_star[i], make_sensor_model(sc, "depths").s_star, rtol=0, atol=1e-13)
+
+
+def test_batched_direct_route_is_the_direct_route_and_names_the_singular_spot():
+    """stability.batch (jacobians_at_goal vectorized over the sensors) against direct_sigma, sensor by sensor; a
+    cross translated by L along y puts laser 3 on the optical axis: its spot is at its vanishing point."""
+    from ptp_drake.stability.batch import direct_sigma_batch
+    from ptp_drake.stability.config import NoEquilibriumError
+
+    t = [(0.0, L, 0.0), (0.02, -0.01, 0.0), (0.05, 0.03, 0.01)]
+    r = [(0.0, 0.0, 0.0), (3.0, -2.0, 5.0), (-4.0, 6.0, 1.0)]
+    out = direct_sigma_batch("depths", t, r)
+    assert list(out.errors) == [0] and "singular_features: depths: spot 3" in out.errors[0]
+    with pytest.raises(NoEquilibriumError, match="depths: spot 3"):
+        direct_sigma(StabilityConfig("depths", translation=t[0]))
+    for i in (1, 2):
+        ref = direct_sigma(StabilityConfig("depths", translation=t[i], rotation_deg=r[i])).sigma
+        np.testing.assert_allclose(np.sort_complex(out.sigma[i]), np.sort_complex(ref), atol=1e-12)

@@ -54,7 +54,7 @@ from ..geometry import intersect_plane, reference_points_X0
 from ..interaction import spots_interaction
 from ..scalar import scalar_value
 from ..sensor import Sensor
-from .base import SINGULAR_EPS, FeatureContext, FeatureSet, register_feature_set
+from .base import SINGULAR_EPS, FeatureContext, FeatureSet, GoalBatch, register_feature_set
 from .decoupled import DecoupledFeatures
 
 #: |X0| (m) below which a laser passes through the camera centre and carries no depth.
@@ -140,6 +140,15 @@ def spot_depths(x, model: DepthModel):
         divide="ignore", invalid="ignore"
     ):  # 1/Z = 0 at a vanishing point: singular, checked by the caller
         return 1.0 / rho, rho
+
+
+def _depth_jacobian(Z, model: DepthModel, zero=0.0) -> np.ndarray:
+    """ds/dx (..., 3, 2N) from the depths Z (..., n): M^+ times dZ_i/dx_i = -Z_i^2 X0_i / |X0_i|^2 (zero columns for
+    the lasers without depth); ``zero`` carries the scalar type (0 * an AutoDiffXd coordinate)."""
+    g = (-(Z * Z) / np.sum(model.X0 * model.X0, axis=1))[..., None] * model.X0  # (..., n, 2)
+    J = np.zeros(np.shape(Z)[:-1] + (3, model.n_lasers, 2)) + zero
+    J[..., model.used, :] = model.P[:, :, None] * g[..., None, :, :]
+    return J.reshape(np.shape(Z)[:-1] + (3, -1))
 
 
 def _check_depths(rho) -> None:
@@ -288,10 +297,27 @@ class DepthFeatures(FeatureSet):
     def jacobian(self, x, ctx):
         """ds/dx (3 x 2N): dZ_i/dx_i = -Z_i^2 X0_i / |X0_i|^2, through M^+; zero columns for lasers without depth."""
         model, Z, x = self._depths(x, ctx)
-        g = (-(Z * Z) / np.sum(model.X0 * model.X0, axis=1))[:, None] * model.X0  # (n, 2)
-        J = np.zeros((3, model.n_lasers, 2)) + 0.0 * x[0, 0]
-        J[:, model.used, :] = model.P[:, :, None] * g[None, :, :]
-        return J.reshape(3, -1)
+        return _depth_jacobian(Z, model, 0.0 * x[0, 0])
+
+    def jacobians_at_goal(self, batch: GoalBatch) -> tuple[np.ndarray, dict]:
+        """Batched: the batch's one model, ds/dx of every x* at once; the per-sensor message where one is singular."""
+        M, N = np.shape(batch.x_star)[:2]
+        J = np.full((M, 3, 2 * N), np.nan)
+        idx = np.flatnonzero(batch.ok)
+        if not idx.size:
+            return J, {}
+        ctx = self.prepare(batch.context(int(idx[0])))
+        model = self.model(ctx)
+        Z, rho = spot_depths(np.asarray(batch.x_star, float)[idx], model)
+        bad = ~np.all(np.abs(rho) > SINGULAR_EPS, axis=-1)
+        J[idx[~bad]] = _depth_jacobian(Z[~bad], model)
+        errors = {}
+        for i in idx[bad]:
+            try:
+                self.value(batch.x_star[i], self.prepare(batch.context(int(i))))
+            except ServoTermination as exc:
+                errors[int(i)] = str(exc)
+        return J, errors
 
     def interaction_model(self, n_C, D, ctx):
         """ds/dx L_x at the plane (n_C, D) with the spots of the rays of :meth:`rays` (eqs. 18-20 composed)."""
