@@ -13,6 +13,7 @@ import numpy as np
 from ..choices import CHANNELS, check_choice
 from ..errors import ConfigError
 from ..validation import show
+from .layout import MAX_LASERS
 
 #: Choices of SensingConfig.look_region.
 LOOK_REGIONS: tuple[str, ...] = ("epipolar", "full")
@@ -43,7 +44,7 @@ class SensingConfig:
     saturation: float = 1.0
     noise_std: float = 0.01
     shot_noise: float = 0.01
-    #: Optional specular reflection of a spot elsewhere on the panel: [laser 1..4, dx (m), dy (m), intensity
+    #: Optional specular reflection of a spot elsewhere on the panel: [laser 1..N, dx (m), dy (m), intensity
     #: relative to the spot]; (dx, dy) in the panel frame. Empty: none.
     distractor: list[float] = dc.field(default_factory=list)
     #: Optional occluder in front of the lens: a black sphere [x_C, y_C, z_C (m), radius (m), t_start (s),
@@ -132,9 +133,15 @@ class SensingConfig:
                 raise ConfigError(f"{what}.panel_texture: file {self.panel_texture} does not exist")
         if self.distractor:
             d = self.distractor
-            if len(d) != 4 or int(d[0]) != d[0] or not 1 <= d[0] <= 4 or not np.all(np.isfinite(d)) or d[3] <= 0:
+            if (
+                len(d) != 4
+                or int(d[0]) != d[0]
+                or not 1 <= d[0] <= MAX_LASERS
+                or not np.all(np.isfinite(d))
+                or d[3] <= 0
+            ):
                 raise ConfigError(
-                    f"{what}.distractor: takes [laser 1..4, dx (m), dy (m), relative intensity > 0], got {show(d)}"
+                    f"{what}.distractor: takes [laser 1..{MAX_LASERS}, dx (m), dy (m), relative intensity > 0], got {show(d)}"
                 )
         if self.occluder:
             o = self.occluder
