@@ -36,6 +36,7 @@ class PointsFeatures(FeatureSet):
     def prepare(self, ctx: FeatureContext) -> FeatureContext:
         """For a layout other than the paper's cross: each used laser's epipolar direction (:func:`epipolar_directions`
         of ``ctx.sensor``) into ``ctx.constants["epipolar"]`` = (d, used), and k = the number of lasers used."""
+        self.k = type(self).k  # the cross's, unless this context's layout sizes it
         if not ctx.paper_cross:
             d, used = epipolar_directions(ctx.sensor.p_CO, ctx.sensor.u_C)
             if len(used) < self.m:
