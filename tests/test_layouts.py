@@ -345,3 +345,16 @@ def test_the_parallel_capability():
         str(exc.value)
         == "features parallel-toy: works only with parallel lasers; this sensor has 3 lasers, not parallel"
     )
+
+
+@pytest.mark.parametrize("features", ["plane", "points"])
+def test_direct_route_of_the_current_law_with_a_models_lines(features):
+    """The current law with a wrong model's lines (the nominal cross, mounted misaligned): the plane it triangulates
+    at x* is not the desired one, so its L^ at the goal is not L*; the direct route takes that L^ and agrees with
+    Linearize (with L* it would not: sigma differ by > 0.05)."""
+    cfg = StabilityConfig(features, "current", translation=MISALIGNED[0], rotation_deg=MISALIGNED[1])
+    cfg = cfg.with_sensor("nominal")
+    a, b = linearized_sigma(cfg), direct_sigma(cfg)
+    np.testing.assert_allclose(np.sort_complex(a.sigma), np.sort_complex(b.sigma), atol=1e-8)
+    constant = direct_sigma(dc.replace(cfg, law="constant")).sigma  # the law with L* (the same at e = 0 otherwise)
+    assert np.max(np.abs(np.sort_complex(constant) - np.sort_complex(b.sigma))) > 0.05
