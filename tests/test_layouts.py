@@ -358,3 +358,21 @@ def test_direct_route_of_the_current_law_with_a_models_lines(features):
     np.testing.assert_allclose(np.sort_complex(a.sigma), np.sort_complex(b.sigma), atol=1e-8)
     constant = direct_sigma(dc.replace(cfg, law="constant")).sigma  # the law with L* (the same at e = 0 otherwise)
     assert np.max(np.abs(np.sort_complex(constant) - np.sort_complex(b.sigma))) > 0.05
+
+
+def test_cli_stability_of_a_layout(tmp_path, capsys):
+    """``stability --layout`` prints the sigma of the direct route's StabilityConfig with that layout; a cross set is
+    refused in one line."""
+    import json
+
+    layout = write_layout(tmp_path / "ring.yaml", RING3)
+    mount = ["--translation", *map(str, MISALIGNED[0]), "--rotation", *map(str, MISALIGNED[1])]
+    assert main(["stability", "--features", "points", "--layout", layout, *mount, "--route", "direct", "--json"]) == 0
+    got = np.array([complex(*v) if isinstance(v, list) else v for v in json.loads(capsys.readouterr().out)["sigma"]])
+    want = direct_sigma(StabilityConfig("points", translation=MISALIGNED[0], rotation_deg=MISALIGNED[1], layout=RING3))
+    np.testing.assert_allclose(np.sort_complex(got.astype(complex)), np.sort_complex(want.sigma), atol=1e-12)
+    code, err = run_main(["stability", "--features", "area-angles", "--layout", layout], capsys)
+    assert code == 2 and err == [
+        "ptp-drake stability: error: features area-angles: works only with the paper's four-laser cross; "
+        "this sensor has 3 lasers, parallel"
+    ]

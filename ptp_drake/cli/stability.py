@@ -50,10 +50,13 @@ def add_stability_parser(subparsers) -> argparse.ArgumentParser:
     )
     _add_lens_args(p)
     _add_route_args(p)
-    from .main import surface_arg
+    from .main import layout_arg, surface_arg
 
     p.add_argument("--surface", type=surface_arg, metavar="FILE.yaml", help="a still curved part (sphere, cylinder, "
                    "mesh; docs/surfaces.md): Linearize at its equilibrium, continuous loop (default: the plane)")  # fmt: skip
+    p.add_argument("--layout", type=layout_arg, metavar="FILE.yaml", help="the sensor's lasers (a laser layout or a "
+                   "sensor file's cross.layout, docs/layouts.md), mounted at --translation and --rotation "
+                   "(default: the paper's cross of --baseline)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=stability_main)
     return p
@@ -143,6 +146,7 @@ def stability_main(args) -> int:
         gain=args.gain,
         period=args.period,
         surface=args.surface,
+        layout=args.layout,
     )
     period = cfg.validate().checked_period()
     if cfg.is_curved() and (args.plant == "arm" or args.route == "direct" or args.latency):
