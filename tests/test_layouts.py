@@ -345,3 +345,34 @@ def test_the_parallel_capability():
         str(exc.value)
         == "features parallel-toy: works only with parallel lasers; this sensor has 3 lasers, not parallel"
     )
+
+
+@pytest.mark.parametrize("features", ["plane", "points"])
+def test_direct_route_of_the_current_law_with_a_models_lines(features):
+    """The current law with a wrong model's lines (the nominal cross, mounted misaligned): the plane it triangulates
+    at x* is not the desired one, so its L^ at the goal is not L*; the direct route takes that L^ and agrees with
+    Linearize (with L* it would not: sigma differ by > 0.05)."""
+    cfg = StabilityConfig(features, "current", translation=MISALIGNED[0], rotation_deg=MISALIGNED[1])
+    cfg = cfg.with_sensor("nominal")
+    a, b = linearized_sigma(cfg), direct_sigma(cfg)
+    np.testing.assert_allclose(np.sort_complex(a.sigma), np.sort_complex(b.sigma), atol=1e-8)
+    constant = direct_sigma(dc.replace(cfg, law="constant")).sigma  # the law with L* (the same at e = 0 otherwise)
+    assert np.max(np.abs(np.sort_complex(constant) - np.sort_complex(b.sigma))) > 0.05
+
+
+def test_cli_stability_of_a_layout(tmp_path, capsys):
+    """``stability --layout`` prints the sigma of the direct route's StabilityConfig with that layout; a cross set is
+    refused in one line."""
+    import json
+
+    layout = write_layout(tmp_path / "ring.yaml", RING3)
+    mount = ["--translation", *map(str, MISALIGNED[0]), "--rotation", *map(str, MISALIGNED[1])]
+    assert main(["stability", "--features", "points", "--layout", layout, *mount, "--route", "direct", "--json"]) == 0
+    got = np.array([complex(*v) if isinstance(v, list) else v for v in json.loads(capsys.readouterr().out)["sigma"]])
+    want = direct_sigma(StabilityConfig("points", translation=MISALIGNED[0], rotation_deg=MISALIGNED[1], layout=RING3))
+    np.testing.assert_allclose(np.sort_complex(got.astype(complex)), np.sort_complex(want.sigma), atol=1e-12)
+    code, err = run_main(["stability", "--features", "area-angles", "--layout", layout], capsys)
+    assert code == 2 and err == [
+        "ptp-drake stability: error: features area-angles: works only with the paper's four-laser cross; "
+        "this sensor has 3 lasers, parallel"
+    ]
