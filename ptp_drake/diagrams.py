@@ -65,6 +65,10 @@ class SensorModel:
     u_C: np.ndarray
     x_star_pixels: np.ndarray
     desired: str = "image"
+    #: The lines the spots are identified with when they are not the estimate's: for a layout other than the cross
+    #: run without a model, the scenario's own lines (learnt from its images, Fig. 6, as Sensor.ideal's for the
+    #: cross) while the features use the nominal layout.
+    identified_with: Sensor | None = None
 
     @property
     def estimate(self) -> Sensor:
@@ -82,7 +86,8 @@ class SensorModel:
         from .sensing.identify import EpipolarModel
 
         z = self.scenario.sensing.depth_range
-        return EpipolarModel(self.estimate, (float(z[0]), float(z[1])))
+        lines = self.estimate if self.identified_with is None else self.identified_with
+        return EpipolarModel(lines, (float(z[0]), float(z[1])))
 
 
 def make_sensor_model(
@@ -93,14 +98,15 @@ def make_sensor_model(
 
     ``model`` None with ``desired="image"``: the paper's ideal model (Sensor.ideal). The feature extractor
     normalizes with the model's intrinsics, the ideal model of the interaction matrices takes its baseline, and,
-    when its lines are known, the plane is triangulated from them (FeatureContext.sensor).
+    when its lines are known, the plane is triangulated from them (FeatureContext.sensor). A layout other than the
+    cross without ``model``: the features use the nominal layout and the spots are identified on the scenario's
+    own lines (``identified_with``).
     """
     check_choice(desired, DESIRED, "desired")
-    fs = as_feature_set(features)
-    cross = scenario.cross
+    fs, cross = as_feature_set(features), scenario.cross
     fs.check_layout(cross)
     paper_cross = is_paper_cross(cross)
-    model = estimated_sensor(scenario, model, desired, paper_cross)
+    given, model = model, estimated_sensor(scenario, model, desired, paper_cross)
     p_CO, u_C = cross.rays_C()
     n_star, D_star = np.array([0.0, 0.0, 1.0]), -scenario.depth
     try:
@@ -133,7 +139,8 @@ def make_sensor_model(
         s_star = np.asarray(fs.value(x_star, ctx), float)
     except ServoTermination as exc:
         raise ServoTermination(exc.reason, f"at the desired image (Z* = {scenario.depth} m): {exc.detail}") from None
-    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(-1), desired)
+    learnt = None if given is not None or paper_cross else Sensor(model.intrinsics, p_CO, u_C, None, "learnt")
+    return SensorModel(scenario, fs, ctx, s_star, p_CO, u_C, pixels.reshape(-1), desired, learnt)
 
 
 def estimated_sensor(scenario: Scenario, model: Sensor | None, desired: str, paper_cross: bool) -> Sensor:

@@ -141,10 +141,10 @@ def test_joint_command_holds_the_measured_position_when_a_spot_is_lost_or_asked(
 # --- the servo process against messages published here ---
 
 
-def _servo(lcm_url: str, out: Path, *extra: str) -> subprocess.Popen:
+def _servo(lcm_url: str, out: Path, *extra: str, scenario: str = "misaligned-in-image", features: str = "corrected"):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "ptp_drake.cli", "servo", "--lcm-url", lcm_url, "--scenario", "misaligned-in-image",
-           "--features", "corrected", "--law", "constant", "--no-plots", "--wait", "120", "--out", str(out), *extra]  # fmt: skip
+    cmd = [sys.executable, "-m", "ptp_drake.cli", "servo", "--lcm-url", lcm_url, "--scenario", scenario,
+           "--features", features, "--law", "constant", "--no-plots", "--wait", "120", "--out", str(out), *extra]  # fmt: skip
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -152,10 +152,10 @@ class FakeCell:
     """Statuses (q0, 100 Hz) and frames (rendered at the initial pose, 25 Hz) published from a thread with
     DrakeLcm; ``seven_joints``/``frames_on`` switch what it sends; the commands it receives with their arrival."""
 
-    def __init__(self, lcm_url: str):
+    def __init__(self, lcm_url: str, scenario: str = "misaligned-in-image"):
         from ptp_drake.sensing.render import FrameRenderer
 
-        self.run = RunConfig(scenario=load_scenario("misaligned-in-image"), plant="arm", sensing="rendered")
+        self.run = RunConfig(scenario=load_scenario(scenario), plant="arm", sensing="rendered")
         self.q0 = arm_initial_configuration(ArmModel(), self.run.scenario)
         self.frame = FrameRenderer(self.run.scenario).render(initial_camera_pose(self.run.scenario))
         self.url, self.ch = lcm_url, channel_names()
@@ -270,6 +270,32 @@ def test_servo_ends_with_image_lost_when_the_frames_stop(tmp_path):
     diffs = np.genfromtxt(tmp_path / "replay" / "commands.csv", delimiter=",", names=True)
     assert len(diffs) == len(logged) and np.all(diffs["max_abs_difference_rad"] <= 1e-9)
     assert np.ptp([m.joint_position[0] for m in logged]) > 1e-6  # the commands moved: the comparison is not trivial
+
+
+def test_servo_of_a_three_laser_layout_answers_holds_and_replays(tmp_path):
+    """A 3-laser ring on the misaligned-in-image mount: the servo answers with moving commands from 3 spots, holds
+    when the frames stop, and the replay recomputes every recorded command (a second route)."""
+    from ptp_drake.cli.main import main
+    from ptp_drake.config import ring_layout
+
+    sc = dc.replace(load_scenario("misaligned-in-image"), name="three")
+    sc.cross = dc.replace(sc.cross, layout=ring_layout(3, 0.12))
+    path = tmp_path / "three.yaml"
+    path.write_text(yaml_dump_typed(sc))
+    cell = FakeCell(url(), str(path))
+    log = tmp_path / "run.lcmlog"
+    proc = _servo(cell.url, tmp_path / "out", "--status-timeout", "1", "--image-timeout", "0.5", "--record", str(log),
+                  scenario=str(path), features="points")  # fmt: skip
+    cell.wait_commands(30)
+    cell.frames_on = False
+    rc, err, summary = _finish(proc, cell, tmp_path / "out")
+    assert rc == 1 and summary["reason"] == "image_lost", err
+    assert _moving(cell), "the 3-laser servo never moved the arm"
+    rc = main(["replay", str(log), "--scenario", str(path), "--features", "points", "--law", "constant",
+               "--no-plots", "--out", str(tmp_path / "replay")])  # fmt: skip
+    assert rc == 0
+    diffs = np.genfromtxt(tmp_path / "replay" / "commands.csv", delimiter=",", names=True)
+    assert len(diffs) > 30 and np.all(diffs["max_abs_difference_rad"] <= 1e-9)
 
 
 # --- two processes: the cell and the servo ---

@@ -111,6 +111,10 @@ class Scenario:
         self._check_length()
         self.faults.validate(self.period)
         self.sensing.validate()
+        if self.sensing.distractor and int(self.sensing.distractor[0]) > self.cross.n_lasers:
+            raise ConfigError(
+                f"sensing.distractor: laser {int(self.sensing.distractor[0])} of a sensor of {self.cross.n_lasers} lasers"
+            )
         self.surface.validate()
         return self
 

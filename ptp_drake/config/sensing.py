@@ -82,6 +82,14 @@ class SensingConfig:
             self.channel.removesuffix("-excess"), np.array([1.0, 1.0, 1.0, 1.0])
         )
 
+    def _check_distractor(self, what: str) -> None:
+        d = self.distractor
+        ok = len(d) == 4 and int(d[0]) == d[0] and 1 <= d[0] <= MAX_LASERS and bool(np.all(np.isfinite(d)))
+        if not (ok and d[3] > 0):
+            raise ConfigError(
+                f"{what}.distractor: takes [laser 1..{MAX_LASERS}, dx (m), dy (m), relative intensity > 0], got {show(d)}"
+            )
+
     def validate(self, what: str = "sensing") -> "SensingConfig":
         """Check every field; ConfigError naming the field and its range."""
 
@@ -132,17 +140,7 @@ class SensingConfig:
             if not Path(self.panel_texture).is_file():
                 raise ConfigError(f"{what}.panel_texture: file {self.panel_texture} does not exist")
         if self.distractor:
-            d = self.distractor
-            if (
-                len(d) != 4
-                or int(d[0]) != d[0]
-                or not 1 <= d[0] <= MAX_LASERS
-                or not np.all(np.isfinite(d))
-                or d[3] <= 0
-            ):
-                raise ConfigError(
-                    f"{what}.distractor: takes [laser 1..{MAX_LASERS}, dx (m), dy (m), relative intensity > 0], got {show(d)}"
-                )
+            self._check_distractor(what)
         if self.occluder:
             o = self.occluder
             if len(o) != 6 or not np.all(np.isfinite(o)) or o[2] <= 0 or o[3] <= 0 or o[5] < o[4]:

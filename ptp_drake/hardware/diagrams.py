@@ -121,7 +121,9 @@ def BuildLcmServo(run: RunConfig, lcm, *, suffix: str = "", max_dt: float = 0.05
     diff_ik = b.AddNamedSystem("diff_ik", DifferentialIK(arm, arm.config.limits, lookahead, arm.config.on_limit))
     b.Connect(controller.GetOutputPort("V_C"), diff_ik.GetInputPort("V_C"))
     b.Connect(status.GetOutputPort("q"), diff_ik.GetInputPort("q"))
-    command = b.AddNamedSystem("joint_command", JointCommand(arm.q_lower, arm.q_upper, arm.v_max, max_dt))
+    command = b.AddNamedSystem(
+        "joint_command", JointCommand(arm.q_lower, arm.q_upper, arm.v_max, max_dt, scenario.cross.n_lasers)
+    )
     for src, port in ((status, "q"), (diff_ik, "qdot"), (status, "utime"), (spots, "valid")):
         b.Connect(src.GetOutputPort(port), command.GetInputPort(port))
     publisher = b.AddNamedSystem(

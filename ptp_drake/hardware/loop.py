@@ -332,7 +332,7 @@ class ServoLoop:
         extra = {**final_pose_errors(X_WC, plane_W, sc.depth), **self.summary_extra()}
         res = SimulationResult(
             self.run.features, self.run.law, sc, "arm", arr["t"], e, arr["v"].reshape(-1, 6), X_WC,
-            arr["pixels"].reshape(-1, 8), reason, message, wall, sv.sensor.s_star, sv.sensor.x_star_pixels, extra,
+            arr["pixels"].reshape(-1, len(sv.sensor.x_star_pixels)), reason, message, wall, sv.sensor.s_star, sv.sensor.x_star_pixels, extra,
             arr["q"].reshape(-1, 6), run=self.run,
         )  # fmt: skip
         res.extra["q_command_final"] = [float(v) for v in arr["q_cmd"][-1]] if len(arr["q_cmd"]) else None

@@ -82,15 +82,15 @@ class ImageDecoder(LeafSystem):
 class JointCommand(LeafSystem):
     """The safe position command (module docstring); updated by a forced discrete update, once per status.
 
-    Inputs ``q`` (measured, 6), ``qdot`` (the differential IK's, 6), ``utime`` (1, the status's), ``valid`` (4,
-    the spot sensor's flags) and ``hold`` (1, set by the loop: a lost or refused message, the end of the run).
+    Inputs ``q`` (measured, 6), ``qdot`` (the differential IK's, 6), ``utime`` (1, the status's), ``valid`` (N,
+    the spot sensor's flags, one per laser) and ``hold`` (1, set by the loop: a lost or refused message, the end of the run).
     State: the last command (6) and the utime of the status it answered (1; -1 before the first). Outputs
     ``command`` (lcmt_iiwa_command with the answered status's utime), ``q_command`` (6) and ``holding`` (1).
     The time step of a status is the utime difference to the previous one, at most ``max_dt`` s (the cell's status
     period): after a gap the command goes on from where it was (the arm paused), never jumps to catch up.
     """
 
-    def __init__(self, q_lower, q_upper, v_max, max_dt: float):
+    def __init__(self, q_lower, q_upper, v_max, max_dt: float, n_lasers: int = 4):
         super().__init__()
         self.q_lower, self.q_upper = np.asarray(q_lower, float), np.asarray(q_upper, float)
         self.v_max, self.max_dt = np.asarray(v_max, float), float(max_dt)
@@ -98,7 +98,7 @@ class JointCommand(LeafSystem):
         self._q = self.DeclareVectorInputPort("q", n)
         self._qdot = self.DeclareVectorInputPort("qdot", n)
         self._utime = self.DeclareVectorInputPort("utime", 1)
-        self._valid = self.DeclareVectorInputPort("valid", 4)
+        self._valid = self.DeclareVectorInputPort("valid", int(n_lasers))
         self._hold = self.DeclareVectorInputPort("hold", 1)
         self._cmd = self.DeclareDiscreteState(n)
         self._last = self.DeclareDiscreteState(BasicVector([-1.0, 1.0]))  # (utime answered, holding)
