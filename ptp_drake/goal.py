@@ -80,6 +80,7 @@ class SensorBatch:
         direction_errors_deg=None,
         K=None,
         estimated: Intrinsics | None = None,
+        layout: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> SensorBatch:
         """N sensors from N cross poses (LaserCross.rays_C over a batch axis).
 
@@ -90,13 +91,16 @@ class SensorBatch:
             K: (N, 4) intrinsic errors of eq. 68, or None (IDEAL_K for all).
             estimated: the estimate the errors K apply to (Scenario.estimated_base: its distortion is the
                 estimated lens's); None: ``intrinsics``.
+            layout: (p_LO, u_L) of the lasers in L (LaserCross.layout_arrays); None: the paper's cross.
         """
         t = np.asarray(translation, float).reshape(-1, 3)
         rpy = np.asarray(rpy_deg, float).reshape(-1, 3)
         N = len(t)
         K = np.tile(IDEAL_K, (N, 1)) if K is None else np.asarray(K, float).reshape(N, 4)
         dirs = None if direction_errors_deg is None else np.radians(np.asarray(direction_errors_deg, float))
-        p_CO, u_C = laser_rays_C(baseline, rpy_matrices(rpy), t, None if dirs is None else dirs.reshape(N, 4, 2))
+        n_lasers = 4 if layout is None else len(layout[0])
+        errors = None if dirs is None else dirs.reshape(N, n_lasers, 2)
+        p_CO, u_C = laser_rays_C(baseline, rpy_matrices(rpy), t, errors, layout=layout)
         invalid = np.full(N, "", dtype=object)
         invalid[~np.all(np.abs(rpy[:, :2]) < 90.0, axis=1)] = BAD_CROSS_ROTATION
         k_ok = np.all(K[:, :2] > 0.0, axis=1)

@@ -79,12 +79,16 @@ class BatchOutcome:
     t_end: np.ndarray  # (N,) float
     final_error_ratio: np.ndarray  # (N,) float
     steps: np.ndarray  # (N,) int, rows e_0..e_steps-1
+    #: (N,) the camera's distance to the plane z_W = 0 (m) and the angle (deg) between its optical axis and the
+    #: plane's normal at the end of the runs that reached the duration (NaN for the others).
+    final_distance: np.ndarray | None = None
+    final_tilt_deg: np.ndarray | None = None
 
 
 def current_twist_batch(
     fs: FeatureSet, ctx: FeatureContext, gain: float, x: np.ndarray, s: np.ndarray, e: np.ndarray
 ) -> np.ndarray:
-    """ServoLaw.twist of the ``current`` law for N images at once (``fs.batched_current``): x (N, 4, 2), s, e (N, k).
+    """ServoLaw.twist of the ``current`` law for N images at once (``fs.batched_current``): x (N, lasers, 2), s, e.
 
     (L^, n^) = fs.interaction_current(x, s, e) evaluated on the batch (components first) (for the decoupled sets L_s(e) of eq. 125 and
     the plane of eqs. 122-124), v = -lambda L^+ e with L^+ = (L^T L + N N^T)^-1 L^T (scalar.pinv_with_kernel).
@@ -121,6 +125,7 @@ def _prepare_runs(scenario: Scenario, fs: FeatureSet, law: str, draws: Draws, re
         draws.direction_deg,
         draws.intrinsics_error,
         estimated,
+        layout=cross.layout_arrays(),
     )
     R0, p0 = _initial_poses(scenario, draws)
     surface = make_surface(scenario.surface)
@@ -150,7 +155,8 @@ def _random_streams(scenario: Scenario, seeds: np.ndarray, steps: int) -> dict:
     the command delay line of the latency (zero twists) and the held image of FrameDrop."""
     out: dict = {"noise": None, "lost": None, "held": None}
     if scenario.pixel_noise_std > 0 and len(seeds):
-        out["noise"] = np.stack([np.random.default_rng(int(s)).standard_normal((steps, 8)) for s in seeds])
+        n = 2 * scenario.cross.n_lasers  # the cross: (steps, 8), the stream of the four lasers
+        out["noise"] = np.stack([np.random.default_rng(int(s)).standard_normal((steps, n)) for s in seeds])
     if scenario.faults.drop_rate > 0 and len(seeds):
         out["lost"] = np.stack([np.random.default_rng([int(s), 1]).random(steps) for s in seeds])
     out["delay"] = np.zeros((scenario.faults.latency_frames, len(seeds), 6))
@@ -183,7 +189,7 @@ def _measure(scenario: Scenario, fs: FeatureSet, runs: dict, ctx: FeatureContext
         p_CS, reach = surface.intersect_reach(surface.X_WS0, Pose(runs["R"], runs["p"]), sensors.p_CO, sensors.u_C)
     pixels = sensors.pixels(p_CS)
     if runs["noise"] is not None:
-        pixels = pixels + scenario.pixel_noise_std * runs["noise"][:, k].reshape(-1, 4, 2)
+        pixels = pixels + scenario.pixel_noise_std * runs["noise"][:, k].reshape(pixels.shape)
     end = np.where(reach, 0, 1)
     if scenario.image_bounds:
         end[(end == 0) & ~sensors.in_image(pixels)] = 2
@@ -211,6 +217,15 @@ def _record(out: BatchOutcome, runs: dict, end: np.ndarray, en: np.ndarray, k: i
     out.t_end[ids] = np.maximum(last, 0) * T
     e_end = np.where(div, en[fin], runs["e_last"][fin])
     out.final_error_ratio[ids] = np.where(last >= 0, e_end / runs["e0"][fin], np.nan)
+
+
+def _final_pose(out: BatchOutcome, runs: dict) -> None:
+    """The final distance and tilt (BatchOutcome.final_distance, final_tilt_deg) of the runs still active."""
+    out.final_distance, out.final_tilt_deg = np.full(len(out.reason), np.nan), np.full(len(out.reason), np.nan)
+    if runs["idx"].size:
+        n_C, D = plane_in_camera(runs["R"], runs["p"], N_W, D_W)
+        out.final_distance[runs["idx"]] = np.abs(D)
+        out.final_tilt_deg[runs["idx"]] = np.degrees(np.arccos(np.clip(np.abs(n_C[:, 2]), 0.0, 1.0)))
 
 
 def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) -> BatchOutcome:
@@ -258,5 +273,6 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
         out.final_error_ratio[r] = ef / e0 if e0 > 0 else 0.0
     out.steps[runs["idx"]] = K_steps
     out.t_end[runs["idx"]] = (K_steps - 1) * T
+    _final_pose(out, runs)
     out.reason = out.reason.astype(str)
     return out

@@ -45,12 +45,22 @@ COLUMNS = (
 LENS_COEFFICIENTS = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
 
 
-def columns(lens: int = 0) -> list[str]:
-    """runs.csv's columns with ``lens`` drawn lens coefficients (0: COLUMNS itself)."""
+def columns(lens: int = 0, lasers: int = 4) -> list[str]:
+    """runs.csv's columns with ``lens`` drawn lens coefficients and ``lasers`` lasers' direction errors
+    (0 and 4: COLUMNS itself)."""
+    cols = COLUMNS
+    if lasers != 4:
+        a, b = COLUMNS.index("d1x"), COLUMNS.index("d4y") + 1
+        cols = cols[:a] + [f"d{i}{x}" for i in range(1, lasers + 1) for x in "xy"] + cols[b:]
     if not lens:
-        return COLUMNS
-    i = COLUMNS.index("seed") + 1
-    return COLUMNS[:i] + [f"lens_{c}" for c in LENS_COEFFICIENTS[:lens]] + COLUMNS[i:]
+        return cols
+    i = cols.index("seed") + 1
+    return cols[:i] + [f"lens_{c}" for c in LENS_COEFFICIENTS[:lens]] + cols[i:]
+
+
+def _is_direction_column(name: str) -> bool:
+    """``d<i>x`` or ``d<i>y``: a laser's direction error."""
+    return len(name) >= 3 and name[0] == "d" and name[-1] in "xy" and name[1:-1].isdigit()
 
 
 #: Columns that must hold an integer >= 0.
@@ -170,7 +180,8 @@ def _check_row(r: dict, run: int, fields: dict, sensing: str) -> str:
             return f"{c} {r[c]!r}, the chunk's is {fields[c]!r}"
     if r["sensing"] != sensing:
         return f"sensing {r['sensing']!r}, the campaign's is {sensing!r}"
-    for c in FINITE_COLUMNS + tuple(k for k in r if k.startswith("lens_")) + ("final_error_ratio",):
+    drawn = tuple(k for k in r if k.startswith("lens_") or (_is_direction_column(k) and k not in FINITE_COLUMNS))
+    for c in tuple(c for c in FINITE_COLUMNS if c in r) + drawn + ("final_error_ratio",):
         if c == "final_error_ratio" and r[c] == "":
             continue
         try:

@@ -98,21 +98,23 @@ def _fmt(v: float) -> str:
     return "" if not math.isfinite(v) else f"{float(v) + 0.0:.12g}"
 
 
-def spec_columns(spec: CampaignSpec) -> list[str]:
-    """runs.csv's columns of the campaign ``spec`` (chunks.columns: the lens columns only when it draws the lens)."""
-    return columns(len(spec.distortion_std) if spec.draws_distortion() else 0)
+def spec_columns(spec: CampaignSpec, lasers: int = 4) -> list[str]:
+    """runs.csv's columns of the campaign ``spec`` with ``lasers`` lasers (chunks.columns: the lens columns only
+    when it draws the lens, one pair of direction columns per laser)."""
+    return columns(len(spec.lens_deviations()) if spec.draws_distortion() else 0, lasers)
 
 
 def rows_of(task: ChunkTask, draws: Draws, out) -> list:
     """runs.csv rows (lists of strings) of ``draws`` and their outcome ``out``."""
-    dirs = np.zeros((len(draws), 4, 2)) if draws.direction_deg is None else draws.direction_deg
+    n_lasers = task.base.cross.n_lasers
+    dirs = np.zeros((len(draws), n_lasers, 2)) if draws.direction_deg is None else draws.direction_deg
     tilt = tilt_angle_deg(draws.tilt_deg)
     rows = []
     for i in range(len(draws)):
         vals = (
             list(draws.translation[i])
             + list(draws.rpy_deg[i])
-            + list(dirs[i].reshape(8))
+            + list(dirs[i].reshape(2 * n_lasers))
             + list(draws.intrinsics_error[i])
             + [draws.tilt_deg[i, 0], draws.tilt_deg[i, 1], tilt[i], draws.distance[i]]
             + [task.base.faults.latency_frames, task.base.faults.drop_rate]
@@ -334,7 +336,8 @@ def scan_chunks(out: Path, plan: list[ChunkTask], h: str, sensing: str, warn=Non
     chunks = out / "chunks"
     good, todo = {}, []
     for t in plan:
-        rows, meta, why = verify_chunk(chunks, t.key, _fields(t, h), sensing, spec_columns(t.spec))
+        cols = spec_columns(t.spec, t.base.cross.n_lasers)
+        rows, meta, why = verify_chunk(chunks, t.key, _fields(t, h), sensing, cols)
         if rows is not None:
             good[t.key] = (rows, meta)
             continue
@@ -366,7 +369,8 @@ def _assemble(out: Path, spec: CampaignSpec, plan: list[ChunkTask], h: str, know
     for t in plan:
         got = known.get(t.key)
         if got is None or not _unchanged(chunks, t.key, got[1]):
-            r, m, why = verify_chunk(chunks, t.key, _fields(t, h), spec.sensing, spec_columns(spec))
+            cols = spec_columns(spec, t.base.cross.n_lasers)
+            r, m, why = verify_chunk(chunks, t.key, _fields(t, h), spec.sensing, cols)
             if r is None or m is None:
                 raise ConfigError(
                     f"campaign: chunk {t.key} of {out} does not verify after the run ({why or 'missing'}); "
@@ -379,7 +383,8 @@ def _assemble(out: Path, spec: CampaignSpec, plan: list[ChunkTask], h: str, know
     order_l = {law: i for i, law in enumerate(spec.laws)}
     rows.sort(key=lambda r: (int(r["run"]), order_f[r["features"]], order_l[r["law"]]))
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=spec_columns(spec), lineterminator="\n")
+    lasers = plan[0].base.cross.n_lasers if plan else 4
+    w = csv.DictWriter(buf, fieldnames=spec_columns(spec, lasers), lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
     atomic_write_bytes(out / "runs.csv", buf.getvalue().encode())
@@ -504,7 +509,8 @@ def _run_tasks(out: Path, spec: CampaignSpec, plan: list, tasks: list, h: str, h
     def on_result(res: ChunkResult) -> None:
         fields = {"features": res.features, "law": res.law, "route": res.route, "start": res.start,
                   "stop": res.stop, "campaign_sha256": h}  # fmt: skip
-        write_chunk(out / "chunks", res.key, fields, res.rows, res.compute_s, spec_columns(spec))
+        cols = spec_columns(spec, plan[0].base.cross.n_lasers)
+        write_chunk(out / "chunks", res.key, fields, res.rows, res.compute_s, cols)
         written[0] += 1
         if on_chunk is not None:
             on_chunk(res)

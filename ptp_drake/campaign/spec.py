@@ -10,6 +10,12 @@ each laser's direction error about X and Y of L in degrees (added to the scenari
 intrinsic errors (K_u, K_v, U_0, V_0) of eq. 68, added to the scenario's; the initial tilt as the two
 Appendix A angles (alpha_x, alpha_y) in degrees and the initial distance in metres; the estimated lens's
 coefficients (OpenCV's k1 k2 p1 p2 k3 [k4 k5 k6], absolute) added to the scenario's estimate.
+
+A ``box`` (:class:`UniformBox`) draws the same unit stream and maps each standard normal z to a uniform value
+2 Phi(z) - 1 in [-1, 1], scaled by the box's half-widths: a uniform box of tolerances with the same random numbers
+(common random numbers: the layout designer compares layouts on the same draws). A scenario whose
+``cross.layout`` has N lasers draws N x 2 direction errors: lasers 1-4 (or 1-3) from the stream's 8 direction
+normals, lasers 5..N from 2 (N - 4) more at the end of the run's stream, so the other draws do not depend on N.
 """
 
 import copy
@@ -20,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.common.yaml import yaml_load_typed
+from scipy.special import ndtr
 
 from ..choices import CAMPAIGN_ROUTES, LAWS, SENSING, check_choice
 from ..config import Scenario, load_scenario
@@ -46,6 +53,38 @@ MAX_CHUNKS = 100_000
 #: must be invertible over the image (camera.check_undistortion), so that a drawn estimate is one in 370 per
 #: coefficient beyond the checked range.
 DISTORTION_SIGMAS = 3.0
+#: Direction errors drawn in the run's first 18 normals (lasers 1-4); more lasers draw theirs at the end.
+STREAM_LASERS = 4
+
+
+@dc.dataclass
+class UniformBox:
+    """Half-widths of a uniform box of sensor errors around the scenario's values (``CampaignSpec.box``).
+
+    ``translation`` (m) and ``rpy_deg`` (deg) per axis of the cross pose, ``direction_deg`` per laser and axis,
+    ``intrinsics`` on K_u, K_v, U_0, V_0 (eq. 68), ``distortion`` (absolute, 5 or 8 coefficients; empty: the
+    scenario's estimated lens in every run).
+    """
+
+    translation: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    rpy_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    direction_deg: float = 0.0
+    intrinsics: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    distortion: list[float] = dc.field(default_factory=list)
+
+    def validate(self, what: str = "box") -> "UniformBox":
+        """Each half-width finite and >= 0, with 3, 3, 4 and 0, 5 or 8 entries; ConfigError naming the field."""
+        for name, n in (("translation", (3,)), ("rpy_deg", (3,)), ("intrinsics", (4,)), ("distortion", (0, 5, 8))):
+            v = getattr(self, name)
+            ok = len(v) in n and all(isinstance(a, (int, float)) and math.isfinite(a) and a >= 0 for a in v)
+            if not ok:
+                raise ConfigError(
+                    f"{what}.{name}: takes {' or '.join(map(str, n))} half-widths, each finite and >= 0, got {v}"
+                )
+        d = self.direction_deg
+        if not (isinstance(d, (int, float)) and math.isfinite(d) and d >= 0):
+            raise ConfigError(f"{what}.direction_deg: a half-width must be finite and >= 0 deg, got {d}")
+        return self
 
 
 @dc.dataclass
@@ -91,9 +130,15 @@ class CampaignSpec:
     scheduler: str | None = None
     chunk_size: int = 0
     surface: str = ""
+    #: A uniform box of sensor errors (half-widths) in place of the Gaussian deviations (which must then be 0).
+    box: UniformBox | None = None
 
     #: Fields that change no result (a resumed campaign may change them).
     EXECUTION_FIELDS: typing.ClassVar[tuple] = ("workers", "scheduler", "chunk_size")
+
+    def __post_init__(self):
+        if isinstance(self.box, dict):  # campaign.json stores the box as a dict
+            self.box = UniformBox(**self.box)
 
     def validate(self) -> "CampaignSpec":
         """Check every field (ConfigError naming it and its range) and the base scenario; returns self."""
@@ -143,12 +188,28 @@ class CampaignSpec:
             check_choice(self.route, CAMPAIGN_ROUTES, "route")
         check_choice(self.sensing, SENSING, "sensing")
         self._validate_execution()
+        self._check_box()
         self._check_distortion_std(self.base_scenario())
         return self
 
+    def _check_box(self) -> None:
+        """A box replaces the Gaussian deviations of the sensor: they must be 0 (or empty) with it."""
+        if self.box is None:
+            return
+        self.box.validate()
+        given = [n for n in ("translation_std", "rotation_std", "direction_std", "intrinsics_std") if getattr(self, n)]
+        if given or self.distortion_std:
+            raise ConfigError(
+                f"box: replaces the Gaussian deviations; leave {', '.join(given) or 'distortion_std'} out with a box"
+            )
+
+    def lens_deviations(self) -> list[float]:
+        """The deviations (or box half-widths) of the estimated lens's coefficients; empty: not drawn."""
+        return list(self.box.distortion) if self.box is not None else list(self.distortion_std)
+
     def draws_distortion(self) -> bool:
-        """True when the runs draw their estimated lens (a ``distortion_std`` entry > 0)."""
-        return any(v > 0 for v in self.distortion_std)
+        """True when the runs draw their estimated lens (a ``distortion_std`` or ``box.distortion`` entry > 0)."""
+        return any(v > 0 for v in self.lens_deviations())
 
     def _check_distortion_std(self, base: Scenario) -> None:
         """5 or 8 finite deviations >= 0, and the estimates within DISTORTION_SIGMAS of the scenario's invertible."""
@@ -156,7 +217,7 @@ class CampaignSpec:
 
         from ..camera import check_undistortion
 
-        d = self.distortion_std
+        d = self.lens_deviations()
         if not d:
             return
         if len(d) not in (5, 8) or not all(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 for v in d):
@@ -165,10 +226,11 @@ class CampaignSpec:
             )
         est = base.estimated_intrinsics()
         drawn = [j for j, v in enumerate(d) if v > 0]
+        reach = 1.0 if self.box is not None else DISTORTION_SIGMAS  # a box's half-width is its farthest draw
         for signs in product((-1.0, 1.0), repeat=len(drawn)):
             e = [0.0] * len(d)
             for j, sgn in zip(drawn, signs):
-                e[j] = sgn * DISTORTION_SIGMAS * d[j]
+                e[j] = sgn * reach * d[j]
             try:
                 check_undistortion(est.with_distortion_error(e), "distortion-std")
             except ConfigError as exc:
@@ -226,6 +288,8 @@ class CampaignSpec:
             d.pop(k)
         if not self.draws_distortion():  # the campaigns without it keep their hash
             d.pop("distortion_std")
+        if self.box is None:  # likewise the campaigns without a box
+            d.pop("box")
         return d
 
 
@@ -246,7 +310,7 @@ class Draws:
     run: np.ndarray  # (N,) int
     translation: np.ndarray  # (N, 3) m, the cross translation (scenario's + drawn)
     rpy_deg: np.ndarray  # (N, 3) deg
-    direction_deg: np.ndarray | None  # (N, 4, 2) deg, or None (parallel lasers in every run)
+    direction_deg: np.ndarray | None  # (N, lasers, 2) deg, or None (parallel lasers in every run)
     intrinsics_error: np.ndarray  # (N, 4) K_u, K_v, U_0, V_0
     tilt_deg: np.ndarray  # (N, 2) alpha_x, alpha_y
     distance: np.ndarray  # (N,) m
@@ -279,28 +343,53 @@ class Draws:
         return sc
 
 
-def draw_runs(spec: CampaignSpec, runs, base: Scenario | None = None) -> Draws:
-    """The draws of the runs ``runs`` (indices), each from SeedSequence([seed, run]) alone."""
-    base = spec.base_scenario() if base is None else base
-    runs = np.asarray(runs, int).reshape(-1)
-    n = len(runs)
-    z = np.empty((n, 18))
-    u = np.empty((n, 3))
+def _unit_stream(spec: CampaignSpec, runs: np.ndarray, n_lasers: int) -> tuple:
+    """(z (n, 18), u (n, 3), noise seeds (n,), lens normals or None, extra direction normals (n, 2 (N - 4)))
+    of each run, from SeedSequence([seed, run]) in the order of NOISE_SEED_BOUND's comment."""
+    n, n_lens, extra = len(runs), len(spec.lens_deviations()), 2 * max(0, n_lasers - STREAM_LASERS)
+    z, u, more = np.empty((n, 18)), np.empty((n, 3)), np.empty((n, extra))
     seeds = np.empty(n, np.int64)
-    lens = np.empty((n, len(spec.distortion_std))) if spec.draws_distortion() else None
+    lens = np.empty((n, n_lens)) if spec.draws_distortion() else None
     for i, r in enumerate(runs):
         rng = np.random.default_rng(np.random.SeedSequence([spec.seed, int(r)]))
         z[i] = rng.standard_normal(18)
         u[i] = rng.random(3)
         seeds[i] = rng.integers(0, NOISE_SEED_BOUND)
         if lens is not None:  # after every other draw of the run (NOISE_SEED_BOUND's comment)
-            lens[i] = rng.standard_normal(len(spec.distortion_std))
+            lens[i] = rng.standard_normal(n_lens)
+        if extra:  # lasers 5..N: after every other draw (the draws of lasers 1-4 do not depend on N)
+            more[i] = rng.standard_normal(extra)
+    return z, u, seeds, lens, more
+
+
+def _scales(spec: CampaignSpec) -> tuple:
+    """(translation (3,), rpy (3,), direction, intrinsics (4,), lens) multipliers of the unit draws."""
+    if spec.box is None:
+        t, r, d, k = spec.translation_std, spec.rotation_std, spec.direction_std, spec.intrinsics_std
+        return np.full(3, t), np.full(3, r), d, np.full(4, k), np.asarray(spec.distortion_std, float)
+    b = spec.box
+    half = [np.asarray(v, float) for v in (b.translation, b.rpy_deg, b.intrinsics, b.distortion)]
+    return half[0], half[1], float(b.direction_deg), half[2], half[3]
+
+
+def draw_runs(spec: CampaignSpec, runs, base: Scenario | None = None) -> Draws:
+    """The draws of the runs ``runs`` (indices), each from SeedSequence([seed, run]) alone (module docstring:
+    N x 2 direction errors for the N lasers of the scenario's layout; a box maps the normals to uniforms)."""
+    base = spec.base_scenario() if base is None else base
+    runs = np.asarray(runs, int).reshape(-1)
+    n, n_lasers = len(runs), base.cross.n_lasers
+    z, u, seeds, lens, more = _unit_stream(spec, runs, n_lasers)
+    if spec.box is not None:  # the same stream, uniform in [-1, 1]: 2 Phi(z) - 1
+        z, more = 2.0 * ndtr(z) - 1.0, 2.0 * ndtr(more) - 1.0
+        lens = None if lens is None else 2.0 * ndtr(lens) - 1.0
+    t_scale, r_scale, d_scale, k_scale, lens_scale = _scales(spec)
     cross = base.cross
     base_dir = cross.direction_errors_deg
     direction = None
-    if spec.direction_std > 0 or base_dir:
-        d0 = np.asarray(base_dir, float) if base_dir else np.zeros((4, 2))
-        direction = d0 + spec.direction_std * z[:, 6:14].reshape(n, 4, 2)
+    if d_scale > 0 or base_dir:
+        d0 = np.asarray(base_dir, float) if base_dir else np.zeros((n_lasers, 2))
+        unit = np.concatenate([z[:, 6:14].reshape(n, 4, 2)[:, : min(n_lasers, 4)], more.reshape(n, -1, 2)], axis=1)
+        direction = d0 + d_scale * unit
     if spec.max_tilt is not None:
         tilt = spec.max_tilt * (2.0 * u[:, :2] - 1.0)
     else:
@@ -312,12 +401,12 @@ def draw_runs(spec: CampaignSpec, runs, base: Scenario | None = None) -> Draws:
         distance = np.full(n, float(base.initial_distance))
     return Draws(
         run=runs,
-        translation=np.asarray(cross.translation, float) + spec.translation_std * z[:, 0:3],
-        rpy_deg=np.asarray(cross.rpy_deg, float) + spec.rotation_std * z[:, 3:6],
+        translation=np.asarray(cross.translation, float) + t_scale * z[:, 0:3],
+        rpy_deg=np.asarray(cross.rpy_deg, float) + r_scale * z[:, 3:6],
         direction_deg=direction,
-        intrinsics_error=np.asarray(base.intrinsics_error, float) + spec.intrinsics_std * z[:, 14:18],
+        intrinsics_error=np.asarray(base.intrinsics_error, float) + k_scale * z[:, 14:18],
         tilt_deg=tilt,
         distance=distance,
         seed=seeds,
-        distortion_error=None if lens is None else np.asarray(spec.distortion_std, float) * lens,
+        distortion_error=None if lens is None else lens_scale * lens,
     )

@@ -16,11 +16,11 @@ from .results import BatchStabilityResult, sort_eigenvalues
 
 
 def spots_interaction_batch(X0: np.ndarray, x: np.ndarray, Z: np.ndarray) -> np.ndarray:
-    """(N, 8, 6) stacked eq. 18 matrices at the plane n = (0, 0, 1) for N sensors.
+    """(N, 2K, 6) stacked eq. 18 matrices at the plane n = (0, 0, 1) for N sensors of K lasers.
 
     With n = (0, 0, 1): Pi0 = -Z, eps = n x (x, y, 1) = (-y, x, 0), so row i of
     spot (X0, Y0) is X0 / Pi0 (0, 0, -1/Z, -y, x, 0), likewise for Y0.
-    Args: X0 (N, 4, 3), x (N, 4, 2) true normalized points, Z (N, 4) depths.
+    Args: X0 (N, K, 3), x (N, K, 2) true normalized points, Z (N, K) depths.
     """
     row = np.zeros(x.shape[:2] + (6,))
     row[..., 2] = -1.0 / Z
@@ -28,11 +28,11 @@ def spots_interaction_batch(X0: np.ndarray, x: np.ndarray, Z: np.ndarray) -> np.
     row[..., 4] = x[..., 0]
     pi0 = -Z
     out = np.stack([X0[..., 0:1] * row, X0[..., 1:2] * row], axis=2) / pi0[..., None, None]
-    return out.reshape(x.shape[0], 8, 6)
+    return out.reshape(x.shape[0], 2 * x.shape[1], 6)
 
 
 def goal_interaction_batch(goals: GoalImages) -> np.ndarray:
-    """L_x~ (N, 8, 6) of the actual sensors at their goal: eq. 18 at n = (0, 0, 1), D = -Z*, scaled by eq. 71
+    """L_x~ (N, 2K, 6) of the actual sensors of K lasers at their goal: eq. 18 at n = (0, 0, 1), D = -Z*, scaled by eq. 71
     (with a lens, by the 2x2 blocks of d x~ / d x, camera.measurement_jacobian, as direct.image_scaling)."""
     s = goals.sensors
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -41,11 +41,12 @@ def goal_interaction_batch(goals: GoalImages) -> np.ndarray:
         x = p_CS[..., :2] / p_CS[..., 2:3]
         L_x = spots_interaction_batch(X0, x, p_CS[..., 2])
     if not (s.intrinsics.has_distortion() or s.estimated.has_distortion()):
-        return L_x * np.tile(s.K[:, :2], 4)[:, :, None]
+        return L_x * np.tile(s.K[:, :2], x.shape[1])[:, :, None]
     ok = np.all(np.isfinite(x), axis=(1, 2))
     J = np.full(x.shape + (2,), np.nan)
     J[ok] = measurement_jacobian(s.intrinsics, s.subset(ok).estimated, x[ok])
-    return np.einsum("nkij,nkjl->nkil", J, L_x.reshape(len(x), 4, 2, 6)).reshape(len(x), 8, 6)
+    n, k = x.shape[:2]
+    return np.einsum("nkij,nkjl->nkil", J, L_x.reshape(n, k, 2, 6)).reshape(n, 2 * k, 6)
 
 
 def _closed_loop_batch(fs, J, L_x, x_t, idx, baseline, depth, law, gain) -> np.ndarray:
@@ -74,6 +75,8 @@ def direct_sigma_batch(
     law: str = "constant",
     distortion=(),
     distortion_errors=None,
+    direction_errors_deg=None,
+    layout: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> BatchStabilityResult:
     """Vectorized direct route over N sensors sharing features, Z*, L (same numbers as :func:`direct_sigma`).
 
@@ -81,6 +84,8 @@ def direct_sigma_batch(
         translations, rotations_deg: (N, 3) cross poses; intrinsics_errors: (N, 4) or None.
         distortion: the camera's lens (StabilityConfig.distortion); distortion_errors: (N, len(distortion)) errors
             of each sensor's estimate (StabilityConfig.distortion_error), or None (the lens known).
+        direction_errors_deg: (N, K, 2) per-laser direction errors (deg, LaserCross.direction_errors_deg) or None.
+        layout: (p_LO, u_L) of K lasers in L (LaserCross.layout_arrays); None: the paper's cross.
     """
     fs = as_feature_set(features)
     sc = StabilityConfig(features=fs.name, law=law, depth=depth, baseline=baseline, distortion=distortion).scenario()
@@ -89,7 +94,7 @@ def direct_sigma_batch(
         err = np.asarray(distortion_errors, float).reshape(len(np.atleast_2d(translations)), -1)
         est = sc.intrinsics.with_distortion_error([err[:, i : i + 1] for i in range(err.shape[1])])
     sensors = SensorBatch.from_crosses(
-        sc.intrinsics, baseline, translations, rotations_deg, K=intrinsics_errors, estimated=est
+        sc.intrinsics, baseline, translations, rotations_deg, direction_errors_deg, intrinsics_errors, est, layout
     )
     X_WC0 = initial_camera_pose(sc)
     goals = prepare_goals(sensors, depth, plane_in_camera(X_WC0.rotation().matrix(), X_WC0.translation(), N_W, D_W))
