@@ -34,7 +34,7 @@ EXIT_INTERRUPTED = 130
 EXIT_BROKEN_PIPE = 141
 
 #: Modules of this package that register sub-commands (each defines ``add_<name>_parser``).
-COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign", "detect", "hardware")
+COMMAND_MODULES = ("stability", "maps", "reproduce", "calibrate", "campaign", "detect", "hardware", "design")
 
 
 #: The flags of ``simulate`` and the RunConfig field each one sets (a dotted path). A flag left out leaves the
