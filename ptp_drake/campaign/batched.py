@@ -125,7 +125,7 @@ def _prepare_runs(scenario: Scenario, fs: FeatureSet, law: str, draws: Draws, re
         draws.direction_deg,
         draws.intrinsics_error,
         estimated,
-        layout=cross.layout_arrays(),
+        layout=cross.layout,
     )
     R0, p0 = _initial_poses(scenario, draws)
     surface = make_surface(scenario.surface)
@@ -240,7 +240,8 @@ def simulate_batch(scenario: Scenario, features: str, law: str, draws: Draws) ->
     latency, K_steps = scenario.faults.latency_frames, control_steps(scenario)
 
     def context(runs):
-        return feature_context(fs, scenario.cross.baseline, scenario.depth, runs["x_star"])
+        nominal = runs["sensors"].nominal()  # None: the paper's cross (the ideal model of baseline L)
+        return feature_context(fs, scenario.cross.baseline, scenario.depth, runs["x_star"], sensor=nominal)
 
     ctx = context(runs)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -73,7 +73,7 @@ def _margin(tol: Tolerances, sc, features: str, draws) -> np.ndarray:
         baseline=sc.cross.baseline,
         law=tol.law,
         direction_errors_deg=draws.direction_deg,
-        layout=sc.cross.layout_arrays(),
+        layout=sc.cross.layout,
     )
     m = np.min(res.sigma.real, axis=1)
     return np.where(np.isfinite(m), m, INVALID_MARGIN)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import measurement_jacobian
+from ..config import LaserLayout
 from ..control import ServoLaw, combination_matrix
 from ..features import FeatureContext, FeatureSet, as_feature_set
 from ..geometry import plane_in_camera, reference_points_X0
@@ -49,17 +50,18 @@ def goal_interaction_batch(goals: GoalImages) -> np.ndarray:
     return np.einsum("nkij,nkjl->nkil", J, L_x.reshape(n, k, 2, 6)).reshape(n, 2 * k, 6)
 
 
-def _closed_loop_batch(fs, J, L_x, x_t, idx, baseline, depth, law, gain) -> np.ndarray:
-    """M(e*) (N, 3, 3) at the indices ``idx``: one L* for every sensor unless the set's model depends on x*."""
+def _closed_loop_batch(fs, J, L_x, x_t, idx, baseline, depth, law, gain, nominal=None) -> np.ndarray:
+    """M(e*) (N, 3, 3) at the indices ``idx``: one L* for every sensor unless the set's model depends on x* or the
+    sensor is a layout other than the paper's cross (``nominal``: its ideal model, GoalImages.sensors.nominal)."""
     M = np.full((len(J), 3, 3), np.nan)
-    if not fs.model_depends_on_desired:
+    if not fs.model_depends_on_desired and nominal is None:
         ideal = ServoLaw(fs, FeatureContext(L=baseline, Z_star=depth), law, gain)  # x* of the ideal sensor unused
         C = combination_matrix(ideal.L_star, ideal.W)
         right = np.linalg.pinv(C @ ideal.L_star)
         M[idx] = np.einsum("ij,njk,nkl,lm->nim", C, J[idx], L_x[idx], right)
         return M
     for i in idx:
-        ctx = feature_context(fs, baseline, depth, x_t[i])
+        ctx = feature_context(fs, baseline, depth, x_t[i], sensor=nominal)
         law_i = ServoLaw(fs, ctx, law, gain)
         M[i] = closed_loop_matrix(J[i] @ L_x[i], law_i.L_star, law_i.W)
     return M
@@ -76,7 +78,7 @@ def direct_sigma_batch(
     distortion=(),
     distortion_errors=None,
     direction_errors_deg=None,
-    layout: tuple[np.ndarray, np.ndarray] | None = None,
+    layout: LaserLayout | None = None,
 ) -> BatchStabilityResult:
     """Vectorized direct route over N sensors sharing features, Z*, L (same numbers as :func:`direct_sigma`).
 
@@ -85,7 +87,7 @@ def direct_sigma_batch(
         distortion: the camera's lens (StabilityConfig.distortion); distortion_errors: (N, len(distortion)) errors
             of each sensor's estimate (StabilityConfig.distortion_error), or None (the lens known).
         direction_errors_deg: (N, K, 2) per-laser direction errors (deg, LaserCross.direction_errors_deg) or None.
-        layout: (p_LO, u_L) of K lasers in L (LaserCross.layout_arrays); None: the paper's cross.
+        layout: the K lasers in L (LaserCross.layout); None: the paper's cross.
     """
     fs = as_feature_set(features)
     sc = StabilityConfig(features=fs.name, law=law, depth=depth, baseline=baseline, distortion=distortion).scenario()
@@ -104,7 +106,7 @@ def direct_sigma_batch(
     ok = goals.ok & np.all(np.isfinite(J), axis=(1, 2))
     x_t, L_x = goals.x_star, goal_interaction_batch(goals)
     idx = np.flatnonzero(ok)
-    M = _closed_loop_batch(fs, J, L_x, x_t, idx, baseline, depth, law, sc.gain)
+    M = _closed_loop_batch(fs, J, L_x, x_t, idx, baseline, depth, law, sc.gain, sensors.nominal())
     sigma = np.full((len(sensors), 3), np.nan, complex)
     if idx.size:
         sigma[idx] = np.array([sort_eigenvalues(s) for s in np.linalg.eigvals(M[idx])])
