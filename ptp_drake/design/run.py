@@ -98,7 +98,7 @@ def _verification(tol: Tolerances, best: dict, out: Path, workers: int, schedule
 def _write_outputs(stage: Path, tol: Tolerances, objective: str, rows: list[dict], summary: dict) -> None:
     """Every output but the verification into ``stage``."""
     atomic_write_text(stage / "ranking.csv", _ranking_csv(rows))
-    atomic_write_text(stage / "ranking.json", json.dumps(rows, indent=1) + "\n")
+    atomic_write_text(stage / "ranking.json", json.dumps(rows, indent=1, sort_keys=True) + "\n")
     plot_pareto(rows, objective, stage / "pareto.png")
     base = tol.base_scenario()
     sc = layout_scenario(base, rows[0]["params"])
@@ -150,6 +150,6 @@ def run_design(
     with staged_dir(out, markers=("design.json",), owned=OUTPUTS) as stage:
         _write_outputs(stage, tol, objective, rows, summary)
         if verification is not None:
-            atomic_write_text(stage / "verification.json", json.dumps(verification, indent=1) + "\n")
-        atomic_write_text(stage / "design.json", json.dumps(summary, indent=1) + "\n")
+            atomic_write_text(stage / "verification.json", json.dumps(verification, indent=1, sort_keys=True) + "\n")
+        atomic_write_text(stage / "design.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
     return summary | {"new_evaluations": jm.new, "search_wall_s": t_search}
