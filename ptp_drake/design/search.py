@@ -29,6 +29,8 @@ from .tolerances import INTEGER_PARAMETERS, Tolerances, cross_params, layout_par
 JOURNAL = "evaluations.jsonl"
 #: Population members per searched parameter, at most (scipy's ``popsize``), and at least.
 POPSIZE = (15, 2)
+#: Generations the budget is shared between (the population is the budget / GENERATIONS, within POPSIZE).
+GENERATIONS = 5
 
 
 def param_key(params: dict) -> str:
@@ -120,11 +122,13 @@ class JournalMap:
 
 def search_setup(tol: Tolerances, budget: int) -> dict:
     """The keyword arguments of differential_evolution for ``budget`` evaluations: bounds, integrality, popsize,
-    maxiter (generations after the first), x0 (the cross, if inside the bounds)."""
+    maxiter (generations after the first), x0 (the cross, if inside the bounds). The population is the budget
+    shared between GENERATIONS generations (popsize within POPSIZE per parameter), then as many generations as the
+    budget holds: popsize x parameters x (maxiter + 1) <= budget from a budget of 2 x parameters on."""
     names = tol.bounds.searched()
     bounds = [tuple(float(v) for v in getattr(tol.bounds, p)) for p in names]
     dim = max(1, len(names))
-    popsize = int(min(POPSIZE[0], max(POPSIZE[1], budget // (2 * dim))))
+    popsize = int(min(POPSIZE[0], max(POPSIZE[1], budget // (GENERATIONS * dim))))
     maxiter = max(0, budget // (popsize * dim) - 1)
     cross = cross_params()
     inside = all(getattr(tol.bounds, p)[0] <= cross[p] <= getattr(tol.bounds, p)[1] for p in cross)
