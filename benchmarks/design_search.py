@@ -5,7 +5,8 @@ The tolerances are the paper's misalignment box (the ``large-misalignment`` scen
 6 / 0.4 / 1 cm, 1 / 1 / 7 deg, 0.5 deg per laser, 3 % on the focal lengths, 1 % on the principal point), 0.5 px
 noise, tilt +-20 deg, ``--runs`` runs per evaluation, features ``points``, constant law, four-laser rings
 (radius, aspect, rotation, slant searched). Prints the wall time, the evaluations per second and the runs per
-second (runs x evaluations / wall), and the best layout.
+second (runs x evaluations / wall), this process's CPU time and the evaluations' own time (summed over the
+workers: on a shared machine the wall time grows with the load, these less), and the best layout.
 
 Run: ``PYTHONPATH=. python benchmarks/design_search.py [--budget 200] [--runs 200] [--workers 0] [--quick]``.
 ``--quick``: 6 evaluations of 10 runs (a few seconds).
@@ -14,6 +15,7 @@ Run: ``PYTHONPATH=. python benchmarks/design_search.py [--budget 200] [--runs 20
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import tempfile
 import time
@@ -40,15 +42,18 @@ def main() -> None:
     tol = Tolerances(features=args.features, noise=0.5, max_tilt=20.0, runs=runs, seed=0, bounds=bounds, **PAPER_BOX)
     out = Path(tempfile.mkdtemp(prefix="design_search_"))
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         s = run_design(tol.validate(), "success", out, budget, args.workers, None, verify_drake=False)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        compute = sum(r["compute_s"] for r in json.loads((out / "ranking.json").read_text()))
     finally:
         shutil.rmtree(out, ignore_errors=True)
     n = s["new_evaluations"]
     print(f"design search: budget {budget}, {n} evaluations of {runs} runs, workers {args.workers}")
     print(f"wall time {wall:.2f} s (search {s['search_wall_s']:.2f} s): {n / wall:.3g} evaluations/s, "
           f"{n * runs / wall:.4g} runs/s")  # fmt: skip
+    print(f"CPU time of this process {cpu:.2f} s; the evaluations' own wall time {compute:.2f} s "
+          f"({n / compute:.3g} evaluations/s of evaluation time)")  # fmt: skip
     b = s["best"]
     print(f"best {b['params']}: success {100 * b['success_rate']:.1f} % of {b['runs']} runs (batched route)")
 

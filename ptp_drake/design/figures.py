@@ -37,7 +37,7 @@ def plot_pareto(rows: list[dict], objective: str, path: Path, dpi: int = 80) -> 
     import matplotlib.pyplot as plt
 
     label, key = LABELS[objective]
-    kept = [r for r in rows if not r["refused"] and np.isfinite(float(r[key]))]
+    kept = [r for r in rows if not r["refused"] and r[key] is not None and np.isfinite(float(r[key]))]
     larger = objective != "accuracy"
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     for ax, xkey, xlabel in ((axes[0], "baseline", "baseline (m)"), (axes[1], "n_lasers", "number of lasers")):

@@ -53,8 +53,8 @@ class Evaluation:
     refused: str = ""
 
     def to_json(self) -> dict:
-        """A JSON-ready dict (floats as Python floats)."""
-        return dc.asdict(self)
+        """A JSON-ready dict (a number not computed, NaN, as None)."""
+        return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in dc.asdict(self).items()}
 
 
 def _span(params: dict) -> float:

@@ -39,6 +39,11 @@ RANK_COLUMNS = ["rank", *PARAMETERS, "lasers", "baseline", "objective", "success
                 "margin", "accuracy_mm", "refused"]  # fmt: skip
 
 
+def _cell(v) -> str:
+    """A number of ranking.csv as it round-trips ("" where it was not computed)."""
+    return "" if v is None else repr(v)
+
+
 def _ranking_csv(rows: list[dict]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -46,8 +51,8 @@ def _ranking_csv(rows: list[dict]) -> str:
     for r in rows:
         p = r["params"]
         w.writerow(
-            [r["rank"], *(p[k] for k in PARAMETERS), r["n_lasers"], repr(r["baseline"]), repr(r["objective"])]
-            + [repr(r["success_rate"]), r["converged"], r["runs"], repr(r["margin"]), repr(r["accuracy_mm"])]
+            [r["rank"], *(p[k] for k in PARAMETERS), r["n_lasers"], _cell(r["baseline"]), _cell(r["objective"])]
+            + [_cell(r["success_rate"]), r["converged"], r["runs"], _cell(r["margin"]), _cell(r["accuracy_mm"])]
             + [r["refused"]]
         )
     return buf.getvalue()
@@ -126,9 +131,9 @@ def run_design(
     """Search, write the outputs, verify on the Drake route; returns design.json's content."""
     t0 = time.perf_counter()
     tol.validate()
-    out.mkdir(parents=True, exist_ok=True)
-    client, cluster = _executor(workers, scheduler)
+    client, cluster = _executor(workers, scheduler)  # a scheduler that does not answer: refused before any file
     try:
+        out.mkdir(parents=True, exist_ok=True)
         jm = run_search(tol, objective, budget, out / JOURNAL, client)
     finally:
         quiet_close(client, cluster)
