@@ -156,3 +156,30 @@ def test_the_best_sensor_file_runs_in_simulate(tmp_path):
         argv = ["simulate", "--scenario", "ideal", "--features", "points", flag, str(d / name), "--duration", "1"]
         assert main([*argv, "--no-plots", "--out", str(out)]) in (0, 1)  # 1 s: converged or not, the run completes
         assert json.loads((out / "summary.json").read_text())["complete"] is True
+
+
+def test_the_margin_is_the_worst_direct_route_margin_over_the_draws():
+    """The batched margin of a 5-laser ring against stability.direct_sigma draw by draw (no direction errors: the
+    scalar route's StabilityConfig has none)."""
+    from ptp_drake.stability import StabilityConfig, direct_sigma
+
+    tol = _tol(runs=6, direction_deg=0.0, features="points")
+    params = dict(cross_params(), n_lasers=5, radius=0.12)
+    ev = evaluate_layout(tol, params, "margin")
+    sc = layout_scenario(tol.base_scenario(), params)
+    draws = draw_runs(tol.campaign_specs(tol.base_scenario())[0], range(6), sc)
+    worst = min(
+        min(
+            np.real(
+                direct_sigma(
+                    StabilityConfig(
+                        features="points", depth=sc.depth, baseline=0.12, layout=sc.cross.layout,
+                        translation=list(draws.translation[i]), rotation_deg=list(draws.rpy_deg[i]),
+                        intrinsics_error=list(draws.intrinsics_error[i]),
+                    )
+                ).sigma
+            )
+        )
+        for i in range(6)
+    )  # fmt: skip
+    assert ev.margin == pytest.approx(worst, rel=1e-9) and ev.margin > 0

@@ -26,6 +26,7 @@ from ..campaign.executor import connect, local_client, quiet_close
 from ..campaign.run import run_campaign
 from ..campaign.stats import wilson_interval
 from ..config.sensor import cross_sensor_file
+from ..errors import ConfigError
 from ..outputs import atomic_write_text, staged_dir
 from .figures import plot_pareto
 from .search import JOURNAL, ranked, run_search, search_setup
@@ -80,7 +81,12 @@ def verify(tol: Tolerances, params: dict, name: str, out: Path, workers: int, sc
         spec = dc.replace(spec, scenario=str(sc_path), route="drake", workers=workers, scheduler=scheduler)
         if scheduler is not None:
             spec.workers = None
-        summary = run_campaign(spec.validate(), d, resume=(d / "campaign.json").exists(), progress=False, figures=False)
+        try:
+            summary = run_campaign(spec.validate(), d, resume=(d / "campaign.json").exists(), progress=False,
+                                   figures=False)  # fmt: skip
+        except ConfigError as exc:  # a directory moved since (the campaign names its scenario file by its path)
+            why = f"verify: {d} holds another verification campaign ({exc}); remove {d} to run it again"
+            raise ConfigError(why) from None
         g = summary["groups"][0]
         k_total, n_total = k_total + g["converged"], n_total + g["runs"]
         parts.append({"surface_radius": surface.radius if surface.kind != "plane" else None, "dir": str(d)}
