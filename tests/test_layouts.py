@@ -313,3 +313,66 @@ def test_batched_goal_matches_make_sensor_model(features, layout, rng):
         np.testing.assert_allclose(goals.x_star[i], sm.ctx.x_star, rtol=0, atol=1e-13)
         np.testing.assert_allclose(goals.first_image[i], sm.ctx.first_image, rtol=0, atol=1e-13)
         np.testing.assert_allclose(s_star[i], sm.s_star, rtol=0, atol=1e-13)
+
+
+def test_a_set_declares_a_known_capability():
+    from ptp_drake.features import FeatureSet, register_feature_set
+
+    class Toy(FeatureSet):
+        name, label, layouts = "toy-layouts", "toy", "some"
+
+    with pytest.raises(ConfigError, match="layouts must be one of any, parallel, cross"):
+        register_feature_set(Toy)
+    assert "toy-layouts" not in FEATURE_SETS
+
+
+def test_the_parallel_capability():
+    from ptp_drake.features import FeatureSet
+
+    class Parallel(FeatureSet):
+        name, layouts = "parallel-toy", "parallel"
+
+    fs = Parallel()
+    for cross in (
+        LaserCross(),
+        LaserCross(layout=RING3),
+        LaserCross(layout=RING5, direction_errors_deg=[[0.1, 0]] * 5),
+    ):
+        fs.check_layout(cross)  # parallel layouts (direction errors are the mount's, as for the cross)
+    with pytest.raises(ConfigError) as exc:
+        fs.check_layout(LaserCross(layout=SLANTED3))
+    assert (
+        str(exc.value)
+        == "features parallel-toy: works only with parallel lasers; this sensor has 3 lasers, not parallel"
+    )
+
+
+@pytest.mark.parametrize("features", ["plane", "points"])
+def test_direct_route_of_the_current_law_with_a_models_lines(features):
+    """The current law with a wrong model's lines (the nominal cross, mounted misaligned): the plane it triangulates
+    at x* is not the desired one, so its L^ at the goal is not L*; the direct route takes that L^ and agrees with
+    Linearize (with L* it would not: sigma differ by > 0.05)."""
+    cfg = StabilityConfig(features, "current", translation=MISALIGNED[0], rotation_deg=MISALIGNED[1])
+    cfg = cfg.with_sensor("nominal")
+    a, b = linearized_sigma(cfg), direct_sigma(cfg)
+    np.testing.assert_allclose(np.sort_complex(a.sigma), np.sort_complex(b.sigma), atol=1e-8)
+    constant = direct_sigma(dc.replace(cfg, law="constant")).sigma  # the law with L* (the same at e = 0 otherwise)
+    assert np.max(np.abs(np.sort_complex(constant) - np.sort_complex(b.sigma))) > 0.05
+
+
+def test_cli_stability_of_a_layout(tmp_path, capsys):
+    """``stability --layout`` prints the sigma of the direct route's StabilityConfig with that layout; a cross set is
+    refused in one line."""
+    import json
+
+    layout = write_layout(tmp_path / "ring.yaml", RING3)
+    mount = ["--translation", *map(str, MISALIGNED[0]), "--rotation", *map(str, MISALIGNED[1])]
+    assert main(["stability", "--features", "points", "--layout", layout, *mount, "--route", "direct", "--json"]) == 0
+    got = np.array([complex(*v) if isinstance(v, list) else v for v in json.loads(capsys.readouterr().out)["sigma"]])
+    want = direct_sigma(StabilityConfig("points", translation=MISALIGNED[0], rotation_deg=MISALIGNED[1], layout=RING3))
+    np.testing.assert_allclose(np.sort_complex(got.astype(complex)), np.sort_complex(want.sigma), atol=1e-12)
+    code, err = run_main(["stability", "--features", "area-angles", "--layout", layout], capsys)
+    assert code == 2 and err == [
+        "ptp-drake stability: error: features area-angles: works only with the paper's four-laser cross; "
+        "this sensor has 3 lasers, parallel"
+    ]
