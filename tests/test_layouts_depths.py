@@ -1,6 +1,8 @@
 """The depths feature set: the plane linear in the spots' depths along N parallel lasers, and the curvature a
 central beam sees. Analytic route: closed forms, finite differences, Drake autodiff of the spot geometry."""
 
+import dataclasses as dc
+
 import numpy as np
 import pytest
 from pydrake.autodiffutils import AutoDiffXd
@@ -23,8 +25,11 @@ from ptp_drake.geometry import intersect_plane, normalized_points, plane_from_ti
 from ptp_drake.interaction import spots_interaction
 from ptp_drake.scalar import jacobian
 from ptp_drake.sensor import Sensor
+from ptp_drake.servo import run_of
+from ptp_drake.simulate import simulate
 from ptp_drake.stability.config import StabilityConfig
 from ptp_drake.stability.direct import direct_sigma
+from ptp_drake.stability.linearize import linearized_sigma
 from ptp_drake.surfaces import Pose, make_surface
 
 L, ZS = 0.15, 0.60
@@ -349,3 +354,117 @@ def test_desired_image_from_the_true_model_on_the_misaligned_cross():
     ideal = make_sensor_model(sc, "depths")
     assert FS.rays(ideal.ctx) is Sensor.ideal_cross(sc.cross.baseline)
     np.testing.assert_allclose(ideal.s_star, FS.value(ideal.ctx.x_star, FeatureContext(L, ZS)), atol=1e-14)
+
+
+# ---------------------------------------------------------------- the loop (noise-free, lambda = 0.6, T = 40 ms)
+def run_scenario(layout, translation, surface=None):
+    sc = load_scenario("ideal")
+    sc.cross.layout, sc.cross.translation = layout, [float(v) for v in translation]
+    if surface is not None:  # started near the part, as tests/test_curved.py
+        sc.surface, sc.initial_tilt_deg, sc.initial_distance = surface, [-10.0, 5.0], sc.depth + 0.1
+    return dc.replace(sc, gain=0.6, duration=30.0)
+
+
+@pytest.mark.parametrize("n_lasers", [3, 5])
+def test_simulate_converges_on_a_plane(n_lasers):
+    """From the default first pose (30 deg, 1.05 m) to the goal; the summary reports what the set observes there."""
+    cross = LAYOUTS[n_lasers]
+    res = simulate(run_of(run_scenario(cross.layout, cross.translation), "depths", sensor="true"))
+    assert res.reason == "converged", res.message
+    s = res.summary()
+    assert abs(s["final_depth_error_mm"]) < 1e-3 and s["final_parallelism_error_deg"] < 1e-4
+    obs = s["observed_surface"]
+    assert abs(obs["axis_depth"] - ZS) < 1e-6 and obs["curvature_observable"] == (n_lasers == 5)
+    assert obs["radius"] is None if n_lasers == 3 else abs(obs["curvature"]) < 1e-6
+
+
+def test_simulate_on_a_sphere_puts_the_axis_point_at_the_desired_depth_without_its_radius():
+    """Sphere R = 0.5 m, no surface_radius: the 5-laser set ends with the surface on the optical axis at Z* (within
+    the paraboloid's bias at the goal, 0.06 mm) and reports the radius it sees, the exact sphere's R and the
+    paraboloid's, as observed_surface at the perpendicular goal pose (spots from surfaces.Sphere) does. The paper's
+    cross cannot see curvature: it ends at Z* minus the sagitta at L (R - sqrt(R^2 - L^2) = 23.0 mm)."""
+    R, sphere = 0.5, SurfaceConfig(kind="sphere", radius=0.5)
+    res = simulate(run_of(run_scenario(CURVED.layout, CURVED.translation, sphere), "depths", sensor="true"))
+    assert res.reason == "converged", res.message
+    s = res.summary()
+    assert abs(s["final_depth_error_mm"]) < 0.1 and s["normal_error_deg"] < 0.1
+    ctx = ctx_of(CURVED)
+    at_goal = FS.observed_surface(normalized_points(sphere_spots(ctx.sensor, R)), ctx)
+    obs = s["observed_surface"]
+    assert obs["sphere_radius"] == pytest.approx(R, rel=1e-6)
+    assert obs["radius"] == pytest.approx(at_goal["radius"], rel=1e-3) and obs["radius"] < 0.495
+    cross = simulate(run_of(run_scenario(None, (0, 0, 0), sphere), "depths", sensor="true")).summary()
+    assert cross["final_depth_error_mm"] == pytest.approx(-1e3 * (R - np.sqrt(R * R - L * L)), abs=1e-3)
+
+
+@pytest.mark.parametrize("law", ["constant", "current"])
+@pytest.mark.parametrize("n_lasers", sorted(LAYOUTS))
+def test_closed_loop_eigenvalues_linearize_vs_direct(n_lasers, law):
+    """-lambda sigma at the goal: Drake's Linearize of the servo diagram (continuous loop) against the direct
+    products of stability.direct, for a sensor mounted off its model (5 mm, 2 deg, intrinsics 3 % off; the
+    5-laser model knows the mount's offset, so it sees curvature); stable."""
+    cross = LAYOUTS[n_lasers]
+    model = Sensor.from_cross(cross, Intrinsics().with_errors(1.03, 0.98, 0.005, -0.005), "model")
+    p = perturbed(cross)
+    cfg = StabilityConfig(
+        "depths", law, translation=p.translation, rotation_deg=p.rpy_deg, layout=cross.layout, sensor=model
+    )
+    a, b = linearized_sigma(cfg), direct_sigma(cfg)
+    np.testing.assert_allclose(np.sort_complex(a.sigma), np.sort_complex(b.sigma), atol=1e-8)
+    assert a.stable and b.stable
+
+
+def test_translation_region_of_the_cross_is_the_direct_routes():
+    """The ideal model of the cross is stable exactly for |t_x|, |t_y| < L (constant law, direct route on a grid
+    of offsets, off the boundary)."""
+    grid = np.array([-1.6, -1.1, -0.9, -0.4, 0.0, 0.5, 0.95, 1.05, 2.0]) * L
+    for tx in grid:
+        for ty in grid[::2]:
+            stable = direct_sigma(StabilityConfig("depths", translation=(tx, ty, 0.0))).stable
+            assert stable == bool(FS.translation_region(tx, ty, L)), (tx, ty)
+
+
+@pytest.mark.parametrize("n_lasers", [3, 5])
+def test_batched_goal_values_are_make_sensor_models(n_lasers, rng):
+    """goal.prepare_goals + GoalImages.values (value_batch on (M, N, 2), the nominal model of the layout) against
+    make_sensor_model of each mount (the Drake route's s*), to 1e-13."""
+    from ptp_drake.geometry import plane_in_camera
+    from ptp_drake.goal import SensorBatch, prepare_goals
+    from ptp_drake.poses import D_W, N_W, initial_camera_pose
+
+    layout = LAYOUTS[n_lasers].layout
+    M = 4
+    t = rng.uniform(-0.02, 0.02, (M, 3)) + [0.03, 0.02, 0.0]
+    rpy, dirs = rng.uniform(-4, 4, (M, 3)), rng.uniform(-0.5, 0.5, (M, n_lasers, 2))
+    scenarios = []
+    for i in range(M):
+        sc = load_scenario("ideal")
+        sc.cross = LaserCross(translation=t[i].tolist(), rpy_deg=rpy[i].tolist(), layout=layout)
+        sc.cross.direction_errors_deg = dirs[i].tolist()
+        scenarios.append(sc.validate())
+    X = [initial_camera_pose(sc) for sc in scenarios]
+    R_WC, p_WC = np.array([x.rotation().matrix() for x in X]), np.array([x.translation() for x in X])
+    base = scenarios[0]
+    sensors = SensorBatch.from_crosses(base.intrinsics, base.cross.baseline, t, rpy, dirs, layout=layout)
+    goals = prepare_goals(sensors, base.depth, plane_in_camera(R_WC, p_WC, N_W, D_W), base.image_bounds)
+    s_star = goals.values(FS)
+    assert goals.ok.all()
+    for i, sc in enumerate(scenarios):
+        np.testing.assert_allclose(s_star[i], make_sensor_model(sc, "depths").s_star, rtol=0, atol=1e-13)
+
+
+def test_batched_direct_route_is_the_direct_route_and_names_the_singular_spot():
+    """stability.batch (jacobians_at_goal vectorized over the sensors) against direct_sigma, sensor by sensor; a
+    cross translated by L along y puts laser 3 on the optical axis: its spot is at its vanishing point."""
+    from ptp_drake.stability.batch import direct_sigma_batch
+    from ptp_drake.stability.config import NoEquilibriumError
+
+    t = [(0.0, L, 0.0), (0.02, -0.01, 0.0), (0.05, 0.03, 0.01)]
+    r = [(0.0, 0.0, 0.0), (3.0, -2.0, 5.0), (-4.0, 6.0, 1.0)]
+    out = direct_sigma_batch("depths", t, r)
+    assert list(out.errors) == [0] and "singular_features: depths: spot 3" in out.errors[0]
+    with pytest.raises(NoEquilibriumError, match="depths: spot 3"):
+        direct_sigma(StabilityConfig("depths", translation=t[0]))
+    for i in (1, 2):
+        ref = direct_sigma(StabilityConfig("depths", translation=t[i], rotation_deg=r[i])).sigma
+        np.testing.assert_allclose(np.sort_complex(out.sigma[i]), np.sort_complex(ref), atol=1e-12)
