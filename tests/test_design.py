@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from ptp_drake.campaign.run import run_campaign
+from ptp_drake.campaign.run import read_rows, run_campaign
 from ptp_drake.campaign.spec import CampaignSpec, UniformBox, draw_runs
 from ptp_drake.cli.main import main
 from ptp_drake.config import LaserCross, ring_layout
@@ -183,3 +183,23 @@ def test_the_margin_is_the_worst_direct_route_margin_over_the_draws():
         for i in range(6)
     )  # fmt: skip
     assert ev.margin == pytest.approx(worst, rel=1e-9) and ev.margin > 0
+
+
+def test_a_curvature_range_splits_the_runs_between_spheres_each_as_its_campaign(tmp_path):
+    """surface_radius [1, 2], 2 samples: runs 0-4 meet the 1 m sphere, runs 5-9 the 2 m one; a 10-run batched campaign
+    of each sphere's scenario file gives the rows of its runs."""
+    tol = _tol(runs=10, surface_radius=[1.0, 2.0], curvature_samples=2)
+    ev = evaluate_layout(tol, cross_params(), "success")
+    base = tol.base_scenario()
+    total: dict = {}
+    for (surface, n), spec in zip(tol.surfaces(base), tol.campaign_specs(base)):
+        assert n == 5 and surface.kind == "sphere"
+        sc = scenario_yaml(layout_scenario(base, cross_params(), surface))
+        sc_file = _yaml(tmp_path / f"sc{surface.radius}.yaml", sc)
+        spec = dc.replace(spec, scenario=str(sc_file), route="batched", runs=10)
+        out = tmp_path / f"c{surface.radius}"
+        run_campaign(spec.validate(), out, progress=False, figures=False)
+        rows = read_rows(out / "runs.csv")
+        for r in rows[:5] if surface.radius == 1.0 else rows[5:]:
+            total[r["reason"]] = total.get(r["reason"], 0) + 1
+    assert total == ev.reasons and ev.runs == 10
