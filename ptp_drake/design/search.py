@@ -82,6 +82,7 @@ class JournalMap:
         self.new = 0
 
     def params_of(self, x) -> dict:
+        """The layout parameters of the search vector ``x`` (the tolerances' bounds)."""
         return layout_params(x, self.tol.bounds)
 
     def evaluate(self, params_list: list[dict]) -> None:
