@@ -396,7 +396,7 @@ def simulate(
             sd = MakeServoDiagram(run, model=model, feature_set=feature_set)
             on_finish = (lambda ctx: _rendered_extra(sd, ctx)) if run.sensing == "rendered" else None
             result = _with_frames(run_servo(sd, t_start=t0, on_finish=on_finish), sd)
-            result.extra.update(observed_surface_extra(sd, result.pixels))
+            result.extra.update(observed_surface_extra(sd, result.t, result.pixels))
         else:
             result = _simulate_arm(run, meshcat_html, t0, model, feature_set)
     except ServoTermination as exc:
@@ -408,20 +408,46 @@ def simulate(
     return result
 
 
-def observed_surface_extra(sd, pixels: np.ndarray, frames: int = 25) -> dict:
+#: Simulated time (s) at the end of a run whose mean image gives ``observed_surface``: 6 s, 150 frames at 40 ms.
+#: Pixel noise averages out in the mean image points; the observed radius's spread falls as 1/sqrt(frames)
+#: (docs/layouts.md).
+OBSERVED_WINDOW_S = 6.0
+#: The window has settled when the mean images of its two halves differ, in every pixel coordinate, by at most
+#: SETTLED_SIGMAS standard errors of that difference (from the frames' own scatter), the standard error floored at
+#: SETTLED_FLOOR_PX (a noise-free run); otherwise ``observed_surface`` is flagged (``settled`` False, no values).
+SETTLED_SIGMAS, SETTLED_FLOOR_PX = 10.0, 0.01
+
+
+def window_drift(pixels: np.ndarray) -> tuple[float, float]:
+    """(largest |difference| of the two halves' mean pixels (px), that difference over its standard error) of
+    the frames ``pixels`` (n, 2N); the standard error from the halves' scatter, floored at SETTLED_FLOOR_PX."""
+    h1, h2 = np.array_split(np.asarray(pixels, float), 2)
+    d = np.abs(h1.mean(axis=0) - h2.mean(axis=0))
+    se = np.sqrt(h1.var(axis=0) / len(h1) + h2.var(axis=0) / len(h2) + SETTLED_FLOOR_PX**2)
+    return float(d.max()), float(np.max(d / se))
+
+
+def observed_surface_extra(sd, t: np.ndarray, pixels: np.ndarray, window_s: float = OBSERVED_WINDOW_S) -> dict:
     """``{"observed_surface": ...}`` for a feature set that reports what it observes (``observed_surface``, the
-    depths set: axis depth, normal, radius) at the mean of the last ``frames`` images; {} otherwise. inf -> None."""
+    depths set: axis depth, normal, radius) at the mean image of the samples of the last ``window_s`` seconds, with
+    ``window_s``, ``frames`` and ``settled``; {} otherwise. Not settled (:func:`window_drift` above SETTLED_SIGMAS):
+    ``settled`` False, a ``message``, no values. inf -> None."""
     fs = sd.sensor.features
-    if not hasattr(fs, "observed_surface") or len(pixels) == 0:
+    if not hasattr(fs, "observed_surface") or len(pixels) < 2:
         return {}
-    x = normalize(sd.sensor.intrinsics, np.mean(pixels[-frames:], axis=0).reshape(-1, 2))
+    window = np.asarray(pixels)[np.asarray(t) >= t[-1] - window_s + 1e-9]
+    head = {"window_s": float(window_s), "frames": len(window), "settled": True}
+    shift, ratio = window_drift(window) if len(window) >= 4 else (math.inf, math.inf)
+    if not ratio <= SETTLED_SIGMAS:
+        msg = (f"not settled over the last {window_s:g} s: the mean images of its halves differ by {shift:.3g} px, "
+               f"{ratio:.3g} standard errors (at most {SETTLED_SIGMAS:g})")  # fmt: skip
+        return {"observed_surface": dict(head, settled=False, message=msg)}
     try:
-        obs = fs.observed_surface(x, sd.sensor.ctx)
+        obs = fs.observed_surface(normalize(sd.sensor.intrinsics, window.mean(axis=0).reshape(-1, 2)), sd.sensor.ctx)
     except (ServoTermination, ConfigError):
         return {}
-    return {
-        "observed_surface": {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in obs.items()}
-    }
+    head.update({k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in obs.items()})
+    return {"observed_surface": head}
 
 
 def _rendered_extra(sd, ctx) -> dict:
