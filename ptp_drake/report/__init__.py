@@ -23,6 +23,7 @@ from .curved import curved_section
 from .diagram import diagram_blocks, render_diagram
 from .figures import ARM_CLAIM_RUNS, ARM_FIGURES, EXTRA_FIGURES, SIM_FIGURES
 from .html import PAPER_CITATION, build_html
+from .layouts import layouts_section
 from .runs import run_matrix, write_runs_csv
 from .sensing import sensing_section, sensing_units
 
@@ -70,6 +71,7 @@ def _build_report(cfg: ReproduceConfig) -> dict:
         + len(ARM_FIGURES)
         + len(ARM_CLAIM_RUNS)
         + 2  # curved and moving parts
+        + 1  # layouts
         + 1  # campaign
         + sensing_units(cfg)
     )
@@ -87,6 +89,7 @@ def _build_report(cfg: ReproduceConfig) -> dict:
             S.maps_section(cfg, bar),
             S.arm_section(cfg, bar),
             curved_section(cfg, bar),
+            layouts_section(cfg, bar),
             campaign_section(cfg, bar),
             sensing_section(cfg, bar),
         ]
@@ -103,6 +106,7 @@ def _build_report(cfg: ReproduceConfig) -> dict:
         "table2": by_key["table2"].data,
         "maps": by_key["maps"].data,
         "curved": by_key["curved"].data,
+        "layouts": by_key["layouts"].data,
         "campaign": by_key["campaign"].data,
         "sensing": by_key["sensing"].data,
         "figures": [f.to_json() for s in sections for f in s.figures],
