@@ -413,17 +413,21 @@ def simulate(
 #: (docs/layouts.md).
 OBSERVED_WINDOW_S = 6.0
 #: The window has settled when the mean images of its two halves differ, in every pixel coordinate, by at most
-#: SETTLED_SIGMAS standard errors of that difference (from the frames' own scatter), the standard error floored at
-#: SETTLED_FLOOR_PX (a noise-free run); otherwise ``observed_surface`` is flagged (``settled`` False, no values).
-SETTLED_SIGMAS, SETTLED_FLOOR_PX = 10.0, 0.01
+#: SETTLED_SIGMAS standard errors of that difference, from the frames' own noise (the successive differences'
+#: variance, blind to a slow trend) floored at SETTLED_FLOOR_PX (a noise-free run); otherwise ``observed_surface``
+#: is flagged (``settled`` False, no values). The loop answering the noise wanders slowly too: at 0.1 px over 600
+#: settled runs the ratio reached 9.7 (docs/layouts.md), hence 15.
+SETTLED_SIGMAS, SETTLED_FLOOR_PX = 15.0, 0.01
 
 
 def window_drift(pixels: np.ndarray) -> tuple[float, float]:
     """(largest |difference| of the two halves' mean pixels (px), that difference over its standard error) of
-    the frames ``pixels`` (n, 2N); the standard error from the halves' scatter, floored at SETTLED_FLOOR_PX."""
-    h1, h2 = np.array_split(np.asarray(pixels, float), 2)
+    the frames ``pixels`` (n, 2N), n >= 4; the frames' noise variance from successive differences, mean(dp^2) / 2."""
+    p = np.asarray(pixels, float)
+    h1, h2 = np.array_split(p, 2)
     d = np.abs(h1.mean(axis=0) - h2.mean(axis=0))
-    se = np.sqrt(h1.var(axis=0) / len(h1) + h2.var(axis=0) / len(h2) + SETTLED_FLOOR_PX**2)
+    var = 0.5 * np.mean(np.diff(p, axis=0) ** 2, axis=0)
+    se = np.sqrt(var / len(h1) + var / len(h2) + SETTLED_FLOOR_PX**2)
     return float(d.max()), float(np.max(d / se))
 
 
@@ -436,8 +440,9 @@ def observed_surface_extra(sd, t: np.ndarray, pixels: np.ndarray, window_s: floa
     if not hasattr(fs, "observed_surface") or len(pixels) < 2:
         return {}
     window = np.asarray(pixels)[np.asarray(t) >= t[-1] - window_s + 1e-9]
-    head = {"window_s": float(window_s), "frames": len(window), "settled": True}
     shift, ratio = window_drift(window) if len(window) >= 4 else (math.inf, math.inf)
+    head = {"window_s": float(window_s), "frames": len(window), "settled": True,
+            "drift_px": shift if math.isfinite(shift) else None, "drift_sigmas": ratio if math.isfinite(ratio) else None}  # fmt: skip
     if not ratio <= SETTLED_SIGMAS:
         msg = (f"not settled over the last {window_s:g} s: the mean images of its halves differ by {shift:.3g} px, "
                f"{ratio:.3g} standard errors (at most {SETTLED_SIGMAS:g})")  # fmt: skip

@@ -35,10 +35,10 @@ RING_RADIUS = 0.12
 #: the camera centre along X_C, lasers parallel to the optical axis (docs/layouts.md).
 CURVATURE_TRANSLATION = (0.07, 0.0, 0.0)
 LOOP_FEATURES = ("plane", "points", "depths")
-#: Sphere runs: 0.1 px of noise, lambda = 0.6, started 5 mm beyond Z* and (-1, 0.5) deg off, 20 s (the last
+#: Sphere runs: 0.1 px of noise, lambda = 0.6, started 2 cm beyond Z* and (-3, 2) deg off, 20 s (the last
 #: OBSERVED_WINDOW_S averaged). Quick: R = 2 m (the widest spread), 3 seeds, 10 s noise-free runs of the loop table.
 PIXEL_NOISE = 0.1
-SPHERE_START: dict[str, Any] = dict(initial_tilt_deg=[-1.0, 0.5], dz=0.005, duration=20.0)
+SPHERE_START: dict[str, Any] = dict(initial_tilt_deg=[-3.0, 2.0], dz=0.02, duration=20.0)
 QUICK: dict[str, Any] = dict(radii=(2.0,), seeds=3, loop_duration=10.0)
 FULL: dict[str, Any] = dict(radii=(0.5, 1.0, 2.0), seeds=10, loop_duration=30.0)
 
@@ -103,6 +103,7 @@ def sphere_run(R: float, seed: int) -> dict:
     s = simulate(run_of(sc, "depths", sensor="true")).summary()
     obs = s["observed_surface"]
     out = {"radius_m": R, "seed": seed, "reason": s["reason"], "settled": obs["settled"], "frames": obs["frames"],
+           "drift_sigmas": obs["drift_sigmas"],
            "final_depth_error_mm": s["final_depth_error_mm"]}  # fmt: skip
     if obs["settled"]:
         out.update(sphere_radius_m=obs["sphere_radius"], paraboloid_radius_m=obs["radius"],
