@@ -70,9 +70,7 @@ def _build_report(cfg: ReproduceConfig) -> dict:
         + len(S.ARM_RUNS)
         + len(ARM_FIGURES)
         + len(ARM_CLAIM_RUNS)
-        + 2  # curved and moving parts
-        + 1  # layouts
-        + 1  # campaign
+        + 4  # curved and moving parts, layouts, campaign
         + sensing_units(cfg)
     )
     with Progress(total, "reproduce".ljust(48), enabled=not cfg.quiet) as bar:
