@@ -416,7 +416,7 @@ OBSERVED_WINDOW_S = 6.0
 #: SETTLED_SIGMAS standard errors of that difference, from the frames' own noise (the successive differences'
 #: variance, blind to a slow trend) floored at SETTLED_FLOOR_PX (a noise-free run); otherwise ``observed_surface``
 #: is flagged (``settled`` False, no values). The loop answering the noise wanders slowly too: at 0.1 px over 600
-#: settled runs the ratio reached 9.7 (docs/layouts.md), hence 15.
+#: settled runs the ratio reached 10.2 (median 2.4; docs/layouts.md), hence 15.
 SETTLED_SIGMAS, SETTLED_FLOOR_PX = 15.0, 0.01
 
 

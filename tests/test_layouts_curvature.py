@@ -28,7 +28,7 @@ ZS = 0.60
 @pytest.mark.parametrize("R", [0.5, 1.0, 2.0])
 def test_noisy_sphere_radius_within_5_percent_and_axis_point_at_z_star(R):
     """0.1 px, 20 s from 2 cm and (-3, 2) deg off, seed 0; the seed study of docs/layouts.md (200 seeds per
-    radius) has a worst error of 0.9 / 1.8 / 3.6 % at R = 0.5 / 1 / 2 m. The axis point ends at Z* within 1 mm
+    radius) has a worst error of 0.9 / 1.9 / 3.7 % at R = 0.5 / 1 / 2 m. The axis point ends at Z* within 1 mm
     (the true distance along the optical axis, not the features) and the observed axis depth agrees."""
     r = sphere_run(R, seed=0)
     assert r["reason"] == "converged" and r["settled"]
