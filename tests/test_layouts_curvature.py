@@ -100,3 +100,26 @@ def test_capability_table_follows_each_sets_layouts():
             assert (refusal is None) == accepted, (row, label)
             if refusal is not None:
                 assert row["features"] in refusal and f"{counts[label]} lasers" in refusal
+
+
+def test_predicted_radius_std_is_the_spread_of_static_mean_images():
+    """report.layouts.predicted_radius_std (features.depths.kappa_std times R^2) against 300 seeds of the exact
+    sphere fitted to the mean depths of 150 noisy images of the perpendicular goal (spots from surfaces.Sphere,
+    pixels by the pinhole model here): to 15 % (the std of a 300-sample std is 4 %)."""
+    from ptp_drake.features.depths import depth_model, sphere_fit, spot_depths
+    from ptp_drake.geometry import normalized_points
+    from ptp_drake.report.layouts import predicted_radius_std
+    from ptp_drake.surfaces import Pose, make_surface
+
+    R, n, intr = 2.0, round(OBSERVED_WINDOW_S / 0.04), Intrinsics()
+    sensor = Sensor.from_cross(curvature_cross(), intr, "true")
+    surface = make_surface(SurfaceConfig(kind="sphere", radius=R))
+    X_WC = Pose(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, ZS]))
+    x = normalized_points(np.asarray(surface.intersect(surface.pose(0.0), X_WC, sensor.p_CO, sensor.u_C), float))
+    px = np.column_stack([intr.u0 + intr.fku * x[:, 0], intr.v0 + intr.fkv * x[:, 1]])
+    model, radii = depth_model(sensor.p_CO, sensor.u_C), []
+    for seed in range(300):
+        noisy = px + np.random.default_rng(seed).normal(0.0, PIXEL_NOISE, (n,) + px.shape)
+        Z = spot_depths(np.stack([pinhole_normalize(intr, p) for p in noisy]), model)[0].mean(axis=0)
+        radii.append(1.0 / sphere_fit(Z, model, model.P4 @ Z)[3])
+    assert np.std(radii) == pytest.approx(predicted_radius_std(curvature_cross(), R, n), rel=0.15)

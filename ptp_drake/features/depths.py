@@ -225,6 +225,16 @@ def sphere_fit(Z: np.ndarray, model: DepthModel, start) -> np.ndarray:
     return fit.x
 
 
+def kappa_std(model: DepthModel, Z: np.ndarray, sigma_px: float, f_px: float, frames: int = 1) -> float:
+    """First-order std of kappa (1/m) from the mean of ``frames`` images with Gaussian pixel noise ``sigma_px`` at
+    focal length ``f_px``, depths Z (n,): dZ_i = -Z_i^2 / |X0_i| sigma / f through kappa's row of M4^+ (the std of
+    the radius is this times R^2); needs a layout that sees curvature."""
+    if model.P4 is None:
+        raise ConfigError("features depths: this layout cannot see curvature (its lasers are on one circle)")
+    g = model.P4[3] * np.asarray(Z, float) ** 2 / np.linalg.norm(model.X0, axis=1)
+    return float(sigma_px / f_px * np.linalg.norm(g) / math.sqrt(frames))
+
+
 def _radius(kappa: float) -> float:
     """1 / kappa, or inf for kappa = 0."""
     return math.inf if kappa == 0.0 else 1.0 / kappa

@@ -21,7 +21,7 @@ from ..config import Intrinsics, LaserCross, load_scenario, ring_layout
 from ..config.surface import SurfaceConfig
 from ..errors import ConfigError
 from ..features import feature_names, make_feature_set
-from ..features.depths import depth_model
+from ..features.depths import depth_model, kappa_std
 from ..geometry import intersect_plane
 from ..progress import Progress
 from ..sensor import Sensor
@@ -112,16 +112,13 @@ def sphere_run(R: float, seed: int) -> dict:
 
 
 def predicted_radius_std(cross: LaserCross, R: float, frames: int, Z: float = 0.6) -> float:
-    """First-order std of the observed radius (m), perpendicular at Z: dZ_i = -Z_i^2 / |X0_i| times PIXEL_NOISE / f
-    through the kappa row of M4^+, over ``frames`` independent frames, times R^2."""
+    """First-order std of the observed radius (m) over ``frames`` frames of PIXEL_NOISE, perpendicular at Z:
+    features.depths.kappa_std times R^2."""
     intr = Intrinsics()
     sensor = Sensor.from_cross(cross, intr, "prediction")
     model = depth_model(sensor.p_CO, sensor.u_C)
-    if model.P4 is None:
-        raise ConfigError("predicted_radius_std: this layout cannot see curvature")
     Zi = intersect_plane(np.array([0.0, 0.0, 1.0]), -Z, sensor.p_CO, sensor.u_C)[model.used, 2]
-    g = model.P4[3] * Zi**2 / np.linalg.norm(model.X0, axis=1)
-    return float(PIXEL_NOISE / intr.fku * np.linalg.norm(g) / np.sqrt(frames) * R * R)
+    return kappa_std(model, Zi, PIXEL_NOISE, intr.fku, frames) * R * R
 
 
 def sphere_summary(runs: list[dict], R: float) -> dict:
