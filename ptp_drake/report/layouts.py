@@ -176,7 +176,7 @@ def _sphere_html(summary: list[dict]) -> str:
 
 
 def _plot_spheres(runs: list[dict], summary: list[dict], path, dpi: int) -> None:
-    """a) observed radius / R - 1 per run against R, +-5 % and +-2 predicted std; b) the axis depth error."""
+    """a) observed radius / R - 1 per run against R, +-5 % and +-2 predicted std; b) the final axis point - Z*."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -195,8 +195,11 @@ def _plot_spheres(runs: list[dict], summary: list[dict], path, dpi: int) -> None
                label="±2 predicted std" if sign > 0 else None)  # fmt: skip
         a.axhline(sign * 5.0, color="r", lw=0.8, label="±5 %" if sign > 0 else None)
     a.set(xscale="log", xlabel="R (m)", ylabel="observed radius / R - 1 (%)", title="a) observed radius")
-    b.plot([r["radius_m"] for r in ok], [r["axis_depth_error_mm"] for r in ok], "x")
-    b.set(xscale="log", xlabel="R (m)", ylabel="axis depth - Z* (mm)", title="b) axis point (observed)")
+    b.plot([r["radius_m"] for r in runs], [r["final_depth_error_mm"] for r in runs], "x")
+    b.set(xscale="log", xlabel="R (m)", ylabel="axis point - Z* (mm)", title="b) true axis point at the end")
+    for ax in (a, b):
+        ax.set_xticks(Rs or [1.0], [f"{R:g}" for R in Rs] or ["1"])
+        ax.minorticks_off()
     a.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)
@@ -231,7 +234,7 @@ def layouts_section(cfg: ReproduceConfig, bar: Progress | None = None) -> Sectio
         f"{1e3 * SPHERE_START['dz']:g} mm and {tuple(SPHERE_START['initial_tilt_deg'])} deg off the goal, "
         f"{spec['seeds']} seeds per radius: a) the radius simulate reports (the mean image of the last "
         f"{OBSERVED_WINDOW_S:g} s), exact sphere and paraboloid, with ±5 % and ±2 first-order standard deviations; "
-        f"b) the axis depth it observes. Ours: worst radius error {worst:.2f} %. Full numbers: docs/layouts.md."
+        f"b) the true distance along the optical axis at the end, minus Z*. Ours: worst radius error {worst:.2f} %. Full numbers: docs/layouts.md."
     )
     note = (
         "Capabilities: check_layout's verdict (hover a 'no' for its message). Loop: noise-free runs from the default "
