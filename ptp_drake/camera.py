@@ -34,8 +34,8 @@ def vector_to_pose(X: np.ndarray):
 
 
 def _points(a: np.ndarray) -> np.ndarray:
-    """(..., 4, 2) view of pixels or points given as (..., 8) or (..., 4, 2)."""
-    return a.reshape(a.shape[:-1] + (4, 2)) if a.shape[-1] == 8 else a
+    """(..., N, 2) view of the pixels or points of N spots given as (..., 2N) or (..., N, 2)."""
+    return a if a.shape[-1] == 2 else a.reshape(a.shape[:-1] + (-1, 2))
 
 
 def _radial_tangential(d, x, y):
@@ -111,7 +111,7 @@ def check_undistortion(intr: Intrinsics, what: str = "distortion") -> None:
 
 
 def project(intr: Intrinsics, p_CS: np.ndarray) -> np.ndarray:
-    """Pixels (4x2) of the spots with the camera model of eqs. 64-65 and the lens distortion of ``intr``;
+    """Pixels (N x 2) of the spots with the camera model of eqs. 64-65 and the lens distortion of ``intr``;
     a batch (N, 4, 3) gives (N, 4, 2)."""
     x = p_CS[..., :2] / p_CS[..., 2:3]
     if intr.has_distortion():
@@ -142,7 +142,7 @@ def check_in_image(intr: Intrinsics, pixels: np.ndarray) -> None:
 
 
 def normalize(intr: Intrinsics, pixels: np.ndarray) -> np.ndarray:
-    """Estimated normalized points (4x2) from pixels with estimated intrinsics (eq. 66), undistorted with the
+    """Estimated normalized points (N x 2) from pixels with estimated intrinsics (eq. 66), undistorted with the
     estimated distortion (:func:`undistort`).
 
     A batch of pixels (N, 8) or (N, 4, 2) gives (N, 4, 2); the fields of ``intr`` may then be (N, 1) arrays
