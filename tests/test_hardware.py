@@ -44,7 +44,7 @@ from ptp_drake.poses import initial_camera_pose
 
 ROOT = Path(__file__).resolve().parents[1]
 W, H = 782, 582
-_PORTS = iter(range(7600 + 8 * (os.getpid() % 40), 7608 + 8 * (os.getpid() % 40)))
+_PORTS = iter(range(7600 + 16 * (os.getpid() % 40), 7616 + 16 * (os.getpid() % 40)))
 
 
 def url() -> str:
