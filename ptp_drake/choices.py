@@ -29,6 +29,9 @@ CampaignRoute = Literal["batched", "drake"]
 #: Estimate of the target-motion term de/dt added to the constant law (feedforward.py): none, a
 #: constant-velocity Kalman filter, or an integral of e.
 Feedforward = Literal["none", "kalman", "integral"]
+#: Objectives of ``ptp-drake design``: success rate (maximised), worst local stability margin (maximised), 95th
+#: percentile of the final depth error (minimised).
+DesignObjective = Literal["success", "margin", "accuracy"]
 
 LAWS: tuple[str, ...] = get_args(Law)
 PLANTS: tuple[str, ...] = get_args(Plant)
@@ -38,6 +41,7 @@ SENSING: tuple[str, ...] = get_args(Sensing)
 CHANNELS: tuple[str, ...] = get_args(Channel)
 STABILITY_ROUTES: tuple[str, ...] = get_args(StabilityRoute)
 SENSOR_PARAMETRISATIONS: tuple[str, ...] = get_args(SensorParametrisation)
+DESIGN_OBJECTIVES: tuple[str, ...] = get_args(DesignObjective)
 DESIRED: tuple[str, ...] = get_args(Desired)
 PLANE_SOURCES: tuple[str, ...] = get_args(PlaneSource)
 CAMPAIGN_ROUTES: tuple[str, ...] = get_args(CampaignRoute)

@@ -6,15 +6,13 @@ import argparse
 from pathlib import Path
 
 from ..campaign.executor import SCHEDULER_TIMEOUT_S, available_cores, check_scheduler_address
-from ..choices import LAWS
+from ..choices import DESIGN_OBJECTIVES, LAWS
 from ..errors import ConfigError
 from ..features import FEATURE_SETS
 from ..outputs import check_output_dir, output_path_arg
 
 #: Most evaluations of one search.
 MAX_BUDGET = 100_000
-#: The objectives (design.tolerances.OBJECTIVES, repeated here so that ``--help`` does not import the search).
-OBJECTIVES = ("success", "margin", "accuracy")
 
 
 def add_design_parser(subparsers) -> argparse.ArgumentParser:
@@ -33,7 +31,7 @@ def add_design_parser(subparsers) -> argparse.ArgumentParser:
                    "docs/layouts.md)")  # fmt: skip
     p.add_argument("--features", choices=list(FEATURE_SETS), metavar="F", help="feature set (default: the file's)")
     p.add_argument("--law", choices=list(LAWS), metavar="L", help="control law (default: the file's)")
-    p.add_argument("--objective", choices=OBJECTIVES, default="success", help="success rate, worst stability "
+    p.add_argument("--objective", choices=DESIGN_OBJECTIVES, default="success", help="success rate, worst stability "
                    "margin or 95th-percentile final depth error")  # fmt: skip
     p.add_argument("--surface", metavar="FILE.yaml", help="the part every run meets (default: the scenario's)")
     p.add_argument("--budget", type=int, default=200, metavar="N", help=f"evaluations, 1 .. {MAX_BUDGET:,}")

@@ -17,7 +17,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from ..campaign.spec import CampaignSpec, UniformBox
-from ..choices import LAWS, check_choice
+from ..choices import DESIGN_OBJECTIVES, LAWS, check_choice
 from ..config import LaserCross, Scenario, load_scenario, ring_layout
 from ..config.layout import MAX_SLANT_DEG
 from ..config.surface import SurfaceConfig
@@ -26,9 +26,8 @@ from ..features import FEATURE_SETS
 from ..inputs import read_yaml_input
 from ..validation import show
 
-#: Objectives of the search: success rate (maximised), worst local stability margin (maximised), 95th percentile of
-#: the final depth error (minimised).
-OBJECTIVES = ("success", "margin", "accuracy")
+#: Objectives of the search (choices.DESIGN_OBJECTIVES).
+OBJECTIVES = DESIGN_OBJECTIVES
 #: Names of the searched parameters, in the order of the parameter vector.
 PARAMETERS = ("n_lasers", "radius", "aspect", "rotation_deg", "slant_deg", "central")
 #: Parameters that take integer values (differential_evolution's ``integrality``).
