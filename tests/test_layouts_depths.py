@@ -5,8 +5,7 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
-from pydrake.autodiffutils import AutoDiffXd
-from pydrake.math import RigidTransform_, RollPitchYaw_
+from test_interaction import true_interaction
 
 from ptp_drake.config import Intrinsics, LaserCross, cross_layout, load_scenario, ring_layout
 from ptp_drake.config.layout import Laser, LaserLayout
@@ -23,7 +22,6 @@ from ptp_drake.features.depths import (
 )
 from ptp_drake.geometry import intersect_plane, normalized_points, plane_from_tilt, reference_points_X0
 from ptp_drake.interaction import spots_interaction
-from ptp_drake.scalar import jacobian
 from ptp_drake.sensor import Sensor
 from ptp_drake.servo import run_of
 from ptp_drake.simulate import simulate
@@ -53,17 +51,6 @@ def ctx_of(cross: LaserCross, intr: Intrinsics | None = None) -> FeatureContext:
 
 def random_plane(rng):
     return plane_from_tilt(*np.radians(rng.uniform(-25, 25, 2)), rng.uniform(0.4, 1.3))
-
-
-def true_interaction(fn, n, D, p_CO, u_C):
-    """d s / d v by autodiff through a Drake rigid motion of the camera (independent of eq. 12)."""
-
-    def s_of(delta):
-        X = RigidTransform_[AutoDiffXd](RollPitchYaw_[AutoDiffXd](delta[3:]), delta[:3])
-        R, p = X.rotation().matrix(), X.translation()
-        return fn(normalized_points(intersect_plane(R.T @ n, n @ p + D, p_CO, u_C)))
-
-    return jacobian(s_of, np.zeros(6))
 
 
 def test_value_is_the_plane_sets_gamma_alpha_beta_on_the_ideal_cross(rng):
