@@ -272,14 +272,7 @@ class CampaignSpec:
             sc.faults.latency_frames = self.latency_frames
         if self.drop_rate is not None:
             sc.faults.drop_rate = float(self.drop_rate)
-        if self.surface:
-            from ..config.surface import load_surface
-
-            sc.surface = load_surface(self.surface)
-        try:
-            return sc.validate()
-        except ConfigError as exc:
-            raise ConfigError(f"scenario {self.scenario}: {exc}") from None
+        return validated_scenario(sc, self.surface, self.scenario)
 
     def identity(self) -> dict:
         """The fields that determine the results (everything but the execution fields)."""
@@ -410,3 +403,15 @@ def draw_runs(spec: CampaignSpec, runs, base: Scenario | None = None) -> Draws:
         seed=seeds,
         distortion_error=None if lens is None else lens_scale * lens,
     )
+
+
+def validated_scenario(sc: Scenario, surface: str, name: str) -> Scenario:
+    """``sc`` on the surface file ``surface`` (empty: its own), validated; ConfigError prefixed by ``scenario NAME``."""
+    if surface:
+        from ..config.surface import load_surface
+
+        sc.surface = load_surface(surface)
+    try:
+        return sc.validate()
+    except ConfigError as exc:
+        raise ConfigError(f"scenario {name}: {exc}") from None

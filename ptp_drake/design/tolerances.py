@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
-from ..campaign.spec import CampaignSpec, UniformBox
+from ..campaign.spec import CampaignSpec, UniformBox, validated_scenario
 from ..choices import DESIGN_OBJECTIVES, LAWS, check_choice
 from ..config import LaserCross, Scenario, load_scenario, ring_layout
 from ..config.layout import MAX_SLANT_DEG
@@ -156,14 +156,7 @@ class Tolerances:
         sc.cross = LaserCross(baseline=sc.cross.baseline, layout=sc.cross.layout)
         sc.intrinsics_error = [1.0, 1.0, 0.0, 0.0]
         sc.distortion_error = []
-        if self.surface:
-            from ..config.surface import load_surface
-
-            sc.surface = load_surface(self.surface)
-        try:
-            return sc.validate()
-        except ConfigError as exc:
-            raise ConfigError(f"scenario {self.scenario}: {exc}") from None
+        return validated_scenario(sc, self.surface, self.scenario)
 
     def radii(self) -> list[float]:
         """The sphere radii of the curvature range (empty: the scenario's surface)."""
