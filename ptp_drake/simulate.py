@@ -434,11 +434,12 @@ def window_drift(pixels: np.ndarray) -> tuple[float, float]:
 def observed_surface_extra(sd, t: np.ndarray, pixels: np.ndarray, window_s: float = OBSERVED_WINDOW_S) -> dict:
     """``{"observed_surface": ...}`` for a feature set that reports what it observes (``observed_surface``, the
     depths set: axis depth, normal, radius) at the mean image of the samples of the last ``window_s`` seconds, with
-    ``window_s``, ``frames`` and ``settled``; {} otherwise. Not settled (:func:`window_drift` above SETTLED_SIGMAS):
+    ``window_s``, ``frames`` and ``settled``; {} for a set that observes nothing. Not settled, or no observation at
+    the mean image (:func:`window_drift` above SETTLED_SIGMAS):
     ``settled`` False, a ``message``, no values. inf -> None."""
     fs = sd.sensor.features
-    if not hasattr(fs, "observed_surface") or len(pixels) < 2:
-        return {}
+    if type(fs).observed_surface is FeatureSet.observed_surface or len(pixels) < 2:
+        return {}  # the set observes nothing beyond s (FeatureSet.observed_surface)
     window = np.asarray(pixels)[np.asarray(t) >= t[-1] - window_s + 1e-9]
     shift, ratio = window_drift(window) if len(window) >= 4 else (math.inf, math.inf)
     head = {"window_s": float(window_s), "frames": len(window), "settled": True,
@@ -449,8 +450,9 @@ def observed_surface_extra(sd, t: np.ndarray, pixels: np.ndarray, window_s: floa
         return {"observed_surface": dict(head, settled=False, message=msg)}
     try:
         obs = fs.observed_surface(normalize(sd.sensor.intrinsics, window.mean(axis=0).reshape(-1, 2)), sd.sensor.ctx)
-    except (ServoTermination, ConfigError):
-        return {}
+    except (ServoTermination, ConfigError) as exc:
+        msg = f"no surface observed at the window's mean image: {getattr(exc, 'detail', None) or exc}"
+        return {"observed_surface": dict(head, settled=False, message=msg)}
     head.update({k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in obs.items()})
     return {"observed_surface": head}
 

@@ -224,6 +224,11 @@ class FeatureSet:
             need = "the paper's four-laser cross"
         raise ConfigError(f"features {self.name}: works only with {need}; {describe_layout(cross)}")
 
+    def observed_surface(self, x: np.ndarray, ctx: FeatureContext) -> dict | None:
+        """What the set observes of the surface at image x (axis depth, normal, radius: features.depths), or None
+        for a set that observes nothing beyond s (``simulate`` then writes no ``observed_surface``)."""
+        return None
+
     def prepare(self, ctx: FeatureContext) -> FeatureContext:
         """Derive the per-run constants from x* into ``ctx.constants`` (once x* is known); returns ctx."""
         return ctx
