@@ -135,6 +135,20 @@ def test_a_rerun_evaluates_nothing_and_writes_the_same_outputs(tmp_path):
     assert any(r["params"] == cross_params() for r in rows)  # x0: the search starts from the cross
 
 
+def test_a_journal_cut_by_an_interruption_loses_only_its_last_evaluation(tmp_path):
+    """The journal's last line cut in the middle (a run killed while writing it): the rerun skips that line, evaluates
+    that layout again and only it, and ranks as the uninterrupted search did."""
+    tol = _tol()
+    run_design(tol, "success", tmp_path / "d", budget=8, verify_drake=False)
+    ranking = (tmp_path / "d" / "ranking.csv").read_bytes()
+    path = tmp_path / "d" / JOURNAL
+    lines = path.read_bytes().splitlines(keepends=True)
+    path.write_bytes(b"".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])
+    again = run_design(tol, "success", tmp_path / "d", budget=8, verify_drake=False)
+    assert again["new_evaluations"] == 1
+    assert (tmp_path / "d" / "ranking.csv").read_bytes() == ranking
+
+
 def test_two_dask_workers_give_the_in_process_ranking(tmp_path):
     tol = _tol()
     run_design(tol, "success", tmp_path / "here", budget=8, verify_drake=False)
